@@ -1,0 +1,44 @@
+#pragma once
+// Subcommands of the `nanotune` executable. Each cmd_*.cc file registers its
+// subcommands with NANOTUNE_REGISTER_COMMAND; main.cc builds the CLI11 app from
+// the registry. A command's Setup adds its options to a CLI11 subcommand and
+// returns the function that runs it (returning the process exit code).
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+namespace nanotune::apps {
+
+using CommandRunner = std::function<int()>;
+using CommandSetup = std::function<CommandRunner(CLI::App& subcommand)>;
+
+struct CommandInfo {
+  std::string name;         // e.g. "info", "bench"
+  std::string description;  // one line for `nanotune --help`
+  CommandSetup setup;
+};
+
+std::vector<CommandInfo>& CommandRegistry();
+// Benchmarks: `nanotune bench NAME ...`, each printing one JSON object.
+std::vector<CommandInfo>& BenchRegistry();
+
+struct CommandRegistrar {
+  CommandRegistrar(std::vector<CommandInfo>& registry, std::string name, std::string description,
+                   CommandSetup setup) {
+    registry.push_back({std::move(name), std::move(description), std::move(setup)});
+  }
+};
+
+}  // namespace nanotune::apps
+
+#define NANOTUNE_CONCAT_INNER(a, b) a##b
+#define NANOTUNE_CONCAT(a, b) NANOTUNE_CONCAT_INNER(a, b)
+#define NANOTUNE_REGISTER_COMMAND(name, description, setup)                              \
+  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_command_, __LINE__)( \
+      ::nanotune::apps::CommandRegistry(), name, description, setup)
+#define NANOTUNE_REGISTER_BENCH(name, description, setup)                              \
+  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_bench_, __LINE__)( \
+      ::nanotune::apps::BenchRegistry(), name, description, setup)

@@ -1,0 +1,65 @@
+#pragma once
+// A dense float tensor in NCHW layout with 64-byte aligned storage. Vectors and
+// matrices are tensors with h = w = 1 (N x C).
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace nanotune::nn {
+
+struct Shape {
+  int n = 0;
+  int c = 0;
+  int h = 1;
+  int w = 1;
+
+  int64_t count() const { return int64_t{n} * c * h * w; }
+  int64_t per_sample() const { return int64_t{c} * h * w; }
+  bool operator==(const Shape&) const = default;
+  std::string ToString() const;  // "[n, c, h, w]"
+};
+
+class Tensor {
+ public:
+  using Storage = std::vector<float, Eigen::aligned_allocator<float>>;
+
+  Tensor() = default;
+  explicit Tensor(Shape shape, float value = 0.0f);
+
+  const Shape& shape() const { return shape_; }
+  int64_t size() const { return static_cast<int64_t>(data_.size()); }
+  bool empty() const { return data_.empty(); }
+
+  float* data() { return data_.data(); }
+  const float* data() const { return data_.data(); }
+  float* sample(int n) { return data_.data() + n * shape_.per_sample(); }
+  const float* sample(int n) const { return data_.data() + n * shape_.per_sample(); }
+  float& at(int n, int c, int h, int w) {
+    return data_[((int64_t{n} * shape_.c + c) * shape_.h + h) * shape_.w + w];
+  }
+  float at(int n, int c, int h, int w) const {
+    return data_[((int64_t{n} * shape_.c + c) * shape_.h + h) * shape_.w + w];
+  }
+  float& operator[](int64_t i) { return data_[i]; }
+  float operator[](int64_t i) const { return data_[i]; }
+
+  Eigen::Map<Eigen::VectorXf, Eigen::Aligned64> flat() {
+    return {data_.data(), static_cast<Eigen::Index>(data_.size())};
+  }
+  Eigen::Map<const Eigen::VectorXf, Eigen::Aligned64> flat() const {
+    return {data_.data(), static_cast<Eigen::Index>(data_.size())};
+  }
+
+  // Changes the shape; keeps the allocation when it is large enough. Contents are unspecified.
+  void Resize(Shape shape);
+  void Fill(float value);
+
+ private:
+  Shape shape_;
+  Storage data_;
+};
+
+}  // namespace nanotune::nn

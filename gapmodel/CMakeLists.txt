@@ -1,0 +1,12 @@
+file(GLOB_RECURSE NANOTUNE_GAPMODEL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+if(NANOTUNE_GAPMODEL_SOURCES)
+  add_library(nanotune_gapmodel ${NANOTUNE_GAPMODEL_SOURCES})
+else()
+  # Nothing here yet: an interface target keeps the dependency graph stable.
+  add_library(nanotune_gapmodel INTERFACE)
+endif()
+if(NANOTUNE_GAPMODEL_SOURCES)
+  target_link_libraries(nanotune_gapmodel PUBLIC nanotune_core nlohmann_json::nlohmann_json)
+else()
+  target_link_libraries(nanotune_gapmodel INTERFACE nanotune_core)
+endif()
