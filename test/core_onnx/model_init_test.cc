@@ -1,0 +1,102 @@
+// InitModel (PyTorch's default initialisation, seeded) and CheckModelShapes.
+#include "core/nn/model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+namespace nanotune::nn {
+namespace {
+
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+
+// A plain loop: Eigen's vectorised maxCoeff trips GCC 12's -Wmaybe-uninitialized on AVX-512.
+double MaxAbs(const Tensor& t) {
+  double m = 0.0;
+  for (int64_t i = 0; i < t.size(); ++i) m = std::max(m, std::abs(static_cast<double>(t[i])));
+  return m;
+}
+
+bool SameBits(const Tensor& a, const Tensor& b) {
+  return a.shape() == b.shape() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+TEST(InitModelTest, SameSeedSameBitsOtherSeedOtherValues) {
+  const Model a = InitModel(FrontnetSpec(), 42);
+  const Model b = InitModel(FrontnetSpec(), 42);
+  const Model c = InitModel(FrontnetSpec(), 43);
+  for (size_t i = 0; i < a.layers.size(); ++i) {
+    EXPECT_TRUE(SameBits(a.layers[i].weight, b.layers[i].weight));
+    EXPECT_TRUE(SameBits(a.layers[i].bias, b.layers[i].bias));
+  }
+  const int fc = FrontnetSpec().LastLinearIndex();
+  EXPECT_FALSE(SameBits(a.layers[fc].weight, c.layers[fc].weight));
+}
+
+// Kaiming-uniform with a = sqrt(5): bound = sqrt(6 / (1 + 5)) * sqrt(1 / fan_in) * ... which
+// simplifies to 1 / sqrt(fan_in); e.g. features.0: fan_in = 1 * 5 * 5, bound 0.2; fc: 1 / sqrt(1920).
+TEST(InitModelTest, WeightsAreUniformWithinPyTorchBounds) {
+  const ModelSpec spec = FrontnetSpec();
+  const Model model = InitModel(spec, 1);
+  EXPECT_NO_THROW(CheckModelShapes(model));
+  const struct {
+    const char* name;
+    double bound;
+  } cases[] = {{"features.0", 0.2}, {"features.4", 1.0 / std::sqrt(288.0)}, {"features.19", 1.0 / std::sqrt(1152.0)},
+               {"fc", 1.0 / std::sqrt(1920.0)}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const Tensor& w = model.layers[spec.IndexOf(c.name)].weight;
+    const double max_abs = MaxAbs(w);
+    EXPECT_LE(max_abs, c.bound);
+    EXPECT_GT(max_abs, 0.9 * c.bound);  // thousands of draws nearly reach the bound
+    // Uniform(-b, b) has mean 0 and variance b^2 / 3.
+    const double mean = w.flat().cast<double>().mean();
+    const double variance = w.flat().cast<double>().array().square().mean() - mean * mean;
+    EXPECT_NEAR(mean, 0.0, 4.0 * c.bound / std::sqrt(3.0 * w.size()));
+    EXPECT_NEAR(variance / (c.bound * c.bound / 3.0), 1.0, 0.15);
+  }
+  const Tensor& fc_bias = model.layers[spec.IndexOf("fc")].bias;
+  ASSERT_EQ(fc_bias.shape(), (Shape{4, 1, 1, 1}));
+  EXPECT_LE(MaxAbs(fc_bias), 1.0 / std::sqrt(1920.0));
+}
+
+TEST(InitModelTest, BatchNormStartsAsIdentity) {
+  const ModelSpec spec = FrontnetSpec();
+  const Model model = InitModel(spec, 3);
+  const LayerParameters& bn = model.layers[spec.IndexOf("features.14")];
+  ASSERT_EQ(bn.weight.shape(), (Shape{64, 1, 1, 1}));
+  for (int i = 0; i < 64; ++i) {
+    EXPECT_EQ(bn.weight[i], 1.0f);
+    EXPECT_EQ(bn.bias[i], 0.0f);
+    EXPECT_EQ(bn.running_mean[i], 0.0f);
+    EXPECT_EQ(bn.running_var[i], 1.0f);
+  }
+  EXPECT_TRUE(model.layers[spec.IndexOf("features.2")].weight.empty());
+  EXPECT_TRUE(model.layers[spec.IndexOf("features.0")].bias.empty());
+}
+
+TEST(CheckModelShapesTest, NamesTheFirstBadLayer) {
+  Model model = InitModel(FrontnetSpec(), 5);
+  model.layers[FrontnetSpec().IndexOf("features.8")].running_var = Tensor({16, 1, 1, 1});
+  try {
+    CheckModelShapes(model);
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), AllOf(HasSubstr("features.8"), HasSubstr("running_var"), HasSubstr("[32, 1, 1, 1]")));
+  }
+  Model missing = InitModel(FrontnetSpec(), 5);
+  missing.layers.pop_back();
+  EXPECT_THROW(CheckModelShapes(missing), std::invalid_argument);
+  Model extra_bias = InitModel(FrontnetSpec(), 5);
+  extra_bias.layers[0].bias = Tensor({32, 1, 1, 1});
+  EXPECT_THROW(CheckModelShapes(extra_bias), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace nanotune::nn
