@@ -29,7 +29,9 @@ find_package(nlohmann_json 3 REQUIRED)
 
 # Flags for the project's own code only (third-party headers are SYSTEM includes).
 add_library(nanotune_flags INTERFACE)
-target_compile_options(nanotune_flags INTERFACE -Wall -Wextra -Wpedantic -Wno-sign-compare)
+target_compile_options(nanotune_flags INTERFACE -Wall -Wextra -Wpedantic -Wno-sign-compare
+  # GCC 12 reports false "may be used uninitialized" inside Eigen's AVX-512 intrinsics.
+  -Wno-maybe-uninitialized)
 if(NANOTUNE_NATIVE)
   target_compile_options(nanotune_flags INTERFACE -march=native)
 endif()

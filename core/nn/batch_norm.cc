@@ -1,0 +1,130 @@
+#include "core/nn/batch_norm.h"
+
+#include <cassert>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "core/nn/parallel.h"
+
+namespace nanotune::nn {
+
+BatchNorm2d::BatchNorm2d(const LayerSpec& spec, LayerParameters* params) : Layer(spec, params) {
+  assert(spec.kind == LayerKind::kBatchNorm2d && params != nullptr);
+}
+
+void BatchNorm2d::RunningAffine(std::vector<float>* scale, std::vector<float>* shift) const {
+  const int channels = spec_.input.c;
+  scale->resize(channels);
+  shift->resize(channels);
+  for (int c = 0; c < channels; ++c) {
+    const float invstd = 1.0f / std::sqrt(params_->running_var[c] + kBatchNormEps);
+    (*scale)[c] = params_->weight[c] * invstd;
+    (*shift)[c] = params_->bias[c] - params_->running_mean[c] * (*scale)[c];
+  }
+}
+
+void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  const int channels = spec_.input.c;
+  const int64_t m = x.per_channel();
+  mode_ = ctx.batch_norm;
+  if (mode_ == BatchNormMode::kBatchStatistics && m < 2) {
+    throw std::invalid_argument(spec_.name + ": batch statistics need more than one value per channel (batch " +
+                                std::to_string(x.batch()) + ")");
+  }
+  y->Resize(x.batch(), x.shape());
+  mean_.resize(channels);
+  invstd_.resize(channels);
+  const bool keep_mask = fused_relu_ && ctx.training && needs_.any();
+  if (keep_mask) {
+    relu_mask_.Resize(channels, m, 1);
+  } else {
+    relu_mask_.Clear();
+  }
+  ParallelFor(channels, ctx.threads, [&](int64_t c) {
+    const float* in = x.channel(c);
+    float* out = y->channel(c);
+    if (mode_ == BatchNormMode::kBatchStatistics) {
+      // Two passes in double: exact enough, and the order is fixed.
+      double sum = 0.0;
+      for (int64_t i = 0; i < m; ++i) sum += in[i];
+      const double mean = sum / m;
+      double sq = 0.0;
+      for (int64_t i = 0; i < m; ++i) sq += (in[i] - mean) * (in[i] - mean);
+      const double var = sq / m;
+      mean_[c] = static_cast<float>(mean);
+      invstd_[c] = static_cast<float>(1.0 / std::sqrt(var + kBatchNormEps));
+      if (ctx.training) {
+        float& rm = params_->running_mean[c];
+        float& rv = params_->running_var[c];
+        rm = (1.0f - kBatchNormMomentum) * rm + kBatchNormMomentum * static_cast<float>(mean);
+        rv = (1.0f - kBatchNormMomentum) * rv + kBatchNormMomentum * static_cast<float>(sq / (m - 1));
+      }
+    } else {
+      mean_[c] = params_->running_mean[c];
+      invstd_[c] = 1.0f / std::sqrt(params_->running_var[c] + kBatchNormEps);
+    }
+    const float scale = params_->weight[c] * invstd_[c];
+    const float shift = params_->bias[c] - mean_[c] * scale;
+    if (!fused_relu_) {
+      for (int64_t i = 0; i < m; ++i) out[i] = in[i] * scale + shift;
+      return;
+    }
+    for (int64_t i = 0; i < m; ++i) out[i] = std::max(0.0f, in[i] * scale + shift);
+    if (keep_mask) {
+      uint64_t* mask = relu_mask_.row(c);
+      for (int64_t i = 0; i < m; ++i) PackedBits::Set(mask, i, 1, out[i] > 0.0f);
+    }
+  });
+}
+
+void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
+                           const LayerContext& ctx) {
+  const int channels = spec_.input.c;
+  const int64_t m = dy.per_channel();
+  const bool batch_stats = mode_ == BatchNormMode::kBatchStatistics;
+  const bool input_grad = needs_.input_grad && dx != nullptr;
+  const bool need_xhat = needs_.weight_grad || (input_grad && batch_stats);
+  if (input_grad) dx->Resize(dy.batch(), dy.shape());
+  if (needs_.weight_grad) weight_grad_.Resize(params_->weight.shape());
+  if (needs_.bias_grad) bias_grad_.Resize(params_->bias.shape());
+  ParallelFor(channels, ctx.threads, [&](int64_t c) {
+    const float* g_out = dy.channel(c);
+    const uint64_t* mask = fused_relu_ ? relu_mask_.row(c) : nullptr;
+    auto grad = [&](int64_t i) {
+      return (mask == nullptr || PackedBits::Get(mask, i, 1)) ? g_out[i] : 0.0f;
+    };
+    const float mean = mean_[c];
+    const float invstd = invstd_[c];
+    double sum_g = 0.0;
+    double sum_g_xhat = 0.0;
+    for (int64_t i = 0; i < m; ++i) {
+      const float g = grad(i);
+      sum_g += g;
+      if (need_xhat) sum_g_xhat += g * ((x.channel(c)[i] - mean) * invstd);
+    }
+    if (needs_.bias_grad) bias_grad_[c] = static_cast<float>(sum_g);
+    if (needs_.weight_grad) weight_grad_[c] = static_cast<float>(sum_g_xhat);
+    if (!input_grad) return;
+    const float scale = params_->weight[c] * invstd;
+    float* out = dx->channel(c);
+    if (!batch_stats) {
+      for (int64_t i = 0; i < m; ++i) out[i] = grad(i) * scale;
+      return;
+    }
+    const float mean_g = static_cast<float>(sum_g / m);
+    const float mean_g_xhat = static_cast<float>(sum_g_xhat / m);
+    const float* in = x.channel(c);
+    for (int64_t i = 0; i < m; ++i) {
+      const float xhat = (in[i] - mean) * invstd;
+      out[i] = scale * (grad(i) - mean_g - xhat * mean_g_xhat);
+    }
+  });
+}
+
+int64_t BatchNorm2d::kept_bytes() const {
+  if (!needs_.any()) return 0;
+  return relu_mask_.bytes() + static_cast<int64_t>((mean_.size() + invstd_.size()) * sizeof(float));
+}
+
+}  // namespace nanotune::nn

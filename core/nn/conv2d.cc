@@ -1,0 +1,203 @@
+#include "core/nn/conv2d.h"
+
+#include <algorithm>
+#include <cassert>
+
+#include <Eigen/Core>
+
+#include "core/nn/parallel.h"
+
+namespace nanotune::nn {
+namespace {
+
+using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using RowMap = Eigen::Map<RowMatrix>;
+using ConstRowMap = Eigen::Map<const RowMatrix>;
+using StridedRowMap = Eigen::Map<RowMatrix, 0, Eigen::OuterStride<>>;
+using ConstStridedRowMap = Eigen::Map<const RowMatrix, 0, Eigen::OuterStride<>>;
+
+struct ConvGeometry {
+  int cin, hin, win, cout, hout, wout, k, stride, pad;
+  int64_t in_pixels() const { return int64_t{hin} * win; }
+  int64_t out_pixels() const { return int64_t{hout} * wout; }
+  int64_t patch() const { return int64_t{cin} * k * k; }
+};
+
+ConvGeometry GeometryOf(const LayerSpec& spec) {
+  return {spec.input.c, spec.input.h, spec.input.w, spec.output.c, spec.output.h, spec.output.w,
+          spec.kernel,  spec.stride,  spec.padding};
+}
+
+// Samples [n0, n1) of x -> col [patch, (n1-n0) * out_pixels], row-major.
+void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, float* col) {
+  const int64_t cols = (n1 - n0) * g.out_pixels();
+  const int64_t x_channel = x.per_channel();
+  for (int ci = 0; ci < g.cin; ++ci) {
+    for (int kh = 0; kh < g.k; ++kh) {
+      for (int kw = 0; kw < g.k; ++kw) {
+        float* dst = col + ((int64_t{ci} * g.k + kh) * g.k + kw) * cols;
+        for (int n = n0; n < n1; ++n) {
+          const float* src = x.data() + ci * x_channel + n * g.in_pixels();
+          for (int oh = 0; oh < g.hout; ++oh) {
+            const int ih = oh * g.stride - g.pad + kh;
+            if (ih < 0 || ih >= g.hin) {
+              std::fill(dst, dst + g.wout, 0.0f);
+              dst += g.wout;
+              continue;
+            }
+            const float* src_row = src + int64_t{ih} * g.win;
+            for (int ow = 0; ow < g.wout; ++ow) {
+              const int iw = ow * g.stride - g.pad + kw;
+              *dst++ = (iw >= 0 && iw < g.win) ? src_row[iw] : 0.0f;
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
+// dx[samples n0..n1) += col2im(dcol). dx must be zero there beforehand.
+void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchActivation* dx) {
+  const int64_t cols = (n1 - n0) * g.out_pixels();
+  const int64_t x_channel = dx->per_channel();
+  for (int ci = 0; ci < g.cin; ++ci) {
+    for (int kh = 0; kh < g.k; ++kh) {
+      for (int kw = 0; kw < g.k; ++kw) {
+        const float* src = dcol + ((int64_t{ci} * g.k + kh) * g.k + kw) * cols;
+        for (int n = n0; n < n1; ++n) {
+          float* dst = dx->data() + ci * x_channel + n * g.in_pixels();
+          for (int oh = 0; oh < g.hout; ++oh) {
+            const int ih = oh * g.stride - g.pad + kh;
+            if (ih < 0 || ih >= g.hin) {
+              src += g.wout;
+              continue;
+            }
+            float* dst_row = dst + int64_t{ih} * g.win;
+            for (int ow = 0; ow < g.wout; ++ow) {
+              const int iw = ow * g.stride - g.pad + kw;
+              if (iw >= 0 && iw < g.win) dst_row[iw] += src[ow];
+            }
+            src += g.wout;
+          }
+        }
+      }
+    }
+  }
+}
+
+struct Chunking {
+  int samples_per_chunk;
+  int64_t chunks;
+  Chunking(int batch, int64_t out_pixels)
+      : samples_per_chunk(SamplesPerChunk(out_pixels)),
+        chunks((batch + samples_per_chunk - 1) / samples_per_chunk) {}
+  int begin(int64_t chunk) const { return static_cast<int>(chunk * samples_per_chunk); }
+  int end(int64_t chunk, int batch) const {
+    return std::min(batch, static_cast<int>((chunk + 1) * samples_per_chunk));
+  }
+};
+
+// One scratch buffer per thread, grown on demand and reused across calls.
+std::vector<float>& ThreadScratch(int slot, int64_t size) {
+  thread_local std::vector<float> buffers[2];
+  std::vector<float>& buffer = buffers[slot];
+  if (static_cast<int64_t>(buffer.size()) < size) buffer.resize(size);
+  return buffer;
+}
+
+}  // namespace
+
+void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
+                 const BatchActivation& x, BatchActivation* y, int threads,
+                 const ConvEpilogue& epilogue) {
+  const ConvGeometry g = GeometryOf(spec);
+  const int batch = x.batch();
+  y->Resize(batch, spec.output);
+  const Chunking chunking(batch, g.out_pixels());
+  const int64_t y_channel = y->per_channel();
+  ConstRowMap w(weight, g.cout, g.patch());
+  ParallelFor(chunking.chunks, threads, [&](int64_t chunk) {
+    const int n0 = chunking.begin(chunk);
+    const int n1 = chunking.end(chunk, batch);
+    const int64_t cols = (n1 - n0) * g.out_pixels();
+    float* col = ThreadScratch(0, g.patch() * cols).data();
+    Im2Col(g, x, n0, n1, col);
+    StridedRowMap out(y->data() + n0 * g.out_pixels(), g.cout, cols, Eigen::OuterStride<>(y_channel));
+    out.noalias() = w * ConstRowMap(col, g.patch(), cols);
+    if (bias == nullptr && epilogue.scale == nullptr && epilogue.shift == nullptr && !epilogue.relu) {
+      return;
+    }
+    for (int co = 0; co < g.cout; ++co) {
+      float* row = out.row(co).data();
+      const float scale = epilogue.scale ? epilogue.scale[co] : 1.0f;
+      const float shift = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale : 0.0f);
+      if (epilogue.relu) {
+        for (int64_t i = 0; i < cols; ++i) row[i] = std::max(0.0f, row[i] * scale + shift);
+      } else {
+        for (int64_t i = 0; i < cols; ++i) row[i] = row[i] * scale + shift;
+      }
+    }
+  });
+}
+
+Conv2d::Conv2d(const LayerSpec& spec, LayerParameters* params) : Layer(spec, params) {
+  assert(spec.kind == LayerKind::kConv2d && params != nullptr);
+}
+
+void Conv2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  ConvForward(spec_, params_->weight.data(), spec_.has_bias ? params_->bias.data() : nullptr, x, y,
+              ctx.threads);
+}
+
+void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
+                      const LayerContext& ctx) {
+  const ConvGeometry g = GeometryOf(spec_);
+  const int batch = dy.batch();
+  const Chunking chunking(batch, g.out_pixels());
+  const int64_t dy_channel = dy.per_channel();
+  const bool weight_grad = needs_.weight_grad;
+  const bool input_grad = needs_.input_grad && dx != nullptr;
+  if (input_grad) {
+    dx->Resize(batch, spec_.input);
+    dx->SetZero();
+  }
+  // Partial weight gradients per chunk, summed in chunk order below (determinism).
+  std::vector<RowMatrix> partial(weight_grad ? chunking.chunks : 0);
+  ConstRowMap w(params_->weight.data(), g.cout, g.patch());
+  ParallelFor(chunking.chunks, ctx.threads, [&](int64_t chunk) {
+    const int n0 = chunking.begin(chunk);
+    const int n1 = chunking.end(chunk, batch);
+    const int64_t cols = (n1 - n0) * g.out_pixels();
+    ConstStridedRowMap dout(dy.data() + n0 * g.out_pixels(), g.cout, cols,
+                            Eigen::OuterStride<>(dy_channel));
+    if (weight_grad) {
+      float* col = ThreadScratch(0, g.patch() * cols).data();
+      Im2Col(g, x, n0, n1, col);
+      partial[chunk].noalias() = dout * ConstRowMap(col, g.patch(), cols).transpose();
+    }
+    if (input_grad) {
+      float* dcol = ThreadScratch(1, g.patch() * cols).data();
+      RowMap dcol_map(dcol, g.patch(), cols);
+      dcol_map.noalias() = w.transpose() * dout;
+      Col2ImAdd(g, dcol, n0, n1, dx);
+    }
+  });
+  if (weight_grad) {
+    weight_grad_.Resize(params_->weight.shape());
+    RowMap dw(weight_grad_.data(), g.cout, g.patch());
+    dw = partial[0];
+    for (int64_t c = 1; c < chunking.chunks; ++c) dw += partial[c];
+  }
+  if (needs_.bias_grad && spec_.has_bias) {
+    bias_grad_.Resize(params_->bias.shape());
+    for (int co = 0; co < g.cout; ++co) {
+      double sum = 0.0;
+      const float* row = dy.channel(co);
+      for (int64_t i = 0; i < dy_channel; ++i) sum += row[i];
+      bias_grad_[co] = static_cast<float>(sum);
+    }
+  }
+}
+
+}  // namespace nanotune::nn

@@ -1,0 +1,35 @@
+#pragma once
+// 2-D convolution (square kernel, any stride and zero padding, optional bias) as
+// im2col + Eigen GEMM over chunks of samples: out[:, chunk] = W * col(chunk).
+// Backward recomputes im2col per chunk instead of keeping it.
+
+#include <vector>
+
+#include "core/nn/layer.h"
+
+namespace nanotune::nn {
+
+// Per-output-channel affine map and ReLU applied as the GEMM result is written:
+// y = max(0, scale * conv + shift). Used by inference with batch norm folded in.
+struct ConvEpilogue {
+  const float* scale = nullptr;  // null: 1
+  const float* shift = nullptr;  // null: 0 (the conv bias is added separately)
+  bool relu = false;
+};
+
+// y = conv(x) (+ bias) with an optional epilogue. `weight` is [out, in*k*k] row-major.
+void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
+                 const BatchActivation& x, BatchActivation* y, int threads,
+                 const ConvEpilogue& epilogue = {});
+
+class Conv2d : public Layer {
+ public:
+  Conv2d(const LayerSpec& spec, LayerParameters* params);
+
+  bool backward_reads_input() const override { return needs_.weight_grad; }
+  void Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) override;
+  void Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
+                const LayerContext& ctx) override;
+};
+
+}  // namespace nanotune::nn

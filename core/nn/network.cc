@@ -1,0 +1,208 @@
+#include "core/nn/network.h"
+
+#include <cassert>
+#include <stdexcept>
+
+#include <Eigen/Core>
+
+#include "core/nn/batch_norm.h"
+#include "core/nn/conv2d.h"
+#include "core/nn/linear.h"
+#include "core/nn/simple_layers.h"
+
+namespace nanotune::nn {
+
+std::unique_ptr<Layer> MakeLayer(const LayerSpec& spec, LayerParameters* params) {
+  switch (spec.kind) {
+    case LayerKind::kConv2d: return std::make_unique<Conv2d>(spec, params);
+    case LayerKind::kBatchNorm2d: return std::make_unique<BatchNorm2d>(spec, params);
+    case LayerKind::kReLU: return std::make_unique<ReLU>(spec);
+    case LayerKind::kMaxPool2d: return std::make_unique<MaxPool2d>(spec);
+    case LayerKind::kDropout: return std::make_unique<Dropout>(spec);
+    case LayerKind::kFlatten: return std::make_unique<Flatten>(spec);
+    case LayerKind::kLinear: return std::make_unique<Linear>(spec, params);
+  }
+  return nullptr;
+}
+
+Network::Network(Model model) : model_(std::move(model)) {
+  CheckModelShapes(model_);
+  // Eigen must not start threads of its own: parallelism (and the fixed order of
+  // reductions that makes results independent of the thread count) is ours.
+  Eigen::setNbThreads(1);
+  const auto& specs = model_.spec.layers;
+  for (size_t i = 0; i < specs.size(); ++i) {
+    layers_.push_back(MakeLayer(specs[i], &model_.layers[i]));
+  }
+  for (size_t i = 0; i < specs.size(); ++i) {
+    steps_.push_back({static_cast<int>(i), false});
+    if (specs[i].kind == LayerKind::kBatchNorm2d && i + 1 < specs.size() &&
+        specs[i + 1].kind == LayerKind::kReLU) {
+      static_cast<BatchNorm2d*>(layers_[i].get())->set_fused_relu(true);
+      ++i;  // the ReLU runs inside the BatchNorm
+    }
+  }
+  ConfigureTraining(config_);
+}
+
+void Network::set_threads(int threads) {
+  if (threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(threads));
+  threads_ = threads;
+}
+
+void Network::CheckInput(const Tensor& images) const {
+  const FeatureShape in = model_.spec.input;
+  const Shape s = images.shape();
+  if (s.n < 1 || s.c != in.c || s.h != in.h || s.w != in.w) {
+    throw std::invalid_argument("network input must be [N, " + std::to_string(in.c) + ", " +
+                                std::to_string(in.h) + ", " + std::to_string(in.w) + "], got " +
+                                s.ToString());
+  }
+}
+
+LayerContext Network::Context(bool training, uint64_t step) const {
+  LayerContext ctx;
+  ctx.threads = threads_;
+  ctx.training = training;
+  ctx.batch_norm = training ? config_.batch_norm : BatchNormMode::kRunningStatistics;
+  ctx.dropout = training && config_.dropout;
+  ctx.dropout_seed = config_.dropout_seed;
+  ctx.step = step;
+  return ctx;
+}
+
+Tensor Network::Predict(const Tensor& images) {
+  CheckInput(images);
+  const LayerContext ctx = Context(false, 0);
+  BatchActivation buffers[2];
+  ToChannelMajor(images, &buffers[0]);
+  int current = 0;
+  const auto& specs = model_.spec.layers;
+  std::vector<float> scale, shift;
+  for (size_t s = 0; s < steps_.size(); ++s) {
+    const int i = steps_[s].layer;
+    BatchActivation& x = buffers[current];
+    BatchActivation& y = buffers[1 - current];
+    const bool conv_then_bn = specs[i].kind == LayerKind::kConv2d && s + 1 < steps_.size() &&
+                              specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d;
+    if (conv_then_bn) {
+      // Fold the running-statistics batch norm (and its fused ReLU) into the conv.
+      auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
+      bn->RunningAffine(&scale, &shift);
+      ConvEpilogue epilogue{scale.data(), shift.data(), bn->fused_relu()};
+      const auto& p = model_.layers[i];
+      ConvForward(specs[i], p.weight.data(), specs[i].has_bias ? p.bias.data() : nullptr, x, &y,
+                  threads_, epilogue);
+      ++s;
+    } else {
+      layers_[i]->Forward(x, &y, ctx);
+    }
+    current = 1 - current;
+  }
+  const BatchActivation& out = buffers[current];
+  const int outputs = static_cast<int>(out.shape().count());
+  Tensor result(Shape{out.batch(), outputs, 1, 1});
+  for (int n = 0; n < out.batch(); ++n) {
+    for (int o = 0; o < outputs; ++o) result.at(n, o, 0, 0) = out.data()[int64_t{o} * out.batch() + n];
+  }
+  return result;
+}
+
+void Network::ConfigureTraining(const TrainingConfig& config) {
+  config_ = config;
+  const ModelSpec& spec = model_.spec;
+  const int first_layer = train::FirstTrainedLayer(config.mode, spec);
+  first_backward_step_ = -1;
+  for (size_t s = 0; s < steps_.size(); ++s) {
+    const int i = steps_[s].layer;
+    BackwardNeeds needs;
+    if (first_layer >= 0 && i >= first_layer) {
+      if (first_backward_step_ < 0) first_backward_step_ = static_cast<int>(s);
+      needs.weight_grad = train::Trains(config.mode, spec, i, train::ParamRole::kWeight);
+      needs.bias_grad = train::Trains(config.mode, spec, i, train::ParamRole::kBias);
+      needs.input_grad = i > first_layer;
+    }
+    layers_[i]->set_backward_needs(needs);
+  }
+  for (size_t s = 0; s < steps_.size(); ++s) {
+    steps_[s].keep_output = s + 1 < steps_.size() && layers_[steps_[s + 1].layer]->backward_reads_input();
+  }
+  keep_input_ = layers_[steps_.front().layer]->backward_reads_input();
+  kept_.assign(steps_.size(), BatchActivation());
+  input_ = BatchActivation();
+  batch_ = 0;
+}
+
+Tensor Network::TrainingForward(const Tensor& images, uint64_t step) {
+  CheckInput(images);
+  const LayerContext ctx = Context(true, step);
+  batch_ = images.shape().n;
+  ToChannelMajor(images, &input_);
+  const BatchActivation* x = &input_;
+  int scratch = 0;
+  for (size_t s = 0; s < steps_.size(); ++s) {
+    BatchActivation* y = steps_[s].keep_output ? &kept_[s] : &scratch_[scratch];
+    if (!steps_[s].keep_output) scratch = 1 - scratch;
+    layers_[steps_[s].layer]->Forward(*x, y, ctx);
+    x = y;
+  }
+  if (!keep_input_) input_ = BatchActivation();
+  const int outputs = static_cast<int>(x->shape().count());
+  Tensor result(Shape{batch_, outputs, 1, 1});
+  for (int n = 0; n < batch_; ++n) {
+    for (int o = 0; o < outputs; ++o) result.at(n, o, 0, 0) = x->data()[int64_t{o} * batch_ + n];
+  }
+  return result;
+}
+
+void Network::Backward(const Tensor& output_grad) {
+  if (batch_ == 0) throw std::logic_error("Network::Backward called before TrainingForward");
+  const FeatureShape out_shape = model_.spec.output();
+  const Shape g = output_grad.shape();
+  if (g.n != batch_ || g.per_sample() != out_shape.count()) {
+    throw std::invalid_argument("output gradient must be [" + std::to_string(batch_) + ", " +
+                                std::to_string(out_shape.count()) + "], got " + g.ToString());
+  }
+  if (first_backward_step_ < 0) return;  // nothing is trained
+  const LayerContext ctx = Context(true, 0);
+  BatchActivation* dy = &grad_[0];
+  dy->Resize(batch_, out_shape);
+  for (int n = 0; n < batch_; ++n) {
+    for (int o = 0; o < out_shape.c; ++o) dy->data()[int64_t{o} * batch_ + n] = output_grad.at(n, o, 0, 0);
+  }
+  static const BatchActivation kNone;
+  for (int s = static_cast<int>(steps_.size()) - 1; s >= first_backward_step_; --s) {
+    Layer& layer = *layers_[steps_[s].layer];
+    const BatchActivation& x = s == 0 ? input_ : (steps_[s - 1].keep_output ? kept_[s - 1] : kNone);
+    BatchActivation* dx = layer.backward_needs().input_grad ? (dy == &grad_[0] ? &grad_[1] : &grad_[0])
+                                                            : nullptr;
+    layer.Backward(x, *dy, dx, ctx);
+    if (dx == nullptr) break;
+    dy = dx;
+  }
+}
+
+std::vector<TrainedParameter> Network::TrainedParameters() {
+  std::vector<TrainedParameter> result;
+  for (size_t i = 0; i < layers_.size(); ++i) {
+    Layer& layer = *layers_[i];
+    const std::string& name = model_.spec.layers[i].name;
+    if (layer.backward_needs().weight_grad) {
+      result.push_back({name + ".weight", &model_.layers[i].weight, &layer.weight_grad()});
+    }
+    if (layer.backward_needs().bias_grad) {
+      result.push_back({name + ".bias", &model_.layers[i].bias, &layer.bias_grad()});
+    }
+  }
+  return result;
+}
+
+double Network::KeptBytesPerFrame() const {
+  if (batch_ == 0) return 0.0;
+  int64_t bytes = input_.bytes();
+  for (const auto& kept : kept_) bytes += kept.bytes();
+  for (const auto& step : steps_) bytes += layers_[step.layer]->kept_bytes();
+  return static_cast<double>(bytes) / batch_;
+}
+
+}  // namespace nanotune::nn

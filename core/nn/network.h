@@ -1,0 +1,80 @@
+#pragma once
+// The float network (GAP9 path): a Model plus its layers, an inference path with
+// batch norm folded into the convolutions, and a training path whose forward keeps
+// only what the configured fine-tuning method's backward needs.
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/nn/activation.h"
+#include "core/nn/layer.h"
+#include "core/nn/model.h"
+#include "core/train/finetune_mode.h"
+
+namespace nanotune::nn {
+
+struct TrainingConfig {
+  train::FineTuneMode mode = train::FineTuneMode::kAll;
+  BatchNormMode batch_norm = BatchNormMode::kRunningStatistics;
+  bool dropout = true;
+  uint64_t dropout_seed = 0;
+};
+
+// A parameter that the configured method trains, with its gradient from the last Backward.
+struct TrainedParameter {
+  std::string name;  // e.g. "features.1.weight"
+  Tensor* value;
+  Tensor* grad;
+};
+
+class Network {
+ public:
+  explicit Network(Model model);  // throws std::invalid_argument on inconsistent shapes
+
+  const Model& model() const { return model_; }
+  const ModelSpec& spec() const { return model_.spec; }
+  void set_threads(int threads);
+  int threads() const { return threads_; }
+
+  // Inference: images [N, c, h, w] as the spec's input (pixel values as floats) ->
+  // outputs [N, out]. Running-statistics batch norm, no dropout.
+  Tensor Predict(const Tensor& images);
+
+  void ConfigureTraining(const TrainingConfig& config);
+  const TrainingConfig& training_config() const { return config_; }
+  // Training forward at training step `step` (mixes into the dropout mask).
+  Tensor TrainingForward(const Tensor& images, uint64_t step);
+  // dL/doutputs [N, out] of the last TrainingForward -> gradients of the trained parameters.
+  void Backward(const Tensor& output_grad);
+  std::vector<TrainedParameter> TrainedParameters();
+
+  // Bytes kept by the last TrainingForward for the backward pass, per frame.
+  double KeptBytesPerFrame() const;
+
+ private:
+  struct Step {
+    int layer;              // index into layers_ / spec.layers
+    bool keep_output;       // the next step's backward reads this output
+  };
+  void CheckInput(const Tensor& images) const;
+  LayerContext Context(bool training, uint64_t step) const;
+
+  Model model_;
+  std::vector<std::unique_ptr<Layer>> layers_;
+  std::vector<Step> steps_;  // execution order; a ReLU fused into its BatchNorm is absent
+  int threads_ = 1;
+  TrainingConfig config_;
+  int first_backward_step_ = -1;  // backward runs steps_[last .. first_backward_step_]
+  bool keep_input_ = false;
+
+  // Training-forward state.
+  int batch_ = 0;
+  BatchActivation input_;
+  std::vector<BatchActivation> kept_;  // per step, allocated only when keep_output
+  BatchActivation scratch_[2];
+  BatchActivation grad_[2];
+};
+
+}  // namespace nanotune::nn

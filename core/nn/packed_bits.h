@@ -1,0 +1,59 @@
+#pragma once
+// Small unsigned codes (1, 2, 4 or 8 bits each) packed into 64-bit words, row by
+// row. Each row starts on a word boundary so that threads working on different rows
+// (channels) never write the same word. Holds ReLU and dropout masks (1 bit) and
+// max-pool argmax indices (2 bits for a 2x2 window) for the backward pass.
+
+#include <cassert>
+#include <cstdint>
+#include <vector>
+
+namespace nanotune::nn {
+
+class PackedBits {
+ public:
+  // Smallest supported code width (1, 2, 4, 8) that holds values 0..max_value.
+  static int BitsFor(int max_value) {
+    for (int bits : {1, 2, 4, 8}) {
+      if (max_value < (1 << bits)) return bits;
+    }
+    assert(false && "code too large for PackedBits");
+    return 8;
+  }
+
+  void Resize(int64_t rows, int64_t per_row, int bits) {
+    assert(bits == 1 || bits == 2 || bits == 4 || bits == 8);
+    bits_ = bits;
+    per_row_ = per_row;
+    words_per_row_ = (per_row * bits + 63) / 64;
+    words_.assign(rows * words_per_row_, 0);
+  }
+  void Clear() {
+    words_.clear();
+    words_.shrink_to_fit();
+  }
+
+  uint64_t* row(int64_t r) { return words_.data() + r * words_per_row_; }
+  const uint64_t* row(int64_t r) const { return words_.data() + r * words_per_row_; }
+
+  // Within a row; the row must have been zeroed (Resize does) before Set.
+  static void Set(uint64_t* row, int64_t i, int bits, uint64_t value) {
+    const int64_t bit = i * bits;
+    row[bit >> 6] |= value << (bit & 63);
+  }
+  static uint64_t Get(const uint64_t* row, int64_t i, int bits) {
+    const int64_t bit = i * bits;
+    return (row[bit >> 6] >> (bit & 63)) & ((uint64_t{1} << bits) - 1);
+  }
+
+  int bits() const { return bits_; }
+  int64_t bytes() const { return static_cast<int64_t>(words_.size() * sizeof(uint64_t)); }
+
+ private:
+  int bits_ = 1;
+  int64_t per_row_ = 0;
+  int64_t words_per_row_ = 0;
+  std::vector<uint64_t> words_;
+};
+
+}  // namespace nanotune::nn

@@ -1,0 +1,188 @@
+#include "core/nn/simple_layers.h"
+
+#include <algorithm>
+#include <cassert>
+#include <limits>
+
+#include "core/nn/parallel.h"
+
+namespace nanotune::nn {
+
+void ReLU::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  const int64_t m = x.per_channel();
+  y->Resize(x.batch(), x.shape());
+  const bool keep = ctx.training && needs_.input_grad;
+  if (keep) {
+    mask_.Resize(x.shape().c, m, 1);
+  } else {
+    mask_.Clear();
+  }
+  ParallelFor(x.shape().c, ctx.threads, [&](int64_t c) {
+    const float* in = x.channel(c);
+    float* out = y->channel(c);
+    for (int64_t i = 0; i < m; ++i) out[i] = std::max(0.0f, in[i]);
+    if (keep) {
+      uint64_t* mask = mask_.row(c);
+      for (int64_t i = 0; i < m; ++i) PackedBits::Set(mask, i, 1, in[i] > 0.0f);
+    }
+  });
+}
+
+void ReLU::Backward(const BatchActivation&, const BatchActivation& dy, BatchActivation* dx,
+                    const LayerContext& ctx) {
+  if (dx == nullptr) return;
+  const int64_t m = dy.per_channel();
+  dx->Resize(dy.batch(), dy.shape());
+  ParallelFor(dy.shape().c, ctx.threads, [&](int64_t c) {
+    const uint64_t* mask = mask_.row(c);
+    const float* in = dy.channel(c);
+    float* out = dx->channel(c);
+    for (int64_t i = 0; i < m; ++i) out[i] = PackedBits::Get(mask, i, 1) ? in[i] : 0.0f;
+  });
+}
+
+void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  const int k = spec_.kernel, s = spec_.stride;
+  const FeatureShape in = spec_.input, out = spec_.output;
+  const int batch = x.batch();
+  y->Resize(batch, out);
+  const bool keep = ctx.training && needs_.input_grad;
+  const int bits = PackedBits::BitsFor(k * k - 1);
+  if (keep) {
+    argmax_.Resize(in.c, y->per_channel(), bits);
+  } else {
+    argmax_.Clear();
+  }
+  ParallelFor(in.c, ctx.threads, [&](int64_t c) {
+    uint64_t* indices = keep ? argmax_.row(c) : nullptr;
+    for (int n = 0; n < batch; ++n) {
+      const float* src = x.channel(c) + n * x.pixels();
+      float* dst = y->channel(c) + n * y->pixels();
+      for (int oh = 0; oh < out.h; ++oh) {
+        for (int ow = 0; ow < out.w; ++ow) {
+          float best = -std::numeric_limits<float>::infinity();
+          int best_index = 0;
+          for (int kh = 0; kh < k; ++kh) {
+            const float* row = src + int64_t{oh * s + kh} * in.w + ow * s;
+            for (int kw = 0; kw < k; ++kw) {
+              if (row[kw] > best) {  // first maximum wins, as in PyTorch
+                best = row[kw];
+                best_index = kh * k + kw;
+              }
+            }
+          }
+          const int64_t o = int64_t{oh} * out.w + ow;
+          dst[o] = best;
+          if (indices) PackedBits::Set(indices, n * y->pixels() + o, bits, best_index);
+        }
+      }
+    }
+  });
+}
+
+void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, BatchActivation* dx,
+                         const LayerContext& ctx) {
+  if (dx == nullptr) return;
+  const int k = spec_.kernel, s = spec_.stride;
+  const FeatureShape in = spec_.input, out = spec_.output;
+  const int batch = dy.batch();
+  dx->Resize(batch, in);
+  dx->SetZero();
+  const int bits = argmax_.bits();
+  ParallelFor(in.c, ctx.threads, [&](int64_t c) {
+    const uint64_t* indices = argmax_.row(c);
+    for (int n = 0; n < batch; ++n) {
+      const float* g = dy.channel(c) + n * dy.pixels();
+      float* dst = dx->channel(c) + n * dx->pixels();
+      for (int oh = 0; oh < out.h; ++oh) {
+        for (int ow = 0; ow < out.w; ++ow) {
+          const int64_t o = int64_t{oh} * out.w + ow;
+          const int index = static_cast<int>(PackedBits::Get(indices, n * dy.pixels() + o, bits));
+          dst[int64_t{oh * s + index / k} * in.w + ow * s + index % k] += g[o];
+        }
+      }
+    }
+  });
+}
+
+namespace {
+uint64_t SplitMix64(uint64_t x) {
+  x += 0x9E3779B97F4A7C15ull;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+  return x ^ (x >> 31);
+}
+}  // namespace
+
+void Dropout::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  y->Resize(x.batch(), x.shape());
+  active_ = ctx.training && ctx.dropout && spec_.dropout_p > 0.0f;
+  if (!active_) {
+    std::copy(x.data(), x.data() + x.size(), y->data());
+    mask_.Clear();
+    return;
+  }
+  const float p = spec_.dropout_p;
+  const float scale = 1.0f / (1.0f - p);
+  // Keep when the top 24 bits of the hash, as a fraction, are >= p.
+  const uint64_t threshold = static_cast<uint64_t>(static_cast<double>(p) * (1u << 24));
+  const int64_t features = x.shape().count();
+  const int batch = x.batch();
+  mask_.Resize(1, features * batch, 1);
+  uint64_t* mask = mask_.row(0);
+  const uint64_t base = SplitMix64(ctx.dropout_seed ^ SplitMix64(ctx.step));
+  for (int64_t f = 0; f < features; ++f) {
+    // Feature-major layout (F, N): element (f, n) at f * batch + n.
+    for (int n = 0; n < batch; ++n) {
+      const int64_t i = f * batch + n;
+      const uint64_t h = SplitMix64(base ^ SplitMix64((uint64_t(n) << 32) | uint64_t(f)));
+      const bool kept = (h >> 40) >= threshold;
+      if (kept) PackedBits::Set(mask, i, 1, 1);
+      y->data()[i] = kept ? x.data()[i] * scale : 0.0f;
+    }
+  }
+}
+
+void Dropout::Backward(const BatchActivation&, const BatchActivation& dy, BatchActivation* dx,
+                       const LayerContext&) {
+  if (dx == nullptr) return;
+  dx->Resize(dy.batch(), dy.shape());
+  if (!active_) {
+    std::copy(dy.data(), dy.data() + dy.size(), dx->data());
+    return;
+  }
+  const float scale = 1.0f / (1.0f - spec_.dropout_p);
+  const uint64_t* mask = mask_.row(0);
+  for (int64_t i = 0; i < dy.size(); ++i) {
+    dx->data()[i] = PackedBits::Get(mask, i, 1) ? dy.data()[i] * scale : 0.0f;
+  }
+}
+
+void Flatten::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext&) {
+  const int batch = x.batch();
+  const int64_t pixels = x.pixels();
+  y->Resize(batch, spec_.output);
+  // (C, N, HW) -> (C*HW, N)
+  for (int c = 0; c < x.shape().c; ++c) {
+    for (int n = 0; n < batch; ++n) {
+      const float* src = x.channel(c) + n * pixels;
+      for (int64_t p = 0; p < pixels; ++p) y->data()[(c * pixels + p) * batch + n] = src[p];
+    }
+  }
+}
+
+void Flatten::Backward(const BatchActivation&, const BatchActivation& dy, BatchActivation* dx,
+                       const LayerContext&) {
+  if (dx == nullptr) return;
+  const int batch = dy.batch();
+  dx->Resize(batch, spec_.input);
+  const int64_t pixels = dx->pixels();
+  for (int c = 0; c < spec_.input.c; ++c) {
+    for (int n = 0; n < batch; ++n) {
+      float* dst = dx->channel(c) + n * pixels;
+      for (int64_t p = 0; p < pixels; ++p) dst[p] = dy.data()[(c * pixels + p) * batch + n];
+    }
+  }
+}
+
+}  // namespace nanotune::nn

@@ -1,0 +1,92 @@
+#include "core/train/trainer.h"
+
+#include <chrono>
+#include <cstdio>
+#include <random>
+#include <stdexcept>
+
+namespace nanotune::train {
+
+std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool shuffle) {
+  std::vector<int64_t> order(items);
+  for (int64_t i = 0; i < items; ++i) order[i] = i;
+  if (!shuffle) return order;
+  // Fisher-Yates with our own index draw: std::shuffle's use of the engine is
+  // library-specific, this is the same everywhere.
+  std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(epoch) + 1);
+  for (int64_t i = items - 1; i > 0; --i) {
+    const int64_t j = static_cast<int64_t>(rng() % static_cast<uint64_t>(i + 1));
+    std::swap(order[i], order[j]);
+  }
+  return order;
+}
+
+namespace {
+
+std::unique_ptr<Optimizer> MakeOptimizer(const TrainerOptions& options) {
+  if (options.optimizer == OptimizerKind::kSgd) return std::make_unique<Sgd>(options.sgd);
+  return std::make_unique<Adam>(options.adam);
+}
+
+void PrintProgress(const TrainerOptions& options, int epoch, int64_t done, int64_t total,
+                   double loss, double elapsed, double total_work_done_fraction) {
+  const double eta = total_work_done_fraction > 0 ? elapsed * (1.0 / total_work_done_fraction - 1.0) : 0.0;
+  std::fprintf(stderr, "\r%s: epoch %d/%d  batch %lld/%lld  loss %.4f  elapsed %.1fs  ETA %.1fs   ",
+               options.label.c_str(), epoch, options.epochs, static_cast<long long>(done),
+               static_cast<long long>(total), loss, elapsed, eta);
+  std::fflush(stderr);
+}
+
+}  // namespace
+
+TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptions& options,
+                  const EpochCallback& on_epoch) {
+  if (options.epochs < 0) throw std::invalid_argument("epochs must be >= 0, got " + std::to_string(options.epochs));
+  if (options.batch_size < 1) {
+    throw std::invalid_argument("batch size must be >= 1, got " + std::to_string(options.batch_size));
+  }
+  const int64_t items = objective.items();
+  if (items < 1) throw std::invalid_argument("training set is empty");
+  network.set_threads(options.threads);
+  auto optimizer = MakeOptimizer(options);
+  const int64_t batches = (items + options.batch_size - 1) / options.batch_size;
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  TrainResult result;
+  nn::Tensor images, grad;
+  uint64_t step = 0;
+  for (int epoch = 1; epoch <= options.epochs; ++epoch) {
+    const auto epoch_start = Clock::now();
+    const std::vector<int64_t> order = EpochOrder(items, options.seed, epoch, options.shuffle);
+    double loss_sum = 0.0;
+    for (int64_t b = 0; b < batches; ++b) {
+      const int64_t begin = b * options.batch_size;
+      const int64_t end = std::min(items, begin + options.batch_size);
+      std::span<const int64_t> batch(order.data() + begin, end - begin);
+      objective.MakeBatch(batch, options.seed ^ (step * 0xD1B54A32D192ED03ull + 1), &images);
+      const nn::Tensor predictions = network.TrainingForward(images, step);
+      loss_sum += objective.Loss(predictions, &grad) * static_cast<double>(batch.size());
+      network.Backward(grad);
+      optimizer->Step(network.TrainedParameters());
+      result.frames += images.shape().n;
+      result.kept_bytes_per_frame = network.KeptBytesPerFrame();
+      ++step;
+      if (options.progress) {
+        const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+        const double fraction = static_cast<double>((epoch - 1) * batches + b + 1) /
+                                static_cast<double>(options.epochs * batches);
+        PrintProgress(options, epoch, b + 1, batches, loss_sum / static_cast<double>(end), elapsed,
+                      fraction);
+      }
+    }
+    EpochReport report{epoch, loss_sum / static_cast<double>(items),
+                       std::chrono::duration<double>(Clock::now() - epoch_start).count()};
+    result.epochs.push_back(report);
+    if (options.progress) std::fprintf(stderr, "\n");
+    if (on_epoch && !on_epoch(report)) break;
+  }
+  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return result;
+}
+
+}  // namespace nanotune::train

@@ -1,0 +1,70 @@
+#pragma once
+// The training loop: epochs of seeded, shuffled mini-batches through a Network
+// restricted to a fine-tuning method, with progress (epoch, loss, ETA) on stderr.
+// What a batch contains and how its loss is computed is the Objective's business,
+// so the same loop serves supervised pretraining, ideal fine-tuning and the
+// state-consistency losses (whose items are pairs of frames).
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/nn/network.h"
+#include "core/train/optimizer.h"
+
+namespace nanotune::train {
+
+class Objective {
+ public:
+  virtual ~Objective() = default;
+  // Number of items an epoch goes through (frames, or pairs of frames).
+  virtual int64_t items() const = 0;
+  // Builds the network input for these items; `seed` drives any augmentation.
+  // Called once per batch, before Loss for the same batch.
+  virtual void MakeBatch(std::span<const int64_t> items, uint64_t seed, nn::Tensor* images) = 0;
+  // Loss of the network's predictions for the last batch; writes dL/dpredictions.
+  virtual double Loss(const nn::Tensor& predictions, nn::Tensor* grad) = 0;
+};
+
+enum class OptimizerKind { kAdam, kSgd };
+
+struct TrainerOptions {
+  int epochs = 5;
+  int batch_size = 32;
+  uint64_t seed = 0;  // shuffling, augmentation and dropout
+  bool shuffle = true;
+  int threads = 2;
+  OptimizerKind optimizer = OptimizerKind::kAdam;
+  AdamOptions adam;
+  SgdOptions sgd;
+  bool progress = true;  // one updating line on stderr
+  std::string label = "train";
+};
+
+struct EpochReport {
+  int epoch = 0;        // 1-based
+  double loss = 0.0;    // mean of the batch losses, weighted by batch size
+  double seconds = 0.0;
+};
+
+struct TrainResult {
+  std::vector<EpochReport> epochs;
+  double kept_bytes_per_frame = 0.0;  // what the forward kept for backward
+  int64_t frames = 0;                 // network inputs processed
+  double seconds = 0.0;
+};
+
+// Runs after each epoch; return false to stop early (e.g. a checkpointing caller).
+using EpochCallback = std::function<bool(const EpochReport&)>;
+
+// Trains `network` (configured with ConfigureTraining) on `objective`.
+TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptions& options,
+                  const EpochCallback& on_epoch = {});
+
+// The item order of one epoch: 0..items-1, shuffled by (seed, epoch) when asked.
+std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool shuffle);
+
+}  // namespace nanotune::train
