@@ -5,6 +5,9 @@
 #include <stdexcept>
 #include <string>
 
+#include <Eigen/Core>
+
+#include "core/nn/mask_kernels.h"
 #include "core/nn/parallel.h"
 
 namespace nanotune::nn {
@@ -42,18 +45,14 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
     relu_mask_.Clear();
   }
   ParallelFor(channels, ctx.threads, [&](int64_t c) {
-    const float* in = x.channel(c);
-    float* out = y->channel(c);
+    const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
+    Eigen::Map<Eigen::ArrayXf> out(y->channel(c), m);
     if (mode_ == BatchNormMode::kBatchStatistics) {
-      // Two passes in double: exact enough, and the order is fixed.
-      double sum = 0.0;
-      for (int64_t i = 0; i < m; ++i) sum += in[i];
-      const double mean = sum / m;
-      double sq = 0.0;
-      for (int64_t i = 0; i < m; ++i) sq += (in[i] - mean) * (in[i] - mean);
-      const double var = sq / m;
+      // Statistics in double, two passes: accurate, and the order is fixed.
+      const double mean = in.cast<double>().sum() / m;
+      const double sq = (in.cast<double>() - mean).square().sum();
       mean_[c] = static_cast<float>(mean);
-      invstd_[c] = static_cast<float>(1.0 / std::sqrt(var + kBatchNormEps));
+      invstd_[c] = static_cast<float>(1.0 / std::sqrt(sq / m + kBatchNormEps));
       if (ctx.training) {
         float& rm = params_->running_mean[c];
         float& rv = params_->running_var[c];
@@ -66,14 +65,11 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
     }
     const float scale = params_->weight[c] * invstd_[c];
     const float shift = params_->bias[c] - mean_[c] * scale;
-    if (!fused_relu_) {
-      for (int64_t i = 0; i < m; ++i) out[i] = in[i] * scale + shift;
-      return;
-    }
-    for (int64_t i = 0; i < m; ++i) out[i] = std::max(0.0f, in[i] * scale + shift);
-    if (keep_mask) {
-      uint64_t* mask = relu_mask_.row(c);
-      for (int64_t i = 0; i < m; ++i) PackedBits::Set(mask, i, 1, out[i] > 0.0f);
+    if (fused_relu_) {
+      out = (in * scale + shift).max(0.0f);
+      if (keep_mask) PackPositive(out.data(), m, relu_mask_.row(c));
+    } else {
+      out = in * scale + shift;
     }
   });
 }
@@ -85,40 +81,39 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
   const bool batch_stats = mode_ == BatchNormMode::kBatchStatistics;
   const bool input_grad = needs_.input_grad && dx != nullptr;
   const bool need_xhat = needs_.weight_grad || (input_grad && batch_stats);
-  if (input_grad) dx->Resize(dy.batch(), dy.shape());
+  // The masked upstream gradient g goes into dx when there is one, else into scratch.
+  BatchActivation scratch;
+  BatchActivation* g_buffer = input_grad ? dx : &scratch;
+  g_buffer->Resize(dy.batch(), dy.shape());
   if (needs_.weight_grad) weight_grad_.Resize(params_->weight.shape());
   if (needs_.bias_grad) bias_grad_.Resize(params_->bias.shape());
   ParallelFor(channels, ctx.threads, [&](int64_t c) {
-    const float* g_out = dy.channel(c);
-    const uint64_t* mask = fused_relu_ ? relu_mask_.row(c) : nullptr;
-    auto grad = [&](int64_t i) {
-      return (mask == nullptr || PackedBits::Get(mask, i, 1)) ? g_out[i] : 0.0f;
-    };
+    Eigen::Map<Eigen::ArrayXf> g(g_buffer->channel(c), m);
+    if (fused_relu_) {
+      ApplyMask(relu_mask_.row(c), dy.channel(c), 1.0f, m, g.data());
+    } else {
+      g = Eigen::Map<const Eigen::ArrayXf>(dy.channel(c), m);
+    }
     const float mean = mean_[c];
     const float invstd = invstd_[c];
-    double sum_g = 0.0;
+    const double sum_g = g.cast<double>().sum();
     double sum_g_xhat = 0.0;
-    for (int64_t i = 0; i < m; ++i) {
-      const float g = grad(i);
-      sum_g += g;
-      if (need_xhat) sum_g_xhat += g * ((x.channel(c)[i] - mean) * invstd);
+    if (need_xhat) {
+      const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
+      sum_g_xhat = (g * (in - mean)).cast<double>().sum() * invstd;
     }
     if (needs_.bias_grad) bias_grad_[c] = static_cast<float>(sum_g);
     if (needs_.weight_grad) weight_grad_[c] = static_cast<float>(sum_g_xhat);
     if (!input_grad) return;
     const float scale = params_->weight[c] * invstd;
-    float* out = dx->channel(c);
     if (!batch_stats) {
-      for (int64_t i = 0; i < m; ++i) out[i] = grad(i) * scale;
+      g *= scale;
       return;
     }
     const float mean_g = static_cast<float>(sum_g / m);
     const float mean_g_xhat = static_cast<float>(sum_g_xhat / m);
-    const float* in = x.channel(c);
-    for (int64_t i = 0; i < m; ++i) {
-      const float xhat = (in[i] - mean) * invstd;
-      out[i] = scale * (grad(i) - mean_g - xhat * mean_g_xhat);
-    }
+    const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
+    g = scale * (g - mean_g - ((in - mean) * invstd) * mean_g_xhat);
   });
 }
 

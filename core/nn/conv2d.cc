@@ -28,6 +28,19 @@ ConvGeometry GeometryOf(const LayerSpec& spec) {
           spec.kernel,  spec.stride,  spec.padding};
 }
 
+// Output columns ow whose input column iw = ow * stride - pad + kw lies inside [0, win).
+struct ValidRange {
+  int begin, end;
+};
+ValidRange ValidColumns(int kw, int stride, int pad, int win, int wout) {
+  // iw >= 0  <=>  ow >= ceil((pad - kw) / stride);  iw < win  <=>  ow <= (win - 1 + pad - kw) / stride
+  const int lo_num = pad - kw;
+  const int begin = lo_num <= 0 ? 0 : (lo_num + stride - 1) / stride;
+  const int hi_num = win - 1 + pad - kw;
+  const int end = hi_num < 0 ? 0 : std::min(wout, hi_num / stride + 1);
+  return {std::min(begin, end), end};
+}
+
 // Samples [n0, n1) of x -> col [patch, (n1-n0) * out_pixels], row-major.
 void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, float* col) {
   const int64_t cols = (n1 - n0) * g.out_pixels();
@@ -35,21 +48,24 @@ void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, flo
   for (int ci = 0; ci < g.cin; ++ci) {
     for (int kh = 0; kh < g.k; ++kh) {
       for (int kw = 0; kw < g.k; ++kw) {
+        const ValidRange valid = ValidColumns(kw, g.stride, g.pad, g.win, g.wout);
         float* dst = col + ((int64_t{ci} * g.k + kh) * g.k + kw) * cols;
         for (int n = n0; n < n1; ++n) {
           const float* src = x.data() + ci * x_channel + n * g.in_pixels();
-          for (int oh = 0; oh < g.hout; ++oh) {
+          for (int oh = 0; oh < g.hout; ++oh, dst += g.wout) {
             const int ih = oh * g.stride - g.pad + kh;
             if (ih < 0 || ih >= g.hin) {
               std::fill(dst, dst + g.wout, 0.0f);
-              dst += g.wout;
               continue;
             }
-            const float* src_row = src + int64_t{ih} * g.win;
-            for (int ow = 0; ow < g.wout; ++ow) {
-              const int iw = ow * g.stride - g.pad + kw;
-              *dst++ = (iw >= 0 && iw < g.win) ? src_row[iw] : 0.0f;
+            const float* src_row = src + int64_t{ih} * g.win + (kw - g.pad);
+            std::fill(dst, dst + valid.begin, 0.0f);
+            if (g.stride == 1) {
+              std::copy(src_row + valid.begin, src_row + valid.end, dst + valid.begin);
+            } else {
+              for (int ow = valid.begin; ow < valid.end; ++ow) dst[ow] = src_row[ow * g.stride];
             }
+            std::fill(dst + valid.end, dst + g.wout, 0.0f);
           }
         }
       }
@@ -64,21 +80,19 @@ void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchAc
   for (int ci = 0; ci < g.cin; ++ci) {
     for (int kh = 0; kh < g.k; ++kh) {
       for (int kw = 0; kw < g.k; ++kw) {
+        const ValidRange valid = ValidColumns(kw, g.stride, g.pad, g.win, g.wout);
         const float* src = dcol + ((int64_t{ci} * g.k + kh) * g.k + kw) * cols;
         for (int n = n0; n < n1; ++n) {
           float* dst = dx->data() + ci * x_channel + n * g.in_pixels();
-          for (int oh = 0; oh < g.hout; ++oh) {
+          for (int oh = 0; oh < g.hout; ++oh, src += g.wout) {
             const int ih = oh * g.stride - g.pad + kh;
-            if (ih < 0 || ih >= g.hin) {
-              src += g.wout;
-              continue;
+            if (ih < 0 || ih >= g.hin) continue;
+            float* dst_row = dst + int64_t{ih} * g.win + (kw - g.pad);
+            if (g.stride == 1) {
+              for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow] += src[ow];
+            } else {
+              for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow * g.stride] += src[ow];
             }
-            float* dst_row = dst + int64_t{ih} * g.win;
-            for (int ow = 0; ow < g.wout; ++ow) {
-              const int iw = ow * g.stride - g.pad + kw;
-              if (iw >= 0 && iw < g.win) dst_row[iw] += src[ow];
-            }
-            src += g.wout;
           }
         }
       }
@@ -99,9 +113,9 @@ struct Chunking {
 };
 
 // One scratch buffer per thread, grown on demand and reused across calls.
-std::vector<float>& ThreadScratch(int slot, int64_t size) {
-  thread_local std::vector<float> buffers[2];
-  std::vector<float>& buffer = buffers[slot];
+Tensor::Storage& ThreadScratch(int slot, int64_t size) {
+  thread_local Tensor::Storage buffers[2];
+  Tensor::Storage& buffer = buffers[slot];
   if (static_cast<int64_t>(buffer.size()) < size) buffer.resize(size);
   return buffer;
 }

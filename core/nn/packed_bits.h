@@ -46,6 +46,50 @@ class PackedBits {
     return (row[bit >> 6] >> (bit & 63)) & ((uint64_t{1} << bits) - 1);
   }
 
+  // Sequential access within one row: cheaper than Set/Get per code.
+  class Writer {
+   public:
+    Writer(uint64_t* row, int bits) : out_(row), bits_(bits) {}
+    void Put(uint64_t value) {
+      word_ |= value << shift_;
+      shift_ += bits_;
+      if (shift_ == 64) {
+        *out_++ = word_;
+        word_ = 0;
+        shift_ = 0;
+      }
+    }
+    // Writes the last partial word; call once at the end of the row.
+    void Flush() {
+      if (shift_ > 0) *out_ = word_;
+    }
+
+   private:
+    uint64_t* out_;
+    int bits_;
+    uint64_t word_ = 0;
+    int shift_ = 0;
+  };
+  class Reader {
+   public:
+    Reader(const uint64_t* row, int bits) : in_(row), bits_(bits), mask_((uint64_t{1} << bits) - 1) {}
+    uint64_t Next() {
+      if (shift_ == 64) {
+        ++in_;
+        shift_ = 0;
+      }
+      const uint64_t value = (*in_ >> shift_) & mask_;
+      shift_ += bits_;
+      return value;
+    }
+
+   private:
+    const uint64_t* in_;
+    int bits_;
+    uint64_t mask_;
+    int shift_ = 0;
+  };
+
   int bits() const { return bits_; }
   int64_t bytes() const { return static_cast<int64_t>(words_.size() * sizeof(uint64_t)); }
 

@@ -4,6 +4,7 @@
 #include <cassert>
 #include <limits>
 
+#include "core/nn/mask_kernels.h"
 #include "core/nn/parallel.h"
 
 namespace nanotune::nn {
@@ -21,10 +22,7 @@ void ReLU::Forward(const BatchActivation& x, BatchActivation* y, const LayerCont
     const float* in = x.channel(c);
     float* out = y->channel(c);
     for (int64_t i = 0; i < m; ++i) out[i] = std::max(0.0f, in[i]);
-    if (keep) {
-      uint64_t* mask = mask_.row(c);
-      for (int64_t i = 0; i < m; ++i) PackedBits::Set(mask, i, 1, in[i] > 0.0f);
-    }
+    if (keep) PackPositive(out, m, mask_.row(c));
   });
 }
 
@@ -34,10 +32,7 @@ void ReLU::Backward(const BatchActivation&, const BatchActivation& dy, BatchActi
   const int64_t m = dy.per_channel();
   dx->Resize(dy.batch(), dy.shape());
   ParallelFor(dy.shape().c, ctx.threads, [&](int64_t c) {
-    const uint64_t* mask = mask_.row(c);
-    const float* in = dy.channel(c);
-    float* out = dx->channel(c);
-    for (int64_t i = 0; i < m; ++i) out[i] = PackedBits::Get(mask, i, 1) ? in[i] : 0.0f;
+    ApplyMask(mask_.row(c), dy.channel(c), 1.0f, m, dx->channel(c));
   });
 }
 
@@ -54,7 +49,7 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
     argmax_.Clear();
   }
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
-    uint64_t* indices = keep ? argmax_.row(c) : nullptr;
+    PackedBits::Writer indices(keep ? argmax_.row(c) : nullptr, bits);
     for (int n = 0; n < batch; ++n) {
       const float* src = x.channel(c) + n * x.pixels();
       float* dst = y->channel(c) + n * y->pixels();
@@ -71,12 +66,12 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
               }
             }
           }
-          const int64_t o = int64_t{oh} * out.w + ow;
-          dst[o] = best;
-          if (indices) PackedBits::Set(indices, n * y->pixels() + o, bits, best_index);
+          dst[int64_t{oh} * out.w + ow] = best;
+          if (keep) indices.Put(best_index);
         }
       }
     }
+    if (keep) indices.Flush();
   });
 }
 
@@ -87,18 +82,28 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
   const FeatureShape in = spec_.input, out = spec_.output;
   const int batch = dy.batch();
   dx->Resize(batch, in);
-  dx->SetZero();
+  // Windows that tile the input exactly write every input value below; otherwise
+  // (overlap or uncovered borders) start from zero and accumulate.
+  const bool tiles = k == s && in.h == out.h * s && in.w == out.w * s;
+  if (!tiles) dx->SetZero();
   const int bits = argmax_.bits();
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
-    const uint64_t* indices = argmax_.row(c);
+    PackedBits::Reader indices(argmax_.row(c), bits);
     for (int n = 0; n < batch; ++n) {
       const float* g = dy.channel(c) + n * dy.pixels();
       float* dst = dx->channel(c) + n * dx->pixels();
       for (int oh = 0; oh < out.h; ++oh) {
         for (int ow = 0; ow < out.w; ++ow) {
-          const int64_t o = int64_t{oh} * out.w + ow;
-          const int index = static_cast<int>(PackedBits::Get(indices, n * dy.pixels() + o, bits));
-          dst[int64_t{oh * s + index / k} * in.w + ow * s + index % k] += g[o];
+          const int index = static_cast<int>(indices.Next());
+          const float value = g[int64_t{oh} * out.w + ow];
+          float* window = dst + int64_t{oh * s} * in.w + ow * s;
+          if (tiles) {
+            for (int kh = 0; kh < k; ++kh) {
+              for (int kw = 0; kw < k; ++kw) window[int64_t{kh} * in.w + kw] = kh * k + kw == index ? value : 0.0f;
+            }
+          } else {
+            window[int64_t{index / k} * in.w + index % k] += value;
+          }
         }
       }
     }

@@ -15,7 +15,7 @@ class ReLU : public Layer {
   int64_t kept_bytes() const override { return mask_.bytes(); }
 
  private:
-  PackedBits mask_;  // one bit per element: x > 0
+  PackedBits mask_;  // one bit per element: x > 0, kept only when backward needs it
 };
 
 // Max pooling without padding; keeps the argmax of each window as a packed index.
@@ -40,7 +40,7 @@ class Dropout : public Layer {
   void Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) override;
   void Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
                 const LayerContext& ctx) override;
-  int64_t kept_bytes() const override { return active_ ? mask_.bytes() : 0; }
+  int64_t kept_bytes() const override { return active_ && needs_.input_grad ? mask_.bytes() : 0; }
 
  private:
   bool active_ = false;  // whether the last forward dropped anything

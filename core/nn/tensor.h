@@ -4,11 +4,34 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
 
 namespace nanotune::nn {
+
+// An aligned allocator that leaves resized elements uninitialised: buffers that
+// are overwritten every pass (activations, gradients, scratch) skip a memset.
+template <typename T>
+class UninitializedAllocator : public Eigen::aligned_allocator<T> {
+ public:
+  template <typename U>
+  struct rebind {
+    using other = UninitializedAllocator<U>;
+  };
+  UninitializedAllocator() = default;
+  template <typename U>
+  UninitializedAllocator(const UninitializedAllocator<U>&) {}
+  template <typename U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <typename U, typename... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
 
 struct Shape {
   int n = 0;
@@ -24,7 +47,7 @@ struct Shape {
 
 class Tensor {
  public:
-  using Storage = std::vector<float, Eigen::aligned_allocator<float>>;
+  using Storage = std::vector<float, UninitializedAllocator<float>>;
 
   Tensor() = default;
   explicit Tensor(Shape shape, float value = 0.0f);

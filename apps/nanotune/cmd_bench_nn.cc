@@ -1,0 +1,177 @@
+// `nanotune bench train` and `nanotune bench infer`: throughput of the float
+// (GAP9-path) network on this machine, as one JSON object each.
+#include <chrono>
+#include <iostream>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include "apps/nanotune/command.h"
+#include "core/nn/network.h"
+#include "core/nn/onnx_io.h"
+#include "core/train/pose_loss.h"
+#include "core/train/trainer.h"
+
+namespace nanotune::apps {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+nn::Model LoadOrInit(const std::string& path) {
+  return path.empty() ? nn::InitModel(nn::FrontnetSpec(), 1) : nn::ImportOnnx(path);
+}
+
+// Random frames and labels: throughput does not depend on the pixel values.
+class RandomFramesObjective : public train::Objective {
+ public:
+  RandomFramesObjective(const nn::FeatureShape& input, int64_t frames) : input_(input), frames_(frames) {
+    std::mt19937_64 rng(3);
+    pool_ = nn::Tensor(nn::Shape{64, input.c, input.h, input.w});
+    for (int64_t i = 0; i < pool_.size(); ++i) pool_[i] = static_cast<float>(rng() % 256);
+    for (int i = 0; i < 64; ++i) {
+      labels_.push_back({1.0 + 0.02 * i, 0.01 * (i - 32), 0.005 * (i % 9), 0.05 * (i - 32)});
+    }
+  }
+  int64_t items() const override { return frames_; }
+  void MakeBatch(std::span<const int64_t> items, uint64_t, nn::Tensor* images) override {
+    images->Resize(nn::Shape{static_cast<int>(items.size()), input_.c, input_.h, input_.w});
+    targets_.clear();
+    const int64_t per = input_.count();
+    for (size_t k = 0; k < items.size(); ++k) {
+      const int64_t src = items[k] % 64;
+      std::copy(pool_.sample(src), pool_.sample(src) + per, images->sample(k));
+      targets_.push_back(labels_[src]);
+    }
+  }
+  double Loss(const nn::Tensor& predictions, nn::Tensor* grad) override {
+    return train::PoseL1Loss(predictions, targets_, grad);
+  }
+
+ private:
+  nn::FeatureShape input_;
+  int64_t frames_;
+  nn::Tensor pool_;
+  std::vector<geometry::Pose4d> labels_;
+  std::vector<geometry::Pose4d> targets_;
+};
+
+// MACs the float trainer executes per frame for a method: forward, the weight
+// gradients of trained layers, and input gradients (over the output grid) for every
+// layer behind the first trained one.
+int64_t ExecutedTrainingMacs(const nn::ModelSpec& spec, train::FineTuneMode mode) {
+  const int first = train::FirstTrainedLayer(mode, spec);
+  int64_t macs = spec.ForwardMacs();
+  for (int i = 0; i < static_cast<int>(spec.layers.size()); ++i) {
+    const int64_t fwd = spec.layers[i].ForwardMacs();
+    if (train::Trains(mode, spec, i, train::ParamRole::kWeight) &&
+        spec.layers[i].kind != nn::LayerKind::kBatchNorm2d) {
+      macs += fwd;
+    }
+    if (first >= 0 && i > first) macs += fwd;
+  }
+  return macs;
+}
+
+CommandRunner SetupBenchTrain(CLI::App& app) {
+  struct Options {
+    std::string method = "all";
+    int batch = 32;
+    int frames = 512;
+    int threads = 2;
+    int epochs = 2;
+    std::string model;
+    std::string batch_norm = "running";
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
+  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--frames", opt->frames, "Frames per epoch")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--epochs", opt->epochs, "Timed epochs (after one warm-up epoch)")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--model", opt->model, "ONNX model (default: freshly initialised Frontnet)");
+  app.add_option("--bn", opt->batch_norm, "Batch norm during training: running or batch")
+      ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
+  return [opt]() {
+    const train::FineTuneMode mode = train::ParseFineTuneMode(opt->method);
+    nn::Network network(LoadOrInit(opt->model));
+    network.ConfigureTraining({.mode = mode,
+                               .batch_norm = opt->batch_norm == "batch" ? nn::BatchNormMode::kBatchStatistics
+                                                                         : nn::BatchNormMode::kRunningStatistics,
+                               .dropout = true,
+                               .dropout_seed = 1});
+    RandomFramesObjective objective(network.spec().input, opt->frames);
+    train::TrainerOptions options;
+    options.epochs = 1;
+    options.batch_size = opt->batch;
+    options.seed = 1;
+    options.threads = opt->threads;
+    options.progress = false;
+    train::Train(network, objective, options);  // warm-up: allocations, caches
+    options.epochs = opt->epochs;
+    const train::TrainResult result = train::Train(network, objective, options);
+    const double fps = result.frames / result.seconds;
+    const int64_t macs = ExecutedTrainingMacs(network.spec(), mode);
+    nlohmann::json out = {{"bench", "train"},
+                          {"method", opt->method},
+                          {"batch", opt->batch},
+                          {"frames", opt->frames},
+                          {"epochs", opt->epochs},
+                          {"threads", opt->threads},
+                          {"batch_norm", opt->batch_norm},
+                          {"frames_per_s", fps},
+                          {"ms_per_frame", 1e3 / fps},
+                          {"executed_mmac_per_frame", macs / 1e6},
+                          {"gmac_per_s", macs * fps / 1e9},
+                          {"kept_bytes_per_frame", result.kept_bytes_per_frame}};
+    std::cout << out.dump(2) << std::endl;
+    return 0;
+  };
+}
+
+CommandRunner SetupBenchInfer(CLI::App& app) {
+  struct Options {
+    int batch = 1;
+    int threads = 1;
+    double seconds = 3.0;
+    std::string model;
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--seconds", opt->seconds, "Measuring time")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--model", opt->model, "ONNX model (default: freshly initialised Frontnet)");
+  return [opt]() {
+    nn::Network network(LoadOrInit(opt->model));
+    network.set_threads(opt->threads);
+    const nn::FeatureShape in = network.spec().input;
+    nn::Tensor images(nn::Shape{opt->batch, in.c, in.h, in.w});
+    std::mt19937_64 rng(5);
+    for (int64_t i = 0; i < images.size(); ++i) images[i] = static_cast<float>(rng() % 256);
+    for (int i = 0; i < 20; ++i) network.Predict(images);  // warm-up
+    int64_t runs = 0;
+    const auto start = Clock::now();
+    double elapsed = 0.0;
+    while (elapsed < opt->seconds) {
+      network.Predict(images);
+      ++runs;
+      elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+    }
+    const double fps = runs * opt->batch / elapsed;
+    nlohmann::json out = {{"bench", "infer"},
+                          {"batch", opt->batch},
+                          {"threads", opt->threads},
+                          {"runs", runs},
+                          {"frames_per_s", fps},
+                          {"ms_per_frame", 1e3 / fps},
+                          {"gmac_per_s", network.spec().ForwardMacs() * fps / 1e9}};
+    std::cout << out.dump(2) << std::endl;
+    return 0;
+  };
+}
+
+NANOTUNE_REGISTER_BENCH("train", "Training throughput of the float trainer (JSON)", SetupBenchTrain);
+NANOTUNE_REGISTER_BENCH("infer", "Inference latency/throughput of the float network (JSON)", SetupBenchInfer);
+
+}  // namespace
+}  // namespace nanotune::apps
