@@ -160,7 +160,7 @@ std::vector<float> FloatValues(const onnx::TensorProto& tensor) {
 class Importer {
  public:
   Importer(const onnx::GraphProto& graph, const std::string& path)
-      : graph_(graph), path_(path), builder_(graph.name().empty() ? "onnx" : graph.name(), ReadInput(graph)) {
+      : graph_(graph), path_(path), builder_(ModelName(graph, path), ReadInput(graph)) {
     for (const auto& tensor : graph.initializer()) constants_[tensor.name()] = &tensor;
     current_ = input_name_;
   }
@@ -194,6 +194,12 @@ class Importer {
   }
 
  private:
+  // The graph's name, unless it is PyTorch's generic "main_graph": then the file's stem.
+  static std::string ModelName(const onnx::GraphProto& graph, const std::string& path) {
+    if (!graph.name().empty() && graph.name() != "main_graph") return graph.name();
+    return std::filesystem::path(path).stem().string();
+  }
+
   FeatureShape ReadInput(const onnx::GraphProto& graph) {
     std::vector<const onnx::ValueInfoProto*> inputs;
     for (const auto& input : graph.input()) {

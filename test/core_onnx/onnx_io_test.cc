@@ -54,6 +54,7 @@ std::string ImportError(const std::string& path) {
 }
 
 void ExpectSameSpec(const ModelSpec& actual, const ModelSpec& expected) {
+  EXPECT_EQ(actual.name, expected.name);
   EXPECT_EQ(actual.input, expected.input);
   ASSERT_EQ(actual.layers.size(), expected.layers.size());
   for (size_t i = 0; i < expected.layers.size(); ++i) {
@@ -145,6 +146,7 @@ TEST(OnnxImportTest, ReadsFloatDataAsWellAsRawData) {
     }
     tensor.clear_raw_data();
   }
+  proto.mutable_graph()->set_name("frontnet160x32");  // a graph name other than main_graph is kept
   const std::string path = TempPath("float_data.onnx");
   SaveProto(proto, path);
   const Model model = ImportOnnx(path);
