@@ -2,6 +2,7 @@
 
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -30,12 +31,21 @@ constexpr const char* kOutputName = "pose";
 
 std::string DimsToString(const std::vector<int64_t>& dims) {
   std::string s = "[";
-  for (size_t i = 0; i < dims.size(); ++i) s += (i ? ", " : "") + std::to_string(dims[i]);
+  for (size_t i = 0; i < dims.size(); ++i) {
+    s += i ? ", " : "";
+    s += dims[i] < 0 ? "N" : std::to_string(dims[i]);  // -1: a symbolic (batch) dimension
+  }
   return s + "]";
 }
 
 // ---------------------------------------------------------------------------------
 // Import
+
+std::string FormatFloat(float value) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%g", value);
+  return text;
+}
 
 std::string Describe(const onnx::NodeProto& node) {
   return node.op_type() + " node '" + node.name() + "'";
@@ -182,7 +192,11 @@ class Importer {
                                  " does not consume the previous output '" + current_ + "'");
       }
       if (i == last_linear) InsertFrontnetDropout();
-      i = AddNode(i);
+      try {
+        i = AddNode(i);
+      } catch (const std::invalid_argument& e) {  // ModelSpecBuilder: the layer does not fit
+        throw std::runtime_error(Describe(node) + " in '" + path_ + "': " + e.what());
+      }
     }
     if (graph_.output_size() != 1 || graph_.output(0).name() != current_) {
       throw std::runtime_error("'" + path_ + "': the graph's output is not the last node's output '" +
@@ -356,7 +370,7 @@ class Importer {
     RequireSpatial(node);
     const float epsilon = FloatAttribute(node, "epsilon", kBatchNormEpsilon);
     if (std::abs(epsilon - kBatchNormEpsilon) > 1e-9f) {
-      throw std::runtime_error(Describe(node) + ": unsupported epsilon " + std::to_string(epsilon) +
+      throw std::runtime_error(Describe(node) + ": unsupported epsilon " + FormatFloat(epsilon) +
                                " (nanotune's BatchNorm2d uses 1e-5)");
     }
     const int c = Current().c;

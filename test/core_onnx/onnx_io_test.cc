@@ -15,6 +15,8 @@
 #include <iterator>
 #include <stdexcept>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -239,25 +241,79 @@ TEST(OnnxImportErrorTest, TruncatedFile) {
   EXPECT_THAT(ImportError(path), AllOf(HasSubstr(path), HasSubstr("truncated")));
 }
 
-// A one-node network Sigmoid(image) -> pose.
-TEST(OnnxImportErrorTest, UnsupportedOperatorIsNamed) {
+// An opset-13 model whose graph has float input "image" and output "pose" of these shapes.
+onnx::ModelProto TinyModel(const std::vector<int64_t>& input_dims, const std::vector<int64_t>& output_dims) {
   onnx::ModelProto proto;
   proto.set_ir_version(7);
   proto.add_opset_import()->set_version(13);
   auto* graph = proto.mutable_graph();
   graph->set_name("tiny");
-  for (auto* value : {graph->add_input(), graph->add_output()}) {
+  const std::pair<onnx::ValueInfoProto*, const std::vector<int64_t>*> values[] = {
+      {graph->add_input(), &input_dims}, {graph->add_output(), &output_dims}};
+  for (const auto& [value, dims] : values) {
     auto* type = value->mutable_type()->mutable_tensor_type();
     type->set_elem_type(onnx::TensorProto::FLOAT);
-    for (int d : {1, 1, 4, 4}) type->mutable_shape()->add_dim()->set_dim_value(d);
+    for (int64_t d : *dims) type->mutable_shape()->add_dim()->set_dim_value(d);
   }
   graph->mutable_input(0)->set_name("image");
   graph->mutable_output(0)->set_name("pose");
-  auto* node = graph->add_node();
-  node->set_op_type("Sigmoid");
-  node->set_name("/act/Sigmoid");
-  node->add_input("image");
-  node->add_output("pose");
+  return proto;
+}
+
+onnx::NodeProto* AddNode(onnx::ModelProto& proto, const std::string& op, const std::string& name,
+                         const std::vector<std::string>& inputs, const std::string& output) {
+  auto* node = proto.mutable_graph()->add_node();
+  node->set_op_type(op);
+  node->set_name(name);
+  for (const auto& input : inputs) node->add_input(input);
+  node->add_output(output);
+  return node;
+}
+
+void AddFloatInitializer(onnx::ModelProto& proto, const std::string& name, const std::vector<int64_t>& dims,
+                         const std::vector<float>& values) {
+  auto* tensor = proto.mutable_graph()->add_initializer();
+  tensor->set_name(name);
+  tensor->set_data_type(onnx::TensorProto::FLOAT);
+  for (int64_t d : dims) tensor->add_dims(d);
+  for (float v : values) tensor->add_float_data(v);
+}
+
+// [N, 3] -> Dropout(ratio 0.25, an opset-13 input) -> MatMul(W [3, 2]) -> Add(b [2]): one
+// Dropout and one Linear whose weight is W transposed to PyTorch's [out, in].
+TEST(OnnxImportTest, DropoutAndMatMulAddBecomeDropoutAndLinear) {
+  onnx::ModelProto proto = TinyModel({1, 3}, {1, 2});
+  AddNode(proto, "Dropout", "/drop/Dropout", {"image", "ratio"}, "d");
+  AddNode(proto, "MatMul", "/head/MatMul", {"d", "W"}, "m");
+  AddNode(proto, "Add", "/head/Add", {"m", "b"}, "pose");
+  AddFloatInitializer(proto, "ratio", {}, {0.25f});
+  AddFloatInitializer(proto, "W", {3, 2}, {1, 2, 3, 4, 5, 6});  // W[k][o], row-major
+  AddFloatInitializer(proto, "b", {2}, {-1, -2});
+  ASSERT_NO_THROW(onnx::checker::check_model(proto));
+  const std::string path = TempPath("matmul.onnx");
+  SaveProto(proto, path);
+  const Model model = ImportOnnx(path);
+  ASSERT_EQ(model.spec.layers.size(), 2u);
+  EXPECT_EQ(model.spec.layers[0].kind, LayerKind::kDropout);
+  EXPECT_EQ(model.spec.layers[0].name, "drop");
+  EXPECT_EQ(model.spec.layers[0].dropout_p, 0.25f);
+  const LayerSpec& head = model.spec.layers[1];
+  EXPECT_EQ(head.kind, LayerKind::kLinear);
+  EXPECT_EQ(head.name, "head");
+  EXPECT_EQ(head.output, (FeatureShape{2, 1, 1}));
+  const Tensor& w = model.layers[1].weight;
+  ASSERT_EQ(w.shape(), (Shape{2, 3, 1, 1}));
+  const float expected[2][3] = {{1, 3, 5}, {2, 4, 6}};  // weight[o][k] = W[k][o]
+  for (int o = 0; o < 2; ++o) {
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(w[o * 3 + k], expected[o][k]);
+  }
+  EXPECT_EQ(model.layers[1].bias[1], -2.0f);
+}
+
+// A one-node network Sigmoid(image) -> pose.
+TEST(OnnxImportErrorTest, UnsupportedOperatorIsNamed) {
+  onnx::ModelProto proto = TinyModel({1, 1, 4, 4}, {1, 1, 4, 4});
+  AddNode(proto, "Sigmoid", "/act/Sigmoid", {"image"}, "pose");
   ASSERT_NO_THROW(onnx::checker::check_model(proto));  // a valid model, just not one nanotune runs
   const std::string path = TempPath("sigmoid.onnx");
   SaveProto(proto, path);
@@ -329,6 +385,22 @@ TEST(OnnxImportErrorTest, UnsupportedConvAttributeIsNamed) {
   const std::string path = TempPath("dilated.onnx");
   SaveProto(proto, path);
   EXPECT_THAT(ImportError(path), AllOf(HasSubstr("/features/features.4/Conv"), HasSubstr("dilations")));
+}
+
+// ModelSpecBuilder's own check (kernel larger than its input) surfaces as the import's
+// runtime_error, naming the node.
+TEST(OnnxImportErrorTest, LayerThatDoesNotFitItsInputIsNamed) {
+  onnx::ModelProto proto = LoadProto(test_data::SharedModelPath());
+  auto* pool = proto.mutable_graph()->mutable_node(3);
+  for (auto& attribute : *pool->mutable_attribute()) {
+    if (attribute.name() == "kernel_shape") {
+      attribute.set_ints(0, 64);
+      attribute.set_ints(1, 64);
+    }
+  }
+  const std::string path = TempPath("huge_pool.onnx");
+  SaveProto(proto, path);
+  EXPECT_THAT(ImportError(path), AllOf(HasSubstr("/features/features.3/MaxPool"), HasSubstr("kernel")));
 }
 
 }  // namespace
