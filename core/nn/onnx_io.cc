@@ -558,7 +558,7 @@ onnx::ModelProto ToProto(const Model& model) {
   opset->set_domain("");
   opset->set_version(kOpsetVersion);
   onnx::GraphProto& graph = *proto.mutable_graph();
-  graph.set_name(spec.name);
+  graph.set_name(spec.name.empty() ? "nanotune" : spec.name);  // the checker needs a graph name
   SetTensorType(*graph.add_input(), kInputName, {spec.input.c, spec.input.h, spec.input.w});
 
   int last_emitted = -1;

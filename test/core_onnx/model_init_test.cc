@@ -23,7 +23,8 @@ double MaxAbs(const Tensor& t) {
 }
 
 bool SameBits(const Tensor& a, const Tensor& b) {
-  return a.shape() == b.shape() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+  return a.shape() == b.shape() && a.size() == b.size() &&
+         (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
 }
 
 TEST(InitModelTest, SameSeedSameBitsOtherSeedOtherValues) {
@@ -38,8 +39,20 @@ TEST(InitModelTest, SameSeedSameBitsOtherSeedOtherValues) {
   EXPECT_FALSE(SameBits(a.layers[fc].weight, c.layers[fc].weight));
 }
 
-// Kaiming-uniform with a = sqrt(5): bound = sqrt(6 / (1 + 5)) * sqrt(1 / fan_in) * ... which
-// simplifies to 1 / sqrt(fan_in); e.g. features.0: fan_in = 1 * 5 * 5, bound 0.2; fc: 1 / sqrt(1920).
+// The C++ standard fixes the 10,000th output of a default-seeded (5489) mt19937_64:
+// 9981545732273789042. With a single 10000 -> 1 Linear layer (bound 1 / sqrt(10000) = 0.01)
+// the 10,000th weight is that draw's top 53 bits mapped onto [-0.01, 0.01): this pins
+// the sampling to the generator alone, not to any library distribution.
+TEST(InitModelTest, DrawsFollowTheStandardGenerator) {
+  const ModelSpec spec = ModelSpecBuilder("golden", {10000, 1, 1}).Linear("fc", 1, false).Build();
+  const Model model = InitModel(spec, 5489);
+  const uint64_t draw = 9981545732273789042ull;
+  const double unit = static_cast<double>(draw >> 11) / 9007199254740992.0;  // 2^53
+  EXPECT_NEAR(model.layers[0].weight[9999], -0.01 + 0.02 * unit, 1e-9);
+}
+
+// Kaiming-uniform with a = sqrt(5): gain = sqrt(2 / (1 + 5)), bound = gain * sqrt(3 / fan_in)
+// = 1 / sqrt(fan_in); e.g. features.0: fan_in = 1 * 5 * 5, bound 0.2; fc: 1 / sqrt(1920).
 TEST(InitModelTest, WeightsAreUniformWithinPyTorchBounds) {
   const ModelSpec spec = FrontnetSpec();
   const Model model = InitModel(spec, 1);

@@ -77,7 +77,7 @@ void ExpectSameSpec(const ModelSpec& actual, const ModelSpec& expected) {
 
 bool BitIdentical(const Tensor& a, const Tensor& b) {
   return a.shape() == b.shape() && a.size() == b.size() &&
-         std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+         (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
 }
 
 void ExpectSameTensors(const Model& actual, const Model& expected) {
