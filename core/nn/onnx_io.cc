@@ -1,5 +1,6 @@
 #include "core/nn/onnx_io.h"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -144,24 +145,22 @@ std::vector<float> FloatValues(const onnx::TensorProto& tensor) {
   }
   int64_t count = 1;
   for (int64_t d : tensor.dims()) count *= d;
-  std::vector<float> values;
-  if (!tensor.raw_data().empty()) {
-    if (static_cast<int64_t>(tensor.raw_data().size()) != count * static_cast<int64_t>(sizeof(float))) {
-      throw std::runtime_error("initializer '" + tensor.name() + "' holds " +
-                               std::to_string(tensor.raw_data().size()) + " bytes but its shape " +
-                               DimsToString({tensor.dims().begin(), tensor.dims().end()}) + " needs " +
-                               std::to_string(count * sizeof(float)) + " (truncated or corrupt file?)");
-    }
-    values.resize(count);
+  // Raw data is little-endian float32, the host's layout on the x86/ARM machines we target.
+  const bool raw = !tensor.raw_data().empty();
+  const int64_t stored = raw ? static_cast<int64_t>(tensor.raw_data().size() / sizeof(float))
+                             : tensor.float_data_size();
+  if (stored != count || (raw && tensor.raw_data().size() % sizeof(float) != 0)) {
+    throw std::runtime_error("initializer '" + tensor.name() + "' holds " +
+                             (raw ? std::to_string(tensor.raw_data().size()) + " bytes of raw_data"
+                                  : std::to_string(stored) + " float_data values") +
+                             " but its shape " + DimsToString({tensor.dims().begin(), tensor.dims().end()}) +
+                             " needs " + std::to_string(count) + " floats (truncated or corrupt file?)");
+  }
+  std::vector<float> values(count);
+  if (raw) {
     std::memcpy(values.data(), tensor.raw_data().data(), tensor.raw_data().size());
   } else {
-    if (tensor.float_data_size() != count) {
-      throw std::runtime_error("initializer '" + tensor.name() + "' holds " +
-                               std::to_string(tensor.float_data_size()) + " values but its shape " +
-                               DimsToString({tensor.dims().begin(), tensor.dims().end()}) + " needs " +
-                               std::to_string(count) + " (truncated or corrupt file?)");
-    }
-    values.assign(tensor.float_data().begin(), tensor.float_data().end());
+    std::copy(tensor.float_data().begin(), tensor.float_data().end(), values.begin());
   }
   return values;
 }

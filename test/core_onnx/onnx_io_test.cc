@@ -354,6 +354,15 @@ TEST(OnnxImportErrorTest, NonFloatInitializerIsNamed) {
   EXPECT_THAT(ImportError(path), AllOf(HasSubstr("features.0.weight"), HasSubstr("data type")));
 }
 
+TEST(OnnxImportErrorTest, ShortRawDataIsNamed) {
+  onnx::ModelProto proto = LoadProto(test_data::SharedModelPath());
+  proto.mutable_graph()->mutable_initializer(5)->mutable_raw_data()->resize(100);  // features.4.weight
+  const std::string path = TempPath("short_raw.onnx");
+  SaveProto(proto, path);
+  EXPECT_THAT(ImportError(path), AllOf(HasSubstr("features.4.weight"), HasSubstr("100 bytes"),
+                                       HasSubstr("9216 floats")));  // 32 * 32 * 3 * 3
+}
+
 TEST(OnnxImportErrorTest, MissingInitializerIsNamed) {
   onnx::ModelProto proto = LoadProto(test_data::SharedModelPath());
   auto* initializers = proto.mutable_graph()->mutable_initializer();
