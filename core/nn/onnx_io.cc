@@ -1,7 +1,9 @@
 #include "core/nn/onnx_io.h"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -30,12 +32,21 @@ constexpr const char* kOutputName = "pose";
 
 std::string DimsToString(const std::vector<int64_t>& dims) {
   std::string s = "[";
-  for (size_t i = 0; i < dims.size(); ++i) s += (i ? ", " : "") + std::to_string(dims[i]);
+  for (size_t i = 0; i < dims.size(); ++i) {
+    s += i ? ", " : "";
+    s += dims[i] < 0 ? "N" : std::to_string(dims[i]);  // -1: a symbolic (batch) dimension
+  }
   return s + "]";
 }
 
 // ---------------------------------------------------------------------------------
 // Import
+
+std::string FormatFloat(float value) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%g", value);
+  return text;
+}
 
 std::string Describe(const onnx::NodeProto& node) {
   return node.op_type() + " node '" + node.name() + "'";
@@ -134,24 +145,22 @@ std::vector<float> FloatValues(const onnx::TensorProto& tensor) {
   }
   int64_t count = 1;
   for (int64_t d : tensor.dims()) count *= d;
-  std::vector<float> values;
-  if (!tensor.raw_data().empty()) {
-    if (static_cast<int64_t>(tensor.raw_data().size()) != count * static_cast<int64_t>(sizeof(float))) {
-      throw std::runtime_error("initializer '" + tensor.name() + "' holds " +
-                               std::to_string(tensor.raw_data().size()) + " bytes but its shape " +
-                               DimsToString({tensor.dims().begin(), tensor.dims().end()}) + " needs " +
-                               std::to_string(count * sizeof(float)) + " (truncated or corrupt file?)");
-    }
-    values.resize(count);
+  // Raw data is little-endian float32, the host's layout on the x86/ARM machines we target.
+  const bool raw = !tensor.raw_data().empty();
+  const int64_t stored = raw ? static_cast<int64_t>(tensor.raw_data().size() / sizeof(float))
+                             : tensor.float_data_size();
+  if (stored != count || (raw && tensor.raw_data().size() % sizeof(float) != 0)) {
+    throw std::runtime_error("initializer '" + tensor.name() + "' holds " +
+                             (raw ? std::to_string(tensor.raw_data().size()) + " bytes of raw_data"
+                                  : std::to_string(stored) + " float_data values") +
+                             " but its shape " + DimsToString({tensor.dims().begin(), tensor.dims().end()}) +
+                             " needs " + std::to_string(count) + " floats (truncated or corrupt file?)");
+  }
+  std::vector<float> values(count);
+  if (raw) {
     std::memcpy(values.data(), tensor.raw_data().data(), tensor.raw_data().size());
   } else {
-    if (tensor.float_data_size() != count) {
-      throw std::runtime_error("initializer '" + tensor.name() + "' holds " +
-                               std::to_string(tensor.float_data_size()) + " values but its shape " +
-                               DimsToString({tensor.dims().begin(), tensor.dims().end()}) + " needs " +
-                               std::to_string(count) + " (truncated or corrupt file?)");
-    }
-    values.assign(tensor.float_data().begin(), tensor.float_data().end());
+    std::copy(tensor.float_data().begin(), tensor.float_data().end(), values.begin());
   }
   return values;
 }
@@ -160,7 +169,7 @@ std::vector<float> FloatValues(const onnx::TensorProto& tensor) {
 class Importer {
  public:
   Importer(const onnx::GraphProto& graph, const std::string& path)
-      : graph_(graph), path_(path), builder_(graph.name().empty() ? "onnx" : graph.name(), ReadInput(graph)) {
+      : graph_(graph), path_(path), builder_(ModelName(graph, path), ReadInput(graph)) {
     for (const auto& tensor : graph.initializer()) constants_[tensor.name()] = &tensor;
     current_ = input_name_;
   }
@@ -182,7 +191,11 @@ class Importer {
                                  " does not consume the previous output '" + current_ + "'");
       }
       if (i == last_linear) InsertFrontnetDropout();
-      i = AddNode(i);
+      try {
+        i = AddNode(i);
+      } catch (const std::invalid_argument& e) {  // ModelSpecBuilder: the layer does not fit
+        throw std::runtime_error(Describe(node) + " in '" + path_ + "': " + e.what());
+      }
     }
     if (graph_.output_size() != 1 || graph_.output(0).name() != current_) {
       throw std::runtime_error("'" + path_ + "': the graph's output is not the last node's output '" +
@@ -194,6 +207,12 @@ class Importer {
   }
 
  private:
+  // The graph's name, unless it is PyTorch's generic "main_graph": then the file's stem.
+  static std::string ModelName(const onnx::GraphProto& graph, const std::string& path) {
+    if (!graph.name().empty() && graph.name() != "main_graph") return graph.name();
+    return std::filesystem::path(path).stem().string();
+  }
+
   FeatureShape ReadInput(const onnx::GraphProto& graph) {
     std::vector<const onnx::ValueInfoProto*> inputs;
     for (const auto& input : graph.input()) {
@@ -350,7 +369,7 @@ class Importer {
     RequireSpatial(node);
     const float epsilon = FloatAttribute(node, "epsilon", kBatchNormEpsilon);
     if (std::abs(epsilon - kBatchNormEpsilon) > 1e-9f) {
-      throw std::runtime_error(Describe(node) + ": unsupported epsilon " + std::to_string(epsilon) +
+      throw std::runtime_error(Describe(node) + ": unsupported epsilon " + FormatFloat(epsilon) +
                                " (nanotune's BatchNorm2d uses 1e-5)");
     }
     const int c = Current().c;
@@ -538,7 +557,7 @@ onnx::ModelProto ToProto(const Model& model) {
   opset->set_domain("");
   opset->set_version(kOpsetVersion);
   onnx::GraphProto& graph = *proto.mutable_graph();
-  graph.set_name(spec.name);
+  graph.set_name(spec.name.empty() ? "nanotune" : spec.name);  // the checker needs a graph name
   SetTensorType(*graph.add_input(), kInputName, {spec.input.c, spec.input.h, spec.input.w});
 
   int last_emitted = -1;
