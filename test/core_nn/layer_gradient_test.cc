@@ -1,0 +1,119 @@
+// Every float layer against the double-precision reference: forward values, and
+// input and parameter gradients against central finite differences.
+#include <gtest/gtest.h>
+
+#include "core/nn/batch_norm.h"
+#include "core/nn/network.h"
+#include "core/nn/simple_layers.h"
+#include "test/core_nn/test_util.h"
+
+namespace nanotune::nn {
+namespace {
+
+using test_ref::DTensor;
+
+struct LayerCase {
+  std::string label;
+  ModelSpec spec;  // one layer (the last of the spec is checked)
+  BatchNormMode bn = BatchNormMode::kRunningStatistics;
+  bool fused_relu = false;
+  bool dropout = false;
+};
+
+class LayerGradientTest : public ::testing::TestWithParam<LayerCase> {};
+
+TEST_P(LayerGradientTest, ForwardAndGradientsMatchDoubleReference) {
+  const LayerCase& test_case = GetParam();
+  const LayerSpec& spec = test_case.spec.layers.back();
+  const int batch = 3;
+  Model model = test_ref::RandomModel(test_case.spec, 11);
+  LayerParameters& params = model.layers.back();
+  std::unique_ptr<Layer> layer = MakeLayer(spec, spec.HasParameters() || spec.kind == LayerKind::kBatchNorm2d ? &params : nullptr);
+  if (test_case.fused_relu) static_cast<BatchNorm2d*>(layer.get())->set_fused_relu(true);
+  layer->set_backward_needs({.input_grad = true, .weight_grad = spec.WeightCount() > 0,
+                             .bias_grad = spec.BiasCount() > 0});
+  const Tensor x = test_ref::RandomTensor(Shape{batch, spec.input.c, spec.input.h, spec.input.w}, 5);
+  BatchActivation x_cm, y_cm, dy_cm, dx_cm;
+  ToChannelMajor(x, &x_cm);
+  LayerContext ctx{.threads = 2, .training = true, .batch_norm = test_case.bn, .dropout = test_case.dropout,
+                   .dropout_seed = 9, .step = 3};
+  // Forward in training mode updates running statistics; the reference uses the
+  // statistics from before.
+  const std::vector<test_ref::DLayer> before = test_ref::ToDouble(model);
+  layer->Forward(x_cm, &y_cm, ctx);
+  const Tensor y = FromChannelMajor(y_cm);
+
+  const bool batch_stats = test_case.bn == BatchNormMode::kBatchStatistics;
+  std::vector<bool> keep;
+  if (test_case.dropout) {
+    for (int64_t i = 0; i < y.size(); ++i) keep.push_back(y[i] != 0.0f);  // x has no zeros
+  }
+  std::vector<test_ref::DLayer> p = before;
+  DTensor dx_ref = test_ref::ToDTensor(x);
+  auto reference = [&](const DTensor& in) {
+    DTensor out = test_ref::LayerForward(spec, p.back(), in, batch_stats, test_case.dropout ? &keep : nullptr);
+    if (test_case.fused_relu) {
+      for (auto& v : out.v) v = std::max(0.0, v);
+    }
+    return out;
+  };
+  const DTensor y_ref = reference(dx_ref);
+  ASSERT_EQ(y_ref.v.size(), static_cast<size_t>(y.size()));
+  for (int64_t i = 0; i < y.size(); ++i) {
+    ASSERT_NEAR(y[i], y_ref.v[i], 1e-5 * std::max(1.0, std::abs(y_ref.v[i]))) << "output " << i;
+  }
+
+  const std::vector<double> r = test_ref::RandomVector(y.size(), 21);
+  ToChannelMajor(test_ref::ToFloatTensor(r, y.shape()), &dy_cm);
+  layer->Backward(x_cm, dy_cm, &dx_cm, ctx);
+  const Tensor dx = FromChannelMajor(dx_cm);
+  const double h = 1e-6;
+  auto loss = [&]() { return test_ref::Dot(reference(dx_ref), r); };
+  for (int64_t i = 0; i < x.size(); ++i) {
+    const double fd = test_ref::CentralDifference(&dx_ref.v[i], h, loss);
+    EXPECT_NEAR(dx[i], fd, test_ref::GradientTolerance(fd)) << test_case.label << " dx[" << i << "]";
+  }
+  if (spec.WeightCount() > 0) {
+    for (size_t i = 0; i < p.back().weight.size(); ++i) {
+      const double fd = test_ref::CentralDifference(&p.back().weight[i], h, loss);
+      EXPECT_NEAR(layer->weight_grad()[i], fd, test_ref::GradientTolerance(fd)) << test_case.label << " dW[" << i << "]";
+    }
+  }
+  if (spec.BiasCount() > 0) {
+    for (size_t i = 0; i < p.back().bias.size(); ++i) {
+      const double fd = test_ref::CentralDifference(&p.back().bias[i], h, loss);
+      EXPECT_NEAR(layer->bias_grad()[i], fd, test_ref::GradientTolerance(fd)) << test_case.label << " db[" << i << "]";
+    }
+  }
+}
+
+ModelSpecBuilder Input(FeatureShape shape) { return ModelSpecBuilder("layer", shape); }
+
+std::vector<LayerCase> Cases() {
+  std::vector<LayerCase> cases;
+  cases.push_back({"conv3x3_s2_p1_bias", Input({3, 7, 9}).Conv2d("c", 4, 3, 2, 1, true).Build()});
+  cases.push_back({"conv3x3_s1_p1", Input({4, 5, 6}).Conv2d("c", 3, 3, 1, 1, false).Build()});
+  cases.push_back({"conv5x5_s2_p2_cin1", Input({1, 10, 12}).Conv2d("c", 5, 5, 2, 2, false).Build()});
+  cases.push_back({"conv1x1_s1_p0", Input({6, 3, 4}).Conv2d("c", 2, 1, 1, 0, true).Build()});
+  cases.push_back({"bn_running", Input({3, 4, 5}).BatchNorm2d("bn").Build()});
+  cases.push_back({"bn_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(), BatchNormMode::kBatchStatistics});
+  cases.push_back({"bn_relu_running", Input({3, 4, 5}).BatchNorm2d("bn").Build(),
+                   BatchNormMode::kRunningStatistics, true});
+  cases.push_back({"bn_relu_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(),
+                   BatchNormMode::kBatchStatistics, true});
+  cases.push_back({"relu", Input({3, 4, 5}).ReLU("r").Build()});
+  cases.push_back({"maxpool2_s2", Input({2, 6, 8}).MaxPool2d("p", 2, 2).Build()});
+  cases.push_back({"maxpool3_s2_overlap", Input({2, 7, 9}).MaxPool2d("p", 3, 2).Build()});
+  cases.push_back({"maxpool2_s2_odd", Input({2, 7, 9}).MaxPool2d("p", 2, 2).Build()});
+  cases.push_back({"flatten", Input({3, 2, 4}).Flatten("f").Build()});
+  cases.push_back({"dropout", Input({40, 1, 1}).Dropout("d", 0.5f).Build(), BatchNormMode::kRunningStatistics,
+                   false, true});
+  cases.push_back({"linear", Input({12, 1, 1}).Linear("fc", 4, true).Build()});
+  return cases;
+}
+
+INSTANTIATE_TEST_SUITE_P(AllLayers, LayerGradientTest, ::testing::ValuesIn(Cases()),
+                         [](const auto& info) { return info.param.label; });
+
+}  // namespace
+}  // namespace nanotune::nn
