@@ -1,0 +1,120 @@
+#include "gapmodel/memory_plan.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+#include "gapmodel/units.h"
+
+namespace nanotune::gapmodel {
+
+std::string_view ToString(MemoryLevel level) {
+  switch (level) {
+    case MemoryLevel::kL1: return "L1";
+    case MemoryLevel::kL2: return "L2";
+    case MemoryLevel::kDram: return "DRAM";
+  }
+  return "?";
+}
+
+bool MemoryPlan::fits() const { return Overflows().empty(); }
+
+std::vector<const Placement*> MemoryPlan::Overflows() const {
+  std::vector<const Placement*> out;
+  for (const auto& p : placements) {
+    if (!p.placed) out.push_back(&p);
+  }
+  return out;
+}
+
+std::string MemoryPlan::OverflowSummary() const {
+  std::string out;
+  for (const Placement* p : Overflows()) {
+    if (!out.empty()) out += "; ";
+    out += p->item.name + " (" + FormatByteCount(p->item.bytes) + "): " + FormatByteCount(p->overflow_bytes) +
+           " over " + std::string(ToString(p->level));
+  }
+  return out;
+}
+
+MemoryPlan PlaceItems(const std::vector<MemoryItem>& items, const int64_t (&capacity)[3]) {
+  MemoryPlan plan;
+  std::copy(std::begin(capacity), std::end(capacity), plan.capacity);
+  for (const MemoryItem& item : items) {
+    if (item.bytes < 0) throw std::invalid_argument("memory item " + item.name + " has a negative size");
+    if (item.allowed.empty()) throw std::invalid_argument("memory item " + item.name + " has no allowed level");
+    Placement placement{.item = item};
+    for (MemoryLevel level : item.allowed) {
+      const int l = static_cast<int>(level);
+      placement.level = level;
+      if (plan.used[l] + item.bytes <= plan.capacity[l]) {
+        plan.used[l] += item.bytes;
+        placement.placed = true;
+        break;
+      }
+    }
+    if (!placement.placed) {
+      // Reported against the slowest (largest) level the item may use.
+      const int l = static_cast<int>(placement.level);
+      placement.overflow_bytes = plan.used[l] + item.bytes - plan.capacity[l];
+    }
+    plan.placements.push_back(std::move(placement));
+  }
+  return plan;
+}
+
+std::vector<MemoryItem> TrainingMemoryItems(const nn::ModelSpec& spec, const StepCost& step,
+                                            const TrainingMemoryConfig& config) {
+  if (config.set_size <= 0) throw std::invalid_argument("fine-tuning set size must be > 0");
+  if (config.batch <= 0) throw std::invalid_argument("batch size must be > 0");
+  const int64_t param_bytes = BytesPerValue(config.parameter_precision);
+  const int64_t activation_bytes = BytesPerValue(config.activation_precision);
+  int64_t running_statistics = 0;
+  int64_t largest_forward_pair = 0;
+  for (const auto& layer : spec.layers) {
+    if (layer.kind == nn::LayerKind::kBatchNorm2d) running_statistics += 2 * layer.input.c;
+    largest_forward_pair = std::max(largest_forward_pair, layer.input.count() + layer.output.count());
+  }
+  const int64_t label_bytes = config.label_bytes > 0 ? config.label_bytes : int64_t{spec.output().count()} * 4;
+  const int64_t odometry_bytes = config.odometry_bytes > 0 ? config.odometry_bytes : 4 * 4 + 8;
+  const int64_t frame_bytes = spec.input.count() * config.frame_bytes_per_pixel;
+
+  using L = MemoryLevel;
+  const std::vector<L> any = {L::kL1, L::kL2, L::kDram};
+  const std::vector<L> off_l1 = {L::kL2, L::kDram};
+  return {
+      {"gradients", step.trainable_params * param_bytes, any},
+      {"adam moments", 2 * step.trainable_params * param_bytes, any},
+      {"weights", (spec.ParameterCount() + running_statistics) * param_bytes, off_l1},
+      {"forward buffers", largest_forward_pair * activation_bytes, off_l1},
+      {"stored activations", config.batch * step.stored.Bytes(config.activation_precision), off_l1},
+      {"fine-tune set", config.set_size * (frame_bytes + label_bytes + odometry_bytes), off_l1},
+  };
+}
+
+MemoryPlan PlanTrainingMemory(const nn::ModelSpec& spec, const StepCost& step, const TrainingMemoryConfig& config,
+                              const Chip& chip) {
+  const int64_t capacity[3] = {chip.l1_bytes, chip.l2_bytes, chip.dram_bytes};
+  return PlaceItems(TrainingMemoryItems(spec, step, config), capacity);
+}
+
+nlohmann::json ToJson(const MemoryPlan& plan) {
+  nlohmann::json items = nlohmann::json::array();
+  for (const auto& p : plan.placements) {
+    nlohmann::json item = {{"name", p.item.name}, {"bytes", p.item.bytes}, {"placed", p.placed}};
+    if (p.placed) {
+      item["level"] = ToString(p.level);
+    } else {
+      item["overflow_level"] = ToString(p.level);
+      item["overflow_bytes"] = p.overflow_bytes;
+    }
+    items.push_back(item);
+  }
+  nlohmann::json levels = nlohmann::json::object();
+  for (MemoryLevel level : {MemoryLevel::kL1, MemoryLevel::kL2, MemoryLevel::kDram}) {
+    const int l = static_cast<int>(level);
+    levels[std::string(ToString(level))] = {{"capacity_bytes", plan.capacity[l]}, {"used_bytes", plan.used[l]}};
+  }
+  return {{"fits", plan.fits()}, {"levels", levels}, {"items", items}};
+}
+
+}  // namespace nanotune::gapmodel

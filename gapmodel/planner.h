@@ -1,0 +1,62 @@
+#pragma once
+// `nanotune plan`: which fine-tuning runs fit a chip's memory and a time/energy
+// budget, best first (by cost, or by the MAE measured in experiments).
+
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/nn/model_spec.h"
+#include "core/train/finetune_mode.h"
+#include "gapmodel/chip.h"
+#include "gapmodel/memory_plan.h"
+#include "gapmodel/time_model.h"
+
+namespace nanotune::gapmodel {
+
+// Expected MAE by (method, fine-tuning set size), averaged over the rows that share them.
+using MaeTable = std::map<std::pair<train::FineTuneMode, int64_t>, double>;
+
+// Reads a CSV with a header naming at least the columns method, size and mae (any
+// order, other columns ignored). Throws std::runtime_error naming the file and line
+// for an unreadable file, a missing column or a bad value.
+MaeTable ReadResultsCsv(const std::string& path);
+
+struct PlanRequest {
+  nn::ModelSpec spec;
+  Chip chip;
+  EfficiencyModel efficiency;
+  std::vector<train::FineTuneMode> methods;
+  std::vector<int64_t> sizes;
+  std::vector<int64_t> batches;  // combinations with batch > size are skipped
+  int epochs = 5;
+  std::optional<double> max_seconds;
+  std::optional<double> max_joules;
+  Precision activation_precision = Precision::kFp32;
+  MaeTable expected_mae;  // empty: rank by cost
+};
+
+struct PlanCandidate {
+  train::FineTuneMode mode = train::FineTuneMode::kAll;
+  int64_t size = 0;
+  int64_t batch = 0;
+  RunEstimate run;
+  MemoryPlan memory;
+  std::optional<double> expected_mae;
+  std::string dropped_because;  // empty for a usable candidate
+};
+
+struct PlanResult {
+  std::vector<PlanCandidate> ranked;   // usable, best first
+  std::vector<PlanCandidate> dropped;  // with the reason
+};
+
+// Ranking: by expected MAE when the request has any (candidates without a result
+// come after those with one), then by energy, then by the memory used; without
+// results by energy, then memory.
+PlanResult Plan(const PlanRequest& request);
+
+}  // namespace nanotune::gapmodel
