@@ -87,6 +87,10 @@ StepCost ComputeStepCost(const nn::ModelSpec& spec, FineTuneMode mode) {
     recoverable[i + 1] = stored_input[i + 1] || (kind == LayerKind::kBatchNorm2d && trains_weight(i)) ||
                          (IsShapeOrElementwise(kind) && recoverable[i]);
   }
+  // A flatten is a pure reshape: a kept output gives back its input.
+  for (int i = n - 1; i >= 0; --i) {
+    if (spec.layers[i].kind == LayerKind::kFlatten && recoverable[i + 1]) recoverable[i] = true;
+  }
 
   StepCost cost;
   cost.mode = mode;
