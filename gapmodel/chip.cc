@@ -73,7 +73,9 @@ Chip ParseChip(const json& root, const std::string& source) {
   chip.name = in.String("name");
   if (in.Has("description")) chip.description = in.String("description");
   chip.cluster_cores = static_cast<int>(in.Count("cluster_cores", 1));
-  chip.fabric_controller_cores = static_cast<int>(in.Count("fabric_controller_cores", 0));
+  if (in.Has("fabric_controller_cores")) {
+    chip.fabric_controller_cores = static_cast<int>(in.Count("fabric_controller_cores", 0));
+  }
   chip.fpus = static_cast<int>(in.Count("fpus", 0));
   chip.cluster_clock_hz = in.Positive("cluster_clock_mhz") * 1e6;
   chip.l1_bytes = in.Count("l1_bytes", 0);
