@@ -81,6 +81,8 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
   const bool batch_stats = mode_ == BatchNormMode::kBatchStatistics;
   const bool input_grad = needs_.input_grad && dx != nullptr;
   const bool need_xhat = needs_.weight_grad || (input_grad && batch_stats);
+  assert(mode_ == training_mode_ && "training forward used other statistics than configured");
+  assert((!need_xhat || x.size() == dy.size()) && "backward needs the forward input");
   // The masked upstream gradient g goes into dx when there is one, else into scratch.
   BatchActivation scratch;
   BatchActivation* g_buffer = input_grad ? dx : &scratch;

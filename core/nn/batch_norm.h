@@ -20,12 +20,14 @@ class BatchNorm2d : public Layer {
   BatchNorm2d(const LayerSpec& spec, LayerParameters* params);
 
   void set_fused_relu(bool fused) { fused_relu_ = fused; }
+  // The statistics training forwards will use; decides what backward must read.
+  void set_training_mode(BatchNormMode mode) { training_mode_ = mode; }
   bool fused_relu() const { return fused_relu_; }
 
   // x is needed for the gamma gradient, and for any input gradient under batch
   // statistics (the normalisation itself depends on x there).
   bool backward_reads_input() const override {
-    return needs_.weight_grad || (needs_.input_grad && mode_ == BatchNormMode::kBatchStatistics);
+    return needs_.weight_grad || (needs_.input_grad && training_mode_ == BatchNormMode::kBatchStatistics);
   }
   void Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) override;
   void Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
@@ -37,6 +39,7 @@ class BatchNorm2d : public Layer {
 
  private:
   bool fused_relu_ = false;
+  BatchNormMode training_mode_ = BatchNormMode::kRunningStatistics;
   BatchNormMode mode_ = BatchNormMode::kRunningStatistics;  // of the last forward
   std::vector<float> mean_;    // statistics used by the last forward
   std::vector<float> invstd_;

@@ -172,6 +172,7 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   const int64_t dy_channel = dy.per_channel();
   const bool weight_grad = needs_.weight_grad;
   const bool input_grad = needs_.input_grad && dx != nullptr;
+  assert((!weight_grad || x.batch() == batch) && "weight gradient needs the forward input");
   if (input_grad) {
     dx->Resize(batch, spec_.input);
     dx->SetZero();

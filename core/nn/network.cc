@@ -123,6 +123,9 @@ void Network::ConfigureTraining(const TrainingConfig& config) {
       needs.input_grad = i > first_layer;
     }
     layers_[i]->set_backward_needs(needs);
+    if (spec.layers[i].kind == LayerKind::kBatchNorm2d) {
+      static_cast<BatchNorm2d*>(layers_[i].get())->set_training_mode(config.batch_norm);
+    }
   }
   for (size_t s = 0; s < steps_.size(); ++s) {
     steps_[s].keep_output = s + 1 < steps_.size() && layers_[steps_[s + 1].layer]->backward_reads_input();

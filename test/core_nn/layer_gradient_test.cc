@@ -29,7 +29,11 @@ TEST_P(LayerGradientTest, ForwardAndGradientsMatchDoubleReference) {
   Model model = test_ref::RandomModel(test_case.spec, 11);
   LayerParameters& params = model.layers.back();
   std::unique_ptr<Layer> layer = MakeLayer(spec, spec.HasParameters() || spec.kind == LayerKind::kBatchNorm2d ? &params : nullptr);
-  if (test_case.fused_relu) static_cast<BatchNorm2d*>(layer.get())->set_fused_relu(true);
+  if (spec.kind == LayerKind::kBatchNorm2d) {
+    auto* bn = static_cast<BatchNorm2d*>(layer.get());
+    bn->set_fused_relu(test_case.fused_relu);
+    bn->set_training_mode(test_case.bn);
+  }
   layer->set_backward_needs({.input_grad = true, .weight_grad = spec.WeightCount() > 0,
                              .bias_grad = spec.BiasCount() > 0});
   const Tensor x = test_ref::RandomTensor(Shape{batch, spec.input.c, spec.input.h, spec.input.w}, 5);
