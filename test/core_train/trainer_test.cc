@@ -1,0 +1,81 @@
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include <gtest/gtest.h>
+
+#include "core/nn/network.h"
+#include "core/train/pose_loss.h"
+#include "core/train/trainer.h"
+#include "test/core_train/random_objective_util.h"
+
+namespace nanotune::train {
+namespace {
+
+TEST(PoseL1LossTest, MeanOverOutputsWithAngleOnTheCircle) {
+  nn::Tensor pred(nn::Shape{2, 4, 1, 1});
+  const float values[] = {1.0f, 0.5f, 0.0f, 3.1f, 2.0f, -1.0f, 0.25f, 0.0f};
+  std::copy(values, values + 8, pred.data());
+  const std::vector<geometry::Pose4d> targets = {{1.5, 0.5, 0.1, -3.1}, {2.0, -2.0, 0.0, 1.0}};
+  nn::Tensor grad;
+  const double loss = PoseL1Loss(pred, targets, &grad);
+  // |3.1 - (-3.1)| on the circle is 2 pi - 6.2.
+  const double wrapped = 2 * std::numbers::pi - 6.2;
+  const double expected = (0.5 + 0 + 0.1 + wrapped + 0 + 1.0 + 0.25 + 1.0) / 8.0;
+  EXPECT_NEAR(loss, expected, 1e-6);
+  const float g = 1.0f / 8.0f;
+  EXPECT_FLOAT_EQ(grad.at(0, 0, 0, 0), -g);
+  EXPECT_FLOAT_EQ(grad.at(0, 1, 0, 0), 0.0f);  // equal: no gradient
+  EXPECT_FLOAT_EQ(grad.at(0, 3, 0, 0), -g);    // 3.1 is "behind" -3.1 across pi
+  EXPECT_FLOAT_EQ(grad.at(1, 1, 0, 0), g);
+}
+
+TEST(PoseL1LossTest, RejectsMismatchedTargets) {
+  nn::Tensor pred(nn::Shape{2, 4, 1, 1});
+  std::vector<geometry::Pose4d> one(1);
+  EXPECT_THROW(PoseL1Loss(pred, one, nullptr), std::invalid_argument);
+}
+
+TEST(EpochOrderTest, IsASeededPermutation) {
+  const auto a = EpochOrder(100, 7, 1, true);
+  const auto b = EpochOrder(100, 7, 1, true);
+  const auto c = EpochOrder(100, 7, 2, true);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);
+  auto sorted = a;
+  std::sort(sorted.begin(), sorted.end());
+  for (int i = 0; i < 100; ++i) EXPECT_EQ(sorted[i], i);
+  const auto plain = EpochOrder(5, 7, 1, false);
+  EXPECT_EQ(plain, (std::vector<int64_t>{0, 1, 2, 3, 4}));
+}
+
+TEST(TrainerTest, FitsASmallSetAndReportsEveryEpoch) {
+  // Last-layer training on a fixed small set is a convex L1 problem: the loss falls.
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  network.ConfigureTraining({.mode = FineTuneMode::kLastLayerOnly, .dropout = false});
+  RandomObjective objective(16, 5);
+  TrainerOptions options;
+  options.epochs = 30;
+  options.batch_size = 8;
+  options.progress = false;
+  options.adam.lr = 1e-2;
+  const TrainResult result = Train(network, objective, options);
+  ASSERT_EQ(result.epochs.size(), 30u);
+  EXPECT_EQ(result.frames, 30 * 16);
+  EXPECT_LT(result.epochs.back().loss, 0.5 * result.epochs.front().loss);
+  for (size_t i = 0; i < result.epochs.size(); ++i) EXPECT_EQ(result.epochs[i].epoch, static_cast<int>(i) + 1);
+}
+
+TEST(TrainerTest, RejectsImpossibleOptions) {
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  RandomObjective objective(4, 5);
+  TrainerOptions options;
+  options.batch_size = 0;
+  EXPECT_THROW(Train(network, objective, options), std::invalid_argument);
+  RandomObjective empty(0, 5);
+  options.batch_size = 4;
+  EXPECT_THROW(Train(network, empty, options), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace nanotune::train
