@@ -2,7 +2,9 @@
 // Flights as ordinary LCM log files (lcm-logger's format), one channel per stream.
 
 #include <cstdint>
+#include <functional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/data/flight.h"
@@ -30,11 +32,50 @@ struct FlightLogReadResult {
 };
 
 // Writes every sample's frame, odometry and (when present) motion-capture poses.
+// (Details, see docs/flight_logs.md: all events of a sample carry its utime as
+// message utime and event timestamp; odometry velocities are finite differences.
+// Throws std::runtime_error naming `path` when it already exists; writes to a
+// temporary name beside it and renames, so a failed write leaves no file at
+// `path`. Throws std::invalid_argument for a sample that could not be read back:
+// a frame that is not CV_8UC1 kFrameHeight x kFrameWidth, a non-finite pose, or
+// utimes that do not strictly increase.)
 void WriteFlightLog(const Flight& flight, const std::string& path,
                     const FlightChannels& channels = {});
 
 // Reads a flight back; bad events are skipped and reported in `issues`. Throws
 // std::runtime_error when the file cannot be read as an LCM log at all.
+// (Odometry and motion capture are matched to a frame at its exact utime, else the
+// latest event at most 50 ms before it; a frame without odometry is skipped and
+// reported. The label is recomputed as drone_truth.Between(subject_truth). The
+// flight's name is the file name without its extension.)
 FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels& channels = {});
+
+// One event of an LCM log, as stored in the file. `channel` and `data` point into
+// the reader's buffer and are valid only during the visit.
+struct LogEventView {
+  std::string_view channel;
+  int64_t timestamp = 0;    // the event's timestamp, microseconds
+  const uint8_t* data = nullptr;
+  int32_t size = 0;         // bytes in data
+  int64_t file_offset = 0;  // where the event's header starts in the file
+};
+
+// Calls `visit` for every readable event of the LCM log at `path`, in file order
+// (all channels). A damaged or truncated stretch is skipped, reading resumes at the
+// next intact event header, and one LogIssue per stretch goes to `issues`, naming
+// the channel and timestamp of the last good event before it. Throws
+// std::runtime_error naming the file when it cannot be opened or does not start
+// with an LCM event header. An empty file is an empty log.
+void ForEachLogEvent(const std::string& path, const std::function<void(const LogEventView&)>& visit,
+                     std::vector<LogIssue>& issues);
+
+// The PNG file name of a frame: its utime, zero-padded to 12 digits ("000001234567.png").
+std::string FramePngName(int64_t utime);
+
+// Writes every sample's frame as an 8-bit gray PNG named FramePngName(utime) into
+// `dir` (created when missing); returns the number of files written. Unless
+// `overwrite`, throws std::runtime_error naming the first file that already exists,
+// before writing anything.
+int WriteFramePngs(const Flight& flight, const std::string& dir, bool overwrite);
 
 }  // namespace nanotune::data

@@ -1,0 +1,512 @@
+#include "core/data/flight_log.h"
+
+#include <fcntl.h>
+#include <stdio.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <optional>
+#include <stdexcept>
+#include <utility>
+
+#include <lcm/lcm-cpp.hpp>
+#include <nanotune_msgs/image_t.hpp>
+#include <nanotune_msgs/mocap_pose_t.hpp>
+#include <nanotune_msgs/odometry_t.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+namespace nanotune::data {
+namespace {
+
+namespace fs = std::filesystem;
+using geometry::Pose4d;
+
+// An LCM log event on disk: magic, eventnum (8), timestamp (8), channel length (4),
+// data length (4), channel, data; integers big-endian.
+constexpr std::array<uint8_t, 4> kEventMagic = {0xED, 0xA1, 0xDA, 0x01};
+constexpr int kEventHeaderBytes = 4 + 8 + 8 + 4 + 4;
+// lcm-logger's own limit on channel names.
+constexpr int32_t kMaxChannelBytes = 1000;
+// Odometry and motion capture older than this are not matched to a frame.
+constexpr int64_t kMatchWindowUs = 50'000;
+
+constexpr const char* kDroneBody = "drone";
+constexpr const char* kSubjectBody = "subject";
+
+std::string Quoted(const std::string& path) { return "'" + path + "'"; }
+
+std::string Describe(const std::string& channel, int64_t utime) {
+  return channel + " at utime " + std::to_string(utime);
+}
+
+int64_t BigEndian(const uint8_t* bytes, int count) {
+  uint64_t value = 0;
+  for (int i = 0; i < count; ++i) value = (value << 8) | bytes[i];
+  return static_cast<int64_t>(value);
+}
+
+// ---------------------------------------------------------------------------
+// Reading events robustly.
+
+// lcm::LogFile trusts the length fields of an event header (a corrupt data length
+// makes LCM 1.3.1 allocate up to 2 GB, or dereference a failed allocation), so each
+// header is checked here before LCM reads the event.
+bool HeaderLooksIntact(FILE* file, int64_t offset, int64_t file_size) {
+  if (file_size - offset < kEventHeaderBytes) return false;
+  std::array<uint8_t, kEventHeaderBytes> header{};
+  if (fseeko(file, offset, SEEK_SET) != 0) return false;
+  const bool read = fread(header.data(), 1, header.size(), file) == header.size();
+  fseeko(file, offset, SEEK_SET);
+  if (!read || !std::equal(kEventMagic.begin(), kEventMagic.end(), header.begin())) return false;
+  const int64_t channel_bytes = static_cast<int32_t>(BigEndian(&header[20], 4));
+  const int64_t data_bytes = static_cast<int32_t>(BigEndian(&header[24], 4));
+  return channel_bytes > 0 && channel_bytes < kMaxChannelBytes && data_bytes >= 0 &&
+         kEventHeaderBytes + channel_bytes + data_bytes <= file_size - offset;
+}
+
+// The offset of the next event magic at or after `from`, if any.
+std::optional<int64_t> FindNextMagic(FILE* file, int64_t from, int64_t file_size) {
+  constexpr size_t kChunk = 1 << 16;
+  std::vector<uint8_t> buffer(kChunk + kEventMagic.size() - 1);
+  for (int64_t start = from; start < file_size; start += kChunk) {
+    if (fseeko(file, start, SEEK_SET) != 0) return std::nullopt;
+    const size_t got = fread(buffer.data(), 1, buffer.size(), file);
+    if (got < kEventMagic.size()) return std::nullopt;
+    const auto end = buffer.begin() + static_cast<std::ptrdiff_t>(got);
+    const auto hit = std::search(buffer.begin(), end, kEventMagic.begin(), kEventMagic.end());
+    if (hit != end) return start + (hit - buffer.begin());
+  }
+  return std::nullopt;
+}
+
+// Reports one damaged stretch of a log.
+class DamageTracker {
+ public:
+  explicit DamageTracker(std::vector<LogIssue>& issues) : issues_(issues) {}
+
+  void GoodEvent(const LogEventView& event) {
+    if (damage_start_) {
+      Report("bytes " + std::to_string(*damage_start_) + " to " + std::to_string(event.file_offset) +
+             " are damaged and were skipped; reading resumed at " +
+             Describe(std::string(event.channel), event.timestamp));
+      damage_start_.reset();
+    }
+    last_channel_ = std::string(event.channel);
+    last_timestamp_ = event.timestamp;
+    have_last_ = true;
+  }
+
+  void Damage(int64_t offset) {
+    if (!damage_start_) damage_start_ = offset;
+  }
+
+  void EndOfFile(int64_t file_size) {
+    if (!damage_start_) return;
+    Report("the log is truncated or damaged from byte " + std::to_string(*damage_start_) + " of " +
+           std::to_string(file_size) + " to its end; reading stopped there");
+    damage_start_.reset();
+  }
+
+ private:
+  void Report(const std::string& what) {
+    issues_.push_back({have_last_ ? last_channel_ : std::string("(start of log)"),
+                       have_last_ ? last_timestamp_ : 0,
+                       (have_last_ ? "after this event, " : "before the first event, ") + what});
+  }
+
+  std::vector<LogIssue>& issues_;
+  std::optional<int64_t> damage_start_;
+  std::string last_channel_;
+  int64_t last_timestamp_ = 0;
+  bool have_last_ = false;
+};
+
+// ---------------------------------------------------------------------------
+// Messages <-> samples.
+
+bool IsFinite(const Pose4d& pose) {
+  return std::isfinite(pose.x) && std::isfinite(pose.y) && std::isfinite(pose.z) &&
+         std::isfinite(pose.phi);
+}
+
+// Angles already in (-pi, pi] are kept bit for bit; WrapAngle could move them by an ulp.
+double CanonicalAngle(double angle) {
+  return (angle > -std::numbers::pi && angle <= std::numbers::pi) ? angle
+                                                                   : geometry::WrapAngle(angle);
+}
+
+template <typename Message>
+std::vector<uint8_t> Encode(const Message& message) {
+  std::vector<uint8_t> bytes(message.getEncodedSize());
+  const int written = message.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
+  if (written != static_cast<int>(bytes.size())) {
+    throw std::runtime_error("LCM encoding of " + std::string(Message::getTypeName()) + " failed");
+  }
+  return bytes;
+}
+
+nanotune_msgs::image_t ImageMessage(const Sample& sample, int64_t seq) {
+  nanotune_msgs::image_t message{};
+  message.utime = sample.utime;
+  message.seq = seq;
+  message.width = sample.image.cols;
+  message.height = sample.image.rows;
+  message.pixel_format = nanotune_msgs::image_t::GRAY8;
+  message.stride = sample.image.cols;
+  message.size = message.stride * message.height;
+  message.data.resize(message.size);
+  for (int row = 0; row < sample.image.rows; ++row) {
+    std::memcpy(message.data.data() + static_cast<size_t>(row) * message.stride,
+                sample.image.ptr<uint8_t>(row), sample.image.cols);
+  }
+  return message;
+}
+
+nanotune_msgs::odometry_t OdometryMessage(const Sample& sample, const Sample* previous) {
+  nanotune_msgs::odometry_t message{};
+  message.utime = sample.utime;
+  message.x = sample.odometry.x;
+  message.y = sample.odometry.y;
+  message.z = sample.odometry.z;
+  message.yaw = sample.odometry.phi;
+  message.vx = message.vy = message.vz = message.yaw_rate = 0.0;
+  if (previous != nullptr) {
+    const double dt = (sample.utime - previous->utime) * 1e-6;
+    message.vx = (sample.odometry.x - previous->odometry.x) / dt;
+    message.vy = (sample.odometry.y - previous->odometry.y) / dt;
+    message.vz = (sample.odometry.z - previous->odometry.z) / dt;
+    message.yaw_rate = geometry::WrapAngle(sample.odometry.phi - previous->odometry.phi) / dt;
+  }
+  return message;
+}
+
+nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const char* body, const Pose4d& pose) {
+  nanotune_msgs::mocap_pose_t message{};
+  message.utime = utime;
+  message.body = body;
+  message.x = pose.x;
+  message.y = pose.y;
+  message.z = pose.z;
+  message.roll = 0.0;
+  message.pitch = 0.0;
+  message.yaw = pose.phi;
+  return message;
+}
+
+void CheckWritable(const Flight& flight) {
+  for (size_t i = 0; i < flight.samples.size(); ++i) {
+    const Sample& sample = flight.samples[i];
+    const std::string where = "sample " + std::to_string(i) + " (utime " +
+                              std::to_string(sample.utime) + ")";
+    if (i > 0 && sample.utime <= flight.samples[i - 1].utime) {
+      throw std::invalid_argument(where + ": utimes must strictly increase");
+    }
+    if (sample.image.type() != CV_8UC1 || sample.image.rows != kFrameHeight ||
+        sample.image.cols != kFrameWidth) {
+      throw std::invalid_argument(where + ": the frame is " + std::to_string(sample.image.cols) +
+                                  "x" + std::to_string(sample.image.rows) + " of OpenCV type " +
+                                  std::to_string(sample.image.type()) + ", not " +
+                                  std::to_string(kFrameWidth) + "x" +
+                                  std::to_string(kFrameHeight) + " CV_8UC1");
+    }
+    if (!IsFinite(sample.odometry)) throw std::invalid_argument(where + ": non-finite odometry");
+    if (sample.drone_truth && !IsFinite(*sample.drone_truth)) {
+      throw std::invalid_argument(where + ": non-finite drone pose");
+    }
+    if (sample.subject_truth && !IsFinite(*sample.subject_truth)) {
+      throw std::invalid_argument(where + ": non-finite subject pose");
+    }
+  }
+}
+
+// Moves `from` to `to` unless `to` exists (atomically where the file system allows).
+void RenameNoReplace(const std::string& from, const std::string& to) {
+  if (renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return;
+  if (errno == EEXIST) throw std::runtime_error("flight log " + Quoted(to) + " already exists");
+  if (errno != EINVAL && errno != ENOSYS) {
+    throw std::runtime_error("cannot rename " + Quoted(from) + " to " + Quoted(to) + ": " +
+                             std::strerror(errno));
+  }
+  // A file system without RENAME_NOREPLACE: check, then rename.
+  if (fs::exists(to)) throw std::runtime_error("flight log " + Quoted(to) + " already exists");
+  fs::rename(from, to);
+}
+
+// Timed values of one channel, sorted by utime, and the lookup the reader uses.
+template <typename T>
+struct Timed {
+  int64_t utime;
+  T value;
+};
+
+template <typename T>
+std::optional<T> LatestWithin(const std::vector<Timed<T>>& series, int64_t utime) {
+  auto after = std::upper_bound(series.begin(), series.end(), utime,
+                                [](int64_t t, const Timed<T>& item) { return t < item.utime; });
+  if (after == series.begin()) return std::nullopt;
+  const Timed<T>& latest = *std::prev(after);
+  if (utime - latest.utime > kMatchWindowUs) return std::nullopt;
+  return latest.value;
+}
+
+template <typename Message>
+std::optional<Message> Decode(const LogEventView& event, std::vector<LogIssue>& issues) {
+  Message message{};  // LCM types have no initialisers
+  if (message.decode(event.data, 0, event.size) < 0) {
+    issues.push_back({std::string(event.channel), event.timestamp,
+                      "the event does not decode as nanotune_msgs." +
+                          std::string(Message::getTypeName()) + "; skipped"});
+    return std::nullopt;
+  }
+  return message;
+}
+
+std::optional<cv::Mat> FrameFromMessage(const nanotune_msgs::image_t& message,
+                                        const std::string& channel,
+                                        std::vector<LogIssue>& issues) {
+  auto reject = [&](const std::string& why) {
+    issues.push_back({channel, message.utime, "frame skipped: " + why});
+    return std::nullopt;
+  };
+  if (message.pixel_format != nanotune_msgs::image_t::GRAY8) {
+    return reject("pixel format " + std::to_string(message.pixel_format) + " is not GRAY8 (" +
+                  std::to_string(nanotune_msgs::image_t::GRAY8) + ")");
+  }
+  if (message.width != kFrameWidth || message.height != kFrameHeight) {
+    return reject("size " + std::to_string(message.width) + "x" + std::to_string(message.height) +
+                  " is not " + std::to_string(kFrameWidth) + "x" + std::to_string(kFrameHeight));
+  }
+  if (message.stride < message.width ||
+      static_cast<int64_t>(message.size) != static_cast<int64_t>(message.stride) * message.height) {
+    return reject("stride " + std::to_string(message.stride) + " and size " +
+                  std::to_string(message.size) + " do not fit the frame");
+  }
+  cv::Mat image(kFrameHeight, kFrameWidth, CV_8UC1);
+  for (int row = 0; row < kFrameHeight; ++row) {
+    std::memcpy(image.ptr<uint8_t>(row),
+                message.data.data() + static_cast<size_t>(row) * message.stride, kFrameWidth);
+  }
+  return image;
+}
+
+template <typename Message>
+std::optional<Timed<Pose4d>> PoseFromMessage(const Message& message, const std::string& channel,
+                                             std::vector<LogIssue>& issues) {
+  const Pose4d pose{message.x, message.y, message.z, CanonicalAngle(message.yaw)};
+  if (!IsFinite(pose)) {
+    issues.push_back({channel, message.utime, "pose skipped: it contains NaN or infinity"});
+    return std::nullopt;
+  }
+  return Timed<Pose4d>{message.utime, pose};
+}
+
+}  // namespace
+
+void ForEachLogEvent(const std::string& path, const std::function<void(const LogEventView&)>& visit,
+                     std::vector<LogIssue>& issues) {
+  std::error_code error;
+  if (!fs::is_regular_file(path, error)) {
+    throw std::runtime_error("flight log " + Quoted(path) + " does not exist or is not a file");
+  }
+  const int64_t file_size = static_cast<int64_t>(fs::file_size(path, error));
+  if (error) throw std::runtime_error("cannot read flight log " + Quoted(path));
+  if (file_size == 0) return;
+  {
+    std::array<char, 4> start{};
+    std::ifstream in(path, std::ios::binary);
+    if (!in.read(start.data(), start.size()) ||
+        !std::equal(kEventMagic.begin(), kEventMagic.end(), start.begin(),
+                    [](uint8_t a, char b) { return a == static_cast<uint8_t>(b); })) {
+      throw std::runtime_error(Quoted(path) +
+                               " is not an LCM log: it does not start with an event header");
+    }
+  }
+  lcm::LogFile log(path, "r");
+  if (!log.good()) throw std::runtime_error("cannot open flight log " + Quoted(path));
+  FILE* file = log.getFilePtr();
+
+  DamageTracker damage(issues);
+  int64_t offset = 0;  // where the next event should start
+  while (offset < file_size) {
+    const lcm::LogEvent* event =
+        HeaderLooksIntact(file, offset, file_size) ? log.readNextEvent() : nullptr;
+    if (event != nullptr) {
+      const LogEventView view{event->channel, event->timestamp,
+                              static_cast<const uint8_t*>(event->data), event->datalen, offset};
+      damage.GoodEvent(view);
+      visit(view);
+      // The next event starts right after this one (LCM's own file position may be
+      // past a few trailing bytes it could not read as a header).
+      offset += kEventHeaderBytes + static_cast<int64_t>(event->channel.size()) + event->datalen;
+      fseeko(file, offset, SEEK_SET);
+      continue;
+    }
+    damage.Damage(offset);
+    const std::optional<int64_t> next = FindNextMagic(file, offset + 1, file_size);
+    if (!next) break;
+    offset = *next;
+    fseeko(file, offset, SEEK_SET);
+  }
+  damage.EndOfFile(file_size);
+}
+
+void WriteFlightLog(const Flight& flight, const std::string& path, const FlightChannels& channels) {
+  if (fs::exists(path)) throw std::runtime_error("flight log " + Quoted(path) + " already exists");
+  CheckWritable(flight);
+
+  // A temporary name beside the final one (same file system, so the rename is atomic).
+  static std::atomic<int> writes{0};
+  const std::string temp_path =
+      path + ".partial-" + std::to_string(getpid()) + "-" + std::to_string(writes++);
+  struct RemoveOnFailure {
+    const std::string& file;
+    bool armed = true;
+    ~RemoveOnFailure() {
+      if (armed) std::remove(file.c_str());
+    }
+  } cleanup{temp_path};
+
+  {
+    lcm::LogFile log(temp_path, "w");
+    if (!log.good()) {
+      throw std::runtime_error("cannot create flight log " + Quoted(path) + " (temporary " +
+                               Quoted(temp_path) + "): " + std::strerror(errno));
+    }
+    auto write = [&](const std::string& channel, int64_t utime, std::vector<uint8_t> bytes) {
+      lcm::LogEvent event;
+      event.eventnum = 0;  // LCM numbers events itself
+      event.timestamp = utime;
+      event.channel = channel;
+      event.datalen = static_cast<int32_t>(bytes.size());
+      event.data = bytes.data();
+      if (log.writeEvent(&event) != 0) {
+        throw std::runtime_error("writing flight log " + Quoted(path) + " failed at " +
+                                 Describe(channel, utime));
+      }
+    };
+    for (size_t i = 0; i < flight.samples.size(); ++i) {
+      const Sample& sample = flight.samples[i];
+      const Sample* previous = i > 0 ? &flight.samples[i - 1] : nullptr;
+      write(channels.camera, sample.utime, Encode(ImageMessage(sample, static_cast<int64_t>(i))));
+      write(channels.odometry, sample.utime, Encode(OdometryMessage(sample, previous)));
+      if (sample.drone_truth) {
+        write(channels.drone_mocap, sample.utime,
+              Encode(MocapMessage(sample.utime, kDroneBody, *sample.drone_truth)));
+      }
+      if (sample.subject_truth) {
+        write(channels.subject_mocap, sample.utime,
+              Encode(MocapMessage(sample.utime, kSubjectBody, *sample.subject_truth)));
+      }
+    }
+    FILE* file = log.getFilePtr();
+    if (fflush(file) != 0 || ferror(file) != 0 || fsync(fileno(file)) != 0) {
+      throw std::runtime_error("writing flight log " + Quoted(path) + " failed: " +
+                               std::strerror(errno));
+    }
+  }
+  RenameNoReplace(temp_path, path);
+  cleanup.armed = false;
+}
+
+FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels& channels) {
+  FlightLogReadResult result;
+  std::vector<LogIssue>& issues = result.issues;
+  std::vector<Timed<cv::Mat>> frames;
+  std::vector<Timed<Pose4d>> odometry, drone, subject;
+
+  ForEachLogEvent(
+      path,
+      [&](const LogEventView& event) {
+        const std::string channel(event.channel);
+        if (channel == channels.camera) {
+          if (auto message = Decode<nanotune_msgs::image_t>(event, issues)) {
+            if (auto image = FrameFromMessage(*message, channel, issues)) {
+              frames.push_back({message->utime, std::move(*image)});
+            }
+          }
+        } else if (channel == channels.odometry) {
+          if (auto message = Decode<nanotune_msgs::odometry_t>(event, issues)) {
+            if (auto pose = PoseFromMessage(*message, channel, issues)) odometry.push_back(*pose);
+          }
+        } else if (channel == channels.drone_mocap || channel == channels.subject_mocap) {
+          if (auto message = Decode<nanotune_msgs::mocap_pose_t>(event, issues)) {
+            if (auto pose = PoseFromMessage(*message, channel, issues)) {
+              (channel == channels.drone_mocap ? drone : subject).push_back(*pose);
+            }
+          }
+        }
+      },
+      issues);
+
+  auto by_time = [](const auto& a, const auto& b) { return a.utime < b.utime; };
+  std::stable_sort(frames.begin(), frames.end(), by_time);
+  std::stable_sort(odometry.begin(), odometry.end(), by_time);
+  std::stable_sort(drone.begin(), drone.end(), by_time);
+  std::stable_sort(subject.begin(), subject.end(), by_time);
+
+  result.flight.name = fs::path(path).stem().string();
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const int64_t utime = frames[i].utime;
+    if (i > 0 && utime == frames[i - 1].utime) {
+      issues.push_back({channels.camera, utime, "a second frame with the same utime; skipped"});
+      continue;
+    }
+    const std::optional<Pose4d> odometry_pose = LatestWithin(odometry, utime);
+    if (!odometry_pose) {
+      issues.push_back({channels.camera, utime,
+                        "frame skipped: no odometry at its utime or within 50 ms before it"});
+      continue;
+    }
+    Sample sample;
+    sample.utime = utime;
+    sample.image = std::move(frames[i].value);
+    sample.odometry = *odometry_pose;
+    sample.drone_truth = LatestWithin(drone, utime);
+    sample.subject_truth = LatestWithin(subject, utime);
+    if (sample.drone_truth && sample.subject_truth) {
+      sample.label = sample.drone_truth->Between(*sample.subject_truth);
+    }
+    result.flight.samples.push_back(std::move(sample));
+  }
+  return result;
+}
+
+std::string FramePngName(int64_t utime) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "%012lld.png", static_cast<long long>(utime));
+  return name;
+}
+
+int WriteFramePngs(const Flight& flight, const std::string& dir, bool overwrite) {
+  const fs::path folder(dir);
+  std::error_code error;
+  if (fs::exists(folder, error) && !fs::is_directory(folder, error)) {
+    throw std::runtime_error(Quoted(dir) + " exists and is not a directory");
+  }
+  std::vector<fs::path> files;
+  files.reserve(flight.samples.size());
+  for (const Sample& sample : flight.samples) {
+    files.push_back(folder / FramePngName(sample.utime));
+    if (!overwrite && fs::exists(files.back(), error)) {
+      throw std::runtime_error(Quoted(files.back().string()) +
+                               " already exists; refusing to overwrite it");
+    }
+  }
+  fs::create_directories(folder);
+  for (size_t i = 0; i < files.size(); ++i) {
+    if (!cv::imwrite(files[i].string(), flight.samples[i].image)) {
+      throw std::runtime_error("cannot write " + Quoted(files[i].string()));
+    }
+  }
+  return static_cast<int>(files.size());
+}
+
+}  // namespace nanotune::data
