@@ -64,6 +64,39 @@ void ExpectSameSample(const Sample& expected, const Sample& actual) {
   ExpectSameOptionalPose(expected.label, actual.label);
 }
 
+// Expects `read` to hold exactly the samples `kept` of `written`, in order, bit for bit.
+void ExpectKeptSamples(const Flight& written, const std::vector<int>& kept, const Flight& read) {
+  ASSERT_EQ(read.samples.size(), kept.size());
+  for (size_t i = 0; i < kept.size(); ++i) {
+    SCOPED_TRACE("sample " + std::to_string(kept[i]));
+    ExpectSameSample(written.samples[kept[i]], read.samples[i]);
+  }
+}
+
+// Expects an issue about the event on `channel` at `utime` whose message contains `text`.
+void ExpectIssue(const LogIssue& issue, const std::string& channel, int64_t utime,
+                 const std::string& text = "") {
+  EXPECT_EQ(issue.channel, channel) << issue.message;
+  EXPECT_EQ(issue.utime, utime) << issue.message;
+  EXPECT_THAT(issue.message, HasSubstr(text));
+}
+
+// A synthetic flight written to a log, and where its events are in the file (four
+// per sample: camera, odometry, drone mocap, subject mocap).
+struct WrittenFlight {
+  Flight flight;
+  std::string path;
+  std::vector<testing::EventPlace> places;
+};
+
+WrittenFlight WriteSynthetic(const ScratchDir& dir, const std::string& name, int samples) {
+  WrittenFlight written{SyntheticFlight(samples), dir.File(name), {}};
+  WriteFlightLog(written.flight, written.path);
+  written.places = EventPlaces(written.path);
+  EXPECT_EQ(written.places.size(), 4u * samples);
+  return written;
+}
+
 nanotune_msgs::image_t GrayFrame(int64_t utime, int width, int height) {
   nanotune_msgs::image_t image{};
   image.utime = utime;
@@ -107,11 +140,7 @@ TEST(FlightLogTest, RoundTripIsBitIdentical) {
   const FlightLogReadResult read = ReadFlightLog(path);
   EXPECT_TRUE(read.issues.empty());
   EXPECT_EQ(read.flight.name, "round_trip");
-  ASSERT_EQ(read.flight.samples.size(), flight.samples.size());
-  for (size_t i = 0; i < flight.samples.size(); ++i) {
-    SCOPED_TRACE("sample " + std::to_string(i));
-    ExpectSameSample(flight.samples[i], read.flight.samples[i]);
-  }
+  ExpectKeptSamples(flight, {0, 1, 2, 3, 4, 5}, read.flight);
   // Nothing but the log is left in the folder (the temporary name was renamed).
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
 }
@@ -224,58 +253,43 @@ TEST(FlightLogTest, FailedWriteLeavesNoFile) {
 
 TEST(FlightLogTest, TruncatedLogKeepsTheSamplesBeforeTheCut) {
   ScratchDir dir;
-  const Flight flight = SyntheticFlight(5);
-  const std::string path = dir.File("truncated.lcmlog");
-  WriteFlightLog(flight, path);
+  const WrittenFlight log = WriteSynthetic(dir, "truncated.lcmlog", 5);
   // Cut the file in the middle of sample 3's frame: its events are 12..15.
-  const auto places = EventPlaces(path);
-  ASSERT_EQ(places.size(), 20u);
-  ASSERT_EQ(places[12].channel, kChannels.camera);
-  testing::TruncateFile(path, places[12].offset + 5000);
+  ASSERT_EQ(log.places[12].channel, kChannels.camera);
+  testing::TruncateFile(log.path, log.places[12].offset + 5000);
 
-  const FlightLogReadResult read = ReadFlightLog(path);
-  ASSERT_EQ(read.flight.samples.size(), 3u);
-  for (int i = 0; i < 3; ++i) ExpectSameSample(flight.samples[i], read.flight.samples[i]);
+  const FlightLogReadResult read = ReadFlightLog(log.path);
+  ExpectKeptSamples(log.flight, {0, 1, 2}, read.flight);
   ASSERT_EQ(read.issues.size(), 1u);
   // The last good event is sample 2's subject mocap.
-  EXPECT_EQ(read.issues[0].channel, kChannels.subject_mocap);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(2));
-  EXPECT_THAT(read.issues[0].message, HasSubstr("truncated"));
-  EXPECT_THAT(read.issues[0].message, HasSubstr(std::to_string(places[12].offset)));
+  ExpectIssue(read.issues[0], kChannels.subject_mocap, FrameUtime(2), "truncated");
+  EXPECT_THAT(read.issues[0].message, HasSubstr(std::to_string(log.places[12].offset)));
 }
 
 TEST(FlightLogTest, LogCutInsideAHeaderIsReported) {
   ScratchDir dir;
-  const std::string path = dir.File("cut_header.lcmlog");
-  WriteFlightLog(SyntheticFlight(2), path);
-  const auto places = EventPlaces(path);
-  testing::TruncateFile(path, places[4].offset + 2);  // two bytes of sample 1's magic
-  const FlightLogReadResult read = ReadFlightLog(path);
-  EXPECT_EQ(read.flight.samples.size(), 1u);
+  const WrittenFlight log = WriteSynthetic(dir, "cut_header.lcmlog", 2);
+  testing::TruncateFile(log.path, log.places[4].offset + 2);  // two bytes of sample 1's magic
+  const FlightLogReadResult read = ReadFlightLog(log.path);
+  ExpectKeptSamples(log.flight, {0}, read.flight);
   ASSERT_EQ(read.issues.size(), 1u);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(0));
+  ExpectIssue(read.issues[0], kChannels.subject_mocap, FrameUtime(0));
 }
 
 TEST(FlightLogTest, CorruptBytesInTheMiddleLoseOnlyTheDamagedStretch) {
   ScratchDir dir;
-  const Flight flight = SyntheticFlight(5);
-  const std::string path = dir.File("corrupt.lcmlog");
-  WriteFlightLog(flight, path);
-  const auto places = EventPlaces(path);
+  WrittenFlight log = WriteSynthetic(dir, "corrupt.lcmlog", 5);
   // Sample 2's frame event (index 8): wreck its header (magic and lengths).
-  testing::OverwriteBytes(path, places[8].offset + 1, 30, 0x5A);
+  testing::OverwriteBytes(log.path, log.places[8].offset + 1, 30, 0x5A);
 
-  const FlightLogReadResult read = ReadFlightLog(path);
-  // Sample 2 has no frame any more; samples 0, 3 and 4 are intact.
-  ASSERT_EQ(read.flight.samples.size(), 4u);
-  EXPECT_EQ(read.flight.samples[1].utime, FrameUtime(1));
-  ExpectSameSample(flight.samples[0], read.flight.samples[0]);
-  ExpectSameSample(flight.samples[3], read.flight.samples[2]);
-  ExpectSameSample(flight.samples[4], read.flight.samples[3]);
-  ExpectSameImage(flight.samples[1].image, read.flight.samples[1].image);
+  const FlightLogReadResult read = ReadFlightLog(log.path);
+  // Sample 2 has no frame any more. LCM's reader also drops the event before a
+  // damaged header (sample 1's subject mocap), so sample 1 has no subject or label.
+  log.flight.samples[1].subject_truth.reset();
+  log.flight.samples[1].label.reset();
+  ExpectKeptSamples(log.flight, {0, 1, 3, 4}, read.flight);
   ASSERT_EQ(read.issues.size(), 1u);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(1));
-  EXPECT_THAT(read.issues[0].message, HasSubstr("damaged"));
+  ExpectIssue(read.issues[0], kChannels.drone_mocap, FrameUtime(1), "damaged");
   EXPECT_THAT(read.issues[0].message,
               HasSubstr("resumed at " + kChannels.odometry + " at utime " +
                         std::to_string(FrameUtime(2))));
@@ -283,20 +297,13 @@ TEST(FlightLogTest, CorruptBytesInTheMiddleLoseOnlyTheDamagedStretch) {
 
 TEST(FlightLogTest, CorruptLengthFieldIsSkipped) {
   ScratchDir dir;
-  const Flight flight = SyntheticFlight(4);
-  const std::string path = dir.File("length.lcmlog");
-  WriteFlightLog(flight, path);
-  const auto places = EventPlaces(path);
+  const WrittenFlight log = WriteSynthetic(dir, "length.lcmlog", 4);
   // Sample 1's frame event (index 4): a data length of about 2 GB.
-  testing::OverwriteBytes(path, places[4].offset + 24, 4, 0x7F);
-  const FlightLogReadResult read = ReadFlightLog(path);
-  ASSERT_EQ(read.flight.samples.size(), 3u);
-  ExpectSameSample(flight.samples[0], read.flight.samples[0]);
-  ExpectSameSample(flight.samples[2], read.flight.samples[1]);
-  ExpectSameSample(flight.samples[3], read.flight.samples[2]);
+  testing::OverwriteBytes(log.path, log.places[4].offset + 24, 4, 0x7F);
+  const FlightLogReadResult read = ReadFlightLog(log.path);
+  ExpectKeptSamples(log.flight, {0, 2, 3}, read.flight);
   ASSERT_EQ(read.issues.size(), 1u);
-  EXPECT_EQ(read.issues[0].channel, kChannels.subject_mocap);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(0));
+  ExpectIssue(read.issues[0], kChannels.subject_mocap, FrameUtime(0));
 }
 
 TEST(FlightLogTest, FrameOfTheWrongSizeOrFormatIsReportedAndSkipped) {
@@ -319,12 +326,8 @@ TEST(FlightLogTest, FrameOfTheWrongSizeOrFormatIsReportedAndSkipped) {
   EXPECT_EQ(read.flight.samples[1].utime, FrameUtime(3));
   EXPECT_EQ(read.flight.samples[1].odometry.x, 3.0);
   ASSERT_EQ(read.issues.size(), 2u);
-  EXPECT_EQ(read.issues[0].channel, kChannels.camera);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(1));
-  EXPECT_THAT(read.issues[0].message, HasSubstr("80x48"));
-  EXPECT_EQ(read.issues[1].channel, kChannels.camera);
-  EXPECT_EQ(read.issues[1].utime, FrameUtime(2));
-  EXPECT_THAT(read.issues[1].message, HasSubstr("pixel format 7"));
+  ExpectIssue(read.issues[0], kChannels.camera, FrameUtime(1), "80x48");
+  ExpectIssue(read.issues[1], kChannels.camera, FrameUtime(2), "pixel format 7");
 }
 
 TEST(FlightLogTest, NanOdometryIsReportedAndItsFrameSkipped) {
@@ -351,13 +354,9 @@ TEST(FlightLogTest, NanOdometryIsReportedAndItsFrameSkipped) {
   // The NaN odometry, the infinite yaw, and the frame left without odometry (the
   // previous odometry is 250 ms older).
   ASSERT_EQ(read.issues.size(), 3u);
-  EXPECT_EQ(read.issues[0].channel, kChannels.odometry);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(1));
-  EXPECT_THAT(read.issues[0].message, HasSubstr("NaN"));
-  EXPECT_EQ(read.issues[1].channel, kChannels.subject_mocap);
-  EXPECT_EQ(read.issues[1].utime, FrameUtime(2));
-  EXPECT_EQ(read.issues[2].channel, kChannels.camera);
-  EXPECT_EQ(read.issues[2].utime, FrameUtime(1));
+  ExpectIssue(read.issues[0], kChannels.odometry, FrameUtime(1), "NaN");
+  ExpectIssue(read.issues[1], kChannels.subject_mocap, FrameUtime(2));
+  ExpectIssue(read.issues[2], kChannels.camera, FrameUtime(1));
 }
 
 TEST(FlightLogTest, UndecodableMessageIsReported) {
@@ -375,9 +374,7 @@ TEST(FlightLogTest, UndecodableMessageIsReported) {
   const FlightLogReadResult read = ReadFlightLog(path);
   EXPECT_EQ(read.flight.samples.size(), 1u);
   ASSERT_EQ(read.issues.size(), 2u);
-  EXPECT_EQ(read.issues[0].channel, kChannels.camera);
-  EXPECT_EQ(read.issues[0].utime, FrameUtime(1));
-  EXPECT_THAT(read.issues[0].message, HasSubstr("image_t"));
+  ExpectIssue(read.issues[0], kChannels.camera, FrameUtime(1), "image_t");
   EXPECT_EQ(read.issues[1].channel, kChannels.drone_mocap);
 }
 
