@@ -227,6 +227,23 @@ void CheckWritable(const Flight& flight) {
   }
 }
 
+// The reader tells streams apart by channel only, and LCM stores names of 1 to 999 bytes.
+void CheckChannels(const FlightChannels& channels) {
+  const std::array<const std::string*, 4> names = {&channels.camera, &channels.odometry,
+                                                   &channels.drone_mocap, &channels.subject_mocap};
+  for (size_t i = 0; i < names.size(); ++i) {
+    if (names[i]->empty() || names[i]->size() >= static_cast<size_t>(kMaxChannelBytes)) {
+      throw std::invalid_argument("flight log channel name '" + *names[i] +
+                                  "' must have 1 to 999 bytes");
+    }
+    for (size_t j = 0; j < i; ++j) {
+      if (*names[i] == *names[j]) {
+        throw std::invalid_argument("flight log channel '" + *names[i] + "' is used twice");
+      }
+    }
+  }
+}
+
 // Moves `from` to `to` unless `to` exists (atomically where the file system allows).
 void RenameNoReplace(const std::string& from, const std::string& to) {
   if (renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return;
@@ -360,6 +377,7 @@ void ForEachLogEvent(const std::string& path, const std::function<void(const Log
 
 void WriteFlightLog(const Flight& flight, const std::string& path, const FlightChannels& channels) {
   if (fs::exists(path)) throw std::runtime_error("flight log " + Quoted(path) + " already exists");
+  CheckChannels(channels);
   CheckWritable(flight);
 
   // A temporary name beside the final one (same file system, so the rename is atomic).

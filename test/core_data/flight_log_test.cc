@@ -222,6 +222,28 @@ TEST(FlightLogTest, LabelIsTheSubjectSeenFromTheDrone) {
   EXPECT_NEAR(label.phi, 0.0, 1e-12);
 }
 
+TEST(FlightLogTest, OtherChannelNamesRoundTripAndMustBeDistinct) {
+  ScratchDir dir;
+  FlightChannels renamed;
+  renamed.camera = "CAM";
+  renamed.odometry = "ODOM";
+  renamed.drone_mocap = "VICON_CF";
+  renamed.subject_mocap = "VICON_HEAD";
+  const Flight flight = SyntheticFlight(2);
+  const std::string path = dir.File("renamed.lcmlog");
+  WriteFlightLog(flight, path, renamed);
+  ExpectKeptSamples(flight, {0, 1}, ReadFlightLog(path, renamed).flight);
+  // With the default names, nothing in this log is a frame.
+  EXPECT_TRUE(ReadFlightLog(path).flight.samples.empty());
+
+  FlightChannels clash = renamed;
+  clash.subject_mocap = clash.drone_mocap;
+  EXPECT_THROW(WriteFlightLog(flight, dir.File("clash.lcmlog"), clash), std::invalid_argument);
+  FlightChannels unnamed = renamed;
+  unnamed.camera.clear();
+  EXPECT_THROW(WriteFlightLog(flight, dir.File("unnamed.lcmlog"), unnamed), std::invalid_argument);
+}
+
 TEST(FlightLogTest, RefusesToOverwriteAnExistingFile) {
   ScratchDir dir;
   const std::string path = dir.File("exists.lcmlog");
