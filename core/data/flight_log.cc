@@ -12,6 +12,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <numbers>
 #include <optional>
 #include <stdexcept>
@@ -132,6 +133,13 @@ class DamageTracker {
 // ---------------------------------------------------------------------------
 // Messages <-> samples.
 
+// A value of a stream at a time (a channel's poses, the previous odometry).
+template <typename T>
+struct Timed {
+  int64_t utime;
+  T value;
+};
+
 bool IsFinite(const Pose4d& pose) {
   return std::isfinite(pose.x) && std::isfinite(pose.y) && std::isfinite(pose.z) &&
          std::isfinite(pose.phi);
@@ -170,7 +178,8 @@ nanotune_msgs::image_t ImageMessage(const Sample& sample, int64_t seq) {
   return message;
 }
 
-nanotune_msgs::odometry_t OdometryMessage(const Sample& sample, const Sample* previous) {
+nanotune_msgs::odometry_t OdometryMessage(const Sample& sample,
+                                          const std::optional<Timed<Pose4d>>& previous) {
   nanotune_msgs::odometry_t message{};
   message.utime = sample.utime;
   message.x = sample.odometry.x;
@@ -178,12 +187,12 @@ nanotune_msgs::odometry_t OdometryMessage(const Sample& sample, const Sample* pr
   message.z = sample.odometry.z;
   message.yaw = sample.odometry.phi;
   message.vx = message.vy = message.vz = message.yaw_rate = 0.0;
-  if (previous != nullptr) {
+  if (previous) {
     const double dt = (sample.utime - previous->utime) * 1e-6;
-    message.vx = (sample.odometry.x - previous->odometry.x) / dt;
-    message.vy = (sample.odometry.y - previous->odometry.y) / dt;
-    message.vz = (sample.odometry.z - previous->odometry.z) / dt;
-    message.yaw_rate = geometry::WrapAngle(sample.odometry.phi - previous->odometry.phi) / dt;
+    message.vx = (sample.odometry.x - previous->value.x) / dt;
+    message.vy = (sample.odometry.y - previous->value.y) / dt;
+    message.vz = (sample.odometry.z - previous->value.z) / dt;
+    message.yaw_rate = geometry::WrapAngle(sample.odometry.phi - previous->value.phi) / dt;
   }
   return message;
 }
@@ -201,29 +210,28 @@ nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const char* body, const 
   return message;
 }
 
-void CheckWritable(const Flight& flight) {
-  for (size_t i = 0; i < flight.samples.size(); ++i) {
-    const Sample& sample = flight.samples[i];
-    const std::string where = "sample " + std::to_string(i) + " (utime " +
-                              std::to_string(sample.utime) + ")";
-    if (i > 0 && sample.utime <= flight.samples[i - 1].utime) {
-      throw std::invalid_argument(where + ": utimes must strictly increase");
-    }
-    if (sample.image.type() != CV_8UC1 || sample.image.rows != kFrameHeight ||
-        sample.image.cols != kFrameWidth) {
-      throw std::invalid_argument(where + ": the frame is " + std::to_string(sample.image.cols) +
-                                  "x" + std::to_string(sample.image.rows) + " of OpenCV type " +
-                                  std::to_string(sample.image.type()) + ", not " +
-                                  std::to_string(kFrameWidth) + "x" +
-                                  std::to_string(kFrameHeight) + " CV_8UC1");
-    }
-    if (!IsFinite(sample.odometry)) throw std::invalid_argument(where + ": non-finite odometry");
-    if (sample.drone_truth && !IsFinite(*sample.drone_truth)) {
-      throw std::invalid_argument(where + ": non-finite drone pose");
-    }
-    if (sample.subject_truth && !IsFinite(*sample.subject_truth)) {
-      throw std::invalid_argument(where + ": non-finite subject pose");
-    }
+// Throws std::invalid_argument when `sample` (number `index`, following one at
+// `previous_utime`) could not be read back as it is.
+void CheckSample(const Sample& sample, int64_t index, std::optional<int64_t> previous_utime) {
+  const std::string where =
+      "sample " + std::to_string(index) + " (utime " + std::to_string(sample.utime) + ")";
+  if (previous_utime && sample.utime <= *previous_utime) {
+    throw std::invalid_argument(where + ": utimes must strictly increase");
+  }
+  if (sample.image.type() != CV_8UC1 || sample.image.rows != kFrameHeight ||
+      sample.image.cols != kFrameWidth) {
+    throw std::invalid_argument(where + ": the frame is " + std::to_string(sample.image.cols) +
+                                "x" + std::to_string(sample.image.rows) + " of OpenCV type " +
+                                std::to_string(sample.image.type()) + ", not " +
+                                std::to_string(kFrameWidth) + "x" + std::to_string(kFrameHeight) +
+                                " CV_8UC1");
+  }
+  if (!IsFinite(sample.odometry)) throw std::invalid_argument(where + ": non-finite odometry");
+  if (sample.drone_truth && !IsFinite(*sample.drone_truth)) {
+    throw std::invalid_argument(where + ": non-finite drone pose");
+  }
+  if (sample.subject_truth && !IsFinite(*sample.subject_truth)) {
+    throw std::invalid_argument(where + ": non-finite subject pose");
   }
 }
 
@@ -257,13 +265,7 @@ void RenameNoReplace(const std::string& from, const std::string& to) {
   fs::rename(from, to);
 }
 
-// Timed values of one channel, sorted by utime, and the lookup the reader uses.
-template <typename T>
-struct Timed {
-  int64_t utime;
-  T value;
-};
-
+// The lookup the reader uses on a channel's values, sorted by utime.
 template <typename T>
 std::optional<T> LatestWithin(const std::vector<Timed<T>>& series, int64_t utime) {
   auto after = std::upper_bound(series.begin(), series.end(), utime,
@@ -375,63 +377,100 @@ void ForEachLogEvent(const std::string& path, const std::function<void(const Log
   damage.EndOfFile(file_size);
 }
 
-void WriteFlightLog(const Flight& flight, const std::string& path, const FlightChannels& channels) {
-  if (fs::exists(path)) throw std::runtime_error("flight log " + Quoted(path) + " already exists");
-  CheckChannels(channels);
-  CheckWritable(flight);
+struct FlightLogWriter::State {
+  std::string path;
+  std::string temp_path;
+  FlightChannels channels;
+  std::unique_ptr<lcm::LogFile> log;
+  int64_t samples = 0;
+  std::optional<Timed<Pose4d>> previous_odometry;
 
-  // A temporary name beside the final one (same file system, so the rename is atomic).
-  static std::atomic<int> writes{0};
-  const std::string temp_path =
-      path + ".partial-" + std::to_string(getpid()) + "-" + std::to_string(writes++);
-  struct RemoveOnFailure {
-    const std::string& file;
-    bool armed = true;
-    ~RemoveOnFailure() {
-      if (armed) std::remove(file.c_str());
-    }
-  } cleanup{temp_path};
-
-  {
-    lcm::LogFile log(temp_path, "w");
-    if (!log.good()) {
-      throw std::runtime_error("cannot create flight log " + Quoted(path) + " (temporary " +
-                               Quoted(temp_path) + "): " + std::strerror(errno));
-    }
-    auto write = [&](const std::string& channel, int64_t utime, std::vector<uint8_t> bytes) {
-      lcm::LogEvent event;
-      event.eventnum = 0;  // LCM numbers events itself
-      event.timestamp = utime;
-      event.channel = channel;
-      event.datalen = static_cast<int32_t>(bytes.size());
-      event.data = bytes.data();
-      if (log.writeEvent(&event) != 0) {
-        throw std::runtime_error("writing flight log " + Quoted(path) + " failed at " +
-                                 Describe(channel, utime));
-      }
-    };
-    for (size_t i = 0; i < flight.samples.size(); ++i) {
-      const Sample& sample = flight.samples[i];
-      const Sample* previous = i > 0 ? &flight.samples[i - 1] : nullptr;
-      write(channels.camera, sample.utime, Encode(ImageMessage(sample, static_cast<int64_t>(i))));
-      write(channels.odometry, sample.utime, Encode(OdometryMessage(sample, previous)));
-      if (sample.drone_truth) {
-        write(channels.drone_mocap, sample.utime,
-              Encode(MocapMessage(sample.utime, kDroneBody, *sample.drone_truth)));
-      }
-      if (sample.subject_truth) {
-        write(channels.subject_mocap, sample.utime,
-              Encode(MocapMessage(sample.utime, kSubjectBody, *sample.subject_truth)));
-      }
-    }
-    FILE* file = log.getFilePtr();
-    if (fflush(file) != 0 || ferror(file) != 0 || fsync(fileno(file)) != 0) {
-      throw std::runtime_error("writing flight log " + Quoted(path) + " failed: " +
-                               std::strerror(errno));
+  void Write(const std::string& channel, int64_t utime, std::vector<uint8_t> bytes) {
+    lcm::LogEvent event;
+    event.eventnum = 0;  // LCM numbers events itself
+    event.timestamp = utime;
+    event.channel = channel;
+    event.datalen = static_cast<int32_t>(bytes.size());
+    event.data = bytes.data();
+    if (log->writeEvent(&event) != 0) {
+      throw std::runtime_error("writing flight log " + Quoted(path) + " failed at " +
+                               Describe(channel, utime) + ": " + std::strerror(errno));
     }
   }
-  RenameNoReplace(temp_path, path);
-  cleanup.armed = false;
+};
+
+FlightLogWriter::FlightLogWriter(const std::string& path, const FlightChannels& channels)
+    : state_(std::make_unique<State>()) {
+  CheckChannels(channels);
+  if (fs::exists(path)) throw std::runtime_error("flight log " + Quoted(path) + " already exists");
+  // A temporary name beside the final one (same file system, so the rename is atomic).
+  static std::atomic<int> writers{0};
+  state_->path = path;
+  state_->temp_path =
+      path + ".partial-" + std::to_string(getpid()) + "-" + std::to_string(writers++);
+  state_->channels = channels;
+  state_->log = std::make_unique<lcm::LogFile>(state_->temp_path, "w");
+  if (!state_->log->good()) {
+    throw std::runtime_error("cannot create flight log " + Quoted(path) + " (temporary " +
+                             Quoted(state_->temp_path) + "): " + std::strerror(errno));
+  }
+}
+
+FlightLogWriter::~FlightLogWriter() {
+  if (state_->log) {  // not closed: discard the partial file
+    state_->log.reset();
+    std::remove(state_->temp_path.c_str());
+  }
+}
+
+void FlightLogWriter::Append(const Sample& sample) {
+  if (!state_->log) throw std::logic_error("FlightLogWriter::Append after Close");
+  CheckSample(sample, state_->samples,
+              state_->previous_odometry ? std::optional(state_->previous_odometry->utime)
+                                        : std::nullopt);
+  const FlightChannels& channels = state_->channels;
+  state_->Write(channels.camera, sample.utime, Encode(ImageMessage(sample, state_->samples)));
+  state_->Write(channels.odometry, sample.utime,
+                Encode(OdometryMessage(sample, state_->previous_odometry)));
+  if (sample.drone_truth) {
+    state_->Write(channels.drone_mocap, sample.utime,
+                  Encode(MocapMessage(sample.utime, kDroneBody, *sample.drone_truth)));
+  }
+  if (sample.subject_truth) {
+    state_->Write(channels.subject_mocap, sample.utime,
+                  Encode(MocapMessage(sample.utime, kSubjectBody, *sample.subject_truth)));
+  }
+  state_->previous_odometry = Timed<Pose4d>{sample.utime, sample.odometry};
+  ++state_->samples;
+}
+
+void FlightLogWriter::Close() {
+  if (!state_->log) throw std::logic_error("FlightLogWriter::Close called twice");
+  FILE* file = state_->log->getFilePtr();
+  if (fflush(file) != 0 || ferror(file) != 0 || fsync(fileno(file)) != 0) {
+    throw std::runtime_error("writing flight log " + Quoted(state_->path) + " failed: " +
+                             std::strerror(errno));
+  }
+  state_->log.reset();  // closes the file
+  try {
+    RenameNoReplace(state_->temp_path, state_->path);
+  } catch (...) {
+    std::remove(state_->temp_path.c_str());
+    throw;
+  }
+}
+
+int64_t FlightLogWriter::samples_written() const { return state_->samples; }
+
+void WriteFlightLog(const Flight& flight, const std::string& path, const FlightChannels& channels) {
+  // Check everything first, so a bad sample costs no writing.
+  for (size_t i = 0; i < flight.samples.size(); ++i) {
+    CheckSample(flight.samples[i], static_cast<int64_t>(i),
+                i > 0 ? std::optional(flight.samples[i - 1].utime) : std::nullopt);
+  }
+  FlightLogWriter writer(path, channels);
+  for (const Sample& sample : flight.samples) writer.Append(sample);
+  writer.Close();
 }
 
 FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels& channels) {

@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -41,6 +42,29 @@ struct FlightLogReadResult {
 // utimes that do not strictly increase.)
 void WriteFlightLog(const Flight& flight, const std::string& path,
                     const FlightChannels& channels = {});
+
+// Writes a flight log sample by sample, for flights too long to hold in memory:
+// the same events and checks as WriteFlightLog. The log appears under `path` only
+// when Close() succeeds; a writer destroyed before that removes its partial file.
+class FlightLogWriter {
+ public:
+  // Throws like WriteFlightLog when `path` exists or cannot be created.
+  explicit FlightLogWriter(const std::string& path, const FlightChannels& channels = {});
+  ~FlightLogWriter();
+  FlightLogWriter(const FlightLogWriter&) = delete;
+  FlightLogWriter& operator=(const FlightLogWriter&) = delete;
+
+  // Throws std::invalid_argument for a sample WriteFlightLog would refuse (its utime
+  // must be after the previous sample's); nothing of it is written then.
+  void Append(const Sample& sample);
+  // Flushes and moves the log to `path`.
+  void Close();
+  int64_t samples_written() const;
+
+ private:
+  struct State;
+  std::unique_ptr<State> state_;
+};
 
 // Reads a flight back; bad events are skipped and reported in `issues`. Throws
 // std::runtime_error when the file cannot be read as an LCM log at all.

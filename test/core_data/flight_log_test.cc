@@ -244,6 +244,38 @@ TEST(FlightLogTest, OtherChannelNamesRoundTripAndMustBeDistinct) {
   EXPECT_THROW(WriteFlightLog(flight, dir.File("unnamed.lcmlog"), unnamed), std::invalid_argument);
 }
 
+std::string FileBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+TEST(FlightLogTest, StreamingWriterWritesTheSameFileOnlyWhenClosed) {
+  ScratchDir dir;
+  const Flight flight = SyntheticFlight(3);
+  WriteFlightLog(flight, dir.File("whole.lcmlog"));
+  const std::string path = dir.File("streamed.lcmlog");
+  FlightLogWriter writer(path);
+  writer.Append(flight.samples[0]);
+  writer.Append(flight.samples[1]);
+  EXPECT_THROW(writer.Append(flight.samples[0]), std::invalid_argument);  // goes back in time
+  writer.Append(flight.samples[2]);
+  EXPECT_FALSE(fs::exists(path));
+  writer.Close();
+  EXPECT_EQ(writer.samples_written(), 3);
+  ASSERT_TRUE(fs::exists(path));
+  EXPECT_EQ(FileBytes(path), FileBytes(dir.File("whole.lcmlog")));
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 2);
+}
+
+TEST(FlightLogTest, StreamingWriterDestroyedBeforeCloseLeavesNothing) {
+  ScratchDir dir;
+  {
+    FlightLogWriter writer(dir.File("abandoned.lcmlog"));
+    writer.Append(SyntheticFlight(1).samples[0]);
+  }
+  EXPECT_TRUE(fs::is_empty(dir.path()));
+}
+
 TEST(FlightLogTest, RefusesToOverwriteAnExistingFile) {
   ScratchDir dir;
   const std::string path = dir.File("exists.lcmlog");
@@ -254,9 +286,7 @@ TEST(FlightLogTest, RefusesToOverwriteAnExistingFile) {
   } catch (const std::runtime_error& e) {
     EXPECT_THAT(e.what(), HasSubstr(path));
   }
-  std::ifstream in(path);
-  std::string content((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  EXPECT_EQ(content, "keep me");
+  EXPECT_EQ(FileBytes(path), "keep me");
 }
 
 TEST(FlightLogTest, FailedWriteLeavesNoFile) {
