@@ -33,13 +33,13 @@ struct FlightLogReadResult {
 };
 
 // Writes every sample's frame, odometry and (when present) motion-capture poses.
-// (Details, see docs/flight_logs.md: all events of a sample carry its utime as
-// message utime and event timestamp; odometry velocities are finite differences.
-// Throws std::runtime_error naming `path` when it already exists; writes to a
-// temporary name beside it and renames, so a failed write leaves no file at
-// `path`. Throws std::invalid_argument for a sample that could not be read back:
-// a frame that is not CV_8UC1 kFrameHeight x kFrameWidth, a non-finite pose, or
-// utimes that do not strictly increase.)
+// All events of a sample carry its utime as message utime and event timestamp;
+// odometry velocities are finite differences (docs/flight_logs.md). Throws
+// std::runtime_error naming `path` when it already exists; writes to a temporary
+// name beside it and renames, so a failed write leaves no file at `path`. Throws
+// std::invalid_argument for a sample that could not be read back as it is: a frame
+// that is not CV_8UC1 kFrameHeight x kFrameWidth, a non-finite pose, or utimes that
+// do not strictly increase; and for empty or repeated channel names.
 void WriteFlightLog(const Flight& flight, const std::string& path,
                     const FlightChannels& channels = {});
 
@@ -68,10 +68,10 @@ class FlightLogWriter {
 
 // Reads a flight back; bad events are skipped and reported in `issues`. Throws
 // std::runtime_error when the file cannot be read as an LCM log at all.
-// (Odometry and motion capture are matched to a frame at its exact utime, else the
+// Odometry and motion capture are matched to a frame at its exact utime, else the
 // latest event at most 50 ms before it; a frame without odometry is skipped and
 // reported. The label is recomputed as drone_truth.Between(subject_truth). The
-// flight's name is the file name without its extension.)
+// flight's name is the file name without its extension.
 FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels& channels = {});
 
 // One event of an LCM log, as stored in the file. `channel` and `data` point into
