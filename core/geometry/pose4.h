@@ -49,6 +49,25 @@ struct Pose4 {
 
   Eigen::Matrix<T, 4, 1> Vector() const { return {x, y, z, phi}; }
   static Pose4 FromVector(const Eigen::Matrix<T, 4, 1>& v) { return Pose4{v[0], v[1], v[2], v[3]}; }
+  // The SE(3) matrix [Rz(phi) t; 0 1] of Trans(x, y, z) * Rz(phi).
+  Eigen::Matrix<T, 4, 4> ToMatrix() const {
+    using std::cos;
+    using std::sin;
+    const T c = cos(phi);
+    const T s = sin(phi);
+    Eigen::Matrix<T, 4, 4> m;
+    m << c, -s, T(0), x,  //
+        s, c, T(0), y,    //
+        T(0), T(0), T(1), z, T(0), T(0), T(0), T(1);
+    return m;
+  }
+  // Projects an SE(3) matrix onto 4 DOF: keeps the translation and the yaw of the
+  // rotation's x axis (exact for matrices built as Trans * Rz; roll and pitch, if
+  // any, are dropped rather than rejected because odometry matrices carry small tilts).
+  static Pose4 FromMatrix(const Eigen::Matrix<T, 4, 4>& m) {
+    using std::atan2;
+    return Pose4{m(0, 3), m(1, 3), m(2, 3), atan2(m(1, 0), m(0, 0))};
+  }
   template <typename U>
   Pose4<U> Cast() const {
     return Pose4<U>{U(x), U(y), U(z), U(phi)};
