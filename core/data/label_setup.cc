@@ -1,0 +1,145 @@
+#include "core/data/label_setup.h"
+
+#include <array>
+#include <stdexcept>
+
+namespace nanotune::data {
+namespace {
+
+using D = DroneMotionSource;
+using S = SubjectMotionSource;
+
+constexpr std::array<LabelSetupSpec, 7> kSpecs = {{
+    {LabelSetup::kIdeal, "ideal", "t(a)",
+     "task loss on every frame with motion-capture labels (the ideal upper bound)", true, 0,
+     false, 0, D::kTruth, S::kTruth},
+    {LabelSetup::kScPerfect, "sc-perfect", "sc(a, dD, dH)",
+     "state consistency on all frames, perfect drone and subject odometry", false, 0, true, 0,
+     D::kTruth, S::kTruth},
+    {LabelSetup::kScNoisy, "sc-noisy", "sc(a, dD~, dH)",
+     "state consistency on all frames, noisy onboard odometry, perfect subject odometry", false,
+     0, true, 0, D::kOdometry, S::kTruth},
+    {LabelSetup::kScUnknown, "sc-unknown", "sc(a, dD~, H?)",
+     "state consistency on all frames, noisy onboard odometry, subject assumed still", false, 0,
+     true, 0, D::kOdometry, S::kAssumedStill},
+    {LabelSetup::kScUnknownPerfect, "sc-unknown-perfect", "sc(a, dD, H?)",
+     "state consistency on all frames, perfect drone odometry, subject assumed still", false, 0,
+     true, 0, D::kTruth, S::kAssumedStill},
+    {LabelSetup::kT32Sc, "t32+sc", "t(s32) + sc(a, dD~, H?)",
+     "task loss on 32 subject-still frames + state consistency on all frames (noisy "
+     "odometry, subject assumed still)",
+     false, 32, true, 0, D::kOdometry, S::kAssumedStill},
+    {LabelSetup::kT32Sc128, "t32+sc128", "t(s32) + sc(s128, dD~, H?)",
+     "task loss on 32 subject-still frames + state consistency from 128 subject-still "
+     "frames (noisy odometry, subject assumed still)",
+     false, 32, true, 128, D::kOdometry, S::kAssumedStill},
+}};
+
+}  // namespace
+
+std::span<const LabelSetupSpec> AllLabelSetups() { return kSpecs; }
+
+const LabelSetupSpec& Spec(LabelSetup setup) {
+  for (const LabelSetupSpec& spec : kSpecs) {
+    if (spec.setup == setup) return spec;
+  }
+  throw std::invalid_argument("unknown LabelSetup value " +
+                              std::to_string(static_cast<int>(setup)));
+}
+
+std::string ToString(LabelSetup setup) { return Spec(setup).name; }
+
+std::string ValidLabelSetupNames() {
+  std::string names;
+  for (const LabelSetupSpec& spec : kSpecs) {
+    if (!names.empty()) names += ", ";
+    names += spec.name;
+  }
+  return names;
+}
+
+LabelSetup ParseLabelSetup(std::string_view name) {
+  for (const LabelSetupSpec& spec : kSpecs) {
+    if (name == spec.name) return spec.setup;
+  }
+  throw std::invalid_argument("unknown label setup '" + std::string(name) +
+                              "'; valid setups: " + ValidLabelSetupNames());
+}
+
+void CheckFlightSupports(const Flight& flight, std::span<const int> frames, LabelSetup setup) {
+  const LabelSetupSpec& spec = Spec(setup);
+  const auto fail = [&](int frame, const char* channel, const char* use) {
+    throw std::invalid_argument("label setup " + std::string(spec.name) + " needs " + channel +
+                                " (" + use + ") but frame " + std::to_string(frame) +
+                                " of flight '" + flight.name + "' has none");
+  };
+  for (const int frame : frames) {
+    const Sample& s = flight.samples.at(frame);
+    if (spec.NeedsLabels() && !s.label) fail(frame, "labels", "task-loss targets");
+    if (spec.NeedsDroneTruth() && !s.drone_truth) {
+      fail(frame, "drone motion capture", "perfect drone odometry");
+    }
+    if (spec.NeedsSubjectTruth() && !s.subject_truth) {
+      fail(frame, "subject motion capture", "subject motion or subject-still frames");
+    }
+  }
+}
+
+std::vector<geometry::PosePair> PosePairsFromFlight(const Flight& flight,
+                                                    std::span<const FrameIndexPair> pairs,
+                                                    DroneMotionSource drone_motion,
+                                                    SubjectMotionSource subject_motion) {
+  std::vector<geometry::PosePair> out;
+  out.reserve(pairs.size());
+  for (const FrameIndexPair& p : pairs) {
+    const Sample& a = flight.samples.at(p.i);
+    const Sample& b = flight.samples.at(p.j);
+    geometry::PosePair pair{p.i, p.j, {}, geometry::Pose4d::Identity()};
+    if (drone_motion == DroneMotionSource::kTruth) {
+      if (!a.drone_truth || !b.drone_truth) {
+        throw std::invalid_argument("pair (" + std::to_string(p.i) + ", " + std::to_string(p.j) +
+                                    ") lacks drone motion capture for perfect odometry");
+      }
+      pair.odometry_ij = geometry::RelativeMotion(*a.drone_truth, *b.drone_truth);
+    } else {
+      pair.odometry_ij = geometry::RelativeMotion(a.odometry, b.odometry);
+    }
+    if (subject_motion == SubjectMotionSource::kTruth) {
+      if (!a.subject_truth || !b.subject_truth) {
+        throw std::invalid_argument("pair (" + std::to_string(p.i) + ", " + std::to_string(p.j) +
+                                    ") lacks subject motion capture for subject odometry");
+      }
+      pair.subject_motion_ij = geometry::RelativeMotion(*a.subject_truth, *b.subject_truth);
+    }
+    out.push_back(pair);
+  }
+  return out;
+}
+
+std::vector<geometry::TaskTarget> PropagatedStillTargets(const Flight& flight,
+                                                         std::span<const int> frames,
+                                                         const StillOptions& options) {
+  const std::vector<FrameRun> runs = SubjectStillRuns(flight, options);
+  std::vector<geometry::TaskTarget> targets;
+  for (const int frame : frames) {
+    const FrameRun* run = nullptr;
+    for (const FrameRun& r : runs) {
+      if (frame >= r.begin && frame < r.end) run = &r;
+    }
+    if (run == nullptr) {
+      throw std::invalid_argument("frame " + std::to_string(frame) +
+                                  " is not in a subject-still run; propagated targets need one");
+    }
+    const Sample& anchor = flight.samples[run->begin];
+    if (!anchor.label) {
+      throw std::invalid_argument("still run starting at frame " + std::to_string(run->begin) +
+                                  " has no label to propagate");
+    }
+    const geometry::Pose4d odometry =
+        geometry::RelativeMotion(anchor.odometry, flight.samples[frame].odometry);
+    targets.push_back({frame, geometry::PropagateStillTarget(*anchor.label, odometry)});
+  }
+  return targets;
+}
+
+}  // namespace nanotune::data
