@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 
 #include <Eigen/Geometry>
@@ -8,11 +9,21 @@
 namespace nanotune::geometry {
 namespace {
 
+// Largest element difference, by a plain loop: GCC 12 warns (falsely, inside its own
+// AVX-512 intrinsics) on Eigen's vectorised 4x4 reductions under -march=native.
+double MaxDifference(const Eigen::Matrix4d& a, const Eigen::Matrix4d& b) {
+  double worst = 0.0;
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) worst = std::max(worst, std::abs(a(r, c) - b(r, c)));
+  }
+  return worst;
+}
+
 TEST(Pose4MatrixTest, ToMatrixIsTranslationTimesYaw) {
   const Pose4d p{1.0, -2.0, 0.5, 0.7};
   const Eigen::Affine3d expected =
       Eigen::Translation3d(1.0, -2.0, 0.5) * Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ());
-  EXPECT_TRUE(p.ToMatrix().isApprox(expected.matrix(), 1e-14));
+  EXPECT_LT(MaxDifference(p.ToMatrix(), expected.matrix()), 1e-14);
 }
 
 TEST(Pose4MatrixTest, FromMatrixInvertsToMatrix) {
@@ -26,9 +37,9 @@ TEST(Pose4MatrixTest, FromMatrixInvertsToMatrix) {
 
 TEST(Pose4MatrixTest, ComposeAndInverseAgreeWithMatrices) {
   const Pose4d a{1.0, 0.5, 0.2, 2.5}, b{-0.4, 1.5, -0.1, 1.9};
-  EXPECT_TRUE(a.Compose(b).ToMatrix().isApprox(a.ToMatrix() * b.ToMatrix(), 1e-12));
-  EXPECT_TRUE(a.Inverse().ToMatrix().isApprox(a.ToMatrix().inverse(), 1e-12));
-  EXPECT_TRUE(a.Between(b).ToMatrix().isApprox(a.ToMatrix().inverse() * b.ToMatrix(), 1e-12));
+  EXPECT_LT(MaxDifference(a.Compose(b).ToMatrix(), a.ToMatrix() * b.ToMatrix()), 1e-12);
+  EXPECT_LT(MaxDifference(a.Inverse().ToMatrix(), a.ToMatrix().inverse()), 1e-12);
+  EXPECT_LT(MaxDifference(a.Between(b).ToMatrix(), a.ToMatrix().inverse() * b.ToMatrix()), 1e-12);
 }
 
 }  // namespace

@@ -51,7 +51,7 @@ TEST(StateConsistencyTest, ResidualMatchesPlainMatrixArithmetic) {
     const Eigen::Vector4d expected = MatrixDifference(composed, Se3(c.subject_motion_ij));
     const PairConsistency e = EvaluateStateConsistency(c.prediction_i, c.prediction_j,
                                                        c.odometry_ij, c.subject_motion_ij);
-    EXPECT_TRUE(e.residual.isApprox(expected, 1e-12) || (e.residual - expected).norm() < 1e-12)
+    EXPECT_LT((e.residual - expected).norm(), 1e-12)
         << e.residual.transpose() << " vs " << expected.transpose();
     EXPECT_NEAR(e.l1, expected.cwiseAbs().sum(), 1e-12);
   }
