@@ -5,6 +5,7 @@
 #include <numbers>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <opencv2/imgproc.hpp>
 
@@ -61,6 +62,48 @@ void CheckFrame(const cv::Mat& frame) {
   }
 }
 
+// Standard-normal quantiles at the centres of 2^16 equal-probability bins: a 16-bit
+// random index then yields a normal variate (truncated at about +-4.3 sigma) without
+// transcendental functions, so one 64-bit draw serves four pixels. Exact Box-Muller
+// per pixel cost ~0.37 ms per 160x96 frame, ten times the rest of the augmentation.
+const std::vector<float>& NormalQuantileTable() {
+  static const std::vector<float> table = [] {
+    constexpr int kBins = 1 << 16;
+    std::vector<float> t(kBins);
+    for (int k = 0; k < kBins; ++k) {
+      const double p = (k + 0.5) / kBins;
+      // Phi(x) = erfc(-x / sqrt 2) / 2 is increasing: bisect for Phi(x) = p.
+      double low = -10.0, high = 10.0;
+      for (int it = 0; it < 60; ++it) {
+        const double mid = 0.5 * (low + high);
+        (0.5 * std::erfc(-mid / std::numbers::sqrt2) < p ? low : high) = mid;
+      }
+      t[k] = static_cast<float>(0.5 * (low + high));
+    }
+    return t;
+  }();
+  return table;
+}
+
+void AddGaussianNoise(cv::Mat& image, double sigma, SeededRandom& random) {
+  const std::vector<float>& quantile = NormalQuantileTable();
+  const float s = static_cast<float>(sigma);
+  uint64_t bits = 0;
+  int left = 0;
+  for (int r = 0; r < image.rows; ++r) {
+    float* row = image.ptr<float>(r);
+    for (int c = 0; c < image.cols; ++c) {
+      if (left == 0) {
+        bits = random.Next();
+        left = 4;
+      }
+      row[c] += s * quantile[bits & 0xffff];
+      bits >>= 16;
+      --left;
+    }
+  }
+}
+
 }  // namespace
 
 cv::Mat AugmentPhotometric(const cv::Mat& frame, const PhotometricOptions& options,
@@ -68,6 +111,7 @@ cv::Mat AugmentPhotometric(const cv::Mat& frame, const PhotometricOptions& optio
   CheckFrame(frame);
   CheckRange(options.exposure_gain_min, options.exposure_gain_max, "exposure gain");
   CheckRange(options.contrast_min, options.contrast_max, "contrast");
+  CheckRange(options.noise_sigma_min, options.noise_sigma_max, "noise sigma");
   if (options.blur_kernel < 1) {
     throw std::invalid_argument("PhotometricOptions: blur_kernel must be >= 1, got " +
                                 std::to_string(options.blur_kernel));
@@ -79,7 +123,7 @@ cv::Mat AugmentPhotometric(const cv::Mat& frame, const PhotometricOptions& optio
   const bool vignette = random.Bernoulli(options.vignetting_probability);
   const double vignette_strength = random.Uniform(0.0, options.vignetting_strength_max);
   const bool blur = random.Bernoulli(options.blur_probability);
-  const double noise_sigma = random.Uniform(0.0, options.noise_sigma_max);
+  const double noise_sigma = random.Uniform(options.noise_sigma_min, options.noise_sigma_max);
 
   cv::Mat image;
   frame.convertTo(image, CV_32F, gain);
@@ -100,12 +144,7 @@ cv::Mat AugmentPhotometric(const cv::Mat& frame, const PhotometricOptions& optio
     cv::blur(image, image, cv::Size(options.blur_kernel, options.blur_kernel), cv::Point(-1, -1),
              cv::BORDER_REFLECT_101);
   }
-  if (noise_sigma > 0.0) {
-    for (int r = 0; r < image.rows; ++r) {
-      float* row = image.ptr<float>(r);
-      for (int c = 0; c < image.cols; ++c) row[c] += static_cast<float>(noise_sigma * random.Normal());
-    }
-  }
+  if (noise_sigma > 0.0) AddGaussianNoise(image, noise_sigma, random);
   cv::Mat out;
   image.convertTo(out, CV_8U);  // rounds and saturates to 0..255
   return out;

@@ -54,7 +54,9 @@ struct PhotometricOptions {
   // Contrast: deviations from the frame's mean scaled by a factor uniform in [min, max].
   double contrast_min = 0.7;
   double contrast_max = 1.3;
-  // Gaussian pixel noise, sigma (gray levels) uniform in [0, noise_sigma_max].
+  // Gaussian pixel noise, sigma (gray levels) uniform in [min, max] (drawn from a
+  // 2^16-bin quantile table: truncated at about +-4.3 sigma, which pixels cannot tell).
+  double noise_sigma_min = 0.0;
   double noise_sigma_max = 8.0;
   // Box blur (kernel blur_kernel x blur_kernel) applied with this probability.
   double blur_probability = 0.5;

@@ -21,6 +21,13 @@ void CheckRow(const PoseRows& predictions, int row, const char* what) {
   }
 }
 
+PairConsistency EvaluatePair(const PoseRows& predictions, const PosePair& pair) {
+  CheckRow(predictions, pair.i, "state-consistency pair first");
+  CheckRow(predictions, pair.j, "state-consistency pair second");
+  return EvaluateStateConsistency(RowPose(predictions, pair.i), RowPose(predictions, pair.j),
+                                  pair.odometry_ij, pair.subject_motion_ij);
+}
+
 }  // namespace
 
 PairConsistency EvaluateStateConsistency(const Pose4d& prediction_i, const Pose4d& prediction_j,
@@ -64,11 +71,7 @@ LossAndGradient StateConsistencyLoss(const PoseRows& predictions,
   if (pairs.empty()) return out;
   const double scale = 1.0 / static_cast<double>(pairs.size());
   for (const PosePair& pair : pairs) {
-    CheckRow(predictions, pair.i, "state-consistency pair first");
-    CheckRow(predictions, pair.j, "state-consistency pair second");
-    const PairConsistency e =
-        EvaluateStateConsistency(RowPose(predictions, pair.i), RowPose(predictions, pair.j),
-                                 pair.odometry_ij, pair.subject_motion_ij);
+    const PairConsistency e = EvaluatePair(predictions, pair);
     out.value += scale * e.l1;
     out.gradient.row(pair.i) += scale * e.gradient_i.transpose();
     out.gradient.row(pair.j) += scale * e.gradient_j.transpose();
@@ -113,11 +116,7 @@ ConsistencyStats CheckTrajectoryConsistency(const PoseRows& predictions,
   if (pairs.empty()) return stats;
   Eigen::Vector4d sum_sq = Eigen::Vector4d::Zero();
   for (const PosePair& pair : pairs) {
-    CheckRow(predictions, pair.i, "consistency pair first");
-    CheckRow(predictions, pair.j, "consistency pair second");
-    const PairConsistency e =
-        EvaluateStateConsistency(RowPose(predictions, pair.i), RowPose(predictions, pair.j),
-                                 pair.odometry_ij, pair.subject_motion_ij);
+    const PairConsistency e = EvaluatePair(predictions, pair);
     const Eigen::Vector4d a = e.residual.cwiseAbs();
     stats.mean_abs += a;
     sum_sq += e.residual.cwiseAbs2();

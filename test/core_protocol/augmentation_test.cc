@@ -88,24 +88,25 @@ TEST(AugmentationTest, ReversalSwapsFramesAndInvertsMotions) {
   EXPECT_LT(Reverse(reversed).odometry_ij.Between(pair.odometry_ij).Vector().norm(), 1e-12);
 }
 
-TEST(AugmentationTest, NeutralPhotometricOptionsLeaveTheFrameUnchanged) {
+// Options under which every photometric transform is the identity.
+PhotometricOptions Neutral() {
   PhotometricOptions neutral;
   neutral.exposure_gain_min = neutral.exposure_gain_max = 1.0;
   neutral.contrast_min = neutral.contrast_max = 1.0;
-  neutral.noise_sigma_max = 0.0;
+  neutral.noise_sigma_min = neutral.noise_sigma_max = 0.0;
   neutral.blur_probability = 0.0;
   neutral.vignetting_probability = 0.0;
+  return neutral;
+}
+
+TEST(AugmentationTest, NeutralPhotometricOptionsLeaveTheFrameUnchanged) {
   SeededRandom random(3);
-  EXPECT_TRUE(SameBits(AugmentPhotometric(TestFrame(), neutral, random), TestFrame()));
+  EXPECT_TRUE(SameBits(AugmentPhotometric(TestFrame(), Neutral(), random), TestFrame()));
 }
 
 TEST(AugmentationTest, ExposureGainScalesAndSaturates) {
-  PhotometricOptions gain_only;
+  PhotometricOptions gain_only = Neutral();
   gain_only.exposure_gain_min = gain_only.exposure_gain_max = 2.0;
-  gain_only.contrast_min = gain_only.contrast_max = 1.0;
-  gain_only.noise_sigma_max = 0.0;
-  gain_only.blur_probability = 0.0;
-  gain_only.vignetting_probability = 0.0;
   SeededRandom random(3);
   const cv::Mat out = AugmentPhotometric(TestFrame(), gain_only, random);
   EXPECT_EQ(out.at<uint8_t>(0, 50), 100);  // 50 * 2
@@ -113,11 +114,7 @@ TEST(AugmentationTest, ExposureGainScalesAndSaturates) {
 }
 
 TEST(AugmentationTest, VignettingDarkensTheCorners) {
-  PhotometricOptions vignette_only;
-  vignette_only.exposure_gain_min = vignette_only.exposure_gain_max = 1.0;
-  vignette_only.contrast_min = vignette_only.contrast_max = 1.0;
-  vignette_only.noise_sigma_max = 0.0;
-  vignette_only.blur_probability = 0.0;
+  PhotometricOptions vignette_only = Neutral();
   vignette_only.vignetting_probability = 1.0;
   vignette_only.vignetting_strength_max = 0.5;
   const cv::Mat flat(kFrameHeight, kFrameWidth, CV_8UC1, cv::Scalar(200));
@@ -142,6 +139,32 @@ TEST(AugmentationTest, SameSeedSameBitsDifferentSeedDifferentBits) {
   // Whatever was drawn, the augmented pair is still consistent.
   EXPECT_LT(PairResidual(pa), 1e-12);
   EXPECT_LT(PairResidual(pc), 1e-12);
+}
+
+TEST(AugmentationTest, NoiseHasTheRequestedSigma) {
+  PhotometricOptions noise_only = Neutral();
+  noise_only.noise_sigma_min = noise_only.noise_sigma_max = 10.0;
+  const cv::Mat flat(kFrameHeight, kFrameWidth, CV_8UC1, cv::Scalar(128));
+  SeededRandom random(5);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(AugmentPhotometric(flat, noise_only, random), mean, stddev);
+  // 15,360 pixels: standard errors ~0.08 (mean) and ~0.06 (sigma); rounding to integers
+  // adds 1/12 to the variance: sqrt(100 + 1/12) = 10.004.
+  EXPECT_NEAR(mean[0], 128.0, 0.4);
+  EXPECT_NEAR(stddev[0], 10.0, 0.3);
+}
+
+TEST(AugmentationTest, BoxBlurAveragesNeighbours) {
+  PhotometricOptions blur_only = Neutral();
+  blur_only.blur_probability = 1.0;
+  cv::Mat frame(kFrameHeight, kFrameWidth, CV_8UC1, cv::Scalar(0));
+  frame.at<uint8_t>(40, 40) = 90;
+  SeededRandom random(5);
+  const cv::Mat out = AugmentPhotometric(frame, blur_only, random);
+  // A 3x3 box spreads 90 as 10 over the 9 neighbours.
+  EXPECT_EQ(out.at<uint8_t>(39, 41), 10);
+  EXPECT_EQ(out.at<uint8_t>(40, 40), 10);
+  EXPECT_EQ(out.at<uint8_t>(40, 42), 0);
 }
 
 TEST(AugmentationTest, RejectsWrongFrames) {
