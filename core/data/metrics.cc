@@ -163,6 +163,7 @@ DegenerationVerdict CheckDegeneration(std::span<const Pose4d> predictions,
     if (!(label_spread > 0.0)) ThrowConstantLabels(k, "degeneration guard");
     v.spread_ratio[k] = std::sqrt(SumOfSquares(Deviations(predictions, k))) / label_spread;
     v.mean_spread_ratio += v.spread_ratio[k] / 4.0;
+    v.collapsed[k] = v.spread_ratio[k] < options.min_output_spread_ratio;
   }
   v.degenerate = v.mean_spread_ratio < options.min_mean_spread_ratio;
   std::ostringstream message;
@@ -172,6 +173,9 @@ DegenerationVerdict CheckDegeneration(std::span<const Pose4d> predictions,
   for (int k = 0; k < 4; ++k) message << " " << kOutputNames[k] << "=" << v.spread_ratio[k];
   message << ", mean " << v.mean_spread_ratio << ", threshold "
           << options.min_mean_spread_ratio << ")";
+  for (int k = 0; k < 4; ++k) {
+    if (v.collapsed[k]) message << "; output " << kOutputNames[k] << " collapsed";
+  }
   v.message = message.str();
   return v;
 }

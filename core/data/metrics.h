@@ -68,11 +68,15 @@ class SubjectR2Matrix {
 struct DegenerationOptions {
   // Degenerate when the mean ratio over outputs is below this.
   double min_mean_spread_ratio = 0.25;
+  // An output whose own ratio is below this is reported as collapsed (in `collapsed`
+  // and the message) even when the model as a whole is not degenerate.
+  double min_output_spread_ratio = 0.25;
 };
 
 struct DegenerationVerdict {
   bool degenerate = false;
   std::array<double, 4> spread_ratio{};  // spread(predictions) / spread(labels) per output
+  std::array<bool, 4> collapsed{};       // spread_ratio < min_output_spread_ratio
   double mean_spread_ratio = 0.0;
   std::string message;  // human-readable verdict with the ratios
 };

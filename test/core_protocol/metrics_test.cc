@@ -107,6 +107,19 @@ TEST(DegenerationGuardTest, DoesNotFireOnAGoodPredictor) {
   EXPECT_FALSE(v.degenerate) << v.message;
   EXPECT_GT(v.mean_spread_ratio, 0.8);
   EXPECT_DOUBLE_EQ(CheckDegeneration(Labels(), Labels()).mean_spread_ratio, 1.0);
+  for (bool c : v.collapsed) EXPECT_FALSE(c);
+}
+
+TEST(DegenerationGuardTest, ReportsASingleCollapsedOutput) {
+  // Perfect x, y, z; phi constant: mean ratio 0.75, not degenerate, but phi collapsed.
+  std::vector<Pose4d> predictions = Labels();
+  for (Pose4d& p : predictions) p.phi = 3.0;
+  const DegenerationVerdict v = CheckDegeneration(predictions, Labels());
+  EXPECT_FALSE(v.degenerate);
+  EXPECT_NEAR(v.mean_spread_ratio, 0.75, 1e-12);
+  EXPECT_TRUE(v.collapsed[3]);
+  EXPECT_FALSE(v.collapsed[0]);
+  EXPECT_THAT(v.message, ::testing::HasSubstr("output phi collapsed"));
 }
 
 }  // namespace
