@@ -28,6 +28,10 @@ PairConsistency EvaluatePair(const PoseRows& predictions, const PosePair& pair) 
                                   pair.odometry_ij, pair.subject_motion_ij);
 }
 
+double OutputScale(L1Reduction reduction) {
+  return reduction == L1Reduction::kMeanOverOutputs ? 0.25 : 1.0;
+}
+
 }  // namespace
 
 PairConsistency EvaluateStateConsistency(const Pose4d& prediction_i, const Pose4d& prediction_j,
@@ -65,11 +69,11 @@ Pose4d RowPose(const PoseRows& rows, Eigen::Index row) {
   return Pose4d{rows(row, 0), rows(row, 1), rows(row, 2), rows(row, 3)};
 }
 
-LossAndGradient StateConsistencyLoss(const PoseRows& predictions,
-                                     std::span<const PosePair> pairs) {
+LossAndGradient StateConsistencyLoss(const PoseRows& predictions, std::span<const PosePair> pairs,
+                                     L1Reduction reduction) {
   LossAndGradient out{0.0, PoseRows::Zero(predictions.rows(), 4)};
   if (pairs.empty()) return out;
-  const double scale = 1.0 / static_cast<double>(pairs.size());
+  const double scale = OutputScale(reduction) / static_cast<double>(pairs.size());
   for (const PosePair& pair : pairs) {
     const PairConsistency e = EvaluatePair(predictions, pair);
     out.value += scale * e.l1;
@@ -79,10 +83,11 @@ LossAndGradient StateConsistencyLoss(const PoseRows& predictions,
   return out;
 }
 
-LossAndGradient TaskLoss(const PoseRows& predictions, std::span<const TaskTarget> targets) {
+LossAndGradient TaskLoss(const PoseRows& predictions, std::span<const TaskTarget> targets,
+                         L1Reduction reduction) {
   LossAndGradient out{0.0, PoseRows::Zero(predictions.rows(), 4)};
   if (targets.empty()) return out;
-  const double scale = 1.0 / static_cast<double>(targets.size());
+  const double scale = OutputScale(reduction) / static_cast<double>(targets.size());
   for (const TaskTarget& t : targets) {
     CheckRow(predictions, t.frame, "task target frame");
     const Eigen::Vector4d r = PoseDifference(RowPose(predictions, t.frame), t.target);

@@ -13,8 +13,10 @@
 // the inverse, which would not vanish for perfect data: we use the consistent one.)
 //
 // Distances are L1 on (x, y, z, phi) with the angle difference wrapped to (-pi, pi]:
-// 1 m weighs as 1 rad. Per frame or pair the four absolute values are summed; the
-// losses average over frames (task) or pairs (state consistency).
+// 1 m weighs as 1 rad. The batch losses average over frames (task) or pairs (state
+// consistency) and, by default, over the four outputs too, like PyTorch's nn.L1Loss
+// and train::PoseL1Loss, so that either task loss combines with L_sc at lambda_sc = 1
+// in the same balance; L1Reduction::kSumOverOutputs sums the four instead (4x larger).
 
 #include <span>
 #include <vector>
@@ -104,12 +106,19 @@ struct LossAndGradient {
   PoseRows gradient;
 };
 
+// How the four absolute differences of a frame or pair are reduced.
+enum class L1Reduction {
+  kMeanOverOutputs,  // (|dx| + |dy| + |dz| + |dphi|) / 4, as nn.L1Loss
+  kSumOverOutputs,   // |dx| + |dy| + |dz| + |dphi|
+};
+
 // Eq. 3: mean over pairs of the L1 residual. An empty pair set gives 0.
-LossAndGradient StateConsistencyLoss(const PoseRows& predictions,
-                                     std::span<const PosePair> pairs);
+LossAndGradient StateConsistencyLoss(const PoseRows& predictions, std::span<const PosePair> pairs,
+                                     L1Reduction reduction = L1Reduction::kMeanOverOutputs);
 
 // Eq. 2: mean over targets of the L1 of prediction - target (phi wrapped). Empty -> 0.
-LossAndGradient TaskLoss(const PoseRows& predictions, std::span<const TaskTarget> targets);
+LossAndGradient TaskLoss(const PoseRows& predictions, std::span<const TaskTarget> targets,
+                         L1Reduction reduction = L1Reduction::kMeanOverOutputs);
 
 // Eq. 1: L = L_task + lambda_sc * L_sc, gradients combined the same way. Both must
 // have the predictions' shape (as returned by the two functions above).
@@ -134,7 +143,7 @@ struct ConsistencyStats {
   Eigen::Vector4d mean_abs = Eigen::Vector4d::Zero();  // mean |residual| per component
   Eigen::Vector4d rms = Eigen::Vector4d::Zero();       // sqrt(mean residual^2)
   Eigen::Vector4d max_abs = Eigen::Vector4d::Zero();
-  double mean_l1 = 0.0;  // = the eq. 3 loss
+  double mean_l1 = 0.0;  // mean over pairs of the summed |residual| (= mean_abs.sum())
 };
 
 ConsistencyStats CheckTrajectoryConsistency(const PoseRows& predictions,

@@ -131,12 +131,18 @@ TEST(StateConsistencyTest, BatchLossAveragesPairsAndAccumulatesGradients) {
   const PoseRows rows = ToRows(poses);
   const std::vector<PosePair> pairs = {{0, 1, cases[0].odometry_ij, cases[0].subject_motion_ij},
                                        {1, 2, cases[1].odometry_ij, cases[1].subject_motion_ij}};
-  const LossAndGradient loss = StateConsistencyLoss(rows, pairs);
+  const LossAndGradient loss = StateConsistencyLoss(rows, pairs, L1Reduction::kSumOverOutputs);
   const PairConsistency a = EvaluateStateConsistency(poses[0], poses[1], pairs[0].odometry_ij,
                                                      pairs[0].subject_motion_ij);
   const PairConsistency b = EvaluateStateConsistency(poses[1], poses[2], pairs[1].odometry_ij,
                                                      pairs[1].subject_motion_ij);
   EXPECT_NEAR(loss.value, (a.l1 + b.l1) / 2, 1e-12);
+  // The default reduction also averages over the four outputs, like nn.L1Loss.
+  const LossAndGradient mean = StateConsistencyLoss(rows, pairs);
+  EXPECT_NEAR(mean.value, (a.l1 + b.l1) / 8, 1e-12);
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 4; ++k) EXPECT_NEAR(mean.gradient(r, k), loss.gradient(r, k) / 4, 1e-15);
+  }
   ASSERT_EQ(loss.gradient.rows(), 3);
   // Central differences of the whole batch loss.
   const double h = 1e-6;
@@ -145,9 +151,9 @@ TEST(StateConsistencyTest, BatchLossAveragesPairsAndAccumulatesGradients) {
       PoseRows plus = rows, minus = rows;
       plus(r, k) += h;
       minus(r, k) -= h;
-      const double numeric =
-          (StateConsistencyLoss(plus, pairs).value - StateConsistencyLoss(minus, pairs).value) /
-          (2 * h);
+      const double numeric = (StateConsistencyLoss(plus, pairs, L1Reduction::kSumOverOutputs).value -
+                              StateConsistencyLoss(minus, pairs, L1Reduction::kSumOverOutputs).value) /
+                             (2 * h);
       EXPECT_NEAR(loss.gradient(r, k), numeric, 1e-6) << "row " << r << " col " << k;
     }
   }
@@ -160,7 +166,7 @@ TEST(StateConsistencyTest, TaskLossByHand) {
   // Frame 0 against (1.5, 0.0, 0.1, -3.0): |-.5| + |.5| + |-.1| + wrap(6.0)=|6 - 2pi|.
   // Frame 1 against itself: 0.
   const std::vector<TaskTarget> targets = {{0, {1.5, 0.0, 0.1, -3.0}}, {1, {2.0, -1.0, 0.2, 0.0}}};
-  const LossAndGradient loss = TaskLoss(rows, targets);
+  const LossAndGradient loss = TaskLoss(rows, targets, L1Reduction::kSumOverOutputs);
   EXPECT_NEAR(loss.value, (0.5 + 0.5 + 0.1 + (2 * kPi - 6.0)) / 2, 1e-12);
   // Signs: x below target, y above, z below, phi: 3.0 - (-3.0) wraps to 6 - 2 pi < 0.
   EXPECT_DOUBLE_EQ(loss.gradient(0, 0), -0.5);
@@ -168,13 +174,18 @@ TEST(StateConsistencyTest, TaskLossByHand) {
   EXPECT_DOUBLE_EQ(loss.gradient(0, 2), -0.5);
   EXPECT_DOUBLE_EQ(loss.gradient(0, 3), -0.5);
   EXPECT_EQ(loss.gradient.row(1).norm(), 0.0);
+  // Mean over frames and outputs (nn.L1Loss): 8 absolute differences.
+  const LossAndGradient mean = TaskLoss(rows, targets);
+  EXPECT_NEAR(mean.value, (0.5 + 0.5 + 0.1 + (2 * kPi - 6.0)) / 8, 1e-12);
+  EXPECT_DOUBLE_EQ(mean.gradient(0, 1), 0.125);
   EXPECT_EQ(TaskLoss(rows, {}).value, 0.0);
 }
 
 TEST(StateConsistencyTest, TotalLossWeightsStateConsistency) {
   PoseRows rows(1, 4);
   rows << 1.0, 0.0, 0.0, 0.0;
-  const LossAndGradient task = TaskLoss(rows, std::vector<TaskTarget>{{0, {0.0, 0.0, 0.0, 0.0}}});
+  const LossAndGradient task = TaskLoss(rows, std::vector<TaskTarget>{{0, {0.0, 0.0, 0.0, 0.0}}},
+                                        L1Reduction::kSumOverOutputs);
   LossAndGradient sc{2.0, PoseRows::Constant(1, 4, 1.0)};
   const LossAndGradient total = TotalLoss(task, sc, 0.5);
   EXPECT_DOUBLE_EQ(total.value, 1.0 + 0.5 * 2.0);
