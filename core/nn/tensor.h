@@ -2,7 +2,9 @@
 // A dense float tensor in NCHW layout with 64-byte aligned storage. Vectors and
 // matrices are tensors with h = w = 1 (N x C).
 
+#include <cstddef>
 #include <cstdint>
+#include <new>
 #include <string>
 #include <utility>
 #include <vector>
@@ -11,18 +13,22 @@
 
 namespace nanotune::nn {
 
-// An aligned allocator that leaves resized elements uninitialised: buffers that
-// are overwritten every pass (activations, gradients, scratch) skip a memset.
+// A 64-byte (cache line, AVX-512 register) aligned allocator that leaves resized
+// elements uninitialised: buffers that are overwritten every pass (activations,
+// gradients, scratch) skip a memset.
 template <typename T>
-class UninitializedAllocator : public Eigen::aligned_allocator<T> {
+class UninitializedAllocator {
  public:
-  template <typename U>
-  struct rebind {
-    using other = UninitializedAllocator<U>;
-  };
+  using value_type = T;
+  static constexpr std::align_val_t kAlignment{64};
+
   UninitializedAllocator() = default;
   template <typename U>
   UninitializedAllocator(const UninitializedAllocator<U>&) {}
+  T* allocate(std::size_t n) { return static_cast<T*>(::operator new(n * sizeof(T), kAlignment)); }
+  void deallocate(T* p, std::size_t) noexcept { ::operator delete(p, kAlignment); }
+  template <typename U>
+  bool operator==(const UninitializedAllocator<U>&) const { return true; }
   template <typename U>
   void construct(U* p) noexcept {
     ::new (static_cast<void*>(p)) U;
@@ -69,10 +75,10 @@ class Tensor {
   float& operator[](int64_t i) { return data_[i]; }
   float operator[](int64_t i) const { return data_[i]; }
 
-  Eigen::Map<Eigen::VectorXf, Eigen::Aligned64> flat() {
+  Eigen::Map<Eigen::VectorXf> flat() {
     return {data_.data(), static_cast<Eigen::Index>(data_.size())};
   }
-  Eigen::Map<const Eigen::VectorXf, Eigen::Aligned64> flat() const {
+  Eigen::Map<const Eigen::VectorXf> flat() const {
     return {data_.data(), static_cast<Eigen::Index>(data_.size())};
   }
 

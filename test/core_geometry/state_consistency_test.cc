@@ -98,9 +98,10 @@ TEST(StateConsistencyTest, GradientCheckerAcceptsAutodiffJacobians) {
     ceres::GradientChecker checker(cost.get(), &manifolds, options);
     const Eigen::Vector4d p_i = c.prediction_i.Vector(), p_j = c.prediction_j.Vector();
     const double* parameters[2] = {p_i.data(), p_j.data()};
-    // No ProbeResults: it holds dynamic Eigen matrices allocated inside libceres, and
-    // this project builds with -march=native (64-byte Eigen alignment) while Debian's
-    // libceres uses 16, so destroying them here would free through the wrong allocator.
+    // No ProbeResults: Debian's libceres is built for baseline x86-64, and a
+    // ProbeResults filled there and destroyed in code built with AVX (-march=native)
+    // crashes (reproduced with a 10-line program; fine without -march=native). The
+    // boolean verdict is all this test needs.
     EXPECT_TRUE(checker.Probe(parameters, 1e-7, nullptr));
   }
 }
