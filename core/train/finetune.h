@@ -1,0 +1,76 @@
+#pragma once
+// Self-supervised (or ideal) fine-tuning of a network on frames of one flight: the
+// paper's label setups (core/data/label_setup.h) turned into training items, with
+// augmentation, and the evaluation of a network on flight frames.
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "core/data/augmentation.h"
+#include "core/data/flight.h"
+#include "core/data/label_setup.h"
+#include "core/data/metrics.h"
+#include "core/nn/network.h"
+#include "core/train/trainer.h"
+
+namespace nanotune::train {
+
+struct FineTuneOptions {
+  FineTuneMode method = FineTuneMode::kAll;
+  data::LabelSetup labels = data::LabelSetup::kIdeal;
+  double dt_s = 2.0;        // state-consistency time delta (the paper's best)
+  double lambda_sc = 1.0;   // L = L_task + lambda_sc * L_sc
+  int epochs = 5;
+  int batch_size = 32;      // items per batch (a pair item puts two frames in the batch)
+  double lr = 1e-3;         // Adam
+  bool augment = true;      // photometric, flip, time reversal of pairs
+  data::AugmentationOptions augmentation;
+  bool shuffle = true;
+  bool dropout = true;
+  nn::BatchNormMode batch_norm = nn::BatchNormMode::kRunningStatistics;
+  uint64_t seed = 0;        // subsets, shuffling, augmentation, dropout
+  int threads = 2;
+  bool progress = true;
+  std::string label = "finetune";  // progress-line prefix
+};
+
+struct FineTuneReport {
+  TrainResult training;
+  int task_items = 0;  // frames with a task-loss target
+  int pairs = 0;       // state-consistency pairs
+};
+
+// What a label setup makes of the fine-tune frames: task targets (flight index and
+// target pose) and state-consistency pairs (flight indices, motions). Throws
+// std::invalid_argument before any work when the request is impossible (missing
+// channels, too few still frames, no pair at dt), saying what would be possible.
+struct FineTuneItems {
+  std::vector<geometry::TaskTarget> task;   // TaskTarget::frame = flight index
+  std::vector<geometry::PosePair> pairs;    // PosePair::i/j = flight indices
+};
+FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
+                                 const FineTuneOptions& options);
+
+// Fine-tunes `network` in place.
+FineTuneReport FineTune(nn::Network& network, const data::Flight& flight,
+                        std::span<const int> finetune_frames, const FineTuneOptions& options);
+
+// Supervised training on every labelled frame of `flight` (pretraining): task loss
+// with ground-truth labels, the network configured by the caller.
+TrainResult TrainSupervised(nn::Network& network, const data::Flight& flight, std::span<const int> frames,
+                            const TrainerOptions& options, bool augment,
+                            const data::AugmentationOptions& augmentation = {},
+                            const EpochCallback& on_epoch = {});
+
+// Predictions for flight frames (inference path), in the order given.
+std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Flight& flight,
+                                            std::span<const int> frames, int batch_size = 64);
+
+// MAE and R^2 of the network on labelled flight frames.
+data::RegressionMetrics Evaluate(nn::Network& network, const data::Flight& flight, std::span<const int> frames);
+
+// All frame indices 0..flight.samples.size()-1 that have a label.
+std::vector<int> LabelledFrames(const data::Flight& flight);
+
+}  // namespace nanotune::train
