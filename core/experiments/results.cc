@@ -1,0 +1,187 @@
+#include "core/experiments/results.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <stdexcept>
+
+namespace nanotune::experiments {
+namespace {
+
+// The settings and context columns (the resume key), then the outcome columns.
+const report::CsvRow kKeyColumns = {"experiment", "model",      "trained_on", "method", "labels",
+                                    "set_size",   "size",       "rate_hz",    "dt_s",   "segment_s",
+                                    "gap_frames", "epochs",     "seed",       "fold",   "subject"};
+const report::CsvRow kOutcomeColumns = {
+    "test_subject", "status", "segment_begin", "finetune_frames", "test_frames", "mae_x",   "mae_y",
+    "mae_z",        "mae_phi", "mae",          "r2_x",            "r2_y",        "r2_z",    "r2_phi",
+    "r2",           "degenerate", "spread_ratio", "seconds",       "note"};
+
+report::CsvRow KeyFields(const RunSettings& s, const RunContext& c) {
+  return {c.experiment,
+          c.model,
+          s.start == StartModel::kRealWorld ? "real" : "sim",
+          s.finetune ? std::string(train::ToString(s.method)) : "none",
+          s.finetune ? data::ToString(s.labels) : "-",
+          std::to_string(s.set_size),
+          std::to_string(s.size),
+          FormatValue(s.rate_hz),
+          FormatValue(s.dt_s),
+          FormatValue(c.segment_s),
+          std::to_string(c.gap_frames),
+          std::to_string(c.epochs),
+          std::to_string(c.seed),
+          std::to_string(c.fold),
+          std::to_string(c.subject)};
+}
+
+double ParseDouble(const std::string& text, const std::string& column) {
+  if (text == "nan" || text == "-nan") return std::nan("");
+  try {
+    size_t used = 0;
+    const double value = std::stod(text, &used);
+    if (used == text.size()) return value;
+  } catch (const std::exception&) {
+  }
+  throw std::invalid_argument("results.csv column " + column + ": '" + text + "' is not a number");
+}
+
+int ParseInt(const std::string& text, const std::string& column) {
+  const double value = ParseDouble(text, column);
+  if (value != std::floor(value)) throw std::invalid_argument("results.csv column " + column + ": '" + text + "' is not an integer");
+  return static_cast<int>(value);
+}
+
+}  // namespace
+
+std::string FormatValue(double value) {
+  if (std::isnan(value)) return "nan";
+  char buffer[40];
+  std::snprintf(buffer, sizeof(buffer), "%.10g", value);
+  return buffer;
+}
+
+const report::CsvRow& ResultColumns() {
+  static const report::CsvRow columns = [] {
+    report::CsvRow all = kKeyColumns;
+    all.insert(all.end(), kOutcomeColumns.begin(), kOutcomeColumns.end());
+    return all;
+  }();
+  return columns;
+}
+
+std::string RunKey(const RunSettings& settings, const RunContext& context) {
+  std::string key;
+  for (const std::string& field : KeyFields(settings, context)) key += field + "|";
+  return key;
+}
+
+report::CsvRow ToCsv(const RunRow& row) {
+  report::CsvRow fields = KeyFields(row.settings, row.context);
+  const report::CsvRow outcome = {std::to_string(row.test_subject),
+                                  row.status,
+                                  std::to_string(row.segment_begin),
+                                  std::to_string(row.finetune_frames),
+                                  std::to_string(row.test_frames),
+                                  FormatValue(row.mae[0]),
+                                  FormatValue(row.mae[1]),
+                                  FormatValue(row.mae[2]),
+                                  FormatValue(row.mae[3]),
+                                  FormatValue(row.mean_mae),
+                                  FormatValue(row.r2[0]),
+                                  FormatValue(row.r2[1]),
+                                  FormatValue(row.r2[2]),
+                                  FormatValue(row.r2[3]),
+                                  FormatValue(row.mean_r2),
+                                  row.degenerate ? "1" : "0",
+                                  FormatValue(row.spread_ratio),
+                                  FormatValue(row.seconds),
+                                  row.note};
+  fields.insert(fields.end(), outcome.begin(), outcome.end());
+  return fields;
+}
+
+RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields) {
+  auto get = [&](const char* column) -> const std::string& { return fields.at(table.Column(column)); };
+  auto number = [&](const char* column) { return ParseDouble(get(column), column); };
+  auto integer = [&](const char* column) { return ParseInt(get(column), column); };
+  RunRow row;
+  RunSettings& s = row.settings;
+  s.start = get("trained_on") == "real" ? StartModel::kRealWorld : StartModel::kSimulation;
+  s.finetune = get("method") != "none";
+  if (s.finetune) {
+    s.method = train::ParseFineTuneMode(get("method"));
+    s.labels = data::ParseLabelSetup(get("labels"));
+  }
+  s.set_size = integer("set_size");
+  s.size = integer("size");
+  s.rate_hz = number("rate_hz");
+  s.dt_s = number("dt_s");
+  RunContext& c = row.context;
+  c.experiment = get("experiment");
+  c.model = get("model");
+  c.segment_s = number("segment_s");
+  c.gap_frames = integer("gap_frames");
+  c.epochs = integer("epochs");
+  c.seed = std::stoull(get("seed"));
+  c.fold = integer("fold");
+  c.subject = integer("subject");
+  row.test_subject = integer("test_subject");
+  row.status = get("status");
+  row.segment_begin = integer("segment_begin");
+  row.finetune_frames = integer("finetune_frames");
+  row.test_frames = integer("test_frames");
+  const char* mae[] = {"mae_x", "mae_y", "mae_z", "mae_phi"};
+  const char* r2[] = {"r2_x", "r2_y", "r2_z", "r2_phi"};
+  for (int k = 0; k < 4; ++k) {
+    row.mae[k] = number(mae[k]);
+    row.r2[k] = number(r2[k]);
+  }
+  row.mean_mae = number("mae");
+  row.mean_r2 = number("r2");
+  row.degenerate = get("degenerate") == "1";
+  row.spread_ratio = number("spread_ratio");
+  row.seconds = number("seconds");
+  row.note = get("note");
+  return row;
+}
+
+ResultStore::ResultStore(std::string path) : path_(std::move(path)) {
+  if (!std::filesystem::exists(path_)) {
+    report::WriteCsvAtomically(path_, {ResultColumns(), {}, 0});
+    return;
+  }
+  const report::CsvTable table = report::ReadCsv(path_);
+  if (table.header != ResultColumns()) {
+    throw std::runtime_error(path_ + " does not have the columns of this nanotune's results.csv; move it away "
+                             "or choose another --out");
+  }
+  for (const report::CsvRow& fields : table.rows) {
+    rows_.push_back(FromCsv(table, fields));
+    test_subjects_by_key_[RunKey(rows_.back().settings, rows_.back().context)].insert(rows_.back().test_subject);
+  }
+  dropped_lines_ = table.dropped_lines;
+  // Rewrite without a line cut short, so that appended rows start on a fresh line.
+  if (dropped_lines_ > 0) report::WriteCsvAtomically(path_, table);
+}
+
+bool ResultStore::Complete(const std::string& key, const std::set<int>& test_subjects) const {
+  const auto it = test_subjects_by_key_.find(key);
+  if (it == test_subjects_by_key_.end()) return false;
+  for (int subject : test_subjects) {
+    if (!it->second.count(subject)) return false;
+  }
+  return true;
+}
+
+void ResultStore::Append(const std::vector<RunRow>& rows) {
+  std::vector<report::CsvRow> lines;
+  for (const RunRow& row : rows) lines.push_back(ToCsv(row));
+  report::AppendCsvRows(path_, lines);
+  for (const RunRow& row : rows) {
+    rows_.push_back(row);
+    test_subjects_by_key_[RunKey(row.settings, row.context)].insert(row.test_subject);
+  }
+}
+
+}  // namespace nanotune::experiments

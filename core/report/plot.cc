@@ -1,0 +1,445 @@
+#include "core/report/plot.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <set>
+#include <stdexcept>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace nanotune::report {
+namespace {
+
+constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
+const cv::Scalar kBlack(30, 30, 30);
+const cv::Scalar kAxisGray(90, 90, 90);
+const cv::Scalar kGridGray(232, 232, 232);
+const cv::Scalar kBaselineGray(150, 150, 150);
+const cv::Scalar kWhite(255, 255, 255);
+
+// Tableau 10 (BGR).
+const cv::Scalar kPalette[] = {
+    {180, 119, 31}, {14, 127, 255}, {44, 160, 44}, {40, 39, 214}, {189, 103, 148},
+    {75, 86, 140},  {194, 119, 227}, {127, 127, 127}, {34, 189, 188}, {207, 190, 23},
+};
+
+cv::Size TextSize(const std::string& text, double scale, int thickness = 1) {
+  int baseline = 0;
+  return cv::getTextSize(text, kFont, scale, thickness, &baseline);
+}
+
+enum class HAlign { kLeft, kCenter, kRight };
+
+// Text with its vertical centre at `y`.
+void PutText(cv::Mat& image, const std::string& text, int x, int y, double scale, const cv::Scalar& color,
+             HAlign align = HAlign::kLeft, int thickness = 1) {
+  const cv::Size size = TextSize(text, scale, thickness);
+  int left = x;
+  if (align == HAlign::kCenter) left = x - size.width / 2;
+  if (align == HAlign::kRight) left = x - size.width;
+  cv::putText(image, text, {left, y + size.height / 2}, kFont, scale, color, thickness, cv::LINE_AA);
+}
+
+// Text rotated by 90 degrees (reading bottom to top) centred at (x, y).
+void PutVerticalText(cv::Mat& image, const std::string& text, int x, int y, double scale,
+                     const cv::Scalar& color) {
+  const cv::Size size = TextSize(text, scale);
+  cv::Mat patch(size.height + 10, size.width + 4, image.type(), kWhite);
+  cv::putText(patch, text, {2, size.height + 3}, kFont, scale, color, 1, cv::LINE_AA);
+  cv::Mat rotated;
+  cv::rotate(patch, rotated, cv::ROTATE_90_COUNTERCLOCKWISE);
+  const cv::Rect target(x - rotated.cols / 2, y - rotated.rows / 2, rotated.cols, rotated.rows);
+  const cv::Rect clipped = target & cv::Rect(0, 0, image.cols, image.rows);
+  if (clipped.area() == 0) return;
+  rotated(cv::Rect(clipped.x - target.x, clipped.y - target.y, clipped.width, clipped.height))
+      .copyTo(image(clipped));
+}
+
+std::string TickLabel(double value, double step) {
+  char buffer[32];
+  int digits = 0;
+  if (step < 1.0) digits = std::clamp(static_cast<int>(std::ceil(-std::log10(step) - 1e-9)), 0, 6);
+  if (std::abs(value) < step * 1e-6) value = 0.0;
+  std::snprintf(buffer, sizeof(buffer), "%.*f", digits, value);
+  return buffer;
+}
+
+std::string XTickLabel(double value) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%g", value);
+  return buffer;
+}
+
+void DashedLine(cv::Mat& image, cv::Point2d a, cv::Point2d b, const cv::Scalar& color, int thickness,
+                double dash = 10.0, double gap = 6.0) {
+  const cv::Point2d d = b - a;
+  const double length = std::hypot(d.x, d.y);
+  if (length <= 0.0) return;
+  const cv::Point2d unit = d * (1.0 / length);
+  for (double s = 0.0; s < length; s += dash + gap) {
+    const double e = std::min(length, s + dash);
+    cv::line(image, a + unit * s, a + unit * e, color, thickness, cv::LINE_AA);
+  }
+}
+
+// 8 sub-pixel bits for smooth anti-aliased polylines.
+constexpr int kShift = 3;
+cv::Point Fixed(cv::Point2d p) {
+  return {static_cast<int>(std::lround(p.x * (1 << kShift))), static_cast<int>(std::lround(p.y * (1 << kShift)))};
+}
+
+void Line(cv::Mat& image, cv::Point2d a, cv::Point2d b, const cv::Scalar& color, int thickness) {
+  cv::line(image, Fixed(a), Fixed(b), color, thickness, cv::LINE_AA, kShift);
+}
+
+void Marker(cv::Mat& image, cv::Point2d p, const cv::Scalar& color, int radius = 5) {
+  cv::circle(image, Fixed(p), radius << kShift, color, cv::FILLED, cv::LINE_AA, kShift);
+  cv::circle(image, Fixed(p), radius << kShift, kWhite, 1, cv::LINE_AA, kShift);
+}
+
+}  // namespace
+
+std::vector<double> NiceTicks(double low, double high, int target) {
+  if (!(high > low)) return {low};
+  const double raw = (high - low) / std::max(1, target);
+  const double magnitude = std::pow(10.0, std::floor(std::log10(raw)));
+  double step = magnitude;
+  for (double factor : {1.0, 2.0, 2.5, 5.0, 10.0}) {
+    step = factor * magnitude;
+    if (step >= raw) break;
+  }
+  std::vector<double> ticks;
+  for (double v = std::ceil(low / step - 1e-9) * step; v <= high + step * 1e-9; v += step) ticks.push_back(v);
+  return ticks;
+}
+
+cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& options) {
+  // ---- Data ranges.
+  double x_min = std::numeric_limits<double>::infinity(), x_max = -x_min;
+  double y_min = x_min, y_max = -x_min;
+  std::set<double> distinct_x;
+  for (const PlotSeries& s : series) {
+    if (s.y.size() != s.x.size() || (!s.lower.empty() && s.lower.size() != s.x.size()) ||
+        (!s.upper.empty() && s.upper.size() != s.x.size()) || s.lower.size() != s.upper.size()) {
+      throw std::invalid_argument("plot series '" + s.name + "' has x, y and interval vectors of different lengths");
+    }
+    for (size_t k = 0; k < s.x.size(); ++k) {
+      if (!std::isfinite(s.x[k]) || !std::isfinite(s.y[k])) continue;
+      if (options.log2_x && !(s.x[k] > 0.0)) {
+        throw std::invalid_argument("plot series '" + s.name + "' has x <= 0 on a log axis");
+      }
+      x_min = std::min(x_min, s.x[k]);
+      x_max = std::max(x_max, s.x[k]);
+      distinct_x.insert(s.x[k]);
+      y_min = std::min(y_min, s.y[k]);
+      y_max = std::max(y_max, s.y[k]);
+      if (!s.lower.empty() && std::isfinite(s.lower[k]) && std::isfinite(s.upper[k])) {
+        y_min = std::min(y_min, s.lower[k]);
+        y_max = std::max(y_max, s.upper[k]);
+      }
+    }
+  }
+  if (!std::isfinite(x_min)) throw std::invalid_argument("plot '" + options.title + "' has no finite point");
+  if (options.baseline) {
+    y_min = std::min(y_min, *options.baseline);
+    y_max = std::max(y_max, *options.baseline);
+  }
+  auto fx = [&](double x) { return options.log2_x ? std::log2(x) : x; };
+  double u_min = fx(x_min), u_max = fx(x_max);
+  if (u_max - u_min < 1e-12) {
+    u_min -= 0.5;
+    u_max += 0.5;
+  }
+  const double u_pad = 0.05 * (u_max - u_min);
+  u_min -= u_pad;
+  u_max += u_pad;
+  if (y_max - y_min < 1e-12) {
+    y_min -= 0.5 * std::max(1e-3, std::abs(y_min));
+    y_max += 0.5 * std::max(1e-3, std::abs(y_max));
+  }
+  const double y_pad = 0.08 * (y_max - y_min);
+  y_min -= y_pad;
+  y_max += y_pad;
+  const std::vector<double> y_ticks = NiceTicks(y_min, y_max, 6);
+  const double y_step = y_ticks.size() > 1 ? y_ticks[1] - y_ticks[0] : 1.0;
+
+  std::vector<double> x_ticks = options.x_ticks;
+  if (x_ticks.empty()) {
+    if (distinct_x.size() <= 12) {
+      x_ticks.assign(distinct_x.begin(), distinct_x.end());
+    } else if (!options.log2_x) {
+      x_ticks = NiceTicks(u_min, u_max, 8);
+    } else {
+      for (double e = std::ceil(u_min); e <= u_max; e += 1.0) x_ticks.push_back(std::exp2(e));
+    }
+  }
+
+  // ---- Layout.
+  cv::Mat image(options.height, options.width, CV_8UC3, kWhite);
+  const int left = 92, right = 28;
+  const int top = options.title.empty() ? 24 : 58;
+  const int bottom = options.note.empty() ? 74 : 96;
+  const cv::Rect plot(left, top, options.width - left - right, options.height - top - bottom);
+  auto px = [&](double x) { return plot.x + (fx(x) - u_min) / (u_max - u_min) * plot.width; };
+  auto py = [&](double y) { return plot.y + plot.height - (y - y_min) / (y_max - y_min) * plot.height; };
+
+  // Grid and ticks.
+  for (double t : y_ticks) {
+    const double y = py(t);
+    if (y < plot.y - 0.5 || y > plot.y + plot.height + 0.5) continue;
+    Line(image, {double(plot.x), y}, {double(plot.x + plot.width), y}, kGridGray, 1);
+    Line(image, {double(plot.x - 5), y}, {double(plot.x), y}, kAxisGray, 1);
+    PutText(image, TickLabel(t, y_step), plot.x - 10, static_cast<int>(std::lround(y)), 0.5, kBlack, HAlign::kRight);
+  }
+  for (double t : x_ticks) {
+    if (options.log2_x && !(t > 0.0)) continue;
+    const double x = px(t);
+    if (x < plot.x - 0.5 || x > plot.x + plot.width + 0.5) continue;
+    Line(image, {x, double(plot.y)}, {x, double(plot.y + plot.height)}, kGridGray, 1);
+    Line(image, {x, double(plot.y + plot.height)}, {x, double(plot.y + plot.height + 5)}, kAxisGray, 1);
+    PutText(image, XTickLabel(t), static_cast<int>(std::lround(x)), plot.y + plot.height + 18, 0.5, kBlack,
+            HAlign::kCenter);
+  }
+  cv::rectangle(image, plot, kAxisGray, 1, cv::LINE_AA);
+
+  // Baseline.
+  if (options.baseline) {
+    const double y = py(*options.baseline);
+    Line(image, {double(plot.x), y}, {double(plot.x + plot.width), y}, kBaselineGray, 2);
+  }
+
+  // Intervals first (under every line), then lines and markers.
+  cv::Mat clip = image(plot);
+  const cv::Point2d origin(plot.x, plot.y);
+  for (size_t s = 0; s < series.size(); ++s) {
+    const PlotSeries& line = series[s];
+    if (line.lower.empty()) continue;
+    const cv::Scalar color = kPalette[s % std::size(kPalette)];
+    std::vector<size_t> points;
+    for (size_t k = 0; k < line.x.size(); ++k) {
+      if (std::isfinite(line.x[k]) && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) points.push_back(k);
+    }
+    if (options.interval == IntervalStyle::kBand && points.size() >= 2) {
+      std::vector<cv::Point> polygon;
+      for (size_t k : points) polygon.push_back(Fixed(cv::Point2d(px(line.x[k]), py(line.upper[k])) - origin));
+      for (auto it = points.rbegin(); it != points.rend(); ++it) {
+        polygon.push_back(Fixed(cv::Point2d(px(line.x[*it]), py(line.lower[*it])) - origin));
+      }
+      cv::Mat overlay = clip.clone();
+      cv::fillPoly(overlay, std::vector<std::vector<cv::Point>>{polygon}, color, cv::LINE_AA, kShift);
+      cv::addWeighted(overlay, 0.18, clip, 0.82, 0.0, clip);
+    } else {
+      for (size_t k : points) {
+        const double x = px(line.x[k]);
+        Line(image, {x, py(line.lower[k])}, {x, py(line.upper[k])}, color, 2);
+        Line(image, {x - 5, py(line.lower[k])}, {x + 5, py(line.lower[k])}, color, 2);
+        Line(image, {x - 5, py(line.upper[k])}, {x + 5, py(line.upper[k])}, color, 2);
+      }
+    }
+  }
+  std::vector<cv::Rect> occupied;  // marker boxes, for placing the legend
+  for (size_t s = 0; s < series.size(); ++s) {
+    const PlotSeries& line = series[s];
+    const cv::Scalar color = kPalette[s % std::size(kPalette)];
+    std::optional<cv::Point2d> previous;
+    for (size_t k = 0; k < line.x.size(); ++k) {
+      if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) {
+        previous.reset();
+        continue;
+      }
+      const cv::Point2d p(px(line.x[k]), py(line.y[k]));
+      if (previous) {
+        if (line.dashed) {
+          DashedLine(image, *previous, p, color, 2);
+        } else {
+          Line(image, *previous, p, color, 2);
+        }
+      }
+      previous = p;
+    }
+    for (size_t k = 0; k < line.x.size(); ++k) {
+      if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) continue;
+      const cv::Point2d p(px(line.x[k]), py(line.y[k]));
+      if (!line.dashed) Marker(image, p, color);
+      occupied.emplace_back(static_cast<int>(p.x) - 6, static_cast<int>(p.y) - 6, 12, 12);
+      if (k < line.point_labels.size() && !line.point_labels[k].empty()) {
+        PutText(image, line.point_labels[k], static_cast<int>(p.x) + 7, static_cast<int>(p.y) - 11, 0.4, color);
+      }
+      if (!line.lower.empty() && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) {
+        const int y0 = static_cast<int>(py(line.upper[k])), y1 = static_cast<int>(py(line.lower[k]));
+        occupied.emplace_back(static_cast<int>(p.x) - 4, y0, 8, std::max(1, y1 - y0));
+      }
+    }
+  }
+
+  // Legend: the plot corner that covers the fewest markers.
+  struct Entry {
+    std::string name;
+    cv::Scalar color;
+    bool dashed;
+    bool marker;
+  };
+  std::vector<Entry> entries;
+  for (size_t s = 0; s < series.size(); ++s) {
+    entries.push_back({series[s].name, kPalette[s % std::size(kPalette)], series[s].dashed, !series[s].dashed});
+  }
+  if (options.baseline) entries.push_back({options.baseline_label, kBaselineGray, false, false});
+  if (!entries.empty()) {
+    const double scale = 0.5;
+    int text_width = 0;
+    for (const Entry& e : entries) text_width = std::max(text_width, TextSize(e.name, scale).width);
+    const int row = 24;
+    const cv::Size box(text_width + 62, static_cast<int>(entries.size()) * row + 12);
+    const int margin = 10;
+    const cv::Point corners[] = {
+        {plot.x + plot.width - box.width - margin, plot.y + margin},
+        {plot.x + margin, plot.y + margin},
+        {plot.x + plot.width - box.width - margin, plot.y + plot.height - box.height - margin},
+        {plot.x + margin, plot.y + plot.height - box.height - margin},
+    };
+    cv::Rect best;
+    long best_overlap = std::numeric_limits<long>::max();
+    for (const cv::Point& corner : corners) {
+      const cv::Rect candidate(corner, box);
+      long overlap = 0;
+      for (const cv::Rect& r : occupied) overlap += (candidate & r).area() + 40 * ((candidate & r).area() > 0);
+      if (options.baseline) {
+        const int y = static_cast<int>(py(*options.baseline));
+        if (y >= candidate.y && y <= candidate.y + candidate.height) overlap += 20;
+      }
+      if (overlap < best_overlap) {
+        best_overlap = overlap;
+        best = candidate;
+      }
+    }
+    cv::Mat legend = image(best);
+    cv::Mat white(legend.size(), legend.type(), kWhite);
+    cv::addWeighted(white, 0.88, legend, 0.12, 0.0, legend);
+    cv::rectangle(image, best, cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
+    for (size_t k = 0; k < entries.size(); ++k) {
+      const int y = best.y + 6 + row / 2 + static_cast<int>(k) * row;
+      const cv::Point2d a(best.x + 10, y), b(best.x + 44, y);
+      if (entries[k].dashed) {
+        DashedLine(image, a, b, entries[k].color, 2, 8.0, 5.0);
+      } else {
+        Line(image, a, b, entries[k].color, 2);
+      }
+      if (entries[k].marker) Marker(image, (a + b) * 0.5, entries[k].color);
+      PutText(image, entries[k].name, best.x + 52, y, scale, kBlack);
+    }
+  }
+
+  // Titles.
+  if (!options.title.empty()) PutText(image, options.title, options.width / 2, 28, 0.7, kBlack, HAlign::kCenter, 1);
+  if (!options.x_label.empty()) {
+    PutText(image, options.x_label, plot.x + plot.width / 2, plot.y + plot.height + 46, 0.6, kBlack, HAlign::kCenter);
+  }
+  if (!options.y_label.empty()) PutVerticalText(image, options.y_label, 22, plot.y + plot.height / 2, 0.6, kBlack);
+  if (!options.note.empty()) {
+    PutText(image, options.note, plot.x, options.height - 16, 0.42, kAxisGray);
+  }
+  return image;
+}
+
+cv::Mat DrawHeatmap(const std::vector<std::string>& row_labels, const std::vector<std::string>& column_labels,
+                    const std::vector<std::vector<double>>& values, const HeatmapOptions& options) {
+  if (values.size() != row_labels.size()) {
+    throw std::invalid_argument("heatmap has " + std::to_string(values.size()) + " value rows for " +
+                                std::to_string(row_labels.size()) + " row labels");
+  }
+  for (const auto& row : values) {
+    if (row.size() != column_labels.size()) {
+      throw std::invalid_argument("heatmap row has " + std::to_string(row.size()) + " values for " +
+                                  std::to_string(column_labels.size()) + " columns");
+    }
+  }
+  if (!(options.value_max > options.value_min)) throw std::invalid_argument("heatmap value_max must exceed value_min");
+  const int rows = static_cast<int>(row_labels.size());
+  const int columns = static_cast<int>(column_labels.size());
+  int label_width = 0;
+  for (const auto& label : row_labels) label_width = std::max(label_width, TextSize(label, 0.55).width);
+  const int left = 60 + label_width + 14;
+  const int top = options.title.empty() ? 60 : 92;
+  const int bar_width = 22, bar_gap = 28, bar_labels = 70;
+  const int width = left + columns * options.cell_width + bar_gap + bar_width + bar_labels;
+  const int height = top + rows * options.cell_height + 30;
+  cv::Mat image(height, width, CV_8UC3, kWhite);
+
+  // Colour of a value: the viridis map of OpenCV on a one-pixel image.
+  auto color_of = [&](double value) {
+    const double u = std::clamp((value - options.value_min) / (options.value_max - options.value_min), 0.0, 1.0);
+    cv::Mat gray(1, 1, CV_8UC1, cv::Scalar(std::lround(u * 255.0)));
+    cv::Mat colored;
+    cv::applyColorMap(gray, colored, cv::COLORMAP_VIRIDIS);
+    const cv::Vec3b c = colored.at<cv::Vec3b>(0, 0);
+    return cv::Scalar(c[0], c[1], c[2]);
+  };
+  char buffer[64];
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < columns; ++c) {
+      const cv::Rect cell(left + c * options.cell_width, top + r * options.cell_height, options.cell_width,
+                          options.cell_height);
+      const double value = values[r][c];
+      const bool missing = !std::isfinite(value);
+      const cv::Scalar fill = missing ? cv::Scalar(225, 225, 225) : color_of(value);
+      cv::rectangle(image, cell, fill, cv::FILLED);
+      cv::rectangle(image, cell, kWhite, 2);
+      const double luminance = 0.114 * fill[0] + 0.587 * fill[1] + 0.299 * fill[2];
+      const cv::Scalar ink = luminance > 140 ? kBlack : kWhite;
+      if (missing) {
+        std::snprintf(buffer, sizeof(buffer), "-");
+      } else {
+        std::snprintf(buffer, sizeof(buffer), "%.*f", options.digits, value);
+      }
+      PutText(image, buffer, cell.x + cell.width / 2, cell.y + cell.height / 2, 0.7, ink, HAlign::kCenter, 2);
+    }
+    PutText(image, row_labels[r], left - 10, top + r * options.cell_height + options.cell_height / 2, 0.55, kBlack,
+            HAlign::kRight);
+  }
+  for (int c = 0; c < columns; ++c) {
+    PutText(image, column_labels[c], left + c * options.cell_width + options.cell_width / 2, top - 14, 0.55, kBlack,
+            HAlign::kCenter);
+  }
+  if (!options.column_title.empty()) {
+    PutText(image, options.column_title, left + columns * options.cell_width / 2, top - 42, 0.6, kBlack,
+            HAlign::kCenter);
+  }
+  if (!options.row_title.empty()) {
+    PutVerticalText(image, options.row_title, 22, top + rows * options.cell_height / 2, 0.6, kBlack);
+  }
+  if (!options.title.empty()) PutText(image, options.title, width / 2, 28, 0.7, kBlack, HAlign::kCenter);
+
+  // Colour bar with ticks.
+  const int bar_x = left + columns * options.cell_width + bar_gap;
+  const int bar_top = top, bar_height = rows * options.cell_height;
+  for (int y = 0; y < bar_height; ++y) {
+    const double value = options.value_max - (options.value_max - options.value_min) * (y + 0.5) / bar_height;
+    cv::line(image, {bar_x, bar_top + y}, {bar_x + bar_width - 1, bar_top + y}, color_of(value));
+  }
+  cv::rectangle(image, cv::Rect(bar_x, bar_top, bar_width, bar_height), kAxisGray, 1);
+  const std::vector<double> ticks = NiceTicks(options.value_min, options.value_max, 5);
+  const double step = ticks.size() > 1 ? ticks[1] - ticks[0] : 1.0;
+  for (double t : ticks) {
+    const int y = bar_top + static_cast<int>(std::lround((options.value_max - t) /
+                                                          (options.value_max - options.value_min) * bar_height));
+    cv::line(image, {bar_x + bar_width, y}, {bar_x + bar_width + 4, y}, kAxisGray, 1);
+    PutText(image, TickLabel(t, step), bar_x + bar_width + 8, y, 0.45, kBlack);
+  }
+  if (!options.unit.empty()) PutText(image, options.unit, bar_x + bar_width / 2, top - 14, 0.5, kBlack, HAlign::kCenter);
+  return image;
+}
+
+void WritePng(const std::string& path, const cv::Mat& image) {
+  bool ok = false;
+  try {
+    ok = cv::imwrite(path, image);
+  } catch (const cv::Exception& error) {
+    throw std::runtime_error("cannot write " + path + ": " + error.what());
+  }
+  if (!ok) throw std::runtime_error("cannot write " + path);
+}
+
+}  // namespace nanotune::report
