@@ -1,0 +1,211 @@
+#include "core/train/finetune.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+#include "core/data/acquisition.h"
+#include "core/data/frame_tensor.h"
+#include "core/geometry/state_consistency.h"
+
+namespace nanotune::train {
+namespace {
+
+// Items of an epoch: task frames first, then state-consistency pairs. A batch's loss
+// is an unbiased estimate of L_task + lambda_sc * L_sc over the whole set: each term
+// is the batch mean over its items, weighted by its share of the batch relative to
+// its share of the set.
+class FlightObjective : public Objective {
+ public:
+  FlightObjective(const data::Flight& flight, FineTuneItems items, double lambda_sc, bool augment,
+                  const data::AugmentationOptions& augmentation)
+      : flight_(flight), items_(std::move(items)), lambda_sc_(lambda_sc), augment_(augment),
+        augmentation_(augmentation) {}
+
+  int64_t items() const override { return static_cast<int64_t>(items_.task.size() + items_.pairs.size()); }
+
+  void MakeBatch(std::span<const int64_t> batch, uint64_t seed, nn::Tensor* images) override {
+    batch_task_.clear();
+    batch_pairs_.clear();
+    batch_items_ = static_cast<int>(batch.size());
+    rows_.clear();
+    for (int64_t item : batch) {
+      data::SeededRandom random(data::SeededRandom::DeriveSeed(seed, static_cast<uint64_t>(item)));
+      if (item < static_cast<int64_t>(items_.task.size())) {
+        const geometry::TaskTarget& t = items_.task[item];
+        data::TrainingFrame frame{flight_.samples[t.frame].image, t.target};
+        if (augment_) frame = data::Augment(frame, augmentation_, random);
+        batch_task_.push_back({static_cast<int>(rows_.size()), *frame.label});
+        rows_.push_back(std::move(frame.image));
+        continue;
+      }
+      const geometry::PosePair& p = items_.pairs[item - items_.task.size()];
+      data::TrainingPair pair{{flight_.samples[p.i].image, std::nullopt},
+                              {flight_.samples[p.j].image, std::nullopt},
+                              p.odometry_ij,
+                              p.subject_motion_ij};
+      if (augment_) pair = data::Augment(pair, augmentation_, random);
+      const int row = static_cast<int>(rows_.size());
+      batch_pairs_.push_back({row, row + 1, pair.odometry_ij, pair.subject_motion_ij});
+      rows_.push_back(std::move(pair.first.image));
+      rows_.push_back(std::move(pair.second.image));
+    }
+    data::FramesToTensor(rows_, images);
+  }
+
+  double Loss(const nn::Tensor& predictions, nn::Tensor* grad) override {
+    const int rows = predictions.shape().n;
+    geometry::PoseRows p(rows, 4);
+    for (int r = 0; r < rows; ++r) {
+      for (int k = 0; k < 4; ++k) p(r, k) = predictions.sample(r)[k];
+    }
+    const double share = static_cast<double>(items()) / batch_items_;
+    double value = 0.0;
+    geometry::PoseRows g = geometry::PoseRows::Zero(rows, 4);
+    if (!batch_task_.empty()) {
+      const geometry::LossAndGradient task = geometry::TaskLoss(p, batch_task_);
+      const double w = share * batch_task_.size() / items_.task.size();
+      value += w * task.value;
+      g += w * task.gradient;
+    }
+    if (!batch_pairs_.empty()) {
+      const geometry::LossAndGradient sc = geometry::StateConsistencyLoss(p, batch_pairs_);
+      const double w = lambda_sc_ * share * batch_pairs_.size() / items_.pairs.size();
+      value += w * sc.value;
+      g += w * sc.gradient;
+    }
+    grad->Resize(predictions.shape());
+    for (int r = 0; r < rows; ++r) {
+      for (int k = 0; k < 4; ++k) grad->sample(r)[k] = static_cast<float>(g(r, k));
+    }
+    return value;
+  }
+
+ private:
+  const data::Flight& flight_;
+  FineTuneItems items_;
+  double lambda_sc_;
+  bool augment_;
+  data::AugmentationOptions augmentation_;
+  int batch_items_ = 0;
+  std::vector<cv::Mat> rows_;
+  std::vector<geometry::TaskTarget> batch_task_;
+  std::vector<geometry::PosePair> batch_pairs_;
+};
+
+TrainerOptions ToTrainerOptions(const FineTuneOptions& options) {
+  TrainerOptions t;
+  t.epochs = options.epochs;
+  t.batch_size = options.batch_size;
+  t.seed = options.seed;
+  t.shuffle = options.shuffle;
+  t.threads = options.threads;
+  t.adam.lr = options.lr;
+  t.progress = options.progress;
+  t.label = options.label;
+  return t;
+}
+
+}  // namespace
+
+FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
+                                 const FineTuneOptions& options) {
+  if (finetune_frames.empty()) throw std::invalid_argument("the fine-tune set is empty");
+  const data::LabelSetupSpec& spec = data::Spec(options.labels);
+  data::CheckFlightSupports(flight, finetune_frames, options.labels);
+  FineTuneItems items;
+  if (spec.task_all) {
+    for (int frame : finetune_frames) items.task.push_back({frame, *flight.samples[frame].label});
+  }
+  std::vector<int> still;
+  if (spec.task_still_count > 0 || spec.sc_still_count > 0) {
+    still = data::SubjectStillFrames(flight, finetune_frames);
+  }
+  if (spec.task_still_count > 0) {
+    const std::vector<int> subset = data::RandomSubset(
+        still, spec.task_still_count, data::SeededRandom::DeriveSeed(options.seed, 1),
+        "subject-still frames in the fine-tune set (for t(s" + std::to_string(spec.task_still_count) + "))");
+    items.task = data::PropagatedStillTargets(flight, subset);
+  }
+  if (spec.state_consistency) {
+    std::vector<int> firsts(finetune_frames.begin(), finetune_frames.end());
+    if (spec.sc_still_count > 0) {
+      firsts = data::RandomSubset(
+          still, spec.sc_still_count, data::SeededRandom::DeriveSeed(options.seed, 2),
+          "subject-still frames in the fine-tune set (for sc(s" + std::to_string(spec.sc_still_count) + "))");
+    }
+    const std::vector<data::FrameIndexPair> pairs = data::PairsAtDelta(flight, firsts, finetune_frames, options.dt_s);
+    items.pairs = data::PosePairsFromFlight(flight, pairs, spec.drone_motion, spec.subject_motion);
+  }
+  return items;
+}
+
+FineTuneReport FineTune(nn::Network& network, const data::Flight& flight, std::span<const int> finetune_frames,
+                        const FineTuneOptions& options) {
+  if (options.lambda_sc < 0) throw std::invalid_argument("lambda_sc must be >= 0");
+  FineTuneItems items = BuildFineTuneItems(flight, finetune_frames, options);
+  FineTuneReport report;
+  report.task_items = static_cast<int>(items.task.size());
+  report.pairs = static_cast<int>(items.pairs.size());
+  network.ConfigureTraining({.mode = options.method,
+                             .batch_norm = options.batch_norm,
+                             .dropout = options.dropout,
+                             .dropout_seed = data::SeededRandom::DeriveSeed(options.seed, 3)});
+  FlightObjective objective(flight, std::move(items), options.lambda_sc, options.augment, options.augmentation);
+  report.training = Train(network, objective, ToTrainerOptions(options));
+  return report;
+}
+
+TrainResult TrainSupervised(nn::Network& network, const data::Flight& flight, std::span<const int> frames,
+                            const TrainerOptions& options, bool augment,
+                            const data::AugmentationOptions& augmentation, const EpochCallback& on_epoch) {
+  FineTuneItems items;
+  for (int frame : frames) {
+    if (!flight.samples.at(frame).label) {
+      throw std::invalid_argument("frame " + std::to_string(frame) + " of " + flight.name + " has no label");
+    }
+    items.task.push_back({frame, *flight.samples[frame].label});
+  }
+  FlightObjective objective(flight, std::move(items), 1.0, augment, augmentation);
+  return Train(network, objective, options, on_epoch);
+}
+
+std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Flight& flight,
+                                            std::span<const int> frames, int batch_size) {
+  std::vector<geometry::Pose4d> poses;
+  poses.reserve(frames.size());
+  std::vector<cv::Mat> batch;
+  nn::Tensor images;
+  for (size_t begin = 0; begin < frames.size(); begin += batch_size) {
+    const size_t end = std::min(frames.size(), begin + batch_size);
+    batch.clear();
+    for (size_t k = begin; k < end; ++k) batch.push_back(flight.samples.at(frames[k]).image);
+    data::FramesToTensor(batch, &images);
+    const nn::Tensor out = network.Predict(images);
+    for (int n = 0; n < out.shape().n; ++n) {
+      const float* p = out.sample(n);
+      poses.push_back({p[0], p[1], p[2], p[3]});
+    }
+  }
+  return poses;
+}
+
+data::RegressionMetrics Evaluate(nn::Network& network, const data::Flight& flight, std::span<const int> frames) {
+  std::vector<geometry::Pose4d> labels;
+  for (int frame : frames) {
+    if (!flight.samples.at(frame).label) {
+      throw std::invalid_argument("frame " + std::to_string(frame) + " of " + flight.name + " has no label");
+    }
+    labels.push_back(*flight.samples[frame].label);
+  }
+  return data::ComputeRegressionMetrics(PredictFrames(network, flight, frames), labels);
+}
+
+std::vector<int> LabelledFrames(const data::Flight& flight) {
+  std::vector<int> frames;
+  for (int i = 0; i < static_cast<int>(flight.samples.size()); ++i) {
+    if (flight.samples[i].label) frames.push_back(i);
+  }
+  return frames;
+}
+
+}  // namespace nanotune::train

@@ -1,0 +1,103 @@
+#include <gtest/gtest.h>
+
+#include "core/data/acquisition.h"
+#include "core/nn/network.h"
+#include "core/train/finetune.h"
+#include "test/core_train/synthetic_flight_util.h"
+
+namespace nanotune::train {
+namespace {
+
+using data::LabelSetup;
+
+std::vector<int> Range(int begin, int end) {
+  std::vector<int> v;
+  for (int i = begin; i < end; ++i) v.push_back(i);
+  return v;
+}
+
+TEST(FineTuneItemsTest, EachLabelSetupBuildsTheItemsThePaperDefines) {
+  const data::Flight flight = SyntheticFlight(600);  // 150 s at 4 Hz, half of it still
+  const std::vector<int> frames = Range(0, 512);
+  FineTuneOptions options;
+  options.dt_s = 2.0;
+  options.labels = LabelSetup::kIdeal;
+  FineTuneItems ideal = BuildFineTuneItems(flight, frames, options);
+  EXPECT_EQ(ideal.task.size(), 512u);
+  EXPECT_TRUE(ideal.pairs.empty());
+
+  options.labels = LabelSetup::kScNoisy;
+  FineTuneItems noisy = BuildFineTuneItems(flight, frames, options);
+  EXPECT_TRUE(noisy.task.empty());
+  // Every frame with a partner 2 s (8 frames) later inside the set starts a pair.
+  EXPECT_EQ(noisy.pairs.size(), 512u - 8u);
+  for (const auto& p : noisy.pairs) EXPECT_EQ(p.j - p.i, 8);
+  // Onboard odometry (drifting) between the two frames, subject motion from mocap.
+  const auto& p0 = noisy.pairs[0];
+  const geometry::Pose4d odo = flight.samples[p0.i].odometry.Between(flight.samples[p0.j].odometry);
+  EXPECT_NEAR(p0.odometry_ij.x, odo.x, 1e-12);
+  EXPECT_NEAR(p0.odometry_ij.phi, odo.phi, 1e-12);
+
+  options.labels = LabelSetup::kT32Sc128;
+  FineTuneItems t32 = BuildFineTuneItems(flight, frames, options);
+  EXPECT_EQ(t32.task.size(), 32u);
+  EXPECT_LE(t32.pairs.size(), 128u);
+  EXPECT_GT(t32.pairs.size(), 100u);  // a few still frames have no partner 2 s later
+  for (const auto& p : t32.pairs) {
+    EXPECT_EQ(p.subject_motion_ij.x, 0.0);  // assumed still
+    EXPECT_EQ(p.subject_motion_ij.phi, 0.0);
+  }
+}
+
+TEST(FineTuneItemsTest, ImpossibleRequestsFailBeforeAnyWork) {
+  const data::Flight flight = SyntheticFlight(100);
+  FineTuneOptions options;
+  options.labels = LabelSetup::kScNoisy;
+  options.dt_s = 60.0;  // longer than the 25 s set
+  EXPECT_THROW(BuildFineTuneItems(flight, Range(0, 100), options), std::invalid_argument);
+  options.labels = LabelSetup::kT32Sc128;  // 128 still frames do not exist in 12 s
+  options.dt_s = 1.0;
+  EXPECT_THROW(BuildFineTuneItems(flight, Range(0, 48), options), std::invalid_argument);
+  options.labels = LabelSetup::kIdeal;
+  EXPECT_THROW(BuildFineTuneItems(flight, {}, options), std::invalid_argument);
+}
+
+TEST(FineTuneTest, IdealFineTuningReducesTheErrorOnTheFineTuneSet) {
+  const data::Flight flight = SyntheticFlight(128);
+  const std::vector<int> frames = Range(0, 128);
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 1));
+  const double before = Evaluate(network, flight, frames).mean_mae;
+  FineTuneOptions options;
+  options.method = FineTuneMode::kLastLayerOnly;
+  options.epochs = 8;
+  options.lr = 1e-2;
+  options.progress = false;
+  const FineTuneReport report = FineTune(network, flight, frames, options);
+  EXPECT_EQ(report.task_items, 128);
+  EXPECT_EQ(report.training.epochs.size(), 8u);
+  EXPECT_LT(Evaluate(network, flight, frames).mean_mae, 0.7 * before);
+}
+
+TEST(FineTuneTest, StateConsistencyRunsOnPairsAndIsDeterministic) {
+  const data::Flight flight = SyntheticFlight(200);
+  const std::vector<int> frames = Range(0, 160);
+  FineTuneOptions options;
+  options.method = FineTuneMode::kBatchNormOnly;
+  options.labels = LabelSetup::kScPerfect;
+  options.epochs = 1;
+  options.progress = false;
+  options.seed = 5;
+  nn::Network a(nn::InitModel(nn::FrontnetSpec(), 2)), b(nn::InitModel(nn::FrontnetSpec(), 2));
+  options.threads = 1;
+  const FineTuneReport ra = FineTune(a, flight, frames, options);
+  options.threads = 2;
+  const FineTuneReport rb = FineTune(b, flight, frames, options);
+  EXPECT_GT(ra.pairs, 100);
+  EXPECT_EQ(ra.training.frames, 2 * ra.pairs);  // both frames of every pair go through the network
+  EXPECT_EQ(ra.training.epochs[0].loss, rb.training.epochs[0].loss);
+  const auto pa = PredictFrames(a, flight, frames), pb = PredictFrames(b, flight, frames);
+  for (size_t i = 0; i < pa.size(); ++i) ASSERT_EQ(pa[i].x, pb[i].x);
+}
+
+}  // namespace
+}  // namespace nanotune::train
