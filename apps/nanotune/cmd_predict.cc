@@ -5,6 +5,7 @@
 #include <fstream>
 #include <iostream>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/data/frame_tensor.h"
 #include "core/nn/network.h"
@@ -30,9 +31,7 @@ CommandRunner SetupPredict(CLI::App& app) {
   app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--force", opt->force, "Overwrite --out if it exists");
   return [opt]() {
-    if (fs::exists(opt->out) && !opt->force) {
-      throw std::invalid_argument(opt->out + " exists; pass --force to overwrite it");
-    }
+    CheckOutputPath(opt->out, opt->force);
     std::vector<fs::path> files;
     for (const auto& entry : fs::directory_iterator(opt->images)) {
       std::string ext = entry.path().extension().string();

@@ -22,6 +22,8 @@ struct CommandInfo {
 };
 
 std::vector<CommandInfo>& CommandRegistry();
+// The command line of this process, shell-quoted where needed (for records of a run).
+const std::string& InvocationCommandLine();
 // Benchmarks: `nanotune bench NAME ...`, each printing one JSON object.
 std::vector<CommandInfo>& BenchRegistry();
 

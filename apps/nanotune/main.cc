@@ -13,9 +13,20 @@ std::vector<CommandInfo>& CommandRegistry() {
   return registry;
 }
 
+namespace {
+std::string invocation;
+}  // namespace
+
+const std::string& InvocationCommandLine() { return invocation; }
+
 }  // namespace nanotune::apps
 
 int main(int argc, char** argv) {
+  for (int i = 0; i < argc; ++i) {
+    std::string arg = i == 0 ? "nanotune" : argv[i];
+    if (arg.find_first_of(" \t'\"$") != std::string::npos) arg = "'" + arg + "'";
+    nanotune::apps::invocation += (i ? " " : "") + arg;
+  }
   using nanotune::apps::CommandRegistry;
   CLI::App app{"nanotune: on-device self-supervised fine-tuning of PULP-Frontnet for nano-drones"};
   app.require_subcommand(1);

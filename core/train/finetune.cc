@@ -189,7 +189,7 @@ std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Fl
   return poses;
 }
 
-data::RegressionMetrics Evaluate(nn::Network& network, const data::Flight& flight, std::span<const int> frames) {
+Evaluation EvaluateModel(nn::Network& network, const data::Flight& flight, std::span<const int> frames) {
   std::vector<geometry::Pose4d> labels;
   for (int frame : frames) {
     if (!flight.samples.at(frame).label) {
@@ -197,7 +197,12 @@ data::RegressionMetrics Evaluate(nn::Network& network, const data::Flight& fligh
     }
     labels.push_back(*flight.samples[frame].label);
   }
-  return data::ComputeRegressionMetrics(PredictFrames(network, flight, frames), labels);
+  const std::vector<geometry::Pose4d> predictions = PredictFrames(network, flight, frames);
+  return {data::ComputeRegressionMetrics(predictions, labels), data::CheckDegeneration(predictions, labels)};
+}
+
+data::RegressionMetrics Evaluate(nn::Network& network, const data::Flight& flight, std::span<const int> frames) {
+  return EvaluateModel(network, flight, frames).metrics;
 }
 
 std::vector<int> LabelledFrames(const data::Flight& flight) {

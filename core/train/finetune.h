@@ -67,7 +67,14 @@ TrainResult TrainSupervised(nn::Network& network, const data::Flight& flight, st
 std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Flight& flight,
                                             std::span<const int> frames, int batch_size = 64);
 
-// MAE and R^2 of the network on labelled flight frames.
+// MAE and R^2 of the network on labelled flight frames, and whether its predictions
+// collapsed towards a constant (the degeneration guard).
+struct Evaluation {
+  data::RegressionMetrics metrics;
+  data::DegenerationVerdict degeneration;
+};
+Evaluation EvaluateModel(nn::Network& network, const data::Flight& flight, std::span<const int> frames);
+// The metrics part of EvaluateModel.
 data::RegressionMetrics Evaluate(nn::Network& network, const data::Flight& flight, std::span<const int> frames);
 
 // All frame indices 0..flight.samples.size()-1 that have a label.

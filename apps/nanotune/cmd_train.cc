@@ -1,0 +1,223 @@
+// `nanotune pretrain`, `nanotune finetune` and `nanotune evaluate`: the paper's
+// protocol on flight logs (docs/flight_logs.md).
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+
+#include <nlohmann/json.hpp>
+
+#include "apps/nanotune/cli_util.h"
+#include "apps/nanotune/command.h"
+#include "core/data/acquisition.h"
+#include "core/nn/onnx_io.h"
+#include "core/train/finetune.h"
+
+namespace nanotune::apps {
+namespace {
+
+using nlohmann::json;
+
+json MetricsJson(const data::RegressionMetrics& m) {
+  json outputs = json::object();
+  for (int k = 0; k < 4; ++k) outputs[data::kOutputNames[k]] = {{"mae", m.mae[k]}, {"r2", m.r2[k]}};
+  return {{"mae", m.mean_mae}, {"r2", m.mean_r2}, {"frames", m.frames}, {"outputs", outputs}};
+}
+
+void PrintMetrics(const std::string& title, const data::RegressionMetrics& m) {
+  std::printf("%-22s MAE %.3f (x %.3f, y %.3f, z %.3f, phi %.3f)  R2 %6.1f%%  [%d frames]\n", title.c_str(),
+              m.mean_mae, m.mae[0], m.mae[1], m.mae[2], m.mae[3], 100 * m.mean_r2, m.frames);
+}
+
+CommandRunner SetupPretrain(CLI::App& app) {
+  struct Options {
+    std::string train, val, out, init;
+    int epochs = 100, batch = 32, threads = 2;
+    double lr = 1e-3;
+    uint64_t seed = 0;
+    bool no_augment = false, force = false;
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--train", opt->train, "Training flight log")->required()->check(CLI::ExistingFile);
+  app.add_option("--val", opt->val, "Validation flight log (best epoch is kept)")->required()->check(CLI::ExistingFile);
+  app.add_option("--out", opt->out, "ONNX model to write (and OUT.json with the run's record)")->required();
+  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--lr", opt->lr, "Adam learning rate")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--seed", opt->seed, "Seed (initialisation, shuffling, augmentation, dropout)")->capture_default_str();
+  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--init", opt->init, "Start from this ONNX model instead of a fresh initialisation");
+  app.add_flag("--no-augment", opt->no_augment, "No photometric augmentation or flips");
+  app.add_flag("--force", opt->force, "Overwrite --out");
+  return [opt]() {
+    CheckOutputPath(opt->out, opt->force);
+    const std::string command = InvocationCommandLine();
+    const data::Flight train = LoadFlight(opt->train);
+    const data::Flight val = LoadFlight(opt->val);
+    const std::vector<int> train_frames = train::LabelledFrames(train), val_frames = train::LabelledFrames(val);
+    if (train_frames.empty() || val_frames.empty()) throw std::invalid_argument("pretraining needs labelled flights");
+    nn::Network network(opt->init.empty() ? nn::InitModel(nn::FrontnetSpec(), opt->seed) : nn::ImportOnnx(opt->init));
+    network.ConfigureTraining({.mode = train::FineTuneMode::kAll,
+                               .batch_norm = nn::BatchNormMode::kBatchStatistics,
+                               .dropout = true,
+                               .dropout_seed = opt->seed + 1});
+    train::TrainerOptions options;
+    options.epochs = opt->epochs;
+    options.batch_size = opt->batch;
+    options.seed = opt->seed;
+    options.threads = opt->threads;
+    options.adam.lr = opt->lr;
+    options.label = "pretrain";
+    nn::Model best = network.model();
+    double best_mae = std::numeric_limits<double>::infinity();
+    int best_epoch = 0;
+    json history = json::array();
+    auto on_epoch = [&](const train::EpochReport& report) {
+      const data::RegressionMetrics m = train::Evaluate(network, val, val_frames);
+      std::fprintf(stderr, "  epoch %d: train loss %.4f, validation MAE %.4f R2 %.1f%%%s\n", report.epoch, report.loss,
+                   m.mean_mae, 100 * m.mean_r2, m.mean_mae < best_mae ? "  (best)" : "");
+      history.push_back({{"epoch", report.epoch}, {"loss", report.loss}, {"val_mae", m.mean_mae}, {"val_r2", m.mean_r2}});
+      if (m.mean_mae < best_mae) {
+        best_mae = m.mean_mae;
+        best_epoch = report.epoch;
+        best = network.model();
+      }
+      return true;
+    };
+    const train::TrainResult result =
+        train::TrainSupervised(network, train, train_frames, options, !opt->no_augment, {}, on_epoch);
+    nn::ExportOnnx(best, opt->out);
+    json record = {{"command", command},
+                   {"train", opt->train},
+                   {"val", opt->val},
+                   {"train_frames", train_frames.size()},
+                   {"val_frames", val_frames.size()},
+                   {"best_epoch", best_epoch},
+                   {"best_val_mae", best_mae},
+                   {"seconds", result.seconds},
+                   {"history", history}};
+    std::ofstream(opt->out + ".json") << record.dump(2) << "\n";
+    std::printf("pretrain: best epoch %d, validation MAE %.4f -> %s\n", best_epoch, best_mae, opt->out.c_str());
+    return 0;
+  };
+}
+
+CommandRunner SetupFinetune(CLI::App& app) {
+  struct Options {
+    std::string model, flight, out, method = "all", labels = "t32+sc128", bn = "running";
+    int size = 512, epochs = 5, batch = 32, threads = 2, fold = 0, folds = 3, gap = 100;
+    double rate = 4.0, duration = 128.0, dt = 2.0, lr = 1e-3, lambda_sc = 1.0;
+    uint64_t seed = 0;
+    bool no_augment = false, no_shuffle = false, no_dropout = false, force = false;
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--model", opt->model, "Pretrained ONNX model")->required()->check(CLI::ExistingFile);
+  app.add_option("--flight", opt->flight, "Flight log of the deployment (fine-tune and test parts)")
+      ->required()->check(CLI::ExistingFile);
+  app.add_option("--out", opt->out, "Fine-tuned ONNX model to write")->required();
+  app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
+  app.add_option("--labels", opt->labels, "Label setup: " + data::ValidLabelSetupNames())->capture_default_str();
+  app.add_option("--size", opt->size, "Fine-tune set size (frames)")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--rate", opt->rate, "Acquisition rate in Hz")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--duration", opt->duration, "Fine-tune segment duration in s")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--dt", opt->dt, "State-consistency time delta in s")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--batch", opt->batch, "Items per batch")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--lr", opt->lr, "Adam learning rate")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str();
+  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str();
+  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str();
+  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str();
+  app.add_option("--bn", opt->bn, "Batch norm while fine-tuning: running (as on the drone) or batch")
+      ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
+  app.add_option("--seed", opt->seed, "Seed (segment, subsets, shuffling, augmentation)")->capture_default_str();
+  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--no-augment", opt->no_augment, "No augmentation");
+  app.add_flag("--no-shuffle", opt->no_shuffle, "Keep the fine-tune set in time order");
+  app.add_flag("--no-dropout", opt->no_dropout, "Disable dropout");
+  app.add_flag("--force", opt->force, "Overwrite --out");
+  return [opt]() {
+    CheckOutputPath(opt->out, opt->force);
+    train::FineTuneOptions options;
+    options.method = train::ParseFineTuneMode(opt->method);
+    options.labels = data::ParseLabelSetup(opt->labels);
+    options.dt_s = opt->dt;
+    options.lambda_sc = opt->lambda_sc;
+    options.epochs = opt->epochs;
+    options.batch_size = opt->batch;
+    options.lr = opt->lr;
+    options.augment = !opt->no_augment;
+    options.shuffle = !opt->no_shuffle;
+    options.dropout = !opt->no_dropout;
+    options.batch_norm = opt->bn == "batch" ? nn::BatchNormMode::kBatchStatistics : nn::BatchNormMode::kRunningStatistics;
+    options.seed = opt->seed;
+    options.threads = opt->threads;
+    if (opt->fold < 0 || opt->fold >= opt->folds) {
+      throw std::invalid_argument("--fold " + std::to_string(opt->fold) + " is not in [0, --folds " +
+                                  std::to_string(opt->folds) + ")");
+    }
+    const data::Flight flight = LoadFlight(opt->flight);
+    data::AcquisitionOptions acquisition{.duration_s = opt->duration, .rate_hz = opt->rate, .size = opt->size,
+                                         .gap_frames = opt->gap, .folds = opt->folds, .seed = opt->seed};
+    const data::FineTuneSplit split = data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
+    train::BuildFineTuneItems(flight, split.finetune, options);  // fails here, before any work, if impossible
+    nn::Network network(nn::ImportOnnx(opt->model));
+    network.set_threads(opt->threads);
+    std::printf("fine-tune set: %zu frames from [%d, %d) of %s; test part: %zu frames\n", split.finetune.size(),
+                split.segment_begin, split.segment_end, opt->flight.c_str(), split.test.size());
+    const bool test_labelled = !split.test.empty() && flight.samples[split.test.front()].label.has_value();
+    if (test_labelled) PrintMetrics("before fine-tuning", train::Evaluate(network, flight, split.test));
+    const train::FineTuneReport report = train::FineTune(network, flight, split.finetune, options);
+    nn::ExportOnnx(network.model(), opt->out);
+    std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s -> %s\n", opt->method.c_str(), report.task_items,
+                report.pairs, report.training.seconds, opt->out.c_str());
+    if (test_labelled) {
+      const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
+      PrintMetrics("after fine-tuning", after.metrics);
+      if (after.degeneration.degenerate) std::printf("warning: %s\n", after.degeneration.message.c_str());
+    }
+    return 0;
+  };
+}
+
+CommandRunner SetupEvaluate(CLI::App& app) {
+  struct Options {
+    std::string model, flight;
+    bool json = false;
+    int threads = 2;
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--model", opt->model, "ONNX model")->required()->check(CLI::ExistingFile);
+  app.add_option("--flight", opt->flight, "Flight log with labels (motion capture)")->required()->check(CLI::ExistingFile);
+  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--json", opt->json, "Print JSON");
+  return [opt]() {
+    const data::Flight flight = LoadFlight(opt->flight);
+    const std::vector<int> frames = train::LabelledFrames(flight);
+    if (frames.empty()) throw std::invalid_argument(opt->flight + " has no labelled frames (no motion capture)");
+    nn::Network network(nn::ImportOnnx(opt->model));
+    network.set_threads(opt->threads);
+    const train::Evaluation e = train::EvaluateModel(network, flight, frames);
+    if (opt->json) {
+      json out = MetricsJson(e.metrics);
+      out["model"] = opt->model;
+      out["flight"] = opt->flight;
+      out["degenerate"] = e.degeneration.degenerate;
+      out["degeneration"] = e.degeneration.message;
+      std::cout << out.dump(2) << std::endl;
+    } else {
+      PrintMetrics(opt->flight, e.metrics);
+      if (e.degeneration.degenerate) std::printf("warning: %s\n", e.degeneration.message.c_str());
+    }
+    return 0;
+  };
+}
+
+NANOTUNE_REGISTER_COMMAND("pretrain", "Train Frontnet on a (simulated) flight, keeping the best validation epoch",
+                          SetupPretrain);
+NANOTUNE_REGISTER_COMMAND("finetune", "Fine-tune a model on a deployment flight (ideal or self-supervised labels)",
+                          SetupFinetune);
+NANOTUNE_REGISTER_COMMAND("evaluate", "MAE and R^2 of a model on a labelled flight", SetupEvaluate);
+
+}  // namespace
+}  // namespace nanotune::apps
