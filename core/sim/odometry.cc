@@ -1,0 +1,37 @@
+#include "core/sim/odometry.h"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "core/sim/random.h"
+
+namespace nanotune::sim {
+
+void ApplyOdometryNoise(data::Flight* flight, const OdometryNoise& noise, uint64_t seed) {
+  if (noise.xy_random_walk < 0 || noise.yaw_random_walk < 0 || noise.z_sigma_base < 0 || noise.z_sigma_per_m2 < 0) {
+    throw std::invalid_argument("odometry noise parameters must be non-negative");
+  }
+  Rng rng(seed);
+  double error_x = 0.0, error_y = 0.0, error_yaw = 0.0;
+  for (size_t i = 0; i < flight->samples.size(); ++i) {
+    data::Sample& sample = flight->samples[i];
+    if (!sample.drone_truth) {
+      throw std::invalid_argument("flight '" + flight->name + "': sample " + std::to_string(i) + " at utime " +
+                                  std::to_string(sample.utime) + " has no drone_truth for odometry");
+    }
+    if (i > 0) {
+      const double dt = (sample.utime - flight->samples[i - 1].utime) * 1e-6;
+      const double root_dt = std::sqrt(std::max(dt, 0.0));
+      error_x += noise.xy_random_walk * root_dt * rng.Normal();
+      error_y += noise.xy_random_walk * root_dt * rng.Normal();
+      error_yaw += noise.yaw_random_walk * root_dt * rng.Normal();
+    }
+    const geometry::Pose4d& truth = *sample.drone_truth;
+    const double z_sigma = noise.z_sigma_base + noise.z_sigma_per_m2 * truth.z * truth.z;
+    sample.odometry = geometry::Pose4d{truth.x + error_x, truth.y + error_y, truth.z + z_sigma * rng.Normal(),
+                                       geometry::WrapAngle(truth.phi + error_yaw)};
+  }
+}
+
+}  // namespace nanotune::sim

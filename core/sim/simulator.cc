@@ -1,0 +1,196 @@
+#include "core/sim/simulator.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include <omp.h>
+
+#include "core/sim/camera.h"
+#include "core/sim/motion.h"
+#include "core/sim/person.h"
+#include "core/sim/random.h"
+#include "core/sim/renderer.h"
+#include "core/sim/room.h"
+#include "core/sim/sensor.h"
+
+namespace nanotune::sim {
+
+namespace {
+
+// The one field camera: its fixed-pattern noise is the same in every field flight.
+constexpr uint64_t kFieldCameraSeed = 0x4d01b0;
+constexpr double kStepS = 0.01;      // motion simulation step
+constexpr double kWarmUpS = 3.0;     // the drone settles in front of the subject first
+constexpr size_t kChunkFrames = 256;  // frames rendered between auto-exposure passes
+
+struct FrameState {
+  BodyPose body;
+  DroneState drone;
+};
+
+std::string DefaultName(const FlightSpec& spec) {
+  return DomainName(spec.domain) + (spec.subject > 0 ? "_subject" + std::to_string(spec.subject) : "") + "_seed" +
+         std::to_string(spec.seed);
+}
+
+}  // namespace
+
+data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& progress) {
+  if (!(spec.duration_s > 0.0)) throw std::invalid_argument("duration must be positive, got " + std::to_string(spec.duration_s));
+  if (!(spec.rate_hz > 0.0) || spec.rate_hz > 100.0) {
+    throw std::invalid_argument("rate must be in (0, 100] Hz, got " + std::to_string(spec.rate_hz));
+  }
+  if (spec.subject < 0 || spec.subject > 3) {
+    throw std::invalid_argument("subject must be 0 (random) or 1..3, got " + std::to_string(spec.subject));
+  }
+  const uint64_t room_seed = spec.room_seed ? *spec.room_seed : DeriveSeed(spec.seed, "room");
+  const Room room = MakeRoom(spec.domain, room_seed);
+  Rng subject_rng(DeriveSeed(spec.seed, "subject"));
+  const Appearance appearance =
+      spec.subject > 0 ? FieldSubjectAppearance(spec.subject) : RandomAppearance(spec.domain, subject_rng);
+  const MotionStyle style = spec.subject > 0 ? FieldSubjectStyle(spec.subject) : RandomMotionStyle(subject_rng);
+
+  // 1. Motion, sequentially at 100 Hz (cheap), sampled at the frame times.
+  SubjectMotion subject(style, room.subject_min.cast<double>(), room.subject_max.cast<double>(),
+                        DeriveSeed(spec.seed, "subject_motion"));
+  DroneFollower drone(room.drone_min.cast<double>(), room.drone_max.cast<double>(),
+                      HeadCenter(appearance, subject.pose()), subject.pose().facing, DeriveSeed(spec.seed, "drone"));
+  const size_t frames = static_cast<size_t>(std::max(1L, std::lround(spec.duration_s * spec.rate_hz)));
+  const double frame_period = 1.0 / spec.rate_hz;
+  const int steps_per_frame = std::max(1, static_cast<int>(std::ceil(frame_period / kStepS - 1e-9)));
+  const double dt = frame_period / steps_per_frame;
+  auto step = [&] {
+    subject.Step(dt);
+    drone.Step(dt, HeadCenter(appearance, subject.pose()), subject.pose().facing);
+  };
+  for (int i = 0, n = static_cast<int>(std::ceil(kWarmUpS / dt)); i < n; ++i) step();
+  std::vector<FrameState> states(frames);
+  for (size_t k = 0; k < frames; ++k) {
+    states[k] = {subject.pose(), drone.state()};
+    for (int i = 0; i < steps_per_frame; ++i) step();
+  }
+
+  // 2. Frames: render in parallel, auto-expose sequentially, expose in parallel.
+  const Renderer renderer;
+  const SensorModel model = SensorModelFor(spec.domain);
+  const Sensor sensor(model, cv::Size(renderer.camera().width, renderer.camera().height), kFieldCameraSeed);
+  const float focal = static_cast<float>(renderer.camera().focal_px());
+  const int threads = spec.threads > 0 ? spec.threads : omp_get_max_threads();
+  Rng exposure_rng(DeriveSeed(spec.seed, "exposure"));
+  float exposure = model.fixed_exposure;
+  float last_metered = 0.0f;
+
+  data::Flight flight;
+  flight.name = spec.name.empty() ? DefaultName(spec) : spec.name;
+  flight.samples.resize(frames);
+  std::vector<cv::Mat> radiance(std::min(frames, kChunkFrames));
+  std::vector<float> metered(radiance.size());
+  std::vector<float> exposures(radiance.size());
+  for (size_t chunk = 0; chunk < frames; chunk += kChunkFrames) {
+    const int count = static_cast<int>(std::min(kChunkFrames, frames - chunk));
+#pragma omp parallel for schedule(dynamic, 4) num_threads(threads)
+    for (int i = 0; i < count; ++i) {
+      const FrameState& state = states[chunk + i];
+      const PersonGeometry person = PoseBody(appearance, state.body);
+      CameraPose pose;
+      pose.position = state.drone.position;
+      pose.yaw = state.drone.yaw;
+      pose.pitch = state.drone.pitch;
+      pose.roll = state.drone.roll;
+      RenderBuffers buffers;
+      renderer.Render(pose, room, &person, &buffers);
+      radiance[i] = buffers.radiance;
+      metered[i] = MeterRadiance(radiance[i]);
+    }
+    for (int i = 0; i < count; ++i) {
+      if (model.auto_exposure) {
+        // The exposure of a frame is set from what the previous one metered.
+        exposure = (chunk + i == 0) ? model.ae_target / std::max(metered[0], 1e-4f)
+                                    : NextExposure(exposure, last_metered, model);
+        exposure *= static_cast<float>(std::exp(model.ae_jitter * exposure_rng.Normal()));
+        exposure = std::clamp(exposure, model.exposure_min, model.exposure_max);
+      }
+      exposures[i] = exposure;
+      last_metered = metered[i];
+    }
+#pragma omp parallel for schedule(dynamic, 4) num_threads(threads)
+    for (int i = 0; i < count; ++i) {
+      const size_t k = chunk + i;
+      const DroneState& d = states[k].drone;
+      const double c = std::cos(d.yaw), s = std::sin(d.yaw);
+      const double v_left = -s * d.velocity.x() + c * d.velocity.y();
+      // Image motion: yaw sweeps the whole image; translation is taken at 2 m depth.
+      const ImageMotion motion{focal * static_cast<float>(d.yaw_rate + v_left / 2.0),
+                               focal * static_cast<float>(d.velocity.z() / 2.0)};
+      data::Sample& sample = flight.samples[k];
+      sensor.Expose(radiance[i], exposures[i], motion, DeriveSeed(spec.seed, "noise", k), &sample.image);
+      sample.utime = spec.start_utime + std::llround(static_cast<double>(k) * frame_period * 1e6);
+      const geometry::Pose4d drone_truth{d.position.x(), d.position.y(), d.position.z(), d.yaw};
+      const Eigen::Vector3d head = HeadCenter(appearance, states[k].body);
+      const geometry::Pose4d subject_truth{head.x(), head.y(), head.z(),
+                                           geometry::WrapAngle(states[k].body.facing + M_PI)};
+      sample.drone_truth = drone_truth;
+      sample.subject_truth = subject_truth;
+      sample.label = drone_truth.Between(subject_truth);
+    }
+    if (progress) progress(chunk + count, frames);
+  }
+  ApplyOdometryNoise(&flight, spec.odometry, DeriveSeed(spec.seed, "odometry"));
+  return flight;
+}
+
+data::Flight SimulateSegments(const std::vector<FlightSpec>& segments, const std::string& name,
+                              const ProgressCallback& progress) {
+  size_t total = 0;
+  for (const FlightSpec& spec : segments) total += static_cast<size_t>(std::max(1L, std::lround(spec.duration_s * spec.rate_hz)));
+  data::Flight flight;
+  flight.name = name;
+  flight.samples.reserve(total);
+  for (const FlightSpec& spec : segments) {
+    const size_t before = flight.samples.size();
+    data::Flight part = SimulateFlight(spec, [&](size_t done, size_t) {
+      if (progress) progress(before + done, total);
+    });
+    if (!flight.samples.empty() && part.samples.front().utime <= flight.samples.back().utime) {
+      throw std::invalid_argument("segment '" + part.name + "' starts before the previous one ends");
+    }
+    for (data::Sample& sample : part.samples) flight.samples.push_back(std::move(sample));
+  }
+  return flight;
+}
+
+std::vector<PresetFile> PaperPreset(uint64_t seed) {
+  std::vector<PresetFile> files;
+  auto sim_part = [&](const std::string& file, const std::string& tag, int segments) {
+    PresetFile preset{file, {}};
+    constexpr double kSegmentS = 40.0;
+    for (int i = 0; i < segments; ++i) {
+      FlightSpec spec;
+      spec.domain = Domain::kSim;
+      spec.duration_s = kSegmentS;
+      spec.rate_hz = 10.0;
+      spec.seed = DeriveSeed(seed, tag, i);
+      spec.start_utime += static_cast<int64_t>(i * (kSegmentS + 10.0) * 1e6);
+      preset.segments.push_back(spec);
+    }
+    files.push_back(preset);
+  };
+  sim_part("sim_train.lcmlog", "sim_train", 50);
+  sim_part("sim_val.lcmlog", "sim_val", 5);
+  const uint64_t field_room = DeriveSeed(seed, "field_room");
+  for (int subject = 1; subject <= 3; ++subject) {
+    FlightSpec spec;
+    spec.domain = Domain::kField;
+    spec.subject = subject;
+    spec.duration_s = 400.0;
+    spec.rate_hz = 4.0;
+    spec.seed = DeriveSeed(seed, "field", subject);
+    spec.room_seed = field_room;
+    spec.name = "field_subject" + std::to_string(subject);
+    files.push_back({"field_subject" + std::to_string(subject) + ".lcmlog", {spec}});
+  }
+  return files;
+}
+
+}  // namespace nanotune::sim

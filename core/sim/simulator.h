@@ -1,0 +1,56 @@
+#pragma once
+// Simulated flights: a room, a subject who moves, a drone that follows, the
+// camera's frames, exact ground truth and noisy odometry, as a data::Flight.
+// Every random choice derives from FlightSpec::seed (and room_seed), and the
+// frames do not depend on the number of threads used to render them.
+
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/data/flight.h"
+#include "core/sim/domain.h"
+#include "core/sim/odometry.h"
+
+namespace nanotune::sim {
+
+struct FlightSpec {
+  Domain domain = Domain::kSim;
+  int subject = 0;  // 0: a random person drawn from the seed; 1..3: the field subjects
+  double duration_s = 60.0;
+  double rate_hz = 4.0;
+  uint64_t seed = 1;
+  std::optional<uint64_t> room_seed;  // default: derived from `seed`
+  int64_t start_utime = 1'700'000'000'000'000;  // 2023-11-14, microseconds since the epoch
+  OdometryNoise odometry;
+  int threads = 0;  // OpenMP threads for rendering; 0 = OpenMP's default
+  std::string name;  // default: made from domain, subject and seed
+};
+
+// Called now and then with the frames rendered so far and the total.
+using ProgressCallback = std::function<void(size_t done, size_t total)>;
+
+// Throws std::invalid_argument for a non-positive duration or rate, a rate above
+// 100 Hz, or a subject outside 0..3.
+data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& progress = {});
+
+// Several flights one after the other in one Flight (10 s gaps between them),
+// e.g. many rooms and people for pretraining. Each segment keeps its own
+// start_utime offset from the first.
+data::Flight SimulateSegments(const std::vector<FlightSpec>& segments, const std::string& name,
+                              const ProgressCallback& progress = {});
+
+// One output file of a preset.
+struct PresetFile {
+  std::string file_name;  // e.g. "sim_train.lcmlog"
+  std::vector<FlightSpec> segments;
+};
+
+// The paper-sized benchmark: sim_train (50 rooms and people, 20,000 frames),
+// sim_val (5 more, 2,000 frames), field_subject{1,2,3} (400 s at 4 Hz each, one
+// field room, as the real test set was recorded in one arena).
+std::vector<PresetFile> PaperPreset(uint64_t seed = 2024);
+
+}  // namespace nanotune::sim

@@ -1,0 +1,178 @@
+// Whole simulated flights: determinism by seed (whatever the thread count), the
+// spans of the labels, subject-still intervals and the domain shift.
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "core/sim/simulator.h"
+
+namespace nanotune::sim {
+namespace {
+
+FlightSpec ShortSpec(Domain domain, int subject, uint64_t seed, double duration_s = 8.0) {
+  FlightSpec spec;
+  spec.domain = domain;
+  spec.subject = subject;
+  spec.duration_s = duration_s;
+  spec.rate_hz = 4.0;
+  spec.seed = seed;
+  return spec;
+}
+
+void ExpectIdentical(const data::Flight& a, const data::Flight& b) {
+  ASSERT_EQ(a.samples.size(), b.samples.size());
+  for (size_t i = 0; i < a.samples.size(); ++i) {
+    const data::Sample& sa = a.samples[i];
+    const data::Sample& sb = b.samples[i];
+    ASSERT_EQ(sa.utime, sb.utime);
+    ASSERT_EQ(cv::countNonZero(sa.image != sb.image), 0) << "frame " << i;
+    ASSERT_EQ(sa.label->Vector(), sb.label->Vector());
+    ASSERT_EQ(sa.odometry.Vector(), sb.odometry.Vector());
+    ASSERT_EQ(sa.drone_truth->Vector(), sb.drone_truth->Vector());
+  }
+}
+
+TEST(FlightTest, SameSeedGivesTheSameBitsWithOneOrTwoThreads) {
+  for (Domain domain : {Domain::kSim, Domain::kField}) {
+    FlightSpec spec = ShortSpec(domain, domain == Domain::kField ? 2 : 0, 42);
+    spec.threads = 1;
+    const data::Flight one_thread = SimulateFlight(spec);
+    spec.threads = 2;
+    const data::Flight two_threads = SimulateFlight(spec);
+    ExpectIdentical(one_thread, two_threads);
+    // Another seed is another flight.
+    spec.seed = 43;
+    const data::Flight other = SimulateFlight(spec);
+    EXPECT_GT(cv::countNonZero(other.samples[5].image != one_thread.samples[5].image), 1000);
+  }
+}
+
+TEST(FlightTest, SamplesAreCompleteAndTimed) {
+  const data::Flight flight = SimulateFlight(ShortSpec(Domain::kField, 1, 5, 10.0));
+  ASSERT_EQ(flight.samples.size(), 40u);  // 10 s at 4 Hz
+  EXPECT_NEAR(flight.duration_s(), 9.75, 1e-9);
+  for (size_t i = 0; i < flight.samples.size(); ++i) {
+    const data::Sample& s = flight.samples[i];
+    EXPECT_EQ(s.image.type(), CV_8UC1);
+    EXPECT_EQ(s.image.rows, data::kFrameHeight);
+    EXPECT_EQ(s.image.cols, data::kFrameWidth);
+    ASSERT_TRUE(s.drone_truth && s.subject_truth && s.label);
+    if (i > 0) {
+      EXPECT_EQ(s.utime - flight.samples[i - 1].utime, 250'000);
+    }
+    // The label is the subject seen from the drone.
+    const geometry::Pose4d expected = s.drone_truth->Between(*s.subject_truth);
+    EXPECT_NEAR((s.label->Vector() - expected.Vector()).norm(), 0.0, 1e-12);
+  }
+}
+
+TEST(FlightTest, BadSpecsAreRejected) {
+  FlightSpec spec = ShortSpec(Domain::kSim, 0, 1);
+  spec.rate_hz = 0.0;
+  EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
+  spec = ShortSpec(Domain::kSim, 4, 1);
+  EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
+  EXPECT_THROW(ParseDomain("real"), std::invalid_argument);
+}
+
+// Labels over a long flight of each domain: the spans of the real data set
+// (x about 0.5..3 m, y across the image, z about -1..1 m, phi the full circle).
+TEST(FlightTest, LabelsSpanTheExpectedRanges) {
+  for (Domain domain : {Domain::kSim, Domain::kField}) {
+    const data::Flight flight = SimulateFlight(ShortSpec(domain, domain == Domain::kField ? 3 : 0, 11, 300.0));
+    std::vector<double> xs, ys, zs;
+    std::array<int, 8> phi_octants{};
+    int in_view = 0;
+    for (const data::Sample& s : flight.samples) {
+      const geometry::Pose4d& l = *s.label;
+      xs.push_back(l.x);
+      ys.push_back(l.y);
+      zs.push_back(l.z);
+      ++phi_octants[std::clamp(static_cast<int>(std::floor((l.phi + M_PI) / (M_PI / 4))), 0, 7)];
+      // Inside the 90 x 62 degree field of view.
+      if (l.x > 0 && std::abs(l.y / l.x) < 1.0 && std::abs(l.z / l.x) < 0.6) ++in_view;
+    }
+    std::sort(xs.begin(), xs.end());
+    std::sort(ys.begin(), ys.end());
+    std::sort(zs.begin(), zs.end());
+    const auto quantile = [](const std::vector<double>& v, double q) { return v[static_cast<size_t>(q * (v.size() - 1))]; };
+    SCOPED_TRACE(DomainName(domain));
+    EXPECT_GT(xs.front(), 0.3);
+    EXPECT_LT(xs.back(), 3.6);
+    EXPECT_LT(quantile(xs, 0.05), 1.2);
+    EXPECT_GT(quantile(xs, 0.95), 1.9);
+    EXPECT_LT(quantile(ys, 0.05), -0.4);
+    EXPECT_GT(quantile(ys, 0.95), 0.4);
+    EXPECT_GT(zs.front(), -1.2);
+    EXPECT_LT(zs.back(), 1.2);
+    EXPECT_LT(quantile(zs, 0.05), -0.1);
+    EXPECT_GT(quantile(zs, 0.95), 0.3);
+    for (int octant = 0; octant < 8; ++octant) EXPECT_GT(phi_octants[octant], 20) << "phi octant " << octant;
+    EXPECT_GT(in_view, 0.8 * flight.samples.size());
+  }
+}
+
+// Still intervals as the paper defines them: head speed <= 0.1 m/s for >= 1 s.
+std::vector<std::pair<size_t, size_t>> StillIntervals(const data::Flight& flight) {
+  std::vector<std::pair<size_t, size_t>> intervals;
+  size_t start = 0;
+  for (size_t i = 1; i <= flight.samples.size(); ++i) {
+    bool still = false;
+    if (i < flight.samples.size()) {
+      const geometry::Pose4d& a = *flight.samples[i - 1].subject_truth;
+      const geometry::Pose4d& b = *flight.samples[i].subject_truth;
+      const double dt = (flight.samples[i].utime - flight.samples[i - 1].utime) * 1e-6;
+      still = std::hypot(b.x - a.x, b.y - a.y, b.z - a.z) / dt <= 0.1;
+    }
+    if (!still) {
+      if ((flight.samples[i - 1].utime - flight.samples[start].utime) * 1e-6 >= 1.0) intervals.push_back({start, i - 1});
+      start = i;
+    }
+  }
+  return intervals;
+}
+
+TEST(FlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
+  for (int subject : {1, 2, 3}) {
+    const data::Flight flight = SimulateFlight(ShortSpec(Domain::kField, subject, 21, 120.0));
+    const auto intervals = StillIntervals(flight);
+    double still_s = 0.0, max_speed = 0.0;
+    for (const auto& [a, b] : intervals) still_s += (flight.samples[b].utime - flight.samples[a].utime) * 1e-6;
+    for (size_t i = 1; i < flight.samples.size(); ++i) {
+      const geometry::Pose4d& a = *flight.samples[i - 1].subject_truth;
+      const geometry::Pose4d& b = *flight.samples[i].subject_truth;
+      max_speed = std::max(max_speed, std::hypot(b.x - a.x, b.y - a.y) / 0.25);
+    }
+    EXPECT_GE(intervals.size(), 5u) << "subject " << subject;
+    EXPECT_GT(still_s, 15.0) << "subject " << subject;
+    EXPECT_GT(max_speed, 0.3) << "subject " << subject;  // and walks
+  }
+}
+
+TEST(FlightTest, PaperPresetHasThePaperShape) {
+  const std::vector<PresetFile> files = PaperPreset();
+  ASSERT_EQ(files.size(), 5u);
+  auto frames = [](const PresetFile& f) {
+    double n = 0;
+    for (const FlightSpec& s : f.segments) n += s.duration_s * s.rate_hz;
+    return n;
+  };
+  EXPECT_EQ(files[0].file_name, "sim_train.lcmlog");
+  EXPECT_EQ(frames(files[0]), 20000);
+  EXPECT_EQ(files[1].file_name, "sim_val.lcmlog");
+  EXPECT_EQ(frames(files[1]), 2000);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_EQ(files[2 + i].file_name, "field_subject" + std::to_string(i + 1) + ".lcmlog");
+    EXPECT_EQ(frames(files[2 + i]), 1600);  // 400 s at 4 Hz
+    EXPECT_EQ(files[2 + i].segments[0].domain, Domain::kField);
+    EXPECT_EQ(files[2 + i].segments[0].room_seed, files[2].segments[0].room_seed);
+  }
+}
+
+}  // namespace
+}  // namespace nanotune::sim
