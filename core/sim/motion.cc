@@ -210,7 +210,7 @@ void DroneFollower::StartNextMode(const Eigen::Vector3d& head) {
   orbit_rate_ = rng_.Uniform(0.2, 0.7) * (rng_.Bernoulli(0.5) ? 1.0 : -1.0);
   // Frontnet's follower keeps ~1.5 m and ~1.4 m altitude; the pilot also flies
   // closer, farther, higher and lower.
-  distance_ = rng_.Bernoulli(0.4) ? rng_.Uniform(1.35, 1.65) : rng_.Uniform(0.8, 2.6);
+  distance_ = rng_.Bernoulli(0.4) ? rng_.Uniform(1.35, 1.65) : rng_.Uniform(0.9, 2.6);
   altitude_ = rng_.Bernoulli(0.4) ? rng_.Uniform(1.3, 1.5) : rng_.Uniform(0.8, 2.1);
   if (mode_ == Mode::kHold) {
     bearing_ = std::atan2(state_.position.y() - head.y(), state_.position.x() - head.x());
@@ -239,6 +239,11 @@ void DroneFollower::Step(double dt, const Eigen::Vector3d& head, double facing) 
   // Crazyflie (2 m/s), with gusts and vibration as an OU acceleration noise.
   for (int axis = 0; axis < 3; ++axis) disturbance_[axis] = OrnsteinUhlenbeck(disturbance_[axis], 0.35, 0.3, dt, rng_);
   Eigen::Vector3d acceleration = 2.0 * (set_point - state_.position) - 2.4 * state_.velocity + disturbance_;
+  // Keep clear of the person: the follower backs off when closer than 1 m (a
+  // subject walking at the drone would otherwise walk into it).
+  const Eigen::Vector2d away = state_.position.head<2>() - head.head<2>();
+  const double clearance = away.norm();
+  if (clearance < 1.0 && clearance > 1e-6) acceleration.head<2>() += 6.0 * (1.0 - clearance) * away / clearance;
   const double horizontal = acceleration.head<2>().norm();
   if (horizontal > 4.0) acceleration.head<2>() *= 4.0 / horizontal;
   acceleration.z() = std::clamp(acceleration.z(), -2.0, 2.0);

@@ -65,9 +65,18 @@ WallSpan SpanOf(const TexturedBox& shell, int wall) {
 // --- The shell ------------------------------------------------------------------
 
 void PaintSimShell(const TexturedBox& shell, std::array<cv::Mat, 6>& albedo, Rng& rng) {
-  const float wall = static_cast<float>(rng.Uniform(0.45, 0.8));
+  const float wall = static_cast<float>(rng.Uniform(0.3, 0.85));
   for (int w = 0; w < 4; ++w) {
-    albedo[w].setTo(wall * static_cast<float>(rng.Uniform(0.92, 1.08)));
+    albedo[w].setTo(wall * static_cast<float>(rng.Uniform(0.85, 1.15)));
+    // Flat-coloured pictures, crisp and noiseless.
+    for (int i = 0, n = rng.UniformInt(0, 2); i < n; ++i) {
+      const WallSpan span = SpanOf(shell, w);
+      const float at = static_cast<float>(rng.Uniform(span.lo + 0.5, span.hi - 1.5));
+      const float z = static_cast<float>(rng.Uniform(1.0, 1.8));
+      FillRect(albedo[w], FaceRect(shell, w, at, at + static_cast<float>(rng.Uniform(0.4, 1.2)), z,
+                                   z + static_cast<float>(rng.Uniform(0.3, 0.8))),
+               static_cast<float>(rng.Uniform(0.1, 0.9)));
+    }
     // A clean skirting board and, sometimes, a plain door.
     FillRect(albedo[w], FaceRect(shell, w, shell.min[0] - 20, shell.max[0] + 20, 0.0f, 0.1f), 0.3f);
     if (rng.Bernoulli(0.5)) {
@@ -207,7 +216,7 @@ void AddFurniture(const TexturedBox& shell, bool field, Rng& rng, std::vector<Fu
     const WallSpan span = SpanOf(shell, wall);
     const float width = static_cast<float>(rng.Uniform(0.5, 2.0));
     const float at = static_cast<float>(rng.Uniform(span.lo + 0.05, span.hi - width - 0.05));
-    const float albedo = static_cast<float>(field ? rng.Uniform(0.05, 0.85) : rng.Uniform(0.25, 0.75));
+    const float albedo = static_cast<float>(field ? rng.Uniform(0.05, 0.85) : rng.Uniform(0.15, 0.85));
     const int kind = rng.UniformInt(0, field ? 3 : 2);
     if (kind == 0) {  // cabinet or wardrobe
       const float height = static_cast<float>(rng.Uniform(0.7, 2.2));

@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
+#include "core/data/flight_info.h"
 #include "core/sim/simulator.h"
 
 namespace nanotune::sim {
@@ -117,32 +118,13 @@ TEST(FlightTest, LabelsSpanTheExpectedRanges) {
   }
 }
 
-// Still intervals as the paper defines them: head speed <= 0.1 m/s for >= 1 s.
-std::vector<std::pair<size_t, size_t>> StillIntervals(const data::Flight& flight) {
-  std::vector<std::pair<size_t, size_t>> intervals;
-  size_t start = 0;
-  for (size_t i = 1; i <= flight.samples.size(); ++i) {
-    bool still = false;
-    if (i < flight.samples.size()) {
-      const geometry::Pose4d& a = *flight.samples[i - 1].subject_truth;
-      const geometry::Pose4d& b = *flight.samples[i].subject_truth;
-      const double dt = (flight.samples[i].utime - flight.samples[i - 1].utime) * 1e-6;
-      still = std::hypot(b.x - a.x, b.y - a.y, b.z - a.z) / dt <= 0.1;
-    }
-    if (!still) {
-      if ((flight.samples[i - 1].utime - flight.samples[start].utime) * 1e-6 >= 1.0) intervals.push_back({start, i - 1});
-      start = i;
-    }
-  }
-  return intervals;
-}
-
 TEST(FlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
   for (int subject : {1, 2, 3}) {
     const data::Flight flight = SimulateFlight(ShortSpec(Domain::kField, subject, 21, 120.0));
-    const auto intervals = StillIntervals(flight);
+    // The paper's criterion: speed <= 0.1 m/s for >= 1 s.
+    const std::vector<data::StillInterval> intervals = data::FindStillIntervals(flight, 0.1, 1.0);
     double still_s = 0.0, max_speed = 0.0;
-    for (const auto& [a, b] : intervals) still_s += (flight.samples[b].utime - flight.samples[a].utime) * 1e-6;
+    for (const data::StillInterval& interval : intervals) still_s += interval.duration_s();
     for (size_t i = 1; i < flight.samples.size(); ++i) {
       const geometry::Pose4d& a = *flight.samples[i - 1].subject_truth;
       const geometry::Pose4d& b = *flight.samples[i].subject_truth;

@@ -1,0 +1,198 @@
+// `nanotune simulate ...`: simulated flights as LCM logs (docs/simulator.md), and
+// `nanotune bench simulate`: how fast the world renders.
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include <nlohmann/json.hpp>
+#include <omp.h>
+
+#include "apps/nanotune/command.h"
+#include "core/data/flight_info.h"
+#include "core/data/flight_log.h"
+#include "core/sim/simulator.h"
+
+namespace nanotune::apps {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// Progress on the terminal: a line rewritten in place on a TTY, else a line per
+// 25% so that logs stay short.
+class Progress {
+ public:
+  explicit Progress(std::string what) : what_(std::move(what)), tty_(isatty(STDERR_FILENO)), start_(Clock::now()) {}
+
+  void Update(size_t done, size_t total) {
+    const int quarter = total > 0 ? static_cast<int>(4 * done / total) : 4;
+    if (!tty_ && quarter == last_quarter_) return;
+    last_quarter_ = quarter;
+    const double seconds = SecondsSince(start_);
+    std::fprintf(stderr, "%s%s: %zu/%zu frames (%.0f frames/s)%s", tty_ ? "\r" : "", what_.c_str(), done, total,
+                 seconds > 0 ? done / seconds : 0.0, tty_ ? "" : "\n");
+    if (tty_ && done == total) std::fprintf(stderr, "\n");
+  }
+
+ private:
+  std::string what_;
+  bool tty_;
+  Clock::time_point start_;
+  int last_quarter_ = -1;
+};
+
+void RefuseExisting(const fs::path& path) {
+  if (fs::exists(path)) {
+    throw std::runtime_error("'" + path.string() + "' already exists; not overwriting it");
+  }
+}
+
+void PrintSummary(const std::string& path, const data::Flight& flight) {
+  const data::FlightInfo info = data::SummarizeFlight(flight);
+  std::printf("%s: %lld frames, %.1f s", path.c_str(), static_cast<long long>(info.frames), info.duration_s);
+  if (info.label_ranges) {
+    const data::LabelRanges& r = *info.label_ranges;
+    std::printf(", labels x [%.2f, %.2f] y [%.2f, %.2f] z [%.2f, %.2f] phi [%.2f, %.2f]", r.x.min, r.x.max, r.y.min,
+                r.y.max, r.z.min, r.z.max, r.phi.min, r.phi.max);
+  }
+  std::printf(", %zu still intervals (%.1f s)\n", info.still_intervals.size(), info.still_duration_s);
+}
+
+struct SimulateOptions {
+  std::string domain = "sim";
+  int subject = 0;
+  double duration_s = 60.0;
+  double rate_hz = 4.0;
+  uint64_t seed = 1;
+  int64_t room_seed = -1;
+  std::string preset;
+  std::string out;
+  int threads = 0;
+  bool perfect_odometry = false;
+  sim::OdometryNoise odometry;
+};
+
+int RunPreset(const SimulateOptions& options) {
+  if (options.preset != "paper") throw std::invalid_argument("unknown preset '" + options.preset + "' (expected 'paper')");
+  const fs::path dir(options.out);
+  const std::vector<sim::PresetFile> files = sim::PaperPreset(options.seed);
+  for (const sim::PresetFile& file : files) RefuseExisting(dir / file.file_name);
+  fs::create_directories(dir);
+  for (const sim::PresetFile& file : files) {
+    const std::string path = (dir / file.file_name).string();
+    size_t total = 0;
+    for (const sim::FlightSpec& spec : file.segments) total += static_cast<size_t>(std::lround(spec.duration_s * spec.rate_hz));
+    Progress progress(file.file_name);
+    data::FlightLogWriter writer(path);
+    data::Flight all;  // kept for the summary only (the frames are small)
+    all.name = file.file_name;
+    for (sim::FlightSpec spec : file.segments) {
+      spec.threads = options.threads;
+      if (options.perfect_odometry) spec.odometry = sim::OdometryNoise::Perfect();
+      else spec.odometry = options.odometry;
+      const size_t before = all.samples.size();
+      data::Flight flight = sim::SimulateFlight(spec, [&](size_t done, size_t) { progress.Update(before + done, total); });
+      for (data::Sample& sample : flight.samples) {
+        writer.Append(sample);
+        all.samples.push_back(std::move(sample));
+      }
+    }
+    writer.Close();
+    PrintSummary(path, all);
+  }
+  return 0;
+}
+
+int RunSimulate(const SimulateOptions& options) {
+  if (options.out.empty()) throw std::invalid_argument("--out is required");
+  if (!options.preset.empty()) return RunPreset(options);
+  RefuseExisting(options.out);
+  sim::FlightSpec spec;
+  spec.domain = sim::ParseDomain(options.domain);
+  spec.subject = options.subject;
+  spec.duration_s = options.duration_s;
+  spec.rate_hz = options.rate_hz;
+  spec.seed = options.seed;
+  if (options.room_seed >= 0) spec.room_seed = static_cast<uint64_t>(options.room_seed);
+  spec.threads = options.threads;
+  spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
+  Progress progress(fs::path(options.out).filename().string());
+  const data::Flight flight = sim::SimulateFlight(spec, [&](size_t done, size_t total) { progress.Update(done, total); });
+  data::WriteFlightLog(flight, options.out);
+  PrintSummary(options.out, flight);
+  return 0;
+}
+
+CommandRunner SetupSimulate(CLI::App& app) {
+  auto options = std::make_shared<SimulateOptions>();
+  app.add_option("--domain", options->domain, "sim (clean pretraining world) or field (deployment world)")
+      ->capture_default_str();
+  app.add_option("--subject", options->subject, "0: a random person; 1..3: the field subjects")->capture_default_str();
+  app.add_option("--duration", options->duration_s, "flight duration, s")->capture_default_str();
+  app.add_option("--rate", options->rate_hz, "frame rate, Hz")->capture_default_str();
+  app.add_option("--seed", options->seed, "seed of every random choice (the preset's too)")->capture_default_str();
+  app.add_option("--room-seed", options->room_seed, "seed of the room (default: derived from --seed)");
+  app.add_option("--preset", options->preset, "'paper': write the whole benchmark into the --out directory");
+  app.add_option("--out", options->out, "output .lcmlog file (a directory with --preset)")->required();
+  app.add_option("--threads", options->threads, "rendering threads (0: OpenMP default)")->capture_default_str();
+  app.add_flag("--perfect-odometry", options->perfect_odometry, "odometry equal to the drone's true pose");
+  app.add_option("--odometry-xy-walk", options->odometry.xy_random_walk, "x, y random walk, m/sqrt(s)")
+      ->capture_default_str();
+  app.add_option("--odometry-yaw-walk", options->odometry.yaw_random_walk, "yaw random walk, rad/sqrt(s)")
+      ->capture_default_str();
+  app.add_option("--odometry-z-sigma", options->odometry.z_sigma_base, "z noise at zero range, m")
+      ->capture_default_str();
+  app.add_option("--odometry-z-sigma-per-m2", options->odometry.z_sigma_per_m2, "z noise growth, m per m^2 of altitude")
+      ->capture_default_str();
+  return [options] { return RunSimulate(*options); };
+}
+
+NANOTUNE_REGISTER_COMMAND("simulate", "Simulate flights (a room, a person, the drone's camera) as LCM logs",
+                          SetupSimulate);
+
+CommandRunner SetupBenchSimulate(CLI::App& app) {
+  auto frames = std::make_shared<int>(2000);
+  auto threads = std::make_shared<int>(0);
+  app.add_option("--frames", *frames, "frames per domain")->capture_default_str();
+  app.add_option("--threads", *threads, "rendering threads (0: OpenMP default)")->capture_default_str();
+  return [frames, threads] {
+    if (*frames < 1) throw std::invalid_argument("--frames must be positive, got " + std::to_string(*frames));
+    nlohmann::json result = {{"benchmark", "simulate"},
+                             {"threads", *threads > 0 ? *threads : omp_get_max_threads()},
+                             {"frames_per_domain", *frames}};
+    double total_seconds = 0.0;
+    for (sim::Domain domain : {sim::Domain::kSim, sim::Domain::kField}) {
+      sim::FlightSpec spec;
+      spec.domain = domain;
+      spec.subject = domain == sim::Domain::kField ? 1 : 0;
+      spec.rate_hz = 10.0;
+      spec.duration_s = *frames / spec.rate_hz;
+      spec.seed = 7;
+      spec.threads = *threads;
+      const Clock::time_point start = Clock::now();
+      const data::Flight flight = sim::SimulateFlight(spec);
+      const double seconds = SecondsSince(start);
+      total_seconds += seconds;
+      result[sim::DomainName(domain) + "_frames_per_s"] = flight.samples.size() / seconds;
+    }
+    result["seconds"] = total_seconds;
+    result["frames_per_s"] = 2.0 * *frames / total_seconds;
+    std::printf("%s\n", result.dump().c_str());
+    return 0;
+  };
+}
+
+NANOTUNE_REGISTER_BENCH("simulate", "Simulated frames per second (motion, rendering, camera model; both domains)",
+                        SetupBenchSimulate);
+
+}  // namespace
+}  // namespace nanotune::apps
