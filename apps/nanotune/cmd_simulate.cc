@@ -151,7 +151,7 @@ CommandRunner SetupSimulate(CLI::App& app) {
       ->capture_default_str();
   app.add_option("--odometry-z-sigma", options->odometry.z_sigma_base, "z noise at zero range, m")
       ->capture_default_str();
-  app.add_option("--odometry-z-sigma-per-m2", options->odometry.z_sigma_per_m2, "z noise growth, m per m^2 of altitude")
+  app.add_option("--odometry-z-sigma-4m", options->odometry.z_sigma_at_4m, "z noise added at 4 m range (grows as z^8), m")
       ->capture_default_str();
   return [options] { return RunSimulate(*options); };
 }

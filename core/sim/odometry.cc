@@ -8,8 +8,12 @@
 
 namespace nanotune::sim {
 
+double ZNoiseSigma(const OdometryNoise& noise, double altitude) {
+  return noise.z_sigma_base + noise.z_sigma_at_4m * std::pow(altitude / 4.0, 8);
+}
+
 void ApplyOdometryNoise(data::Flight* flight, const OdometryNoise& noise, uint64_t seed) {
-  if (noise.xy_random_walk < 0 || noise.yaw_random_walk < 0 || noise.z_sigma_base < 0 || noise.z_sigma_per_m2 < 0) {
+  if (noise.xy_random_walk < 0 || noise.yaw_random_walk < 0 || noise.z_sigma_base < 0 || noise.z_sigma_at_4m < 0) {
     throw std::invalid_argument("odometry noise parameters must be non-negative");
   }
   Rng rng(seed);
@@ -28,7 +32,7 @@ void ApplyOdometryNoise(data::Flight* flight, const OdometryNoise& noise, uint64
       error_yaw += noise.yaw_random_walk * root_dt * rng.Normal();
     }
     const geometry::Pose4d& truth = *sample.drone_truth;
-    const double z_sigma = noise.z_sigma_base + noise.z_sigma_per_m2 * truth.z * truth.z;
+    const double z_sigma = ZNoiseSigma(noise, truth.z);
     sample.odometry = geometry::Pose4d{truth.x + error_x, truth.y + error_y, truth.z + z_sigma * rng.Normal(),
                                        geometry::WrapAngle(truth.phi + error_yaw)};
   }

@@ -14,12 +14,17 @@ namespace nanotune::sim {
 struct OdometryNoise {
   double xy_random_walk = 0.03;    // m / sqrt(s), per axis
   double yaw_random_walk = 0.009;  // rad / sqrt(s) (~0.5 deg / sqrt(s))
-  double z_sigma_base = 0.005;     // m
-  double z_sigma_per_m2 = 0.004;   // m per m^2 of altitude: sigma_z = base + k * z^2
+  // Time-of-flight range noise: sigma_z = base + at_4m * (z / 4 m)^8, a few mm up
+  // to 2.5 m and tens of cm near the sensor's 4 m limit.
+  double z_sigma_base = 0.005;  // m
+  double z_sigma_at_4m = 0.1;   // m, added at 4 m
 
   // No noise: odometry equal to the drone's true pose.
   static OdometryNoise Perfect() { return OdometryNoise{0.0, 0.0, 0.0, 0.0}; }
 };
+
+// The z noise's standard deviation at an altitude (m).
+double ZNoiseSigma(const OdometryNoise& noise, double altitude);
 
 // Sets every sample's odometry to its drone_truth plus noise (the odometry frame
 // O coincides with W at the first sample). Throws std::invalid_argument when a

@@ -72,7 +72,7 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
   }
 
   // 2. Frames: render in parallel, auto-expose sequentially, expose in parallel.
-  const Renderer renderer;
+  const Renderer renderer(spec.camera);
   const SensorModel model = SensorModelFor(spec.domain);
   const Sensor sensor(model, cv::Size(renderer.camera().width, renderer.camera().height), kFieldCameraSeed);
   const float focal = static_cast<float>(renderer.camera().focal_px());

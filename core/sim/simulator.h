@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/data/flight.h"
+#include "core/sim/camera.h"
 #include "core/sim/domain.h"
 #include "core/sim/odometry.h"
 
@@ -25,6 +26,7 @@ struct FlightSpec {
   std::optional<uint64_t> room_seed;  // default: derived from `seed`
   int64_t start_utime = 1'700'000'000'000'000;  // 2023-11-14, microseconds since the epoch
   OdometryNoise odometry;
+  PinholeCamera camera;  // 160x96; the field of view may be changed for experiments
   int threads = 0;  // OpenMP threads for rendering; 0 = OpenMP's default
   std::string name;  // default: made from domain, subject and seed
 };

@@ -11,14 +11,14 @@
 namespace nanotune::sim {
 namespace {
 
-// A drone hovering at (1, 2, 1.4) facing yaw 0.5, sampled at 10 Hz for 100 s.
-data::Flight HoveringFlight() {
+// A drone hovering at (1, 2, altitude) facing yaw 0.5, sampled at 10 Hz for 100 s.
+data::Flight HoveringFlight(double altitude = 1.4) {
   data::Flight flight;
   flight.name = "hover";
   for (int i = 0; i <= 1000; ++i) {
     data::Sample sample;
     sample.utime = 1'000'000 + i * 100'000;
-    sample.drone_truth = geometry::Pose4d{1.0, 2.0, 1.4, 0.5};
+    sample.drone_truth = geometry::Pose4d{1.0, 2.0, altitude, 0.5};
     flight.samples.push_back(sample);
   }
   return flight;
@@ -35,13 +35,11 @@ TEST(OdometryTest, PerfectOdometryIsTheTruth) {
   }
 }
 
-TEST(OdometryTest, RandomWalkVarianceGrowsLinearlyAndZNoiseIsZeroMean) {
-  const OdometryNoise noise;  // defaults: 0.03 m/sqrt(s), 0.009 rad/sqrt(s), z 0.005 + 0.004 z^2
+TEST(OdometryTest, RandomWalkVarianceGrowsLinearlyWithTime) {
+  const OdometryNoise noise;  // defaults: 0.03 m/sqrt(s) on x and y, 0.009 rad/sqrt(s) on yaw
   constexpr int kSeeds = 400;
   const std::vector<int> checkpoints = {50, 200, 500, 1000};  // samples: t = 5, 20, 50, 100 s
   std::vector<double> sum_x2(checkpoints.size()), sum_y2(checkpoints.size()), sum_yaw2(checkpoints.size());
-  double sum_z = 0.0, sum_z2 = 0.0;
-  int z_count = 0;
   const data::Flight truth = HoveringFlight();
   for (int seed = 0; seed < kSeeds; ++seed) {
     data::Flight flight = truth;
@@ -54,26 +52,47 @@ TEST(OdometryTest, RandomWalkVarianceGrowsLinearlyAndZNoiseIsZeroMean) {
       sum_y2[k] += std::pow(odometry.y - 2.0, 2);
       sum_yaw2[k] += std::pow(geometry::WrapAngle(odometry.phi - 0.5), 2);
     }
-    for (const data::Sample& sample : flight.samples) {
-      sum_z += sample.odometry.z - 1.4;
-      sum_z2 += std::pow(sample.odometry.z - 1.4, 2);
-      ++z_count;
-    }
   }
-  // Each variance is estimated from 400 samples: relative standard error
-  // sqrt(2 / 400) = 7%, so 25% is a > 3-sigma tolerance.
+  // Variance / (sigma^2 t) should be 1 at every t. Each variance is estimated
+  // from 400 seeds: relative standard error sqrt(2 / 400) = 7%, so 25% is a
+  // > 3-sigma tolerance.
   for (size_t k = 0; k < checkpoints.size(); ++k) {
     const double t = checkpoints[k] * 0.1;
     EXPECT_NEAR(sum_x2[k] / kSeeds / (0.03 * 0.03 * t), 1.0, 0.25) << "x at t = " << t;
     EXPECT_NEAR(sum_y2[k] / kSeeds / (0.03 * 0.03 * t), 1.0, 0.25) << "y at t = " << t;
     EXPECT_NEAR(sum_yaw2[k] / kSeeds / (0.009 * 0.009 * t), 1.0, 0.25) << "yaw at t = " << t;
   }
-  // z: sigma = 0.005 + 0.004 * 1.4^2 = 0.01284 m; 400k samples, so the mean is
-  // known to 0.01284 / sqrt(400400) = 2e-5 m (allow 5 standard errors).
-  const double z_sigma = 0.005 + 0.004 * 1.96;
-  EXPECT_NEAR(sum_z / z_count, 0.0, 5.0 * z_sigma / std::sqrt(z_count));
-  EXPECT_NEAR(std::sqrt(sum_z2 / z_count) / z_sigma, 1.0, 0.02);
 }
+
+struct ZCase {
+  double altitude;
+  double expected_sigma;  // 0.005 + 0.1 * (z / 4)^8, by hand
+};
+
+class ZNoiseTest : public ::testing::TestWithParam<ZCase> {};
+
+TEST_P(ZNoiseTest, ZNoiseIsZeroMeanWithTheRangeDependentSigma) {
+  const ZCase& c = GetParam();
+  const data::Flight truth = HoveringFlight(c.altitude);
+  double sum = 0.0, sum2 = 0.0;
+  int count = 0;
+  for (int seed = 0; seed < 100; ++seed) {
+    data::Flight flight = truth;
+    ApplyOdometryNoise(&flight, OdometryNoise{}, 5000 + seed);
+    for (const data::Sample& sample : flight.samples) {
+      sum += sample.odometry.z - c.altitude;
+      sum2 += std::pow(sample.odometry.z - c.altitude, 2);
+      ++count;
+    }
+  }
+  // 100k samples: the mean is known to sigma / 316; allow 5 standard errors.
+  EXPECT_NEAR(sum / count, 0.0, 5.0 * c.expected_sigma / std::sqrt(count));
+  EXPECT_NEAR(std::sqrt(sum2 / count) / c.expected_sigma, 1.0, 0.02);
+}
+
+INSTANTIATE_TEST_SUITE_P(Altitudes, ZNoiseTest,
+                         ::testing::Values(ZCase{1.4, 0.005 + 0.1 * 2.2519e-4},  // 0.35^8
+                                           ZCase{3.6, 0.005 + 0.1 * 0.43047}));  // 0.9^8
 
 TEST(OdometryTest, MissingTruthAndNegativeParametersAreRejected) {
   data::Flight flight = HoveringFlight();
