@@ -136,6 +136,21 @@ TEST(FlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
   }
 }
 
+TEST(FlightTest, SegmentsAreConcatenatedInTimeOrder) {
+  FlightSpec first = ShortSpec(Domain::kSim, 0, 1, 2.0);
+  FlightSpec second = ShortSpec(Domain::kSim, 0, 2, 3.0);
+  second.start_utime = first.start_utime + 12'000'000;  // 10 s after the first ends
+  const data::Flight flight = SimulateSegments({first, second}, "two");
+  ASSERT_EQ(flight.samples.size(), 8u + 12u);
+  EXPECT_EQ(flight.name, "two");
+  EXPECT_EQ(flight.samples[8].utime, second.start_utime);
+  const data::Flight alone = SimulateFlight(second);
+  EXPECT_EQ(cv::countNonZero(flight.samples[8].image != alone.samples[0].image), 0);
+  // Overlapping segments are refused.
+  second.start_utime = first.start_utime + 1'000'000;
+  EXPECT_THROW(SimulateSegments({first, second}, "overlap"), std::invalid_argument);
+}
+
 TEST(FlightTest, PaperPresetHasThePaperShape) {
   const std::vector<PresetFile> files = PaperPreset();
   ASSERT_EQ(files.size(), 5u);
