@@ -38,7 +38,7 @@ void ExpectIdentical(const data::Flight& a, const data::Flight& b) {
   }
 }
 
-TEST(FlightTest, SameSeedGivesTheSameBitsWithOneOrTwoThreads) {
+TEST(SimFlightTest, SameSeedGivesTheSameBitsWithOneOrTwoThreads) {
   for (Domain domain : {Domain::kSim, Domain::kField}) {
     FlightSpec spec = ShortSpec(domain, domain == Domain::kField ? 2 : 0, 42);
     spec.threads = 1;
@@ -53,7 +53,7 @@ TEST(FlightTest, SameSeedGivesTheSameBitsWithOneOrTwoThreads) {
   }
 }
 
-TEST(FlightTest, SamplesAreCompleteAndTimed) {
+TEST(SimFlightTest, SamplesAreCompleteAndTimed) {
   const data::Flight flight = SimulateFlight(ShortSpec(Domain::kField, 1, 5, 10.0));
   ASSERT_EQ(flight.samples.size(), 40u);  // 10 s at 4 Hz
   EXPECT_NEAR(flight.duration_s(), 9.75, 1e-9);
@@ -72,7 +72,7 @@ TEST(FlightTest, SamplesAreCompleteAndTimed) {
   }
 }
 
-TEST(FlightTest, BadSpecsAreRejected) {
+TEST(SimFlightTest, BadSpecsAreRejected) {
   FlightSpec spec = ShortSpec(Domain::kSim, 0, 1);
   spec.rate_hz = 0.0;
   EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
@@ -83,7 +83,7 @@ TEST(FlightTest, BadSpecsAreRejected) {
 
 // Labels over a long flight of each domain: the spans of the real data set
 // (x about 0.5..3 m, y across the image, z about -1..1 m, phi the full circle).
-TEST(FlightTest, LabelsSpanTheExpectedRanges) {
+TEST(SimFlightTest, LabelsSpanTheExpectedRanges) {
   for (Domain domain : {Domain::kSim, Domain::kField}) {
     const data::Flight flight = SimulateFlight(ShortSpec(domain, domain == Domain::kField ? 3 : 0, 11, 300.0));
     std::vector<double> xs, ys, zs;
@@ -118,7 +118,7 @@ TEST(FlightTest, LabelsSpanTheExpectedRanges) {
   }
 }
 
-TEST(FlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
+TEST(SimFlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
   for (int subject : {1, 2, 3}) {
     const data::Flight flight = SimulateFlight(ShortSpec(Domain::kField, subject, 21, 120.0));
     // The paper's criterion: speed <= 0.1 m/s for >= 1 s.
@@ -136,7 +136,7 @@ TEST(FlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
   }
 }
 
-TEST(FlightTest, SegmentsAreConcatenatedInTimeOrder) {
+TEST(SimFlightTest, SegmentsAreConcatenatedInTimeOrder) {
   FlightSpec first = ShortSpec(Domain::kSim, 0, 1, 2.0);
   FlightSpec second = ShortSpec(Domain::kSim, 0, 2, 3.0);
   second.start_utime = first.start_utime + 12'000'000;  // 10 s after the first ends
@@ -151,7 +151,7 @@ TEST(FlightTest, SegmentsAreConcatenatedInTimeOrder) {
   EXPECT_THROW(SimulateSegments({first, second}, "overlap"), std::invalid_argument);
 }
 
-TEST(FlightTest, PaperPresetHasThePaperShape) {
+TEST(SimFlightTest, PaperPresetHasThePaperShape) {
   const std::vector<PresetFile> files = PaperPreset();
   ASSERT_EQ(files.size(), 5u);
   auto frames = [](const PresetFile& f) {

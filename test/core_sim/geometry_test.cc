@@ -61,7 +61,7 @@ RenderBuffers RenderSubjectAt(const geometry::Pose4d& drone, const geometry::Pos
   return buffers;
 }
 
-TEST(CameraTest, FocalLengthFollowsFromTheFieldOfView) {
+TEST(SimCameraTest, FocalLengthFollowsFromTheFieldOfView) {
   const PinholeCamera camera;
   EXPECT_NEAR(camera.focal_px(), 80.0, 1e-9);  // 80 / tan(45 deg)
   EXPECT_NEAR(camera.vertical_fov_rad(), 2.0 * std::atan(48.0 / 80.0), 1e-12);
@@ -78,9 +78,9 @@ struct HeadCase {
   double expected_u, expected_v;  // by hand: u = 80 - 80 y / x, v = 48 - 80 z / x
 };
 
-class HeadPixelTest : public ::testing::TestWithParam<HeadCase> {};
+class SimHeadPixelTest : public ::testing::TestWithParam<HeadCase> {};
 
-TEST_P(HeadPixelTest, HeadAppearsWhereThePinholeModelPutsIt) {
+TEST_P(SimHeadPixelTest, HeadAppearsWhereThePinholeModelPutsIt) {
   const HeadCase& c = GetParam();
   const Room room = MakeUniformRoom(6.0f, 6.0f, 3.0f, 0.5f, EvenLight());
   const RenderBuffers buffers = RenderSubjectAt(c.drone, c.label, room);
@@ -108,7 +108,7 @@ TEST_P(HeadPixelTest, HeadAppearsWhereThePinholeModelPutsIt) {
 }
 
 INSTANTIATE_TEST_SUITE_P(
-    Poses, HeadPixelTest,
+    Poses, SimHeadPixelTest,
     ::testing::Values(HeadCase{{0.0, 0.0, 0.0, 0.0}, {2.0, 0.4, 0.25, 0.0}, 64.0, 38.0},
                       HeadCase{{-1.0, 0.5, 0.0, 0.5}, {2.2, -0.5, 0.1, 0.3}, 80.0 + 80.0 * 0.5 / 2.2,
                                48.0 - 80.0 * 0.1 / 2.2},
@@ -122,7 +122,7 @@ TexturedBox PlainBox(const Eigen::Vector3f& min, const Eigen::Vector3f& max, flo
   return box;
 }
 
-TEST(OcclusionTest, PersonIsInFrontOfTheWallAndBehindANearerBox) {
+TEST(SimOcclusionTest, PersonIsInFrontOfTheWallAndBehindANearerBox) {
   const Room room = MakeUniformRoom(5.0f, 5.0f, 3.0f, 0.5f, EvenLight());
   const geometry::Pose4d drone{0.0, 0.0, 0.0, 0.0};
   const geometry::Pose4d label{2.0, 0.0, 0.0, 0.0};  // head straight ahead: pixel (80, 48)
@@ -147,7 +147,7 @@ TEST(OcclusionTest, PersonIsInFrontOfTheWallAndBehindANearerBox) {
   EXPECT_NEAR(behind.depth.at<float>(48, 70), 3.0f, 1e-4f);
 }
 
-TEST(MirrorTest, MirroringTheSceneMirrorsTheImage) {
+TEST(SimMirrorTest, MirroringTheSceneMirrorsTheImage) {
   // A room symmetric about the camera's x-z plane; the person walks mid-stride.
   const Room room = MakeUniformRoom(5.0f, 4.0f, 3.0f, 0.5f, EvenLight());
   const Appearance appearance = PlainPerson();

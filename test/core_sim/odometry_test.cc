@@ -24,7 +24,7 @@ data::Flight HoveringFlight(double altitude = 1.4) {
   return flight;
 }
 
-TEST(OdometryTest, PerfectOdometryIsTheTruth) {
+TEST(SimOdometryTest, PerfectOdometryIsTheTruth) {
   data::Flight flight = HoveringFlight();
   ApplyOdometryNoise(&flight, OdometryNoise::Perfect(), 7);
   for (const data::Sample& sample : flight.samples) {
@@ -35,7 +35,7 @@ TEST(OdometryTest, PerfectOdometryIsTheTruth) {
   }
 }
 
-TEST(OdometryTest, RandomWalkVarianceGrowsLinearlyWithTime) {
+TEST(SimOdometryTest, RandomWalkVarianceGrowsLinearlyWithTime) {
   const OdometryNoise noise;  // defaults: 0.03 m/sqrt(s) on x and y, 0.009 rad/sqrt(s) on yaw
   constexpr int kSeeds = 400;
   const std::vector<int> checkpoints = {50, 200, 500, 1000};  // samples: t = 5, 20, 50, 100 s
@@ -69,9 +69,9 @@ struct ZCase {
   double expected_sigma;  // 0.005 + 0.1 * (z / 4)^8, by hand
 };
 
-class ZNoiseTest : public ::testing::TestWithParam<ZCase> {};
+class SimZNoiseTest : public ::testing::TestWithParam<ZCase> {};
 
-TEST_P(ZNoiseTest, ZNoiseIsZeroMeanWithTheRangeDependentSigma) {
+TEST_P(SimZNoiseTest, ZNoiseIsZeroMeanWithTheRangeDependentSigma) {
   const ZCase& c = GetParam();
   const data::Flight truth = HoveringFlight(c.altitude);
   double sum = 0.0, sum2 = 0.0;
@@ -90,11 +90,11 @@ TEST_P(ZNoiseTest, ZNoiseIsZeroMeanWithTheRangeDependentSigma) {
   EXPECT_NEAR(std::sqrt(sum2 / count) / c.expected_sigma, 1.0, 0.02);
 }
 
-INSTANTIATE_TEST_SUITE_P(Altitudes, ZNoiseTest,
+INSTANTIATE_TEST_SUITE_P(Altitudes, SimZNoiseTest,
                          ::testing::Values(ZCase{1.4, 0.005 + 0.1 * 2.2519e-4},  // 0.35^8
                                            ZCase{3.6, 0.005 + 0.1 * 0.43047}));  // 0.9^8
 
-TEST(OdometryTest, MissingTruthAndNegativeParametersAreRejected) {
+TEST(SimOdometryTest, MissingTruthAndNegativeParametersAreRejected) {
   data::Flight flight = HoveringFlight();
   OdometryNoise bad;
   bad.xy_random_walk = -1.0;

@@ -13,7 +13,7 @@ namespace {
 
 const cv::Size kSize(160, 96);
 
-TEST(SensorTest, SimCameraIsIdealGammaAndQuantisation) {
+TEST(SimSensorTest, SimCameraIsIdealGammaAndQuantisation) {
   const Sensor sensor(SensorModelFor(Domain::kSim), kSize, 0);
   const cv::Mat radiance(kSize, CV_32F, cv::Scalar(0.25f));
   cv::Mat image;
@@ -25,7 +25,7 @@ TEST(SensorTest, SimCameraIsIdealGammaAndQuantisation) {
   EXPECT_EQ(max, 136);
 }
 
-TEST(SensorTest, FieldCameraHasVignettingAndNoise) {
+TEST(SimSensorTest, FieldCameraHasVignettingAndNoise) {
   const Sensor sensor(SensorModelFor(Domain::kField), kSize, 3);
   const cv::Mat radiance(kSize, CV_32F, cv::Scalar(0.25f));
   cv::Mat image;
@@ -43,7 +43,7 @@ TEST(SensorTest, FieldCameraHasVignettingAndNoise) {
   EXPECT_GT(cv::countNonZero(image != again), 5000);
 }
 
-TEST(SensorTest, HorizontalMotionBlursAVerticalEdge) {
+TEST(SimSensorTest, HorizontalMotionBlursAVerticalEdge) {
   SensorModel model = SensorModelFor(Domain::kSim);
   model.motion_blur = true;
   const Sensor sensor(model, kSize, 0);
@@ -58,7 +58,7 @@ TEST(SensorTest, HorizontalMotionBlursAVerticalEdge) {
   EXPECT_LT(blurred.at<uint8_t>(48, 81), blurred.at<uint8_t>(48, 150) - 20);
 }
 
-TEST(SensorTest, AutoExposureConvergesToTheTarget) {
+TEST(SimSensorTest, AutoExposureConvergesToTheTarget) {
   const SensorModel model = SensorModelFor(Domain::kField);
   float exposure = 4.0f;
   for (int i = 0; i < 30; ++i) exposure = NextExposure(exposure, 0.5f, model);
