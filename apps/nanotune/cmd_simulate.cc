@@ -93,7 +93,7 @@ int RunPreset(const SimulateOptions& options) {
     for (const sim::FlightSpec& spec : file.segments) total += static_cast<size_t>(std::lround(spec.duration_s * spec.rate_hz));
     Progress progress(file.file_name);
     data::FlightLogWriter writer(path);
-    data::Flight all;  // kept for the summary only (the frames are small)
+    data::Flight all;  // poses only, for the summary (the frames go straight to the log)
     all.name = file.file_name;
     for (sim::FlightSpec spec : file.segments) {
       spec.threads = options.threads;
@@ -103,6 +103,7 @@ int RunPreset(const SimulateOptions& options) {
       data::Flight flight = sim::SimulateFlight(spec, [&](size_t done, size_t) { progress.Update(before + done, total); });
       for (data::Sample& sample : flight.samples) {
         writer.Append(sample);
+        sample.image.release();
         all.samples.push_back(std::move(sample));
       }
     }

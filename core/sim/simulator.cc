@@ -44,6 +44,13 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
   if (spec.subject < 0 || spec.subject > 3) {
     throw std::invalid_argument("subject must be 0 (random) or 1..3, got " + std::to_string(spec.subject));
   }
+  if (spec.camera.width != data::kFrameWidth || spec.camera.height != data::kFrameHeight ||
+      !(spec.camera.horizontal_fov_rad > 0.0 && spec.camera.horizontal_fov_rad < M_PI)) {
+    throw std::invalid_argument("the camera must be " + std::to_string(data::kFrameWidth) + "x" +
+                                std::to_string(data::kFrameHeight) + " with a field of view in (0, pi), got " +
+                                std::to_string(spec.camera.width) + "x" + std::to_string(spec.camera.height) + ", " +
+                                std::to_string(spec.camera.horizontal_fov_rad) + " rad");
+  }
   const uint64_t room_seed = spec.room_seed ? *spec.room_seed : DeriveSeed(spec.seed, "room");
   const Room room = MakeRoom(spec.domain, room_seed);
   Rng subject_rng(DeriveSeed(spec.seed, "subject"));

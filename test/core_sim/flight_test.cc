@@ -78,6 +78,9 @@ TEST(SimFlightTest, BadSpecsAreRejected) {
   EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
   spec = ShortSpec(Domain::kSim, 4, 1);
   EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
+  spec = ShortSpec(Domain::kSim, 0, 1);
+  spec.camera.width = 320;
+  EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
   EXPECT_THROW(ParseDomain("real"), std::invalid_argument);
 }
 
