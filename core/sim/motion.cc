@@ -61,11 +61,11 @@ MotionStyle FieldSubjectStyle(int subject) {
       s.gesture_kind = GestureKind::kPoint;
       s.sway = 0.005;
       break;
-    case 2:  // stays on the spot: turns a lot and waves both arms
-      s.stand_weight = 0.8;
+    case 2:  // stays about one spot: turns a lot, waves both arms, short slow walks
+      s.stand_weight = 0.5;
       s.turn_weight = 1.5;
-      s.walk_weight = 0.4;
-      s.gesture_weight = 1.2;
+      s.walk_weight = 0.9;
+      s.gesture_weight = 0.8;
       s.stand_min_s = 1.0;
       s.stand_max_s = 3.0;
       s.gesture_min_s = 2.0;
@@ -78,12 +78,12 @@ MotionStyle FieldSubjectStyle(int subject) {
       s.sway = 0.015;
       break;
     case 3:  // slow and calm: long still pauses, slow walks, an occasional wave
-      s.stand_weight = 1.6;
+      s.stand_weight = 1.0;
       s.turn_weight = 0.7;
-      s.walk_weight = 0.8;
+      s.walk_weight = 1.2;
       s.gesture_weight = 0.4;
-      s.stand_min_s = 2.5;
-      s.stand_max_s = 8.0;
+      s.stand_min_s = 2.0;
+      s.stand_max_s = 6.0;
       s.walk_speed_min = 0.35;
       s.walk_speed_max = 0.6;
       s.turn_rate = 0.6;
@@ -124,6 +124,11 @@ void SubjectMotion::StartNextBehaviour() {
       const double turn = rng_.Uniform(M_PI / 6, M_PI) * (rng_.Bernoulli(0.5) ? 1.0 : -1.0);
       target_heading_ = pose_.facing + turn;
       time_left_ = std::abs(turn) / style_.turn_rate + 0.3;
+      {
+        const double direction = rng_.Uniform(-M_PI, M_PI);
+        const double speed = rng_.Uniform(0.1, 0.25);
+        turn_drift_ = speed * Eigen::Vector2d(std::cos(direction), std::sin(direction));
+      }
       break;
     }
     case Behaviour::kWalk: {
@@ -143,6 +148,7 @@ void SubjectMotion::StartNextBehaviour() {
 }
 
 void SubjectMotion::Step(double dt) {
+  const Eigen::Vector2d position_before = pose_.position;
   time_left_ -= dt;
   double target_speed = 0.0;
   double target_gesture = 0.0;
@@ -154,6 +160,10 @@ void SubjectMotion::Step(double dt) {
       const double error = geometry::WrapAngle(target_heading_ - pose_.facing);
       pose_.facing += std::clamp(error, -style_.turn_rate * dt, style_.turn_rate * dt);
       step_in_place = std::abs(error) > 0.05 ? 0.15 : 0.0;
+      // People turn by stepping, so the body drifts a little while it turns.
+      if (step_in_place > 0) {
+        pose_.position = Clamp(pose_.position + turn_drift_ * dt, area_min_, area_max_);
+      }
       if (std::abs(error) < 0.01) time_left_ = std::min(time_left_, 0.0);
       break;
     }
@@ -174,10 +184,8 @@ void SubjectMotion::Step(double dt) {
   pose_.facing = geometry::WrapAngle(pose_.facing);
   speed_ = Approach(speed_, target_speed, 1.5 * dt);  // 1.5 m/s^2
   const Eigen::Vector2d forward(std::cos(pose_.facing), std::sin(pose_.facing));
-  velocity_ = speed_ * forward;
-  const Eigen::Vector2d before = pose_.position;
-  pose_.position = Clamp(pose_.position + velocity_ * dt, area_min_, area_max_);
-  velocity_ = (pose_.position - before) / dt;
+  pose_.position = Clamp(pose_.position + speed_ * forward * dt, area_min_, area_max_);
+  velocity_ = (pose_.position - position_before) / dt;
 
   // Gait: one cycle per ~0.8 body heights travelled; stride grows with speed.
   const double stride = std::max(std::min(speed_ / 1.2, 1.0), step_in_place);

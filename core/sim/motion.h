@@ -57,6 +57,7 @@ class SubjectMotion {
   double time_left_ = 0.0;
   double target_heading_ = 0.0;
   Eigen::Vector2d target_ = Eigen::Vector2d::Zero();
+  Eigen::Vector2d turn_drift_ = Eigen::Vector2d::Zero();  // stepping while turning, m/s
   double walk_speed_ = 0.0;
   double speed_ = 0.0;
   double sway_phase_ = 0.0;
