@@ -112,7 +112,9 @@ std::vector<double> NiceTicks(double low, double high, int target) {
     if (step >= raw) break;
   }
   std::vector<double> ticks;
-  for (double v = std::ceil(low / step - 1e-9) * step; v <= high + step * 1e-9; v += step) ticks.push_back(v);
+  const long first = std::lround(std::ceil(low / step - 1e-9));
+  const long last = std::lround(std::floor(high / step + 1e-9));
+  for (long k = first; k <= last; ++k) ticks.push_back(k * step + 0.0);  // + 0.0: no "-0"
   return ticks;
 }
 

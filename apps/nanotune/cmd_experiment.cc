@@ -1,0 +1,109 @@
+// `nanotune experiment table1|set-size|methods|losses|table2 --data DIR --out DIR`:
+// the paper's experiments on the simulated benchmark (docs/experiments.md).
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <sstream>
+
+#include "apps/nanotune/command.h"
+#include "core/experiments/experiment.h"
+#include "core/experiments/runner.h"
+
+namespace nanotune::apps {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::vector<int> ParseSubjects(const std::string& list) {
+  std::vector<int> subjects;
+  std::stringstream stream(list);
+  std::string item;
+  while (std::getline(stream, item, ',')) {
+    try {
+      size_t used = 0;
+      const int subject = std::stoi(item, &used);
+      if (used != item.size()) throw std::invalid_argument(item);
+      subjects.push_back(subject);
+    } catch (const std::exception&) {
+      throw std::invalid_argument("--subjects: '" + item + "' is not a subject number (expected e.g. 1,2,3)");
+    }
+  }
+  if (subjects.empty()) throw std::invalid_argument("--subjects is empty (expected e.g. 1,2,3)");
+  return subjects;
+}
+
+struct ExperimentFlags {
+  std::string data, out, model, subjects = "1,2,3", real_world_model;
+  int folds = 3, epochs = 5, threads = 2;
+  uint64_t seed = 0;
+  bool quick = false, no_real_world = false, training_progress = false;
+  CLI::Option* epochs_option = nullptr;
+  CLI::Option* folds_option = nullptr;
+};
+
+void AddFlags(CLI::App& app, ExperimentFlags& f) {
+  app.add_option("--data", f.data, "Folder of `nanotune simulate --preset paper` (field_subject<N>.lcmlog)")->required();
+  app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/")->required();
+  app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
+  f.folds_option = app.add_option("--folds", f.folds, "Folds (random 128 s segments) per subject")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--subjects", f.subjects, "Subjects, comma-separated")->capture_default_str();
+  f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--seed", f.seed, "Seed of folds, shuffling, augmentation and dropout")->capture_default_str();
+  app.add_option("--threads", f.threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
+  app.add_option("--real-world-model", f.real_world_model,
+                 "table1: the real-world PULP-Frontnet for reference row A (default: the shared one, when present)");
+  app.add_flag("--no-real-world", f.no_real_world, "table1: leave out the real-world reference row");
+  app.add_flag("--training-progress", f.training_progress, "Show the trainer's per-batch progress line");
+}
+
+CommandRunner SetupExperiment(CLI::App& app) {
+  app.require_subcommand(1);
+  auto flags = std::make_shared<std::map<CLI::App*, std::pair<experiments::ExperimentKind, std::shared_ptr<ExperimentFlags>>>>();
+  for (experiments::ExperimentKind kind : experiments::AllExperiments()) {
+    const experiments::Experiment preview = experiments::MakeExperiment(kind);
+    CLI::App* sub = app.add_subcommand(std::string(experiments::ToString(kind)), preview.title);
+    auto f = std::make_shared<ExperimentFlags>();
+    f->model = (fs::path(NANOTUNE_SOURCE_DIR) / "models" / "frontnet_sim.onnx").string();
+    AddFlags(*sub, *f);
+    (*flags)[sub] = {kind, f};
+  }
+  return [flags]() {
+    for (auto& [sub, entry] : *flags) {
+      if (!sub->parsed()) continue;
+      const auto& [kind, f] = entry;
+      experiments::RunnerOptions options;
+      options.data_dir = f->data;
+      options.out_dir = f->out;
+      options.model_path = f->model;
+      options.subjects = ParseSubjects(f->subjects);
+      options.protocol.folds = f->quick && f->folds_option->count() == 0 ? 1 : f->folds;
+      options.epochs = f->quick && f->epochs_option->count() == 0 ? 2 : f->epochs;
+      options.seed = f->seed;
+      options.threads = f->threads;
+      options.training_progress = f->training_progress;
+      experiments::GridOptions grid;
+      grid.quick = f->quick;
+      grid.segment_s = options.protocol.segment_s;
+      if (kind == experiments::ExperimentKind::kTable1 && !f->no_real_world) {
+        const std::string shared = (fs::path(NANOTUNE_SHARED_DIR) / "models" / "frontnet160x32.onnx").string();
+        options.real_world_model_path = !f->real_world_model.empty() ? f->real_world_model
+                                        : fs::is_regular_file(shared) ? shared
+                                                                      : "";
+        grid.real_world_model = !options.real_world_model_path.empty();
+        if (!grid.real_world_model) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
+      }
+      const experiments::RunnerReport report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
+      std::cerr << "results: " << report.results_csv << "\n";
+      return 0;
+    }
+    return 1;
+  };
+}
+
+NANOTUNE_REGISTER_COMMAND("experiment", "Reproduce the paper's tables and figures on the simulated benchmark",
+                          SetupExperiment);
+
+}  // namespace
+}  // namespace nanotune::apps

@@ -1,0 +1,160 @@
+// The runner on a tiny synthetic benchmark: two 30 s flights, a randomly initialised
+// Frontnet, 1 epoch on 8 frames -- seconds, not minutes.
+#include "core/experiments/runner.h"
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "core/data/flight_log.h"
+#include "core/experiments/results.h"
+#include "core/nn/model_spec.h"
+#include "core/nn/onnx_io.h"
+#include "core/report/csv.h"
+#include "test/core_train/synthetic_flight_util.h"
+
+namespace nanotune::experiments {
+namespace {
+
+namespace fs = std::filesystem;
+
+class RunnerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("nanotune_runner_test_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_ / "data");
+    for (int subject : {1, 2}) {
+      data::Flight flight = train::SyntheticFlight(120 + 8 * subject);  // ~30 s at 4 Hz
+      flight.name = "field_subject" + std::to_string(subject);
+      data::WriteFlightLog(flight, SubjectFlightPath((dir_ / "data").string(), subject));
+    }
+    nn::ExportOnnx(nn::InitModel(nn::FrontnetSpec(), 7), (dir_ / "model.onnx").string());
+    options_.data_dir = (dir_ / "data").string();
+    options_.out_dir = (dir_ / "out").string();
+    options_.model_path = (dir_ / "model.onnx").string();
+    options_.subjects = {1, 2};
+    options_.protocol = {.segment_s = 8.0, .gap_frames = 4, .folds = 1, .max_finetune_fraction = 0.75};
+    options_.epochs = 1;
+    options_.threads = 1;
+    options_.log = &log_;
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  // Baseline, ideal fine-tuning on 8 frames at 1 Hz, and t32+sc, which needs 32
+  // still frames that an 8-frame set cannot have: skipped when run.
+  static Experiment TinyExperiment(bool cross_subject) {
+    Experiment e;
+    e.kind = cross_subject ? ExperimentKind::kTable1 : ExperimentKind::kMethods;
+    e.title = "tiny";
+    e.cross_subject = cross_subject;
+    e.grid.push_back(Baseline());
+    RunSettings ideal;
+    ideal.size = ideal.set_size = 8;
+    ideal.rate_hz = 1.0;
+    e.grid.push_back(ideal);
+    RunSettings ssl = ideal;
+    ssl.labels = data::LabelSetup::kT32Sc;
+    e.grid.push_back(ssl);
+    return e;
+  }
+
+  fs::path dir_;
+  RunnerOptions options_;
+  std::ostringstream log_;
+};
+
+TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
+  const Experiment e = TinyExperiment(false);
+  const RunnerReport first = RunExperiment(e, options_);
+  EXPECT_EQ(first.planned, 3 * 2);  // 3 settings x 2 subjects x 1 fold
+  EXPECT_EQ(first.executed, 6);
+  EXPECT_EQ(first.reused, 0);
+  EXPECT_EQ(first.skipped, 2) << log_.str();  // t32+sc on each subject
+  const fs::path out = dir_ / "out" / "methods";
+  for (const char* file : {"results.csv", "summary.csv", "summary.md", "methods.png"}) {
+    EXPECT_TRUE(fs::exists(out / file)) << file;
+  }
+  const report::CsvTable table = report::ReadCsv((out / "results.csv").string());
+  ASSERT_EQ(table.rows.size(), 6u);
+  const RunRow tuned = FromCsv(table, table.rows[1]);
+  EXPECT_TRUE(tuned.ok());
+  EXPECT_EQ(tuned.finetune_frames, 8);
+  EXPECT_GT(tuned.mean_mae, 0.0);
+  const RunRow skipped = FromCsv(table, table.rows[2]);
+  EXPECT_EQ(skipped.status, "skipped");
+  EXPECT_FALSE(skipped.note.empty());
+
+  log_.str("");
+  const RunnerReport second = RunExperiment(e, options_);
+  EXPECT_EQ(second.executed, 0);
+  EXPECT_EQ(second.reused, 6);
+  EXPECT_NE(log_.str().find("reusing 6"), std::string::npos) << log_.str();
+  EXPECT_EQ(report::ReadCsv((out / "results.csv").string()).rows.size(), 6u);
+
+  // An interrupted write: the last row cut in half. Exactly that run is repeated, with
+  // the same result (deterministic by seed).
+  std::string text;
+  {
+    std::ifstream in(out / "results.csv");
+    std::stringstream buffer;
+    buffer << in.rdbuf();
+    text = buffer.str();
+  }
+  const RunRow last = FromCsv(table, table.rows.back());
+  const size_t last_line = text.rfind('\n', text.size() - 2) + 1;
+  {
+    std::ofstream cut(out / "results.csv", std::ios::trunc);
+    cut << text.substr(0, last_line + (text.size() - last_line) / 2);
+  }
+  const RunnerReport third = RunExperiment(e, options_);
+  EXPECT_EQ(third.executed, 1);
+  EXPECT_EQ(third.reused, 5);
+  const report::CsvTable again = report::ReadCsv((out / "results.csv").string());
+  ASSERT_EQ(again.rows.size(), 6u);
+  EXPECT_EQ(again.dropped_lines, 0);
+  const RunRow redone = FromCsv(again, again.rows.back());
+  EXPECT_EQ(redone.status, last.status);
+  EXPECT_EQ(redone.settings.Describe(), last.settings.Describe());
+  if (last.ok()) {
+    EXPECT_DOUBLE_EQ(redone.mean_mae, last.mean_mae);
+  }
+
+  // Another epoch count is another run: nothing reused.
+  options_.epochs = 2;
+  const RunnerReport other = RunExperiment(e, options_);
+  EXPECT_EQ(other.reused, 0);
+}
+
+TEST_F(RunnerTest, CrossSubjectRunsEvaluateOnEverySubject) {
+  const RunnerReport report = RunExperiment(TinyExperiment(true), options_);
+  EXPECT_EQ(report.planned, 6);
+  const report::CsvTable table = report::ReadCsv(report.results_csv);
+  EXPECT_EQ(table.rows.size(), 12u);  // every run on both subjects
+  int off_diagonal = 0;
+  for (const auto& fields : table.rows) {
+    const RunRow row = FromCsv(table, fields);
+    off_diagonal += row.test_subject != row.context.subject;
+  }
+  EXPECT_EQ(off_diagonal, 6);
+  EXPECT_TRUE(fs::exists(dir_ / "out" / "table1" / "r2_matrix.png"));
+}
+
+TEST_F(RunnerTest, MissingDataFailsBeforeAnyWorkNamingTheFile) {
+  options_.subjects = {1, 2, 3};
+  try {
+    RunExperiment(TinyExperiment(false), options_);
+    FAIL();
+  } catch (const std::invalid_argument& error) {
+    EXPECT_NE(std::string(error.what()).find("field_subject3.lcmlog"), std::string::npos) << error.what();
+  }
+  EXPECT_FALSE(fs::exists(dir_ / "out"));
+  options_.subjects = {1};
+  options_.model_path = (dir_ / "nope.onnx").string();
+  EXPECT_THROW(RunExperiment(TinyExperiment(false), options_), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace nanotune::experiments
