@@ -48,13 +48,15 @@ MotionStyle RandomMotionStyle(Rng& rng) {
 MotionStyle FieldSubjectStyle(int subject) {
   MotionStyle s;
   switch (subject) {
-    case 1:  // a brisk walker: long walks, quick turns, short pauses, rarely gestures
-      s.stand_weight = 0.6;
+    case 1:  // a brisk walker: long walks, quick turns, pauses, rarely gestures
+      // Pauses long and frequent enough that a 128 s segment holds the 128 still
+      // frames of the paper's t(s32) + sc(s128) setup, as the real flights did.
+      s.stand_weight = 1.1;
       s.turn_weight = 0.6;
       s.walk_weight = 1.6;
       s.gesture_weight = 0.15;
-      s.stand_min_s = 1.0;
-      s.stand_max_s = 2.5;
+      s.stand_min_s = 1.5;
+      s.stand_max_s = 4.0;
       s.walk_speed_min = 0.9;
       s.walk_speed_max = 1.3;
       s.turn_rate = 2.0;
@@ -62,7 +64,7 @@ MotionStyle FieldSubjectStyle(int subject) {
       s.sway = 0.005;
       break;
     case 2:  // stays about one spot: turns a lot, waves both arms, short slow walks
-      s.stand_weight = 0.5;
+      s.stand_weight = 1.2;
       s.turn_weight = 1.5;
       s.walk_weight = 0.9;
       s.gesture_weight = 0.8;
@@ -78,7 +80,7 @@ MotionStyle FieldSubjectStyle(int subject) {
       s.sway = 0.015;
       break;
     case 3:  // slow and calm: long still pauses, slow walks, an occasional wave
-      s.stand_weight = 1.0;
+      s.stand_weight = 1.4;
       s.turn_weight = 0.7;
       s.walk_weight = 1.2;
       s.gesture_weight = 0.4;

@@ -1,0 +1,126 @@
+// `nanotune demo`: the project's main job on built-in defaults. Simulates a flight
+// in a new room with a new person, loads the shipped sim-pretrained Frontnet, and
+// fine-tunes it as the drone would: self-supervised (t32+sc128: 32 subject-still
+// frames with odometry-propagated targets plus state consistency from noisy
+// odometry) and, for comparison, with ideal motion-capture labels.
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+
+#include "apps/nanotune/command.h"
+#include "core/data/acquisition.h"
+#include "core/nn/onnx_io.h"
+#include "core/sim/simulator.h"
+#include "core/train/finetune.h"
+#include "gapmodel/chip.h"
+#include "gapmodel/paper_table2.h"
+#include "gapmodel/time_model.h"
+
+namespace nanotune::apps {
+namespace {
+
+std::string DefaultModel() { return std::string(NANOTUNE_SOURCE_DIR) + "/models/frontnet_sim.onnx"; }
+
+void PrintRow(const char* name, const data::RegressionMetrics& m, double baseline_mae) {
+  const double change = baseline_mae > 0 ? 100.0 * (m.mean_mae / baseline_mae - 1.0) : 0.0;
+  std::printf("  %-30s %6.3f %+7.1f%%  %6.3f %6.3f %6.3f %6.3f  %7.1f%%\n", name, m.mean_mae, change, m.mae[0],
+              m.mae[1], m.mae[2], m.mae[3], 100.0 * m.mean_r2);
+}
+
+CommandRunner SetupDemo(CLI::App& app) {
+  struct Options {
+    std::string model = DefaultModel();
+    int subject = 1, epochs = 5, threads = 2;
+    std::string method = "all";
+    uint64_t seed = 7;
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--model", opt->model, "Sim-pretrained ONNX model")->capture_default_str();
+  app.add_option("--subject", opt->subject, "Field subject 1..3")->capture_default_str()->check(CLI::Range(1, 3));
+  app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
+  app.add_option("--epochs", opt->epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--seed", opt->seed, "Seed of the flight, the fine-tune segment and training")->capture_default_str();
+  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  return [opt]() {
+    using Clock = std::chrono::steady_clock;
+    const auto start = Clock::now();
+    const train::FineTuneMode method = train::ParseFineTuneMode(opt->method);
+    if (!std::filesystem::exists(opt->model)) {
+      throw std::runtime_error("no model at " + opt->model +
+                               " (make one with `nanotune simulate --preset paper` and `nanotune pretrain`, "
+                               "see README)");
+    }
+    const nn::Model pretrained = nn::ImportOnnx(opt->model);
+
+    std::printf("nanotune demo: self-supervised on-device fine-tuning of PULP-Frontnet\n\n");
+    std::printf("1. Simulating a 400 s field flight at 4 Hz: subject %d in a new room, noisy odometry...\n",
+                opt->subject);
+    sim::FlightSpec spec;
+    spec.domain = sim::Domain::kField;
+    spec.subject = opt->subject;
+    spec.duration_s = 400.0;
+    spec.rate_hz = 4.0;
+    spec.seed = opt->seed;
+    const data::Flight flight = sim::SimulateFlight(spec);
+
+    data::AcquisitionOptions acquisition;  // the paper's: 128 s at 4 Hz = 512 frames, 100-frame gaps
+    acquisition.seed = opt->seed;
+    const data::FineTuneSplit split = data::AcquireFineTuneFolds(flight, acquisition).front();
+    std::printf("2. Fine-tune set: the first minutes of the mission, %zu frames over 128 s; test part %zu frames\n",
+                split.finetune.size(), split.test.size());
+
+    nn::Network baseline(pretrained);
+    baseline.set_threads(opt->threads);
+    const data::RegressionMetrics before = train::Evaluate(baseline, flight, split.test);
+
+    struct Variant {
+      const char* title;
+      data::LabelSetup labels;
+    };
+    const Variant variants[] = {{"self-supervised (t32+sc128)", data::LabelSetup::kT32Sc128},
+                                {"ideal labels (mocap, t(a))", data::LabelSetup::kIdeal}};
+    std::vector<std::pair<std::string, data::RegressionMetrics>> results;
+    for (const Variant& v : variants) {
+      std::printf("3. Fine-tuning '%s' with %s labels, %d epochs...\n", opt->method.c_str(), v.title, opt->epochs);
+      nn::Network network(pretrained);
+      train::FineTuneOptions options;
+      options.method = method;
+      options.labels = v.labels;
+      options.epochs = opt->epochs;
+      options.seed = opt->seed;
+      options.threads = opt->threads;
+      options.label = data::ToString(v.labels);
+      const train::FineTuneReport report = train::FineTune(network, flight, split.finetune, options);
+      std::printf("   %d task frames, %d state-consistency pairs, %.1f s on this machine\n", report.task_items,
+                  report.pairs, report.training.seconds);
+      const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
+      if (after.degeneration.degenerate) std::printf("   warning: %s\n", after.degeneration.message.c_str());
+      results.emplace_back(std::string("fine-tuned, ") + v.title, after.metrics);
+    }
+
+    std::printf("\nResults on the test part of the flight (%d frames)\n", before.frames);
+    std::printf("  %-30s %6s %8s  %6s %6s %6s %6s  %8s\n", "model", "MAE", "vs base", "x", "y", "z", "phi", "R2");
+    PrintRow("sim-pretrained, no fine-tuning", before, 0.0);
+    for (const auto& [name, m] : results) PrintRow(name.c_str(), m, before.mean_mae);
+
+    const gapmodel::StepCost step = gapmodel::ComputeStepCost(pretrained.spec, method);
+    const auto& model = gapmodel::PaperCalibration().model;
+    const int64_t frames = static_cast<int64_t>(split.finetune.size());
+    std::printf("\nThe same '%s' fine-tuning of %lld frames x %d epochs on the drone (cost model, Table II):\n",
+                opt->method.c_str(), static_cast<long long>(frames), opt->epochs);
+    for (const char* soc : {"gap9", "gap8"}) {
+      const gapmodel::RunEstimate run =
+          gapmodel::EstimateRun(step, frames, opt->epochs, 0, gapmodel::BuiltinChip(soc), model);
+      std::printf("  %s: %7.1f s, %.2f J, %.1f%% of a 7-minute flight\n", soc, run.seconds, run.joules,
+                  100.0 * run.flight_time_share);
+    }
+    std::printf("\ndemo finished in %.0f s\n", std::chrono::duration<double>(Clock::now() - start).count());
+    return 0;
+  };
+}
+
+NANOTUNE_REGISTER_COMMAND("demo", "Simulate a field flight, fine-tune the shipped model self-supervised and ideally",
+                          SetupDemo);
+
+}  // namespace
+}  // namespace nanotune::apps
