@@ -186,7 +186,8 @@ RunnerReport RunExperiment(const Experiment& experiment, const RunnerOptions& op
         run.context.seed = options.seed;
         run.context.fold = fold;
         run.context.subject = subject;
-        if (experiment.cross_subject) {
+        // A baseline is the same model for every subject: evaluated on its own subject only.
+        if (experiment.cross_subject && settings.finetune) {
           run.test_subjects.insert(options.subjects.begin(), options.subjects.end());
         } else {
           run.test_subjects = {subject};

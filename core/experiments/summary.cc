@@ -144,13 +144,25 @@ void DrawLines(const std::vector<report::PlotSeries>& all_series, report::LinePl
   if (const GroupSummary* b = SimBaseline(groups); b != nullptr && b->runs > 0) options.baseline = b->mae.mean;
   int runs = 0;
   for (const GroupSummary& g : groups) runs = std::max(runs, g.runs);
-  options.note = "mean and 95% confidence interval (Student's t) over " + std::to_string(runs) +
-                 " runs (subjects x folds); gray: the sim-pretrained model without fine-tuning";
+  options.note = "mean, 95% confidence interval (Student's t) over " + std::to_string(runs) +
+                 " runs (subjects x folds); gray: no fine-tuning";
   report::WritePng(path, report::DrawLinePlot(series, options));
   log << "  " << path << "\n";
 }
 
 // ---- Per-experiment tables and figures ----------------------------------------------
+
+// R^2 colour scales run 0..100 %, extended down in steps of 20 (to -100 at most) to
+// tell negative values apart.
+double ColourScaleMinimum(const std::vector<std::vector<double>>& values) {
+  double lowest = 0.0;
+  for (const auto& row : values) {
+    for (double v : row) {
+      if (std::isfinite(v)) lowest = std::min(lowest, v);
+    }
+  }
+  return std::max(-100.0, 20.0 * std::floor(lowest / 20.0));
+}
 
 struct Output {
   std::string markdown;
@@ -235,7 +247,7 @@ void Table1(const std::vector<GroupSummary>& groups, const std::vector<RunRow>& 
   heat.row_title = "model (FT = fine-tuned on)";
   heat.column_title = "test subject";
   heat.unit = "R2 %";
-  heat.value_min = 0.0;
+  heat.value_min = ColourScaleMinimum(values);
   heat.value_max = 100.0;
   const std::string matrix_path = (fs::path(dir) / "r2_matrix.png").string();
   report::WritePng(matrix_path, report::DrawHeatmap(row_labels, column_labels, values, heat));
@@ -257,6 +269,7 @@ void Table1(const std::vector<GroupSummary>& groups, const std::vector<RunRow>& 
   }
   out.markdown += "## R² [%] per output (the paper's Fig. r2_matrix A-D)\n\n" + per_output.ToString() + "\n";
   heat.title = "R2 [%] per output: A real / B sim without fine-tuning, C/D fine-tuned";
+  heat.value_min = ColourScaleMinimum(output_values);
   heat.row_title = "";
   heat.column_title = "output";
   heat.cell_width = 110;

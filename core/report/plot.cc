@@ -60,8 +60,13 @@ void PutVerticalText(cv::Mat& image, const std::string& text, int x, int y, doub
 
 std::string TickLabel(double value, double step) {
   char buffer[32];
+  // As many decimals as the step needs (0.25 -> 2, 0.5 -> 1, 20 -> 0).
   int digits = 0;
-  if (step < 1.0) digits = std::clamp(static_cast<int>(std::ceil(-std::log10(step) - 1e-9)), 0, 6);
+  while (digits < 6) {
+    const double scaled = step * std::pow(10.0, digits);
+    if (std::abs(scaled - std::round(scaled)) < 1e-6 * std::max(1.0, scaled)) break;
+    ++digits;
+  }
   if (std::abs(value) < step * 1e-6) value = 0.0;
   std::snprintf(buffer, sizeof(buffer), "%.*f", digits, value);
   return buffer;
@@ -165,7 +170,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
   const double y_pad = 0.08 * (y_max - y_min);
   y_min -= y_pad;
   y_max += y_pad;
-  const std::vector<double> y_ticks = NiceTicks(y_min, y_max, 6);
+  const std::vector<double> y_ticks = NiceTicks(y_min, y_max, 8);
   const double y_step = y_ticks.size() > 1 ? y_ticks[1] - y_ticks[0] : 1.0;
 
   std::vector<double> x_ticks = options.x_ticks;
@@ -268,7 +273,10 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
       if (!line.dashed) Marker(image, p, color);
       occupied.emplace_back(static_cast<int>(p.x) - 6, static_cast<int>(p.y) - 6, 12, 12);
       if (k < line.point_labels.size() && !line.point_labels[k].empty()) {
-        PutText(image, line.point_labels[k], static_cast<int>(p.x) + 7, static_cast<int>(p.y) - 11, 0.4, color);
+        // Alternate series label above and below their markers, so that labels of
+        // lines meeting at a point do not overprint each other.
+        const int dy = s % 2 == 0 ? -13 : 14;
+        PutText(image, line.point_labels[k], static_cast<int>(p.x) + 7, static_cast<int>(p.y) + dy, 0.4, color);
       }
       if (!line.lower.empty() && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) {
         const int y0 = static_cast<int>(py(line.upper[k])), y1 = static_cast<int>(py(line.lower[k]));
@@ -364,7 +372,7 @@ cv::Mat DrawHeatmap(const std::vector<std::string>& row_labels, const std::vecto
   int label_width = 0;
   for (const auto& label : row_labels) label_width = std::max(label_width, TextSize(label, 0.55).width);
   const int left = 60 + label_width + 14;
-  const int top = options.title.empty() ? 60 : 92;
+  const int top = options.title.empty() ? 72 : 112;
   const int bar_width = 22, bar_gap = 28, bar_labels = 70;
   const int width = left + columns * options.cell_width + bar_gap + bar_width + bar_labels;
   const int height = top + rows * options.cell_height + 30;
@@ -430,7 +438,7 @@ cv::Mat DrawHeatmap(const std::vector<std::string>& row_labels, const std::vecto
     cv::line(image, {bar_x + bar_width, y}, {bar_x + bar_width + 4, y}, kAxisGray, 1);
     PutText(image, TickLabel(t, step), bar_x + bar_width + 8, y, 0.45, kBlack);
   }
-  if (!options.unit.empty()) PutText(image, options.unit, bar_x + bar_width / 2, top - 14, 0.5, kBlack, HAlign::kCenter);
+  if (!options.unit.empty()) PutText(image, options.unit, bar_x + bar_width / 2, top - 26, 0.5, kBlack, HAlign::kCenter);
   return image;
 }
 
