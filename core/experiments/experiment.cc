@@ -1,20 +1,15 @@
 #include "core/experiments/experiment.h"
 
 #include <cmath>
-#include <cstdio>
 #include <stdexcept>
+
+#include "core/report/markdown.h"
 
 namespace nanotune::experiments {
 namespace {
 
 constexpr ExperimentKind kKinds[] = {ExperimentKind::kTable1, ExperimentKind::kSetSize, ExperimentKind::kMethods,
                                      ExperimentKind::kLosses, ExperimentKind::kTable2};
-
-std::string Num(double value) {
-  char buffer[32];
-  std::snprintf(buffer, sizeof(buffer), "%g", value);
-  return buffer;
-}
 
 RunSettings FineTuneSetting(train::FineTuneMode method, data::LabelSetup labels, int size, double rate_hz,
                             double dt_s = 2.0) {
@@ -33,8 +28,8 @@ void AddIfPossible(Experiment& experiment, const RunSettings& s, double segment_
   const int most = static_cast<int>(std::floor(s.rate_hz * segment_s + 1e-9));
   if (s.size > most) {
     experiment.skipped.push_back(
-        {s, std::to_string(s.size) + " frames at " + Num(s.rate_hz) + " Hz need " + Num(s.size / s.rate_hz) +
-                " s of flight, more than the " + Num(segment_s) + " s segment (at most " + std::to_string(most) +
+        {s, std::to_string(s.size) + " frames at " + report::FormatShort(s.rate_hz) + " Hz need " + report::FormatShort(s.size / s.rate_hz) +
+                " s of flight, more than the " + report::FormatShort(segment_s) + " s segment (at most " + std::to_string(most) +
                 " frames)"});
     return;
   }
@@ -73,8 +68,8 @@ std::string RunSettings::Describe() const {
     return std::string("no fine-tuning (") + (start == StartModel::kRealWorld ? "real-world" : "sim") + " model)";
   }
   std::string text = std::string(train::ToString(method)) + " " + data::ToString(labels) + " " +
-                     std::to_string(size) + " @ " + Num(rate_hz) + " Hz (" + Num(flight_seconds()) + " s)";
-  if (data::Spec(labels).state_consistency) text += " dt " + Num(dt_s) + " s";
+                     std::to_string(size) + " @ " + report::FormatShort(rate_hz) + " Hz (" + report::FormatShort(flight_seconds()) + " s)";
+  if (data::Spec(labels).state_consistency) text += " dt " + report::FormatShort(dt_s) + " s";
   if (set_size != size) text += " [set size " + std::to_string(set_size) + "]";
   return text;
 }

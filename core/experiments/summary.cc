@@ -24,12 +24,6 @@ namespace fs = std::filesystem;
 using report::FormatMeanInterval;
 using report::FormatNumber;
 
-std::string Num(double value) {
-  char buffer[32];
-  std::snprintf(buffer, sizeof(buffer), "%g", value);
-  return buffer;
-}
-
 // Identifies a grid point (every RunSettings field).
 std::string SettingsKey(const RunSettings& s) {
   return std::to_string(s.finetune) + "|" + std::to_string(static_cast<int>(s.start)) + "|" +
@@ -314,7 +308,7 @@ void SetSize(const std::vector<GroupSummary>& groups, const std::string& dir, Ou
       groups, "rate \\ size",
       [](const RunSettings& s) -> std::optional<std::string> {
         if (!s.finetune) return std::nullopt;
-        return Num(s.rate_hz) + " Hz";
+        return report::FormatShort(s.rate_hz) + " Hz";
       },
       [](const RunSettings& s) { return std::to_string(s.set_size); }, out);
   std::set<double> rates;
@@ -325,9 +319,9 @@ void SetSize(const std::vector<GroupSummary>& groups, const std::string& dir, Ou
   for (auto it = rates.rbegin(); it != rates.rend(); ++it) {
     const double rate = *it;
     series.push_back(Series(
-        Num(rate) + " Hz", groups, [&](const RunSettings& s) { return s.finetune && s.rate_hz == rate; },
+        report::FormatShort(rate) + " Hz", groups, [&](const RunSettings& s) { return s.finetune && s.rate_hz == rate; },
         [](const RunSettings& s) { return double(s.set_size); },
-        [](const RunSettings& s) { return Num(s.flight_seconds()) + " s"; }));
+        [](const RunSettings& s) { return report::FormatShort(s.flight_seconds()) + " s"; }));
   }
   report::LinePlotOptions options;
   options.title = "Fine-tuning set acquisition (all (w+b), ideal labels)";
@@ -369,7 +363,7 @@ void Losses(const std::vector<GroupSummary>& groups, const std::string& dir, Out
         return LabelsDisplay(s.labels);
       },
       [](const RunSettings& s) {
-        return data::Spec(s.labels).state_consistency ? Num(s.dt_s) + " s" : std::string("(no dt)");
+        return data::Spec(s.labels).state_consistency ? report::FormatShort(s.dt_s) + " s" : std::string("(no dt)");
       },
       out);
   out.markdown += "\"degenerate k/n\": in k of n runs the fine-tuned model's predictions collapsed towards a constant "

@@ -67,7 +67,12 @@ std::string MarkdownTable::ToString() const {
   std::string out;
   auto emit_row = [&](const std::vector<std::string>& row) {
     out += "|";
-    for (size_t c = 0; c < columns; ++c) out += " " + Pad(row[c], width[c], align_of(c)) + " |";
+    for (size_t c = 0; c < columns; ++c) {
+      // Appended piece by piece: GCC 12 reports a false -Wrestrict for " " + std::string.
+      out += ' ';
+      out += Pad(row[c], width[c], align_of(c));
+      out += " |";
+    }
     out += "\n";
   };
   emit_row(cells.front());
@@ -76,11 +81,19 @@ std::string MarkdownTable::ToString() const {
     std::string rule(width[c], '-');
     if (align_of(c) == Align::kRight) rule.back() = ':';
     if (align_of(c) == Align::kCenter) rule.front() = rule.back() = ':';
-    out += " " + rule + " |";
+    out += ' ';
+    out += rule;
+    out += " |";
   }
   out += "\n";
   for (size_t r = 1; r < cells.size(); ++r) emit_row(cells[r]);
   return out;
+}
+
+std::string FormatShort(double value) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%g", value);
+  return buffer;
 }
 
 std::string FormatNumber(double value, int digits) {

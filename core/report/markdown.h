@@ -24,6 +24,8 @@ std::string MarkdownCell(std::string_view text);
 
 // "0.271 ± 0.034" (the mean and the 95% half width) with `digits` decimals.
 std::string FormatMeanInterval(double mean, double half_width, int digits = 3);
+// The shortest form of a setting's value ("%g": 0.5, 4, 128).
+std::string FormatShort(double value);
 // A number with `digits` decimals ("-" for NaN).
 std::string FormatNumber(double value, int digits = 3);
 
