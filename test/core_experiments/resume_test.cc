@@ -132,13 +132,15 @@ TEST_F(RunnerTest, CrossSubjectRunsEvaluateOnEverySubject) {
   const RunnerReport report = RunExperiment(TinyExperiment(true), options_);
   EXPECT_EQ(report.planned, 6);
   const report::CsvTable table = report::ReadCsv(report.results_csv);
-  EXPECT_EQ(table.rows.size(), 12u);  // every run on both subjects
+  // Fine-tuning runs (2 settings x 2 subjects) on both subjects; the baselines (one
+  // model for everyone) on their own subject only: 4 x 2 + 2 rows.
+  EXPECT_EQ(table.rows.size(), 10u);
   int off_diagonal = 0;
   for (const auto& fields : table.rows) {
     const RunRow row = FromCsv(table, fields);
     off_diagonal += row.test_subject != row.context.subject;
   }
-  EXPECT_EQ(off_diagonal, 6);
+  EXPECT_EQ(off_diagonal, 4);
   EXPECT_TRUE(fs::exists(dir_ / "out" / "table1" / "r2_matrix.png"));
 }
 
