@@ -23,7 +23,7 @@ std::string DefaultModel() { return std::string(NANOTUNE_SOURCE_DIR) + "/models/
 
 void PrintRow(const char* name, const data::RegressionMetrics& m, double baseline_mae) {
   const double change = baseline_mae > 0 ? 100.0 * (m.mean_mae / baseline_mae - 1.0) : 0.0;
-  std::printf("  %-30s %6.3f %+7.1f%%  %6.3f %6.3f %6.3f %6.3f  %7.1f%%\n", name, m.mean_mae, change, m.mae[0],
+  std::printf("  %-40s %6.3f %+7.1f%%  %6.3f %6.3f %6.3f %6.3f  %7.1f%%\n", name, m.mean_mae, change, m.mae[0],
               m.mae[1], m.mae[2], m.mae[3], 100.0 * m.mean_r2);
 }
 
@@ -79,9 +79,14 @@ CommandRunner SetupDemo(CLI::App& app) {
     };
     const Variant variants[] = {{"self-supervised (t32+sc128)", data::LabelSetup::kT32Sc128},
                                 {"ideal labels (mocap, t(a))", data::LabelSetup::kIdeal}};
-    std::vector<std::pair<std::string, data::RegressionMetrics>> results;
+    struct Result {
+      std::string name;
+      data::RegressionMetrics metrics;
+      int64_t frames_per_epoch;  // network inputs, both frames of every pair
+    };
+    std::vector<Result> results;
     for (const Variant& v : variants) {
-      std::printf("3. Fine-tuning '%s' with %s labels, %d epochs...\n", opt->method.c_str(), v.title, opt->epochs);
+      std::printf("3. Fine-tuning '%s', %s, %d epochs...\n", opt->method.c_str(), v.title, opt->epochs);
       nn::Network network(pretrained);
       train::FineTuneOptions options;
       options.method = method;
@@ -95,24 +100,28 @@ CommandRunner SetupDemo(CLI::App& app) {
                   report.pairs, report.training.seconds);
       const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
       if (after.degeneration.degenerate) std::printf("   warning: %s\n", after.degeneration.message.c_str());
-      results.emplace_back(std::string("fine-tuned, ") + v.title, after.metrics);
+      results.push_back({std::string("fine-tuned, ") + v.title, after.metrics,
+                         report.training.frames / opt->epochs});
     }
 
     std::printf("\nResults on the test part of the flight (%d frames)\n", before.frames);
-    std::printf("  %-30s %6s %8s  %6s %6s %6s %6s  %8s\n", "model", "MAE", "vs base", "x", "y", "z", "phi", "R2");
+    std::printf("  %-40s %6s %8s  %6s %6s %6s %6s  %8s\n", "model", "MAE", "vs base", "x", "y", "z", "phi", "R2");
     PrintRow("sim-pretrained, no fine-tuning", before, 0.0);
-    for (const auto& [name, m] : results) PrintRow(name.c_str(), m, before.mean_mae);
+    for (const Result& r : results) PrintRow(r.name.c_str(), r.metrics, before.mean_mae);
 
     const gapmodel::StepCost step = gapmodel::ComputeStepCost(pretrained.spec, method);
     const auto& model = gapmodel::PaperCalibration().model;
-    const int64_t frames = static_cast<int64_t>(split.finetune.size());
-    std::printf("\nThe same '%s' fine-tuning of %lld frames x %d epochs on the drone (cost model, Table II):\n",
-                opt->method.c_str(), static_cast<long long>(frames), opt->epochs);
-    for (const char* soc : {"gap9", "gap8"}) {
-      const gapmodel::RunEstimate run =
-          gapmodel::EstimateRun(step, frames, opt->epochs, 0, gapmodel::BuiltinChip(soc), model);
-      std::printf("  %s: %7.1f s, %.2f J, %.1f%% of a 7-minute flight\n", soc, run.seconds, run.joules,
-                  100.0 * run.flight_time_share);
+    std::printf("\nThe same '%s' fine-tuning runs on the drone (cost model calibrated on Table II):\n",
+                opt->method.c_str());
+    for (const Result& r : results) {
+      std::printf("  %s, %lld frames x %d epochs:\n", r.name.c_str(), static_cast<long long>(r.frames_per_epoch),
+                  opt->epochs);
+      for (const char* soc : {"gap9", "gap8"}) {
+        const gapmodel::RunEstimate run =
+            gapmodel::EstimateRun(step, r.frames_per_epoch, opt->epochs, 0, gapmodel::BuiltinChip(soc), model);
+        std::printf("    %s: %7.1f s, %6.2f J, %5.1f%% of a 7-minute flight\n", soc, run.seconds, run.joules,
+                    100.0 * run.flight_time_share);
+      }
     }
     std::printf("\ndemo finished in %.0f s\n", std::chrono::duration<double>(Clock::now() - start).count());
     return 0;

@@ -68,10 +68,29 @@ CommandRunner SetupPretrain(CLI::App& app) {
     options.threads = opt->threads;
     options.adam.lr = opt->lr;
     options.label = "pretrain";
-    nn::Model best = network.model();
     double best_mae = std::numeric_limits<double>::infinity();
     int best_epoch = 0;
     json history = json::array();
+    const auto start = std::chrono::steady_clock::now();
+    // The best model so far is on disk after every improvement, so an interrupted
+    // pretraining still leaves its best checkpoint and its record.
+    auto write_record = [&]() {
+      json record = {{"command", command},
+                     {"train", opt->train},
+                     {"val", opt->val},
+                     {"train_frames", train_frames.size()},
+                     {"val_frames", val_frames.size()},
+                     {"epochs", opt->epochs},
+                     {"best_epoch", best_epoch},
+                     {"best_val_mae", best_mae},
+                     {"seconds", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()},
+                     {"history", history}};
+      std::ofstream(opt->out + ".json") << record.dump(2) << "\n";
+    };
+    auto save_best = [&]() {
+      nn::ExportOnnx(network.model(), opt->out);
+      write_record();
+    };
     auto on_epoch = [&](const train::EpochReport& report) {
       const data::RegressionMetrics m = train::Evaluate(network, val, val_frames);
       std::fprintf(stderr, "  epoch %d: train loss %.4f, validation MAE %.4f R2 %.1f%%%s\n", report.epoch, report.loss,
@@ -80,23 +99,12 @@ CommandRunner SetupPretrain(CLI::App& app) {
       if (m.mean_mae < best_mae) {
         best_mae = m.mean_mae;
         best_epoch = report.epoch;
-        best = network.model();
+        save_best();
       }
       return true;
     };
-    const train::TrainResult result =
-        train::TrainSupervised(network, train, train_frames, options, !opt->no_augment, {}, on_epoch);
-    nn::ExportOnnx(best, opt->out);
-    json record = {{"command", command},
-                   {"train", opt->train},
-                   {"val", opt->val},
-                   {"train_frames", train_frames.size()},
-                   {"val_frames", val_frames.size()},
-                   {"best_epoch", best_epoch},
-                   {"best_val_mae", best_mae},
-                   {"seconds", result.seconds},
-                   {"history", history}};
-    std::ofstream(opt->out + ".json") << record.dump(2) << "\n";
+    train::TrainSupervised(network, train, train_frames, options, !opt->no_augment, {}, on_epoch);
+    write_record();
     std::printf("pretrain: best epoch %d, validation MAE %.4f -> %s\n", best_epoch, best_mae, opt->out.c_str());
     return 0;
   };
