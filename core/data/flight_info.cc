@@ -1,5 +1,7 @@
 #include "core/data/flight_info.h"
 
+#include "core/data/acquisition.h"
+
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -21,30 +23,14 @@ double ChannelStats::rate_hz() const {
 
 std::vector<StillInterval> FindStillIntervals(const Flight& flight, double max_speed_mps,
                                               double min_duration_s) {
+  // One definition of "still" for the whole project: the protocol's, which needs the
+  // subject's motion capture on every frame.
+  for (const Sample& sample : flight.samples) {
+    if (!sample.subject_truth) return {};
+  }
   std::vector<StillInterval> intervals;
-  const auto& samples = flight.samples;
-  // The current run is samples[run_start..i-1]; it grows while the subject is still.
-  size_t run_start = 0;
-  auto close_run = [&](size_t run_end) {  // inclusive
-    if (run_end <= run_start) return;
-    StillInterval interval{samples[run_start].utime, samples[run_end].utime,
-                           static_cast<int>(run_end - run_start + 1)};
-    if (interval.duration_s() >= min_duration_s) intervals.push_back(interval);
-  };
-  for (size_t i = 1; i <= samples.size(); ++i) {
-    bool still = false;
-    if (i < samples.size() && samples[i].subject_truth && samples[i - 1].subject_truth) {
-      const geometry::Pose4d& a = *samples[i - 1].subject_truth;
-      const geometry::Pose4d& b = *samples[i].subject_truth;
-      const double distance = std::sqrt((b.x - a.x) * (b.x - a.x) + (b.y - a.y) * (b.y - a.y) +
-                                        (b.z - a.z) * (b.z - a.z));
-      const double dt = (samples[i].utime - samples[i - 1].utime) * 1e-6;
-      still = distance <= max_speed_mps * dt;
-    }
-    if (!still) {
-      close_run(i - 1);
-      run_start = i;
-    }
+  for (const FrameRun& run : SubjectStillRuns(flight, {max_speed_mps, min_duration_s})) {
+    intervals.push_back({flight.samples[run.begin].utime, flight.samples[run.end - 1].utime, run.end - run.begin});
   }
   return intervals;
 }

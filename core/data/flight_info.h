@@ -34,7 +34,8 @@ struct LabelRanges {
   ValueRange x, y, z, phi;
 };
 
-// Samples first..last (inclusive) during which the subject stood still.
+// Samples first..last (inclusive) during which the subject stood still (as defined
+// by data::SubjectStillRuns; empty when some frame lacks the subject's mocap).
 struct StillInterval {
   int64_t start_utime = 0;
   int64_t end_utime = 0;

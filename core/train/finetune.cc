@@ -6,6 +6,7 @@
 #include "core/data/acquisition.h"
 #include "core/data/frame_tensor.h"
 #include "core/geometry/state_consistency.h"
+#include "core/train/pose_loss.h"
 
 namespace nanotune::train {
 namespace {
@@ -53,11 +54,8 @@ class FlightObjective : public Objective {
   }
 
   double Loss(const nn::Tensor& predictions, nn::Tensor* grad) override {
-    const int rows = predictions.shape().n;
-    geometry::PoseRows p(rows, 4);
-    for (int r = 0; r < rows; ++r) {
-      for (int k = 0; k < 4; ++k) p(r, k) = predictions.sample(r)[k];
-    }
+    const geometry::PoseRows p = ToPoseRows(predictions);
+    const int rows = static_cast<int>(p.rows());
     const double share = static_cast<double>(items()) / batch_items_;
     double value = 0.0;
     geometry::PoseRows g = geometry::PoseRows::Zero(rows, 4);
@@ -73,10 +71,7 @@ class FlightObjective : public Objective {
       value += w * sc.value;
       g += w * sc.gradient;
     }
-    grad->Resize(predictions.shape());
-    for (int r = 0; r < rows; ++r) {
-      for (int k = 0; k < 4; ++k) grad->sample(r)[k] = static_cast<float>(g(r, k));
-    }
+    ToTensor(g, grad);
     return value;
   }
 

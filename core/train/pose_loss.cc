@@ -1,33 +1,39 @@
 #include "core/train/pose_loss.h"
 
-#include <cmath>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace nanotune::train {
 
-double PoseL1Loss(const nn::Tensor& predictions, std::span<const geometry::Pose4d> targets,
-                  nn::Tensor* grad) {
+geometry::PoseRows ToPoseRows(const nn::Tensor& predictions) {
+  const nn::Shape s = predictions.shape();
+  if (s.per_sample() != 4) throw std::invalid_argument("pose predictions must be [N, 4], got " + s.ToString());
+  geometry::PoseRows rows(s.n, 4);
+  for (int n = 0; n < s.n; ++n) {
+    for (int k = 0; k < 4; ++k) rows(n, k) = predictions.sample(n)[k];
+  }
+  return rows;
+}
+
+void ToTensor(const geometry::PoseRows& rows, nn::Tensor* out) {
+  out->Resize(nn::Shape{static_cast<int>(rows.rows()), 4, 1, 1});
+  for (int n = 0; n < rows.rows(); ++n) {
+    for (int k = 0; k < 4; ++k) out->sample(n)[k] = static_cast<float>(rows(n, k));
+  }
+}
+
+double PoseL1Loss(const nn::Tensor& predictions, std::span<const geometry::Pose4d> targets, nn::Tensor* grad) {
   const nn::Shape s = predictions.shape();
   if (s.per_sample() != 4 || s.n != static_cast<int>(targets.size())) {
     throw std::invalid_argument("pose loss: predictions " + s.ToString() + " do not match " +
                                 std::to_string(targets.size()) + " targets of 4 values");
   }
-  if (grad != nullptr) grad->Resize(s);
-  const double scale = 1.0 / (4.0 * s.n);
-  double sum = 0.0;
-  for (int n = 0; n < s.n; ++n) {
-    const float* p = predictions.sample(n);
-    const auto& t = targets[n];
-    const double diff[4] = {p[0] - t.x, p[1] - t.y, p[2] - t.z, geometry::WrapAngle(p[3] - t.phi)};
-    for (int k = 0; k < 4; ++k) {
-      sum += std::abs(diff[k]);
-      if (grad != nullptr) {
-        grad->sample(n)[k] = static_cast<float>(((diff[k] > 0) - (diff[k] < 0)) * scale);
-      }
-    }
-  }
-  return sum * scale;
+  std::vector<geometry::TaskTarget> task(targets.size());
+  for (size_t n = 0; n < targets.size(); ++n) task[n] = {static_cast<int>(n), targets[n]};
+  const geometry::LossAndGradient loss = geometry::TaskLoss(ToPoseRows(predictions), task);
+  if (grad != nullptr) ToTensor(loss.gradient, grad);
+  return loss.value;
 }
 
 }  // namespace nanotune::train

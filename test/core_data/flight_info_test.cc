@@ -13,8 +13,12 @@ using geometry::Pose4d;
 // 21 samples at 4 Hz (t = 0 .. 5 s) with the drone at the origin facing +x, so each
 // label equals the subject's pose. The subject walks at 0.5 m/s (0.125 m per frame)
 // except for two pauses where it creeps at 0.04 m/s (0.01 m per frame):
-//   frames 8..14  (t = 2.0 .. 3.5 s): 1.5 s still, 7 frames -> a still interval;
-//   frames 16..18 (t = 4.0 .. 4.5 s): 0.5 s still -> too short to count.
+//   frames 8..14  (t = 2.0 .. 3.5 s): the subject creeps between these frames;
+//   frames 16..18 (t = 4.0 .. 4.5 s): a shorter pause.
+// A frame's speed is the central difference over its neighbours (the protocol's
+// definition, core/data/acquisition.h), so the end frames of a pause, whose
+// neighbour walks, move at (0.125 + 0.01) / 0.5 s = 0.27 m/s, and only the inner
+// frames are still: 9..13 (t = 2.25 .. 3.25 s, 1.0 s: counts) and 17 (0 s: too short).
 Flight WalkWithPauses() {
   Flight flight;
   flight.name = "walk";
@@ -60,22 +64,22 @@ TEST(FlightInfoTest, SummarizesACountedFlight) {
   EXPECT_NEAR(info.label_ranges->phi.max, 1.0, 1e-12);
 
   ASSERT_EQ(info.still_intervals.size(), 1u);
-  EXPECT_EQ(info.still_intervals[0].start_utime, 2'000'000);
-  EXPECT_EQ(info.still_intervals[0].end_utime, 3'500'000);
-  EXPECT_EQ(info.still_intervals[0].frames, 7);
-  EXPECT_DOUBLE_EQ(info.still_intervals[0].duration_s(), 1.5);
-  EXPECT_DOUBLE_EQ(info.still_duration_s, 1.5);
+  EXPECT_EQ(info.still_intervals[0].start_utime, 2'250'000);
+  EXPECT_EQ(info.still_intervals[0].end_utime, 3'250'000);
+  EXPECT_EQ(info.still_intervals[0].frames, 5);
+  EXPECT_DOUBLE_EQ(info.still_intervals[0].duration_s(), 1.0);
+  EXPECT_DOUBLE_EQ(info.still_duration_s, 1.0);
   EXPECT_TRUE(info.channels.empty());
 }
 
 TEST(FlightInfoTest, StillCriterionIsAdjustable) {
   const Flight flight = WalkWithPauses();
-  // Half a second is enough: both pauses count.
-  const auto short_pauses = FindStillIntervals(flight, kStillMaxSpeedMps, 0.5);
+  // No minimum duration: the short pause's single still frame (17, t = 4.25 s) counts.
+  const auto short_pauses = FindStillIntervals(flight, kStillMaxSpeedMps, 0.0);
   ASSERT_EQ(short_pauses.size(), 2u);
-  EXPECT_EQ(short_pauses[1].start_utime, 4'000'000);
-  EXPECT_EQ(short_pauses[1].end_utime, 4'500'000);
-  EXPECT_EQ(short_pauses[1].frames, 3);
+  EXPECT_EQ(short_pauses[1].start_utime, 4'250'000);
+  EXPECT_EQ(short_pauses[1].end_utime, 4'250'000);
+  EXPECT_EQ(short_pauses[1].frames, 1);
   // Walking at 0.5 m/s is "still" under a 1 m/s threshold: the whole flight.
   const auto everything = FindStillIntervals(flight, 1.0, 1.0);
   ASSERT_EQ(everything.size(), 1u);
