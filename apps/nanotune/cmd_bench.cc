@@ -1,7 +1,4 @@
 // `nanotune bench NAME`: the benchmarks registered with NANOTUNE_REGISTER_BENCH.
-#include <map>
-#include <memory>
-
 #include "apps/nanotune/command.h"
 
 namespace nanotune::apps {
@@ -13,20 +10,7 @@ std::vector<CommandInfo>& BenchRegistry() {
 
 namespace {
 
-CommandRunner SetupBench(CLI::App& bench) {
-  bench.require_subcommand(1);
-  auto runners = std::make_shared<std::map<CLI::App*, CommandRunner>>();
-  for (auto& info : BenchRegistry()) {
-    CLI::App* sub = bench.add_subcommand(info.name, info.description);
-    (*runners)[sub] = info.setup(*sub);
-  }
-  return [runners]() {
-    for (auto& [sub, run] : *runners) {
-      if (sub->parsed()) return run();
-    }
-    return 1;
-  };
-}
+CommandRunner SetupBench(CLI::App& bench) { return AddSubcommands(bench, BenchRegistry()); }
 
 NANOTUNE_REGISTER_COMMAND("bench", "Benchmarks (print one JSON object each)", SetupBench);
 

@@ -133,19 +133,9 @@ CommandRunner SetupFrames(CLI::App& command) {
 }
 
 CommandRunner SetupFlight(CLI::App& flight) {
-  flight.require_subcommand(1);
-  auto runners = std::make_shared<std::map<CLI::App*, CommandRunner>>();
-  CLI::App* info = flight.add_subcommand(
-      "info", "Frames, duration, channels and rates, label ranges, subject-still intervals");
-  (*runners)[info] = SetupInfo(*info);
-  CLI::App* frames = flight.add_subcommand("frames", "Write every frame as a PNG named by utime");
-  (*runners)[frames] = SetupFrames(*frames);
-  return [runners]() {
-    for (auto& [sub, run] : *runners) {
-      if (sub->parsed()) return run();
-    }
-    return 1;
-  };
+  return AddSubcommands(
+      flight, {{"info", "Frames, duration, channels and rates, label ranges, subject-still intervals", SetupInfo},
+               {"frames", "Write every frame as a PNG named by utime", SetupFrames}});
 }
 
 NANOTUNE_REGISTER_COMMAND("flight", "Inspect flight logs (info, frames)", SetupFlight);

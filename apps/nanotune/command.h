@@ -27,6 +27,10 @@ const std::string& InvocationCommandLine();
 // Benchmarks: `nanotune bench NAME ...`, each printing one JSON object.
 std::vector<CommandInfo>& BenchRegistry();
 
+// Adds `commands` as nested subcommands of `parent` (one of them required) and returns
+// the runner that runs whichever was given: `nanotune bench train`, `flight info`.
+CommandRunner AddSubcommands(CLI::App& parent, const std::vector<CommandInfo>& commands);
+
 struct CommandRegistrar {
   CommandRegistrar(std::vector<CommandInfo>& registry, std::string name, std::string description,
                    CommandSetup setup) {
