@@ -2,7 +2,6 @@
 // the paper's experiments on the simulated benchmark (docs/experiments.md).
 #include <filesystem>
 #include <iostream>
-#include <map>
 #include <memory>
 #include <sstream>
 
@@ -42,7 +41,7 @@ struct ExperimentFlags {
   CLI::Option* folds_option = nullptr;
 };
 
-void AddFlags(CLI::App& app, ExperimentFlags& f) {
+void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& f) {
   app.add_option("--data", f.data, "Folder of `nanotune simulate --preset paper` (field_subject<N>.lcmlog)")->required();
   app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/")->required();
   app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
@@ -52,54 +51,53 @@ void AddFlags(CLI::App& app, ExperimentFlags& f) {
   app.add_option("--seed", f.seed, "Seed of folds, shuffling, augmentation and dropout")->capture_default_str();
   app.add_option("--threads", f.threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
-  app.add_option("--real-world-model", f.real_world_model,
-                 "table1: the real-world PULP-Frontnet for reference row A (default: the shared one, when present)");
-  app.add_flag("--no-real-world", f.no_real_world, "table1: leave out the real-world reference row");
   app.add_flag("--training-progress", f.training_progress, "Show the trainer's per-batch progress line");
+  if (kind != experiments::ExperimentKind::kTable1) return;
+  app.add_option("--real-world-model", f.real_world_model,
+                 "The real-world PULP-Frontnet for reference row A (default: the shared one, when present)");
+  app.add_flag("--no-real-world", f.no_real_world, "Leave out the real-world reference row");
+}
+
+// One experiment's subcommand: its flags, and the runner.
+CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
+  auto f = std::make_shared<ExperimentFlags>();
+  f->model = (fs::path(NANOTUNE_SOURCE_DIR) / "models" / "frontnet_sim.onnx").string();
+  AddFlags(app, kind, *f);
+  return [kind, f]() {
+    experiments::RunnerOptions options;
+    options.data_dir = f->data;
+    options.out_dir = f->out;
+    options.model_path = f->model;
+    options.subjects = ParseSubjects(f->subjects);
+    options.protocol.folds = f->quick && f->folds_option->count() == 0 ? 1 : f->folds;
+    options.epochs = f->quick && f->epochs_option->count() == 0 ? 2 : f->epochs;
+    options.seed = f->seed;
+    options.threads = f->threads;
+    options.training_progress = f->training_progress;
+    experiments::GridOptions grid;
+    grid.quick = f->quick;
+    grid.segment_s = options.protocol.segment_s;
+    if (kind == experiments::ExperimentKind::kTable1 && !f->no_real_world) {
+      const std::string shared = (fs::path(NANOTUNE_SHARED_DIR) / "models" / "frontnet160x32.onnx").string();
+      options.real_world_model_path = !f->real_world_model.empty() ? f->real_world_model
+                                      : fs::is_regular_file(shared) ? shared
+                                                                    : "";
+      grid.real_world_model = !options.real_world_model_path.empty();
+      if (!grid.real_world_model) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
+    }
+    const experiments::RunnerReport report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
+    std::cerr << "results: " << report.results_csv << "\n";
+    return 0;
+  };
 }
 
 CommandRunner SetupExperiment(CLI::App& app) {
-  app.require_subcommand(1);
-  auto flags = std::make_shared<std::map<CLI::App*, std::pair<experiments::ExperimentKind, std::shared_ptr<ExperimentFlags>>>>();
+  std::vector<CommandInfo> commands;
   for (experiments::ExperimentKind kind : experiments::AllExperiments()) {
-    const experiments::Experiment preview = experiments::MakeExperiment(kind);
-    CLI::App* sub = app.add_subcommand(std::string(experiments::ToString(kind)), preview.title);
-    auto f = std::make_shared<ExperimentFlags>();
-    f->model = (fs::path(NANOTUNE_SOURCE_DIR) / "models" / "frontnet_sim.onnx").string();
-    AddFlags(*sub, *f);
-    (*flags)[sub] = {kind, f};
+    commands.push_back({std::string(experiments::ToString(kind)), experiments::MakeExperiment(kind).title,
+                        [kind](CLI::App& sub) { return SetupOne(kind, sub); }});
   }
-  return [flags]() {
-    for (auto& [sub, entry] : *flags) {
-      if (!sub->parsed()) continue;
-      const auto& [kind, f] = entry;
-      experiments::RunnerOptions options;
-      options.data_dir = f->data;
-      options.out_dir = f->out;
-      options.model_path = f->model;
-      options.subjects = ParseSubjects(f->subjects);
-      options.protocol.folds = f->quick && f->folds_option->count() == 0 ? 1 : f->folds;
-      options.epochs = f->quick && f->epochs_option->count() == 0 ? 2 : f->epochs;
-      options.seed = f->seed;
-      options.threads = f->threads;
-      options.training_progress = f->training_progress;
-      experiments::GridOptions grid;
-      grid.quick = f->quick;
-      grid.segment_s = options.protocol.segment_s;
-      if (kind == experiments::ExperimentKind::kTable1 && !f->no_real_world) {
-        const std::string shared = (fs::path(NANOTUNE_SHARED_DIR) / "models" / "frontnet160x32.onnx").string();
-        options.real_world_model_path = !f->real_world_model.empty() ? f->real_world_model
-                                        : fs::is_regular_file(shared) ? shared
-                                                                      : "";
-        grid.real_world_model = !options.real_world_model_path.empty();
-        if (!grid.real_world_model) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
-      }
-      const experiments::RunnerReport report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
-      std::cerr << "results: " << report.results_csv << "\n";
-      return 0;
-    }
-    return 1;
-  };
+  return AddSubcommands(app, commands);
 }
 
 NANOTUNE_REGISTER_COMMAND("experiment", "Reproduce the paper's tables and figures on the simulated benchmark",
