@@ -351,6 +351,8 @@ void Methods(const std::vector<GroupSummary>& groups, const std::string& dir, Ou
   options.x_label = "fine-tune set size [frames], sampled over the 128 s segment";
   options.y_label = "MAE";
   options.log2_x = true;
+  options.interval = report::IntervalStyle::kErrorBars;  // five overlapping bands would hide each other
+  options.dodge_px = 7.0;
   DrawLines(series, options, groups, (fs::path(dir) / "methods.png").string(), log);
 }
 
@@ -399,6 +401,8 @@ void Losses(const std::vector<GroupSummary>& groups, const std::string& dir, Out
   options.x_label = "state-consistency time delta dt [s]";
   options.y_label = "MAE";
   options.log2_x = true;
+  options.interval = report::IntervalStyle::kErrorBars;
+  options.dodge_px = 6.0;
   options.width = 1100;
   options.height = 680;
   DrawLines(series, options, groups, (fs::path(dir) / "losses.png").string(), log);
@@ -447,6 +451,7 @@ void Table2(const std::vector<GroupSummary>& groups, const std::string& dir, Out
   options.y_label = "MAE";
   options.log2_x = true;
   options.interval = report::IntervalStyle::kErrorBars;
+  options.dodge_px = 6.0;
   DrawLines(series, options, groups, (fs::path(dir) / "table2.png").string(), log);
 }
 

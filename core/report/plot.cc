@@ -192,6 +192,10 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
   const cv::Rect plot(left, top, options.width - left - right, options.height - top - bottom);
   auto px = [&](double x) { return plot.x + (fx(x) - u_min) / (u_max - u_min) * plot.width; };
   auto py = [&](double y) { return plot.y + plot.height - (y - y_min) / (y_max - y_min) * plot.height; };
+  const bool dodge = options.interval == IntervalStyle::kErrorBars && options.dodge_px > 0.0;
+  auto sx = [&](size_t s, double x) {
+    return px(x) + (dodge ? (s - 0.5 * (series.size() - 1.0)) * options.dodge_px : 0.0);
+  };
 
   // Grid and ticks.
   for (double t : y_ticks) {
@@ -240,7 +244,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
       cv::addWeighted(overlay, 0.18, clip, 0.82, 0.0, clip);
     } else {
       for (size_t k : points) {
-        const double x = px(line.x[k]);
+        const double x = sx(s, line.x[k]);
         Line(image, {x, py(line.lower[k])}, {x, py(line.upper[k])}, color, 2);
         Line(image, {x - 5, py(line.lower[k])}, {x + 5, py(line.lower[k])}, color, 2);
         Line(image, {x - 5, py(line.upper[k])}, {x + 5, py(line.upper[k])}, color, 2);
@@ -257,7 +261,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
         previous.reset();
         continue;
       }
-      const cv::Point2d p(px(line.x[k]), py(line.y[k]));
+      const cv::Point2d p(sx(s, line.x[k]), py(line.y[k]));
       if (previous) {
         if (line.dashed) {
           DashedLine(image, *previous, p, color, 2);
@@ -269,7 +273,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
     }
     for (size_t k = 0; k < line.x.size(); ++k) {
       if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) continue;
-      const cv::Point2d p(px(line.x[k]), py(line.y[k]));
+      const cv::Point2d p(sx(s, line.x[k]), py(line.y[k]));
       if (!line.dashed) Marker(image, p, color);
       occupied.emplace_back(static_cast<int>(p.x) - 6, static_cast<int>(p.y) - 6, 12, 12);
       if (k < line.point_labels.size() && !line.point_labels[k].empty()) {
@@ -430,7 +434,7 @@ cv::Mat DrawHeatmap(const std::vector<std::string>& row_labels, const std::vecto
     cv::line(image, {bar_x, bar_top + y}, {bar_x + bar_width - 1, bar_top + y}, color_of(value));
   }
   cv::rectangle(image, cv::Rect(bar_x, bar_top, bar_width, bar_height), kAxisGray, 1);
-  const std::vector<double> ticks = NiceTicks(options.value_min, options.value_max, 5);
+  const std::vector<double> ticks = NiceTicks(options.value_min, options.value_max, 7);
   const double step = ticks.size() > 1 ? ticks[1] - ticks[0] : 1.0;
   for (double t : ticks) {
     const int y = bar_top + static_cast<int>(std::lround((options.value_max - t) /

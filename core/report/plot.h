@@ -36,6 +36,9 @@ struct LinePlotOptions {
   std::optional<double> baseline;      // gray horizontal line
   std::string baseline_label = "no fine-tuning";
   IntervalStyle interval = IntervalStyle::kBand;
+  // Error bars only: series k is shifted by (k - (n - 1) / 2) * dodge_px pixels along x,
+  // so that the bars of series sharing an x do not hide each other.
+  double dodge_px = 0.0;
   std::string note;                    // small text under the plot (e.g. the run count)
 };
 
