@@ -386,6 +386,7 @@ void Losses(const std::vector<GroupSummary>& groups, const std::string& dir, Out
     report::PlotSeries flat;
     flat.name = LabelsDisplay(spec.setup);
     flat.dashed = true;
+    flat.markers = false;
     if (g != nullptr && g->runs > 0 && !dts.empty()) {
       for (double dt : {*dts.begin(), *dts.rbegin()}) {
         flat.x.push_back(dt);
@@ -438,6 +439,7 @@ void Table2(const std::vector<GroupSummary>& groups, const std::string& dir, Out
           [&](const RunSettings& r) { return r.finetune && r.method == method && (r.labels == data::LabelSetup::kIdeal) != ssl; },
           [](const RunSettings& r) { return double(r.set_size); });
       s.dashed = ssl;
+      s.color_index = static_cast<int>(std::find(methods.begin(), methods.end(), method) - methods.begin());
       series.push_back(s);
     }
   }

@@ -26,6 +26,11 @@ const cv::Scalar kPalette[] = {
     {75, 86, 140},  {194, 119, 227}, {127, 127, 127}, {34, 189, 188}, {207, 190, 23},
 };
 
+cv::Scalar SeriesColor(const PlotSeries& series, size_t position) {
+  const size_t index = series.color_index >= 0 ? static_cast<size_t>(series.color_index) : position;
+  return kPalette[index % std::size(kPalette)];
+}
+
 cv::Size TextSize(const std::string& text, double scale, int thickness = 1) {
   int baseline = 0;
   return cv::getTextSize(text, kFont, scale, thickness, &baseline);
@@ -228,7 +233,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
   for (size_t s = 0; s < series.size(); ++s) {
     const PlotSeries& line = series[s];
     if (line.lower.empty()) continue;
-    const cv::Scalar color = kPalette[s % std::size(kPalette)];
+    const cv::Scalar color = SeriesColor(series[s], s);
     std::vector<size_t> points;
     for (size_t k = 0; k < line.x.size(); ++k) {
       if (std::isfinite(line.x[k]) && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) points.push_back(k);
@@ -254,7 +259,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
   std::vector<cv::Rect> occupied;  // marker boxes, for placing the legend
   for (size_t s = 0; s < series.size(); ++s) {
     const PlotSeries& line = series[s];
-    const cv::Scalar color = kPalette[s % std::size(kPalette)];
+    const cv::Scalar color = SeriesColor(series[s], s);
     std::optional<cv::Point2d> previous;
     for (size_t k = 0; k < line.x.size(); ++k) {
       if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) {
@@ -274,7 +279,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
     for (size_t k = 0; k < line.x.size(); ++k) {
       if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) continue;
       const cv::Point2d p(sx(s, line.x[k]), py(line.y[k]));
-      if (!line.dashed) Marker(image, p, color);
+      if (line.markers) Marker(image, p, color);
       occupied.emplace_back(static_cast<int>(p.x) - 6, static_cast<int>(p.y) - 6, 12, 12);
       if (k < line.point_labels.size() && !line.point_labels[k].empty()) {
         // Alternate series label above and below their markers, so that labels of
@@ -298,7 +303,7 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
   };
   std::vector<Entry> entries;
   for (size_t s = 0; s < series.size(); ++s) {
-    entries.push_back({series[s].name, kPalette[s % std::size(kPalette)], series[s].dashed, !series[s].dashed});
+    entries.push_back({series[s].name, SeriesColor(series[s], s), series[s].dashed, series[s].markers});
   }
   if (options.baseline) entries.push_back({options.baseline_label, kBaselineGray, false, false});
   if (!entries.empty()) {

@@ -21,6 +21,8 @@ struct PlotSeries {
   std::vector<double> upper;
   std::vector<std::string> point_labels;  // optional text beside each marker (e.g. "64 s")
   bool dashed = false;
+  bool markers = true;
+  int color_index = -1;  // palette entry; -1: the series' position
 };
 
 enum class IntervalStyle { kBand, kErrorBars };
