@@ -90,6 +90,38 @@ TEST(PlotTest, WritesAPngOfThatSize) {
   fs::remove_all(dir);
 }
 
+// Mean column of the pixels near a colour in the middle third of the image (away
+// from the legend, which sits in a corner).
+double MeanColumn(const cv::Mat& image, cv::Vec3b color) {
+  double sum = 0.0;
+  int count = 0;
+  for (int r = 0; r < image.rows; ++r) {
+    for (int c = image.cols / 3; c < 2 * image.cols / 3; ++c) {
+      const cv::Vec3b p = image.at<cv::Vec3b>(r, c);
+      if (std::abs(p[0] - color[0]) <= 12 && std::abs(p[1] - color[1]) <= 12 && std::abs(p[2] - color[2]) <= 12) {
+        sum += c;
+        ++count;
+      }
+    }
+  }
+  return count > 0 ? sum / count : -1.0;
+}
+
+TEST(PlotTest, DodgedErrorBarsSitSideBySide) {
+  // Two one-point series at the same x: dodged by 30 px they are 30 px apart, with the
+  // pair centred on the x position.
+  const std::vector<PlotSeries> series = {Make("a", {1.0}, {0.5}, {0.4}, {0.6}), Make("b", {1.0}, {0.5}, {0.3}, {0.7})};
+  LinePlotOptions options;
+  options.interval = IntervalStyle::kErrorBars;
+  const cv::Mat together = DrawLinePlot(series, options);
+  EXPECT_NEAR(MeanColumn(together, {180, 119, 31}), MeanColumn(together, {14, 127, 255}), 1.0);
+  options.dodge_px = 30.0;
+  const cv::Mat apart = DrawLinePlot(series, options);
+  const double a = MeanColumn(apart, {180, 119, 31}), b = MeanColumn(apart, {14, 127, 255});
+  EXPECT_NEAR(b - a, 30.0, 2.0);
+  EXPECT_NEAR(0.5 * (a + b), MeanColumn(together, {180, 119, 31}), 2.0);
+}
+
 TEST(PlotTest, BadSeriesThrow) {
   PlotSeries bad = Make("bad", {1, 2}, {0.1});
   EXPECT_THROW(DrawLinePlot(std::vector<PlotSeries>{bad}, {}), std::invalid_argument);
