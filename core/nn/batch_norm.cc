@@ -9,6 +9,7 @@
 
 #include "core/nn/mask_kernels.h"
 #include "core/nn/parallel.h"
+#include "core/nn/reductions.h"
 
 namespace nanotune::nn {
 
@@ -49,8 +50,8 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
     Eigen::Map<Eigen::ArrayXf> out(y->channel(c), m);
     if (mode_ == BatchNormMode::kBatchStatistics) {
       // Statistics in double, two passes: accurate, and the order is fixed.
-      const double mean = in.cast<double>().sum() / m;
-      const double sq = (in.cast<double>() - mean).square().sum();
+      const double mean = Sum(in.data(), m) / m;
+      const double sq = SumSquaredDeviations(in.data(), static_cast<float>(mean), m);
       mean_[c] = static_cast<float>(mean);
       invstd_[c] = static_cast<float>(1.0 / std::sqrt(sq / m + kBatchNormEps));
       if (ctx.training) {
@@ -98,12 +99,8 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
     }
     const float mean = mean_[c];
     const float invstd = invstd_[c];
-    const double sum_g = g.cast<double>().sum();
-    double sum_g_xhat = 0.0;
-    if (need_xhat) {
-      const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
-      sum_g_xhat = (g * (in - mean)).cast<double>().sum() * invstd;
-    }
+    const double sum_g = Sum(g.data(), m);
+    const double sum_g_xhat = need_xhat ? SumProductDeviations(g.data(), x.channel(c), mean, m) * invstd : 0.0;
     if (needs_.bias_grad) bias_grad_[c] = static_cast<float>(sum_g);
     if (needs_.weight_grad) weight_grad_[c] = static_cast<float>(sum_g_xhat);
     if (!input_grad) return;

@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 
 #include "core/nn/parallel.h"
+#include "core/nn/reductions.h"
 
 namespace nanotune::nn {
 namespace {
@@ -207,10 +208,7 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   if (needs_.bias_grad && spec_.has_bias) {
     bias_grad_.Resize(params_->bias.shape());
     for (int co = 0; co < g.cout; ++co) {
-      double sum = 0.0;
-      const float* row = dy.channel(co);
-      for (int64_t i = 0; i < dy_channel; ++i) sum += row[i];
-      bias_grad_[co] = static_cast<float>(sum);
+      bias_grad_[co] = static_cast<float>(Sum(dy.channel(co), dy_channel));
     }
   }
 }

@@ -36,6 +36,10 @@ void ReLU::Backward(const BatchActivation&, const BatchActivation& dy, BatchActi
   });
 }
 
+namespace {
+constexpr int kMaxRow = 512;  // output row width of the 2x2 fast path's index buffer
+}  // namespace
+
 void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
   const int k = spec_.kernel, s = spec_.stride;
   const FeatureShape in = spec_.input, out = spec_.output;
@@ -48,11 +52,32 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
   } else {
     argmax_.Clear();
   }
+  const bool window2 = k == 2 && s == 2;
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
     PackedBits::Writer indices(keep ? argmax_.row(c) : nullptr, bits);
+    uint8_t row_indices[kMaxRow];
     for (int n = 0; n < batch; ++n) {
       const float* src = x.channel(c) + n * x.pixels();
       float* dst = y->channel(c) + n * y->pixels();
+      if (window2 && out.w <= kMaxRow) {
+        // The common 2x2 / stride 2 window, branch-free so the compiler vectorises it.
+        for (int oh = 0; oh < out.h; ++oh) {
+          const float* r0 = src + int64_t{2 * oh} * in.w;
+          const float* r1 = r0 + in.w;
+          float* o = dst + int64_t{oh} * out.w;
+          for (int ow = 0; ow < out.w; ++ow) {
+            const float a = r0[2 * ow], b = r0[2 * ow + 1], cc = r1[2 * ow], d = r1[2 * ow + 1];
+            const float top = b > a ? b : a, bottom = d > cc ? d : cc;
+            const uint8_t top_index = b > a ? 1 : 0, bottom_index = d > cc ? 3 : 2;
+            o[ow] = bottom > top ? bottom : top;  // first maximum wins, as in PyTorch
+            row_indices[ow] = bottom > top ? bottom_index : top_index;
+          }
+          if (keep) {
+            for (int ow = 0; ow < out.w; ++ow) indices.Put(row_indices[ow]);
+          }
+        }
+        continue;
+      }
       for (int oh = 0; oh < out.h; ++oh) {
         for (int ow = 0; ow < out.w; ++ow) {
           float best = -std::numeric_limits<float>::infinity();
@@ -87,11 +112,30 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
   const bool tiles = k == s && in.h == out.h * s && in.w == out.w * s;
   if (!tiles) dx->SetZero();
   const int bits = argmax_.bits();
+  const bool window2 = tiles && k == 2 && out.w <= kMaxRow;
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
     PackedBits::Reader indices(argmax_.row(c), bits);
+    uint8_t row_indices[kMaxRow];
     for (int n = 0; n < batch; ++n) {
       const float* g = dy.channel(c) + n * dy.pixels();
       float* dst = dx->channel(c) + n * dx->pixels();
+      if (window2) {
+        for (int oh = 0; oh < out.h; ++oh) {
+          for (int ow = 0; ow < out.w; ++ow) row_indices[ow] = static_cast<uint8_t>(indices.Next());
+          const float* go = g + int64_t{oh} * out.w;
+          float* r0 = dst + int64_t{2 * oh} * in.w;
+          float* r1 = r0 + in.w;
+          for (int ow = 0; ow < out.w; ++ow) {
+            const int index = row_indices[ow];
+            const float value = go[ow];
+            r0[2 * ow] = index == 0 ? value : 0.0f;
+            r0[2 * ow + 1] = index == 1 ? value : 0.0f;
+            r1[2 * ow] = index == 2 ? value : 0.0f;
+            r1[2 * ow + 1] = index == 3 ? value : 0.0f;
+          }
+        }
+        continue;
+      }
       for (int oh = 0; oh < out.h; ++oh) {
         for (int ow = 0; ow < out.w; ++ow) {
           const int index = static_cast<int>(indices.Next());
