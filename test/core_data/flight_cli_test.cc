@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/data/flight_log.h"
+#include "test/common/cli_runner.h"
 #include "test/core_data/flight_test_util.h"
 
 namespace nanotune::data {
@@ -17,16 +18,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-const fs::path kNanotune = fs::path(NANOTUNE_BINARY_DIR) / "apps" / "nanotune";
-
-// Runs `nanotune ARGS`, stdout to `out_file`; returns the exit status.
-int RunNanotune(const std::string& args, const std::string& out_file) {
-  // (Built with a stream: GCC 12 warns falsely about "'" + std::string chains.)
-  std::ostringstream command;
-  command << "'" << kNanotune.string() << "' " << args << " > '" << out_file << "' 2>/dev/null";
-  const int status = std::system(command.str().c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
+using testing_cli::RunNanotune;
+const fs::path kNanotune = testing_cli::NanotuneBinary();
 
 class FlightCliTest : public ::testing::Test {
  protected:

@@ -14,13 +14,14 @@
 
 #include "core/data/flight_log.h"
 #include "core/sim/simulator.h"
+#include "test/common/cli_runner.h"
 
 namespace nanotune::sim {
 namespace {
 
 namespace fs = std::filesystem;
 
-const fs::path kNanotune = fs::path(NANOTUNE_BINARY_DIR) / "apps" / "nanotune";
+const fs::path kNanotune = testing_cli::NanotuneBinary();
 
 class SimulateCliTest : public ::testing::Test {
  protected:
@@ -34,10 +35,7 @@ class SimulateCliTest : public ::testing::Test {
 
   // Runs `nanotune ARGS` with stdout to `stdout_file`; returns the exit status.
   int Run(const std::string& args, const fs::path& stdout_file) const {
-    std::ostringstream command;
-    command << "'" << kNanotune.string() << "' " << args << " > '" << stdout_file.string() << "' 2>/dev/null";
-    const int status = std::system(command.str().c_str());
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    return testing_cli::RunNanotune(args, stdout_file.string());
   }
 
   fs::path dir_;

@@ -1,0 +1,156 @@
+// The `nanotune` command line end to end: predict, info, evaluate, finetune and cost,
+// through the built executable, on inputs whose answers are known independently.
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/data/flight_log.h"
+#include "core/sim/simulator.h"
+#include "test/common/cli_runner.h"
+
+namespace nanotune {
+namespace {
+
+namespace fs = std::filesystem;
+using testing_cli::RunNanotune;
+
+std::string Read(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+const std::string kSharedModel = std::string(NANOTUNE_SHARED_DIR) + "/models/frontnet160x32.onnx";
+
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!fs::exists(testing_cli::NanotuneBinary())) GTEST_SKIP() << "nanotune is not built";
+    dir_ = fs::temp_directory_path() / ("nanotune_cli_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string P(const std::string& name) const { return (dir_ / name).string(); }
+  fs::path dir_;
+};
+
+TEST_F(CliTest, PredictReproducesTheReferenceOutputsFromPngFrames) {
+  fs::create_directories(dir_ / "frames");
+  for (int n = 0; n < 4; ++n) {  // the reference inputs of ../shared/models/README.md
+    cv::Mat image(96, 160, CV_8UC1);
+    for (int r = 0; r < 96; ++r) {
+      for (int c = 0; c < 160; ++c) image.at<uint8_t>(r, c) = static_cast<uint8_t>((37 * r + 11 * c + 101 * n) % 256);
+    }
+    cv::imwrite(P("frames/image" + std::to_string(n) + ".png"), image);
+  }
+  ASSERT_EQ(RunNanotune("predict --model '" + kSharedModel + "' --images '" + P("frames") + "' --out '" +
+                            P("poses.csv") + "'",
+                        P("stdout")),
+            0);
+  std::ifstream csv(P("poses.csv")), reference(std::string(NANOTUNE_SHARED_DIR) + "/models/frontnet160x32_reference.csv");
+  std::string header, ref_header;
+  std::getline(csv, header);
+  std::getline(reference, ref_header);
+  EXPECT_EQ(header, "file,x,y,z,phi");
+  for (int n = 0; n < 4; ++n) {
+    std::string line, ref_line;
+    std::getline(csv, line);
+    std::getline(reference, ref_line);
+    std::replace(line.begin(), line.end(), ',', ' ');
+    std::replace(ref_line.begin(), ref_line.end(), ',', ' ');
+    std::istringstream ours(line), theirs(ref_line);
+    std::string file;
+    int index;
+    ours >> file;
+    theirs >> index;
+    EXPECT_EQ(file, "image" + std::to_string(n) + ".png");
+    for (int k = 0; k < 4; ++k) {
+      double a, b;
+      ours >> a;
+      theirs >> b;
+      EXPECT_NEAR(a, b, 1e-4) << file << " output " << k;
+    }
+  }
+  // The output exists now: a second run refuses to overwrite it.
+  EXPECT_NE(RunNanotune("predict --model '" + kSharedModel + "' --images '" + P("frames") + "' --out '" +
+                            P("poses.csv") + "'",
+                        P("stdout")),
+            0);
+}
+
+TEST_F(CliTest, PredictRejectsAFrameOfTheWrongSizeByName) {
+  fs::create_directories(dir_ / "frames");
+  cv::imwrite(P("frames/big.png"), cv::Mat(120, 160, CV_8UC1, cv::Scalar(3)));
+  EXPECT_NE(RunNanotune("predict --model '" + kSharedModel + "' --images '" + P("frames") + "' --out '" +
+                            P("poses.csv") + "'",
+                        P("stdout"), P("stderr")),
+            0);
+  const std::string err = Read(P("stderr"));
+  EXPECT_NE(err.find("big.png"), std::string::npos) << err;
+  EXPECT_NE(err.find("160x120"), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(P("poses.csv")));
+}
+
+TEST_F(CliTest, InfoJsonCountsFrontnet) {
+  ASSERT_EQ(RunNanotune("info --model '" + kSharedModel + "' --json", P("info.json")), 0);
+  const auto info = nlohmann::json::parse(Read(P("info.json")));
+  // DESIGN.md's table: conv 295,712 + BN 960 + FC 7,684.
+  EXPECT_EQ(info["parameters"].get<int64_t>(), 295712 + 960 + 7684);
+  EXPECT_EQ(info["forward_macs"].get<int64_t>(), 14138880);
+}
+
+TEST_F(CliTest, EvaluateAndFinetuneOnASimulatedFlight) {
+  sim::FlightSpec spec;
+  spec.domain = sim::Domain::kField;
+  spec.subject = 2;
+  spec.duration_s = 60.0;
+  spec.rate_hz = 4.0;
+  spec.seed = 3;
+  data::WriteFlightLog(sim::SimulateFlight(spec), P("field.lcmlog"));
+  ASSERT_EQ(RunNanotune("evaluate --model '" + kSharedModel + "' --flight '" + P("field.lcmlog") + "' --json",
+                        P("eval.json")),
+            0);
+  const auto eval = nlohmann::json::parse(Read(P("eval.json")));
+  EXPECT_EQ(eval["frames"].get<int>(), 240);
+  EXPECT_GT(eval["mae"].get<double>(), 0.0);
+  EXPECT_TRUE(eval.contains("r2"));
+
+  // 512 frames cannot come from a 60 s flight: the error says what is possible, and no
+  // model is written.
+  const std::string base = "finetune --model '" + kSharedModel + "' --flight '" + P("field.lcmlog") + "' --out '" +
+                           P("out.onnx") + "' --method fc --epochs 1";
+  EXPECT_NE(RunNanotune(base + " --labels ideal", P("stdout"), P("stderr")), 0);
+  EXPECT_NE(Read(P("stderr")).find("duration <="), std::string::npos) << Read(P("stderr"));
+  EXPECT_FALSE(fs::exists(P("out.onnx")));
+  // A small request works and writes the model.
+  ASSERT_EQ(RunNanotune(base + " --labels ideal --size 40 --duration 20 --rate 2 --gap 10", P("stdout"), P("stderr")), 0)
+      << Read(P("stderr"));
+  EXPECT_TRUE(fs::exists(P("out.onnx")));
+  EXPECT_NE(Read(P("stdout")).find("after fine-tuning"), std::string::npos);
+  // An unknown label setup is named, with the valid ones.
+  EXPECT_NE(RunNanotune(base + " --labels sc-magic --force", P("stdout"), P("stderr")), 0);
+  EXPECT_NE(Read(P("stderr")).find("sc-magic"), std::string::npos) << Read(P("stderr"));
+  EXPECT_NE(Read(P("stderr")).find("t32+sc128"), std::string::npos) << Read(P("stderr"));
+}
+
+TEST_F(CliTest, CostTable2JsonHasEveryRow) {
+  ASSERT_EQ(RunNanotune("cost --table2 --json", P("t2.json")), 0);
+  const auto rows = nlohmann::json::parse(Read(P("t2.json")));
+  ASSERT_EQ(rows.size(), 8u);  // 4 methods x sizes 512 and 128
+  for (const auto& row : rows) {
+    for (const char* key : {"method", "size", "params", "activations_kb", "mmac_per_frame", "gap9_seconds",
+                            "gap8_seconds"}) {
+      EXPECT_TRUE(row.contains(key)) << key;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace nanotune
