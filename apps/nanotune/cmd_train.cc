@@ -177,8 +177,9 @@ CommandRunner SetupFinetune(CLI::App& app) {
     if (test_labelled) PrintMetrics("before fine-tuning", train::Evaluate(network, flight, split.test));
     const train::FineTuneReport report = train::FineTune(network, flight, split.finetune, options);
     nn::ExportOnnx(network.model(), opt->out);
-    std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s -> %s\n", opt->method.c_str(), report.task_items,
-                report.pairs, report.training.seconds, opt->out.c_str());
+    std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward) -> %s\n",
+                opt->method.c_str(), report.task_items, report.pairs, report.training.seconds,
+                report.training.kept_bytes_per_frame / 1024.0, opt->out.c_str());
     if (test_labelled) {
       const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
       PrintMetrics("after fine-tuning", after.metrics);
