@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 
+#include "core/nn/conv_kernels.h"
 #include "core/nn/parallel.h"
 
 namespace nanotune::nn {
@@ -125,6 +126,17 @@ Tensor::Storage& ThreadScratch(int slot, int64_t size) {
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,
                  const ConvEpilogue& epilogue) {
+#if defined(__AVX512F__)
+  // The direct kernels (conv_kernels.h) beat im2col + GEMM at every Frontnet shape.
+  {
+    thread_local PixelMajorActivation padded;
+    thread_local PackedConvWeights packed;
+    ToPixelMajor(x, spec.padding, &padded);
+    packed.Pack(spec, weight);
+    DirectConv(spec, packed, bias, epilogue, padded, y, threads);
+    return;
+  }
+#endif
   const ConvGeometry g = GeometryOf(spec);
   const int batch = x.batch();
   y->Resize(batch, spec.output);

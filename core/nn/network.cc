@@ -1,5 +1,6 @@
 #include "core/nn/network.h"
 
+#include <algorithm>
 #include <cassert>
 #include <stdexcept>
 
@@ -74,32 +75,86 @@ LayerContext Network::Context(bool training, uint64_t step) const {
 Tensor Network::Predict(const Tensor& images) {
   CheckInput(images);
   const LayerContext ctx = Context(false, 0);
-  BatchActivation buffers[2];
-  ToChannelMajor(images, &buffers[0]);
-  int current = 0;
   const auto& specs = model_.spec.layers;
-  std::vector<float> scale, shift;
+  if (packed_version_ != parameters_version_) {
+    packed_.resize(specs.size());
+    for (size_t i = 0; i < specs.size(); ++i) {
+      if (specs[i].kind == LayerKind::kConv2d) packed_[i].Pack(specs[i], model_.layers[i].weight.data());
+    }
+    packed_version_ = parameters_version_;
+  }
+  // Convolutions and max-pools run pixel-major on the direct kernels, every other
+  // layer channel-major on its own Forward. A pixel-major output carries the zero
+  // border its consumer (step t) needs; -1: the consumer wants channel-major.
+  auto consumer_pad = [&](size_t t) {
+    if (t >= steps_.size()) return -1;
+    const LayerSpec& consumer = specs[steps_[t].layer];
+    if (consumer.kind == LayerKind::kConv2d) return consumer.padding;
+    if (consumer.kind == LayerKind::kMaxPool2d) return 0;
+    return -1;
+  };
+  predict_pixel_major_.resize(steps_.size() + 1);
+  PixelMajorActivation& input = predict_pixel_major_.back();
+  const PixelMajorActivation* pm = nullptr;  // the current activation: pixel-major, or
+  const BatchActivation* cm = nullptr;       // channel-major
+  int next_cm = 0;                           // predict_channel_major_ slot to write next
+  auto to_channel_major = [&]() {
+    if (cm == nullptr) {
+      ToChannelMajor(*pm, &predict_channel_major_[next_cm]);
+      cm = &predict_channel_major_[next_cm];
+      next_cm = 1 - next_cm;
+      pm = nullptr;
+    }
+  };
+  if (consumer_pad(0) >= 0) {
+    ToPixelMajor(images, consumer_pad(0), &input);
+    pm = &input;
+  } else {
+    ToChannelMajor(images, &predict_channel_major_[next_cm]);
+    cm = &predict_channel_major_[next_cm];
+    next_cm = 1 - next_cm;
+  }
   for (size_t s = 0; s < steps_.size(); ++s) {
     const int i = steps_[s].layer;
-    BatchActivation& x = buffers[current];
-    BatchActivation& y = buffers[1 - current];
-    const bool conv_then_bn = specs[i].kind == LayerKind::kConv2d && s + 1 < steps_.size() &&
-                              specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d;
-    if (conv_then_bn) {
-      // Fold the running-statistics batch norm (and its fused ReLU) into the conv.
-      auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
-      bn->RunningAffine(&scale, &shift);
-      ConvEpilogue epilogue{scale.data(), shift.data(), bn->fused_relu()};
-      const auto& p = model_.layers[i];
-      ConvForward(specs[i], p.weight.data(), specs[i].has_bias ? p.bias.data() : nullptr, x, &y,
-                  threads_, epilogue);
-      ++s;
+    const LayerSpec& spec = specs[i];
+    PixelMajorActivation& pm_out = predict_pixel_major_[s];
+    if (spec.kind == LayerKind::kConv2d) {
+      // Fold a following running-statistics batch norm (and its fused ReLU) into the conv.
+      ConvEpilogue epilogue;
+      if (s + 1 < steps_.size() && specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d) {
+        auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
+        bn->RunningAffine(&predict_scale_, &predict_shift_);
+        epilogue = {predict_scale_.data(), predict_shift_.data(), bn->fused_relu()};
+        ++s;
+      }
+      if (pm == nullptr || pm->pad() < spec.padding) {
+        to_channel_major();
+        ToPixelMajor(*cm, spec.padding, &input);
+        pm = &input;
+      }
+      const float* bias = spec.has_bias ? model_.layers[i].bias.data() : nullptr;
+      const int out_pad = consumer_pad(s + 1);
+      if (out_pad >= 0) {
+        DirectConv(spec, packed_[i], bias, epilogue, *pm, out_pad, &pm_out, threads_);
+        pm = &pm_out;
+      } else {
+        DirectConv(spec, packed_[i], bias, epilogue, *pm, &predict_channel_major_[next_cm], threads_);
+        cm = &predict_channel_major_[next_cm];
+        next_cm = 1 - next_cm;
+        pm = nullptr;
+      }
+    } else if (spec.kind == LayerKind::kMaxPool2d && pm != nullptr) {
+      MaxPoolPixelMajor(spec, *pm, std::max(0, consumer_pad(s + 1)), &pm_out, threads_);
+      pm = &pm_out;
     } else {
-      layers_[i]->Forward(x, &y, ctx);
+      to_channel_major();
+      layers_[i]->Forward(*cm, &predict_channel_major_[next_cm], ctx);
+      cm = &predict_channel_major_[next_cm];
+      next_cm = 1 - next_cm;
     }
-    current = 1 - current;
   }
-  const BatchActivation& out = buffers[current];
+  to_channel_major();
+  const BatchActivation& out = *cm;
   const int outputs = static_cast<int>(out.shape().count());
   Tensor result(Shape{out.batch(), outputs, 1, 1});
   for (int n = 0; n < out.batch(); ++n) {
@@ -183,6 +238,7 @@ void Network::Backward(const Tensor& output_grad) {
 }
 
 std::vector<TrainedParameter> Network::TrainedParameters() {
+  ++parameters_version_;  // the caller may change the values: Predict repacks
   std::vector<TrainedParameter> result;
   for (size_t i = 0; i < layers_.size(); ++i) {
     Layer& layer = *layers_[i];

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/nn/activation.h"
+#include "core/nn/conv_kernels.h"
 #include "core/nn/layer.h"
 #include "core/nn/model.h"
 #include "core/train/finetune_mode.h"
@@ -75,6 +76,15 @@ class Network {
   std::vector<BatchActivation> kept_;  // per step, allocated only when keep_output
   BatchActivation scratch_[2];
   BatchActivation grad_[2];
+
+  // Inference state. Conv weights are packed for the direct kernels at the first
+  // Predict after TrainedParameters() (the only way to change them) was last called.
+  uint64_t parameters_version_ = 0;
+  uint64_t packed_version_ = ~uint64_t{0};
+  std::vector<PackedConvWeights> packed_;                // per layer; empty unless a conv
+  std::vector<PixelMajorActivation> predict_pixel_major_;  // per step output (+ the input)
+  BatchActivation predict_channel_major_[2];
+  std::vector<float> predict_scale_, predict_shift_;
 };
 
 }  // namespace nanotune::nn
