@@ -25,7 +25,10 @@ inline Vec Zero() { return _mm512_setzero_ps(); }
 inline Vec Load(const float* p) { return _mm512_loadu_ps(p); }
 inline Vec Broadcast(const float* p) { return _mm512_set1_ps(*p); }
 inline Vec MulAdd(Vec a, Vec b, Vec c) { return _mm512_fmadd_ps(a, b, c); }
-inline Vec ClampAtZero(Vec a) { return _mm512_max_ps(a, _mm512_setzero_ps()); }
+// Max(a, b) = a > b ? a : b. (The maskz form: GCC 12 warns about the undefined
+// source operand of plain _mm512_max_ps.)
+inline Vec Max(Vec a, Vec b) { return _mm512_maskz_max_ps(0xffff, a, b); }
+inline Vec ClampAtZero(Vec a) { return Max(a, _mm512_setzero_ps()); }
 // Stores the first `lanes` lanes (none when lanes <= 0).
 inline void Store(float* p, Vec v, int lanes) {
   if (lanes >= 16) {
@@ -53,6 +56,10 @@ inline Vec MulAdd(Vec a, Vec b, Vec c) {
   for (int i = 0; i < 16; ++i) c.lane[i] += a.lane[i] * b.lane[i];
   return c;
 }
+inline Vec Max(Vec a, Vec b) {
+  for (int i = 0; i < 16; ++i) a.lane[i] = std::max(a.lane[i], b.lane[i]);
+  return a;
+}
 inline Vec ClampAtZero(Vec a) {
   for (float& x : a.lane) x = std::max(0.0f, x);
   return a;
@@ -65,75 +72,114 @@ inline void Store(float* p, Vec v, int lanes) {
 // ---------------------------------------------------------------------------
 // The tile kernel.
 
-// Pixels per tile for B vector blocks of output channels: the R * B accumulators,
-// B weight vectors and one broadcast input must fit in the 32 vector registers.
-constexpr int MaxTilePixels(int blocks) { return blocks == 1 ? 16 : blocks == 2 ? 12 : 6; }
-constexpr int kMaxTilePixels = 16;
-constexpr int kMaxBlocks = 4;
-
 struct TileArgs {
   const float* const* in;  // per pixel: its receptive field's top-left input, channel 0
   float* const* out;       // per pixel: where the group's output channels go
   const float* weights;    // the group's packed weights
   const float* scale;      // the group's epilogue, one value per output channel
   const float* shift;
-  const int64_t* taps;     // input offset of each (kh, kw, ci) from a pixel's `in`
-  int tap_count;           // k * k * cin
+  int64_t row_stride;      // floats between input rows
+  int kernel;
+  int row_taps;            // kernel * cin: the contiguous (kw, ci) inputs of one kernel row
   int out_channels;        // valid output channels of the group (<= 16 * B)
   bool relu;
 };
 
-// One tile: R pixels x 16 * B output channels, summed over the taps (kh, kw, ci) in order.
+// acc[r][b] += w[b] * in[r][j] for the 16 * B output channels of one tap j.
 template <int B, int R>
+inline void AccumulateTap(const float* const* in, int64_t j, const float* w, Vec (&acc)[R][B]) {
+  Vec weight[B];
+#pragma GCC unroll 4
+  for (int b = 0; b < B; ++b) weight[b] = Load(w + 16 * b);
+#pragma GCC unroll 16
+  for (int r = 0; r < R; ++r) {
+    const Vec x = Broadcast(in[r] + j);
+#pragma GCC unroll 4
+    for (int b = 0; b < B; ++b) acc[r][b] = MulAdd(weight[b], x, acc[r][b]);
+  }
+}
+
+// One tile: R pixels x 16 * B output channels, summed over the taps (kh, kw, ci) in
+// that order (for one kh the taps (kw, ci) of a pixel are contiguous inputs), then
+// scaled, shifted and clamped. With G > 1 every G consecutive pixels are one
+// max-pool window and only their maximum is stored, to out[r / G].
+template <int B, int R, int G>
 void ConvTile(const TileArgs& a) {
+  static_assert(R % G == 0);
   Vec acc[R][B];
 #pragma GCC unroll 16
   for (int r = 0; r < R; ++r) {
 #pragma GCC unroll 4
     for (int b = 0; b < B; ++b) acc[r][b] = Zero();
   }
-  const float* w = a.weights;
-  for (int t = 0; t < a.tap_count; ++t, w += 16 * B) {
-    const int64_t offset = a.taps[t];
-    Vec weight[B];
-#pragma GCC unroll 4
-    for (int b = 0; b < B; ++b) weight[b] = Load(w + 16 * b);
+  const float* in[R];
 #pragma GCC unroll 16
-    for (int r = 0; r < R; ++r) {
-      const Vec x = Broadcast(a.in[r] + offset);
-#pragma GCC unroll 4
-      for (int b = 0; b < B; ++b) acc[r][b] = MulAdd(weight[b], x, acc[r][b]);
+  for (int r = 0; r < R; ++r) in[r] = a.in[r];
+  const float* w = a.weights;
+  for (int kh = 0; kh < a.kernel; ++kh) {
+    const int64_t begin = kh * a.row_stride, end = begin + a.row_taps;
+    int64_t j = begin;
+    for (; j + 2 <= end; j += 2, w += 32 * B) {  // two taps per trip: fewer loop overheads
+      AccumulateTap(in, j, w, acc);
+      AccumulateTap(in, j + 1, w + 16 * B, acc);
+    }
+    if (j < end) {
+      AccumulateTap(in, j, w, acc);
+      w += 16 * B;
     }
   }
+  const int out_channels = a.out_channels;
+  const bool relu = a.relu;
 #pragma GCC unroll 4
   for (int b = 0; b < B; ++b) {
     const Vec scale = Load(a.scale + 16 * b);
     const Vec shift = Load(a.shift + 16 * b);
 #pragma GCC unroll 16
-    for (int r = 0; r < R; ++r) {
-      Vec v = MulAdd(acc[r][b], scale, shift);
-      if (a.relu) v = ClampAtZero(v);
-      Store(a.out[r] + 16 * b, v, a.out_channels - 16 * b);
+    for (int u = 0; u < R / G; ++u) {
+      Vec best = MulAdd(acc[u * G][b], scale, shift);
+      if (relu) best = ClampAtZero(best);
+#pragma GCC unroll 16
+      for (int g = 1; g < G; ++g) {
+        Vec v = MulAdd(acc[u * G + g][b], scale, shift);
+        if (relu) v = ClampAtZero(v);
+        best = Max(v, best);  // v > best ? v : best, as MaxPool2d
+      }
+      Store(a.out[u] + 16 * b, best, out_channels - 16 * b);
     }
   }
 }
 
 using TileKernel = void (*)(const TileArgs&);
 
-template <int B, size_t... R>
-constexpr std::array<TileKernel, sizeof...(R)> TileKernels(std::index_sequence<R...>) {
-  return {&ConvTile<B, static_cast<int>(R) + 1>...};
+// kernels[u - 1]: the tile kernel for u output units (pixels, or pool windows of G pixels).
+template <int B, int G, size_t... U>
+constexpr std::array<TileKernel, sizeof...(U)> TileKernels(std::index_sequence<U...>) {
+  return {&ConvTile<B, G * (static_cast<int>(U) + 1), G>...};
 }
 
-TileKernel TileKernelFor(int blocks, int pixels) {
-  static constexpr auto k1 = TileKernels<1>(std::make_index_sequence<MaxTilePixels(1)>());
-  static constexpr auto k2 = TileKernels<2>(std::make_index_sequence<MaxTilePixels(2)>());
-  static constexpr auto k4 = TileKernels<4>(std::make_index_sequence<MaxTilePixels(4)>());
-  assert(pixels >= 1 && pixels <= MaxTilePixels(blocks));
+// Output units per tile for B vector blocks and pool windows of G pixels: the
+// tile's accumulators, B weight vectors and one broadcast input must fit in the
+// 32 vector registers.
+constexpr int MaxTileUnits(int blocks, int window_pixels) {
+  return (blocks == 1 ? 16 : blocks == 2 ? 12 : 6) / window_pixels;
+}
+constexpr int kMaxTilePixels = 16;
+constexpr int kMaxBlocks = 4;
+
+TileKernel TileKernelFor(int blocks, int window_pixels, int units) {
+  static constexpr auto k1 = TileKernels<1, 1>(std::make_index_sequence<MaxTileUnits(1, 1)>());
+  static constexpr auto k2 = TileKernels<2, 1>(std::make_index_sequence<MaxTileUnits(2, 1)>());
+  static constexpr auto k4 = TileKernels<4, 1>(std::make_index_sequence<MaxTileUnits(4, 1)>());
+  static constexpr auto p1 = TileKernels<1, 4>(std::make_index_sequence<MaxTileUnits(1, 4)>());
+  static constexpr auto p2 = TileKernels<2, 4>(std::make_index_sequence<MaxTileUnits(2, 4)>());
+  static constexpr auto p4 = TileKernels<4, 4>(std::make_index_sequence<MaxTileUnits(4, 4)>());
+  assert((window_pixels == 1 || window_pixels == 4) && units >= 1 &&
+         units <= MaxTileUnits(blocks, window_pixels));
+  const bool pooled = window_pixels == 4;
   switch (blocks) {
-    case 1: return k1[pixels - 1];
-    case 2: return k2[pixels - 1];
-    default: return k4[pixels - 1];
+    case 1: return pooled ? p1[units - 1] : k1[units - 1];
+    case 2: return pooled ? p2[units - 1] : k2[units - 1];
+    default: return pooled ? p4[units - 1] : k4[units - 1];
   }
 }
 
@@ -145,13 +191,17 @@ int BlocksFor(int cout) {
   return 2;
 }
 
-// Walks output pixels in raster order (sample, row, column), tracking where each
-// one's receptive field starts in the input and where its output goes.
-class PixelWalker {
+// Walks the output units in raster order (sample, row, column): conv output pixels,
+// or with window 2 the 2x2 max-pool windows over them. Tracks where each unit's
+// pixels read the input (their receptive fields' top-left corners) and where the
+// unit's output goes.
+class UnitWalker {
  public:
-  PixelWalker(const LayerSpec& spec, const PixelMajorActivation& x, PixelMajorActivation* y)
-      : hout_(spec.output.h),
-        wout_(spec.output.w),
+  UnitWalker(const LayerSpec& spec, int window, const PixelMajorActivation& x,
+             PixelMajorActivation* y)
+      : window_(window),
+        hunits_(spec.output.h / window),
+        wunits_(spec.output.w / window),
         in_origin_(x.at(0, -spec.padding, -spec.padding)),
         in_sample_(x.sample_stride()),
         in_row_(spec.stride * x.row_stride()),
@@ -161,52 +211,55 @@ class PixelWalker {
         out_row_(y ? y->row_stride() : 0),
         out_column_(y ? y->pixel_stride() : 0) {}
 
-  void Seek(int64_t pixel) {
-    const int64_t per_sample = int64_t{hout_} * wout_;
-    n_ = static_cast<int>(pixel / per_sample);
-    oh_ = static_cast<int>(pixel % per_sample / wout_);
-    ow_ = static_cast<int>(pixel % wout_);
+  void Seek(int64_t unit) {
+    const int64_t per_sample = int64_t{hunits_} * wunits_;
+    n_ = static_cast<int>(unit / per_sample);
+    uh_ = static_cast<int>(unit % per_sample / wunits_);
+    uw_ = static_cast<int>(unit % wunits_);
     StartRow();
-    in_ += ow_ * in_column_;
-    out_ += ow_ * out_column_;
+    in_ += uw_ * window_ * in_column_;
+    out_ += uw_ * out_column_;
   }
   void Next() {
-    in_ += in_column_;
+    in_ += window_ * in_column_;
     out_ += out_column_;
-    if (++ow_ < wout_) return;
-    ow_ = 0;
-    if (++oh_ == hout_) {
-      oh_ = 0;
+    if (++uw_ < wunits_) return;
+    uw_ = 0;
+    if (++uh_ == hunits_) {
+      uh_ = 0;
       ++n_;
     }
     StartRow();
   }
-  const float* in() const { return in_; }
+  // Input of the unit's pixel (dy, dx) of its window.
+  const float* in(int dy = 0, int dx = 0) const { return in_ + dy * in_row_ + dx * in_column_; }
   float* out() const { return out_; }  // null for channel-major output
 
  private:
   void StartRow() {
-    in_ = in_origin_ + n_ * in_sample_ + oh_ * in_row_;
-    out_ = out_origin_ ? out_origin_ + n_ * out_sample_ + oh_ * out_row_ : nullptr;
+    in_ = in_origin_ + n_ * in_sample_ + uh_ * window_ * in_row_;
+    out_ = out_origin_ ? out_origin_ + n_ * out_sample_ + uh_ * out_row_ : nullptr;
   }
-  int hout_, wout_;
+  int window_, hunits_, wunits_;
   const float* in_origin_;
   int64_t in_sample_, in_row_, in_column_;
   float* out_origin_;
   int64_t out_sample_, out_row_, out_column_;
-  int n_ = 0, oh_ = 0, ow_ = 0;
+  int n_ = 0, uh_ = 0, uw_ = 0;
   const float* in_ = nullptr;
   float* out_ = nullptr;
 };
 
-// Runs conv `spec` on x, writing either pixel-major (pm) or channel-major (cm) output.
+// Runs conv `spec` on x, writing either pixel-major (pm, optionally max-pooled over
+// `window` x `window`, window 1 or 2) or channel-major (cm) output.
 void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, const float* bias,
-                   const ConvEpilogue& epilogue, const PixelMajorActivation& x,
+                   const ConvEpilogue& epilogue, const PixelMajorActivation& x, int window,
                    PixelMajorActivation* pm, BatchActivation* cm, int threads) {
   assert(x.shape() == spec.input && x.pad() >= spec.padding && !weights.empty());
-  const int hout = spec.output.h, wout = spec.output.w, cout = spec.output.c;
-  const int k = spec.kernel;
-  const int64_t total = x.batch() * int64_t{hout} * wout;
+  assert(window == 1 || (window == 2 && pm != nullptr));
+  const int cout = spec.output.c, k = spec.kernel;
+  const int window_pixels = window * window;
+  const int64_t total = x.batch() * int64_t{spec.output.h / window} * (spec.output.w / window);
   const int group_channels = weights.group_channels();
   const int blocks = weights.blocks();
 
@@ -219,23 +272,14 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
   }
 
   // Balanced tiles: as few as the register budget allows, of (nearly) equal size.
-  const int max_pixels = MaxTilePixels(blocks);
-  const int64_t min_tiles = (total + max_pixels - 1) / max_pixels;
-  const int tile_pixels = static_cast<int>((total + min_tiles - 1) / min_tiles);
-  const int64_t tiles = (total + tile_pixels - 1) / tile_pixels;
+  const int max_units = MaxTileUnits(blocks, window_pixels);
+  const int64_t min_tiles = (total + max_units - 1) / max_units;
+  const int tile_units = static_cast<int>((total + min_tiles - 1) / min_tiles);
+  const int64_t tiles = (total + tile_units - 1) / tile_units;
   // Tasks of a fixed number of tiles (about 256k multiply-adds), whatever the thread count.
-  const int64_t tile_macs = int64_t{tile_pixels} * k * k * spec.input.c * cout;
+  const int64_t tile_macs = int64_t{tile_units} * window_pixels * k * k * spec.input.c * cout;
   const int64_t tiles_per_task = std::max<int64_t>(1, (int64_t{1} << 18) / std::max<int64_t>(1, tile_macs));
   const int64_t tasks = (tiles + tiles_per_task - 1) / tiles_per_task;
-
-  // Input offset of every tap (kh, kw, ci) from a pixel's receptive-field origin.
-  std::vector<int64_t> taps;
-  taps.reserve(int64_t{k} * k * spec.input.c);
-  for (int kh = 0; kh < k; ++kh) {
-    for (int kw = 0; kw < k; ++kw) {
-      for (int ci = 0; ci < spec.input.c; ++ci) taps.push_back(kh * x.row_stride() + kw * x.pixel_stride() + ci);
-    }
-  }
 
   ParallelFor(tasks, threads, [&](int64_t task) {
     alignas(64) float tile[kMaxTilePixels * 16 * kMaxBlocks];
@@ -243,28 +287,28 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
     float* out[kMaxTilePixels];
     const int64_t tile_begin = task * tiles_per_task;
     const int64_t tile_end = std::min(tiles, tile_begin + tiles_per_task);
-    PixelWalker walker(spec, x, pm);
-    walker.Seek(tile_begin * tile_pixels);
+    UnitWalker walker(spec, window, x, pm);
+    walker.Seek(tile_begin * tile_units);
     for (int64_t t = tile_begin; t < tile_end; ++t) {
-      const int64_t first = t * tile_pixels;
-      const int pixels = static_cast<int>(std::min<int64_t>(tile_pixels, total - first));
-      for (int r = 0; r < pixels; ++r, walker.Next()) {
-        in[r] = walker.in();
-        out[r] = pm ? walker.out() : tile + r * group_channels;
+      const int64_t first = t * tile_units;
+      const int units = static_cast<int>(std::min<int64_t>(tile_units, total - first));
+      for (int u = 0; u < units; ++u, walker.Next()) {
+        for (int p = 0; p < window_pixels; ++p) in[u * window_pixels + p] = walker.in(p / window, p % window);
+        out[u] = pm ? walker.out() : tile + u * group_channels;
       }
-      const TileKernel kernel = TileKernelFor(blocks, pixels);
+      const TileKernel kernel = TileKernelFor(blocks, window_pixels, units);
       for (int g = 0; g < weights.groups(); ++g) {
         const int c0 = g * group_channels;
         const int valid = std::min(group_channels, cout - c0);
-        kernel({in, out, weights.group(g), scale.data() + c0, shift.data() + c0, taps.data(),
-                static_cast<int>(taps.size()), valid, epilogue.relu});
+        kernel({in, out, weights.group(g), scale.data() + c0, shift.data() + c0, x.row_stride(), k,
+                k * spec.input.c, valid, epilogue.relu});
         if (pm) {
-          for (int r = 0; r < pixels; ++r) out[r] += group_channels;
+          for (int u = 0; u < units; ++u) out[u] += group_channels;
         } else {
-          // Channel-major: pixel `first + r` of channel c is at channel(c)[first + r].
+          // Channel-major: pixel `first + u` of channel c is at channel(c)[first + u].
           for (int c = 0; c < valid; ++c) {
             float* row = cm->channel(c0 + c) + first;
-            for (int r = 0; r < pixels; ++r) row[r] = tile[r * group_channels + c];
+            for (int u = 0; u < units; ++u) row[u] = tile[u * group_channels + c];
           }
         }
       }
@@ -365,18 +409,23 @@ void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight) {
   }
 }
 
+bool CanFuseMaxPool(const LayerSpec& pool) {
+  return pool.kind == LayerKind::kMaxPool2d && pool.kernel == 2 && pool.stride == 2;
+}
+
 void DirectConv(const LayerSpec& spec, const PackedConvWeights& weights, const float* bias,
                 const ConvEpilogue& epilogue, const PixelMajorActivation& x, int out_pad,
-                PixelMajorActivation* y, int threads) {
-  y->Resize(x.batch(), spec.output, out_pad);
-  RunDirectConv(spec, weights, bias, epilogue, x, y, nullptr, threads);
+                PixelMajorActivation* y, int threads, const LayerSpec* pool) {
+  assert(pool == nullptr || (CanFuseMaxPool(*pool) && pool->input == spec.output));
+  y->Resize(x.batch(), pool ? pool->output : spec.output, out_pad);
+  RunDirectConv(spec, weights, bias, epilogue, x, pool ? 2 : 1, y, nullptr, threads);
 }
 
 void DirectConv(const LayerSpec& spec, const PackedConvWeights& weights, const float* bias,
                 const ConvEpilogue& epilogue, const PixelMajorActivation& x, BatchActivation* y,
                 int threads) {
   y->Resize(x.batch(), spec.output);
-  RunDirectConv(spec, weights, bias, epilogue, x, nullptr, y, threads);
+  RunDirectConv(spec, weights, bias, epilogue, x, 1, nullptr, y, threads);
 }
 
 void MaxPoolPixelMajor(const LayerSpec& spec, const PixelMajorActivation& x, int out_pad,

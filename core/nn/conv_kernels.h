@@ -85,12 +85,17 @@ class PackedConvWeights {
 // y = epilogue(conv(x) + bias) for the conv `spec` (see ConvEpilogue), with x
 // padded by at least spec.padding. The pixel-major output is resized with
 // `out_pad` (the padding its consumer needs); the channel-major one with none.
+// With `pool` (a max-pool that CanFuseMaxPool, on this conv's output) the pixel-major
+// y is the pooled map: the pool is applied as the tiles are written.
 void DirectConv(const LayerSpec& spec, const PackedConvWeights& weights, const float* bias,
                 const ConvEpilogue& epilogue, const PixelMajorActivation& x, int out_pad,
-                PixelMajorActivation* y, int threads);
+                PixelMajorActivation* y, int threads, const LayerSpec* pool = nullptr);
 void DirectConv(const LayerSpec& spec, const PackedConvWeights& weights, const float* bias,
                 const ConvEpilogue& epilogue, const PixelMajorActivation& x, BatchActivation* y,
                 int threads);
+
+// Whether DirectConv can apply this max-pool (2x2, stride 2) as it writes its output.
+bool CanFuseMaxPool(const LayerSpec& pool);
 
 // Max-pool `spec` (square kernel, stride, no padding) on pixel-major maps; the
 // first maximum of a window wins, as in MaxPool2d.

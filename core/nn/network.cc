@@ -119,12 +119,18 @@ Tensor Network::Predict(const Tensor& images) {
     const LayerSpec& spec = specs[i];
     PixelMajorActivation& pm_out = predict_pixel_major_[s];
     if (spec.kind == LayerKind::kConv2d) {
-      // Fold a following running-statistics batch norm (and its fused ReLU) into the conv.
+      // Fold a following running-statistics batch norm (and its fused ReLU) into the conv...
       ConvEpilogue epilogue;
       if (s + 1 < steps_.size() && specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d) {
         auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
         bn->RunningAffine(&predict_scale_, &predict_shift_);
         epilogue = {predict_scale_.data(), predict_shift_.data(), bn->fused_relu()};
+        ++s;
+      }
+      // And a following 2x2 max-pool.
+      const LayerSpec* pool = nullptr;
+      if (s + 1 < steps_.size() && CanFuseMaxPool(specs[steps_[s + 1].layer])) {
+        pool = &specs[steps_[s + 1].layer];
         ++s;
       }
       if (pm == nullptr || pm->pad() < spec.padding) {
@@ -134,8 +140,8 @@ Tensor Network::Predict(const Tensor& images) {
       }
       const float* bias = spec.has_bias ? model_.layers[i].bias.data() : nullptr;
       const int out_pad = consumer_pad(s + 1);
-      if (out_pad >= 0) {
-        DirectConv(spec, packed_[i], bias, epilogue, *pm, out_pad, &pm_out, threads_);
+      if (out_pad >= 0 || pool != nullptr) {
+        DirectConv(spec, packed_[i], bias, epilogue, *pm, std::max(0, out_pad), &pm_out, threads_, pool);
         pm = &pm_out;
       } else {
         DirectConv(spec, packed_[i], bias, epilogue, *pm, &predict_channel_major_[next_cm], threads_);
