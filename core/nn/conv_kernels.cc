@@ -57,7 +57,7 @@ inline Vec MulAdd(Vec a, Vec b, Vec c) {
   return c;
 }
 inline Vec Max(Vec a, Vec b) {
-  for (int i = 0; i < 16; ++i) a.lane[i] = std::max(a.lane[i], b.lane[i]);
+  for (int i = 0; i < 16; ++i) a.lane[i] = a.lane[i] > b.lane[i] ? a.lane[i] : b.lane[i];
   return a;
 }
 inline Vec ClampAtZero(Vec a) {
