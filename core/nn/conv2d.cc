@@ -131,7 +131,7 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
   {
     thread_local PixelMajorActivation padded;
     thread_local PackedConvWeights packed;
-    ToPixelMajor(x, spec.padding, &padded);
+    ToPixelMajor(x, spec.padding, &padded, threads);
     packed.Pack(spec, weight);
     DirectConv(spec, packed, bias, epilogue, padded, y, threads);
     return;

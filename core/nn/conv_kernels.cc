@@ -360,10 +360,10 @@ void ToPixelMajor(const Tensor& nchw, int pad, PixelMajorActivation* out) {
   }
 }
 
-void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out) {
+void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out, int threads) {
   const FeatureShape f = x.shape();
   out->Resize(x.batch(), f, pad);
-  for (int n = 0; n < x.batch(); ++n) {
+  ParallelFor(x.batch(), threads, [&](int64_t n) {
     for (int h = 0; h < f.h; ++h) {
       float* dst = out->at(n, h, 0);
       for (int c = 0; c < f.c; ++c) {
@@ -371,7 +371,7 @@ void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out) 
         for (int w = 0; w < f.w; ++w) dst[int64_t{w} * f.c + c] = src[w];
       }
     }
-  }
+  });
 }
 
 void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out) {

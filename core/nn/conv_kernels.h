@@ -58,7 +58,7 @@ class PixelMajorActivation {
 
 // NCHW images or channel-major activations -> pixel-major with a `pad` border, and back.
 void ToPixelMajor(const Tensor& nchw, int pad, PixelMajorActivation* out);
-void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out);
+void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out, int threads = 1);
 void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out);
 
 // Conv weights [cout][cin][k][k] (row-major) repacked for DirectConv: output
