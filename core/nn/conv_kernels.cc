@@ -263,11 +263,14 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
   const int group_channels = weights.group_channels();
   const int blocks = weights.blocks();
 
-  // Per-channel epilogue y = scale * conv + shift, with the bias folded into shift
-  // (buffers reused across calls: Predict runs at batch 1 in about 0.2 ms).
-  thread_local std::vector<float> scale, shift;
-  scale.assign(int64_t{weights.groups()} * group_channels, 1.0f);
-  shift.assign(scale.size(), 0.0f);
+  // Per-channel epilogue y = scale * conv + shift, with the bias folded into shift.
+  // The buffers are reused across calls (Predict runs at batch 1 in about 0.2 ms);
+  // the workers below see them through these pointers, not as their own thread_locals.
+  thread_local std::vector<float> scale_buffer, shift_buffer;
+  scale_buffer.assign(int64_t{weights.groups()} * group_channels, 1.0f);
+  shift_buffer.assign(scale_buffer.size(), 0.0f);
+  float* const scale = scale_buffer.data();
+  float* const shift = shift_buffer.data();
   for (int co = 0; co < cout; ++co) {
     scale[co] = epilogue.scale ? epilogue.scale[co] : 1.0f;
     shift[co] = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale[co] : 0.0f);
@@ -306,7 +309,7 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
       for (int g = 0; g < weights.groups(); ++g) {
         const int c0 = g * group_channels;
         const int valid = std::min(group_channels, cout - c0);
-        kernel({in, out, weights.group(g), scale.data() + c0, shift.data() + c0, x.row_stride(), k,
+        kernel({in, out, weights.group(g), scale + c0, shift + c0, x.row_stride(), k,
                 k * spec.input.c, valid, epilogue.relu});
         if (pm) {
           for (int u = 0; u < units; ++u) out[u] += group_channels;
