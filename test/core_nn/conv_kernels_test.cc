@@ -102,6 +102,7 @@ Epilogue RandomEpilogue(int channels, uint64_t seed) {
 struct Inputs {
   LayerSpec spec;
   Tensor weight, bias, x;
+  const float* bias_or_null() const { return bias.empty() ? nullptr : bias.data(); }
 };
 
 Inputs MakeInputs(const ConvCase& c, uint64_t seed) {
@@ -112,16 +113,21 @@ Inputs MakeInputs(const ConvCase& c, uint64_t seed) {
           test_ref::RandomTensor(Shape{c.batch, spec.input.c, spec.input.h, spec.input.w}, seed + 2)};
 }
 
+// ConvForward on channel-major activations, as the layers call it; returns NCHW.
+Tensor RunConvForward(const Inputs& in, int threads, const ConvEpilogue& epilogue = {}) {
+  BatchActivation x, y;
+  ToChannelMajor(in.x, &x);
+  ConvForward(in.spec, in.weight.data(), in.bias_or_null(), x, &y, threads, epilogue);
+  return FromChannelMajor(y);
+}
+
 TEST(ConvKernelsTest, ConvForwardMatchesDoubleReference) {
   uint64_t seed = 100;
   for (const ConvCase& c : Cases()) {
     SCOPED_TRACE(c.Label());
     const Inputs in = MakeInputs(c, seed += 10);
     const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
-    BatchActivation x, y;
-    ToChannelMajor(in.x, &x);
-    ConvForward(in.spec, in.weight.data(), c.bias ? in.bias.data() : nullptr, x, &y, 2);
-    const Tensor out = FromChannelMajor(y);
+    const Tensor out = RunConvForward(in, 2);
     ASSERT_EQ(out.size(), static_cast<int64_t>(ref.y.v.size()));
     for (int64_t i = 0; i < out.size(); ++i) {
       ASSERT_NEAR(out[i], ref.y.v[i], Tolerance(in.spec, ref.bound.v[i])) << "output " << i;
@@ -137,10 +143,7 @@ TEST(ConvKernelsTest, EpilogueScalesShiftsAndClamps) {
     const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
     Epilogue e = RandomEpilogue(c.cout, seed + 5);
     e.relu = c.kernel % 2 == 1;
-    BatchActivation x, y;
-    ToChannelMajor(in.x, &x);
-    ConvForward(in.spec, in.weight.data(), c.bias ? in.bias.data() : nullptr, x, &y, 1, e.view());
-    const Tensor out = FromChannelMajor(y);
+    const Tensor out = RunConvForward(in, 1, e.view());
     const FeatureShape o = in.spec.output;
     for (int64_t i = 0; i < out.size(); ++i) {
       const int channel = static_cast<int>(i / (int64_t{o.h} * o.w) % o.c);
@@ -161,7 +164,7 @@ TEST(ConvKernelsTest, PixelMajorOutputKeepsTheConsumersZeroBorder) {
     PixelMajorActivation x, y;
     ToPixelMajor(in.x, c.padding + 1, &x);  // a wider border than needed is fine
     const int out_pad = 2;
-    DirectConv(in.spec, packed, c.bias ? in.bias.data() : nullptr, {}, x, out_pad, &y, 2);
+    DirectConv(in.spec, packed, in.bias_or_null(), {}, x, out_pad, &y, 2);
     const FeatureShape o = in.spec.output;
     for (int n = 0; n < c.batch; ++n) {
       for (int h = -out_pad; h < o.h + out_pad; ++h) {
@@ -201,7 +204,7 @@ TEST(ConvKernelsTest, FusedMaxPoolEqualsConvThenPool) {
     packed.Pack(in.spec, in.weight.data());
     PixelMajorActivation x, y;
     ToPixelMajor(in.x, c.padding, &x);
-    DirectConv(in.spec, packed, c.bias ? in.bias.data() : nullptr, e.view(), x, 1, &y, 2, &pool_spec);
+    DirectConv(in.spec, packed, in.bias_or_null(), e.view(), x, 1, &y, 2, &pool_spec);
     ASSERT_EQ(y.shape(), pool_spec.output);
     const FeatureShape o = in.spec.output;
     for (int n = 0; n < c.batch; ++n) {
@@ -247,13 +250,9 @@ TEST(ConvKernelsTest, ConvForwardIsBitIdenticalWithOneAndTwoThreads) {
     SCOPED_TRACE(c.Label());
     const Inputs in = MakeInputs(c, seed += 10);
     const Epilogue e = RandomEpilogue(c.cout, seed + 5);
-    BatchActivation x, y1, y2;
-    ToChannelMajor(in.x, &x);
-    const float* bias = c.bias ? in.bias.data() : nullptr;
-    ConvForward(in.spec, in.weight.data(), bias, x, &y1, 1, e.view());
-    ConvForward(in.spec, in.weight.data(), bias, x, &y2, 2, e.view());
-    ASSERT_EQ(y1.size(), y2.size());
-    EXPECT_EQ(0, std::memcmp(y1.data(), y2.data(), y1.bytes()));
+    const Tensor one = RunConvForward(in, 1, e.view()), two = RunConvForward(in, 2, e.view());
+    ASSERT_EQ(one.size(), two.size());
+    EXPECT_EQ(0, std::memcmp(one.data(), two.data(), one.size() * sizeof(float)));
   }
 }
 
