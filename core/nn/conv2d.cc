@@ -131,7 +131,8 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
   {
     thread_local PixelMajorActivation padded;
     thread_local PackedConvWeights packed;
-    ToPixelMajor(x, spec.padding, &padded, threads);
+    // (A parallel region costs more than the copy for all but the largest inputs.)
+    ToPixelMajor(x, spec.padding, &padded, x.size() >= (int64_t{1} << 18) ? threads : 1);
     packed.Pack(spec, weight);
     DirectConv(spec, packed, bias, epilogue, padded, y, threads);
     return;

@@ -281,9 +281,14 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
   const int64_t min_tiles = (total + max_units - 1) / max_units;
   const int tile_units = static_cast<int>((total + min_tiles - 1) / min_tiles);
   const int64_t tiles = (total + tile_units - 1) / tile_units;
-  // Tasks of a fixed number of tiles (about 256k multiply-adds), whatever the thread count.
+  // Tasks of a fixed number of tiles (about 256k multiply-adds), whatever the thread
+  // count. Channel-major output puts neighbouring tiles in the same cache lines of
+  // every channel row, so there a task spans at least 128 pixels: threads then
+  // share lines only at task boundaries.
   const int64_t tile_macs = int64_t{tile_units} * window_pixels * k * k * spec.input.c * cout;
-  const int64_t tiles_per_task = std::max<int64_t>(1, (int64_t{1} << 18) / std::max<int64_t>(1, tile_macs));
+  const int64_t min_tiles_per_task = cm ? (128 + tile_units - 1) / tile_units : 1;
+  const int64_t tiles_per_task =
+      std::max(min_tiles_per_task, (int64_t{1} << 18) / std::max<int64_t>(1, tile_macs));
   const int64_t tasks = (tiles + tiles_per_task - 1) / tiles_per_task;
 
   ParallelFor(tasks, threads, [&](int64_t task) {
