@@ -69,6 +69,59 @@ inline void Store(float* p, Vec v, int lanes) {
 }
 #endif
 
+// dst[j * dst_stride + i] = src[i * src_stride + j] for i < rows, j < cols: the
+// copy between pixel-major and channel-major layouts. AVX-512 moves 16 x 16 blocks
+// through registers (partial blocks with masked loads and stores).
+void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
+#if defined(__AVX512F__)
+  if (rows == 1 || cols == 1) {  // a strided copy (one channel, or one pixel)
+    for (int i = 0; i < rows; ++i) {
+      for (int j = 0; j < cols; ++j) dst[j * dst_stride + i] = src[i * src_stride + j];
+    }
+    return;
+  }
+  for (int i0 = 0; i0 < rows; i0 += 16) {
+    const int block_rows = std::min(16, rows - i0);
+    const __mmask16 row_mask = static_cast<__mmask16>((1u << block_rows) - 1);
+    for (int j0 = 0; j0 < cols; j0 += 16) {
+      const int block_cols = std::min(16, cols - j0);
+      const __mmask16 col_mask = static_cast<__mmask16>((1u << block_cols) - 1);
+      __m512 r[16], t[16];
+      for (int i = 0; i < 16; ++i) {
+        r[i] = i < block_rows ? _mm512_maskz_loadu_ps(col_mask, src + (i0 + i) * src_stride + j0)
+                              : _mm512_setzero_ps();
+      }
+      // Interleave pairs of rows, then quadruples, then 128- and 256-bit lanes.
+      for (int i = 0; i < 8; ++i) {
+        t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+        t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+      }
+      for (int i = 0; i < 4; ++i) {
+        r[4 * i] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], _MM_SHUFFLE(1, 0, 1, 0));
+        r[4 * i + 1] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], _MM_SHUFFLE(3, 2, 3, 2));
+        r[4 * i + 2] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], _MM_SHUFFLE(1, 0, 1, 0));
+        r[4 * i + 3] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], _MM_SHUFFLE(3, 2, 3, 2));
+      }
+      for (int i = 0; i < 2; ++i) {
+        for (int j = 0; j < 4; ++j) {
+          t[8 * i + j] = _mm512_shuffle_f32x4(r[8 * i + j], r[8 * i + j + 4], 0x88);
+          t[8 * i + j + 4] = _mm512_shuffle_f32x4(r[8 * i + j], r[8 * i + j + 4], 0xdd);
+        }
+      }
+      for (int j = 0; j < 8; ++j) {
+        r[j] = _mm512_shuffle_f32x4(t[j], t[j + 8], 0x88);
+        r[j + 8] = _mm512_shuffle_f32x4(t[j], t[j + 8], 0xdd);
+      }
+      for (int j = 0; j < block_cols; ++j) _mm512_mask_storeu_ps(dst + (j0 + j) * dst_stride + i0, row_mask, r[j]);
+    }
+  }
+#else
+  for (int i = 0; i < rows; ++i) {
+    for (int j = 0; j < cols; ++j) dst[j * dst_stride + i] = src[i * src_stride + j];
+  }
+#endif
+}
+
 // ---------------------------------------------------------------------------
 // The tile kernel.
 
@@ -320,10 +373,7 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
           for (int u = 0; u < units; ++u) out[u] += group_channels;
         } else {
           // Channel-major: pixel `first + u` of channel c is at channel(c)[first + u].
-          for (int c = 0; c < valid; ++c) {
-            float* row = cm->channel(c0 + c) + first;
-            for (int u = 0; u < units; ++u) row[u] = tile[u * group_channels + c];
-          }
+          Transpose(tile, group_channels, units, valid, cm->channel(c0) + first, cm->per_channel());
         }
       }
     }
@@ -379,11 +429,8 @@ void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out, 
   out->Resize(x.batch(), f, pad);
   ParallelFor(x.batch(), threads, [&](int64_t n) {
     for (int h = 0; h < f.h; ++h) {
-      float* dst = out->at(n, h, 0);
-      for (int c = 0; c < f.c; ++c) {
-        const float* src = x.channel(c) + n * x.pixels() + int64_t{h} * f.w;
-        for (int w = 0; w < f.w; ++w) dst[int64_t{w} * f.c + c] = src[w];
-      }
+      Transpose(x.channel(0) + n * x.pixels() + int64_t{h} * f.w, x.per_channel(), f.c, f.w,
+                out->at(static_cast<int>(n), h, 0), f.c);
     }
   });
 }
@@ -393,11 +440,8 @@ void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out) {
   out->Resize(x.batch(), f);
   for (int n = 0; n < x.batch(); ++n) {
     for (int h = 0; h < f.h; ++h) {
-      const float* src = x.at(n, h, 0);
-      for (int c = 0; c < f.c; ++c) {
-        float* dst = out->channel(c) + n * out->pixels() + int64_t{h} * f.w;
-        for (int w = 0; w < f.w; ++w) dst[w] = src[int64_t{w} * f.c + c];
-      }
+      Transpose(x.at(n, h, 0), f.c, f.w, f.c, out->channel(0) + n * out->pixels() + int64_t{h} * f.w,
+                out->per_channel());
     }
   }
 }
