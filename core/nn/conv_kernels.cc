@@ -127,7 +127,7 @@ void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* 
 
 struct TileArgs {
   const float* const* in;  // per pixel: its receptive field's top-left input, channel 0
-  float* const* out;       // per pixel: where the group's output channels go
+  float* const* out;       // per output unit (pixel or pool window): where its channels go
   const float* weights;    // the group's packed weights
   const float* scale;      // the group's epilogue, one value per output channel
   const float* shift;

@@ -2,7 +2,7 @@
 // Direct convolution: the fast forward path of ConvForward and Network::Predict.
 //
 // Why not im2col + GEMM: at batch 1 the GEMMs are tiny (the last Frontnet conv is
-// M = 128, K = 1152, N = 15) and im2col copies more memory than the conv computes.
+// M = 128, K = 1152, N = 15) and the im2col copy costs about as much as the arithmetic.
 // Here every output pixel reads its receptive field straight from the input:
 //  - Activations are pixel-major with a zero border (PixelMajorActivation): the
 //    C channels of one pixel are contiguous, so for one kernel row kh the taps
@@ -14,6 +14,10 @@
 //    pixel and does R * B vector multiply-adds. A tile's pixels may lie anywhere
 //    (across rows and samples), so every kernel size, stride and padding runs the
 //    same code, with no work wasted on narrow feature maps.
+//  - For inference the batch norm is folded into a per-channel scale and shift,
+//    and a following ReLU and 2x2 max-pool are applied as the tile is written.
+// The kernels use AVX-512 intrinsics; builds without AVX-512 run the same code on a
+// portable 16-lane type (correct, not tuned).
 // Every output value is one dot product summed in a fixed order (kh, kw, ci) and
 // then scaled, shifted and clamped, whatever the tiling or the thread count: the
 // results are the same bits with 1 or 2 threads.
