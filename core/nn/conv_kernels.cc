@@ -454,13 +454,15 @@ void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight) {
   groups_ = (cout + channels - 1) / channels;
   group_size_ = int64_t{k} * k * cin * channels;
   data_.resize(groups_ * group_size_);
-  std::fill(data_.begin(), data_.end(), 0.0f);
-  for (int co = 0; co < cout; ++co) {
-    float* group = data_.data() + (co / channels) * group_size_ + co % channels;
-    for (int ci = 0; ci < cin; ++ci) {
-      for (int kh = 0; kh < k; ++kh) {
-        for (int kw = 0; kw < k; ++kw) {
-          group[((int64_t{kh} * k + kw) * cin + ci) * channels] = *weight++;
+  // Written in storage order (the reads stride over output channels instead).
+  const int taps = k * k;
+  float* dst = data_.data();
+  for (int g = 0; g < groups_; ++g) {
+    for (int t = 0; t < taps; ++t) {
+      for (int ci = 0; ci < cin; ++ci) {
+        for (int j = 0; j < channels; ++j) {
+          const int co = g * channels + j;
+          *dst++ = co < cout ? weight[(int64_t{co} * cin + ci) * taps + t] : 0.0f;
         }
       }
     }
