@@ -74,6 +74,16 @@ LayerContext Network::Context(bool training, uint64_t step) const {
 
 Tensor Network::Predict(const Tensor& images) {
   CheckInput(images);
+  const BatchActivation& out = RunInference(images, steps_.size());
+  const int outputs = static_cast<int>(out.shape().count());
+  Tensor result(Shape{out.batch(), outputs, 1, 1});
+  for (int n = 0; n < out.batch(); ++n) {
+    for (int o = 0; o < outputs; ++o) result.at(n, o, 0, 0) = out.data()[int64_t{o} * out.batch() + n];
+  }
+  return result;
+}
+
+const BatchActivation& Network::RunInference(const Tensor& images, size_t end_step) {
   const LayerContext ctx = Context(false, 0);
   const auto& specs = model_.spec.layers;
   if (packed_version_ != parameters_version_) {
@@ -87,7 +97,7 @@ Tensor Network::Predict(const Tensor& images) {
   // layer channel-major on its own Forward. A pixel-major output carries the zero
   // border its consumer (step t) needs; -1: the consumer wants channel-major.
   auto consumer_pad = [&](size_t t) {
-    if (t >= steps_.size()) return -1;
+    if (t >= end_step) return -1;
     const LayerSpec& consumer = specs[steps_[t].layer];
     if (consumer.kind == LayerKind::kConv2d) return consumer.padding;
     if (consumer.kind == LayerKind::kMaxPool2d) return 0;
@@ -114,14 +124,14 @@ Tensor Network::Predict(const Tensor& images) {
     cm = &predict_channel_major_[next_cm];
     next_cm = 1 - next_cm;
   }
-  for (size_t s = 0; s < steps_.size(); ++s) {
+  for (size_t s = 0; s < end_step; ++s) {
     const int i = steps_[s].layer;
     const LayerSpec& spec = specs[i];
     PixelMajorActivation& pm_out = predict_pixel_major_[s];
     if (spec.kind == LayerKind::kConv2d) {
       // Fold a following running-statistics batch norm (and its fused ReLU) into the conv...
       ConvEpilogue epilogue;
-      if (s + 1 < steps_.size() && specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d) {
+      if (s + 1 < end_step && specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d) {
         auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
         bn->RunningAffine(&predict_scale_, &predict_shift_);
         epilogue = {predict_scale_.data(), predict_shift_.data(), bn->fused_relu()};
@@ -129,7 +139,7 @@ Tensor Network::Predict(const Tensor& images) {
       }
       // And a following 2x2 max-pool.
       const LayerSpec* pool = nullptr;
-      if (s + 1 < steps_.size() && CanFuseMaxPool(specs[steps_[s + 1].layer])) {
+      if (s + 1 < end_step && CanFuseMaxPool(specs[steps_[s + 1].layer])) {
         pool = &specs[steps_[s + 1].layer];
         ++s;
       }
@@ -160,13 +170,7 @@ Tensor Network::Predict(const Tensor& images) {
     }
   }
   to_channel_major();
-  const BatchActivation& out = *cm;
-  const int outputs = static_cast<int>(out.shape().count());
-  Tensor result(Shape{out.batch(), outputs, 1, 1});
-  for (int n = 0; n < out.batch(); ++n) {
-    for (int o = 0; o < outputs; ++o) result.at(n, o, 0, 0) = out.data()[int64_t{o} * out.batch() + n];
-  }
-  return result;
+  return *cm;
 }
 
 void Network::ConfigureTraining(const TrainingConfig& config) {
@@ -192,6 +196,16 @@ void Network::ConfigureTraining(const TrainingConfig& config) {
     steps_[s].keep_output = s + 1 < steps_.size() && layers_[steps_[s + 1].layer]->backward_reads_input();
   }
   keep_input_ = layers_[steps_.front().layer]->backward_reads_input();
+  // Steps in front of everything the method trains compute a fixed function when batch
+  // norm uses running statistics: they run on the fused inference kernels. Dropout
+  // ends the prefix (training applies it, inference does not).
+  frozen_prefix_end_ = 0;
+  if (config.batch_norm == BatchNormMode::kRunningStatistics) {
+    const size_t limit = first_backward_step_ < 0 ? steps_.size() : static_cast<size_t>(first_backward_step_);
+    while (frozen_prefix_end_ < limit && spec.layers[steps_[frozen_prefix_end_].layer].kind != LayerKind::kDropout) {
+      ++frozen_prefix_end_;
+    }
+  }
   kept_.assign(steps_.size(), BatchActivation());
   input_ = BatchActivation();
   batch_ = 0;
@@ -201,10 +215,18 @@ Tensor Network::TrainingForward(const Tensor& images, uint64_t step) {
   CheckInput(images);
   const LayerContext ctx = Context(true, step);
   batch_ = images.shape().n;
-  ToChannelMajor(images, &input_);
   const BatchActivation* x = &input_;
+  if (frozen_prefix_end_ > 0) {
+    x = &RunInference(images, frozen_prefix_end_);
+    if (steps_[frozen_prefix_end_ - 1].keep_output) {
+      kept_[frozen_prefix_end_ - 1] = *x;  // the inference buffers are reused by Predict
+      x = &kept_[frozen_prefix_end_ - 1];
+    }
+  } else {
+    ToChannelMajor(images, &input_);
+  }
   int scratch = 0;
-  for (size_t s = 0; s < steps_.size(); ++s) {
+  for (size_t s = frozen_prefix_end_; s < steps_.size(); ++s) {
     BatchActivation* y = steps_[s].keep_output ? &kept_[s] : &scratch_[scratch];
     if (!steps_[s].keep_output) scratch = 1 - scratch;
     layers_[steps_[s].layer]->Forward(*x, y, ctx);

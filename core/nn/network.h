@@ -60,6 +60,9 @@ class Network {
     bool keep_output;       // the next step's backward reads this output
   };
   void CheckInput(const Tensor& images) const;
+  // The inference path (folded batch norm, fused kernels) over steps [0, end_step);
+  // the result lives in the inference buffers until the next call.
+  const BatchActivation& RunInference(const Tensor& images, size_t end_step);
   LayerContext Context(bool training, uint64_t step) const;
 
   Model model_;
@@ -69,6 +72,7 @@ class Network {
   TrainingConfig config_;
   int first_backward_step_ = -1;  // backward runs steps_[last .. first_backward_step_]
   bool keep_input_ = false;
+  size_t frozen_prefix_end_ = 0;  // training forward runs steps [0, this) as inference
 
   // Training-forward state.
   int batch_ = 0;
