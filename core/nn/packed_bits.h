@@ -59,6 +59,18 @@ class PackedBits {
         shift_ = 0;
       }
     }
+    // Appends `count` codes at once, packed in `codes` (code k at bits k*bits_).
+    // count * bits_ must be at most 32.
+    void PutMany(uint64_t codes, int count) {
+      const int width = count * bits_;
+      word_ |= codes << shift_;
+      shift_ += width;
+      if (shift_ >= 64) {
+        *out_++ = word_;
+        shift_ -= 64;
+        word_ = shift_ > 0 ? codes >> (width - shift_) : 0;
+      }
+    }
     // Writes the last partial word; call once at the end of the row.
     void Flush() {
       if (shift_ > 0) *out_ = word_;
@@ -81,6 +93,22 @@ class PackedBits {
       const uint64_t value = (*in_ >> shift_) & mask_;
       shift_ += bits_;
       return value;
+    }
+    // The next `count` codes packed as PutMany wrote them; count * bits_ <= 32.
+    uint64_t NextMany(int count) {
+      if (shift_ == 64) {
+        ++in_;
+        shift_ = 0;
+      }
+      const int width = count * bits_;
+      uint64_t value = *in_ >> shift_;
+      if (shift_ + width > 64) value |= in_[1] << (64 - shift_);
+      shift_ += width;
+      if (shift_ > 64) {
+        ++in_;
+        shift_ -= 64;
+      }
+      return value & ((uint64_t{1} << width) - 1);
     }
 
    private:

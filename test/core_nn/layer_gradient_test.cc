@@ -4,6 +4,7 @@
 
 #include "core/nn/batch_norm.h"
 #include "core/nn/network.h"
+#include "core/nn/packed_bits.h"
 #include "core/nn/simple_layers.h"
 #include "test/core_nn/test_util.h"
 
@@ -107,6 +108,8 @@ std::vector<LayerCase> Cases() {
                    BatchNormMode::kBatchStatistics, true});
   cases.push_back({"relu", Input({3, 4, 5}).ReLU("r").Build()});
   cases.push_back({"maxpool2_s2", Input({2, 6, 8}).MaxPool2d("p", 2, 2).Build()});
+  // Rows of 20 outputs: the 16-wide vector path plus a scalar remainder.
+  cases.push_back({"maxpool2_s2_wide", Input({2, 6, 40}).MaxPool2d("p", 2, 2).Build()});
   cases.push_back({"maxpool3_s2_overlap", Input({2, 7, 9}).MaxPool2d("p", 3, 2).Build()});
   cases.push_back({"maxpool2_s2_odd", Input({2, 7, 9}).MaxPool2d("p", 2, 2).Build()});
   cases.push_back({"flatten", Input({3, 2, 4}).Flatten("f").Build()});
@@ -118,6 +121,36 @@ std::vector<LayerCase> Cases() {
 
 INSTANTIATE_TEST_SUITE_P(AllLayers, LayerGradientTest, ::testing::ValuesIn(Cases()),
                          [](const auto& info) { return info.param.label; });
+
+}  // namespace
+}  // namespace nanotune::nn
+
+namespace nanotune::nn {
+namespace {
+
+TEST(PackedBitsTest, ManyCodesAtOnceRoundTripAcrossWordBoundaries) {
+  PackedBits bits;
+  bits.Resize(1, 100, 2);
+  PackedBits::Writer writer(bits.row(0), 2);
+  // 3 single codes, then 16-code blocks that straddle the 64-bit words.
+  uint64_t expected[100];
+  for (int i = 0; i < 100; ++i) expected[i] = (i * 7 + 3) % 4;
+  int i = 0;
+  for (; i < 3; ++i) writer.Put(expected[i]);
+  for (; i + 16 <= 99; i += 16) {
+    uint64_t codes = 0;
+    for (int k = 0; k < 16; ++k) codes |= expected[i + k] << (2 * k);
+    writer.PutMany(codes, 16);
+  }
+  for (; i < 100; ++i) writer.Put(expected[i]);
+  writer.Flush();
+  for (int k = 0; k < 100; ++k) ASSERT_EQ(PackedBits::Get(bits.row(0), k, 2), expected[k]) << k;
+  PackedBits::Reader reader(bits.row(0), 2);
+  for (int k = 0; k < 3; ++k) EXPECT_EQ(reader.Next(), expected[k]);
+  const uint64_t block = reader.NextMany(16);
+  for (int k = 0; k < 16; ++k) EXPECT_EQ((block >> (2 * k)) & 3, expected[3 + k]) << k;
+  EXPECT_EQ(reader.Next(), expected[19]);
+}
 
 }  // namespace
 }  // namespace nanotune::nn
