@@ -5,6 +5,10 @@
 
 #include <Eigen/Core>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 #include "core/nn/conv_kernels.h"
 #include "core/nn/parallel.h"
 #include "core/nn/reductions.h"
@@ -28,6 +32,38 @@ struct ConvGeometry {
 ConvGeometry GeometryOf(const LayerSpec& spec) {
   return {spec.input.c, spec.input.h, spec.input.w, spec.output.c, spec.output.h, spec.output.w,
           spec.kernel,  spec.stride,  spec.padding};
+}
+
+// dst[i] = src[2 i] for i < count: stride-2 im2col rows, 16 at a time.
+inline void GatherEven(const float* src, int count, float* dst) {
+  int i = 0;
+#if defined(__AVX512F__)
+  const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+  // The last vector reads src[2 i + 31]; stop while that stays inside the row.
+  for (; i + 16 < count; i += 16) {
+    _mm512_storeu_ps(dst + i, _mm512_permutex2var_ps(_mm512_loadu_ps(src + 2 * i), even,
+                                                     _mm512_loadu_ps(src + 2 * i + 16)));
+  }
+#endif
+  for (; i < count; ++i) dst[i] = src[2 * i];
+}
+
+// dst[2 i] += src[i] for i < count: stride-2 col2im rows, 16 at a time.
+inline void ScatterAddEven(const float* src, int count, float* dst) {
+  int i = 0;
+#if defined(__AVX512F__)
+  const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+  const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
+  const __m512 zero = _mm512_setzero_ps();
+  // Odd positions get + 0: the last vector touches dst[2 i + 31], inside the row.
+  for (; i + 16 < count; i += 16) {
+    const __m512 v = _mm512_loadu_ps(src + i);
+    _mm512_storeu_ps(dst + 2 * i, _mm512_add_ps(_mm512_loadu_ps(dst + 2 * i), _mm512_permutex2var_ps(v, lo, zero)));
+    _mm512_storeu_ps(dst + 2 * i + 16,
+                     _mm512_add_ps(_mm512_loadu_ps(dst + 2 * i + 16), _mm512_permutex2var_ps(v, hi, zero)));
+  }
+#endif
+  for (; i < count; ++i) dst[2 * i] += src[i];
 }
 
 // Output columns ow whose input column iw = ow * stride - pad + kw lies inside [0, win).
@@ -65,7 +101,11 @@ void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, flo
             if (g.stride == 1) {
               std::copy(src_row + valid.begin, src_row + valid.end, dst + valid.begin);
             } else {
-              for (int ow = valid.begin; ow < valid.end; ++ow) dst[ow] = src_row[ow * g.stride];
+              if (g.stride == 2) {
+                GatherEven(src_row + 2 * valid.begin, valid.end - valid.begin, dst + valid.begin);
+              } else {
+                for (int ow = valid.begin; ow < valid.end; ++ow) dst[ow] = src_row[ow * g.stride];
+              }
             }
             std::fill(dst + valid.end, dst + g.wout, 0.0f);
           }
@@ -93,7 +133,11 @@ void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchAc
             if (g.stride == 1) {
               for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow] += src[ow];
             } else {
-              for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow * g.stride] += src[ow];
+              if (g.stride == 2) {
+                ScatterAddEven(src + valid.begin, valid.end - valid.begin, dst_row + 2 * valid.begin);
+              } else {
+                for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow * g.stride] += src[ow];
+              }
             }
           }
         }

@@ -99,6 +99,9 @@ std::vector<LayerCase> Cases() {
   cases.push_back({"conv3x3_s2_p1_bias", Input({3, 7, 9}).Conv2d("c", 4, 3, 2, 1, true).Build()});
   cases.push_back({"conv3x3_s1_p1", Input({4, 5, 6}).Conv2d("c", 3, 3, 1, 1, false).Build()});
   cases.push_back({"conv5x5_s2_p2_cin1", Input({1, 10, 12}).Conv2d("c", 5, 5, 2, 2, false).Build()});
+  // Rows of 35 and 22 outputs: the 16-wide stride-2 gather/scatter plus remainders.
+  cases.push_back({"conv3x3_s2_p1_wide", Input({2, 5, 70}).Conv2d("c", 3, 3, 2, 1, false).Build()});
+  cases.push_back({"conv5x5_s2_p2_wide", Input({1, 6, 44}).Conv2d("c", 4, 5, 2, 2, false).Build()});
   cases.push_back({"conv1x1_s1_p0", Input({6, 3, 4}).Conv2d("c", 2, 1, 1, 0, true).Build()});
   cases.push_back({"bn_running", Input({3, 4, 5}).BatchNorm2d("bn").Build()});
   cases.push_back({"bn_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(), BatchNormMode::kBatchStatistics});
