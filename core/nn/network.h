@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/nn/activation.h"
+#include "core/nn/conv_kernels.h"
 #include "core/nn/layer.h"
 #include "core/nn/model.h"
 #include "core/train/finetune_mode.h"
@@ -59,6 +60,9 @@ class Network {
     bool keep_output;       // the next step's backward reads this output
   };
   void CheckInput(const Tensor& images) const;
+  // The inference path (folded batch norm, fused kernels) over steps [0, end_step);
+  // the result lives in the inference buffers until the next call.
+  const BatchActivation& RunInference(const Tensor& images, size_t end_step);
   LayerContext Context(bool training, uint64_t step) const;
 
   Model model_;
@@ -68,6 +72,7 @@ class Network {
   TrainingConfig config_;
   int first_backward_step_ = -1;  // backward runs steps_[last .. first_backward_step_]
   bool keep_input_ = false;
+  size_t frozen_prefix_end_ = 0;  // training forward runs steps [0, this) as inference
 
   // Training-forward state.
   int batch_ = 0;
@@ -75,6 +80,15 @@ class Network {
   std::vector<BatchActivation> kept_;  // per step, allocated only when keep_output
   BatchActivation scratch_[2];
   BatchActivation grad_[2];
+
+  // Inference state. Conv weights are packed for the direct kernels at the first
+  // Predict after TrainedParameters() (the only way to change them) was last called.
+  uint64_t parameters_version_ = 0;
+  uint64_t packed_version_ = ~uint64_t{0};
+  std::vector<PackedConvWeights> packed_;                // per layer; empty unless a conv
+  std::vector<PixelMajorActivation> predict_pixel_major_;  // per step output (+ the input)
+  BatchActivation predict_channel_major_[2];
+  std::vector<float> predict_scale_, predict_shift_;
 };
 
 }  // namespace nanotune::nn
