@@ -404,7 +404,8 @@ void Losses(const std::vector<GroupSummary>& groups, const std::string& dir, Out
   options.log2_x = true;
   options.interval = report::IntervalStyle::kErrorBars;
   options.dodge_px = 6.0;
-  options.width = 1100;
+  options.legend_outside = true;
+  options.width = 1280;
   options.height = 680;
   DrawLines(series, options, groups, (fs::path(dir) / "losses.png").string(), log);
 }

@@ -189,9 +189,27 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
     }
   }
 
+  // ---- Legend entries (their size decides the right margin when the legend is outside).
+  struct Entry {
+    std::string name;
+    cv::Scalar color;
+    bool dashed;
+    bool marker;
+  };
+  std::vector<Entry> entries;
+  for (size_t s = 0; s < series.size(); ++s) {
+    entries.push_back({series[s].name, SeriesColor(series[s], s), series[s].dashed, series[s].markers});
+  }
+  if (options.baseline) entries.push_back({options.baseline_label, kBaselineGray, false, false});
+  const double scale = 0.5;
+  int text_width = 0;
+  for (const Entry& e : entries) text_width = std::max(text_width, TextSize(e.name, scale).width);
+  const int row = 24;
+  const cv::Size box(text_width + 62, static_cast<int>(entries.size()) * row + 12);
+
   // ---- Layout.
   cv::Mat image(options.height, options.width, CV_8UC3, kWhite);
-  const int left = 92, right = 28;
+  const int left = 92, right = options.legend_outside && !entries.empty() ? box.width + 36 : 28;
   const int top = options.title.empty() ? 24 : 58;
   const int bottom = options.note.empty() ? 74 : 96;
   const cv::Rect plot(left, top, options.width - left - right, options.height - top - bottom);
@@ -294,24 +312,8 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
     }
   }
 
-  // Legend: the plot corner that covers the fewest markers.
-  struct Entry {
-    std::string name;
-    cv::Scalar color;
-    bool dashed;
-    bool marker;
-  };
-  std::vector<Entry> entries;
-  for (size_t s = 0; s < series.size(); ++s) {
-    entries.push_back({series[s].name, SeriesColor(series[s], s), series[s].dashed, series[s].markers});
-  }
-  if (options.baseline) entries.push_back({options.baseline_label, kBaselineGray, false, false});
+  // Legend: beside the plot when asked, else the plot corner that covers the fewest marks.
   if (!entries.empty()) {
-    const double scale = 0.5;
-    int text_width = 0;
-    for (const Entry& e : entries) text_width = std::max(text_width, TextSize(e.name, scale).width);
-    const int row = 24;
-    const cv::Size box(text_width + 62, static_cast<int>(entries.size()) * row + 12);
     const int margin = 10;
     const cv::Point corners[] = {
         {plot.x + plot.width - box.width - margin, plot.y + margin},
@@ -319,9 +321,10 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
         {plot.x + plot.width - box.width - margin, plot.y + plot.height - box.height - margin},
         {plot.x + margin, plot.y + plot.height - box.height - margin},
     };
-    cv::Rect best;
+    cv::Rect best(plot.x + plot.width + 16, plot.y, box.width, box.height);
     long best_overlap = std::numeric_limits<long>::max();
     for (const cv::Point& corner : corners) {
+      if (options.legend_outside) break;
       const cv::Rect candidate(corner, box);
       long overlap = 0;
       for (const cv::Rect& r : occupied) overlap += (candidate & r).area() + 40 * ((candidate & r).area() > 0);

@@ -42,6 +42,7 @@ struct LinePlotOptions {
   // so that the bars of series sharing an x do not hide each other.
   double dodge_px = 0.0;
   std::string note;                    // small text under the plot (e.g. the run count)
+  bool legend_outside = false;         // legend right of the plot (for many or long entries)
 };
 
 // Throws std::invalid_argument for series whose x, y (and interval) lengths differ,
