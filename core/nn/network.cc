@@ -83,7 +83,7 @@ Tensor Network::Predict(const Tensor& images) {
   return result;
 }
 
-const BatchActivation& Network::RunInference(const Tensor& images, size_t end_step) {
+BatchActivation& Network::RunInference(const Tensor& images, size_t end_step) {
   const LayerContext ctx = Context(false, 0);
   const auto& specs = model_.spec.layers;
   if (packed_version_ != parameters_version_) {
@@ -106,7 +106,7 @@ const BatchActivation& Network::RunInference(const Tensor& images, size_t end_st
   predict_pixel_major_.resize(steps_.size() + 1);
   PixelMajorActivation& input = predict_pixel_major_.back();
   const PixelMajorActivation* pm = nullptr;  // the current activation: pixel-major, or
-  const BatchActivation* cm = nullptr;       // channel-major
+  BatchActivation* cm = nullptr;             // channel-major (one of predict_channel_major_)
   int next_cm = 0;                           // predict_channel_major_ slot to write next
   auto to_channel_major = [&]() {
     if (cm == nullptr) {
@@ -217,9 +217,11 @@ Tensor Network::TrainingForward(const Tensor& images, uint64_t step) {
   batch_ = images.shape().n;
   const BatchActivation* x = &input_;
   if (frozen_prefix_end_ > 0) {
-    x = &RunInference(images, frozen_prefix_end_);
+    BatchActivation& prefix = RunInference(images, frozen_prefix_end_);
+    x = &prefix;
     if (steps_[frozen_prefix_end_ - 1].keep_output) {
-      kept_[frozen_prefix_end_ - 1] = *x;  // the inference buffers are reused by Predict
+      // Backward reads it after the inference buffers may have been reused: take it over.
+      std::swap(kept_[frozen_prefix_end_ - 1], prefix);
       x = &kept_[frozen_prefix_end_ - 1];
     }
   } else {

@@ -62,7 +62,7 @@ class Network {
   void CheckInput(const Tensor& images) const;
   // The inference path (folded batch norm, fused kernels) over steps [0, end_step);
   // the result lives in the inference buffers until the next call.
-  const BatchActivation& RunInference(const Tensor& images, size_t end_step);
+  BatchActivation& RunInference(const Tensor& images, size_t end_step);
   LayerContext Context(bool training, uint64_t step) const;
 
   Model model_;

@@ -26,7 +26,7 @@ inline int CurrentThread() { return omp_get_thread_num(); }
 
 // Samples per chunk for a layer whose output has `pixels` values per channel per
 // sample: about `target_columns` GEMM columns, at least one sample.
-inline int SamplesPerChunk(int64_t pixels, int64_t target_columns = 512) {
+inline int SamplesPerChunk(int64_t pixels, int64_t target_columns = 128) {
   return static_cast<int>(std::max<int64_t>(1, target_columns / std::max<int64_t>(1, pixels)));
 }
 
