@@ -11,6 +11,7 @@
 #include "core/nn/onnx_io.h"
 #include "core/train/pose_loss.h"
 #include "core/train/trainer.h"
+#include "gapmodel/step_cost.h"
 
 namespace nanotune::apps {
 namespace {
@@ -55,21 +56,12 @@ class RandomFramesObjective : public train::Objective {
   std::vector<geometry::Pose4d> targets_;
 };
 
-// MACs the float trainer executes per frame for a method: forward, the weight
-// gradients of trained layers, and input gradients (over the output grid) for every
-// layer behind the first trained one.
+// MACs the float trainer executes per frame for a method: the cost model's tight
+// counting of forward, weight gradients and input gradients (batch-norm terms, one
+// multiply per element, are left out: they are memory-bound, not MAC work).
 int64_t ExecutedTrainingMacs(const nn::ModelSpec& spec, train::FineTuneMode mode) {
-  const int first = train::FirstTrainedLayer(mode, spec);
-  int64_t macs = spec.ForwardMacs();
-  for (int i = 0; i < static_cast<int>(spec.layers.size()); ++i) {
-    const int64_t fwd = spec.layers[i].ForwardMacs();
-    if (train::Trains(mode, spec, i, train::ParamRole::kWeight) &&
-        spec.layers[i].kind != nn::LayerKind::kBatchNorm2d) {
-      macs += fwd;
-    }
-    if (first >= 0 && i > first) macs += fwd;
-  }
-  return macs;
+  const gapmodel::MacCounts macs = gapmodel::ComputeStepCost(spec, mode).macs;
+  return macs.forward + macs.weight_grad + macs.input_grad_tight;
 }
 
 CommandRunner SetupBenchTrain(CLI::App& app) {
