@@ -275,12 +275,9 @@ RunnerReport RunExperiment(const Experiment& experiment, const RunnerOptions& op
         rows.push_back(std::move(row));
         continue;
       }
-      const std::vector<geometry::Pose4d> predictions = train::PredictFrames(network, tested.flight, frames);
-      std::vector<geometry::Pose4d> labels;
-      labels.reserve(frames.size());
-      for (int frame : frames) labels.push_back(*tested.flight.samples[frame].label);
-      FillMetrics(row, data::ComputeRegressionMetrics(predictions, labels));
-      const data::DegenerationVerdict verdict = data::CheckDegeneration(predictions, labels);
+      const train::Evaluation evaluation = train::EvaluateModel(network, tested.flight, frames);
+      FillMetrics(row, evaluation.metrics);
+      const data::DegenerationVerdict& verdict = evaluation.degeneration;
       row.degenerate = verdict.degenerate;
       row.spread_ratio = verdict.mean_spread_ratio;
       if (verdict.degenerate) row.note = verdict.message;
