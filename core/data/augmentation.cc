@@ -9,6 +9,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/util/mix64.h"
+
 namespace nanotune::data {
 
 int SeededRandom::UniformInt(int n) {
@@ -38,10 +40,7 @@ double SeededRandom::Normal() {
 }
 
 uint64_t SeededRandom::DeriveSeed(uint64_t seed, uint64_t stream) {
-  uint64_t z = seed + 0x9e3779b97f4a7c15ULL * (stream + 1);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
+  return Mix64(seed + 0x9e3779b97f4a7c15ULL * stream);  // splitmix64's (stream + 1)-th output
 }
 
 namespace {

@@ -10,6 +10,7 @@
 
 #include "core/nn/mask_kernels.h"
 #include "core/nn/parallel.h"
+#include "core/util/mix64.h"
 
 namespace nanotune::nn {
 
@@ -213,15 +214,6 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
   });
 }
 
-namespace {
-uint64_t SplitMix64(uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-}  // namespace
-
 void Dropout::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
   y->Resize(x.batch(), x.shape());
   active_ = ctx.training && ctx.dropout && spec_.dropout_p > 0.0f;
@@ -238,12 +230,12 @@ void Dropout::Forward(const BatchActivation& x, BatchActivation* y, const LayerC
   const int batch = x.batch();
   mask_.Resize(1, features * batch, 1);
   uint64_t* mask = mask_.row(0);
-  const uint64_t base = SplitMix64(ctx.dropout_seed ^ SplitMix64(ctx.step));
+  const uint64_t base = Mix64(ctx.dropout_seed ^ Mix64(ctx.step));
   for (int64_t f = 0; f < features; ++f) {
     // Feature-major layout (F, N): element (f, n) at f * batch + n.
     for (int n = 0; n < batch; ++n) {
       const int64_t i = f * batch + n;
-      const uint64_t h = SplitMix64(base ^ SplitMix64((uint64_t(n) << 32) | uint64_t(f)));
+      const uint64_t h = Mix64(base ^ Mix64((uint64_t(n) << 32) | uint64_t(f)));
       const bool kept = (h >> 40) >= threshold;
       if (kept) PackedBits::Set(mask, i, 1, 1);
       y->data()[i] = kept ? x.data()[i] * scale : 0.0f;

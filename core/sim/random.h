@@ -9,15 +9,11 @@
 #include <cstdint>
 #include <string_view>
 
+#include "core/util/mix64.h"
+
 namespace nanotune::sim {
 
-// SplitMix64 finaliser: a good 64-bit mixing function.
-inline uint64_t Mix64(uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
+using nanotune::Mix64;
 
 // A seed for one purpose (`tag`) and one index, derived from a parent seed.
 inline uint64_t DeriveSeed(uint64_t seed, std::string_view tag, uint64_t index = 0) {

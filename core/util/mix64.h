@@ -1,0 +1,17 @@
+#pragma once
+// The one 64-bit mixing function of the project (the SplitMix64 finaliser): derives
+// independent seeds and counter-based random bits (simulator streams, augmentation
+// seeds, dropout masks) from a seed and an index, with no shared state between threads.
+
+#include <cstdint>
+
+namespace nanotune {
+
+inline uint64_t Mix64(uint64_t z) {
+  z += 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+}  // namespace nanotune
