@@ -5,7 +5,7 @@
 
 namespace nanotune::gapmodel {
 
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 const std::vector<PaperTable2Row>& PaperTable2() {
   // Times as printed (m:ss): all 2:03 / 86:51 and 0:31 / 21:43; bn 1:29 / 62:46 and
@@ -64,7 +64,7 @@ nlohmann::json ToJson(const std::vector<Table2Reproduction>& rows) {
   nlohmann::json out = nlohmann::json::array();
   for (const auto& r : rows) {
     const PaperTable2Row& p = r.paper;
-    out.push_back({{"method", std::string(train::ToString(p.mode))},
+    out.push_back({{"method", std::string(nn::ToString(p.mode))},
                    {"size", p.size},
                    {"epochs", kPaperEpochs},
                    {"params", r.params},

@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/nn/model_spec.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 #include "gapmodel/time_model.h"
 
 namespace nanotune::gapmodel {
@@ -16,7 +16,7 @@ namespace nanotune::gapmodel {
 inline constexpr int kPaperEpochs = 5;
 
 struct PaperTable2Row {
-  train::FineTuneMode mode;
+  nn::FineTuneMode mode;
   int64_t size;           // fine-tuning set, frames
   double params_k;        // trainable parameters, thousands
   double activations_kb;  // stored activations, kB per frame

@@ -45,15 +45,15 @@ MaeTable ReadResultsCsv(const std::string& path) {
     return static_cast<std::size_t>(it - header.begin());
   };
   const std::size_t method_col = column("method"), size_col = column("size"), mae_col = column("mae");
-  std::map<std::pair<train::FineTuneMode, int64_t>, std::pair<double, int>> sums;
+  std::map<std::pair<nn::FineTuneMode, int64_t>, std::pair<double, int>> sums;
   for (int line_number = 2; std::getline(file, line); ++line_number) {
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     const std::vector<std::string> fields = SplitCsvLine(line);
     const std::string where = "results file " + path + " line " + std::to_string(line_number);
     if (fields.size() < header.size()) throw std::runtime_error(where + ": has fewer fields than the header");
-    train::FineTuneMode mode;
+    nn::FineTuneMode mode;
     try {
-      mode = train::ParseFineTuneMode(fields[method_col]);
+      mode = nn::ParseFineTuneMode(fields[method_col]);
     } catch (const std::invalid_argument& e) {
       throw std::runtime_error(where + ": " + e.what());
     }
@@ -83,7 +83,7 @@ PlanResult Plan(const PlanRequest& request) {
     throw std::invalid_argument("plan: need at least one method, set size and batch size");
   }
   PlanResult result;
-  for (train::FineTuneMode mode : request.methods) {
+  for (nn::FineTuneMode mode : request.methods) {
     const StepCost step = ComputeStepCost(request.spec, mode);
     for (int64_t size : request.sizes) {
       for (int64_t batch : request.batches) {

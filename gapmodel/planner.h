@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "core/nn/model_spec.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 #include "gapmodel/chip.h"
 #include "gapmodel/memory_plan.h"
 #include "gapmodel/time_model.h"
@@ -18,7 +18,7 @@
 namespace nanotune::gapmodel {
 
 // Expected MAE by (method, fine-tuning set size), averaged over the rows that share them.
-using MaeTable = std::map<std::pair<train::FineTuneMode, int64_t>, double>;
+using MaeTable = std::map<std::pair<nn::FineTuneMode, int64_t>, double>;
 
 // Reads a CSV with a header naming at least the columns method, size and mae (any
 // order, other columns ignored). Throws std::runtime_error naming the file and line
@@ -29,7 +29,7 @@ struct PlanRequest {
   nn::ModelSpec spec;
   Chip chip;
   EfficiencyModel efficiency;
-  std::vector<train::FineTuneMode> methods;
+  std::vector<nn::FineTuneMode> methods;
   std::vector<int64_t> sizes;
   std::vector<int64_t> batches;  // combinations with batch > size are skipped
   int epochs = 5;
@@ -40,7 +40,7 @@ struct PlanRequest {
 };
 
 struct PlanCandidate {
-  train::FineTuneMode mode = train::FineTuneMode::kAll;
+  nn::FineTuneMode mode = nn::FineTuneMode::kAll;
   int64_t size = 0;
   int64_t batch = 0;
   RunEstimate run;

@@ -5,8 +5,8 @@
 namespace nanotune::gapmodel {
 
 using nn::LayerKind;
-using train::FineTuneMode;
-using train::ParamRole;
+using nn::FineTuneMode;
+using nn::ParamRole;
 
 MacCounts& MacCounts::operator+=(const MacCounts& o) {
   forward += o.forward;
@@ -67,9 +67,9 @@ bool IsShapeOrElementwise(LayerKind kind) {
 
 StepCost ComputeStepCost(const nn::ModelSpec& spec, FineTuneMode mode) {
   const int n = static_cast<int>(spec.layers.size());
-  const int first_trained = train::FirstTrainedLayer(mode, spec);
-  auto trains_weight = [&](int i) { return train::Trains(mode, spec, i, ParamRole::kWeight); };
-  auto trains_bias = [&](int i) { return train::Trains(mode, spec, i, ParamRole::kBias); };
+  const int first_trained = nn::FirstTrainedLayer(mode, spec);
+  auto trains_weight = [&](int i) { return nn::Trains(mode, spec, i, ParamRole::kWeight); };
+  auto trains_bias = [&](int i) { return nn::Trains(mode, spec, i, ParamRole::kBias); };
 
   // Tensor t is the input of layer t (t = n: the network output). A conv or linear
   // layer whose weight trains keeps its input; a BatchNorm whose gamma trains keeps

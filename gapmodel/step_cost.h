@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "core/nn/model_spec.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 
 namespace nanotune::gapmodel {
 
@@ -72,7 +72,7 @@ struct LayerCost {
 };
 
 struct StepCost {
-  train::FineTuneMode mode = train::FineTuneMode::kAll;
+  nn::FineTuneMode mode = nn::FineTuneMode::kAll;
   std::vector<LayerCost> layers;  // one per spec layer
   int64_t params = 0;
   int64_t trainable_params = 0;
@@ -80,6 +80,6 @@ struct StepCost {
   MacCounts macs;            // per frame
 };
 
-StepCost ComputeStepCost(const nn::ModelSpec& spec, train::FineTuneMode mode);
+StepCost ComputeStepCost(const nn::ModelSpec& spec, nn::FineTuneMode mode);
 
 }  // namespace nanotune::gapmodel

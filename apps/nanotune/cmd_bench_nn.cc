@@ -59,7 +59,7 @@ class RandomFramesObjective : public train::Objective {
 // MACs the float trainer executes per frame for a method: the cost model's tight
 // counting of forward, weight gradients and input gradients (batch-norm terms, one
 // multiply per element, are left out: they are memory-bound, not MAC work).
-int64_t ExecutedTrainingMacs(const nn::ModelSpec& spec, train::FineTuneMode mode) {
+int64_t ExecutedTrainingMacs(const nn::ModelSpec& spec, nn::FineTuneMode mode) {
   const gapmodel::MacCounts macs = gapmodel::ComputeStepCost(spec, mode).macs;
   return macs.forward + macs.weight_grad + macs.input_grad_tight;
 }
@@ -85,7 +85,7 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
   app.add_option("--bn", opt->batch_norm, "Batch norm during training: running or batch")
       ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
   return [opt]() {
-    const train::FineTuneMode mode = train::ParseFineTuneMode(opt->method);
+    const nn::FineTuneMode mode = nn::ParseFineTuneMode(opt->method);
     nn::Network network(LoadOrInit(opt->model));
     network.ConfigureTraining({.mode = mode,
                                .batch_norm = opt->batch_norm == "batch" ? nn::BatchNormMode::kBatchStatistics

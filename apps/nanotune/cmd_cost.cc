@@ -10,7 +10,7 @@
 
 #include "apps/nanotune/command.h"
 #include "core/nn/model_spec.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 #include "gapmodel/memory_plan.h"
 #include "gapmodel/paper_table2.h"
 #include "gapmodel/run_inputs.h"
@@ -71,7 +71,7 @@ int RunTable2(const CostOptions& options, const nn::ModelSpec& spec) {
     const PaperTable2Row& p = r.paper;
     std::printf("%-6s %5lld | %6.1f %6.1f (%+6.1f%%) | %6.1f %6.1f (%+7.1f%%) | %5.1f %5.1f (%+4.1f%%) %4.1f"
                 " | %6.1f %5.0f (%+5.1f%%) | %7.1f %6.0f (%+5.1f%%) | %s / %s\n",
-                std::string(train::ToString(p.mode)).c_str(), static_cast<long long>(p.size), r.params * 1e-3,
+                std::string(nn::ToString(p.mode)).c_str(), static_cast<long long>(p.size), r.params * 1e-3,
                 p.params_k, Relative(r.params * 1e-3, p.params_k), r.activations_kb, p.activations_kb,
                 Relative(r.activations_kb, p.activations_kb), r.mmac_per_frame, p.mmac_per_frame,
                 Relative(r.mmac_per_frame, p.mmac_per_frame), r.mmac_per_frame_tight, r.gap9_seconds,
@@ -125,7 +125,7 @@ void PrintLayers(const StepCost& step) {
 }
 
 int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
-  const train::FineTuneMode mode = train::ParseFineTuneMode(options.method);
+  const nn::FineTuneMode mode = nn::ParseFineTuneMode(options.method);
   const Precision precision = ParsePrecision(options.precision);
   const Chip chip = ResolveChip(options.soc, options.soc_file, options.dram);
   const EfficiencyModel& model = PaperCalibration().model;

@@ -44,7 +44,7 @@ CommandRunner SetupDemo(CLI::App& app) {
   return [opt]() {
     using Clock = std::chrono::steady_clock;
     const auto start = Clock::now();
-    const train::FineTuneMode method = train::ParseFineTuneMode(opt->method);
+    const nn::FineTuneMode method = nn::ParseFineTuneMode(opt->method);
     if (!std::filesystem::exists(opt->model)) {
       throw std::runtime_error("no model at " + opt->model +
                                " (make one with `nanotune simulate --preset paper` and `nanotune pretrain`, "

@@ -10,7 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "apps/nanotune/command.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 #include "gapmodel/paper_table2.h"
 #include "gapmodel/planner.h"
 #include "gapmodel/run_inputs.h"
@@ -41,7 +41,7 @@ struct PlanOptions {
 };
 
 json CandidateJson(const PlanCandidate& c) {
-  json out = {{"method", std::string(train::ToString(c.mode))},
+  json out = {{"method", std::string(nn::ToString(c.mode))},
               {"size", c.size},
               {"batch", c.batch},
               {"seconds", c.run.seconds},
@@ -58,7 +58,7 @@ int RunPlan(const PlanOptions& o) {
   request.spec = LoadModelSpec(o.model);
   request.chip = ResolveChip(o.soc, o.soc_file, o.dram);
   request.efficiency = PaperCalibration().model;
-  for (const std::string& m : o.methods) request.methods.push_back(train::ParseFineTuneMode(m));
+  for (const std::string& m : o.methods) request.methods.push_back(nn::ParseFineTuneMode(m));
   request.sizes = o.sizes;
   request.batches = o.batches;
   request.epochs = o.epochs;
@@ -103,14 +103,14 @@ int RunPlan(const PlanOptions& o) {
     char mae[16] = "-";
     if (c.expected_mae) std::snprintf(mae, sizeof mae, "%.3f", *c.expected_mae);
     std::printf("%4zu %-8s %6lld %6lld %10s %7.2f J %8.1f%% %8s %12s %12s\n", i + 1,
-                std::string(train::ToString(c.mode)).c_str(), static_cast<long long>(c.size),
+                std::string(nn::ToString(c.mode)).c_str(), static_cast<long long>(c.size),
                 static_cast<long long>(c.batch), FormatClock(c.run.seconds).c_str(), c.run.joules,
                 100 * c.run.flight_time_share, mae, FormatBytesShort(c.memory.used[1]).c_str(),
                 FormatBytesShort(c.memory.used[2]).c_str());
   }
   if (o.show_dropped) {
     for (const PlanCandidate& c : result.dropped) {
-      std::printf("dropped %-8s size %5lld batch %3lld: %s\n", std::string(train::ToString(c.mode)).c_str(),
+      std::printf("dropped %-8s size %5lld batch %3lld: %s\n", std::string(nn::ToString(c.mode)).c_str(),
                   static_cast<long long>(c.size), static_cast<long long>(c.batch), c.dropped_because.c_str());
     }
   }

@@ -57,7 +57,7 @@ CommandRunner SetupPretrain(CLI::App& app) {
     const std::vector<int> train_frames = train::LabelledFrames(train), val_frames = train::LabelledFrames(val);
     if (train_frames.empty() || val_frames.empty()) throw std::invalid_argument("pretraining needs labelled flights");
     nn::Network network(opt->init.empty() ? nn::InitModel(nn::FrontnetSpec(), opt->seed) : nn::ImportOnnx(opt->init));
-    network.ConfigureTraining({.mode = train::FineTuneMode::kAll,
+    network.ConfigureTraining({.mode = nn::FineTuneMode::kAll,
                                .batch_norm = nn::BatchNormMode::kBatchStatistics,
                                .dropout = true,
                                .dropout_seed = opt->seed + 1});
@@ -147,7 +147,7 @@ CommandRunner SetupFinetune(CLI::App& app) {
   return [opt]() {
     CheckOutputPath(opt->out, opt->force);
     train::FineTuneOptions options;
-    options.method = train::ParseFineTuneMode(opt->method);
+    options.method = nn::ParseFineTuneMode(opt->method);
     options.labels = data::ParseLabelSetup(opt->labels);
     options.dt_s = opt->dt;
     options.lambda_sc = opt->lambda_sc;

@@ -11,7 +11,7 @@ namespace {
 constexpr ExperimentKind kKinds[] = {ExperimentKind::kTable1, ExperimentKind::kSetSize, ExperimentKind::kMethods,
                                      ExperimentKind::kLosses, ExperimentKind::kTable2};
 
-RunSettings FineTuneSetting(train::FineTuneMode method, data::LabelSetup labels, int size, double rate_hz,
+RunSettings FineTuneSetting(nn::FineTuneMode method, data::LabelSetup labels, int size, double rate_hz,
                             double dt_s = 2.0) {
   RunSettings s;
   s.method = method;
@@ -67,7 +67,7 @@ std::string RunSettings::Describe() const {
   if (!finetune) {
     return std::string("no fine-tuning (") + (start == StartModel::kRealWorld ? "real-world" : "sim") + " model)";
   }
-  std::string text = std::string(train::ToString(method)) + " " + data::ToString(labels) + " " +
+  std::string text = std::string(nn::ToString(method)) + " " + data::ToString(labels) + " " +
                      std::to_string(size) + " @ " + report::FormatShort(rate_hz) + " Hz (" + report::FormatShort(flight_seconds()) + " s)";
   if (data::Spec(labels).state_consistency) text += " dt " + report::FormatShort(dt_s) + " s";
   if (set_size != size) text += " [set size " + std::to_string(set_size) + "]";
@@ -86,7 +86,7 @@ RunSettings Baseline(StartModel start) {
 }
 
 Experiment MakeExperiment(ExperimentKind kind, const GridOptions& options) {
-  using train::FineTuneMode;
+  using nn::FineTuneMode;
   using data::LabelSetup;
   Experiment e;
   e.kind = kind;
@@ -113,7 +113,7 @@ Experiment MakeExperiment(ExperimentKind kind, const GridOptions& options) {
     case ExperimentKind::kMethods: {
       e.title = "Fine-tuning methods: MAE vs set size (ideal labels, the whole segment)";
       const std::vector<int> sizes = quick ? std::vector<int>{128, 512} : std::vector<int>{32, 64, 128, 256, 512};
-      for (FineTuneMode method : train::AllFineTuneModes()) {
+      for (FineTuneMode method : nn::AllFineTuneModes()) {
         // The set spans the whole segment: the paper's finding that a longer flight at a
         // lower rate beats a shorter one at a higher rate.
         for (int size : sizes) AddIfPossible(e, FineTuneSetting(method, LabelSetup::kIdeal, size, size / segment), segment);

@@ -19,7 +19,7 @@
 #include <vector>
 
 #include "core/data/label_setup.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 
 namespace nanotune::experiments {
 
@@ -40,7 +40,7 @@ enum class StartModel {
 struct RunSettings {
   bool finetune = true;  // false: the start model as it is (the baseline)
   StartModel start = StartModel::kSimulation;
-  train::FineTuneMode method = train::FineTuneMode::kAll;
+  nn::FineTuneMode method = nn::FineTuneMode::kAll;
   data::LabelSetup labels = data::LabelSetup::kIdeal;
   int size = 512;        // frames acquired from the segment
   double rate_hz = 4.0;  // acquisition rate

@@ -21,7 +21,7 @@ report::CsvRow KeyFields(const RunSettings& s, const RunContext& c) {
   return {c.experiment,
           c.model,
           s.start == StartModel::kRealWorld ? "real" : "sim",
-          s.finetune ? std::string(train::ToString(s.method)) : "none",
+          s.finetune ? std::string(nn::ToString(s.method)) : "none",
           s.finetune ? data::ToString(s.labels) : "-",
           std::to_string(s.set_size),
           std::to_string(s.size),
@@ -110,7 +110,7 @@ RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields) {
   s.start = get("trained_on") == "real" ? StartModel::kRealWorld : StartModel::kSimulation;
   s.finetune = get("method") != "none";
   if (s.finetune) {
-    s.method = train::ParseFineTuneMode(get("method"));
+    s.method = nn::ParseFineTuneMode(get("method"));
     s.labels = data::ParseLabelSetup(get("labels"));
   }
   s.set_size = integer("set_size");

@@ -17,6 +17,7 @@
 #include "core/nn/network.h"
 #include "core/nn/onnx_io.h"
 #include "core/train/finetune.h"
+#include "core/util/mix64.h"
 
 namespace nanotune::experiments {
 namespace {
@@ -24,14 +25,9 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-// SplitMix64: one seed per (base seed, subject, fold), the same for every grid point,
-// so that settings are compared on the same shuffles and augmentations.
-uint64_t Mix(uint64_t seed, uint64_t value) {
-  uint64_t z = seed + 0x9E3779B97F4A7C15ull * (value + 1);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
+// One seed per (base seed, subject, fold), the same for every grid point, so that
+// settings are compared on the same shuffles and augmentations.
+uint64_t Mix(uint64_t seed, uint64_t value) { return MixSeed(seed, value + 1); }
 
 double Seconds(Clock::time_point since) { return std::chrono::duration<double>(Clock::now() - since).count(); }
 

@@ -27,7 +27,7 @@ using report::FormatNumber;
 // Identifies a grid point (every RunSettings field).
 std::string SettingsKey(const RunSettings& s) {
   return std::to_string(s.finetune) + "|" + std::to_string(static_cast<int>(s.start)) + "|" +
-         std::string(train::ToString(s.method)) + "|" + data::ToString(s.labels) + "|" + std::to_string(s.size) +
+         std::string(nn::ToString(s.method)) + "|" + data::ToString(s.labels) + "|" + std::to_string(s.size) +
          "|" + FormatValue(s.rate_hz) + "|" + FormatValue(s.dt_s) + "|" + std::to_string(s.set_size);
 }
 
@@ -85,7 +85,7 @@ void WriteSummaryCsv(const std::vector<GroupSummary>& groups, const std::string&
     std::string reasons;
     for (const std::string& r : g.skip_reasons) reasons += (reasons.empty() ? "" : "; ") + r;
     table.rows.push_back({s.start == StartModel::kRealWorld ? "real" : "sim",
-                          s.finetune ? std::string(train::ToString(s.method)) : "none",
+                          s.finetune ? std::string(nn::ToString(s.method)) : "none",
                           s.finetune ? data::ToString(s.labels) : "-", std::to_string(s.set_size),
                           std::to_string(s.size), FormatValue(s.rate_hz), FormatValue(s.flight_seconds()),
                           FormatValue(s.dt_s), g.evaluated_on, std::to_string(g.runs), std::to_string(g.skipped_runs),
@@ -341,7 +341,7 @@ void Methods(const std::vector<GroupSummary>& groups, const std::string& dir, Ou
       },
       [](const RunSettings& s) { return std::to_string(s.set_size); }, out);
   std::vector<report::PlotSeries> series;
-  for (train::FineTuneMode method : train::AllFineTuneModes()) {
+  for (nn::FineTuneMode method : nn::AllFineTuneModes()) {
     series.push_back(Series(
         PaperMethodName(method), groups, [&](const RunSettings& s) { return s.finetune && s.method == method; },
         [](const RunSettings& s) { return double(s.set_size); }));
@@ -417,14 +417,14 @@ void Table2(const std::vector<GroupSummary>& groups, const std::string& dir, Out
   table.align = {report::Align::kLeft, report::Align::kRight, report::Align::kRight, report::Align::kRight};
   const GroupSummary* baseline = SimBaseline(groups);
   table.rows.push_back({"No fine-tuning", "-", MaeCell(baseline), MaeCell(baseline)});
-  std::vector<train::FineTuneMode> methods;
+  std::vector<nn::FineTuneMode> methods;
   for (const GroupSummary& g : groups) {
     if (g.settings.finetune && std::find(methods.begin(), methods.end(), g.settings.method) == methods.end()) {
       methods.push_back(g.settings.method);
     }
   }
   std::vector<report::PlotSeries> series;
-  for (train::FineTuneMode method : methods) {
+  for (nn::FineTuneMode method : methods) {
     for (int size : {512, 128}) {
       auto cell = [&](bool ssl) {
         return Find(groups, "subject", [&](const RunSettings& s) {
@@ -486,13 +486,13 @@ void AllSettingsTable(const std::vector<GroupSummary>& groups, Output& out) {
 
 }  // namespace
 
-std::string PaperMethodName(train::FineTuneMode method) {
+std::string PaperMethodName(nn::FineTuneMode method) {
   switch (method) {
-    case train::FineTuneMode::kAll: return "all (w+b)";
-    case train::FineTuneMode::kBatchNormOnly: return "bn (w+b)";
-    case train::FineTuneMode::kLastLayerOnly: return "fc (w+b)";
-    case train::FineTuneMode::kBiasOnly: return "all (b)";
-    case train::FineTuneMode::kBiasAndLastLayer: return "all (b) + fc (w+b)";
+    case nn::FineTuneMode::kAll: return "all (w+b)";
+    case nn::FineTuneMode::kBatchNormOnly: return "bn (w+b)";
+    case nn::FineTuneMode::kLastLayerOnly: return "fc (w+b)";
+    case nn::FineTuneMode::kBiasOnly: return "all (b)";
+    case nn::FineTuneMode::kBiasAndLastLayer: return "all (b) + fc (w+b)";
   }
   return "?";
 }

@@ -40,6 +40,6 @@ void WriteSummaries(const Experiment& experiment, const std::vector<RunRow>& row
                     std::ostream& log);
 
 // A method's name in the paper ("all (w+b)", "bn (w+b)", "fc (w+b)", "all (b)", ...).
-std::string PaperMethodName(train::FineTuneMode method);
+std::string PaperMethodName(nn::FineTuneMode method);
 
 }  // namespace nanotune::experiments

@@ -7,9 +7,9 @@
 
 #include <Eigen/Core>
 
-#include "core/nn/mask_kernels.h"
-#include "core/nn/parallel.h"
-#include "core/nn/reductions.h"
+#include "core/nn/internal/mask_kernels.h"
+#include "core/nn/internal/parallel.h"
+#include "core/nn/internal/reductions.h"
 
 namespace nanotune::nn {
 

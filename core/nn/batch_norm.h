@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "core/nn/layer.h"
-#include "core/nn/packed_bits.h"
+#include "core/nn/internal/packed_bits.h"
 
 namespace nanotune::nn {
 

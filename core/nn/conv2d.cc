@@ -9,9 +9,9 @@
 #include <immintrin.h>
 #endif
 
-#include "core/nn/conv_kernels.h"
-#include "core/nn/parallel.h"
-#include "core/nn/reductions.h"
+#include "core/nn/internal/conv_kernels.h"
+#include "core/nn/internal/parallel.h"
+#include "core/nn/internal/reductions.h"
 
 namespace nanotune::nn {
 namespace {

@@ -1,6 +1,6 @@
 #pragma once
 // 2-D convolution (square kernel, any stride and zero padding, optional bias).
-// Forward runs the direct AVX-512 kernels of core/nn/conv_kernels.h where the build
+// Forward runs the direct AVX-512 kernels of core/nn/internal/conv_kernels.h where the build
 // has them, else im2col + Eigen GEMM over chunks of samples. Backward is im2col +
 // GEMM per chunk (weight gradient: dY col^T; input gradient: col2im(W^T dY)),
 // recomputing im2col instead of keeping it.

@@ -176,15 +176,15 @@ BatchActivation& Network::RunInference(const Tensor& images, size_t end_step) {
 void Network::ConfigureTraining(const TrainingConfig& config) {
   config_ = config;
   const ModelSpec& spec = model_.spec;
-  const int first_layer = train::FirstTrainedLayer(config.mode, spec);
+  const int first_layer = nn::FirstTrainedLayer(config.mode, spec);
   first_backward_step_ = -1;
   for (size_t s = 0; s < steps_.size(); ++s) {
     const int i = steps_[s].layer;
     BackwardNeeds needs;
     if (first_layer >= 0 && i >= first_layer) {
       if (first_backward_step_ < 0) first_backward_step_ = static_cast<int>(s);
-      needs.weight_grad = train::Trains(config.mode, spec, i, train::ParamRole::kWeight);
-      needs.bias_grad = train::Trains(config.mode, spec, i, train::ParamRole::kBias);
+      needs.weight_grad = nn::Trains(config.mode, spec, i, nn::ParamRole::kWeight);
+      needs.bias_grad = nn::Trains(config.mode, spec, i, nn::ParamRole::kBias);
       needs.input_grad = i > first_layer;
     }
     layers_[i]->set_backward_needs(needs);

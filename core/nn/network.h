@@ -9,15 +9,15 @@
 #include <vector>
 
 #include "core/nn/activation.h"
-#include "core/nn/conv_kernels.h"
+#include "core/nn/internal/conv_kernels.h"
 #include "core/nn/layer.h"
 #include "core/nn/model.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 
 namespace nanotune::nn {
 
 struct TrainingConfig {
-  train::FineTuneMode mode = train::FineTuneMode::kAll;
+  nn::FineTuneMode mode = nn::FineTuneMode::kAll;
   BatchNormMode batch_norm = BatchNormMode::kRunningStatistics;
   bool dropout = true;
   uint64_t dropout_seed = 0;

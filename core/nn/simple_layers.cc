@@ -8,8 +8,8 @@
 #include <cassert>
 #include <limits>
 
-#include "core/nn/mask_kernels.h"
-#include "core/nn/parallel.h"
+#include "core/nn/internal/mask_kernels.h"
+#include "core/nn/internal/parallel.h"
 #include "core/util/mix64.h"
 
 namespace nanotune::nn {

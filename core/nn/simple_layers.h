@@ -2,7 +2,7 @@
 // The parameter-free layers: ReLU, MaxPool2d, Dropout, Flatten.
 
 #include "core/nn/layer.h"
-#include "core/nn/packed_bits.h"
+#include "core/nn/internal/packed_bits.h"
 
 namespace nanotune::nn {
 

@@ -17,7 +17,7 @@
 namespace nanotune::train {
 
 struct FineTuneOptions {
-  FineTuneMode method = FineTuneMode::kAll;
+  nn::FineTuneMode method = nn::FineTuneMode::kAll;
   data::LabelSetup labels = data::LabelSetup::kIdeal;
   double dt_s = 2.0;        // state-consistency time delta (the paper's best)
   double lambda_sc = 1.0;   // L = L_task + lambda_sc * L_sc

@@ -5,6 +5,8 @@
 #include <random>
 #include <stdexcept>
 
+#include "core/util/mix64.h"
+
 namespace nanotune::train {
 
 std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool shuffle) {
@@ -13,7 +15,7 @@ std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool sh
   if (!shuffle) return order;
   // Fisher-Yates with our own index draw: std::shuffle's use of the engine is
   // library-specific, this is the same everywhere.
-  std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(epoch) + 1);
+  std::mt19937_64 rng(MixSeed(seed, static_cast<uint64_t>(epoch)));
   for (int64_t i = items - 1; i > 0; --i) {
     const int64_t j = static_cast<int64_t>(rng() % static_cast<uint64_t>(i + 1));
     std::swap(order[i], order[j]);

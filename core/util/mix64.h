@@ -14,4 +14,8 @@ inline uint64_t Mix64(uint64_t z) {
   return z ^ (z >> 31);
 }
 
+// An independent seed for item `index` of a stream seeded with `seed` (the SplitMix64
+// sequence: Mix64 of the seed advanced `index` steps).
+inline uint64_t MixSeed(uint64_t seed, uint64_t index) { return Mix64(seed + 0x9e3779b97f4a7c15ULL * index); }
+
 }  // namespace nanotune

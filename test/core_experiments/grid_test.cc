@@ -8,7 +8,7 @@ namespace nanotune::experiments {
 namespace {
 
 using data::LabelSetup;
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 int FineTunes(const Experiment& e) {
   int n = 0;

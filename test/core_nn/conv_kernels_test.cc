@@ -10,7 +10,7 @@
 #include <string>
 
 #include "core/nn/conv2d.h"
-#include "core/nn/conv_kernels.h"
+#include "core/nn/internal/conv_kernels.h"
 #include "core/nn/network.h"
 #include "test/core_nn/test_util.h"
 

@@ -4,7 +4,7 @@
 
 #include "core/nn/batch_norm.h"
 #include "core/nn/network.h"
-#include "core/nn/packed_bits.h"
+#include "core/nn/internal/packed_bits.h"
 #include "core/nn/simple_layers.h"
 #include "test/core_nn/test_util.h"
 

@@ -11,7 +11,7 @@
 namespace nanotune::nn {
 namespace {
 
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 // Frontnet's layer sequence on a small input, so the reference stays quick.
 ModelSpec MiniFrontnet() {
@@ -97,7 +97,7 @@ TEST_P(NetworkGradientTest, TrainedGradientsMatchFiniteDifferences) {
 
 std::vector<NetworkCase> Cases() {
   std::vector<NetworkCase> cases;
-  for (FineTuneMode mode : train::AllFineTuneModes()) {
+  for (FineTuneMode mode : nn::AllFineTuneModes()) {
     for (BatchNormMode bn : {BatchNormMode::kRunningStatistics, BatchNormMode::kBatchStatistics}) {
       cases.push_back({mode, bn});
     }
@@ -106,7 +106,7 @@ std::vector<NetworkCase> Cases() {
 }
 
 INSTANTIATE_TEST_SUITE_P(AllMethods, NetworkGradientTest, ::testing::ValuesIn(Cases()), [](const auto& info) {
-  return std::string(train::ToString(info.param.mode)) +
+  return std::string(nn::ToString(info.param.mode)) +
          (info.param.bn == BatchNormMode::kBatchStatistics ? "_batch_stats" : "_running_stats");
 });
 

@@ -28,7 +28,7 @@ TEST(NetworkReferenceTest, TrainingForwardInEvalSemanticsMatchesPredict) {
   // The training path (unfolded batch norm, running statistics, no dropout) computes
   // the same function as the folded inference path.
   Network network(ImportOnnx(test_data::SharedModelPath()));
-  network.ConfigureTraining({.mode = train::FineTuneMode::kAll,
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kAll,
                              .batch_norm = BatchNormMode::kRunningStatistics,
                              .dropout = false});
   const Tensor images = test_data::ReferenceInputs(4);

@@ -68,7 +68,7 @@ TEST(FineTuneTest, IdealFineTuningReducesTheErrorOnTheFineTuneSet) {
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 1));
   const double before = Evaluate(network, flight, frames).mean_mae;
   FineTuneOptions options;
-  options.method = FineTuneMode::kLastLayerOnly;
+  options.method = nn::FineTuneMode::kLastLayerOnly;
   options.epochs = 8;
   options.lr = 1e-2;
   options.progress = false;
@@ -82,7 +82,7 @@ TEST(FineTuneTest, StateConsistencyRunsOnPairsAndIsDeterministic) {
   const data::Flight flight = SyntheticFlight(200);
   const std::vector<int> frames = Range(0, 160);
   FineTuneOptions options;
-  options.method = FineTuneMode::kBatchNormOnly;
+  options.method = nn::FineTuneMode::kBatchNormOnly;
   options.labels = LabelSetup::kScPerfect;
   options.epochs = 1;
   options.progress = false;

@@ -52,7 +52,7 @@ TEST(EpochOrderTest, IsASeededPermutation) {
 TEST(TrainerTest, FitsASmallSetAndReportsEveryEpoch) {
   // Last-layer training on a fixed small set is a convex L1 problem: the loss falls.
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
-  network.ConfigureTraining({.mode = FineTuneMode::kLastLayerOnly, .dropout = false});
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
   RandomObjective objective(16, 5);
   TrainerOptions options;
   options.epochs = 30;

@@ -31,7 +31,7 @@ std::map<std::string, std::vector<float>> Snapshot(const nn::Model& model) {
   return out;
 }
 
-TrainResult TrainSteps(nn::Network& network, int frames, int threads, FineTuneMode mode, BatchNormMode bn) {
+TrainResult TrainSteps(nn::Network& network, int frames, int threads, nn::FineTuneMode mode, BatchNormMode bn) {
   network.ConfigureTraining({.mode = mode, .batch_norm = bn, .dropout = true, .dropout_seed = 5});
   RandomObjective objective(frames, 77);
   TrainerOptions options;
@@ -43,10 +43,10 @@ TrainResult TrainSteps(nn::Network& network, int frames, int threads, FineTuneMo
   return Train(network, objective, options);
 }
 
-class TrainingStepTest : public ::testing::TestWithParam<FineTuneMode> {};
+class TrainingStepTest : public ::testing::TestWithParam<nn::FineTuneMode> {};
 
 TEST_P(TrainingStepTest, FrozenParametersAreBitIdenticalAfterAStep) {
-  const FineTuneMode mode = GetParam();
+  const nn::FineTuneMode mode = GetParam();
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 2));
   const auto before = Snapshot(network.model());
   TrainSteps(network, 32, 2, mode, BatchNormMode::kRunningStatistics);
@@ -57,8 +57,8 @@ TEST_P(TrainingStepTest, FrozenParametersAreBitIdenticalAfterAStep) {
     const int layer = spec.IndexOf(layer_name);
     const bool is_weight = name.ends_with(".weight");
     const bool is_bias = name.ends_with(".bias");
-    const bool trained = (is_weight && Trains(mode, spec, layer, ParamRole::kWeight)) ||
-                         (is_bias && Trains(mode, spec, layer, ParamRole::kBias));
+    const bool trained = (is_weight && nn::Trains(mode, spec, layer, nn::ParamRole::kWeight)) ||
+                         (is_bias && nn::Trains(mode, spec, layer, nn::ParamRole::kBias));
     if (trained) {
       EXPECT_NE(values, after.at(name)) << name << " should have been updated";
     } else {
@@ -74,7 +74,7 @@ struct KeptBudget {
   double bits;    // ReLU masks, pool argmax, dropout mask
 };
 
-KeptBudget NeededBytes(FineTuneMode mode) {
+KeptBudget NeededBytes(nn::FineTuneMode mode) {
   // Conv inputs (for weight gradients), in network order.
   const double conv_inputs = 1 * 96 * 160 + 32 * 24 * 40 + 32 * 12 * 20 * 2 + 64 * 6 * 10 * 2 + 128 * 3 * 5;
   // BN inputs = conv outputs (for gamma gradients).
@@ -85,17 +85,17 @@ KeptBudget NeededBytes(FineTuneMode mode) {
   const double dropout_bits = 1920;
   const double crossing_bits = (relu_bits + pool_bits + dropout_bits) / 8;
   switch (mode) {
-    case FineTuneMode::kAll: return {4 * (conv_inputs + bn_inputs + fc_input), crossing_bits};
-    case FineTuneMode::kBatchNormOnly: return {4 * bn_inputs, crossing_bits};
-    case FineTuneMode::kLastLayerOnly: return {4 * fc_input, 0};
-    case FineTuneMode::kBiasOnly: return {0, crossing_bits};
-    case FineTuneMode::kBiasAndLastLayer: return {4 * fc_input, crossing_bits};
+    case nn::FineTuneMode::kAll: return {4 * (conv_inputs + bn_inputs + fc_input), crossing_bits};
+    case nn::FineTuneMode::kBatchNormOnly: return {4 * bn_inputs, crossing_bits};
+    case nn::FineTuneMode::kLastLayerOnly: return {4 * fc_input, 0};
+    case nn::FineTuneMode::kBiasOnly: return {0, crossing_bits};
+    case nn::FineTuneMode::kBiasAndLastLayer: return {4 * fc_input, crossing_bits};
   }
   return {};
 }
 
 TEST_P(TrainingStepTest, KeptBytesPerFrameAreWithinWhatTheMethodNeeds) {
-  const FineTuneMode mode = GetParam();
+  const nn::FineTuneMode mode = GetParam();
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 2));
   const TrainResult result = TrainSteps(network, 32, 2, mode, BatchNormMode::kRunningStatistics);
   const KeptBudget need = NeededBytes(mode);
@@ -104,23 +104,23 @@ TEST_P(TrainingStepTest, KeptBytesPerFrameAreWithinWhatTheMethodNeeds) {
   const double channels = 32 + 32 * 2 + 64 * 2 + 128 * 2;
   const double allowance = ((channels + 32 + 1) * 8 + channels * 8) / 32.0;
   const double bound = need.floats + need.bits + (need.bits > 0 ? allowance : 0);
-  EXPECT_LE(result.kept_bytes_per_frame, bound) << ToString(mode);
-  EXPECT_GE(result.kept_bytes_per_frame, need.floats + need.bits) << ToString(mode);
+  EXPECT_LE(result.kept_bytes_per_frame, bound) << nn::ToString(mode);
+  EXPECT_GE(result.kept_bytes_per_frame, need.floats + need.bits) << nn::ToString(mode);
 }
 
 TEST_P(TrainingStepTest, SameSeedSameBitsWithOneOrTwoThreads) {
-  const FineTuneMode mode = GetParam();
+  const nn::FineTuneMode mode = GetParam();
   for (BatchNormMode bn : {BatchNormMode::kRunningStatistics, BatchNormMode::kBatchStatistics}) {
     nn::Network one(nn::InitModel(nn::FrontnetSpec(), 4));
     nn::Network two(nn::InitModel(nn::FrontnetSpec(), 4));
     const TrainResult r1 = TrainSteps(one, 70, 1, mode, bn);  // 3 batches, the last one short
     const TrainResult r2 = TrainSteps(two, 70, 2, mode, bn);
-    EXPECT_EQ(Snapshot(one.model()), Snapshot(two.model())) << ToString(mode);
+    EXPECT_EQ(Snapshot(one.model()), Snapshot(two.model())) << nn::ToString(mode);
     EXPECT_EQ(r1.epochs[0].loss, r2.epochs[0].loss);
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(AllMethods, TrainingStepTest, ::testing::ValuesIn(AllFineTuneModes()),
+INSTANTIATE_TEST_SUITE_P(AllMethods, TrainingStepTest, ::testing::ValuesIn(nn::AllFineTuneModes()),
                          [](const auto& info) { return std::string(ToString(info.param)); });
 
 }  // namespace

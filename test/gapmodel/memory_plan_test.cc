@@ -8,7 +8,7 @@ namespace nanotune::gapmodel {
 namespace {
 
 using L = MemoryLevel;
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 TEST(MemoryPlanTest, ExactlyFullFits) {
   const int64_t capacity[3] = {100, 1000, 5000};

@@ -11,7 +11,7 @@
 namespace nanotune::gapmodel {
 namespace {
 
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 PlanRequest Gap9Request() {
   PlanRequest r;

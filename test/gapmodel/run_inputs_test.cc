@@ -5,7 +5,7 @@
 
 #include <gtest/gtest.h>
 
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 #include "gapmodel/step_cost.h"
 
 namespace nanotune::gapmodel {
@@ -22,13 +22,13 @@ TEST(RunInputsTest, RealOnnxModelCostsTheSameAsTheBuiltInDescription) {
   if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not present";
   const nn::ModelSpec from_file = LoadModelSpec(path);
   const nn::ModelSpec built_in = nn::FrontnetSpec();
-  for (train::FineTuneMode mode : train::AllFineTuneModes()) {
+  for (nn::FineTuneMode mode : nn::AllFineTuneModes()) {
     const StepCost a = ComputeStepCost(from_file, mode);
     const StepCost b = ComputeStepCost(built_in, mode);
-    EXPECT_EQ(a.trainable_params, b.trainable_params) << train::ToString(mode);
-    EXPECT_EQ(a.macs.Total(Counting::kPaper), b.macs.Total(Counting::kPaper)) << train::ToString(mode);
-    EXPECT_EQ(a.stored.elements, b.stored.elements) << train::ToString(mode);
-    EXPECT_EQ(a.stored.mask_bits, b.stored.mask_bits) << train::ToString(mode);
+    EXPECT_EQ(a.trainable_params, b.trainable_params) << nn::ToString(mode);
+    EXPECT_EQ(a.macs.Total(Counting::kPaper), b.macs.Total(Counting::kPaper)) << nn::ToString(mode);
+    EXPECT_EQ(a.stored.elements, b.stored.elements) << nn::ToString(mode);
+    EXPECT_EQ(a.stored.mask_bits, b.stored.mask_bits) << nn::ToString(mode);
   }
 }
 

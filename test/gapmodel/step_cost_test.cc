@@ -9,12 +9,12 @@
 #include <gtest/gtest.h>
 
 #include "core/nn/model_spec.h"
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 
 namespace nanotune::gapmodel {
 namespace {
 
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 // The eight convolutions of PULP-Frontnet 160x32, from the DESIGN.md table.
 struct Conv {
@@ -115,12 +115,12 @@ TEST(StepCostTest, PaperCountingReproducesTableTwoMacs) {
 TEST(StepCostTest, TightCountingUsesTheOutputGrid) {
   const nn::ModelSpec spec = nn::FrontnetSpec();
   const Sums s = FrontnetSums();
-  for (FineTuneMode mode : train::AllFineTuneModes()) {
+  for (FineTuneMode mode : nn::AllFineTuneModes()) {
     const MacCounts m = ComputeStepCost(spec, mode).macs;
     const bool crosses_convs = mode != FineTuneMode::kLastLayerOnly;
     EXPECT_EQ(m.Total(Counting::kPaper) - m.Total(Counting::kTight),
               crosses_convs ? s.conv_input_grad_except_first - s.conv_forward_except_first : 0)
-        << train::ToString(mode);
+        << nn::ToString(mode);
   }
   EXPECT_EQ(ComputeStepCost(spec, FineTuneMode::kAll).macs.Total(Counting::kTight), 39'793'920);
 }

@@ -10,7 +10,7 @@
 namespace nanotune::gapmodel {
 namespace {
 
-using train::FineTuneMode;
+using nn::FineTuneMode;
 
 // Table II's times, typed in here from the paper as m:ss (GAP9, GAP8) for 512 and
 // 128 frames: independent of the library's copy.
@@ -37,8 +37,8 @@ TEST(TimeModelTest, EveryTableTwoTimeWithinFivePercent) {
     for (const auto& [frames, times] : runs) {
       const double s9 = EstimateRun(step, frames, 5, 0, gap9, model).seconds;
       const double s8 = EstimateRun(step, frames, 5, 0, gap8, model).seconds;
-      EXPECT_NEAR(s9 / times.first, 1, 0.05) << train::ToString(t.mode) << " " << frames << " GAP9";
-      EXPECT_NEAR(s8 / times.second, 1, 0.05) << train::ToString(t.mode) << " " << frames << " GAP8";
+      EXPECT_NEAR(s9 / times.first, 1, 0.05) << nn::ToString(t.mode) << " " << frames << " GAP9";
+      EXPECT_NEAR(s8 / times.second, 1, 0.05) << nn::ToString(t.mode) << " " << frames << " GAP8";
       checked += 2;
     }
   }

@@ -1,4 +1,4 @@
-#include "core/nn/conv_kernels.h"
+#include "core/nn/internal/conv_kernels.h"
 
 #include <algorithm>
 #include <array>
@@ -12,7 +12,7 @@
 #include <immintrin.h>
 #endif
 
-#include "core/nn/parallel.h"
+#include "core/nn/internal/parallel.h"
 
 namespace nanotune::nn {
 namespace {

@@ -8,7 +8,7 @@
 
 #include "core/nn/model_spec.h"
 
-namespace nanotune::train {
+namespace nanotune::nn {
 
 enum class FineTuneMode {
   kAll,                // "all": every weight and bias
@@ -29,13 +29,13 @@ const std::vector<FineTuneMode>& AllFineTuneModes();
 
 // Whether `mode` trains the `role` parameter of layer `layer_index` of `spec`
 // (false for layers that have no such parameter).
-bool Trains(FineTuneMode mode, const nn::ModelSpec& spec, int layer_index, ParamRole role);
+bool Trains(FineTuneMode mode, const ModelSpec& spec, int layer_index, ParamRole role);
 
 // Number of parameters the mode trains.
-int64_t TrainableParameterCount(FineTuneMode mode, const nn::ModelSpec& spec);
+int64_t TrainableParameterCount(FineTuneMode mode, const ModelSpec& spec);
 
 // Index of the first layer that holds a trained parameter: the backward pass
 // stops there (no input gradient is needed in front of it). -1 if none.
-int FirstTrainedLayer(FineTuneMode mode, const nn::ModelSpec& spec);
+int FirstTrainedLayer(FineTuneMode mode, const ModelSpec& spec);
 
-}  // namespace nanotune::train
+}  // namespace nanotune::nn

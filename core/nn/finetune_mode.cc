@@ -1,8 +1,8 @@
-#include "core/train/finetune_mode.h"
+#include "core/nn/finetune_mode.h"
 
 #include <stdexcept>
 
-namespace nanotune::train {
+namespace nanotune::nn {
 
 std::string_view ToString(FineTuneMode mode) {
   switch (mode) {
@@ -30,7 +30,7 @@ FineTuneMode ParseFineTuneMode(std::string_view name) {
                               "' (expected one of: all, bn, fc, bias, bias_fc)");
 }
 
-bool Trains(FineTuneMode mode, const nn::ModelSpec& spec, int layer_index, ParamRole role) {
+bool Trains(FineTuneMode mode, const ModelSpec& spec, int layer_index, ParamRole role) {
   const nn::LayerSpec& layer = spec.layers.at(layer_index);
   const bool exists = role == ParamRole::kWeight ? layer.WeightCount() > 0 : layer.BiasCount() > 0;
   if (!exists) return false;
@@ -45,7 +45,7 @@ bool Trains(FineTuneMode mode, const nn::ModelSpec& spec, int layer_index, Param
   return false;
 }
 
-int64_t TrainableParameterCount(FineTuneMode mode, const nn::ModelSpec& spec) {
+int64_t TrainableParameterCount(FineTuneMode mode, const ModelSpec& spec) {
   int64_t total = 0;
   for (int i = 0; i < static_cast<int>(spec.layers.size()); ++i) {
     if (Trains(mode, spec, i, ParamRole::kWeight)) total += spec.layers[i].WeightCount();
@@ -54,11 +54,11 @@ int64_t TrainableParameterCount(FineTuneMode mode, const nn::ModelSpec& spec) {
   return total;
 }
 
-int FirstTrainedLayer(FineTuneMode mode, const nn::ModelSpec& spec) {
+int FirstTrainedLayer(FineTuneMode mode, const ModelSpec& spec) {
   for (int i = 0; i < static_cast<int>(spec.layers.size()); ++i) {
     if (Trains(mode, spec, i, ParamRole::kWeight) || Trains(mode, spec, i, ParamRole::kBias)) return i;
   }
   return -1;
 }
 
-}  // namespace nanotune::train
+}  // namespace nanotune::nn
