@@ -6,10 +6,11 @@
 
 #include <Eigen/Core>
 
-#include "core/nn/batch_norm.h"
-#include "core/nn/conv2d.h"
-#include "core/nn/linear.h"
-#include "core/nn/simple_layers.h"
+#include "core/nn/internal/batch_norm.h"
+#include "core/nn/internal/conv2d.h"
+#include "core/nn/internal/linear.h"
+#include "core/nn/internal/network_impl.h"
+#include "core/nn/internal/simple_layers.h"
 
 namespace nanotune::nn {
 
@@ -26,7 +27,7 @@ std::unique_ptr<Layer> MakeLayer(const LayerSpec& spec, LayerParameters* params)
   return nullptr;
 }
 
-Network::Network(Model model) : model_(std::move(model)) {
+NetworkImpl::NetworkImpl(Model model) : model_(std::move(model)) {
   CheckModelShapes(model_);
   // Eigen must not start threads of its own: parallelism (and the fixed order of
   // reductions that makes results independent of the thread count) is ours.
@@ -46,12 +47,12 @@ Network::Network(Model model) : model_(std::move(model)) {
   ConfigureTraining(config_);
 }
 
-void Network::set_threads(int threads) {
+void NetworkImpl::set_threads(int threads) {
   if (threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(threads));
   threads_ = threads;
 }
 
-void Network::CheckInput(const Tensor& images) const {
+void NetworkImpl::CheckInput(const Tensor& images) const {
   const FeatureShape in = model_.spec.input;
   const Shape s = images.shape();
   if (s.n < 1 || s.c != in.c || s.h != in.h || s.w != in.w) {
@@ -61,7 +62,7 @@ void Network::CheckInput(const Tensor& images) const {
   }
 }
 
-LayerContext Network::Context(bool training, uint64_t step) const {
+LayerContext NetworkImpl::Context(bool training, uint64_t step) const {
   LayerContext ctx;
   ctx.threads = threads_;
   ctx.training = training;
@@ -72,7 +73,7 @@ LayerContext Network::Context(bool training, uint64_t step) const {
   return ctx;
 }
 
-Tensor Network::Predict(const Tensor& images) {
+Tensor NetworkImpl::Predict(const Tensor& images) {
   CheckInput(images);
   const BatchActivation& out = RunInference(images, steps_.size());
   const int outputs = static_cast<int>(out.shape().count());
@@ -83,7 +84,7 @@ Tensor Network::Predict(const Tensor& images) {
   return result;
 }
 
-BatchActivation& Network::RunInference(const Tensor& images, size_t end_step) {
+BatchActivation& NetworkImpl::RunInference(const Tensor& images, size_t end_step) {
   const LayerContext ctx = Context(false, 0);
   const auto& specs = model_.spec.layers;
   if (packed_version_ != parameters_version_) {
@@ -173,7 +174,7 @@ BatchActivation& Network::RunInference(const Tensor& images, size_t end_step) {
   return *cm;
 }
 
-void Network::ConfigureTraining(const TrainingConfig& config) {
+void NetworkImpl::ConfigureTraining(const TrainingConfig& config) {
   config_ = config;
   const ModelSpec& spec = model_.spec;
   const int first_layer = nn::FirstTrainedLayer(config.mode, spec);
@@ -211,7 +212,7 @@ void Network::ConfigureTraining(const TrainingConfig& config) {
   batch_ = 0;
 }
 
-Tensor Network::TrainingForward(const Tensor& images, uint64_t step) {
+Tensor NetworkImpl::TrainingForward(const Tensor& images, uint64_t step) {
   CheckInput(images);
   const LayerContext ctx = Context(true, step);
   batch_ = images.shape().n;
@@ -243,7 +244,7 @@ Tensor Network::TrainingForward(const Tensor& images, uint64_t step) {
   return result;
 }
 
-void Network::Backward(const Tensor& output_grad) {
+void NetworkImpl::Backward(const Tensor& output_grad) {
   if (batch_ == 0) throw std::logic_error("Network::Backward called before TrainingForward");
   const FeatureShape out_shape = model_.spec.output();
   const Shape g = output_grad.shape();
@@ -270,7 +271,7 @@ void Network::Backward(const Tensor& output_grad) {
   }
 }
 
-std::vector<TrainedParameter> Network::TrainedParameters() {
+std::vector<TrainedParameter> NetworkImpl::TrainedParameters() {
   ++parameters_version_;  // the caller may change the values: Predict repacks
   std::vector<TrainedParameter> result;
   for (size_t i = 0; i < layers_.size(); ++i) {
@@ -286,12 +287,31 @@ std::vector<TrainedParameter> Network::TrainedParameters() {
   return result;
 }
 
-double Network::KeptBytesPerFrame() const {
+double NetworkImpl::KeptBytesPerFrame() const {
   if (batch_ == 0) return 0.0;
   int64_t bytes = input_.bytes();
   for (const auto& kept : kept_) bytes += kept.bytes();
   for (const auto& step : steps_) bytes += layers_[step.layer]->kept_bytes();
   return static_cast<double>(bytes) / batch_;
 }
+
+Network::Network(Model model) : impl_(std::make_unique<NetworkImpl>(std::move(model))) {}
+Network::~Network() = default;
+Network::Network(Network&&) noexcept = default;
+Network& Network::operator=(Network&&) noexcept = default;
+
+const Model& Network::model() const { return impl_->model(); }
+const ModelSpec& Network::spec() const { return impl_->spec(); }
+void Network::set_threads(int threads) { impl_->set_threads(threads); }
+int Network::threads() const { return impl_->threads(); }
+Tensor Network::Predict(const Tensor& images) { return impl_->Predict(images); }
+void Network::ConfigureTraining(const TrainingConfig& config) { impl_->ConfigureTraining(config); }
+const TrainingConfig& Network::training_config() const { return impl_->training_config(); }
+Tensor Network::TrainingForward(const Tensor& images, uint64_t step) {
+  return impl_->TrainingForward(images, step);
+}
+void Network::Backward(const Tensor& output_grad) { impl_->Backward(output_grad); }
+std::vector<TrainedParameter> Network::TrainedParameters() { return impl_->TrainedParameters(); }
+double Network::KeptBytesPerFrame() const { return impl_->KeptBytesPerFrame(); }
 
 }  // namespace nanotune::nn

@@ -8,20 +8,13 @@
 #include <string>
 #include <vector>
 
-#include "core/nn/activation.h"
-#include "core/nn/internal/conv_kernels.h"
-#include "core/nn/layer.h"
 #include "core/nn/model.h"
-#include "core/nn/finetune_mode.h"
+#include "core/nn/tensor.h"
+#include "core/nn/training_config.h"
 
 namespace nanotune::nn {
 
-struct TrainingConfig {
-  nn::FineTuneMode mode = nn::FineTuneMode::kAll;
-  BatchNormMode batch_norm = BatchNormMode::kRunningStatistics;
-  bool dropout = true;
-  uint64_t dropout_seed = 0;
-};
+class NetworkImpl;  // core/nn/internal/network_impl.h: layers, kernels, buffers
 
 // A parameter that the configured method trains, with its gradient from the last Backward.
 struct TrainedParameter {
@@ -33,18 +26,21 @@ struct TrainedParameter {
 class Network {
  public:
   explicit Network(Model model);  // throws std::invalid_argument on inconsistent shapes
+  ~Network();
+  Network(Network&&) noexcept;
+  Network& operator=(Network&&) noexcept;
 
-  const Model& model() const { return model_; }
-  const ModelSpec& spec() const { return model_.spec; }
+  const Model& model() const;
+  const ModelSpec& spec() const;
   void set_threads(int threads);
-  int threads() const { return threads_; }
+  int threads() const;
 
   // Inference: images [N, c, h, w] as the spec's input (pixel values as floats) ->
   // outputs [N, out]. Running-statistics batch norm, no dropout.
   Tensor Predict(const Tensor& images);
 
   void ConfigureTraining(const TrainingConfig& config);
-  const TrainingConfig& training_config() const { return config_; }
+  const TrainingConfig& training_config() const;
   // Training forward at training step `step` (mixes into the dropout mask).
   Tensor TrainingForward(const Tensor& images, uint64_t step);
   // dL/doutputs [N, out] of the last TrainingForward -> gradients of the trained parameters.
@@ -55,40 +51,7 @@ class Network {
   double KeptBytesPerFrame() const;
 
  private:
-  struct Step {
-    int layer;              // index into layers_ / spec.layers
-    bool keep_output;       // the next step's backward reads this output
-  };
-  void CheckInput(const Tensor& images) const;
-  // The inference path (folded batch norm, fused kernels) over steps [0, end_step);
-  // the result lives in the inference buffers until the next call.
-  BatchActivation& RunInference(const Tensor& images, size_t end_step);
-  LayerContext Context(bool training, uint64_t step) const;
-
-  Model model_;
-  std::vector<std::unique_ptr<Layer>> layers_;
-  std::vector<Step> steps_;  // execution order; a ReLU fused into its BatchNorm is absent
-  int threads_ = 1;
-  TrainingConfig config_;
-  int first_backward_step_ = -1;  // backward runs steps_[last .. first_backward_step_]
-  bool keep_input_ = false;
-  size_t frozen_prefix_end_ = 0;  // training forward runs steps [0, this) as inference
-
-  // Training-forward state.
-  int batch_ = 0;
-  BatchActivation input_;
-  std::vector<BatchActivation> kept_;  // per step, allocated only when keep_output
-  BatchActivation scratch_[2];
-  BatchActivation grad_[2];
-
-  // Inference state. Conv weights are packed for the direct kernels at the first
-  // Predict after TrainedParameters() (the only way to change them) was last called.
-  uint64_t parameters_version_ = 0;
-  uint64_t packed_version_ = ~uint64_t{0};
-  std::vector<PackedConvWeights> packed_;                // per layer; empty unless a conv
-  std::vector<PixelMajorActivation> predict_pixel_major_;  // per step output (+ the input)
-  BatchActivation predict_channel_major_[2];
-  std::vector<float> predict_scale_, predict_shift_;
+  std::unique_ptr<NetworkImpl> impl_;
 };
 
 }  // namespace nanotune::nn

@@ -9,7 +9,7 @@
 #include <cstring>
 #include <string>
 
-#include "core/nn/conv2d.h"
+#include "core/nn/internal/conv2d.h"
 #include "core/nn/internal/conv_kernels.h"
 #include "core/nn/network.h"
 #include "test/core_nn/test_util.h"

@@ -2,10 +2,10 @@
 // input and parameter gradients against central finite differences.
 #include <gtest/gtest.h>
 
-#include "core/nn/batch_norm.h"
+#include "core/nn/internal/batch_norm.h"
 #include "core/nn/network.h"
 #include "core/nn/internal/packed_bits.h"
-#include "core/nn/simple_layers.h"
+#include "core/nn/internal/simple_layers.h"
 #include "test/core_nn/test_util.h"
 
 namespace nanotune::nn {

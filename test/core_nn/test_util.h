@@ -4,7 +4,7 @@
 #include <random>
 #include <vector>
 
-#include "core/nn/activation.h"
+#include "core/nn/internal/activation.h"
 #include "core/nn/model.h"
 #include "test/core_nn/reference_util.h"
 

@@ -3,7 +3,7 @@
 
 #include <gtest/gtest.h>
 
-#include "core/nn/batch_norm.h"
+#include "core/nn/internal/batch_norm.h"
 
 namespace nanotune::nn {
 namespace {

@@ -24,8 +24,8 @@
 
 #include <cstdint>
 
-#include "core/nn/activation.h"
-#include "core/nn/conv2d.h"
+#include "core/nn/internal/activation.h"
+#include "core/nn/internal/conv2d.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/tensor.h"
 

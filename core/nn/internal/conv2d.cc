@@ -1,4 +1,4 @@
-#include "core/nn/conv2d.h"
+#include "core/nn/internal/conv2d.h"
 
 #include <algorithm>
 #include <cassert>

@@ -7,7 +7,7 @@
 
 #include <vector>
 
-#include "core/nn/layer.h"
+#include "core/nn/internal/layer.h"
 #include "core/nn/internal/packed_bits.h"
 
 namespace nanotune::nn {

@@ -1,4 +1,4 @@
-#include "core/nn/linear.h"
+#include "core/nn/internal/linear.h"
 
 #include <cassert>
 

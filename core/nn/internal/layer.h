@@ -1,21 +1,17 @@
 #pragma once
 // Float layers of the network (the GAP9 path). Each layer runs forward and backward
-// on channel-major batch activations (core/nn/activation.h). What the backward pass
+// on channel-major batch activations (core/nn/internal/activation.h). What the backward pass
 // must compute is declared up front (BackwardNeeds), so a layer keeps only what that
 // backward needs and does no work a fine-tuning method does not ask for.
 
 #include <cstdint>
 #include <memory>
 
-#include "core/nn/activation.h"
+#include "core/nn/internal/activation.h"
 #include "core/nn/model.h"
+#include "core/nn/training_config.h"
 
 namespace nanotune::nn {
-
-enum class BatchNormMode {
-  kBatchStatistics,    // PyTorch train(): normalise by batch statistics, update running ones
-  kRunningStatistics,  // PyTorch eval(): normalise by the running statistics
-};
 
 struct LayerContext {
   int threads = 1;

@@ -1,4 +1,4 @@
-#include "core/nn/batch_norm.h"
+#include "core/nn/internal/batch_norm.h"
 
 #include <cassert>
 #include <cmath>

@@ -1,4 +1,4 @@
-#include "core/nn/activation.h"
+#include "core/nn/internal/activation.h"
 
 #include <algorithm>
 #include <cstring>

@@ -1,4 +1,4 @@
-#include "core/nn/simple_layers.h"
+#include "core/nn/internal/simple_layers.h"
 
 #if defined(__AVX512F__) && defined(__BMI2__)
 #include <immintrin.h>

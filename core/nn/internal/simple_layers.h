@@ -1,7 +1,7 @@
 #pragma once
 // The parameter-free layers: ReLU, MaxPool2d, Dropout, Flatten.
 
-#include "core/nn/layer.h"
+#include "core/nn/internal/layer.h"
 #include "core/nn/internal/packed_bits.h"
 
 namespace nanotune::nn {

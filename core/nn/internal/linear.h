@@ -1,7 +1,7 @@
 #pragma once
 // Fully connected layer on feature-major activations: Y (out x N) = W X + b.
 
-#include "core/nn/layer.h"
+#include "core/nn/internal/layer.h"
 
 namespace nanotune::nn {
 
