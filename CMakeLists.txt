@@ -1,5 +1,6 @@
 cmake_minimum_required(VERSION 3.25)
-project(nanotune VERSION 0.1.0 LANGUAGES C CXX)
+project(nanotune VERSION 0.2.0 LANGUAGES C CXX
+        DESCRIPTION "On-device self-supervised fine-tuning of PULP-Frontnet for nano-drones")
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -13,9 +14,11 @@ option(NANOTUNE_NATIVE "Optimise for the build machine's CPU (-march=native)" ON
 option(NANOTUNE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(NANOTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
 
-# Where the paper, the reference model and the design notes live (read-only).
+# Where the paper, the reference model and the design notes live (read-only); only the
+# tests and the build tree's data folder use it, never an installed binary.
 set(NANOTUNE_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "The shared/ folder")
 
+include(GNUInstallDirs)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs dnn)
 find_package(Ceres 2.1 REQUIRED)
@@ -27,7 +30,8 @@ pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 
-# Flags for the project's own code only (third-party headers are SYSTEM includes).
+# Flags for the project's own code only (third-party headers are SYSTEM includes);
+# linked privately, so they never reach a consumer of the installed package.
 add_library(nanotune_flags INTERFACE)
 target_compile_options(nanotune_flags INTERFACE -Wall -Wextra -Wpedantic -Wno-sign-compare
   # GCC 12 reports false "may be used uninitialized" inside Eigen's AVX-512 intrinsics.
@@ -39,19 +43,20 @@ if(NANOTUNE_SANITIZE)
   target_compile_options(nanotune_flags INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
   target_link_options(nanotune_flags INTERFACE -fsanitize=address,undefined)
 endif()
-target_include_directories(nanotune_flags INTERFACE ${CMAKE_SOURCE_DIR})
-target_compile_definitions(nanotune_flags INTERFACE
-  NANOTUNE_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
-  NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
 
 include(cmake/Lcm.cmake)
+include(cmake/NanotuneModule.cmake)
 
+# Bottom to top: a module links only the ones before it.
 add_subdirectory(lcm_types)
 add_subdirectory(core)
 add_subdirectory(quant)
 add_subdirectory(gapmodel)
 add_subdirectory(services)
 add_subdirectory(apps)
+add_subdirectory(models)
+
+include(cmake/Package.cmake)
 
 if(NANOTUNE_BUILD_TESTS)
   enable_testing()

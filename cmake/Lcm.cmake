@@ -8,6 +8,8 @@
 # the package's __init__.py on every call, so per-file commands would race in a
 # parallel build and leave stale imports behind when a type is removed.
 find_program(LCM_GEN_EXECUTABLE lcm-gen REQUIRED)
+set(NANOTUNE_PYTHON_INSTALL_DIR lib/python3/dist-packages CACHE STRING
+    "Where the Python LCM bindings are installed, relative to the prefix")
 
 function(nanotune_lcm_generate)
   cmake_parse_arguments(ARG "" "TARGET;PACKAGE" "SOURCES" ${ARGN})
@@ -32,6 +34,12 @@ function(nanotune_lcm_generate)
   add_custom_target(${ARG_TARGET}_gen DEPENDS ${outputs})
   add_library(${ARG_TARGET} INTERFACE)
   add_dependencies(${ARG_TARGET} ${ARG_TARGET}_gen)
-  target_include_directories(${ARG_TARGET} SYSTEM INTERFACE ${out_dir})
+  target_include_directories(${ARG_TARGET} SYSTEM INTERFACE
+    $<BUILD_INTERFACE:${out_dir}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/nanotune>)
   target_link_libraries(${ARG_TARGET} INTERFACE PkgConfig::LCM)
+  # Installed: the C++ headers beside the other public headers, the Python package where
+  # Debian's python3 looks (import ${ARG_PACKAGE}).
+  install(DIRECTORY ${out_dir}/${ARG_PACKAGE} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/nanotune COMPONENT dev)
+  install(DIRECTORY ${py_package_dir} DESTINATION ${NANOTUNE_PYTHON_INSTALL_DIR} COMPONENT runtime
+          PATTERN "__pycache__" EXCLUDE)
 endfunction()

@@ -1,9 +1,42 @@
-# core: the float path (nn, train, geometry, data, sim). One library; each
-# subfolder is a module with its own public headers and tests in test/core_<module>.
-file(GLOB_RECURSE NANOTUNE_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-add_library(nanotune_core ${NANOTUNE_CORE_SOURCES})
-target_link_libraries(nanotune_core
-  PUBLIC nanotune_flags nanotune_lcm_types Eigen3::Eigen ${OpenCV_LIBS} Ceres::ceres OpenMP::OpenMP_CXX
-  PRIVATE onnx onnx_proto protobuf::libprotobuf)
-target_include_directories(nanotune_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-target_compile_definitions(nanotune_core PRIVATE ONNX_ML=1 ONNX_NAMESPACE=onnx)
+# core: the float path, one library per module. Each may depend only on the modules
+# listed before it (scripts/check_layering.py checks the includes against these lists).
+
+nanotune_add_module(NAME util DIR ${CMAKE_CURRENT_SOURCE_DIR}/util
+  SOURCES atomic_file.cc cpu_isa.cc csv.cc)
+
+nanotune_add_module(NAME nn DIR ${CMAKE_CURRENT_SOURCE_DIR}/nn
+  SOURCES finetune_mode.cc model.cc model_spec.cc network.cc onnx_io.cc tensor.cc
+          internal/activation.cc internal/batch_norm.cc internal/conv2d.cc
+          internal/conv_kernels.cc internal/linear.cc internal/simple_layers.cc
+  PUBLIC_DEPS nanotune::util Eigen3::Eigen
+  PRIVATE_DEPS OpenMP::OpenMP_CXX onnx onnx_proto protobuf::libprotobuf)
+target_compile_definitions(nanotune_nn PRIVATE ONNX_ML=1 ONNX_NAMESPACE=onnx)
+
+nanotune_add_module(NAME geometry DIR ${CMAKE_CURRENT_SOURCE_DIR}/geometry
+  SOURCES state_consistency.cc
+  PUBLIC_DEPS Eigen3::Eigen Ceres::ceres)
+
+nanotune_add_module(NAME data DIR ${CMAKE_CURRENT_SOURCE_DIR}/data
+  SOURCES acquisition.cc augmentation.cc flight_info.cc flight_log.cc frame_tensor.cc
+          label_setup.cc metrics.cc
+  PUBLIC_DEPS nanotune::geometry nanotune::nn nanotune::util opencv_core
+  PRIVATE_DEPS opencv_imgproc opencv_imgcodecs nanotune_lcm_types)
+
+nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
+  SOURCES camera.cc domain.cc motion.cc odometry.cc person.cc renderer.cc room.cc
+          sensor.cc simulator.cc texture.cc
+  PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::util opencv_core
+  PRIVATE_DEPS opencv_imgproc OpenMP::OpenMP_CXX)
+
+nanotune_add_module(NAME train DIR ${CMAKE_CURRENT_SOURCE_DIR}/train
+  SOURCES finetune.cc optimizer.cc pose_loss.cc trainer.cc
+  PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util)
+
+nanotune_add_module(NAME report DIR ${CMAKE_CURRENT_SOURCE_DIR}/report
+  SOURCES markdown.cc plot.cc statistics.cc
+  PUBLIC_DEPS nanotune::util opencv_core
+  PRIVATE_DEPS opencv_imgproc opencv_imgcodecs)
+
+nanotune_add_module(NAME experiments DIR ${CMAKE_CURRENT_SOURCE_DIR}/experiments
+  SOURCES experiment.cc results.cc runner.cc summary.cc
+  PUBLIC_DEPS nanotune::data nanotune::nn nanotune::report nanotune::train nanotune::util)

@@ -1,12 +1,5 @@
-file(GLOB_RECURSE NANOTUNE_QUANT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-if(NANOTUNE_QUANT_SOURCES)
-  add_library(nanotune_quant ${NANOTUNE_QUANT_SOURCES})
-else()
-  # Nothing here yet: an interface target keeps the dependency graph stable.
-  add_library(nanotune_quant INTERFACE)
-endif()
-if(NANOTUNE_QUANT_SOURCES)
-  target_link_libraries(nanotune_quant PUBLIC nanotune_core)
-else()
-  target_link_libraries(nanotune_quant INTERFACE nanotune_core)
-endif()
+# quant: the integer-only GAP8 path (to come: issue 11). Until it has sources, an
+# interface target keeps the dependency graph stable.
+add_library(nanotune_quant INTERFACE)
+add_library(nanotune::quant ALIAS nanotune_quant)
+target_link_libraries(nanotune_quant INTERFACE nanotune::train)

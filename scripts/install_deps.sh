@@ -6,7 +6,7 @@ packages=(
   libeigen3-dev libopencv-dev libceres-dev
   liblcm-dev liblcm-bin liblcm-java libglib2.0-dev default-jre-headless
   libonnx-dev libprotobuf-dev protobuf-compiler
-  libgtest-dev libgmock-dev libbenchmark-dev
+  libgtest-dev libgmock-dev
   libcli11-dev nlohmann-json3-dev
 )
 missing=()

@@ -1,12 +1,5 @@
-file(GLOB_RECURSE NANOTUNE_SERVICES_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-if(NANOTUNE_SERVICES_SOURCES)
-  add_library(nanotune_services ${NANOTUNE_SERVICES_SOURCES})
-else()
-  # Nothing here yet: an interface target keeps the dependency graph stable.
-  add_library(nanotune_services INTERFACE)
-endif()
-if(NANOTUNE_SERVICES_SOURCES)
-  target_link_libraries(nanotune_services PUBLIC nanotune_gapmodel nanotune_quant)
-else()
-  target_link_libraries(nanotune_services INTERFACE nanotune_gapmodel nanotune_quant)
-endif()
+# services: the LCM daemon's parts (to come: issue 12). Until it has sources, an
+# interface target keeps the dependency graph stable.
+add_library(nanotune_services INTERFACE)
+add_library(nanotune::services ALIAS nanotune_services)
+target_link_libraries(nanotune_services INTERFACE nanotune::gapmodel nanotune::quant)

@@ -1,6 +1,31 @@
-# One GoogleTest executable per folder: test/<module>/*_test.cc -> test_<module>.
+# One GoogleTest executable per module: test/<folder>/*_test.cc -> test_<folder>, linked
+# to the one library it tests (and what that library exposes). test/common holds the
+# helpers several suites share; test/apps runs the `nanotune` executable itself.
 find_package(GTest REQUIRED)
 include(GoogleTest)
+
+add_library(nanotune_test_common STATIC common/flight_test_util.cc)
+target_link_libraries(nanotune_test_common PUBLIC nanotune::data nanotune_lcm_types opencv_imgproc
+  PRIVATE nanotune_flags)
+target_include_directories(nanotune_test_common PUBLIC ${PROJECT_SOURCE_DIR})
+
+# folder -> the library it tests
+set(NANOTUNE_TESTED_core_util nanotune::util)
+set(NANOTUNE_TESTED_core_nn nanotune::nn)
+set(NANOTUNE_TESTED_core_geometry nanotune::geometry)
+set(NANOTUNE_TESTED_core_data nanotune::data)
+set(NANOTUNE_TESTED_core_sim nanotune::sim)
+set(NANOTUNE_TESTED_core_train nanotune::train)
+set(NANOTUNE_TESTED_core_report nanotune::report)
+set(NANOTUNE_TESTED_core_experiments nanotune::experiments)
+set(NANOTUNE_TESTED_quant nanotune::quant)
+set(NANOTUNE_TESTED_gapmodel nanotune::gapmodel)
+set(NANOTUNE_TESTED_services nanotune::services)
+# independent oracles a suite checks against (not nanotune code)
+set(NANOTUNE_TEST_ORACLES_core_nn opencv_dnn opencv_imgcodecs)
+# runs the executable; makes its input flights with the simulator
+set(NANOTUNE_TESTED_apps nanotune::sim)
+
 file(GLOB NANOTUNE_TEST_DIRS LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(dir ${NANOTUNE_TEST_DIRS})
   if(NOT IS_DIRECTORY ${dir})
@@ -11,10 +36,22 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   if(NOT sources)
     continue()
   endif()
+  if(NOT DEFINED NANOTUNE_TESTED_${module})
+    message(FATAL_ERROR "test/${module}: add it to the folder -> library table in test/CMakeLists.txt")
+  endif()
   file(GLOB helpers CONFIGURE_DEPENDS ${dir}/*_util.cc)
   add_executable(test_${module} ${sources} ${helpers})
-  target_link_libraries(test_${module} PRIVATE nanotune_services nanotune_gapmodel nanotune_quant
-    nanotune_core GTest::gtest GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
-  target_compile_definitions(test_${module} PRIVATE NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}")
+  target_link_libraries(test_${module} PRIVATE ${NANOTUNE_TESTED_${module}} ${NANOTUNE_TEST_ORACLES_${module}}
+    nanotune_test_common nanotune_flags
+    GTest::gtest GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
+  target_compile_definitions(test_${module} PRIVATE
+    NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}" NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
+
+# The CLI suite runs the binary: build it first, always (a stale binary is never tested).
+if(TARGET test_apps)
+  add_dependencies(test_apps nanotune)
+endif()
+
+include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)

@@ -12,6 +12,7 @@
 #include "core/nn/onnx_io.h"
 #include "core/sim/simulator.h"
 #include "core/train/finetune.h"
+#include "apps/nanotune/data_dir.h"
 #include "gapmodel/chip.h"
 #include "gapmodel/paper_table2.h"
 #include "gapmodel/time_model.h"
@@ -19,7 +20,7 @@
 namespace nanotune::apps {
 namespace {
 
-std::string DefaultModel() { return std::string(NANOTUNE_SOURCE_DIR) + "/models/frontnet_sim.onnx"; }
+std::string DefaultModel() { return ShippedModelPath().string(); }
 
 void PrintRow(const char* name, const data::RegressionMetrics& m, double baseline_mae) {
   const double change = baseline_mae > 0 ? 100.0 * (m.mean_mae / baseline_mae - 1.0) : 0.0;

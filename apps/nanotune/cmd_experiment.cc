@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "apps/nanotune/command.h"
+#include "apps/nanotune/data_dir.h"
 #include "core/experiments/experiment.h"
 #include "core/experiments/runner.h"
 
@@ -61,7 +62,7 @@ void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& 
 // One experiment's subcommand: its flags, and the runner.
 CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
   auto f = std::make_shared<ExperimentFlags>();
-  f->model = (fs::path(NANOTUNE_SOURCE_DIR) / "models" / "frontnet_sim.onnx").string();
+  f->model = ShippedModelPath().string();
   AddFlags(app, kind, *f);
   return [kind, f]() {
     experiments::RunnerOptions options;
@@ -78,12 +79,13 @@ CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
     grid.quick = f->quick;
     grid.segment_s = options.protocol.segment_s;
     if (kind == experiments::ExperimentKind::kTable1 && !f->no_real_world) {
-      const std::string shared = (fs::path(NANOTUNE_SHARED_DIR) / "models" / "frontnet160x32.onnx").string();
-      options.real_world_model_path = !f->real_world_model.empty() ? f->real_world_model
-                                      : fs::is_regular_file(shared) ? shared
-                                                                    : "";
+      options.real_world_model_path =
+          !f->real_world_model.empty() ? f->real_world_model : RealFrontnetPath().string();
       grid.real_world_model = !options.real_world_model_path.empty();
-      if (!grid.real_world_model) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
+      if (!grid.real_world_model) {
+        std::cerr << "table1: no real-world model in " << (DataDir() / "models").string()
+                  << " (give --real-world-model); row A left out\n";
+      }
     }
     const experiments::RunnerReport report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
     std::cerr << "results: " << report.results_csv << "\n";

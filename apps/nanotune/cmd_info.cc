@@ -1,6 +1,7 @@
 // `nanotune info [--model FILE.onnx] [--json]`: the layers of a network with their
 // output shapes, parameter counts and forward MACs, all computed from the layer shapes.
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -8,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "apps/nanotune/command.h"
+#include "apps/nanotune/data_dir.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/onnx_io.h"
 
@@ -73,10 +75,18 @@ CommandRunner SetupInfo(CLI::App& app) {
       spec = nn::ImportOnnx(options->model_path).spec;  // errors reach main(), which exits 1
       source = options->model_path;
     }
+    // Where this executable looks for what it ships with (installed or build tree).
+    const std::string data_dir = DataDir().string();
+    const bool shipped_model = std::filesystem::is_regular_file(ShippedModelPath());
     if (options->json) {
-      std::cout << SpecJson(spec, source).dump(2) << "\n";
+      nlohmann::json out = SpecJson(spec, source);
+      out["data_dir"] = data_dir;
+      out["shipped_model"] = shipped_model ? ShippedModelPath().string() : "";
+      std::cout << out.dump(2) << "\n";
     } else {
       PrintTable(spec, source);
+      std::cout << "data: " << data_dir << " (shipped model "
+                << (shipped_model ? ShippedModelPath().string() : std::string("missing")) << ")\n";
     }
     return 0;
   };

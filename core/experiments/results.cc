@@ -9,15 +9,15 @@ namespace nanotune::experiments {
 namespace {
 
 // The settings and context columns (the resume key), then the outcome columns.
-const report::CsvRow kKeyColumns = {"experiment", "model",      "trained_on", "method", "labels",
+const CsvRow kKeyColumns = {"experiment", "model",      "trained_on", "method", "labels",
                                     "set_size",   "size",       "rate_hz",    "dt_s",   "segment_s",
                                     "gap_frames", "epochs",     "seed",       "fold",   "subject"};
-const report::CsvRow kOutcomeColumns = {
+const CsvRow kOutcomeColumns = {
     "test_subject", "status", "segment_begin", "finetune_frames", "test_frames", "mae_x",   "mae_y",
     "mae_z",        "mae_phi", "mae",          "r2_x",            "r2_y",        "r2_z",    "r2_phi",
     "r2",           "degenerate", "spread_ratio", "seconds",       "note"};
 
-report::CsvRow KeyFields(const RunSettings& s, const RunContext& c) {
+CsvRow KeyFields(const RunSettings& s, const RunContext& c) {
   return {c.experiment,
           c.model,
           s.start == StartModel::kRealWorld ? "real" : "sim",
@@ -61,9 +61,9 @@ std::string FormatValue(double value) {
   return buffer;
 }
 
-const report::CsvRow& ResultColumns() {
-  static const report::CsvRow columns = [] {
-    report::CsvRow all = kKeyColumns;
+const CsvRow& ResultColumns() {
+  static const CsvRow columns = [] {
+    CsvRow all = kKeyColumns;
     all.insert(all.end(), kOutcomeColumns.begin(), kOutcomeColumns.end());
     return all;
   }();
@@ -76,9 +76,9 @@ std::string RunKey(const RunSettings& settings, const RunContext& context) {
   return key;
 }
 
-report::CsvRow ToCsv(const RunRow& row) {
-  report::CsvRow fields = KeyFields(row.settings, row.context);
-  const report::CsvRow outcome = {std::to_string(row.test_subject),
+CsvRow ToCsv(const RunRow& row) {
+  CsvRow fields = KeyFields(row.settings, row.context);
+  const CsvRow outcome = {std::to_string(row.test_subject),
                                   row.status,
                                   std::to_string(row.segment_begin),
                                   std::to_string(row.finetune_frames),
@@ -101,7 +101,7 @@ report::CsvRow ToCsv(const RunRow& row) {
   return fields;
 }
 
-RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields) {
+RunRow FromCsv(const CsvTable& table, const CsvRow& fields) {
   auto get = [&](const char* column) -> const std::string& { return fields.at(table.Column(column)); };
   auto number = [&](const char* column) { return ParseDouble(get(column), column); };
   auto integer = [&](const char* column) { return ParseInt(get(column), column); };
@@ -148,21 +148,21 @@ RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields) {
 
 ResultStore::ResultStore(std::string path) : path_(std::move(path)) {
   if (!std::filesystem::exists(path_)) {
-    report::WriteCsvAtomically(path_, {ResultColumns(), {}, 0});
+    WriteCsvAtomically(path_, {ResultColumns(), {}, 0});
     return;
   }
-  const report::CsvTable table = report::ReadCsv(path_);
+  const CsvTable table = ReadCsv(path_);
   if (table.header != ResultColumns()) {
     throw std::runtime_error(path_ + " does not have the columns of this nanotune's results.csv; move it away "
                              "or choose another --out");
   }
-  for (const report::CsvRow& fields : table.rows) {
+  for (const CsvRow& fields : table.rows) {
     rows_.push_back(FromCsv(table, fields));
     test_subjects_by_key_[RunKey(rows_.back().settings, rows_.back().context)].insert(rows_.back().test_subject);
   }
   dropped_lines_ = table.dropped_lines;
   // Rewrite without a line cut short, so that appended rows start on a fresh line.
-  if (dropped_lines_ > 0) report::WriteCsvAtomically(path_, table);
+  if (dropped_lines_ > 0) WriteCsvAtomically(path_, table);
 }
 
 bool ResultStore::Complete(const std::string& key, const std::set<int>& test_subjects) const {
@@ -175,9 +175,9 @@ bool ResultStore::Complete(const std::string& key, const std::set<int>& test_sub
 }
 
 void ResultStore::Append(const std::vector<RunRow>& rows) {
-  std::vector<report::CsvRow> lines;
+  std::vector<CsvRow> lines;
   for (const RunRow& row : rows) lines.push_back(ToCsv(row));
-  report::AppendCsvRows(path_, lines);
+  AppendCsvRows(path_, lines);
   for (const RunRow& row : rows) {
     rows_.push_back(row);
     test_subjects_by_key_[RunKey(row.settings, row.context)].insert(row.test_subject);

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "core/experiments/experiment.h"
-#include "core/report/csv.h"
+#include "core/util/csv.h"
 
 namespace nanotune::experiments {
 
@@ -48,10 +48,10 @@ struct RunRow {
 };
 
 // The header of results.csv.
-const report::CsvRow& ResultColumns();
-report::CsvRow ToCsv(const RunRow& row);
+const CsvRow& ResultColumns();
+CsvRow ToCsv(const RunRow& row);
 // Throws std::invalid_argument naming the column whose value cannot be parsed.
-RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields);
+RunRow FromCsv(const CsvTable& table, const CsvRow& fields);
 
 // The resume key: every setting and the context (experiment, model, protocol, epochs,
 // seed, fold, subject) -- not the test subject.

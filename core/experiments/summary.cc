@@ -13,7 +13,7 @@
 #include <stdexcept>
 
 #include "core/data/metrics.h"
-#include "core/report/csv.h"
+#include "core/util/csv.h"
 #include "core/report/markdown.h"
 #include "core/report/plot.h"
 
@@ -68,7 +68,7 @@ std::string ChangeCell(const GroupSummary* g, const GroupSummary* baseline) {
 // ---- summary.csv ----------------------------------------------------------------------
 
 void WriteSummaryCsv(const std::vector<GroupSummary>& groups, const std::string& path) {
-  report::CsvTable table;
+  CsvTable table;
   table.header = {"trained_on", "method",  "labels", "set_size", "size",    "rate_hz", "flight_s",
                   "dt_s",       "evaluated_on", "runs", "skipped_runs", "degenerate_runs", "mae", "mae_ci95",
                   "mae_x",      "mae_y",   "mae_z",  "mae_phi",  "r2",      "r2_ci95", "r2_x",
@@ -94,7 +94,7 @@ void WriteSummaryCsv(const std::vector<GroupSummary>& groups, const std::string&
                           value(g.output_mae[3]), value(g.r2.mean), value(g.r2.half_width), value(g.output_r2[0]),
                           value(g.output_r2[1]), value(g.output_r2[2]), value(g.output_r2[3]), change, reasons});
   }
-  report::WriteCsvAtomically(path, table);
+  WriteCsvAtomically(path, table);
 }
 
 // ---- Figures ----------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "core/data/flight_log.h"
-#include "test/core_data/flight_test_util.h"
+#include "test/common/flight_test_util.h"
 
 namespace nanotune::data {
 namespace {

@@ -14,7 +14,7 @@
 #include <nanotune_msgs/odometry_t.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "test/core_data/flight_test_util.h"
+#include "test/common/flight_test_util.h"
 
 namespace nanotune::data {
 namespace {

@@ -12,8 +12,8 @@
 #include "core/experiments/results.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/onnx_io.h"
-#include "core/report/csv.h"
-#include "test/core_train/synthetic_flight_util.h"
+#include "core/util/csv.h"
+#include "test/common/synthetic_flight_util.h"
 
 namespace nanotune::experiments {
 namespace {
@@ -77,7 +77,7 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
   for (const char* file : {"results.csv", "summary.csv", "summary.md", "methods.png"}) {
     EXPECT_TRUE(fs::exists(out / file)) << file;
   }
-  const report::CsvTable table = report::ReadCsv((out / "results.csv").string());
+  const CsvTable table = ReadCsv((out / "results.csv").string());
   ASSERT_EQ(table.rows.size(), 6u);
   const RunRow tuned = FromCsv(table, table.rows[1]);
   EXPECT_TRUE(tuned.ok());
@@ -92,7 +92,7 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
   EXPECT_EQ(second.executed, 0);
   EXPECT_EQ(second.reused, 6);
   EXPECT_NE(log_.str().find("reusing 6"), std::string::npos) << log_.str();
-  EXPECT_EQ(report::ReadCsv((out / "results.csv").string()).rows.size(), 6u);
+  EXPECT_EQ(ReadCsv((out / "results.csv").string()).rows.size(), 6u);
 
   // An interrupted write: the last row cut in half. Exactly that run is repeated, with
   // the same result (deterministic by seed).
@@ -112,7 +112,7 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
   const RunnerReport third = RunExperiment(e, options_);
   EXPECT_EQ(third.executed, 1);
   EXPECT_EQ(third.reused, 5);
-  const report::CsvTable again = report::ReadCsv((out / "results.csv").string());
+  const CsvTable again = ReadCsv((out / "results.csv").string());
   ASSERT_EQ(again.rows.size(), 6u);
   EXPECT_EQ(again.dropped_lines, 0);
   const RunRow redone = FromCsv(again, again.rows.back());
@@ -131,7 +131,7 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
 TEST_F(RunnerTest, CrossSubjectRunsEvaluateOnEverySubject) {
   const RunnerReport report = RunExperiment(TinyExperiment(true), options_);
   EXPECT_EQ(report.planned, 6);
-  const report::CsvTable table = report::ReadCsv(report.results_csv);
+  const CsvTable table = ReadCsv(report.results_csv);
   // Fine-tuning runs (2 settings x 2 subjects) on both subjects; the baselines (one
   // model for everyone) on their own subject only: 4 x 2 + 2 rows.
   EXPECT_EQ(table.rows.size(), 10u);

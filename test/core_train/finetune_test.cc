@@ -3,7 +3,7 @@
 #include "core/data/acquisition.h"
 #include "core/nn/network.h"
 #include "core/train/finetune.h"
-#include "test/core_train/synthetic_flight_util.h"
+#include "test/common/synthetic_flight_util.h"
 
 namespace nanotune::train {
 namespace {

@@ -1,4 +1,4 @@
-#include "core/report/csv.h"
+#include "core/util/csv.h"
 
 #include <cstdio>
 #include <filesystem>
@@ -6,7 +6,7 @@
 #include <sstream>
 #include <stdexcept>
 
-namespace nanotune::report {
+namespace nanotune {
 
 std::string CsvField(std::string_view field) {
   if (field.find_first_of(",\"\r\n") == std::string_view::npos) return std::string(field);
@@ -129,4 +129,4 @@ void AppendCsvRows(const std::string& path, const std::vector<CsvRow>& rows) {
   if (std::fclose(file) != 0 || !ok) throw std::runtime_error("appending to " + path + " failed");
 }
 
-}  // namespace nanotune::report
+}  // namespace nanotune

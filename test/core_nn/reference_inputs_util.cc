@@ -1,4 +1,4 @@
-#include "test/core_onnx/reference_inputs_util.h"
+#include "test/core_nn/reference_inputs_util.h"
 
 #include <fstream>
 #include <sstream>

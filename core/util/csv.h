@@ -7,7 +7,7 @@
 #include <string_view>
 #include <vector>
 
-namespace nanotune::report {
+namespace nanotune {
 
 using CsvRow = std::vector<std::string>;
 
@@ -40,4 +40,4 @@ void WriteCsvAtomically(const std::string& path, const CsvTable& table);
 // cut short is dropped by ParseCsv (it has too few fields or no final '\n').
 void AppendCsvRows(const std::string& path, const std::vector<CsvRow>& rows);
 
-}  // namespace nanotune::report
+}  // namespace nanotune

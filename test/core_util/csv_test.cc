@@ -1,4 +1,4 @@
-#include "core/report/csv.h"
+#include "core/util/csv.h"
 
 #include <filesystem>
 #include <fstream>

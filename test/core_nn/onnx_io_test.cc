@@ -23,7 +23,7 @@
 #include <onnx/checker.h>
 #include <onnx/onnx_pb.h>
 
-#include "test/core_onnx/reference_inputs_util.h"
+#include "test/core_nn/reference_inputs_util.h"
 
 namespace nanotune::nn {
 namespace {

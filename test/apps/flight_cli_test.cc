@@ -11,7 +11,7 @@
 
 #include "core/data/flight_log.h"
 #include "test/common/cli_runner.h"
-#include "test/core_data/flight_test_util.h"
+#include "test/common/flight_test_util.h"
 
 namespace nanotune::data {
 namespace {

@@ -1,4 +1,4 @@
-#include "test/core_data/flight_test_util.h"
+#include "test/common/flight_test_util.h"
 
 #include <gtest/gtest.h>
 

@@ -5,7 +5,7 @@
 
 #include "core/nn/network.h"
 #include "core/nn/onnx_io.h"
-#include "test/core_onnx/reference_inputs_util.h"
+#include "test/core_nn/reference_inputs_util.h"
 
 namespace nanotune::nn {
 namespace {

@@ -8,7 +8,7 @@
 #include <opencv2/dnn.hpp>
 
 #include "core/nn/onnx_io.h"
-#include "test/core_onnx/reference_inputs_util.h"
+#include "test/core_nn/reference_inputs_util.h"
 
 namespace nanotune::nn {
 namespace {
