@@ -26,6 +26,13 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+# Open MPI spreads `nanotune experiment` runs over ranks (mpirun, srun); without it the
+# experiments run in one process and refuse to start under a launcher.
+option(NANOTUNE_MPI "Build the experiments' MPI support when MPI is found" ON)
+if(NANOTUNE_MPI)
+  find_package(MPI COMPONENTS C)
+endif()
 
 # Flags for the project's own code only (third-party headers are SYSTEM includes).
 add_library(nanotune_flags INTERFACE)

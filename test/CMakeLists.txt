@@ -18,3 +18,11 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   target_compile_definitions(test_${module} PRIVATE NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}")
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
+
+# `mpirun -n 2 nanotune experiment ...` must write what the serial command writes.
+if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)
+  add_test(NAME experiment_mpi_matches_serial
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/core_experiments/mpi_matches_serial.sh
+            $<TARGET_FILE:nanotune> ${MPIEXEC_EXECUTABLE})
+  set_tests_properties(experiment_mpi_matches_serial PROPERTIES TIMEOUT 600)
+endif()

@@ -1,12 +1,15 @@
-// `nanotune experiment table1|set-size|methods|losses|table2 --data DIR --out DIR`:
-// the paper's experiments on the simulated benchmark (docs/experiments.md).
+// `nanotune experiment table1|set-size|methods|losses|table2|sweep --data DIR --out DIR`:
+// the paper's experiments on the simulated benchmark, and hyper-parameter and seed
+// sweeps (docs/experiments.md). Under `mpirun -n N` (or `srun`) the runs are spread
+// over the ranks and rank 0 writes the same files as a single process would.
 #include <filesystem>
 #include <iostream>
 #include <memory>
-#include <sstream>
 
 #include "apps/nanotune/command.h"
+#include "core/data/label_setup.h"
 #include "core/experiments/experiment.h"
+#include "core/experiments/mpi_ranks.h"
 #include "core/experiments/runner.h"
 
 namespace nanotune::apps {
@@ -14,48 +17,75 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::vector<int> ParseSubjects(const std::string& list) {
-  std::vector<int> subjects;
-  std::stringstream stream(list);
-  std::string item;
-  while (std::getline(stream, item, ',')) {
-    try {
-      size_t used = 0;
-      const int subject = std::stoi(item, &used);
-      if (used != item.size()) throw std::invalid_argument(item);
-      subjects.push_back(subject);
-    } catch (const std::exception&) {
-      throw std::invalid_argument("--subjects: '" + item + "' is not a subject number (expected e.g. 1,2,3)");
-    }
-  }
-  if (subjects.empty()) throw std::invalid_argument("--subjects is empty (expected e.g. 1,2,3)");
-  return subjects;
-}
-
 struct ExperimentFlags {
-  std::string data, out, model, subjects = "1,2,3", real_world_model;
-  int folds = 3, epochs = 5, threads = 2;
+  std::string data, out, model, real_world_model;
+  std::vector<int> subjects = {1, 2, 3};
+  int folds = 3, epochs = 5, threads = 2, gap_frames = 100;
+  double segment_s = 128.0;
   uint64_t seed = 0;
+  std::vector<uint64_t> seeds;
   bool quick = false, no_real_world = false, training_progress = false;
   CLI::Option* epochs_option = nullptr;
   CLI::Option* folds_option = nullptr;
+  // sweep's axes, as typed
+  std::vector<std::string> methods = {"all"}, labels = {"ideal"};
+  std::vector<int> sizes = {512}, epochs_list = {5};
+  std::vector<double> rates = {4.0}, lrs = {1e-3}, lambda_scs = {1.0}, dts = {2.0};
 };
 
 void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& f) {
+  const bool sweep = kind == experiments::ExperimentKind::kSweep;
   app.add_option("--data", f.data, "Folder of `nanotune simulate --preset paper` (field_subject<N>.lcmlog)")->required();
   app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/")->required();
   app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
-  f.folds_option = app.add_option("--folds", f.folds, "Folds (random 128 s segments) per subject")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--subjects", f.subjects, "Subjects, comma-separated")->capture_default_str();
-  f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--seed", f.seed, "Seed of folds, shuffling, augmentation and dropout")->capture_default_str();
-  app.add_option("--threads", f.threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
+  f.folds_option = app.add_option("--folds", f.folds, "Folds (random segments) per subject and seed")
+                       ->capture_default_str()->check(CLI::Range(1, 100));
+  app.add_option("--subjects", f.subjects, "Subjects, comma-separated")->delimiter(',')->capture_default_str();
+  if (sweep) {
+    app.add_option("--epochs", f.epochs_list, "Fine-tuning epochs (a list sweeps them)")->delimiter(',')->capture_default_str();
+  } else {
+    f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::Range(1, 10000));
+  }
+  auto* seed = app.add_option("--seed", f.seed, "Seed of folds, shuffling, augmentation and dropout")->capture_default_str();
+  app.add_option("--seeds", f.seeds, "A seed sweep: the whole grid once per seed, comma-separated (instead of --seed)")
+      ->delimiter(',')->excludes(seed);
+  app.add_option("--threads", f.threads, "Threads (per MPI rank)")->capture_default_str()->check(CLI::Range(1, 1024));
+  app.add_option("--segment-s", f.segment_s, "Fine-tuning segment per fold, s (the paper: 128)")
+      ->capture_default_str()->check(CLI::Range(1.0, 100000.0));
+  app.add_option("--gap-frames", f.gap_frames, "Frames discarded on each side of the segment (the paper: 100)")
+      ->capture_default_str()->check(CLI::Range(0, 100000));
+  if (!sweep) app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
   app.add_flag("--training-progress", f.training_progress, "Show the trainer's per-batch progress line");
+  if (sweep) {
+    app.add_option("--methods", f.methods, "Fine-tuning methods (all, bn, fc, bias, bias_fc)")->delimiter(',')->capture_default_str();
+    app.add_option("--labels", f.labels, "Label setups (ideal, sc-perfect, ..., t32+sc, t32+sc128)")->delimiter(',')->capture_default_str();
+    app.add_option("--sizes", f.sizes, "Fine-tuning set sizes, frames")->delimiter(',')->capture_default_str();
+    app.add_option("--rates", f.rates, "Acquisition rates, Hz")->delimiter(',')->capture_default_str();
+    app.add_option("--lr", f.lrs, "Learning rates")->delimiter(',')->capture_default_str();
+    app.add_option("--lambda-sc", f.lambda_scs, "State-consistency loss weights (state-consistency labels only)")
+        ->delimiter(',')->capture_default_str();
+    app.add_option("--dt", f.dts, "State-consistency time deltas, s (state-consistency labels only)")
+        ->delimiter(',')->capture_default_str();
+  }
   if (kind != experiments::ExperimentKind::kTable1) return;
   app.add_option("--real-world-model", f.real_world_model,
                  "The real-world PULP-Frontnet for reference row A (default: the shared one, when present)");
   app.add_flag("--no-real-world", f.no_real_world, "Leave out the real-world reference row");
+}
+
+experiments::SweepAxes SweepFromFlags(const ExperimentFlags& f) {
+  experiments::SweepAxes axes;
+  axes.methods.clear();
+  for (const std::string& m : f.methods) axes.methods.push_back(nn::ParseFineTuneMode(m));
+  axes.labels.clear();
+  for (const std::string& l : f.labels) axes.labels.push_back(data::ParseLabelSetup(l));
+  axes.sizes = f.sizes;
+  axes.rates_hz = f.rates;
+  axes.lrs = f.lrs;
+  axes.epochs = f.epochs_list;
+  axes.lambda_scs = f.lambda_scs;
+  axes.dts_s = f.dts;
+  return axes;
 }
 
 // One experiment's subcommand: its flags, and the runner.
@@ -64,29 +94,39 @@ CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
   f->model = (fs::path(NANOTUNE_SOURCE_DIR) / "models" / "frontnet_sim.onnx").string();
   AddFlags(app, kind, *f);
   return [kind, f]() {
+    // Opened first, so that every rank parses, checks and fails alike.
+    const std::unique_ptr<experiments::Ranks> ranks = experiments::StartMpiIfLaunched();
+    const bool root = ranks == nullptr || ranks->rank() == 0;
     experiments::RunnerOptions options;
     options.data_dir = f->data;
     options.out_dir = f->out;
     options.model_path = f->model;
-    options.subjects = ParseSubjects(f->subjects);
+    options.subjects = f->subjects;
+    options.protocol.segment_s = f->segment_s;
+    options.protocol.gap_frames = f->gap_frames;
     options.protocol.folds = f->quick && f->folds_option->count() == 0 ? 1 : f->folds;
-    options.epochs = f->quick && f->epochs_option->count() == 0 ? 2 : f->epochs;
-    options.seed = f->seed;
+    options.seeds = f->seeds.empty() ? std::vector<uint64_t>{f->seed} : f->seeds;
     options.threads = f->threads;
     options.training_progress = f->training_progress;
+    options.ranks = ranks.get();
     experiments::GridOptions grid;
     grid.quick = f->quick;
     grid.segment_s = options.protocol.segment_s;
+    if (kind == experiments::ExperimentKind::kSweep) {
+      grid.sweep = SweepFromFlags(*f);
+    } else {
+      grid.epochs = f->quick && f->epochs_option->count() == 0 ? 2 : f->epochs;
+    }
     if (kind == experiments::ExperimentKind::kTable1 && !f->no_real_world) {
       const std::string shared = (fs::path(NANOTUNE_SHARED_DIR) / "models" / "frontnet160x32.onnx").string();
       options.real_world_model_path = !f->real_world_model.empty() ? f->real_world_model
                                       : fs::is_regular_file(shared) ? shared
                                                                     : "";
       grid.real_world_model = !options.real_world_model_path.empty();
-      if (!grid.real_world_model) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
+      if (!grid.real_world_model && root) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
     }
     const experiments::RunnerReport report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
-    std::cerr << "results: " << report.results_csv << "\n";
+    if (root) std::cerr << "results: " << report.results_csv << "\n";
     return 0;
   };
 }
@@ -100,7 +140,8 @@ CommandRunner SetupExperiment(CLI::App& app) {
   return AddSubcommands(app, commands);
 }
 
-NANOTUNE_REGISTER_COMMAND("experiment", "Reproduce the paper's tables and figures on the simulated benchmark",
+NANOTUNE_REGISTER_COMMAND("experiment", "Reproduce the paper's tables and figures on the simulated benchmark, "
+                          "or sweep hyper-parameters and seeds (also over MPI ranks)",
                           SetupExperiment);
 
 }  // namespace

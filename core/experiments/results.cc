@@ -5,21 +5,24 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "core/util/atomic_file.h"
+
 namespace nanotune::experiments {
 namespace {
 
 // The settings and context columns (the resume key), then the outcome columns.
-const report::CsvRow kKeyColumns = {"experiment", "model",      "trained_on", "method", "labels",
-                                    "set_size",   "size",       "rate_hz",    "dt_s",   "segment_s",
-                                    "gap_frames", "epochs",     "seed",       "fold",   "subject"};
+const report::CsvRow kKeyColumns = {"experiment", "model",     "inputs",     "trained_on", "method", "labels",
+                                    "set_size",   "size",      "rate_hz",    "dt_s",       "epochs", "lr",
+                                    "lambda_sc",  "segment_s", "gap_frames", "seed",       "fold",   "subject"};
 const report::CsvRow kOutcomeColumns = {
     "test_subject", "status", "segment_begin", "finetune_frames", "test_frames", "mae_x",   "mae_y",
     "mae_z",        "mae_phi", "mae",          "r2_x",            "r2_y",        "r2_z",    "r2_phi",
-    "r2",           "degenerate", "spread_ratio", "seconds",       "note"};
+    "r2",           "degenerate", "spread_ratio", "note"};
 
 report::CsvRow KeyFields(const RunSettings& s, const RunContext& c) {
   return {c.experiment,
           c.model,
+          c.inputs,
           s.start == StartModel::kRealWorld ? "real" : "sim",
           s.finetune ? std::string(nn::ToString(s.method)) : "none",
           s.finetune ? data::ToString(s.labels) : "-",
@@ -27,9 +30,11 @@ report::CsvRow KeyFields(const RunSettings& s, const RunContext& c) {
           std::to_string(s.size),
           FormatValue(s.rate_hz),
           FormatValue(s.dt_s),
+          std::to_string(s.epochs),
+          FormatValue(s.lr),
+          FormatValue(s.lambda_sc),
           FormatValue(c.segment_s),
           std::to_string(c.gap_frames),
-          std::to_string(c.epochs),
           std::to_string(c.seed),
           std::to_string(c.fold),
           std::to_string(c.subject)};
@@ -44,6 +49,13 @@ double ParseDouble(const std::string& text, const std::string& column) {
   } catch (const std::exception&) {
   }
   throw std::invalid_argument("results.csv column " + column + ": '" + text + "' is not a number");
+}
+
+// results.csv as a whole, through the project's atomic writer (a reader never sees half).
+void WriteTable(const std::string& path, const report::CsvTable& table) {
+  std::string text = report::CsvLine(table.header);
+  for (const report::CsvRow& row : table.rows) text += report::CsvLine(row);
+  WriteFileAtomically(path, text, Overwrite::kYes);
 }
 
 int ParseInt(const std::string& text, const std::string& column) {
@@ -95,7 +107,6 @@ report::CsvRow ToCsv(const RunRow& row) {
                                   FormatValue(row.mean_r2),
                                   row.degenerate ? "1" : "0",
                                   FormatValue(row.spread_ratio),
-                                  FormatValue(row.seconds),
                                   row.note};
   fields.insert(fields.end(), outcome.begin(), outcome.end());
   return fields;
@@ -117,12 +128,15 @@ RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields) {
   s.size = integer("size");
   s.rate_hz = number("rate_hz");
   s.dt_s = number("dt_s");
+  s.epochs = integer("epochs");
+  s.lr = number("lr");
+  s.lambda_sc = number("lambda_sc");
   RunContext& c = row.context;
   c.experiment = get("experiment");
   c.model = get("model");
+  c.inputs = get("inputs");
   c.segment_s = number("segment_s");
   c.gap_frames = integer("gap_frames");
-  c.epochs = integer("epochs");
   c.seed = std::stoull(get("seed"));
   c.fold = integer("fold");
   c.subject = integer("subject");
@@ -141,20 +155,19 @@ RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields) {
   row.mean_r2 = number("r2");
   row.degenerate = get("degenerate") == "1";
   row.spread_ratio = number("spread_ratio");
-  row.seconds = number("seconds");
   row.note = get("note");
   return row;
 }
 
 ResultStore::ResultStore(std::string path) : path_(std::move(path)) {
   if (!std::filesystem::exists(path_)) {
-    report::WriteCsvAtomically(path_, {ResultColumns(), {}, 0});
+    WriteTable(path_, {ResultColumns(), {}, 0});
     return;
   }
   const report::CsvTable table = report::ReadCsv(path_);
   if (table.header != ResultColumns()) {
-    throw std::runtime_error(path_ + " does not have the columns of this nanotune's results.csv; move it away "
-                             "or choose another --out");
+    throw std::runtime_error(path_ + " does not have the columns of this nanotune's results.csv (an older "
+                             "version's file?); move it away or choose another --out");
   }
   for (const report::CsvRow& fields : table.rows) {
     rows_.push_back(FromCsv(table, fields));
@@ -162,7 +175,7 @@ ResultStore::ResultStore(std::string path) : path_(std::move(path)) {
   }
   dropped_lines_ = table.dropped_lines;
   // Rewrite without a line cut short, so that appended rows start on a fresh line.
-  if (dropped_lines_ > 0) report::WriteCsvAtomically(path_, table);
+  if (dropped_lines_ > 0) WriteTable(path_, table);
 }
 
 bool ResultStore::Complete(const std::string& key, const std::set<int>& test_subjects) const {
@@ -178,10 +191,40 @@ void ResultStore::Append(const std::vector<RunRow>& rows) {
   std::vector<report::CsvRow> lines;
   for (const RunRow& row : rows) lines.push_back(ToCsv(row));
   report::AppendCsvRows(path_, lines);
-  for (const RunRow& row : rows) {
-    rows_.push_back(row);
-    test_subjects_by_key_[RunKey(row.settings, row.context)].insert(row.test_subject);
+  // Kept as the file has them (10 significant digits), so that summaries do not depend
+  // on whether a row was computed here, read back on resume, or sent by another rank.
+  const report::CsvTable columns{ResultColumns(), {}, 0};
+  for (const report::CsvRow& line : lines) {
+    rows_.push_back(FromCsv(columns, line));
+    test_subjects_by_key_[RunKey(rows_.back().settings, rows_.back().context)].insert(rows_.back().test_subject);
   }
+}
+
+}  // namespace nanotune::experiments
+
+namespace nanotune::experiments {
+
+void ResultStore::Canonicalize(const std::vector<std::string>& order) {
+  std::map<std::string, size_t> position;
+  for (size_t k = 0; k < order.size(); ++k) position.emplace(order[k], k);
+  std::vector<RunRow> others;
+  std::vector<std::map<int, RunRow>> planned(order.size());  // by test subject; the last row wins
+  for (const RunRow& row : rows_) {
+    const auto it = position.find(RunKey(row.settings, row.context));
+    if (it == position.end()) {
+      others.push_back(row);
+    } else {
+      planned[it->second].insert_or_assign(row.test_subject, row);
+    }
+  }
+  report::CsvTable table{ResultColumns(), {}, 0};
+  std::vector<RunRow> rows = std::move(others);
+  for (const auto& run : planned) {
+    for (const auto& [test_subject, row] : run) rows.push_back(row);
+  }
+  for (const RunRow& row : rows) table.rows.push_back(ToCsv(row));
+  WriteTable(path_, table);
+  rows_ = std::move(rows);
 }
 
 }  // namespace nanotune::experiments

@@ -1,8 +1,10 @@
 #pragma once
 // The rows of an experiment's results.csv: one per run and test subject, holding every
-// setting of the run (its resume key), the fold and subjects, and the metrics. The
-// file is appended after each run, so an interrupted experiment resumes where it
-// stopped: runs whose rows are all present are not repeated.
+// setting of the run, the fold and subjects, a digest of the run's inputs (together
+// its resume key), and the metrics. The file is appended after each run, so an
+// interrupted experiment resumes where it stopped: runs whose rows are all present
+// are not repeated. The file holds no wall-clock time, so the same inputs give the
+// same bytes (serial or spread over MPI ranks).
 
 #include <array>
 #include <map>
@@ -19,9 +21,13 @@ namespace nanotune::experiments {
 struct RunContext {
   std::string experiment;  // "table1", ...
   std::string model;       // the start model's file name
+  // The first 64 bits (hex) of a SHA-256 over the contents of the start model, of the
+  // flights the run reads and of the options that change its result without being a
+  // column (core/experiments/input_digest.h): a model or flight replaced under the same
+  // name makes new runs instead of reusing stale ones.
+  std::string inputs;
   double segment_s = 128.0;
   int gap_frames = 100;
-  int epochs = 5;
   uint64_t seed = 0;
   int fold = 0;
   int subject = 1;
@@ -41,8 +47,8 @@ struct RunRow {
   double mean_r2 = 0.0;
   bool degenerate = false;
   double spread_ratio = 0.0;  // mean prediction/label spread ratio (1 = healthy)
-  double seconds = 0.0;
   std::string note;
+  double seconds = 0.0;  // wall-clock time of the run: logged, not written to the file
 
   bool ok() const { return status == "ok"; }
 };
@@ -53,8 +59,8 @@ report::CsvRow ToCsv(const RunRow& row);
 // Throws std::invalid_argument naming the column whose value cannot be parsed.
 RunRow FromCsv(const report::CsvTable& table, const report::CsvRow& fields);
 
-// The resume key: every setting and the context (experiment, model, protocol, epochs,
-// seed, fold, subject) -- not the test subject.
+// The resume key: every setting and the context (experiment, model and input digest,
+// protocol, seed, fold, subject) -- not the test subject.
 std::string RunKey(const RunSettings& settings, const RunContext& context);
 
 // results.csv of one experiment.
@@ -69,6 +75,11 @@ class ResultStore {
   bool Complete(const std::string& key, const std::set<int>& test_subjects) const;
   // Appends the rows of one run (all of them in one write) and flushes.
   void Append(const std::vector<RunRow>& rows);
+  // Rewrites the file (atomically) in a canonical order: rows of runs not in `order`
+  // first, as they were, then the runs of `order` in that order, each run's rows by
+  // test subject; a repeated (run, test subject) keeps its last row. So the file does
+  // not depend on which run finished first (serial or MPI, resumed or not).
+  void Canonicalize(const std::vector<std::string>& order);
 
   const std::vector<RunRow>& rows() const { return rows_; }
   int dropped_lines() const { return dropped_lines_; }

@@ -1,8 +1,10 @@
 #pragma once
-// Runs an experiment's grid over subjects x folds: loads the field flights and the
-// start model, draws the folds, fine-tunes and evaluates each run, appends its rows
+// Runs an experiment's grid over seeds x subjects x folds: loads the field flights and
+// the start model, draws the folds, fine-tunes and evaluates each run, appends its rows
 // to OUT/<experiment>/results.csv (skipping runs already there), prints progress with
-// an ETA, and finally writes the summaries and figures (core/experiments/summary.h).
+// an ETA, and finally writes results.csv in a canonical order, the summaries and the
+// figures (core/experiments/summary.h). Given Ranks (MPI), the pending runs are spread
+// over the ranks and rank 0 gathers them: the files are the same bytes as a serial run.
 
 #include <cstdint>
 #include <iosfwd>
@@ -10,6 +12,7 @@
 #include <vector>
 
 #include "core/experiments/experiment.h"
+#include "core/experiments/ranks.h"
 
 namespace nanotune::experiments {
 
@@ -27,20 +30,23 @@ struct RunnerOptions {
   std::string model_path;              // the sim-pretrained start model
   std::string real_world_model_path;   // table1's real-world Frontnet ("" = none)
   std::vector<int> subjects = {1, 2, 3};
-  Protocol protocol;
-  int epochs = 5;
+  Protocol protocol;                   // (the epochs are part of each grid point)
   int batch_size = 32;
-  uint64_t seed = 0;
+  // Base seeds: each one repeats the grid over subjects x folds with its own folds,
+  // shuffles, augmentation and dropout (a seed sweep); the summaries pool them.
+  std::vector<uint64_t> seeds = {0};
   int threads = 2;
   bool training_progress = false;      // the trainer's own per-batch line
   std::ostream* log = nullptr;         // progress; nullptr = std::cerr
+  Ranks* ranks = nullptr;              // MPI ranks; nullptr = this process runs everything
 };
 
 struct RunnerReport {
-  int planned = 0;   // runs in the grid x subjects x folds
+  int planned = 0;   // runs in the grid x seeds x subjects x folds
   int reused = 0;    // already in results.csv
-  int executed = 0;  // run now (including those skipped as impossible)
+  int executed = 0;  // run now, on any rank (including those skipped as impossible)
   int skipped = 0;   // impossible for this flight (reason in the CSV and the log)
+  int executed_here = 0;  // of `executed`, run by this rank
   std::string results_csv;
 };
 
@@ -48,7 +54,8 @@ struct RunnerReport {
 std::string SubjectFlightPath(const std::string& data_dir, int subject);
 
 // Checks what the runner needs before any work: the data folder, every subject's
-// flight, the model files. Throws std::invalid_argument naming the missing file.
+// flight, the model files, the numbers. Throws std::invalid_argument naming the
+// missing file or the bad value.
 void CheckInputs(const RunnerOptions& options);
 
 RunnerReport RunExperiment(const Experiment& experiment, const RunnerOptions& options);

@@ -16,6 +16,7 @@
 #include "core/report/csv.h"
 #include "core/report/markdown.h"
 #include "core/report/plot.h"
+#include "core/util/atomic_file.h"
 
 namespace nanotune::experiments {
 namespace {
@@ -28,7 +29,8 @@ using report::FormatNumber;
 std::string SettingsKey(const RunSettings& s) {
   return std::to_string(s.finetune) + "|" + std::to_string(static_cast<int>(s.start)) + "|" +
          std::string(nn::ToString(s.method)) + "|" + data::ToString(s.labels) + "|" + std::to_string(s.size) +
-         "|" + FormatValue(s.rate_hz) + "|" + FormatValue(s.dt_s) + "|" + std::to_string(s.set_size);
+         "|" + FormatValue(s.rate_hz) + "|" + FormatValue(s.dt_s) + "|" + std::to_string(s.set_size) + "|" +
+         std::to_string(s.epochs) + "|" + FormatValue(s.lr) + "|" + FormatValue(s.lambda_sc);
 }
 
 std::string LabelsDisplay(data::LabelSetup labels) {
@@ -70,7 +72,7 @@ std::string ChangeCell(const GroupSummary* g, const GroupSummary* baseline) {
 void WriteSummaryCsv(const std::vector<GroupSummary>& groups, const std::string& path) {
   report::CsvTable table;
   table.header = {"trained_on", "method",  "labels", "set_size", "size",    "rate_hz", "flight_s",
-                  "dt_s",       "evaluated_on", "runs", "skipped_runs", "degenerate_runs", "mae", "mae_ci95",
+                  "dt_s",       "epochs", "lr", "lambda_sc", "evaluated_on", "runs", "skipped_runs", "degenerate_runs", "mae", "mae_ci95",
                   "mae_x",      "mae_y",   "mae_z",  "mae_phi",  "r2",      "r2_ci95", "r2_x",
                   "r2_y",       "r2_z",    "r2_phi", "mae_change_vs_baseline_pct", "skip_reason"};
   const GroupSummary* baseline = SimBaseline(groups);
@@ -88,13 +90,16 @@ void WriteSummaryCsv(const std::vector<GroupSummary>& groups, const std::string&
                           s.finetune ? std::string(nn::ToString(s.method)) : "none",
                           s.finetune ? data::ToString(s.labels) : "-", std::to_string(s.set_size),
                           std::to_string(s.size), FormatValue(s.rate_hz), FormatValue(s.flight_seconds()),
-                          FormatValue(s.dt_s), g.evaluated_on, std::to_string(g.runs), std::to_string(g.skipped_runs),
+                          FormatValue(s.dt_s), std::to_string(s.epochs), FormatValue(s.lr),
+                          FormatValue(s.lambda_sc), g.evaluated_on, std::to_string(g.runs), std::to_string(g.skipped_runs),
                           std::to_string(g.degenerate_runs), value(g.mae.mean), value(g.mae.half_width),
                           value(g.output_mae[0]), value(g.output_mae[1]), value(g.output_mae[2]),
                           value(g.output_mae[3]), value(g.r2.mean), value(g.r2.half_width), value(g.output_r2[0]),
                           value(g.output_r2[1]), value(g.output_r2[2]), value(g.output_r2[3]), change, reasons});
   }
-  report::WriteCsvAtomically(path, table);
+  std::string text = report::CsvLine(table.header);
+  for (const report::CsvRow& row : table.rows) text += report::CsvLine(row);
+  WriteFileAtomically(path, text, Overwrite::kYes);
 }
 
 // ---- Figures ----------------------------------------------------------------------------
@@ -583,18 +588,21 @@ void WriteSummaries(const Experiment& experiment, const std::vector<RunRow>& row
   out.markdown = "# " + std::string(ToString(experiment.kind)) + ": " + experiment.title + "\n\n";
   std::set<std::string> models;
   std::set<int> epochs, folds, subjects;
+  std::set<uint64_t> seeds;
   for (const RunRow& row : rows) {
     models.insert(row.context.model);
-    epochs.insert(row.context.epochs);
+    if (row.settings.finetune) epochs.insert(row.settings.epochs);
     folds.insert(row.context.fold);
     subjects.insert(row.context.subject);
+    seeds.insert(row.context.seed);
   }
+  std::string epoch_list;
+  for (int e : epochs) epoch_list += (epoch_list.empty() ? "" : ", ") + std::to_string(e);
   std::string model_list;
   for (const std::string& m : models) model_list += (model_list.empty() ? "" : ", ") + m;
-  out.markdown += "Models: " + model_list + "; " + std::to_string(subjects.size()) + " subject(s) x " +
-                  std::to_string(folds.size()) + " fold(s); " +
-                  (epochs.empty() ? std::string("-") : std::to_string(*epochs.begin())) +
-                  " epochs. Values: mean ± 95% confidence interval (Student's t) over runs; MAE is the mean over "
+  out.markdown += "Models: " + model_list + "; " + (seeds.size() > 1 ? std::to_string(seeds.size()) + " seeds x " : "") +
+                  std::to_string(subjects.size()) + " subject(s) x " + std::to_string(folds.size()) + " fold(s); " +
+                  (epochs.empty() ? std::string("-") : epoch_list) + " epochs. Values: mean ± 95% confidence interval (Student's t) over runs; MAE is the mean over "
                   "x, y, z [m] and phi [rad].\n\n";
   if (const GroupSummary* b = SimBaseline(groups); b != nullptr && b->runs > 0) {
     out.markdown += "Baseline (sim-pretrained, no fine-tuning): MAE " + MaeCell(b) + ", R² " +
@@ -610,16 +618,11 @@ void WriteSummaries(const Experiment& experiment, const std::vector<RunRow>& row
     case ExperimentKind::kMethods: Methods(groups, dir, out, log); break;
     case ExperimentKind::kLosses: Losses(groups, dir, out, log); break;
     case ExperimentKind::kTable2: Table2(groups, dir, out, log); break;
+    case ExperimentKind::kSweep: break;  // the table of every setting below is its summary
   }
   AllSettingsTable(groups, out);
   const std::string md_path = (fs::path(dir) / "summary.md").string();
-  const std::string tmp = md_path + ".tmp";
-  {
-    std::ofstream md(tmp);
-    md << out.markdown;
-    if (!md) throw std::runtime_error("cannot write " + tmp);
-  }
-  fs::rename(tmp, md_path);
+  WriteFileAtomically(md_path, out.markdown, Overwrite::kYes);
   log << "wrote " << md_path << "\n";
 }
 

@@ -1,6 +1,8 @@
 #include "core/experiments/experiment.h"
 
+#include <cmath>
 #include <set>
+#include <tuple>
 
 #include <gtest/gtest.h>
 
@@ -78,6 +80,47 @@ TEST(GridTest, QuickGridsAreSmaller) {
     EXPECT_LE(MakeExperiment(kind, {.quick = true}).grid.size(), MakeExperiment(kind).grid.size()) << ToString(kind);
   }
   EXPECT_LT(FineTunes(MakeExperiment(ExperimentKind::kSetSize, {.quick = true})), 18);
+}
+
+TEST(GridTest, SweepIsTheProductOfItsAxesWithoutRepeatingIrrelevantOnes) {
+  GridOptions options;
+  options.sweep.labels = {LabelSetup::kIdeal, LabelSetup::kT32Sc};
+  options.sweep.lrs = {1e-3, 3e-4};
+  options.sweep.epochs = {1, 5};
+  options.sweep.lambda_scs = {1.0, 10.0};
+  options.sweep.dts_s = {1.0, 2.0};
+  const Experiment e = MakeExperiment(ExperimentKind::kSweep, options);
+  // ideal: 2 lr x 2 epochs (dt and lambda_sc do not change it); t32+sc: x 2 lambda_sc x 2 dt.
+  EXPECT_EQ(FineTunes(e), 2 * 2 + 2 * 2 * 2 * 2);
+  std::set<std::tuple<LabelSetup, double, int, double, double>> points;
+  for (const RunSettings& s : e.grid) {
+    if (s.finetune) points.insert({s.labels, s.lr, s.epochs, s.lambda_sc, s.dt_s});
+  }
+  EXPECT_EQ(points.size(), 20u);  // all distinct
+  EXPECT_TRUE(points.count({LabelSetup::kT32Sc, 3e-4, 5, 10.0, 1.0}));
+  EXPECT_TRUE(points.count({LabelSetup::kIdeal, 3e-4, 1, 1.0, 1.0}));
+  // Descriptions tell the points apart.
+  std::set<std::string> names;
+  for (const RunSettings& s : e.grid) names.insert(s.Describe());
+  EXPECT_EQ(names.size(), e.grid.size());
+
+  options.sweep.lrs = {1e-3, std::nan("")};
+  try {
+    MakeExperiment(ExperimentKind::kSweep, options);
+    FAIL();
+  } catch (const std::invalid_argument& error) {
+    EXPECT_NE(std::string(error.what()).find("--lr nan"), std::string::npos) << error.what();
+  }
+  options.sweep.lrs = {1e-3};
+  options.sweep.epochs = {};
+  EXPECT_THROW(MakeExperiment(ExperimentKind::kSweep, options), std::invalid_argument);
+}
+
+TEST(GridTest, EpochsAreAGridSetting) {
+  const Experiment e = MakeExperiment(ExperimentKind::kTable1, {.epochs = 3});
+  EXPECT_EQ(e.grid[0].epochs, 0);  // the baseline does not train
+  EXPECT_EQ(e.grid[1].epochs, 3);
+  EXPECT_THROW(MakeExperiment(ExperimentKind::kTable1, {.epochs = 0}), std::invalid_argument);
 }
 
 TEST(GridTest, NamesParse) {

@@ -37,15 +37,15 @@ class RunnerTest : public ::testing::Test {
     options_.model_path = (dir_ / "model.onnx").string();
     options_.subjects = {1, 2};
     options_.protocol = {.segment_s = 8.0, .gap_frames = 4, .folds = 1, .max_finetune_fraction = 0.75};
-    options_.epochs = 1;
     options_.threads = 1;
     options_.log = &log_;
   }
   void TearDown() override { fs::remove_all(dir_); }
 
-  // Baseline, ideal fine-tuning on 8 frames at 1 Hz, and t32+sc, which needs 32
-  // still frames that an 8-frame set cannot have: skipped when run.
-  static Experiment TinyExperiment(bool cross_subject) {
+  // Baseline; t32+sc, which needs 32 still frames that an 8-frame set cannot have
+  // (skipped when run); and ideal fine-tuning on 8 frames at 1 Hz for `epochs`, last, so
+  // that the last row of results.csv is a trained run.
+  static Experiment TinyExperiment(bool cross_subject, int epochs = 1) {
     Experiment e;
     e.kind = cross_subject ? ExperimentKind::kTable1 : ExperimentKind::kMethods;
     e.title = "tiny";
@@ -54,11 +54,21 @@ class RunnerTest : public ::testing::Test {
     RunSettings ideal;
     ideal.size = ideal.set_size = 8;
     ideal.rate_hz = 1.0;
-    e.grid.push_back(ideal);
+    ideal.epochs = epochs;
     RunSettings ssl = ideal;
     ssl.labels = data::LabelSetup::kT32Sc;
     e.grid.push_back(ssl);
+    e.grid.push_back(ideal);
     return e;
+  }
+
+  std::string ResultsText(const char* experiment = "methods") const { return ReadText(dir_ / "out" / experiment / "results.csv"); }
+
+  static std::string ReadText(const fs::path& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::stringstream buffer;
+    buffer << in.rdbuf();
+    return buffer.str();
   }
 
   fs::path dir_;
@@ -79,11 +89,11 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
   }
   const report::CsvTable table = report::ReadCsv((out / "results.csv").string());
   ASSERT_EQ(table.rows.size(), 6u);
-  const RunRow tuned = FromCsv(table, table.rows[1]);
+  const RunRow tuned = FromCsv(table, table.rows[2]);
   EXPECT_TRUE(tuned.ok());
   EXPECT_EQ(tuned.finetune_frames, 8);
   EXPECT_GT(tuned.mean_mae, 0.0);
-  const RunRow skipped = FromCsv(table, table.rows[2]);
+  const RunRow skipped = FromCsv(table, table.rows[1]);
   EXPECT_EQ(skipped.status, "skipped");
   EXPECT_FALSE(skipped.note.empty());
 
@@ -94,38 +104,90 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
   EXPECT_NE(log_.str().find("reusing 6"), std::string::npos) << log_.str();
   EXPECT_EQ(report::ReadCsv((out / "results.csv").string()).rows.size(), 6u);
 
-  // An interrupted write: the last row cut in half. Exactly that run is repeated, with
-  // the same result (deterministic by seed).
-  std::string text;
-  {
-    std::ifstream in(out / "results.csv");
-    std::stringstream buffer;
-    buffer << in.rdbuf();
-    text = buffer.str();
-  }
+  // An interrupted write: the last row (subject 2's ideal run) cut in half. Exactly that
+  // run is repeated, and gives the same bytes (deterministic by seed).
+  const std::string text = ResultsText();
   const RunRow last = FromCsv(table, table.rows.back());
+  ASSERT_TRUE(last.ok()) << "the last row must be a trained run for this check to mean anything";
+  ASSERT_EQ(last.settings.labels, data::LabelSetup::kIdeal);
+  ASSERT_GT(last.finetune_frames, 0);
   const size_t last_line = text.rfind('\n', text.size() - 2) + 1;
   {
-    std::ofstream cut(out / "results.csv", std::ios::trunc);
+    std::ofstream cut(out / "results.csv", std::ios::trunc | std::ios::binary);
     cut << text.substr(0, last_line + (text.size() - last_line) / 2);
   }
   const RunnerReport third = RunExperiment(e, options_);
   EXPECT_EQ(third.executed, 1);
   EXPECT_EQ(third.reused, 5);
+  EXPECT_EQ(ResultsText(), text);  // every metric of the repeated run, to the last digit
   const report::CsvTable again = report::ReadCsv((out / "results.csv").string());
-  ASSERT_EQ(again.rows.size(), 6u);
   EXPECT_EQ(again.dropped_lines, 0);
-  const RunRow redone = FromCsv(again, again.rows.back());
-  EXPECT_EQ(redone.status, last.status);
-  EXPECT_EQ(redone.settings.Describe(), last.settings.Describe());
-  if (last.ok()) {
-    EXPECT_DOUBLE_EQ(redone.mean_mae, last.mean_mae);
-  }
+  EXPECT_DOUBLE_EQ(FromCsv(again, again.rows.back()).mean_mae, last.mean_mae);
 
-  // Another epoch count is another run: nothing reused.
-  options_.epochs = 2;
-  const RunnerReport other = RunExperiment(e, options_);
-  EXPECT_EQ(other.reused, 0);
+  // Another epoch count is another fine-tuning run; the baselines (no epochs) are reused.
+  const RunnerReport other = RunExperiment(TinyExperiment(false, 2), options_);
+  EXPECT_EQ(other.reused, 2);
+  EXPECT_EQ(other.executed, 4);
+}
+
+TEST_F(RunnerTest, ResumeIsKeyedOnContentsNotNames) {
+  const Experiment e = TinyExperiment(false);
+  ASSERT_EQ(RunExperiment(e, options_).executed, 6);
+
+  // Another model under the same file name: every run is stale.
+  nn::ExportOnnx(nn::InitModel(nn::FrontnetSpec(), 8), options_.model_path);
+  const RunnerReport new_model = RunExperiment(e, options_);
+  EXPECT_EQ(new_model.reused, 0);
+  EXPECT_EQ(new_model.executed, 6);
+
+  // Subject 2's flight replaced under the same name: its 3 runs are stale, subject 1's
+  // (which never read that flight) are not.
+  data::Flight flight = train::SyntheticFlight(140);
+  flight.name = "field_subject2";
+  fs::remove(SubjectFlightPath(options_.data_dir, 2));
+  data::WriteFlightLog(flight, SubjectFlightPath(options_.data_dir, 2));
+  const RunnerReport new_flight = RunExperiment(e, options_);
+  EXPECT_EQ(new_flight.reused, 3);
+  EXPECT_EQ(new_flight.executed, 3);
+
+  // More folds move every fold's segment: nothing is reused.
+  options_.protocol.folds = 2;
+  EXPECT_EQ(RunExperiment(e, options_).reused, 0);
+
+  // The first model back: its rows (kept in the file) are found again by content.
+  options_.protocol.folds = 1;
+  nn::ExportOnnx(nn::InitModel(nn::FrontnetSpec(), 7), options_.model_path);
+  data::Flight original = train::SyntheticFlight(120 + 8 * 2);
+  original.name = "field_subject2";
+  fs::remove(SubjectFlightPath(options_.data_dir, 2));
+  data::WriteFlightLog(original, SubjectFlightPath(options_.data_dir, 2));
+  EXPECT_EQ(RunExperiment(e, options_).reused, 6);
+}
+
+TEST_F(RunnerTest, SameInputsGiveTheSameBytesAndEachSeedIsIndependent) {
+  const Experiment e = TinyExperiment(false);
+  RunExperiment(e, options_);
+  const std::string first = ResultsText();
+  EXPECT_EQ(first.find("seconds"), std::string::npos);  // no wall-clock column
+  fs::remove_all(dir_ / "out");
+  RunExperiment(e, options_);
+  EXPECT_EQ(ResultsText(), first);
+  EXPECT_EQ(ReadText(dir_ / "out" / "methods" / "summary.csv").empty(), false);
+
+  // A seed sweep: seed 0's rows are those of the seed-0 run above (byte for byte), and
+  // seed 1 draws other folds.
+  fs::remove_all(dir_ / "out");
+  options_.seeds = {0, 1};
+  const RunnerReport sweep = RunExperiment(e, options_);
+  EXPECT_EQ(sweep.planned, 12);
+  const std::string both = ResultsText();
+  EXPECT_EQ(both.substr(0, first.size()), first);
+  const report::CsvTable table = report::ParseCsv(both);
+  ASSERT_EQ(table.rows.size(), 12u);
+  const RunRow seed1 = FromCsv(table, table.rows[6]);
+  EXPECT_EQ(seed1.context.seed, 1u);
+  const RunRow seed0 = FromCsv(table, table.rows[0]);
+  EXPECT_NE(seed1.mean_mae, seed0.mean_mae);  // another fold of the same baseline model
 }
 
 TEST_F(RunnerTest, CrossSubjectRunsEvaluateOnEverySubject) {
