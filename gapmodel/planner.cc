@@ -2,10 +2,13 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <cstdio>
-#include <fstream>
-#include <sstream>
+#include <optional>
+#include <set>
 #include <stdexcept>
+
+#include "core/report/csv.h"
 
 #include "gapmodel/step_cost.h"
 
@@ -13,44 +16,62 @@ namespace nanotune::gapmodel {
 
 namespace {
 
-std::vector<std::string> SplitCsvLine(const std::string& line) {
-  std::vector<std::string> fields;
-  std::string field;
-  std::stringstream stream(line);
-  while (std::getline(stream, field, ',')) {
-    const auto begin = field.find_first_not_of(" \t\r");
-    const auto end = field.find_last_not_of(" \t\r");
-    fields.push_back(begin == std::string::npos ? "" : field.substr(begin, end - begin + 1));
-  }
-  if (!line.empty() && line.back() == ',') fields.emplace_back();
-  return fields;
-}
-
 int64_t TotalUsed(const MemoryPlan& plan) { return plan.used[0] + plan.used[1] + plan.used[2]; }
+
+std::string Trimmed(const std::string& text) {
+  const auto begin = text.find_first_not_of(" \t\r");
+  const auto end = text.find_last_not_of(" \t\r");
+  return begin == std::string::npos ? "" : text.substr(begin, end - begin + 1);
+}
 
 }  // namespace
 
-MaeTable ReadResultsCsv(const std::string& path) {
-  std::ifstream file(path);
-  if (!file) throw std::runtime_error("cannot read results file " + path);
-  std::string line;
-  if (!std::getline(file, line)) throw std::runtime_error("results file " + path + " is empty");
-  const std::vector<std::string> header = SplitCsvLine(line);
+MaeTable ReadResultsCsv(const std::string& path, const std::string& labels) {
+  report::CsvTable table;
+  try {
+    table = report::ReadCsv(path);
+  } catch (const std::runtime_error&) {
+    throw std::runtime_error("cannot read results file " + path);
+  }
+  if (table.header.empty()) throw std::runtime_error("results file " + path + " is empty");
+  for (std::string& name : table.header) name = Trimmed(name);
+  auto find = [&](const std::string& name) -> std::optional<std::size_t> {
+    const auto it = std::find(table.header.begin(), table.header.end(), name);
+    if (it == table.header.end()) return std::nullopt;
+    return static_cast<std::size_t>(it - table.header.begin());
+  };
   auto column = [&](const std::string& name) {
-    const auto it = std::find(header.begin(), header.end(), name);
-    if (it == header.end()) {
+    const std::optional<std::size_t> index = find(name);
+    if (!index) {
       throw std::runtime_error("results file " + path + ": header has no '" + name +
                                "' column (needs method, size, mae)");
     }
-    return static_cast<std::size_t>(it - header.begin());
+    return *index;
   };
-  const std::size_t method_col = column("method"), size_col = column("size"), mae_col = column("mae");
+  const std::size_t method_col = column("method"), mae_col = column("mae");
+  const std::optional<std::size_t> set_size_col = find("set_size");
+  const std::size_t size_col = set_size_col ? *set_size_col : column("size");
+  const std::optional<std::size_t> labels_col = find("labels"), status_col = find("status");
+  const std::optional<std::size_t> subject_col = find("subject"), test_subject_col = find("test_subject");
+  if (table.dropped_lines > 0) {
+    throw std::runtime_error("results file " + path + ": " + std::to_string(table.dropped_lines) +
+                             " line(s) do not have the header's " + std::to_string(table.header.size()) +
+                             " fields (a file cut short, or not CSV)");
+  }
   std::map<std::pair<nn::FineTuneMode, int64_t>, std::pair<double, int>> sums;
-  for (int line_number = 2; std::getline(file, line); ++line_number) {
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    const std::vector<std::string> fields = SplitCsvLine(line);
-    const std::string where = "results file " + path + " line " + std::to_string(line_number);
-    if (fields.size() < header.size()) throw std::runtime_error(where + ": has fewer fields than the header");
+  std::set<std::string> other_labels;
+  for (std::size_t row = 0; row < table.rows.size(); ++row) {
+    std::vector<std::string> fields = table.rows[row];
+    for (std::string& field : fields) field = Trimmed(field);
+    // The header is line 1 (a quoted line break inside a field would shift this).
+    const std::string where = "results file " + path + " line " + std::to_string(row + 2);
+    if (fields[method_col] == "none") continue;  // a baseline: no fine-tuning to plan
+    if (status_col && fields[*status_col] != "ok") continue;
+    if (subject_col && test_subject_col && fields[*subject_col] != fields[*test_subject_col]) continue;
+    if (labels_col && fields[*labels_col] != labels) {
+      other_labels.insert(fields[*labels_col]);
+      continue;
+    }
     nn::FineTuneMode mode;
     try {
       mode = nn::ParseFineTuneMode(fields[method_col]);
@@ -66,16 +87,23 @@ MaeTable ReadResultsCsv(const std::string& path) {
     double mae = 0;
     const std::string& mae_text = fields[mae_col];
     const auto mae_parse = std::from_chars(mae_text.data(), mae_text.data() + mae_text.size(), mae);
-    if (mae_parse.ec != std::errc() || mae_parse.ptr != mae_text.data() + mae_text.size() || !(mae >= 0)) {
-      throw std::runtime_error(where + ": mae '" + mae_text + "' is not a non-negative number");
+    if (mae_parse.ec != std::errc() || mae_parse.ptr != mae_text.data() + mae_text.size() || !(mae >= 0) ||
+        !std::isfinite(mae)) {
+      throw std::runtime_error(where + ": mae '" + mae_text + "' is not a finite non-negative number");
     }
     auto& [sum, count] = sums[{mode, size}];
     sum += mae;
     ++count;
   }
-  MaeTable table;
-  for (const auto& [key, sum_count] : sums) table[key] = sum_count.first / sum_count.second;
-  return table;
+  if (sums.empty() && !other_labels.empty()) {
+    std::string found;
+    for (const std::string& l : other_labels) found += (found.empty() ? "" : ", ") + l;
+    throw std::runtime_error("results file " + path + " has no fine-tuning rows with labels '" + labels +
+                             "' (it has: " + found + ")");
+  }
+  MaeTable result;
+  for (const auto& [key, sum_count] : sums) result[key] = sum_count.first / sum_count.second;
+  return result;
 }
 
 PlanResult Plan(const PlanRequest& request) {

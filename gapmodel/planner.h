@@ -20,10 +20,16 @@ namespace nanotune::gapmodel {
 // Expected MAE by (method, fine-tuning set size), averaged over the rows that share them.
 using MaeTable = std::map<std::pair<nn::FineTuneMode, int64_t>, double>;
 
-// Reads a CSV with a header naming at least the columns method, size and mae (any
-// order, other columns ignored). Throws std::runtime_error naming the file and line
-// for an unreadable file, a missing column or a bad value.
-MaeTable ReadResultsCsv(const std::string& path);
+// Reads a results CSV (RFC 4180, as core/report/csv.h writes it) with a header naming
+// at least the columns method, size and mae, in any order. The results.csv of
+// `nanotune experiment` has more, and they are used: only rows whose `labels` column
+// is `labels` count (a self-supervised MAE is not an ideal-label one), only `status` ok
+// rows, only evaluations on the fine-tuning subject (`test_subject` = `subject`; table1
+// also tests on the others), no baseline (`method` none), and `set_size` is the size
+// when present (table2's t32+sc128 trains on 128 of 512 acquired frames). Throws
+// std::runtime_error naming the file and line for an unreadable file, a missing column
+// or a bad value, and when no row is left (naming the label setups there are).
+MaeTable ReadResultsCsv(const std::string& path, const std::string& labels = "ideal");
 
 struct PlanRequest {
   nn::ModelSpec spec;

@@ -2,11 +2,19 @@
 
 #include <filesystem>
 #include <fstream>
+#include <sstream>
+#include <utility>
 
 #include <gtest/gtest.h>
 
+#include "core/data/flight_log.h"
+#include "core/experiments/results.h"
+#include "core/experiments/runner.h"
 #include "core/nn/model_spec.h"
+#include "core/nn/onnx_io.h"
+#include "core/report/csv.h"
 #include "gapmodel/paper_table2.h"
+#include "test/core_train/synthetic_flight_util.h"
 
 namespace nanotune::gapmodel {
 namespace {
@@ -112,6 +120,93 @@ TEST_F(ResultsCsvTest, ErrorsNameFileAndLine) {
             std::string::npos);
   EXPECT_NE(error_of("method,size,mae\neverything,128,0.3\n").find("line 2"), std::string::npos);
   EXPECT_NE(error_of("method,size,mae\nall,128,-1\n").find("mae '-1'"), std::string::npos);
+}
+
+// The results.csv that `nanotune experiment` writes, made here on a tiny benchmark: a
+// baseline (method none), ideal and sc-perfect fine-tuning of `all` and ideal `bias`
+// on 8 frames, a t32+sc setting that the 8 frames cannot hold (a skipped row whose
+// note has commas and quotes), each evaluated on both subjects.
+TEST(ResultsCsvFromExperimentTest, ReadsTheExperimentsOwnFileAndKeepsLabelSetupsApart) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("nanotune_planner_experiment_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "data");
+  for (int subject : {1, 2}) {
+    data::Flight flight = train::SyntheticFlight(120 + 8 * subject);
+    flight.name = "field_subject" + std::to_string(subject);
+    data::WriteFlightLog(flight, experiments::SubjectFlightPath((dir / "data").string(), subject));
+  }
+  nn::ExportOnnx(nn::InitModel(nn::FrontnetSpec(), 7), (dir / "model.onnx").string());
+  experiments::RunnerOptions options;
+  options.data_dir = (dir / "data").string();
+  options.out_dir = (dir / "out").string();
+  options.model_path = (dir / "model.onnx").string();
+  options.subjects = {1, 2};
+  options.protocol = {.segment_s = 8.0, .gap_frames = 4, .folds = 1, .max_finetune_fraction = 0.75};
+  options.threads = 1;
+  std::ostringstream log;
+  options.log = &log;
+  experiments::Experiment e;
+  e.kind = experiments::ExperimentKind::kTable1;
+  e.cross_subject = true;
+  e.grid.push_back(experiments::Baseline());
+  experiments::RunSettings s;
+  s.size = s.set_size = 8;
+  s.rate_hz = 1.0;
+  s.epochs = 1;
+  for (auto [method, labels] : {std::pair{FineTuneMode::kAll, data::LabelSetup::kIdeal},
+                                std::pair{FineTuneMode::kAll, data::LabelSetup::kScPerfect},
+                                std::pair{FineTuneMode::kBiasOnly, data::LabelSetup::kIdeal},
+                                std::pair{FineTuneMode::kAll, data::LabelSetup::kT32Sc}}) {
+    s.method = method;
+    s.labels = labels;
+    e.grid.push_back(s);
+  }
+  const std::string path = experiments::RunExperiment(e, options).results_csv;
+
+  // The expected values, from the file by hand: the mean MAE of the ok rows of a
+  // method and label setup tested on the fine-tuning subject.
+  const report::CsvTable table = report::ReadCsv(path);
+  auto expected = [&](const std::string& method, const std::string& labels, bool own_subject_only) {
+    double sum = 0;
+    int n = 0;
+    for (const auto& row : table.rows) {
+      if (row[table.Column("method")] != method || row[table.Column("labels")] != labels) continue;
+      if (row[table.Column("status")] != "ok") continue;
+      if (own_subject_only && row[table.Column("subject")] != row[table.Column("test_subject")]) continue;
+      sum += std::stod(row[table.Column("mae")]);
+      ++n;
+    }
+    EXPECT_GT(n, 0) << method << " " << labels;
+    return sum / n;
+  };
+  int skipped = 0;
+  for (const auto& row : table.rows) skipped += row[table.Column("status")] == "skipped";
+  ASSERT_GT(skipped, 0) << "the file should hold a skipped row (with a quoted note)";
+
+  const MaeTable ideal = ReadResultsCsv(path);
+  ASSERT_EQ(ideal.size(), 2u);  // (all, 8) and (bias, 8): no baseline, no sc-perfect
+  EXPECT_DOUBLE_EQ(ideal.at({FineTuneMode::kAll, 8}), expected("all", "ideal", true));
+  EXPECT_DOUBLE_EQ(ideal.at({FineTuneMode::kBiasOnly, 8}), expected("bias", "ideal", true));
+  // The other subject's evaluations and the sc-perfect runs would change it.
+  EXPECT_NE(ideal.at({FineTuneMode::kAll, 8}), expected("all", "ideal", false));
+  const MaeTable sc = ReadResultsCsv(path, "sc-perfect");
+  ASSERT_EQ(sc.size(), 1u);
+  EXPECT_DOUBLE_EQ(sc.at({FineTuneMode::kAll, 8}), expected("all", "sc-perfect", true));
+  EXPECT_NE(sc.at({FineTuneMode::kAll, 8}), ideal.at({FineTuneMode::kAll, 8}));
+  try {
+    ReadResultsCsv(path, "sc-noisy");
+    FAIL();
+  } catch (const std::runtime_error& error) {
+    EXPECT_NE(std::string(error.what()).find("it has: ideal, sc-perfect"), std::string::npos) << error.what();
+  }
+  fs::remove_all(dir);
+}
+
+TEST_F(ResultsCsvTest, QuotedFieldsAreOneField) {
+  // A note with a comma and a quote, as the CSV writer quotes it.
+  const MaeTable table = ReadResultsCsv(Write("method,note,size,mae\nall,\"a, \"\"b\"\"\",128,0.30\n"));
+  EXPECT_DOUBLE_EQ(table.at({FineTuneMode::kAll, 128}), 0.30);
 }
 
 }  // namespace
