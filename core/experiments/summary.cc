@@ -415,6 +415,32 @@ void Losses(const std::vector<GroupSummary>& groups, const std::string& dir, Out
   DrawLines(series, options, groups, (fs::path(dir) / "losses.png").string(), log);
 }
 
+// The sweep's points, numbered in grid order, and their MAE over the point number.
+void Sweep(const std::vector<GroupSummary>& groups, const std::string& dir, Output& out, std::ostream& log) {
+  out.markdown += "## Sweep points (sweep.png's x)\n\n";
+  report::MarkdownTable table;
+  table.header = {"#", "setting", "MAE", "MAE change"};
+  table.align = {report::Align::kRight, report::Align::kLeft, report::Align::kRight, report::Align::kRight};
+  const GroupSummary* baseline = SimBaseline(groups);
+  std::map<std::string, double> number;
+  for (const GroupSummary& g : groups) {
+    if (!g.settings.finetune || g.evaluated_on != "subject") continue;
+    const double k = static_cast<double>(number.size() + 1);
+    number.emplace(SettingsKey(g.settings), k);
+    table.rows.push_back({report::FormatShort(k), g.settings.Describe(), MaeCell(&g), ChangeCell(&g, baseline)});
+  }
+  out.markdown += table.ToString() + "\n";
+  const std::vector<report::PlotSeries> series = {Series(
+      "fine-tuned", groups, [&](const RunSettings& s) { return number.count(SettingsKey(s)) > 0; },
+      [&](const RunSettings& s) { return number.at(SettingsKey(s)); })};
+  report::LinePlotOptions options;
+  options.title = "Sweep: MAE per setting";
+  options.x_label = "setting (numbered as in summary.md)";
+  options.y_label = "MAE";
+  options.interval = report::IntervalStyle::kErrorBars;
+  DrawLines(series, options, groups, (fs::path(dir) / "sweep.png").string(), log);
+}
+
 void Table2(const std::vector<GroupSummary>& groups, const std::string& dir, Output& out, std::ostream& log) {
   out.markdown += "## Table II: MAE with ideal and self-supervised (SSL) labels\n\n";
   report::MarkdownTable table;
@@ -618,7 +644,7 @@ void WriteSummaries(const Experiment& experiment, const std::vector<RunRow>& row
     case ExperimentKind::kMethods: Methods(groups, dir, out, log); break;
     case ExperimentKind::kLosses: Losses(groups, dir, out, log); break;
     case ExperimentKind::kTable2: Table2(groups, dir, out, log); break;
-    case ExperimentKind::kSweep: break;  // the table of every setting below is its summary
+    case ExperimentKind::kSweep: Sweep(groups, dir, out, log); break;
   }
   AllSettingsTable(groups, out);
   const std::string md_path = (fs::path(dir) / "summary.md").string();

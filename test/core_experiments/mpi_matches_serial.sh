@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # `mpirun -n 2 nanotune experiment sweep ...` writes the same results.csv, summary.csv
-# and summary.md, byte for byte, as the same command in one process; and it resumes
+# summary.md and sweep.png, byte for byte, as the same command in one process; and it resumes
 # across ranks (a run cut from the file is redone, the rest reused, same bytes again).
 # Tiny on purpose: two 30 s simulated flights, 8-frame sets, 1 epoch, 2 seeds.
 # Usage: mpi_matches_serial.sh NANOTUNE MPIEXEC
@@ -26,7 +26,7 @@ mpi=("$mpiexec" -n 2 --allow-run-as-root --oversubscribe)
 
 status=0
 compare() {  # the serial and MPI files must be the same bytes
-  for f in results.csv summary.csv summary.md; do
+  for f in results.csv summary.csv summary.md sweep.png; do
     if cmp -s "$work/serial/sweep/$f" "$work/mpi/sweep/$f"; then
       echo "ok: $1 $f identical"
     else
