@@ -125,7 +125,15 @@ CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
       grid.real_world_model = !options.real_world_model_path.empty();
       if (!grid.real_world_model && root) std::cerr << "table1: no real-world model at " << shared << "; row A left out\n";
     }
-    const experiments::RunnerReport report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
+    experiments::RunnerReport report;
+    try {
+      report = experiments::RunExperiment(experiments::MakeExperiment(kind, grid), options);
+    } catch (const std::exception& error) {
+      if (ranks == nullptr || ranks->size() == 1) throw;
+      // A rank that stops alone would leave the others waiting for it: end them all.
+      std::cerr << "error (rank " + std::to_string(ranks->rank()) + "): " + error.what() + "\n";
+      ranks->Abort(1);
+    }
     if (root) std::cerr << "results: " << report.results_csv << "\n";
     return 0;
   };
