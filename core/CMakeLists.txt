@@ -38,5 +38,16 @@ nanotune_add_module(NAME report DIR ${CMAKE_CURRENT_SOURCE_DIR}/report
   PRIVATE_DEPS opencv_imgproc opencv_imgcodecs)
 
 nanotune_add_module(NAME experiments DIR ${CMAKE_CURRENT_SOURCE_DIR}/experiments
-  SOURCES experiment.cc results.cc runner.cc summary.cc
-  PUBLIC_DEPS nanotune::data nanotune::nn nanotune::report nanotune::train nanotune::util)
+  SOURCES experiment.cc input_digest.cc mpi_ranks.cc ranks.cc results.cc runner.cc summary.cc
+  PUBLIC_DEPS nanotune::data nanotune::nn nanotune::report nanotune::train nanotune::util
+  PRIVATE_DEPS OpenSSL::Crypto)
+# Only mpi_ranks.cc sees MPI; the rest of the library does not depend on it.
+if(MPI_C_FOUND)
+  # The library files themselves rather than MPI::MPI_C, so that a consumer of the
+  # installed package links them without having to enable C and find MPI.
+  target_link_libraries(nanotune_experiments PRIVATE ${MPI_C_LIBRARIES})
+  target_include_directories(nanotune_experiments SYSTEM PRIVATE ${MPI_C_INCLUDE_DIRS})
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/experiments/mpi_ranks.cc PROPERTIES
+    # The C API only: Open MPI's deprecated C++ bindings would need libmpi_cxx.
+    COMPILE_DEFINITIONS "NANOTUNE_HAVE_MPI=1;OMPI_SKIP_MPICXX=1;MPICH_SKIP_MPICXX=1")
+endif()

@@ -21,8 +21,10 @@ set(NANOTUNE_TESTED_core_experiments nanotune::experiments)
 set(NANOTUNE_TESTED_quant nanotune::quant)
 set(NANOTUNE_TESTED_gapmodel nanotune::gapmodel)
 set(NANOTUNE_TESTED_services nanotune::services)
-# independent oracles a suite checks against (not nanotune code)
-set(NANOTUNE_TEST_ORACLES_core_nn opencv_dnn opencv_imgcodecs)
+# what else a suite needs to make its inputs or check its outputs: independent oracles
+# (OpenCV's dnn runs our ONNX export), or higher modules that write a real input file
+set(NANOTUNE_TEST_HELPERS_core_nn opencv_dnn opencv_imgcodecs)
+set(NANOTUNE_TEST_HELPERS_gapmodel nanotune::experiments)  # a real results.csv for plan --results
 # runs the executable; makes its input flights with the simulator
 set(NANOTUNE_TESTED_apps nanotune::sim)
 
@@ -41,7 +43,7 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   endif()
   file(GLOB helpers CONFIGURE_DEPENDS ${dir}/*_util.cc)
   add_executable(test_${module} ${sources} ${helpers})
-  target_link_libraries(test_${module} PRIVATE ${NANOTUNE_TESTED_${module}} ${NANOTUNE_TEST_ORACLES_${module}}
+  target_link_libraries(test_${module} PRIVATE ${NANOTUNE_TESTED_${module}} ${NANOTUNE_TEST_HELPERS_${module}}
     nanotune_test_common nanotune_flags
     GTest::gtest GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
   target_compile_definitions(test_${module} PRIVATE
@@ -52,6 +54,14 @@ endforeach()
 # The CLI suite runs the binary: build it first, always (a stale binary is never tested).
 if(TARGET test_apps)
   add_dependencies(test_apps nanotune)
+endif()
+
+# `mpirun -n 2 nanotune experiment ...` must write what the serial command writes.
+if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)
+  add_test(NAME experiment_mpi_matches_serial
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/core_experiments/mpi_matches_serial.sh
+            $<TARGET_FILE:nanotune> ${MPIEXEC_EXECUTABLE})
+  set_tests_properties(experiment_mpi_matches_serial PROPERTIES TIMEOUT 600)
 endif()
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)
