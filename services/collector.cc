@@ -1,0 +1,134 @@
+#include "services/collector.h"
+
+#include <filesystem>
+#include <iostream>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
+
+namespace nanotune::services {
+namespace {
+namespace fs = std::filesystem;
+// The paper's subject-still criterion (core/data/acquisition.h StillOptions).
+constexpr double kStillSpeed = 0.1;
+constexpr double kStillDuration = 1.0;
+}  // namespace
+
+CollectOptions ParseCollectOptions(const std::string& args_json) {
+  CollectOptions options;
+  const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
+  if (!args.is_object()) throw std::invalid_argument("collect: --args must be a JSON object");
+  for (const auto& [key, value] : args.items()) {
+    if (key == "duration_s") options.duration_s = value.get<double>();
+    else if (key == "rate_hz") options.rate_hz = value.get<double>();
+    else if (key == "size") options.size = value.get<int>();
+    else if (key == "still_only") options.still_only = value.get<bool>();
+    else throw std::invalid_argument("collect: unknown argument \"" + key + "\" (valid: duration_s, rate_hz, size, still_only)");
+  }
+  if (!(options.duration_s > 0)) throw std::invalid_argument("collect: duration_s must be > 0");
+  if (options.size < 0) throw std::invalid_argument("collect: size must be >= 0");
+  return options;
+}
+
+Collector::Collector(const std::string& path, const CollectOptions& options)
+    : path_(path), options_(options), writer_(std::make_unique<data::FlightLogWriter>(path)) {}
+
+Collector::~Collector() = default;  // an unfinished writer removes its partial file
+
+bool Collector::StillNow(const data::Sample& sample) {
+  if (!sample.subject_truth) {
+    previous_subject_.reset();
+    still_since_ = -1;
+    return false;
+  }
+  bool slow = false;
+  if (previous_subject_) {
+    const double dt = (sample.utime - previous_subject_->utime) * 1e-6;
+    const auto& a = *previous_subject_->subject_truth;
+    const auto& b = *sample.subject_truth;
+    const double dist = std::sqrt((a.x - b.x) * (a.x - b.x) + (a.y - b.y) * (a.y - b.y) + (a.z - b.z) * (a.z - b.z));
+    slow = dt > 0 && dist / dt <= kStillSpeed;
+  }
+  if (!slow) still_since_ = sample.utime;
+  previous_subject_ = sample;
+  previous_subject_->image = cv::Mat();
+  return slow && (sample.utime - still_since_) * 1e-6 >= kStillDuration;
+}
+
+bool Collector::Offer(const data::Sample& sample) {
+  std::lock_guard lock(mutex_);
+  if (finished_) return false;
+  const bool still = StillNow(sample);
+  if (!first_utime_) first_utime_ = sample.utime;
+  elapsed_s_ = (sample.utime - *first_utime_) * 1e-6;
+  if (elapsed_s_ > options_.duration_s) {
+    writer_->Close();
+    finished_ = true;
+    return true;
+  }
+  if (options_.still_only && !still) return false;
+  // A frame is due when 1/rate has passed since the last one, less half a 100 Hz
+  // frame so that a 4 Hz pick from a 48 Hz stream does not drift to the next frame.
+  if (options_.rate_hz > 0 && last_utime_ &&
+      (sample.utime - *last_utime_) < static_cast<int64_t>(1e6 / options_.rate_hz) - 5000) {
+    return false;
+  }
+  writer_->Append(sample);
+  last_utime_ = sample.utime;
+  if (options_.size > 0 && writer_->samples_written() >= options_.size) {
+    writer_->Close();
+    finished_ = true;
+    return true;
+  }
+  return false;
+}
+
+void Collector::Finish() {
+  std::lock_guard lock(mutex_);
+  if (finished_) return;
+  writer_->Close();
+  finished_ = true;
+}
+
+bool Collector::finished() const {
+  std::lock_guard lock(mutex_);
+  return finished_;
+}
+
+int64_t Collector::frames() const {
+  std::lock_guard lock(mutex_);
+  return writer_->samples_written();
+}
+
+double Collector::progress() const {
+  std::lock_guard lock(mutex_);
+  double p = elapsed_s_ / options_.duration_s;
+  if (options_.size > 0) p = std::max(p, static_cast<double>(writer_->samples_written()) / options_.size);
+  return std::min(1.0, p);
+}
+
+std::vector<std::string> RecoverPartialCollections(const std::string& dir) {
+  std::vector<std::string> recovered;
+  if (!fs::exists(dir)) return recovered;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    const std::string name = entry.path().filename().string();
+    const size_t at = name.find(".partial-");
+    if (at == std::string::npos || !entry.is_regular_file()) continue;
+    const std::string final_path = (entry.path().parent_path() / name.substr(0, at)).string();
+    try {
+      data::FlightLogReadResult read = data::ReadFlightLog(entry.path().string());
+      if (!fs::exists(final_path) && !read.flight.samples.empty()) {
+        data::WriteFlightLog(read.flight, final_path);
+        recovered.push_back(final_path);
+        std::cerr << "daemon: recovered " << read.flight.samples.size() << " frames of an interrupted collection into "
+                  << final_path << "\n";
+      }
+      fs::remove(entry.path());
+    } catch (const std::exception& e) {
+      std::cerr << "daemon: cannot recover " << entry.path() << ": " << e.what() << " (left in place)\n";
+    }
+  }
+  return recovered;
+}
+
+}  // namespace nanotune::services

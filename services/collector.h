@@ -1,0 +1,70 @@
+#pragma once
+// Collection on command: samples written to an LCM flight log as they arrive
+// (core/data/flight_log.h's FlightLogWriter, so `nanotune flight info`, `finetune`
+// and `experiment` read the result), sub-sampled to `rate_hz`, optionally only the
+// subject-still frames, until `duration_s` of flight time or `size` frames.
+//
+// The log appears under its final name when the collection ends. A crash before
+// that leaves the writer's partial file (`NAME.partial-PID-N`) holding every event
+// the kernel received; RecoverPartialCollections() turns such files into complete
+// logs on the next start (the readable events, in order; at most the last event of
+// the crashed process, the one being written, is lost).
+
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/data/flight.h"
+#include "core/data/flight_log.h"
+
+namespace nanotune::services {
+
+struct CollectOptions {
+  double duration_s = 128.0;  // flight time from the first collected frame
+  double rate_hz = 4.0;       // <= 0: every frame
+  int size = 0;               // stop after this many frames (0: no limit)
+  bool still_only = false;    // only frames where the subject is still (needs subject mocap)
+};
+// Reads {"duration_s", "rate_hz", "size", "still_only"}; throws std::invalid_argument
+// naming a bad value.
+CollectOptions ParseCollectOptions(const std::string& args_json);
+
+class Collector {
+ public:
+  // Starts writing to `path` (which must not exist).
+  Collector(const std::string& path, const CollectOptions& options);
+  ~Collector();
+
+  // Offers one sample; returns true when the collection has just ended (the log is
+  // then complete at path()).
+  bool Offer(const data::Sample& sample);
+  // Ends the collection now (the log is complete at path()).
+  void Finish();
+
+  bool finished() const;
+  int64_t frames() const;
+  double progress() const;  // 0..1
+  const std::string& path() const { return path_; }
+
+ private:
+  bool StillNow(const data::Sample& sample);
+
+  std::string path_;
+  CollectOptions options_;
+  mutable std::mutex mutex_;
+  std::unique_ptr<data::FlightLogWriter> writer_;
+  std::optional<int64_t> first_utime_, last_utime_;
+  std::optional<data::Sample> previous_subject_;  // for the subject's speed
+  int64_t still_since_ = -1;
+  double elapsed_s_ = 0.0;
+  bool finished_ = false;
+};
+
+// Turns the partial logs a crash left in `dir` into complete logs (named without
+// the ".partial-..." suffix, when that name is free) and returns their paths.
+std::vector<std::string> RecoverPartialCollections(const std::string& dir);
+
+}  // namespace nanotune::services

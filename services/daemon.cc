@@ -1,0 +1,507 @@
+#include "services/daemon.h"
+
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "core/nn/onnx_io.h"
+#include "core/util/atomic_file.h"
+
+namespace nanotune::services {
+namespace {
+
+namespace fs = std::filesystem;
+
+template <typename T>
+T Get(const nlohmann::json& value, const std::string& path, const std::string& key) {
+  try {
+    return value.get<T>();
+  } catch (const nlohmann::json::exception&) {
+    throw std::invalid_argument(path + ": \"" + key + "\" has the wrong type (" + value.dump() + ")");
+  }
+}
+
+}  // namespace
+
+int64_t WallClockUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+void ReadDaemonSettings(const std::string& path, DaemonOptions* o) {
+  std::ifstream in(path);
+  if (!in) return;
+  nlohmann::json settings;
+  try {
+    settings = nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument(path + " is not valid JSON: " + e.what());
+  }
+  for (const auto& [key, value] : settings.items()) {
+    if (key == "inference_threads") o->inference_threads = Get<int>(value, path, key);
+    else if (key == "frame_queue") o->frame_queue = Get<int>(value, path, key);
+    else if (key == "command_window_s") o->command_window_us = static_cast<int64_t>(Get<double>(value, path, key) * 1e6);
+    else if (key == "status_period_s") o->status_period_s = Get<double>(value, path, key);
+    else if (key == "health_dt_s") o->health.dt_s = Get<double>(value, path, key);
+    else if (key == "health_window_pairs") o->health.window_pairs = Get<int>(value, path, key);
+    else if (key == "health_min_pairs") o->health.min_pairs = Get<int>(value, path, key);
+    else if (key == "health_threshold") o->health.threshold = Get<double>(value, path, key);
+    else if (key == "auto_collect") o->auto_collect = Get<bool>(value, path, key);
+    else if (key == "auto_collect_args") o->auto_collect_options = ParseCollectOptions(value.dump());
+    else {
+      throw std::invalid_argument(path + ": unknown setting \"" + key +
+                                  "\" (valid: inference_threads, frame_queue, command_window_s, status_period_s, "
+                                  "health_dt_s, health_window_pairs, health_min_pairs, health_threshold, "
+                                  "auto_collect, auto_collect_args)");
+    }
+  }
+  if (o->inference_threads < 1 || o->frame_queue < 1 || !(o->status_period_s > 0) || !(o->health.dt_s > 0) ||
+      o->health.window_pairs < 1 || o->health.min_pairs < 1 || o->command_window_us <= 0) {
+    throw std::invalid_argument(path + ": counts, periods and windows must be positive");
+  }
+}
+
+Daemon::Daemon(DaemonOptions options, lcm::LCM* lcm)
+    : options_(std::move(options)),
+      lcm_(lcm),
+      store_(options_.state_dir),
+      health_(options_.health),
+      assembler_([this](const data::Sample& s) { OnSample(s); },
+                 [this](int64_t) { rejects_.Count(RejectCause::kNoOdometry, options_.channels.camera, "frame without odometry within 50 ms"); }) {
+  if (lcm_ == nullptr || !lcm_->good()) throw std::runtime_error("daemon: the LCM instance is not usable");
+  VerifierOptions verifier;
+  verifier.window_us = options_.command_window_us;
+  if (!options_.key_file.empty()) {
+    verifier.key = LoadCommandKey(options_.key_file);
+  } else if (!options_.insecure_commands) {
+    throw std::invalid_argument("daemon: pass --key-file FILE (owner-only) to accept signed commands, or "
+                                "--insecure-commands to accept unsigned ones");
+  }
+  if (verifier.key && options_.insecure_commands) {
+    throw std::invalid_argument("daemon: --key-file and --insecure-commands exclude each other");
+  }
+  verifier_ = std::make_unique<CommandVerifier>(verifier);
+  if (verifier_->insecure()) {
+    std::cerr << "daemon: WARNING: --insecure-commands: ANY process on the LCM network can command this daemon "
+                 "(collect, fine-tune, swap models). Use --key-file in the field.\n";
+  }
+  for (const std::string& path : RecoverPartialCollections(store_.collections_dir())) {
+    store_.Record("collection_done", {{"file", fs::relative(path, options_.state_dir).string()}, {"recovered", true}});
+  }
+  std::optional<StoredModel> live = store_.LoadLastGood();
+  for (const std::string& problem : store_.Problems()) std::cerr << "daemon: model store: " << problem << "\n";
+  if (!live) {
+    if (options_.model_path.empty()) throw std::invalid_argument("daemon: no good model in the state dir and no --model");
+    auto model = std::make_shared<nn::Model>(nn::ImportOnnx(options_.model_path));
+    if (!AllParametersFinite(*model)) throw std::invalid_argument("daemon: " + options_.model_path + " has non-finite parameters");
+    const std::string id = store_.Add(*model, "base", "");
+    store_.MakeLive(id);
+    live = StoredModel{id, model};
+  } else {
+    std::cerr << "daemon: loaded the last good model " << live->id << " from " << options_.state_dir << "\n";
+  }
+  const std::vector<std::string> collections = store_.Collections();
+  if (!collections.empty()) last_collection_ = collections.back();
+  inference_ = std::make_unique<InferenceWorker>(
+      *live, options_.inference_threads, static_cast<size_t>(options_.frame_queue),
+      [this](const PoseResult& pose) { OnPose(pose); },
+      [this](const FrameJob&) { rejects_.Count(RejectCause::kNonFinitePose, options_.channels.pose, "model output not finite"); });
+  store_.Record("start", {{"model_id", live->id}, {"insecure_commands", verifier_->insecure()}});
+}
+
+Daemon::~Daemon() { Stop(); }
+
+void Daemon::Start() {
+  if (running_.exchange(true)) return;
+  const DaemonChannels& c = options_.channels;
+  lcm_->subscribe(c.camera, &Daemon::OnCamera, this);
+  lcm_->subscribe(c.odometry, &Daemon::OnOdometry, this);
+  lcm_->subscribe(c.drone_mocap, &Daemon::OnMocap, this);
+  lcm_->subscribe(c.subject_mocap, &Daemon::OnMocap, this);
+  lcm_->subscribe(c.command, &Daemon::OnCommand, this);
+  handle_thread_ = std::thread([this] {
+    while (running_) lcm_->handleTimeout(50);
+  });
+  status_thread_ = std::thread([this] {
+    bool alarm = false;
+    std::string state = StateName();
+    while (running_) {
+      {
+        std::unique_lock lock(status_mutex_);
+        status_wake_.wait_for(lock, std::chrono::duration<double>(options_.status_period_s),
+                              [&] { return !running_ || status_requested_.load(); });
+      }
+      if (!running_) break;
+      status_requested_ = false;
+      std::vector<Answer> answers;
+      {
+        std::lock_guard lock(status_mutex_);
+        answers.swap(pending_answers_);
+      }
+      for (const Answer& answer : answers) PublishStatus(answer);
+      const HealthReading reading = health_.Reading();
+      if (reading.alarm && !alarm) {
+        std::cerr << "daemon: health alarm: residual " << reading.residual << " > " << options_.health.threshold
+                  << " over " << reading.pairs << " pairs\n";
+        store_.Record("alarm", {{"residual", reading.residual}, {"pairs", reading.pairs}});
+        bool collecting;
+        {
+          std::lock_guard lock(state_mutex_);
+          collecting = collector_ != nullptr;
+        }
+        if (options_.auto_collect && !collecting) StartCollection(options_.auto_collect_options, "");
+      }
+      alarm = reading.alarm;
+      state = StateName();
+      PublishStatus(std::nullopt);
+    }
+  });
+  PublishStatus(std::nullopt);
+}
+
+void Daemon::Stop() {
+  if (!running_.exchange(false)) {
+    if (inference_) inference_->Stop();
+    return;
+  }
+  status_wake_.notify_all();
+  if (status_thread_.joinable()) status_thread_.join();
+  if (handle_thread_.joinable()) handle_thread_.join();
+  inference_->Stop();
+  std::lock_guard lock(state_mutex_);
+  if (collector_) {
+    collector_->Finish();
+    store_.Record("collection_done", {{"file", fs::relative(collector_->path(), options_.state_dir).string()},
+                                      {"frames", collector_->frames()}, {"stopped", true}});
+    collector_.reset();
+  }
+}
+
+std::string Daemon::live_model_id() const { return inference_->model().id; }
+
+void Daemon::RequestStatus() {
+  status_requested_ = true;
+  status_wake_.notify_all();
+}
+
+void Daemon::OnCamera(const lcm::ReceiveBuffer* buffer, const std::string& channel) {
+  const auto arrival = std::chrono::steady_clock::now();
+  RejectCause cause;
+  std::optional<nanotune_msgs::image_t> message =
+      DecodeChecked<nanotune_msgs::image_t>(buffer->data, static_cast<int>(buffer->data_size), &cause);
+  if (!message) return rejects_.Count(cause, channel, "");
+  std::string detail;
+  if (auto bad = ValidateFrame(*message, &detail)) return rejects_.Count(*bad, channel, detail);
+  if (!camera_time_.Accept(message->utime)) {
+    return rejects_.Count(RejectCause::kTimeBackwards, channel, "frame utime " + std::to_string(message->utime));
+  }
+  cv::Mat image = FrameImage(*message);
+  if (!inference_->Submit({message->utime, message->seq, image, arrival})) {
+    rejects_.Count(RejectCause::kQueueFull, channel, "inference busy");
+  } else {
+    ++frames_in_;
+  }
+  assembler_.AddFrame(message->utime, std::move(image));
+}
+
+void Daemon::OnOdometry(const lcm::ReceiveBuffer* buffer, const std::string& channel) {
+  RejectCause cause;
+  auto message = DecodeChecked<nanotune_msgs::odometry_t>(buffer->data, static_cast<int>(buffer->data_size), &cause);
+  if (!message) return rejects_.Count(cause, channel, "");
+  std::string detail;
+  if (auto bad = ValidateOdometry(*message, &detail)) return rejects_.Count(*bad, channel, detail);
+  if (!odometry_time_.Accept(message->utime)) {
+    return rejects_.Count(RejectCause::kTimeBackwards, channel, "odometry utime " + std::to_string(message->utime));
+  }
+  assembler_.AddOdometry(message->utime, OdometryPose(*message));
+}
+
+void Daemon::OnMocap(const lcm::ReceiveBuffer* buffer, const std::string& channel) {
+  RejectCause cause;
+  auto message = DecodeChecked<nanotune_msgs::mocap_pose_t>(buffer->data, static_cast<int>(buffer->data_size), &cause);
+  if (!message) return rejects_.Count(cause, channel, "");
+  std::string detail;
+  if (auto bad = ValidateMocap(*message, &detail)) return rejects_.Count(*bad, channel, detail);
+  const bool drone = channel == options_.channels.drone_mocap;
+  if (!(drone ? drone_time_ : subject_time_).Accept(message->utime)) {
+    return rejects_.Count(RejectCause::kTimeBackwards, channel, "mocap utime " + std::to_string(message->utime));
+  }
+  if (drone) assembler_.AddDroneMocap(message->utime, MocapPose(*message));
+  else assembler_.AddSubjectMocap(message->utime, MocapPose(*message));
+}
+
+void Daemon::OnSample(const data::Sample& sample) {
+  health_.AddSample(sample);
+  std::lock_guard lock(state_mutex_);
+  if (!collector_) return;
+  bool ended = false;
+  try {
+    ended = collector_->Offer(sample);
+  } catch (const std::exception& e) {
+    std::cerr << "daemon: collection: sample at " << sample.utime << " not written: " << e.what() << "\n";
+  }
+  if (!ended) return;
+  const std::string file = fs::relative(collector_->path(), options_.state_dir).string();
+  store_.Record("collection_done", {{"file", file}, {"frames", collector_->frames()}});
+  last_collection_ = collector_->path();
+  if (!collect_nonce_.empty()) {
+    Answer answer{collect_nonce_, "collect", "done",
+                  "collected " + std::to_string(collector_->frames()) + " frames into " + collector_->path()};
+    answer.payload = {{"file", collector_->path()}, {"frames", collector_->frames()}};
+    std::lock_guard status_lock(status_mutex_);
+    pending_answers_.push_back(std::move(answer));
+  }
+  collector_.reset();
+  collect_nonce_.clear();
+  RequestStatus();
+}
+
+void Daemon::OnPose(const PoseResult& pose) {
+  nanotune_msgs::pose_estimate_t message{};
+  message.utime = pose.utime;
+  message.x = pose.pose.x;
+  message.y = pose.pose.y;
+  message.z = pose.pose.z;
+  message.phi = pose.pose.phi;
+  message.model_id = pose.model_id;
+  message.frame_seq = pose.seq;
+  message.latency_us = pose.latency_us;
+  {
+    std::lock_guard lock(publish_mutex_);
+    lcm_->publish(options_.channels.pose, &message);
+  }
+  ++poses_out_;
+  health_.AddPrediction(pose.utime, pose.pose);
+}
+
+void Daemon::OnCommand(const lcm::ReceiveBuffer* buffer, const std::string& channel) {
+  RejectCause cause;
+  auto command = DecodeChecked<nanotune_msgs::daemon_command_t>(buffer->data, static_cast<int>(buffer->data_size), &cause);
+  if (!command) return rejects_.Count(cause, channel, "");
+  if (auto bad = verifier_->Verify(*command, WallClockUs())) {
+    rejects_.Count(*bad, channel, "command \"" + command->command.substr(0, 32) + "\"");
+    return Reply(*command, "rejected", RejectCauseName(*bad));
+  }
+  try {
+    RunCommand(*command);
+  } catch (const std::exception& e) {
+    rejects_.Count(RejectCause::kBadCommand, channel, e.what());
+    Reply(*command, "rejected", e.what());
+  }
+}
+
+void Daemon::Reply(const nanotune_msgs::daemon_command_t& command, const std::string& state,
+                   const std::string& message, nlohmann::json payload) {
+  PublishStatus(Answer{command.nonce, command.command, state, message, std::move(payload)});
+}
+
+void Daemon::StartCollection(const CollectOptions& options, const std::string& nonce) {
+  std::lock_guard lock(state_mutex_);
+  const int index = static_cast<int>(store_.Collections().size());
+  const std::string path = store_.collections_dir() + "/c" + std::to_string(index) + "-" +
+                           std::to_string(WallClockUs()) + ".lcmlog";
+  collector_ = std::make_unique<Collector>(path, options);
+  collect_nonce_ = nonce;
+  store_.Record("collection_start", {{"file", fs::relative(path, options_.state_dir).string()},
+                                     {"duration_s", options.duration_s}, {"rate_hz", options.rate_hz},
+                                     {"size", options.size}, {"still_only", options.still_only},
+                                     {"automatic", nonce.empty()}});
+  RequestStatus();
+}
+
+void Daemon::MakeLive(const StoredModel& model) {
+  store_.MakeLive(model.id);
+  inference_->SetModel(model);
+  health_.Reset();
+}
+
+void Daemon::RunCommand(const nanotune_msgs::daemon_command_t& command) {
+  const std::string& name = command.command;
+  if (name == "status") {
+    return Reply(command, "done", "status", StatusJson());
+  }
+  if (name == "collect") {
+    const CollectOptions options = ParseCollectOptions(command.args_json);
+    {
+      std::lock_guard lock(state_mutex_);
+      if (collector_) {
+        rejects_.Count(RejectCause::kBusy, options_.channels.command, "collect while collecting");
+        return Reply(command, "rejected", "busy: a collection is running");
+      }
+    }
+    StartCollection(options, command.nonce);
+    return Reply(command, "accepted", "collecting");
+  }
+  if (name == "finetune") {
+    std::string default_collection;
+    {
+      std::lock_guard lock(state_mutex_);
+      default_collection = last_collection_;
+    }
+    FineTuneRequest request = ParseFineTuneRequest(command.args_json, default_collection, options_.threads);
+    if (!fs::exists(request.collection)) throw std::invalid_argument("finetune: no collection " + request.collection);
+    const StoredModel base = inference_->model();
+    const std::string nonce = command.nonce;
+    const bool swap = request.swap;
+    const std::string collection = request.collection;
+    store_.Record("finetune_start", {{"collection", request.collection}, {"base", base.id},
+                                     {"method", std::string(nn::ToString(request.options.method))},
+                                     {"labels", data::ToString(request.options.labels)},
+                                     {"epochs", request.options.epochs}, {"dt", request.options.dt_s}});
+    const bool started = finetune_.Start(std::move(request), base.model, [this, nonce, id = base.id, swap](const FineTuneOutcome& outcome) {
+      OnFineTuneDone(outcome, nonce, id, swap);
+    });
+    if (!started) {
+      rejects_.Count(RejectCause::kBusy, options_.channels.command, "finetune while fine-tuning");
+      return Reply(command, "rejected", "busy: a fine-tune is running");
+    }
+    RequestStatus();
+    return Reply(command, "accepted", "fine-tuning on " + collection);
+  }
+  if (name == "swap") {
+    std::optional<StoredModel> candidate;
+    {
+      std::lock_guard lock(state_mutex_);
+      candidate = std::move(candidate_);
+      candidate_.reset();
+    }
+    if (!candidate) return Reply(command, "failed", "no fine-tuned model has passed its checks since the last swap");
+    MakeLive(*candidate);
+    return Reply(command, "done", "live model " + candidate->id, {{"model_id", candidate->id}});
+  }
+  if (name == "rollback") {
+    std::optional<StoredModel> previous = store_.Rollback();
+    if (!previous) return Reply(command, "failed", "no previous good model to roll back to");
+    inference_->SetModel(*previous);
+    health_.Reset();
+    return Reply(command, "done", "live model " + previous->id, {{"model_id", previous->id}});
+  }
+  if (name == "save") {
+    const nlohmann::json args = nlohmann::json::parse(command.args_json.empty() ? "{}" : command.args_json);
+    const StoredModel live = inference_->model();
+    if (args.is_object() && args.contains("path")) {
+      const std::string path = args["path"].get<std::string>();
+      WriteFileAtomically(path, OnnxBytes(*live.model, store_.dir() + "/models"), Overwrite::kNo);
+      store_.Record("save", {{"model_id", live.id}, {"path", path}});
+      return Reply(command, "done", "saved " + live.id + " to " + path, {{"path", path}, {"model_id", live.id}});
+    }
+    return Reply(command, "done", "live model " + live.id + " is stored at " + store_.ModelPath(live.id),
+                 {{"path", store_.ModelPath(live.id)}, {"model_id", live.id}});
+  }
+  rejects_.Count(RejectCause::kBadCommand, options_.channels.command, "unknown command " + name.substr(0, 32));
+  Reply(command, "rejected", "unknown command \"" + name + "\" (valid: collect, finetune, swap, rollback, save, status)");
+}
+
+void Daemon::OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& nonce, const std::string& base_id,
+                            bool swap) {
+  Answer answer{nonce, "finetune", "failed", outcome.ok ? outcome.check.message : outcome.error};
+  if (outcome.ok) {
+    answer.payload = {{"passed", outcome.check.passed}, {"current_residual", outcome.check.current_residual},
+                      {"candidate_residual", outcome.check.candidate_residual}, {"pairs", outcome.check.pairs},
+                      {"degenerate", outcome.check.degenerate}, {"seconds", outcome.seconds},
+                      {"task_items", outcome.report.task_items}, {"sc_pairs", outcome.report.pairs}};
+  }
+  try {
+    if (outcome.ok && outcome.check.passed) {
+      const std::string id = store_.Add(*outcome.model, "ft", base_id);
+      StoredModel stored{id, outcome.model};
+      answer.state = "done";
+      answer.payload["model_id"] = id;
+      if (swap) {
+        MakeLive(stored);
+        answer.message += "; live";
+      } else {
+        std::lock_guard lock(state_mutex_);
+        candidate_ = stored;
+      }
+    }
+    store_.Record("finetune_done", {{"ok", outcome.ok}, {"message", answer.message}, {"payload", answer.payload}});
+  } catch (const std::exception& e) {
+    answer.state = "failed";
+    answer.message = std::string("storing the fine-tuned model failed: ") + e.what();
+  }
+  PublishStatus(answer);
+  RequestStatus();
+}
+
+std::string Daemon::StateName() const {
+  bool collecting;
+  {
+    std::lock_guard lock(state_mutex_);
+    collecting = collector_ != nullptr;
+  }
+  const bool tuning = finetune_.running();
+  if (collecting && tuning) return "collecting+finetuning";
+  if (collecting) return "collecting";
+  if (tuning) return "finetuning";
+  return "idle";
+}
+
+nlohmann::json Daemon::StatusJson() const {
+  const HealthReading h = health_.Reading();
+  nlohmann::json rejects = nlohmann::json::object();
+  for (const auto& [cause, count] : rejects_.NonZero()) rejects[cause] = count;
+  std::lock_guard lock(state_mutex_);
+  return {{"state", StateName()},
+          {"model_id", inference_->model().id},
+          {"candidate_model_id", candidate_ ? candidate_->id : ""},
+          {"insecure_commands", verifier_->insecure()},
+          {"frames_in", frames_in_.load()},
+          {"poses_out", poses_out_.load()},
+          {"rejects", rejects},
+          {"health", {{"residual", h.residual}, {"pairs", h.pairs}, {"threshold", options_.health.threshold},
+                      {"alarm", h.alarm}, {"subject_assumed_still", h.subject_assumed_still}}},
+          {"collection", collector_ ? collector_->path() : ""},
+          {"last_collection", last_collection_},
+          {"store_problems", store_.Problems()}};
+}
+
+void Daemon::PublishStatus(const std::optional<Answer>& answer) {
+  nanotune_msgs::daemon_status_t status{};
+  status.utime = WallClockUs();
+  status.state = StateName();
+  status.insecure_commands = verifier_->insecure();
+  status.model_id = inference_->model().id;
+  {
+    std::lock_guard lock(state_mutex_);
+    status.candidate_model_id = candidate_ ? candidate_->id : "";
+    if (collector_) {
+      status.progress = collector_->progress();
+      status.progress_text = "collecting " + std::to_string(collector_->frames()) + " frames into " + collector_->path();
+    } else {
+      status.progress = -1.0;
+    }
+  }
+  if (finetune_.running() || status.progress < 0) {
+    if (finetune_.running()) {
+      status.progress = finetune_.progress();
+      status.progress_text = finetune_.progress_text();
+    }
+  }
+  status.frames_in = frames_in_.load();
+  status.poses_out = poses_out_.load();
+  for (const auto& [cause, count] : rejects_.NonZero()) {
+    status.reject_causes.push_back(cause);
+    status.reject_counts.push_back(count);
+  }
+  status.num_rejects = static_cast<int32_t>(status.reject_causes.size());
+  const HealthReading h = health_.Reading();
+  status.health_residual = h.residual;
+  status.health_pairs = h.pairs;
+  status.health_threshold = options_.health.threshold;
+  status.alarm = h.alarm;
+  nlohmann::json payload = {{"subject_assumed_still", h.subject_assumed_still}};
+  if (answer) {
+    status.answer_nonce = answer->nonce;
+    status.answer_command = answer->command;
+    status.answer_state = answer->state;
+    status.answer_message = answer->message;
+    payload = answer->payload;
+  }
+  status.payload_json = payload.dump();
+  std::lock_guard lock(publish_mutex_);
+  lcm_->publish(options_.channels.status, &status);
+}
+
+}  // namespace nanotune::services

@@ -1,0 +1,144 @@
+#pragma once
+// `nanotune daemon`: the LCM service on the ground laptop (docs/daemon.md). Frames
+// and odometry in, a pose for every accepted frame out at once, status at least once
+// a second and on every change, commands authenticated and answered on the status
+// channel. This class wires the parts together: message intake (message_intake.h),
+// inference (inference.h), the sample assembler and collection (collector.h), the
+// fine-tune worker (finetune_worker.h), the model store (model_store.h), command
+// authentication (command_auth.h) and health (health_monitor.h).
+//
+// Threads: the LCM handle loop (intake, commands), inference, status, and the
+// fine-tune worker when a job runs. The LCM instance is the caller's (so that a
+// test can share one memq:// instance with the daemon); the daemon's handle loop is
+// the only one calling handle() on it.
+
+#include <atomic>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include <lcm/lcm-cpp.hpp>
+
+#include "services/collector.h"
+#include "services/command_auth.h"
+#include "services/finetune_worker.h"
+#include "services/health_monitor.h"
+#include "services/inference.h"
+#include "services/message_intake.h"
+#include "services/model_store.h"
+#include "services/sample_assembler.h"
+
+namespace nanotune::services {
+
+struct DaemonChannels {
+  std::string camera = "NANOTUNE_CAMERA";
+  std::string odometry = "NANOTUNE_ODOMETRY";
+  std::string drone_mocap = "NANOTUNE_MOCAP_DRONE";
+  std::string subject_mocap = "NANOTUNE_MOCAP_SUBJECT";
+  std::string pose = "NANOTUNE_POSE";
+  std::string status = "NANOTUNE_STATUS";
+  std::string command = "NANOTUNE_COMMAND";
+};
+
+struct DaemonOptions {
+  std::string model_path;  // the model to start from when the state dir has no good one
+  std::string state_dir;
+  std::string key_file;    // empty: no key
+  bool insecure_commands = false;
+  int threads = 2;         // fine-tune threads
+  DaemonChannels channels;
+  // From DIR/daemon.json when present (docs/daemon.md), else these defaults.
+  int inference_threads = 1;
+  int frame_queue = 2;
+  int64_t command_window_us = 30'000'000;
+  double status_period_s = 1.0;
+  HealthOptions health;
+  bool auto_collect = false;  // start a collection when the alarm rises
+  CollectOptions auto_collect_options;
+};
+
+// Reads the optional settings file into `options`; throws std::invalid_argument
+// naming the file and key for an unknown key or a bad value.
+void ReadDaemonSettings(const std::string& path, DaemonOptions* options);
+
+class Daemon {
+ public:
+  // Opens the state dir, recovers interrupted collections, loads the last good model
+  // (or imports model_path), loads the key. Throws std::runtime_error /
+  // std::invalid_argument naming the problem (a key file others can read, neither a
+  // key file nor insecure_commands, no usable model).
+  Daemon(DaemonOptions options, lcm::LCM* lcm);
+  ~Daemon();
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  // Starts the threads; Stop() ends them and completes a running collection's log.
+  void Start();
+  void Stop();
+
+  std::string live_model_id() const;
+  const RejectCounter& rejects() const { return rejects_; }
+  HealthReading health() const { return health_.Reading(); }
+  std::vector<std::string> store_problems() const { return store_.Problems(); }
+  int64_t poses_out() const { return poses_out_.load(); }
+  int64_t frames_in() const { return frames_in_.load(); }
+
+ private:
+  struct Answer {
+    std::string nonce, command, state, message;
+    nlohmann::json payload = nlohmann::json::object();
+  };
+  void OnCamera(const lcm::ReceiveBuffer* buffer, const std::string& channel);
+  void OnOdometry(const lcm::ReceiveBuffer* buffer, const std::string& channel);
+  void OnMocap(const lcm::ReceiveBuffer* buffer, const std::string& channel);
+  void OnCommand(const lcm::ReceiveBuffer* buffer, const std::string& channel);
+  void OnSample(const data::Sample& sample);
+  void OnPose(const PoseResult& pose);
+  void OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& nonce, const std::string& base_id,
+                      bool swap);
+
+  void RunCommand(const nanotune_msgs::daemon_command_t& command);
+  void StartCollection(const CollectOptions& options, const std::string& nonce);
+  void MakeLive(const StoredModel& model);
+
+  void PublishStatus(const std::optional<Answer>& answer);
+  void Reply(const nanotune_msgs::daemon_command_t& command, const std::string& state, const std::string& message,
+             nlohmann::json payload = nlohmann::json::object());
+  nlohmann::json StatusJson() const;
+  std::string StateName() const;
+  void RequestStatus();
+
+  DaemonOptions options_;
+  lcm::LCM* lcm_;
+  ModelStore store_;
+  RejectCounter rejects_;
+  std::unique_ptr<CommandVerifier> verifier_;
+  HealthMonitor health_;
+  SampleAssembler assembler_;
+  TimeOrderGuard camera_time_, odometry_time_, drone_time_, subject_time_;
+  std::unique_ptr<InferenceWorker> inference_;
+  FineTuneWorker finetune_;
+
+  mutable std::mutex state_mutex_;  // collector_, candidate_, collect_nonce_
+  std::unique_ptr<Collector> collector_;
+  std::string collect_nonce_;
+  std::optional<StoredModel> candidate_;
+  std::string last_collection_;
+
+  std::mutex publish_mutex_;
+  std::atomic<int64_t> frames_in_{0}, poses_out_{0};
+  std::atomic<bool> running_{false};
+  std::atomic<bool> status_requested_{false};
+  std::mutex status_mutex_;
+  std::condition_variable status_wake_;
+  std::vector<Answer> pending_answers_;  // answers found under state_mutex_, published by the status thread
+  std::thread handle_thread_, status_thread_;
+};
+
+// Microseconds since the epoch (the send-time clock of commands).
+int64_t WallClockUs();
+
+}  // namespace nanotune::services

@@ -1,0 +1,141 @@
+#include "services/finetune_worker.h"
+
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <iostream>
+#include <numeric>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "core/data/flight_log.h"
+#include "core/nn/network.h"
+
+namespace nanotune::services {
+
+FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::string& default_collection,
+                                     int threads) {
+  FineTuneRequest request;
+  request.collection = default_collection;
+  train::FineTuneOptions& o = request.options;
+  o.method = nn::FineTuneMode::kAll;
+  o.labels = data::LabelSetup::kT32Sc128;
+  o.threads = threads;
+  o.progress = true;
+  o.label = "daemon finetune";
+  const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
+  if (!args.is_object()) throw std::invalid_argument("finetune: --args must be a JSON object");
+  for (const auto& [key, value] : args.items()) {
+    if (key == "method") o.method = nn::ParseFineTuneMode(value.get<std::string>());
+    else if (key == "labels") o.labels = data::ParseLabelSetup(value.get<std::string>());
+    else if (key == "epochs") o.epochs = value.get<int>();
+    else if (key == "dt") o.dt_s = value.get<double>();
+    else if (key == "seed") o.seed = value.get<uint64_t>();
+    else if (key == "lr") o.lr = value.get<double>();
+    else if (key == "batch") o.batch_size = value.get<int>();
+    else if (key == "collection") request.collection = value.get<std::string>();
+    else if (key == "holdback") request.holdback_fraction = value.get<double>();
+    else if (key == "swap") request.swap = value.get<bool>();
+    else if (key == "precision") {
+      if (value.get<std::string>() != "float") {
+        throw std::invalid_argument("finetune: precision \"" + value.get<std::string>() +
+                                    "\" is not available (valid: float; the integer path comes with quant/)");
+      }
+    } else {
+      throw std::invalid_argument("finetune: unknown argument \"" + key +
+                                  "\" (valid: method, labels, epochs, dt, precision, collection, holdback, seed, lr, "
+                                  "batch, swap)");
+    }
+  }
+  if (o.epochs < 1) throw std::invalid_argument("finetune: epochs must be >= 1");
+  if (!(o.dt_s > 0)) throw std::invalid_argument("finetune: dt must be > 0");
+  if (o.batch_size < 1) throw std::invalid_argument("finetune: batch must be >= 1");
+  if (!(request.holdback_fraction > 0 && request.holdback_fraction < 1)) {
+    throw std::invalid_argument("finetune: holdback must be in (0, 1)");
+  }
+  if (request.collection.empty()) {
+    throw std::invalid_argument("finetune: no collection yet; run `collect` first or pass \"collection\"");
+  }
+  return request;
+}
+
+FineTuneWorker::~FineTuneWorker() { Join(); }
+
+void FineTuneWorker::Join() {
+  if (thread_.joinable()) thread_.join();
+}
+
+bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Model> base, Done done) {
+  if (running_.exchange(true)) return false;
+  Join();  // the previous job's thread has finished its work
+  finished_ = false;
+  {
+    std::lock_guard lock(mutex_);
+    text_ = "finetune: reading " + request.collection;
+    start_ = std::chrono::steady_clock::now();
+  }
+  thread_ = std::thread([this, request = std::move(request), base = std::move(base), done = std::move(done)]() {
+    // Lower priority for this thread and the OpenMP threads it creates (Linux
+    // priorities are per thread and inherited), so inference wins the cores.
+    setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
+    FineTuneOutcome outcome;
+    const auto start = std::chrono::steady_clock::now();
+    try {
+      const data::Flight flight = data::ReadFlightLog(request.collection).flight;
+      const int n = static_cast<int>(flight.samples.size());
+      const int held = static_cast<int>(std::lround(n * request.holdback_fraction));
+      if (n < 8 || held < 2 || n - held < 2) {
+        throw std::invalid_argument("the collection " + request.collection + " has " + std::to_string(n) +
+                                    " frames: too few to fine-tune and hold some back");
+      }
+      std::vector<int> train_frames(n - held), held_back(held);
+      std::iota(train_frames.begin(), train_frames.end(), 0);
+      std::iota(held_back.begin(), held_back.end(), n - held);
+      {
+        std::lock_guard lock(mutex_);
+        text_ = "finetune: " + std::to_string(n - held) + " frames, " + std::to_string(request.options.epochs) +
+                " epochs, " + std::to_string(held) + " held back";
+      }
+      nn::Network network(*base);
+      outcome.report = train::FineTune(network, flight, train_frames, request.options);
+      auto model = std::make_shared<nn::Model>(network.model());
+      {
+        std::lock_guard lock(mutex_);
+        text_ = "finetune: checking on " + std::to_string(held) + " held-back frames";
+      }
+      outcome.check = CheckCandidate(*base, *model, flight, held_back, request.options.dt_s, request.options.threads);
+      outcome.model = std::move(model);
+      outcome.ok = true;
+    } catch (const std::exception& e) {
+      outcome.error = e.what();
+    }
+    outcome.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    {
+      std::lock_guard lock(mutex_);
+      text_ = outcome.ok ? "finetune: " + outcome.check.message : "finetune failed: " + outcome.error;
+    }
+    finished_ = true;
+    done(outcome);
+    running_ = false;
+  });
+  return true;
+}
+
+double FineTuneWorker::progress() const {
+  if (finished_) return 1.0;
+  return running_ ? 0.0 : -1.0;
+}
+
+std::string FineTuneWorker::progress_text() const {
+  std::lock_guard lock(mutex_);
+  if (!running_) return text_;
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  std::ostringstream out;
+  out << text_ << " (" << static_cast<int>(elapsed) << " s)";
+  return out.str();
+}
+
+}  // namespace nanotune::services

@@ -1,0 +1,128 @@
+// Message intake: every hostile shape of message is rejected with its cause.
+#include <cmath>
+#include <cstring>
+
+#include <gtest/gtest.h>
+
+#include "services/bounded_queue.h"
+#include "services/message_intake.h"
+
+namespace nanotune::services {
+namespace {
+
+std::vector<uint8_t> ValidFrameBytes(int64_t utime = 1000) {
+  cv::Mat frame(96, 160, CV_8UC1);
+  for (int r = 0; r < 96; ++r)
+    for (int c = 0; c < 160; ++c) frame.at<uint8_t>(r, c) = static_cast<uint8_t>(r + c);
+  return EncodeMessage(FrameMessage(frame, utime, 7));
+}
+
+RejectCause CauseOfFrame(const std::vector<uint8_t>& bytes) {
+  RejectCause cause = RejectCause::kCount;
+  EXPECT_FALSE(DecodeChecked<nanotune_msgs::image_t>(bytes.data(), static_cast<int>(bytes.size()), &cause));
+  return cause;
+}
+
+void PutInt32(std::vector<uint8_t>& bytes, size_t at, int32_t value) {
+  const uint32_t v = static_cast<uint32_t>(value);
+  bytes[at] = v >> 24;
+  bytes[at + 1] = (v >> 16) & 255;
+  bytes[at + 2] = (v >> 8) & 255;
+  bytes[at + 3] = v & 255;
+}
+
+TEST(Intake, ValidFrameDecodesToTheSamePixels) {
+  const std::vector<uint8_t> bytes = ValidFrameBytes();
+  RejectCause cause;
+  auto message = DecodeChecked<nanotune_msgs::image_t>(bytes.data(), static_cast<int>(bytes.size()), &cause);
+  ASSERT_TRUE(message);
+  std::string detail;
+  EXPECT_FALSE(ValidateFrame(*message, &detail));
+  const cv::Mat image = FrameImage(*message);
+  EXPECT_EQ(image.at<uint8_t>(10, 20), 30);
+  EXPECT_EQ(message->seq, 7);
+}
+
+TEST(Intake, TruncatedOversizedAndForeignMessagesAreRejectedByCause) {
+  std::vector<uint8_t> bytes = ValidFrameBytes();
+  std::vector<uint8_t> truncated(bytes.begin(), bytes.end() - 1);
+  EXPECT_EQ(CauseOfFrame(truncated), RejectCause::kTruncated);
+  std::vector<uint8_t> oversized = bytes;
+  oversized.push_back(0);
+  EXPECT_EQ(CauseOfFrame(oversized), RejectCause::kOversized);
+  nanotune_msgs::odometry_t odometry{};
+  EXPECT_EQ(CauseOfFrame(EncodeMessage(odometry)), RejectCause::kWrongFingerprint);
+  EXPECT_EQ(CauseOfFrame({}), RejectCause::kTruncated);
+}
+
+TEST(Intake, HugeOrNegativeLengthFieldsNeverReachTheDecoder) {
+  // image_t: hash 8, utime 8, seq 8, width/height/format/stride 16 -> size at byte 40.
+  std::vector<uint8_t> bytes = ValidFrameBytes();
+  PutInt32(bytes, 40, 0x7fffffff);
+  EXPECT_EQ(CauseOfFrame(bytes), RejectCause::kTruncated);
+  PutInt32(bytes, 40, -5);
+  EXPECT_EQ(CauseOfFrame(bytes), RejectCause::kUndecodable);
+
+  // daemon_command_t: hash 8, utime 8, then the nonce's length: 0 is no LCM string.
+  nanotune_msgs::daemon_command_t command{};
+  command.nonce = "n";
+  command.command = "status";
+  command.args_json = "{}";
+  std::vector<uint8_t> cmd = EncodeMessage(command);
+  PutInt32(cmd, 16, 0);
+  RejectCause cause;
+  EXPECT_FALSE(DecodeChecked<nanotune_msgs::daemon_command_t>(cmd.data(), static_cast<int>(cmd.size()), &cause));
+  EXPECT_EQ(cause, RejectCause::kUndecodable);
+}
+
+TEST(Intake, WrongFrameFormatsAndNonFiniteFieldsAreRejected) {
+  cv::Mat small(48, 80, CV_8UC1, cv::Scalar(1));
+  nanotune_msgs::image_t message = FrameMessage(small, 1, 0);
+  std::string detail;
+  EXPECT_EQ(ValidateFrame(message, &detail), RejectCause::kWrongFormat);
+  nanotune_msgs::odometry_t odometry{};
+  odometry.utime = 1;
+  EXPECT_FALSE(ValidateOdometry(odometry, &detail));
+  odometry.vz = std::nan("");
+  EXPECT_EQ(ValidateOdometry(odometry, &detail), RejectCause::kNotFinite);
+  nanotune_msgs::mocap_pose_t mocap{};
+  mocap.body = "subject";
+  mocap.yaw = INFINITY;
+  EXPECT_EQ(ValidateMocap(mocap, &detail), RejectCause::kNotFinite);
+}
+
+TEST(Intake, TimeGoingBackwardsIsRejected) {
+  TimeOrderGuard guard;
+  EXPECT_TRUE(guard.Accept(10));
+  EXPECT_FALSE(guard.Accept(10));
+  EXPECT_FALSE(guard.Accept(9));
+  EXPECT_TRUE(guard.Accept(11));
+}
+
+TEST(Intake, CounterCountsByCause) {
+  RejectCounter counter(/*log=*/false);
+  counter.Count(RejectCause::kNotFinite, "C", "");
+  counter.Count(RejectCause::kNotFinite, "C", "");
+  counter.Count(RejectCause::kBadTag, "C", "");
+  EXPECT_EQ(counter.count(RejectCause::kNotFinite), 2);
+  EXPECT_EQ(counter.total(), 3);
+  const auto nonzero = counter.NonZero();
+  ASSERT_EQ(nonzero.size(), 2u);
+  EXPECT_EQ(nonzero[0].first, "not_finite");
+  EXPECT_EQ(nonzero[1].first, "bad_tag");
+}
+
+TEST(BoundedQueue, AFullQueueRefusesInsteadOfGrowing) {
+  BoundedQueue<int> queue(2);
+  EXPECT_TRUE(queue.TryPush(1));
+  EXPECT_TRUE(queue.TryPush(2));
+  EXPECT_FALSE(queue.TryPush(3));
+  EXPECT_EQ(queue.Pop(std::chrono::milliseconds(0)), 1);
+  EXPECT_TRUE(queue.TryPush(4));
+  EXPECT_EQ(queue.Pop(std::chrono::milliseconds(0)), 2);
+  EXPECT_EQ(queue.Pop(std::chrono::milliseconds(0)), 4);
+  EXPECT_FALSE(queue.Pop(std::chrono::milliseconds(0)));
+}
+
+}  // namespace
+}  // namespace nanotune::services
