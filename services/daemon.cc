@@ -125,7 +125,6 @@ void Daemon::Start() {
   });
   status_thread_ = std::thread([this] {
     bool alarm = false;
-    std::string state = StateName();
     while (running_) {
       {
         std::unique_lock lock(status_mutex_);
@@ -153,7 +152,6 @@ void Daemon::Start() {
         if (options_.auto_collect && !collecting) StartCollection(options_.auto_collect_options, "");
       }
       alarm = reading.alarm;
-      state = StateName();
       PublishStatus(std::nullopt);
     }
   });
@@ -442,8 +440,9 @@ nlohmann::json Daemon::StatusJson() const {
   const HealthReading h = health_.Reading();
   nlohmann::json rejects = nlohmann::json::object();
   for (const auto& [cause, count] : rejects_.NonZero()) rejects[cause] = count;
+  const std::string state = StateName();
   std::lock_guard lock(state_mutex_);
-  return {{"state", StateName()},
+  return {{"state", state},
           {"model_id", inference_->model().id},
           {"candidate_model_id", candidate_ ? candidate_->id : ""},
           {"insecure_commands", verifier_->insecure()},
