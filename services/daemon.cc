@@ -295,6 +295,8 @@ void Daemon::Reply(const nanotune_msgs::daemon_command_t& command, const std::st
 }
 
 void Daemon::StartCollection(const CollectOptions& options, const std::string& nonce) {
+  // The frame still waiting for its odometry arrived before the command: not part of it.
+  assembler_.Flush();
   std::lock_guard lock(state_mutex_);
   const int index = static_cast<int>(store_.Collections().size());
   const std::string path = store_.collections_dir() + "/c" + std::to_string(index) + "-" +

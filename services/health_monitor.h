@@ -24,7 +24,7 @@ struct HealthOptions {
   double dt_s = 1.0;        // pair spacing
   int window_pairs = 64;    // residual = mean over the last this many pairs
   int min_pairs = 16;       // no alarm before this many
-  double threshold = 0.35;  // mean L1 residual (per output, m or rad) that raises the alarm
+  double threshold = 0.3;   // mean L1 residual (per output, m or rad) that raises the alarm
 };
 
 struct HealthReading {

@@ -1,0 +1,82 @@
+// The domain-shift alarm through the daemon: the shipped model (trained in `sim`)
+// keeps its predictions consistent with the odometry on a sim flight, not on a field
+// flight, which raises the alarm; a collection and fine-tune on that field flight,
+// swapped in, bring the residual on another flight of the same subject below the
+// threshold. (Residuals measured while choosing the threshold: sim 0.21, field
+// 0.32-0.55, field after a 3-epoch t32+sc fine-tune 0.16-0.20.)
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "core/data/flight_log.h"
+#include "test/services/daemon_test_util.h"
+
+namespace nanotune::services {
+namespace {
+
+using namespace services::testing;
+
+TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
+  const int64_t t0 = 1'700'000'000'000'000;
+  const data::Flight sim_flight = ShortFlight(sim::Domain::kSim, 40, 21, t0);
+  const data::Flight field = ShortFlight(sim::Domain::kField, 40, 22, t0 + 100'000'000, 1);
+  const data::Flight field_later = ShortFlight(sim::Domain::kField, 40, 23, t0 + 200'000'000, 1);
+
+  DaemonOptions options = InsecureOptions(FreshDir("health") + "/state");
+  options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = 0.27};
+  lcm::LCM lcm("memq://");
+  Listener listener(lcm);
+  Daemon daemon(options, &lcm);
+  daemon.Start();
+  const std::string base_id = daemon.live_model_id();
+
+  Replay(lcm, listener, sim_flight);
+  HealthReading health = daemon.health();
+  EXPECT_GE(health.pairs, 10);
+  EXPECT_LT(health.residual, 0.27);
+  EXPECT_FALSE(health.alarm);
+  EXPECT_FALSE(health.subject_assumed_still);
+
+  // Collect the field flight while it plays (every frame but the last, which the
+  // assembler completes only when a later frame arrives).
+  auto collect = MakeCommand("collect", nlohmann::json({{"duration_s", 100}, {"rate_hz", 0},
+                                                        {"size", field.samples.size() - 1}}).dump());
+  lcm.publish("NANOTUNE_COMMAND", &collect);
+  Replay(lcm, listener, field);
+  health = daemon.health();
+  EXPECT_GT(health.residual, 0.27);
+  EXPECT_TRUE(health.alarm);
+  const auto collected = listener.WaitAnswer(collect.nonce);
+  ASSERT_TRUE(collected);
+  ASSERT_EQ(collected->answer_state, "done") << collected->answer_message;
+  const std::string log = nlohmann::json::parse(collected->payload_json)["file"];
+  // The collection is an ordinary flight log: every frame with its odometry and labels.
+  const data::FlightLogReadResult read = data::ReadFlightLog(log);
+  EXPECT_TRUE(read.issues.empty());
+  ASSERT_EQ(read.flight.samples.size(), field.samples.size() - 1);
+  for (size_t k = 0; k < read.flight.samples.size(); ++k) {
+    EXPECT_EQ(read.flight.samples[k].utime, field.samples[k].utime);
+    EXPECT_EQ(cv::norm(read.flight.samples[k].image, field.samples[k].image, cv::NORM_INF), 0.0);
+    EXPECT_EQ(read.flight.samples[k].odometry.x, field.samples[k].odometry.x);
+    ASSERT_TRUE(read.flight.samples[k].label);
+  }
+
+  auto finetune = MakeCommand("finetune", R"({"labels": "t32+sc", "epochs": 3, "dt": 1.0, "swap": true})");
+  lcm.publish("NANOTUNE_COMMAND", &finetune);
+  const auto tuned = listener.WaitAnswer(finetune.nonce, 600);
+  ASSERT_TRUE(tuned);
+  ASSERT_EQ(tuned->answer_state, "done") << tuned->answer_message;
+  const std::string new_id = daemon.live_model_id();
+  EXPECT_NE(new_id, base_id);
+
+  Replay(lcm, listener, field_later);
+  daemon.Stop();
+  health = daemon.health();
+  EXPECT_GE(health.pairs, 10);
+  EXPECT_LT(health.residual, 0.27);
+  EXPECT_FALSE(health.alarm);
+  EXPECT_EQ(listener.poses().back().model_id, new_id);
+}
+
+}  // namespace
+}  // namespace nanotune::services
