@@ -163,6 +163,7 @@ void Daemon::Stop() {
     if (inference_) inference_->Stop();
     return;
   }
+  finetune_.Abandon();  // a fine-tune's result is not stored after this
   status_wake_.notify_all();
   if (status_thread_.joinable()) status_thread_.join();
   if (handle_thread_.joinable()) handle_thread_.join();

@@ -75,7 +75,8 @@ class Daemon {
   Daemon(const Daemon&) = delete;
   Daemon& operator=(const Daemon&) = delete;
 
-  // Starts the threads; Stop() ends them and completes a running collection's log.
+  // Starts the threads; Stop() ends them and completes a running collection's log
+  // (a running fine-tune is abandoned: FineTuneWorker::Abandon).
   void Start();
   void Stop();
 

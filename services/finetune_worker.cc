@@ -62,22 +62,43 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
   return request;
 }
 
-FineTuneWorker::~FineTuneWorker() { Join(); }
+FineTuneWorker::~FineTuneWorker() { Abandon(); }
 
-void FineTuneWorker::Join() {
-  if (thread_.joinable()) thread_.join();
+void FineTuneWorker::Abandon() {
+  {
+    std::lock_guard lock(state_->done_mutex);
+    state_->abandoned = true;
+  }
+  if (!thread_.joinable()) return;
+  if (state_->running) {
+    thread_.detach();
+  } else {
+    thread_.join();
+  }
 }
 
 bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Model> base, Done done) {
-  if (running_.exchange(true)) return false;
-  Join();  // the previous job's thread has finished its work
-  finished_ = false;
+  if (state_->running.exchange(true)) return false;
+  if (thread_.joinable()) thread_.join();  // the previous job has finished its work
   {
-    std::lock_guard lock(mutex_);
-    text_ = "finetune: reading " + request.collection;
-    start_ = std::chrono::steady_clock::now();
+    std::lock_guard lock(state_->done_mutex);
+    if (state_->abandoned) {
+      state_->running = false;
+      return false;
+    }
   }
-  thread_ = std::thread([this, request = std::move(request), base = std::move(base), done = std::move(done)]() {
+  std::shared_ptr<State> state = state_;
+  state->finished = false;
+  {
+    std::lock_guard lock(state->mutex);
+    state->text = "finetune: reading " + request.collection;
+    state->start = std::chrono::steady_clock::now();
+  }
+  auto say = [state](std::string text) {
+    std::lock_guard lock(state->mutex);
+    state->text = std::move(text);
+  };
+  thread_ = std::thread([state, say, request = std::move(request), base = std::move(base), done = std::move(done)]() {
     // Lower priority for this thread and the OpenMP threads it creates (Linux
     // priorities are per thread and inherited), so inference wins the cores.
     setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
@@ -94,18 +115,12 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
       std::vector<int> train_frames(n - held), held_back(held);
       std::iota(train_frames.begin(), train_frames.end(), 0);
       std::iota(held_back.begin(), held_back.end(), n - held);
-      {
-        std::lock_guard lock(mutex_);
-        text_ = "finetune: " + std::to_string(n - held) + " frames, " + std::to_string(request.options.epochs) +
-                " epochs, " + std::to_string(held) + " held back";
-      }
+      say("finetune: " + std::to_string(n - held) + " frames, " + std::to_string(request.options.epochs) +
+          " epochs, " + std::to_string(held) + " held back");
       nn::Network network(*base);
       outcome.report = train::FineTune(network, flight, train_frames, request.options);
       auto model = std::make_shared<nn::Model>(network.model());
-      {
-        std::lock_guard lock(mutex_);
-        text_ = "finetune: checking on " + std::to_string(held) + " held-back frames";
-      }
+      say("finetune: checking on " + std::to_string(held) + " held-back frames");
       outcome.check = CheckCandidate(*base, *model, flight, held_back, request.options.dt_s, request.options.threads);
       outcome.model = std::move(model);
       outcome.ok = true;
@@ -113,28 +128,28 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
       outcome.error = e.what();
     }
     outcome.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    say(outcome.ok ? "finetune: " + outcome.check.message : "finetune failed: " + outcome.error);
+    state->finished = true;
     {
-      std::lock_guard lock(mutex_);
-      text_ = outcome.ok ? "finetune: " + outcome.check.message : "finetune failed: " + outcome.error;
+      std::lock_guard lock(state->done_mutex);
+      if (!state->abandoned) done(outcome);
     }
-    finished_ = true;
-    done(outcome);
-    running_ = false;
+    state->running = false;
   });
   return true;
 }
 
 double FineTuneWorker::progress() const {
-  if (finished_) return 1.0;
-  return running_ ? 0.0 : -1.0;
+  if (state_->finished) return 1.0;
+  return state_->running ? 0.0 : -1.0;
 }
 
 std::string FineTuneWorker::progress_text() const {
-  std::lock_guard lock(mutex_);
-  if (!running_) return text_;
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  std::lock_guard lock(state_->mutex);
+  if (!state_->running) return state_->text;
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - state_->start).count();
   std::ostringstream out;
-  out << text_ << " (" << static_cast<int>(elapsed) << " s)";
+  out << state_->text << " (" << static_cast<int>(elapsed) << " s)";
   return out.str();
 }
 

@@ -43,25 +43,35 @@ struct FineTuneOutcome {
 class FineTuneWorker {
  public:
   using Done = std::function<void(const FineTuneOutcome&)>;
+  // Abandons a running job (see Abandon()).
   ~FineTuneWorker();
 
   // False when a job is running. `done` runs on the worker thread at the end.
   bool Start(FineTuneRequest request, std::shared_ptr<const nn::Model> base, Done done);
-  bool running() const { return running_.load(); }
+  bool running() const { return state_->running.load(); }
   // 0 at the start, 1 when done (FineTune reports no progress by epoch yet), and
   // a line for status.
   double progress() const;
   std::string progress_text() const;
+  // Lets a running job go: its `done` will not be called (waits for one in progress),
+  // and its thread is detached, to end with the process. Training has no cancel
+  // point, and a daemon asked to stop must not wait for a long fine-tune whose
+  // result it would discard anyway (nothing of it is on disk before `done`).
+  void Abandon();
 
  private:
-  void Join();
-
+  // Shared with the job's thread, which may outlive the worker after Abandon().
+  struct State {
+    std::atomic<bool> running{false};
+    std::atomic<bool> finished{false};
+    std::mutex mutex;
+    std::string text;
+    std::chrono::steady_clock::time_point start;
+    std::mutex done_mutex;
+    bool abandoned = false;
+  };
+  std::shared_ptr<State> state_ = std::make_shared<State>();
   std::thread thread_;
-  std::atomic<bool> running_{false};
-  std::atomic<bool> finished_{false};
-  mutable std::mutex mutex_;
-  std::string text_;
-  std::chrono::steady_clock::time_point start_;
 };
 
 }  // namespace nanotune::services

@@ -18,3 +18,7 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   target_compile_definitions(test_${module} PRIVATE NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}")
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
+# The cross-process daemon tests run the nanotune executable.
+if(TARGET test_services)
+  add_dependencies(test_services nanotune)
+endif()

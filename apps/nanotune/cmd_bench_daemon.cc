@@ -1,0 +1,212 @@
+// `nanotune bench daemon`: a bounded load test of the daemon in-process (memq://):
+// frames at --frame-hz and odometry at --odometry-hz for --seconds while a fine-tune
+// runs, reporting frame-to-pose latency (median, p99, max) and drops as one JSON
+// object. The frames are a simulated flight rendered at the frame rate.
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include <lcm/lcm-cpp.hpp>
+#include <nlohmann/json.hpp>
+
+#include "apps/nanotune/command.h"
+#include "core/data/flight_log.h"
+#include "core/sim/simulator.h"
+#include "services/daemon.h"
+
+namespace nanotune::apps {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
+
+struct PoseTimes {
+  std::mutex mutex;
+  std::map<int64_t, Clock::time_point> sent;  // frame seq -> publish time
+  std::vector<double> latency_ms;             // publish -> pose received
+  std::vector<double> daemon_latency_ms;      // the daemon's own figure
+  std::string finetune_state;
+  std::string finetune_nonce;
+  void OnPose(const lcm::ReceiveBuffer* b, const std::string&) {
+    const auto now = Clock::now();
+    services::RejectCause cause;
+    auto pose = services::DecodeChecked<nanotune_msgs::pose_estimate_t>(b->data, static_cast<int>(b->data_size), &cause);
+    if (!pose) return;
+    std::lock_guard lock(mutex);
+    auto it = sent.find(pose->frame_seq);
+    if (it == sent.end()) return;
+    latency_ms.push_back(std::chrono::duration<double, std::milli>(now - it->second).count());
+    daemon_latency_ms.push_back(pose->latency_us / 1000.0);
+  }
+  void OnStatus(const lcm::ReceiveBuffer* b, const std::string&) {
+    services::RejectCause cause;
+    auto status = services::DecodeChecked<nanotune_msgs::daemon_status_t>(b->data, static_cast<int>(b->data_size), &cause);
+    if (!status) return;
+    std::lock_guard lock(mutex);
+    if (status->answer_nonce == finetune_nonce && !finetune_nonce.empty()) finetune_state = status->answer_state;
+  }
+};
+
+double Percentile(std::vector<double> values, double q) {
+  if (values.empty()) return 0.0;
+  std::sort(values.begin(), values.end());
+  const size_t k = std::min(values.size() - 1, static_cast<size_t>(q * (values.size() - 1) + 0.5));
+  return values[k];
+}
+
+CommandRunner SetupBenchDaemon(CLI::App& app) {
+  struct Options {
+    double seconds = 20.0;
+    double frame_hz = 48.0;
+    double odometry_hz = 100.0;
+    bool no_finetune = false;
+    std::string method = "all";
+    int threads = 2;
+    std::string model = std::string(NANOTUNE_SOURCE_DIR) + "/models/frontnet_sim.onnx";
+  };
+  auto opt = std::make_shared<Options>();
+  app.add_option("--seconds", opt->seconds, "Load duration")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--frame-hz", opt->frame_hz, "Camera frame rate")->capture_default_str()->check(CLI::Range(1.0, 100.0));
+  app.add_option("--odometry-hz", opt->odometry_hz, "Odometry rate")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--no-finetune", opt->no_finetune, "Measure without a fine-tune running");
+  app.add_option("--method", opt->method, "Fine-tuning method of the background job")->capture_default_str();
+  app.add_option("--threads", opt->threads, "Fine-tuning threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--model", opt->model, "ONNX model")->capture_default_str()->check(CLI::ExistingFile);
+  return [opt]() {
+    char dir_template[] = "/tmp/nanotune-bench-daemon-XXXXXX";
+    if (mkdtemp(dir_template) == nullptr) throw std::runtime_error("cannot create a temporary state dir");
+    const std::string dir = dir_template;
+    struct Cleanup {
+      std::string dir;
+      ~Cleanup() {
+        std::error_code ignored;
+        fs::remove_all(dir, ignored);
+      }
+    } cleanup{dir};
+
+    sim::FlightSpec spec;
+    spec.duration_s = opt->seconds;
+    spec.rate_hz = opt->frame_hz;
+    spec.seed = 7;
+    std::cerr << "bench daemon: rendering " << static_cast<int>(opt->seconds * opt->frame_hz) << " frames\n";
+    const data::Flight flight = sim::SimulateFlight(spec);
+    // The background fine-tune's collection: the same flight at 4 Hz.
+    data::Flight training{"bench", {}};
+    for (size_t k = 0; k < flight.samples.size(); k += std::max<size_t>(1, static_cast<size_t>(opt->frame_hz / 4))) {
+      training.samples.push_back(flight.samples[k]);
+    }
+    fs::create_directories(dir + "/state/collections");
+    const std::string collection = dir + "/state/collections/bench.lcmlog";
+    data::WriteFlightLog(training, collection);
+
+    services::DaemonOptions options;
+    options.model_path = opt->model;
+    options.state_dir = dir + "/state";
+    options.insecure_commands = true;
+    options.threads = opt->threads;
+    lcm::LCM lcm("memq://");
+    PoseTimes times;
+    lcm.subscribe(options.channels.pose, &PoseTimes::OnPose, &times);
+    lcm.subscribe(options.channels.status, &PoseTimes::OnStatus, &times);
+    services::Daemon daemon(options, &lcm);
+    daemon.Start();
+
+    if (!opt->no_finetune) {
+      nanotune_msgs::daemon_command_t command{};
+      command.utime = services::WallClockUs();
+      command.nonce = services::RandomNonce();
+      command.command = "finetune";
+      // Enough epochs to outlast the load; the result is never swapped in.
+      command.args_json = nlohmann::json({{"method", opt->method}, {"labels", "ideal"}, {"epochs", 1000},
+                                          {"collection", collection}}).dump();
+      {
+        std::lock_guard lock(times.mutex);
+        times.finetune_nonce = command.nonce;
+      }
+      lcm.publish(options.channels.command, &command);
+      const auto wait_until = Clock::now() + std::chrono::seconds(10);
+      while (Clock::now() < wait_until) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        std::lock_guard lock(times.mutex);
+        if (!times.finetune_state.empty()) break;
+      }
+      std::lock_guard lock(times.mutex);
+      if (times.finetune_state != "accepted") throw std::runtime_error("bench daemon: the fine-tune did not start (" + times.finetune_state + ")");
+      std::cerr << "bench daemon: fine-tune running; loading for " << opt->seconds << " s\n";
+    }
+
+    // One schedule of frame and odometry events, each published at its time.
+    const auto start = Clock::now() + std::chrono::milliseconds(200);
+    const double frame_dt = 1.0 / opt->frame_hz, odometry_dt = 1.0 / opt->odometry_hz;
+    size_t next_frame = 0;
+    int64_t odometry_index = 0;
+    const int64_t utime0 = flight.samples.front().utime;
+    while (next_frame < flight.samples.size()) {
+      const double frame_t = next_frame * frame_dt, odometry_t = odometry_index * odometry_dt;
+      const bool frame_next = frame_t <= odometry_t;
+      std::this_thread::sleep_until(start + std::chrono::duration_cast<Clock::duration>(
+                                                std::chrono::duration<double>(frame_next ? frame_t : odometry_t)));
+      if (frame_next) {
+        const data::Sample& s = flight.samples[next_frame];
+        nanotune_msgs::image_t frame = services::FrameMessage(s.image, s.utime, static_cast<int64_t>(next_frame));
+        {
+          std::lock_guard lock(times.mutex);
+          times.sent[static_cast<int64_t>(next_frame)] = Clock::now();
+        }
+        lcm.publish(options.channels.camera, &frame);
+        ++next_frame;
+      } else {
+        const size_t k = std::min(flight.samples.size() - 1, static_cast<size_t>(odometry_t / frame_dt));
+        nanotune_msgs::odometry_t odometry{};
+        odometry.utime = utime0 + static_cast<int64_t>(odometry_t * 1e6) + 1;  // never equal to a frame's utime
+        odometry.x = flight.samples[k].odometry.x;
+        odometry.y = flight.samples[k].odometry.y;
+        odometry.z = flight.samples[k].odometry.z;
+        odometry.yaw = flight.samples[k].odometry.phi;
+        lcm.publish(options.channels.odometry, &odometry);
+        ++odometry_index;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the last poses
+    bool finetune_running;
+    {
+      std::lock_guard lock(times.mutex);
+      finetune_running = !opt->no_finetune && times.finetune_state == "accepted";
+    }
+    nlohmann::json drops = nlohmann::json::object();
+    for (const auto& [cause, count] : daemon.rejects().NonZero()) drops[cause] = count;
+    daemon.Stop();
+    std::lock_guard lock(times.mutex);
+    const int64_t sent = static_cast<int64_t>(flight.samples.size());
+    const int64_t received = static_cast<int64_t>(times.latency_ms.size());
+    nlohmann::json out = {{"bench", "daemon"},
+                          {"seconds", opt->seconds},
+                          {"frame_hz", opt->frame_hz},
+                          {"odometry_hz", opt->odometry_hz},
+                          {"finetune", opt->no_finetune ? "none" : opt->method},
+                          {"finetune_threads", opt->threads},
+                          {"finetune_running_throughout", opt->no_finetune ? false : finetune_running},
+                          {"frames_sent", sent},
+                          {"poses_received", received},
+                          {"dropped_frames", sent - received},
+                          {"rejects_by_cause", drops},
+                          {"latency_median_ms", Percentile(times.latency_ms, 0.5)},
+                          {"latency_p99_ms", Percentile(times.latency_ms, 0.99)},
+                          {"latency_max_ms", Percentile(times.latency_ms, 1.0)},
+                          {"daemon_latency_median_ms", Percentile(times.daemon_latency_ms, 0.5)},
+                          {"daemon_latency_p99_ms", Percentile(times.daemon_latency_ms, 0.99)}};
+    std::cout << out.dump(2) << std::endl;
+    return 0;
+  };
+}
+
+NANOTUNE_REGISTER_BENCH("daemon", "Daemon load test: frame-to-pose latency and drops under a fine-tune (JSON)",
+                        SetupBenchDaemon);
+
+}  // namespace
+}  // namespace nanotune::apps
