@@ -254,6 +254,27 @@ nanotune_msgs::image_t FrameMessage(const cv::Mat& frame, int64_t utime, int64_t
   return m;
 }
 
+nanotune_msgs::odometry_t OdometryMessage(int64_t utime, const geometry::Pose4d& pose) {
+  nanotune_msgs::odometry_t m{};
+  m.utime = utime;
+  m.x = pose.x;
+  m.y = pose.y;
+  m.z = pose.z;
+  m.yaw = pose.phi;
+  return m;
+}
+
+nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const std::string& body, const geometry::Pose4d& pose) {
+  nanotune_msgs::mocap_pose_t m{};
+  m.utime = utime;
+  m.body = body;
+  m.x = pose.x;
+  m.y = pose.y;
+  m.z = pose.z;
+  m.yaw = pose.phi;
+  return m;
+}
+
 geometry::Pose4d OdometryPose(const nanotune_msgs::odometry_t& m) { return {m.x, m.y, m.z, m.yaw}; }
 geometry::Pose4d MocapPose(const nanotune_msgs::mocap_pose_t& m) { return {m.x, m.y, m.z, m.yaw}; }
 

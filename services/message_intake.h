@@ -83,6 +83,11 @@ cv::Mat FrameImage(const nanotune_msgs::image_t& message);
 // The inverse, for clients and tests: a 160x96 GRAY8 image_t of `frame`.
 nanotune_msgs::image_t FrameMessage(const cv::Mat& frame, int64_t utime, int64_t seq);
 
+// For clients and tests: the messages of a drone pose in O (velocities zero) and of a
+// motion-capture body pose (roll and pitch zero).
+nanotune_msgs::odometry_t OdometryMessage(int64_t utime, const geometry::Pose4d& pose);
+nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const std::string& body, const geometry::Pose4d& pose);
+
 geometry::Pose4d OdometryPose(const nanotune_msgs::odometry_t& message);
 geometry::Pose4d MocapPose(const nanotune_msgs::mocap_pose_t& message);
 

@@ -162,12 +162,9 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
         ++next_frame;
       } else {
         const size_t k = std::min(flight.samples.size() - 1, static_cast<size_t>(odometry_t / frame_dt));
-        nanotune_msgs::odometry_t odometry{};
-        odometry.utime = utime0 + static_cast<int64_t>(odometry_t * 1e6) + 1;  // never equal to a frame's utime
-        odometry.x = flight.samples[k].odometry.x;
-        odometry.y = flight.samples[k].odometry.y;
-        odometry.z = flight.samples[k].odometry.z;
-        odometry.yaw = flight.samples[k].odometry.phi;
+        // A microsecond after the schedule time: never equal to a frame's utime.
+        nanotune_msgs::odometry_t odometry = services::OdometryMessage(
+            utime0 + static_cast<int64_t>(odometry_t * 1e6) + 1, flight.samples[k].odometry);
         lcm.publish(options.channels.odometry, &odometry);
         ++odometry_index;
       }

@@ -87,13 +87,7 @@ TEST(DaemonCrossProcess, CommandDrivenCycleLowersTheMaeAndSurvivesASigkill) {
   chmod(key.c_str(), 0600);
 
   // A field flight: the first 130 s are played for the collection, the rest after the swap.
-  sim::FlightSpec spec;
-  spec.domain = sim::Domain::kField;
-  spec.subject = 1;
-  spec.duration_s = 200;
-  spec.rate_hz = 4;
-  spec.seed = 41;
-  const data::Flight flight = sim::SimulateFlight(spec);
+  const data::Flight flight = ShortFlight(sim::Domain::kField, 200, 41, sim::FlightSpec{}.start_utime, 1);
   data::Flight first{"first", {}}, rest{"rest", {}};
   for (const data::Sample& s : flight.samples) {
     ((s.utime - flight.samples.front().utime) < 130'000'000 ? first : rest).samples.push_back(s);

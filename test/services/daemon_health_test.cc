@@ -5,6 +5,7 @@
 // threshold. (Residuals measured while choosing the threshold: sim 0.21, field
 // 0.32-0.55, field after a 3-epoch t32+sc fine-tune 0.16-0.20.)
 #include <filesystem>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -70,12 +71,47 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   EXPECT_NE(new_id, base_id);
 
   Replay(lcm, listener, field_later);
-  daemon.Stop();
   health = daemon.health();
   EXPECT_GE(health.pairs, 10);
   EXPECT_LT(health.residual, 0.27);
   EXPECT_FALSE(health.alarm);
   EXPECT_EQ(listener.poses().back().model_id, new_id);
+
+  auto rollback = MakeCommand("rollback", "{}");
+  lcm.publish("NANOTUNE_COMMAND", &rollback);
+  const auto rolled = listener.WaitAnswer(rollback.nonce);
+  ASSERT_TRUE(rolled);
+  EXPECT_EQ(rolled->answer_state, "done");
+  EXPECT_EQ(daemon.live_model_id(), base_id);
+  daemon.Stop();
+}
+
+TEST(DaemonHealth, TheAlarmStartsACollectionWhenAsked) {
+  const data::Flight field = ShortFlight(sim::Domain::kField, 30, 22, 1'700'000'100'000'000, 1);
+  const std::string state = FreshDir("auto") + "/state";
+  DaemonOptions options = InsecureOptions(state);
+  options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = 0.27};
+  options.status_period_s = 0.1;
+  options.auto_collect = true;
+  options.auto_collect_options = {.duration_s = 3.0, .rate_hz = 0.0, .size = 0, .still_only = false};
+  lcm::LCM lcm("memq://");
+  Listener listener(lcm);
+  Daemon daemon(options, &lcm);
+  daemon.Start();
+  for (size_t k = 0; k < field.samples.size(); ++k) {
+    PublishSample(lcm, field.samples[k], static_cast<int64_t>(k));
+    ASSERT_TRUE(listener.WaitPoses(k + 1));
+    // Let the status thread see the alarm before the flight is over (not a timing
+    // assertion: it only paces the replay once the alarm is up).
+    if (daemon.health().alarm) std::this_thread::sleep_for(std::chrono::milliseconds(30));
+  }
+  daemon.Stop();
+  EXPECT_TRUE(daemon.health().alarm);
+  const std::vector<std::string> collections = ModelStore(state).Collections();
+  ASSERT_EQ(collections.size(), 1u);
+  const data::Flight collected = data::ReadFlightLog(collections[0]).flight;
+  EXPECT_GE(collected.samples.size(), 4u);
+  EXPECT_LE(collected.duration_s(), 3.0);
 }
 
 }  // namespace

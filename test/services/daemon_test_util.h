@@ -105,25 +105,16 @@ class Listener {
 inline void PublishSample(lcm::LCM& lcm, const data::Sample& sample, int64_t seq) {
   nanotune_msgs::image_t frame = FrameMessage(sample.image, sample.utime, seq);
   lcm.publish("NANOTUNE_CAMERA", &frame);
-  nanotune_msgs::odometry_t odometry{};
-  odometry.utime = sample.utime;
-  odometry.x = sample.odometry.x;
-  odometry.y = sample.odometry.y;
-  odometry.z = sample.odometry.z;
-  odometry.yaw = sample.odometry.phi;
+  nanotune_msgs::odometry_t odometry = OdometryMessage(sample.utime, sample.odometry);
   lcm.publish("NANOTUNE_ODOMETRY", &odometry);
-  auto mocap = [&](const char* channel, const char* body, const geometry::Pose4d& p) {
-    nanotune_msgs::mocap_pose_t m{};
-    m.utime = sample.utime;
-    m.body = body;
-    m.x = p.x;
-    m.y = p.y;
-    m.z = p.z;
-    m.yaw = p.phi;
-    lcm.publish(channel, &m);
-  };
-  if (sample.drone_truth) mocap("NANOTUNE_MOCAP_DRONE", "drone", *sample.drone_truth);
-  if (sample.subject_truth) mocap("NANOTUNE_MOCAP_SUBJECT", "subject", *sample.subject_truth);
+  if (sample.drone_truth) {
+    nanotune_msgs::mocap_pose_t m = MocapMessage(sample.utime, "drone", *sample.drone_truth);
+    lcm.publish("NANOTUNE_MOCAP_DRONE", &m);
+  }
+  if (sample.subject_truth) {
+    nanotune_msgs::mocap_pose_t m = MocapMessage(sample.utime, "subject", *sample.subject_truth);
+    lcm.publish("NANOTUNE_MOCAP_SUBJECT", &m);
+  }
 }
 
 // Replays a flight, waiting for each frame's pose before the next (so none is dropped).
