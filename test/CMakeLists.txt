@@ -21,6 +21,7 @@ set(NANOTUNE_TESTED_core_experiments nanotune::experiments)
 set(NANOTUNE_TESTED_quant nanotune::quant)
 set(NANOTUNE_TESTED_gapmodel nanotune::gapmodel)
 set(NANOTUNE_TESTED_services nanotune::services)
+set(NANOTUNE_TEST_HELPERS_services nanotune::sim)  # flights to replay through the daemon
 # what else a suite needs to make its inputs or check its outputs: independent oracles
 # (OpenCV's dnn runs our ONNX export), or higher modules that write a real input file
 set(NANOTUNE_TEST_HELPERS_core_nn opencv_dnn opencv_imgcodecs)
@@ -47,14 +48,17 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
     nanotune_test_common nanotune_flags
     GTest::gtest GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
   target_compile_definitions(test_${module} PRIVATE
-    NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}" NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
+    NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}" NANOTUNE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
 
-# The CLI suite runs the binary: build it first, always (a stale binary is never tested).
-if(TARGET test_apps)
-  add_dependencies(test_apps nanotune)
-endif()
+# Suites that run the binary build it first, always (a stale binary is never tested).
+foreach(suite test_apps test_services)
+  if(TARGET ${suite})
+    add_dependencies(${suite} nanotune)
+  endif()
+endforeach()
 
 # `mpirun -n 2 nanotune experiment ...` must write what the serial command writes.
 if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)

@@ -1,0 +1,77 @@
+#pragma once
+// The fine-tune worker: one background job at a time that fine-tunes a copy of the
+// live model on a collected flight (core/train/finetune.h) and checks the result
+// on the flight's held-back frames (services/model_check.h). It runs on its own
+// thread with its own OpenMP threads at a lower scheduling priority (nice +10), so
+// that inference, which has its own thread, is never delayed by it.
+
+#include <atomic>
+#include <chrono>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include "core/train/finetune.h"
+#include "services/model_check.h"
+#include "services/model_store.h"
+
+namespace nanotune::services {
+
+struct FineTuneRequest {
+  train::FineTuneOptions options;
+  std::string collection;          // flight log path
+  double holdback_fraction = 0.25; // the flight's last frames, kept for the check
+  bool swap = false;               // go live at once when the check passes
+};
+// Reads {"method", "labels", "epochs", "dt", "precision", "collection", "holdback",
+// "seed", "lr", "batch", "swap"}; throws std::invalid_argument naming a bad value.
+// `default_collection` is used when "collection" is absent; `threads` for training.
+FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::string& default_collection,
+                                     int threads);
+
+struct FineTuneOutcome {
+  bool ok = false;              // trained and checked (check.passed says whether it is better)
+  std::string error;            // why not, when !ok
+  std::shared_ptr<const nn::Model> model;
+  CandidateCheck check;
+  train::FineTuneReport report;
+  double seconds = 0.0;
+};
+
+class FineTuneWorker {
+ public:
+  using Done = std::function<void(const FineTuneOutcome&)>;
+  // Abandons a running job (see Abandon()).
+  ~FineTuneWorker();
+
+  // False when a job is running. `done` runs on the worker thread at the end.
+  bool Start(FineTuneRequest request, std::shared_ptr<const nn::Model> base, Done done);
+  bool running() const { return state_->running.load(); }
+  // 0 at the start, 1 when done (FineTune reports no progress by epoch yet), and
+  // a line for status.
+  double progress() const;
+  std::string progress_text() const;
+  // Lets a running job go: its `done` will not be called (waits for one in progress),
+  // and its thread is detached, to end with the process. Training has no cancel
+  // point, and a daemon asked to stop must not wait for a long fine-tune whose
+  // result it would discard anyway (nothing of it is on disk before `done`).
+  void Abandon();
+
+ private:
+  // Shared with the job's thread, which may outlive the worker after Abandon().
+  struct State {
+    std::atomic<bool> running{false};
+    std::atomic<bool> finished{false};
+    std::mutex mutex;
+    std::string text;
+    std::chrono::steady_clock::time_point start;
+    std::mutex done_mutex;
+    bool abandoned = false;
+  };
+  std::shared_ptr<State> state_ = std::make_shared<State>();
+  std::thread thread_;
+};
+
+}  // namespace nanotune::services
