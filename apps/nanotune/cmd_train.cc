@@ -1,8 +1,6 @@
-// `nanotune pretrain`, `nanotune finetune` and `nanotune evaluate`: the paper's
-// protocol on flight logs (docs/flight_logs.md).
-#include <chrono>
+// `nanotune finetune` and `nanotune evaluate`: the paper's protocol on flight logs
+// (docs/flight_logs.md). `nanotune pretrain` is in cmd_pretrain.cc.
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 
 #include <nlohmann/json.hpp>
@@ -27,87 +25,6 @@ json MetricsJson(const data::RegressionMetrics& m) {
 void PrintMetrics(const std::string& title, const data::RegressionMetrics& m) {
   std::printf("%-22s MAE %.3f (x %.3f, y %.3f, z %.3f, phi %.3f)  R2 %6.1f%%  [%d frames]\n", title.c_str(),
               m.mean_mae, m.mae[0], m.mae[1], m.mae[2], m.mae[3], 100 * m.mean_r2, m.frames);
-}
-
-CommandRunner SetupPretrain(CLI::App& app) {
-  struct Options {
-    std::string train, val, out, init;
-    int epochs = 100, batch = 32, threads = 2;
-    double lr = 1e-3;
-    uint64_t seed = 0;
-    bool no_augment = false, force = false;
-  };
-  auto opt = std::make_shared<Options>();
-  app.add_option("--train", opt->train, "Training flight log")->required()->check(CLI::ExistingFile);
-  app.add_option("--val", opt->val, "Validation flight log (best epoch is kept)")->required()->check(CLI::ExistingFile);
-  app.add_option("--out", opt->out, "ONNX model to write (and OUT.json with the run's record)")->required();
-  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--lr", opt->lr, "Adam learning rate")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--seed", opt->seed, "Seed (initialisation, shuffling, augmentation, dropout)")->capture_default_str();
-  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--init", opt->init, "Start from this ONNX model instead of a fresh initialisation");
-  app.add_flag("--no-augment", opt->no_augment, "No photometric augmentation or flips");
-  app.add_flag("--force", opt->force, "Overwrite --out");
-  return [opt]() {
-    CheckOutputPath(opt->out, opt->force);
-    const std::string command = InvocationCommandLine();
-    const data::Flight train = LoadFlight(opt->train);
-    const data::Flight val = LoadFlight(opt->val);
-    const std::vector<int> train_frames = train::LabelledFrames(train), val_frames = train::LabelledFrames(val);
-    if (train_frames.empty() || val_frames.empty()) throw std::invalid_argument("pretraining needs labelled flights");
-    nn::Network network(opt->init.empty() ? nn::InitModel(nn::FrontnetSpec(), opt->seed) : nn::ImportOnnx(opt->init));
-    network.ConfigureTraining({.mode = nn::FineTuneMode::kAll,
-                               .batch_norm = nn::BatchNormMode::kBatchStatistics,
-                               .dropout = true,
-                               .dropout_seed = opt->seed + 1});
-    train::TrainerOptions options;
-    options.epochs = opt->epochs;
-    options.batch_size = opt->batch;
-    options.seed = opt->seed;
-    options.threads = opt->threads;
-    options.adam.lr = opt->lr;
-    options.label = "pretrain";
-    double best_mae = std::numeric_limits<double>::infinity();
-    int best_epoch = 0;
-    json history = json::array();
-    const auto start = std::chrono::steady_clock::now();
-    // The best model so far is on disk after every improvement, so an interrupted
-    // pretraining still leaves its best checkpoint and its record.
-    auto write_record = [&]() {
-      json record = {{"command", command},
-                     {"train", opt->train},
-                     {"val", opt->val},
-                     {"train_frames", train_frames.size()},
-                     {"val_frames", val_frames.size()},
-                     {"epochs", opt->epochs},
-                     {"best_epoch", best_epoch},
-                     {"best_val_mae", best_mae},
-                     {"seconds", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()},
-                     {"history", history}};
-      std::ofstream(opt->out + ".json") << record.dump(2) << "\n";
-    };
-    auto save_best = [&]() {
-      nn::ExportOnnx(network.model(), opt->out);
-      write_record();
-    };
-    auto on_epoch = [&](const train::EpochReport& report) {
-      const data::RegressionMetrics m = train::Evaluate(network, val, val_frames);
-      std::fprintf(stderr, "  epoch %d: train loss %.4f, validation MAE %.4f R2 %.1f%%%s\n", report.epoch, report.loss,
-                   m.mean_mae, 100 * m.mean_r2, m.mean_mae < best_mae ? "  (best)" : "");
-      history.push_back({{"epoch", report.epoch}, {"loss", report.loss}, {"val_mae", m.mean_mae}, {"val_r2", m.mean_r2}});
-      if (m.mean_mae < best_mae) {
-        best_mae = m.mean_mae;
-        best_epoch = report.epoch;
-        save_best();
-      }
-      return true;
-    };
-    train::TrainSupervised(network, train, train_frames, options, !opt->no_augment, {}, on_epoch);
-    write_record();
-    std::printf("pretrain: best epoch %d, validation MAE %.4f -> %s\n", best_epoch, best_mae, opt->out.c_str());
-    return 0;
-  };
 }
 
 CommandRunner SetupFinetune(CLI::App& app) {
@@ -222,8 +139,6 @@ CommandRunner SetupEvaluate(CLI::App& app) {
   };
 }
 
-NANOTUNE_REGISTER_COMMAND("pretrain", "Train Frontnet on a (simulated) flight, keeping the best validation epoch",
-                          SetupPretrain);
 NANOTUNE_REGISTER_COMMAND("finetune", "Fine-tune a model on a deployment flight (ideal or self-supervised labels)",
                           SetupFinetune);
 NANOTUNE_REGISTER_COMMAND("evaluate", "MAE and R^2 of a model on a labelled flight", SetupEvaluate);

@@ -31,6 +31,8 @@ class Optimizer {
   virtual void Step(const std::vector<nn::TrainedParameter>& parameters) = 0;
   // Bytes of optimizer state (moments) currently held.
   virtual int64_t state_bytes() const = 0;
+  // Changes the learning rate from the next Step on (a schedule); the moments stay.
+  virtual void set_lr(double lr) = 0;
 };
 
 class Adam : public Optimizer {
@@ -38,6 +40,7 @@ class Adam : public Optimizer {
   explicit Adam(AdamOptions options = {}) : options_(options) {}
   void Step(const std::vector<nn::TrainedParameter>& parameters) override;
   int64_t state_bytes() const override;
+  void set_lr(double lr) override { options_.lr = lr; }
 
  private:
   struct Moments {
@@ -53,6 +56,7 @@ class Sgd : public Optimizer {
   explicit Sgd(SgdOptions options = {}) : options_(options) {}
   void Step(const std::vector<nn::TrainedParameter>& parameters) override;
   int64_t state_bytes() const override;
+  void set_lr(double lr) override { options_.lr = lr; }
 
  private:
   SgdOptions options_;

@@ -59,6 +59,7 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
   uint64_t step = 0;
   for (int epoch = 1; epoch <= options.epochs; ++epoch) {
     const auto epoch_start = Clock::now();
+    if (options.lr_at_epoch) optimizer->set_lr(options.lr_at_epoch(epoch));
     const std::vector<int64_t> order = EpochOrder(items, options.seed, epoch, options.shuffle);
     double loss_sum = 0.0;
     for (int64_t b = 0; b < batches; ++b) {

@@ -40,6 +40,9 @@ struct TrainerOptions {
   OptimizerKind optimizer = OptimizerKind::kAdam;
   AdamOptions adam;
   SgdOptions sgd;
+  // The learning rate of each epoch (1-based), e.g. a cosine schedule; empty: the
+  // optimizer's own lr throughout.
+  std::function<double(int epoch)> lr_at_epoch;
   bool progress = true;  // one updating line on stderr
   std::string label = "train";
 };
