@@ -78,13 +78,17 @@ struct SimulateOptions {
   std::string out;
   int threads = 0;
   bool perfect_odometry = false;
+  int segments = 300;
   sim::OdometryNoise odometry;
 };
 
 int RunPreset(const SimulateOptions& options) {
-  if (options.preset != "paper") throw std::invalid_argument("unknown preset '" + options.preset + "' (expected 'paper')");
+  if (options.preset != "paper" && options.preset != "pretrain") {
+    throw std::invalid_argument("unknown preset '" + options.preset + "' (expected 'paper' or 'pretrain')");
+  }
   const fs::path dir(options.out);
-  const std::vector<sim::PresetFile> files = sim::PaperPreset(options.seed);
+  const std::vector<sim::PresetFile> files =
+      options.preset == "paper" ? sim::PaperPreset(options.seed) : sim::PretrainPreset(options.seed, options.segments);
   for (const sim::PresetFile& file : files) RefuseExisting(dir / file.file_name);
   fs::create_directories(dir);
   for (const sim::PresetFile& file : files) {
@@ -142,7 +146,11 @@ CommandRunner SetupSimulate(CLI::App& app) {
   app.add_option("--rate", options->rate_hz, "frame rate, Hz")->capture_default_str();
   app.add_option("--seed", options->seed, "seed of every random choice (the preset's too)")->capture_default_str();
   app.add_option("--room-seed", options->room_seed, "seed of the room (default: derived from --seed)");
-  app.add_option("--preset", options->preset, "'paper': write the whole benchmark into the --out directory");
+  app.add_option("--preset", options->preset,
+                 "'paper': write the whole benchmark into the --out directory; 'pretrain': a larger sim_train and "
+                 "sim_val");
+  app.add_option("--segments", options->segments, "--preset pretrain: rooms and people in sim_train (200 frames each)")
+      ->capture_default_str();
   app.add_option("--out", options->out, "output .lcmlog file (a directory with --preset)")->required();
   app.add_option("--threads", options->threads, "rendering threads (0: OpenMP default)")->capture_default_str();
   app.add_flag("--perfect-odometry", options->perfect_odometry, "odometry equal to the drone's true pose");

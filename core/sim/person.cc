@@ -1,5 +1,6 @@
 #include "core/sim/person.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -26,16 +27,26 @@ float Material::AlbedoAt(const Eigen::Vector3f& unit, const Eigen::Vector3f& wor
       return unit.x() > 0.55f && std::abs(unit.y()) < 0.5f && unit.z() > -0.1f && unit.z() < 0.5f ? albedo2
                                                                                                   : albedo;
     case Pattern::kFace: {
-      if (unit.x() > 0.7f && unit.z() > 0.05f && unit.z() < 0.3f && std::abs(std::abs(unit.y()) - 0.36f) < 0.14f) {
-        return 0.3f * albedo;  // eyes and brows
+      // Eyes and brows, dark whatever the skin; the mouth; the rest is skin.
+      if (unit.x() > 0.6f && unit.z() > 0.0f && unit.z() < 0.34f && std::abs(std::abs(unit.y()) - 0.38f) < 0.17f) {
+        return std::min(0.25f * albedo, 0.06f);
       }
-      if (unit.x() > 0.75f && unit.z() > -0.5f && unit.z() < -0.32f && std::abs(unit.y()) < 0.25f) {
-        return 0.6f * albedo;  // mouth
+      if (unit.x() > 0.7f && unit.z() > -0.55f && unit.z() < -0.32f && std::abs(unit.y()) < 0.3f) {
+        return 0.5f * albedo;
       }
       return albedo;
     }
   }
   return albedo;
+}
+
+float TorsoAlbedoAt(const PersonGeometry& person, const Eigen::Vector3f& unit, const Eigen::Vector3f& world) {
+  if (unit.x() > 0.3f && unit.z() > 0.8f) return person.materials[kSkin].albedo;  // neckline
+  const ShirtFront& front = person.shirt_front;
+  if (unit.x() > 0.0f && std::abs(unit.y()) < front.half_width && unit.z() > front.z_min && unit.z() < front.z_max) {
+    return front.albedo;
+  }
+  return person.materials[kShirt].AlbedoAt(unit, world);
 }
 
 Ellipsoid MakeEllipsoid(const Eigen::Vector3f& center, const Eigen::Matrix3f& rotation,
@@ -122,6 +133,7 @@ PersonGeometry PoseBody(const Appearance& appearance, const BodyPose& pose) {
 
   PersonGeometry g;
   g.materials = appearance.materials;
+  g.shirt_front = appearance.shirt_front;
   g.ground = pose.position.cast<float>();
   g.shadow_radius = 0.16f * h * b;
   g.parts.reserve(static_cast<size_t>(BodyPart::kCount));
@@ -155,6 +167,11 @@ PersonGeometry PoseBody(const Appearance& appearance, const BodyPose& pose) {
       break;
   }
 
+  // The nose sticks out of the face: the head's silhouette points the way it faces.
+  g.parts.push_back(MakeEllipsoid(posed.ToWorld(head_local + Eigen::Vector3f(0.93f * hs.x(), 0, -0.12f * hs.z())),
+                                  posed.rotation, Eigen::Vector3f(0.3f * hs.x(), 0.2f * hs.y(), 0.3f * hs.z()), kSkin,
+                                  BodyPart::kNose));
+
   // Trunk.
   const Eigen::Vector3f trunk(0.065f * h * b, 0.11f * h * b, 0.165f * h);
   g.parts.push_back(MakeEllipsoid(posed.ToWorld(lean(Eigen::Vector3f(0, 0, 0.875f * h))), posed.rotation,
@@ -176,7 +193,7 @@ PersonGeometry PoseBody(const Appearance& appearance, const BodyPose& pose) {
     const float phase = gait + (side_index == 0 ? 0.0f : float(M_PI));
     float swing = 0.05f - 0.4f * stride * std::sin(phase);
     float abduction = 0.08f + 0.03f * b;
-    float elbow = 0.15f + 0.25f * stride;
+    float elbow = 0.35f + 0.2f * stride;  // elbows bend forward, hands in front
     Eigen::Vector3f bend_toward = Eigen::Vector3f::UnitX();
     const bool gesturing = side < 0 || pose.gesture_kind == GestureKind::kBothArms;
     if (gesturing && gesture > 0) {
@@ -208,16 +225,18 @@ PersonGeometry PoseBody(const Appearance& appearance, const BodyPose& pose) {
     g.parts.push_back(Limb(posed, wrist, wrist + 0.06f * h * fore_dir, 0.016f * h, kSkin, BodyPart(int(BodyPart::kHandLeft) + offset)));
 
     // Legs.
-    const float hip_swing = 0.42f * stride * std::sin(phase);
-    const float knee_flex = stride * 0.8f * std::max(0.0f, std::sin(phase - 0.9f));
+    const float hip_swing = 0.04f + 0.42f * stride * std::sin(phase);
+    // Knees bend forward (the shin swings back), a little even when standing.
+    const float knee_flex = 0.08f + stride * 0.8f * std::max(0.0f, std::sin(phase - 0.9f));
     const Eigen::Vector3f hip(0, side * s.hip_half_width(), s.hip_z());
     const Eigen::Vector3f knee = hip + (s.hip_z() - s.knee_z()) * Downward(hip_swing, 0.02f, side);
     const float shin_angle = hip_swing - knee_flex;
     const Eigen::Vector3f ankle = knee + (s.knee_z() - s.ankle_z()) * Downward(shin_angle, 0.0f, side);
     g.parts.push_back(Limb(posed, hip, knee, 0.036f * h * b, kPants, BodyPart(int(BodyPart::kThighLeft) + offset)));
     g.parts.push_back(Limb(posed, knee, ankle, 0.026f * h * b, kPants, BodyPart(int(BodyPart::kShinLeft) + offset)));
-    const Eigen::Vector3f foot_center = ankle + Eigen::Vector3f(0.035f * h, 0, -0.015f * h);
-    g.parts.push_back(MakeEllipsoid(posed.ToWorld(foot_center), posed.rotation, Eigen::Vector3f(0.07f, 0.03f, 0.022f) * h,
+    // Feet point forward: the shoe reaches well in front of the ankle, hardly behind it.
+    const Eigen::Vector3f foot_center = ankle + Eigen::Vector3f(0.05f * h, 0, -0.015f * h);
+    g.parts.push_back(MakeEllipsoid(posed.ToWorld(foot_center), posed.rotation, Eigen::Vector3f(0.075f, 0.033f, 0.022f) * h,
                                     kShoes, BodyPart(int(BodyPart::kFootLeft) + offset)));
   }
   return g;
@@ -245,6 +264,27 @@ Material RandomClothing(Domain domain, Rng& rng) {
 
 Material Plain(float albedo) { return Material{albedo, albedo, Pattern::kPlain, 1.0f}; }
 
+// A front that stands out from the shirt by at least 0.25 in albedo: an open jacket
+// (a wide strip, full height), a placket (narrow), or a chest print (short, high).
+ShirtFront RandomShirtFront(float shirt_albedo, Rng& rng) {
+  ShirtFront front;
+  const double lighter = std::min(0.95, shirt_albedo + 0.25), darker = std::max(0.03, shirt_albedo - 0.25);
+  const bool can_be_lighter = shirt_albedo + 0.25 <= 0.95, can_be_darker = shirt_albedo - 0.25 >= 0.03;
+  const bool light = can_be_lighter && (!can_be_darker || rng.Bernoulli(0.5));
+  front.albedo = static_cast<float>(light ? rng.Uniform(lighter, 0.95) : rng.Uniform(0.03, darker));
+  const double kind = rng.Uniform();
+  if (kind < 0.4) {
+    front.half_width = static_cast<float>(rng.Uniform(0.3, 0.55));  // open jacket
+  } else if (kind < 0.7) {
+    front.half_width = static_cast<float>(rng.Uniform(0.12, 0.22));  // placket, zip
+  } else {
+    front.half_width = static_cast<float>(rng.Uniform(0.35, 0.6));   // chest print
+    front.z_min = static_cast<float>(rng.Uniform(-0.1, 0.2));
+    front.z_max = static_cast<float>(rng.Uniform(0.5, 0.7));
+  }
+  return front;
+}
+
 }  // namespace
 
 Appearance RandomAppearance(Domain domain, Rng& rng) {
@@ -260,6 +300,7 @@ Appearance RandomAppearance(Domain domain, Rng& rng) {
   a.materials[kPants] = Plain(static_cast<float>(rng.Uniform(0.05, 0.7)));
   if (domain == Domain::kField && rng.Bernoulli(0.2)) a.materials[kPants] = RandomClothing(domain, rng);
   a.materials[kShoes] = Plain(static_cast<float>(rng.Uniform(0.03, 0.9)));
+  a.shirt_front = RandomShirtFront(a.materials[kShirt].albedo, rng);
   return a;
 }
 
@@ -272,6 +313,7 @@ Appearance FieldSubjectAppearance(int subject) {
       a.hair_style = HairStyle::kShort;
       a.long_sleeves = true;
       a.materials = {Plain(0.55f), Plain(0.07f), Plain(0.12f), Plain(0.62f), Plain(0.85f)};
+      a.shirt_front = {0.7f, 0.35f, -0.9f, 0.75f};  // open dark jacket over a light T-shirt
       break;
     case 2:  // short, long light hair, striped T-shirt, dark trousers
       a.height_m = 1.60f;
@@ -280,6 +322,7 @@ Appearance FieldSubjectAppearance(int subject) {
       a.long_sleeves = false;
       a.materials = {Plain(0.65f), Plain(0.55f), Material{0.85f, 0.2f, Pattern::kHorizontalStripes, 7.0f},
                      Plain(0.15f), Plain(0.1f)};
+      a.shirt_front = {0.08f, 0.5f, 0.0f, 0.6f};  // a dark print on the chest
       break;
     case 3:  // broad, grey cap, checked shirt, jeans
       a.height_m = 1.74f;
@@ -288,6 +331,7 @@ Appearance FieldSubjectAppearance(int subject) {
       a.long_sleeves = true;
       a.materials = {Plain(0.35f), Plain(0.3f), Material{0.55f, 0.22f, Pattern::kChecks, 5.0f}, Plain(0.28f),
                      Plain(0.2f)};
+      a.shirt_front = {0.85f, 0.16f, -0.9f, 0.75f};  // an open collar over a white undershirt
       break;
     default:
       throw std::invalid_argument("unknown field subject " + std::to_string(subject) + " (expected 1, 2 or 3)");

@@ -42,6 +42,7 @@ enum class BodyPart : uint8_t {
   kHead, kHair, kHairBack, kNeck, kTorso, kPelvis,
   kUpperArmLeft, kUpperArmRight, kForearmLeft, kForearmRight, kHandLeft, kHandRight,
   kThighLeft, kThighRight, kShinLeft, kShinRight, kFootLeft, kFootRight,
+  kNose,
   kCount,
 };
 
@@ -61,12 +62,23 @@ Ellipsoid MakeEllipsoid(const Eigen::Vector3f& center, const Eigen::Matrix3f& ro
 enum class HairStyle : uint8_t { kNone, kShort, kLong, kCap };
 enum class GestureKind : uint8_t { kWave, kBothArms, kPoint };
 
+// What the front of the top shows, unlike its back: an open jacket's inner shirt, a
+// zip or button placket, a print on the chest. A strip |unit y| < half_width of the
+// torso's front half (unit x > 0) between unit z z_min and z_max has `albedo`; the
+// neckline above it shows skin. One of the cues to which way a person faces.
+struct ShirtFront {
+  float albedo = 0.5f;
+  float half_width = 0.4f;
+  float z_min = -0.9f, z_max = 0.75f;
+};
+
 struct Appearance {
   float height_m = 1.75f;
   float build = 1.0f;  // width and girth scale (0.8 slim .. 1.3 broad)
   HairStyle hair_style = HairStyle::kShort;
   bool long_sleeves = true;
   std::array<Material, kPersonMaterialCount> materials;
+  ShirtFront shirt_front;
 };
 
 // Everything that changes while the person moves.
@@ -84,10 +96,15 @@ struct BodyPose {
 struct PersonGeometry {
   std::vector<Ellipsoid> parts;
   std::array<Material, kPersonMaterialCount> materials;
+  ShirtFront shirt_front;
   Eigen::Vector3f head_center = Eigen::Vector3f::Zero();
   Eigen::Vector2f ground = Eigen::Vector2f::Zero();  // for the blob shadow
   float shadow_radius = 0.3f;
 };
+
+// Albedo of the torso at a point of its unit sphere (x forward): the neckline's skin,
+// the shirt's front strip, else the shirt's material.
+float TorsoAlbedoAt(const PersonGeometry& person, const Eigen::Vector3f& unit, const Eigen::Vector3f& world);
 
 // The head centre (origin of H) of a posed person, in world coordinates.
 Eigen::Vector3d HeadCenter(const Appearance& appearance, const BodyPose& pose);

@@ -170,10 +170,9 @@ void Renderer::Render(const CameraPose& pose, const Room& room, const PersonGeom
     const Eigen::Vector3f a0 = unit_from_camera.col(0), a1 = unit_from_camera.col(1), a2 = unit_from_camera.col(2);
     Material material = person->materials[part.material];
     if (part.part == BodyPart::kHead) material.pattern = Pattern::kFace;
-    // The shirt's neckline shows skin at the front of the torso's top: a cue to
+    // The torso's front differs from its back (neckline, front strip): a cue to
     // which way the person faces, as on real people.
     const bool torso = part.part == BodyPart::kTorso;
-    const float skin = person->materials[kSkin].albedo;
     const Eigen::Matrix3f normal_from_unit = part.to_unit.transpose();
     for (int r = rect.r0; r < rect.r1; ++r) {
       for (int c = rect.c0; c < rect.c1; ++c) {
@@ -189,7 +188,7 @@ void Renderer::Render(const CameraPose& pose, const Room& room, const PersonGeom
         const Eigen::Vector3f unit = unit_origin + t * dp;
         const Eigen::Vector3f normal = (normal_from_unit * unit).normalized();
         const Eigen::Vector3f p = origin + t * Eigen::Vector3f(dir[3 * index], dir[3 * index + 1], dir[3 * index + 2]);
-        const float albedo = torso && unit.z() > 0.8f && unit.x() > 0.3f ? skin : material.AlbedoAt(unit, p);
+        const float albedo = torso ? TorsoAlbedoAt(*person, unit, p) : material.AlbedoAt(unit, p);
         out->radiance.at<float>(r, c) = albedo * room.lighting.Irradiance(p, normal);
         depth = t;
         out->surface.at<uint8_t>(r, c) = static_cast<uint8_t>(kSurfacePersonBase + static_cast<uint8_t>(part.part));

@@ -336,9 +336,17 @@ Room MakeRoom(Domain domain, uint64_t seed) {
     }
     room.description = "field room " + std::to_string(size_x).substr(0, 4) + " x " + std::to_string(size_y).substr(0, 4) + " m";
   } else {
-    // Game-engine lighting: mostly ambient, one soft overhead light.
-    room.lighting.ambient = 0.85f;
-    room.lighting.lights.push_back({Eigen::Vector3f(0.0f, 0.0f, height - 0.1f), 0.6f});
+    // Game-engine lighting: ambient and one to four soft overhead lights, of a
+    // strength that varies from room to room, so that the pretrained network sees
+    // people lit from many sides and scenes of many brightnesses (the camera's
+    // auto-exposure then sets the level, as in the field).
+    room.lighting.ambient = static_cast<float>(rng.Uniform(0.25, 0.9));
+    for (int i = 0, n = rng.UniformInt(1, 4); i < n; ++i) {
+      const Eigen::Vector3f position(static_cast<float>(rng.Uniform(room.shell.min.x() + 0.5, room.shell.max.x() - 0.5)),
+                                     static_cast<float>(rng.Uniform(room.shell.min.y() + 0.5, room.shell.max.y() - 0.5)),
+                                     height - 0.1f);
+      room.lighting.lights.push_back({position, static_cast<float>(rng.Uniform(0.2, 1.5))});
+    }
     PaintSimShell(room.shell, albedo, rng);
     room.description = "sim room " + std::to_string(size_x).substr(0, 4) + " x " + std::to_string(size_y).substr(0, 4) + " m";
   }

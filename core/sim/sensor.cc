@@ -12,10 +12,14 @@ namespace nanotune::sim {
 
 SensorModel SensorModelFor(Domain domain) {
   SensorModel model;
-  if (domain == Domain::kSim) return model;
+  // Both cameras expose for the scene with the same target level: a game engine's
+  // camera auto-exposes too. A fixed exposure here made sim frames brighter (mean
+  // gray ~160) than any field frame (~105), and the pretrained network read the
+  // brightness as distance and height (docs/simulator.md, "Domain shift").
   model.auto_exposure = true;
   model.ae_target = 0.25f;
   model.ae_adaptation = 0.7f;
+  if (domain == Domain::kSim) return model;
   model.ae_jitter = 0.05f;
   model.lens_blur_sigma_px = 0.7f;
   model.motion_blur = true;

@@ -52,7 +52,7 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
                                 std::to_string(spec.camera.horizontal_fov_rad) + " rad");
   }
   const uint64_t room_seed = spec.room_seed ? *spec.room_seed : DeriveSeed(spec.seed, "room");
-  const Room room = MakeRoom(spec.domain, room_seed);
+  const Room room = MakeRoom(spec.room_domain.value_or(spec.domain), room_seed);
   Rng subject_rng(DeriveSeed(spec.seed, "subject"));
   const Appearance appearance =
       spec.subject > 0 ? FieldSubjectAppearance(spec.subject) : RandomAppearance(spec.domain, subject_rng);
@@ -80,7 +80,7 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
 
   // 2. Frames: render in parallel, auto-expose sequentially, expose in parallel.
   const Renderer renderer(spec.camera);
-  const SensorModel model = SensorModelFor(spec.domain);
+  const SensorModel model = SensorModelFor(spec.sensor_domain.value_or(spec.domain));
   const Sensor sensor(model, cv::Size(renderer.camera().width, renderer.camera().height), kFieldCameraSeed);
   const float focal = static_cast<float>(renderer.camera().focal_px());
   const int threads = spec.threads > 0 ? spec.threads : omp_get_max_threads();
@@ -167,24 +167,36 @@ data::Flight SimulateSegments(const std::vector<FlightSpec>& segments, const std
   return flight;
 }
 
+namespace {
+
+// `segments` sim flights of 40 s, one after the other with 10 s gaps.
+PresetFile SimSegments(const std::string& file, uint64_t seed, const std::string& tag, int segments, double rate_hz) {
+  PresetFile preset{file, {}};
+  constexpr double kSegmentS = 40.0;
+  for (int i = 0; i < segments; ++i) {
+    FlightSpec spec;
+    spec.domain = Domain::kSim;
+    spec.duration_s = kSegmentS;
+    spec.rate_hz = rate_hz;
+    spec.seed = DeriveSeed(seed, tag, i);
+    spec.start_utime += static_cast<int64_t>(i * (kSegmentS + 10.0) * 1e6);
+    preset.segments.push_back(spec);
+  }
+  return preset;
+}
+
+}  // namespace
+
+std::vector<PresetFile> PretrainPreset(uint64_t seed, int segments) {
+  if (segments < 1) throw std::invalid_argument("the pretraining preset needs >= 1 segment, got " + std::to_string(segments));
+  return {SimSegments("sim_train.lcmlog", seed, "pretrain_train", segments, 5.0),
+          SimSegments("sim_val.lcmlog", seed, "pretrain_val", 10, 5.0)};
+}
+
 std::vector<PresetFile> PaperPreset(uint64_t seed) {
   std::vector<PresetFile> files;
-  auto sim_part = [&](const std::string& file, const std::string& tag, int segments) {
-    PresetFile preset{file, {}};
-    constexpr double kSegmentS = 40.0;
-    for (int i = 0; i < segments; ++i) {
-      FlightSpec spec;
-      spec.domain = Domain::kSim;
-      spec.duration_s = kSegmentS;
-      spec.rate_hz = 10.0;
-      spec.seed = DeriveSeed(seed, tag, i);
-      spec.start_utime += static_cast<int64_t>(i * (kSegmentS + 10.0) * 1e6);
-      preset.segments.push_back(spec);
-    }
-    files.push_back(preset);
-  };
-  sim_part("sim_train.lcmlog", "sim_train", 50);
-  sim_part("sim_val.lcmlog", "sim_val", 5);
+  files.push_back(SimSegments("sim_train.lcmlog", seed, "sim_train", 50, 10.0));
+  files.push_back(SimSegments("sim_val.lcmlog", seed, "sim_val", 5, 10.0));
   const uint64_t field_room = DeriveSeed(seed, "field_room");
   for (int subject = 1; subject <= 3; ++subject) {
     FlightSpec spec;

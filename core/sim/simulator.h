@@ -27,6 +27,10 @@ struct FlightSpec {
   int64_t start_utime = 1'700'000'000'000'000;  // 2023-11-14, microseconds since the epoch
   OdometryNoise odometry;
   PinholeCamera camera;  // 160x96; the field of view may be changed for experiments
+  // For studying the domain shift one factor at a time: the room or the sensor of
+  // another domain (default: the flight's own).
+  std::optional<Domain> room_domain;
+  std::optional<Domain> sensor_domain;
   int threads = 0;  // OpenMP threads for rendering; 0 = OpenMP's default
   std::string name;  // default: made from domain, subject and seed
 };
@@ -55,5 +59,10 @@ struct PresetFile {
 // sim_val (5 more, 2,000 frames), field_subject{1,2,3} (400 s at 4 Hz each, one
 // field room, as the real test set was recorded in one arena).
 std::vector<PresetFile> PaperPreset(uint64_t seed = 2024);
+
+// A larger pretraining set: sim_train with `segments` rooms and people (40 s at 5 Hz,
+// 200 frames each; 300 segments make 60,000 frames) and sim_val with 10 more (2,000
+// frames), all from seeds other than the paper preset's.
+std::vector<PresetFile> PretrainPreset(uint64_t seed = 2024, int segments = 300);
 
 }  // namespace nanotune::sim

@@ -19,6 +19,9 @@ namespace nanotune::sim {
 namespace {
 
 constexpr uint8_t kHeadSurface = kSurfacePersonBase + static_cast<uint8_t>(BodyPart::kHead);
+constexpr uint8_t kNoseSurface = kSurfacePersonBase + static_cast<uint8_t>(BodyPart::kNose);
+// The head's centre, seen from the front, is where the nose sticks out.
+bool IsHead(uint8_t surface) { return surface == kHeadSurface || surface == kNoseSurface; }
 
 Appearance PlainPerson() {
   Appearance a;
@@ -86,12 +89,12 @@ TEST_P(SimHeadPixelTest, HeadAppearsWhereThePinholeModelPutsIt) {
   const RenderBuffers buffers = RenderSubjectAt(c.drone, c.label, room);
   const int col = static_cast<int>(std::floor(c.expected_u));
   const int row = static_cast<int>(std::floor(c.expected_v));
-  EXPECT_EQ(buffers.surface.at<uint8_t>(row, col), kHeadSurface);
+  EXPECT_TRUE(IsHead(buffers.surface.at<uint8_t>(row, col)));
   double sum_u = 0, sum_v = 0;
   int count = 0;
   for (int r = 0; r < buffers.surface.rows; ++r) {
     for (int cc = 0; cc < buffers.surface.cols; ++cc) {
-      if (buffers.surface.at<uint8_t>(r, cc) != kHeadSurface) continue;
+      if (!IsHead(buffers.surface.at<uint8_t>(r, cc))) continue;
       sum_u += cc + 0.5;
       sum_v += r + 0.5;
       ++count;
@@ -127,7 +130,7 @@ TEST(SimOcclusionTest, PersonIsInFrontOfTheWallAndBehindANearerBox) {
   const geometry::Pose4d drone{0.0, 0.0, 0.0, 0.0};
   const geometry::Pose4d label{2.0, 0.0, 0.0, 0.0};  // head straight ahead: pixel (80, 48)
   const RenderBuffers open = RenderSubjectAt(drone, label, room);
-  EXPECT_EQ(open.surface.at<uint8_t>(48, 80), kHeadSurface);
+  EXPECT_TRUE(IsHead(open.surface.at<uint8_t>(48, 80)));
   EXPECT_LT(open.depth.at<float>(48, 80), 2.0f);
   // Beside the person, the wall 5 m ahead.
   EXPECT_EQ(open.surface.at<uint8_t>(48, 20), kSurfaceShell);
@@ -142,7 +145,7 @@ TEST(SimOcclusionTest, PersonIsInFrontOfTheWallAndBehindANearerBox) {
   // ...and a box behind the person does not.
   const RenderBuffers behind =
       RenderSubjectAt(drone, label, room, {PlainBox({3.0f, -0.5f, 0.0f}, {3.5f, 0.5f, 2.5f}, 0.9f)});
-  EXPECT_EQ(behind.surface.at<uint8_t>(48, 80), kHeadSurface);
+  EXPECT_TRUE(IsHead(behind.surface.at<uint8_t>(48, 80)));
   EXPECT_EQ(behind.surface.at<uint8_t>(48, 70), kSurfaceFurniture);  // beside the head: the box, 3 m away
   EXPECT_NEAR(behind.depth.at<float>(48, 70), 3.0f, 1e-4f);
 }
