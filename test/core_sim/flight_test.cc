@@ -174,5 +174,28 @@ TEST(SimFlightTest, PaperPresetHasThePaperShape) {
   }
 }
 
+// The domains share every geometric convention (camera, drone, head point): a field
+// flight given the sim room and the sim camera is the sim flight of the same subject
+// and seed, label for label and pixel for pixel.
+TEST(SimFlightTest, OnlyTheRoomTheCameraAndThePeopleDependOnTheDomain) {
+  FlightSpec field = ShortSpec(Domain::kField, 2, 11, 4.0);
+  field.room_domain = Domain::kSim;
+  field.sensor_domain = Domain::kSim;
+  const data::Flight a = SimulateFlight(field);
+  const data::Flight b = SimulateFlight(ShortSpec(Domain::kSim, 2, 11, 4.0));
+  ASSERT_EQ(a.samples.size(), b.samples.size());
+  for (size_t k = 0; k < a.samples.size(); ++k) {
+    EXPECT_EQ(a.samples[k].label->x, b.samples[k].label->x);
+    EXPECT_EQ(a.samples[k].label->z, b.samples[k].label->z);
+    EXPECT_EQ(a.samples[k].label->phi, b.samples[k].label->phi);
+    EXPECT_EQ(cv::countNonZero(a.samples[k].image != b.samples[k].image), 0) << k;
+  }
+  // The field camera alone changes the pixels, not the labels.
+  field.sensor_domain.reset();
+  const data::Flight c = SimulateFlight(field);
+  EXPECT_EQ(c.samples[3].label->z, b.samples[3].label->z);
+  EXPECT_GT(cv::countNonZero(c.samples[3].image != b.samples[3].image), 1000);
+}
+
 }  // namespace
 }  // namespace nanotune::sim
