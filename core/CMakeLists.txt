@@ -29,7 +29,7 @@ nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
   PRIVATE_DEPS opencv_imgproc OpenMP::OpenMP_CXX)
 
 nanotune_add_module(NAME train DIR ${CMAKE_CURRENT_SOURCE_DIR}/train
-  SOURCES finetune.cc optimizer.cc pose_loss.cc trainer.cc
+  SOURCES finetune.cc optimizer.cc pose_loss.cc pretrain.cc trainer.cc
   PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util)
 
 nanotune_add_module(NAME report DIR ${CMAKE_CURRENT_SOURCE_DIR}/report

@@ -15,7 +15,7 @@
 #include "core/nn/model_spec.h"
 #include "core/nn/onnx_io.h"
 #include "core/train/finetune.h"
-#include "test/core_train/synthetic_flight_util.h"
+#include "test/common/synthetic_flight_util.h"
 
 namespace nanotune::train {
 namespace {

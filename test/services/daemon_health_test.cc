@@ -2,8 +2,8 @@
 // keeps its predictions consistent with the odometry on a sim flight, not on a field
 // flight, which raises the alarm; a collection and fine-tune on that field flight,
 // swapped in, bring the residual on another flight of the same subject below the
-// threshold. (Residuals measured while choosing the threshold: sim 0.21, field
-// 0.32-0.55, field after a 3-epoch t32+sc fine-tune 0.16-0.20.)
+// threshold. (Residuals measured with the shipped model while choosing the threshold:
+// sim 0.20, field 0.26, the later field flight after a 3-epoch t32+sc fine-tune 0.15.)
 #include <filesystem>
 #include <thread>
 
@@ -17,6 +17,8 @@ namespace {
 
 using namespace services::testing;
 
+constexpr double kThreshold = 0.23;
+
 TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   const int64_t t0 = 1'700'000'000'000'000;
   const data::Flight sim_flight = ShortFlight(sim::Domain::kSim, 40, 21, t0);
@@ -24,7 +26,7 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   const data::Flight field_later = ShortFlight(sim::Domain::kField, 40, 23, t0 + 200'000'000, 1);
 
   DaemonOptions options = InsecureOptions(FreshDir("health") + "/state");
-  options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = 0.27};
+  options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = kThreshold};
   lcm::LCM lcm("memq://");
   Listener listener(lcm);
   Daemon daemon(options, &lcm);
@@ -34,7 +36,7 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   Replay(lcm, listener, sim_flight);
   HealthReading health = daemon.health();
   EXPECT_GE(health.pairs, 10);
-  EXPECT_LT(health.residual, 0.27);
+  EXPECT_LT(health.residual, kThreshold);
   EXPECT_FALSE(health.alarm);
   EXPECT_FALSE(health.subject_assumed_still);
 
@@ -45,7 +47,7 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   lcm.publish("NANOTUNE_COMMAND", &collect);
   Replay(lcm, listener, field);
   health = daemon.health();
-  EXPECT_GT(health.residual, 0.27);
+  EXPECT_GT(health.residual, kThreshold);
   EXPECT_TRUE(health.alarm);
   const auto collected = listener.WaitAnswer(collect.nonce);
   ASSERT_TRUE(collected);
@@ -73,7 +75,7 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   Replay(lcm, listener, field_later);
   health = daemon.health();
   EXPECT_GE(health.pairs, 10);
-  EXPECT_LT(health.residual, 0.27);
+  EXPECT_LT(health.residual, kThreshold);
   EXPECT_FALSE(health.alarm);
   EXPECT_EQ(listener.poses().back().model_id, new_id);
 
@@ -90,7 +92,7 @@ TEST(DaemonHealth, TheAlarmStartsACollectionWhenAsked) {
   const data::Flight field = ShortFlight(sim::Domain::kField, 30, 22, 1'700'000'100'000'000, 1);
   const std::string state = FreshDir("auto") + "/state";
   DaemonOptions options = InsecureOptions(state);
-  options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = 0.27};
+  options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = kThreshold};
   options.status_period_s = 0.1;
   options.auto_collect = true;
   options.auto_collect_options = {.duration_s = 3.0, .rate_hz = 0.0, .size = 0, .still_only = false};
