@@ -1,12 +1,15 @@
-file(GLOB_RECURSE NANOTUNE_QUANT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+# quant: the integer-only GAP8 trainer (nanotune_quant_int: integer arithmetic only,
+# checked by test/quant/no_float_test.cc) and its float side (nanotune_quant: the
+# quantizer, the model file, the fine-tune driver). docs/quant.md.
+file(GLOB NANOTUNE_QUANT_INT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/int/*.cc)
+add_library(nanotune_quant_int STATIC ${NANOTUNE_QUANT_INT_SOURCES})
+target_link_libraries(nanotune_quant_int PUBLIC nanotune_core)
+
+file(GLOB NANOTUNE_QUANT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 if(NANOTUNE_QUANT_SOURCES)
   add_library(nanotune_quant ${NANOTUNE_QUANT_SOURCES})
+  target_link_libraries(nanotune_quant PUBLIC nanotune_quant_int nanotune_core)
 else()
-  # Nothing here yet: an interface target keeps the dependency graph stable.
   add_library(nanotune_quant INTERFACE)
-endif()
-if(NANOTUNE_QUANT_SOURCES)
-  target_link_libraries(nanotune_quant PUBLIC nanotune_core)
-else()
-  target_link_libraries(nanotune_quant INTERFACE nanotune_core)
+  target_link_libraries(nanotune_quant INTERFACE nanotune_quant_int nanotune_core)
 endif()

@@ -18,3 +18,11 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   target_compile_definitions(test_${module} PRIVATE NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}")
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
+
+# test/quant/no_float_test.cc disassembles the integer-only library.
+if(TARGET test_quant)
+  target_compile_definitions(test_quant PRIVATE
+    NANOTUNE_QUANT_INT_ARCHIVE="$<TARGET_FILE:nanotune_quant_int>"
+    NANOTUNE_OBJDUMP="${CMAKE_OBJDUMP}" NANOTUNE_NM="${CMAKE_NM}")
+  add_dependencies(test_quant nanotune_quant_int)
+endif()

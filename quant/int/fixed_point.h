@@ -1,0 +1,83 @@
+#pragma once
+// The integer primitives every kernel of the GAP8 path is written with: rounding
+// shifts, saturation, exact integer square root, rounded division and the dynamic
+// power-of-two normalisation of error tensors. docs/quant.md states each rule; no
+// floating point anywhere (a test disassembles the library).
+
+#include <algorithm>
+#include <cstdint>
+#include <limits>
+#include <span>
+
+namespace nanotune::quant {
+
+__extension__ typedef __int128 int128;  // GCC and Clang: exact 64 x 64 products
+__extension__ typedef unsigned __int128 uint128;
+
+// v * 2^-s rounded to nearest, ties toward +infinity (arithmetic shift); s <= 0 scales
+// up exactly. The one rounding rule of the forward and backward passes.
+template <typename T>
+constexpr T RoundShift(T v, int s) {
+  if (s <= 0) return v * (T{1} << -s);
+  return (v + (T{1} << (s - 1))) >> s;
+}
+
+template <typename T>
+constexpr T Saturate(T v, T lo, T hi) {
+  return std::min(hi, std::max(lo, v));
+}
+
+// Rounded quotient n / d (d != 0): to nearest, ties away from zero.
+constexpr int128 DivRound(int128 n, int128 d) {
+  if (d < 0) {
+    n = -n;
+    d = -d;
+  }
+  return n >= 0 ? (n + d / 2) / d : -((-n + d / 2) / d);
+}
+
+// floor(sqrt(v)) for v >= 0, exact (bit-by-bit, no float).
+constexpr uint64_t ISqrt(uint128 v) {
+  uint128 result = 0;
+  uint128 bit = static_cast<uint128>(1) << 126;
+  while (bit > v) bit >>= 2;
+  while (bit != 0) {
+    if (v >= result + bit) {
+      v -= result + bit;
+      result = (result >> 1) + bit;
+    } else {
+      result >>= 1;
+    }
+    bit >>= 2;
+  }
+  return static_cast<uint64_t>(result);
+}
+
+// Number of bits of |v| (0 for 0).
+constexpr int BitLength(uint64_t v) { return v == 0 ? 0 : 64 - __builtin_clzll(v); }
+
+constexpr int BitLength(uint128 v) {
+  const uint64_t high = static_cast<uint64_t>(v >> 64);
+  return high != 0 ? 64 + BitLength(high) : BitLength(static_cast<uint64_t>(v));
+}
+
+constexpr uint64_t AbsU(int64_t v) { return v < 0 ? uint64_t(0) - uint64_t(v) : uint64_t(v); }
+
+// The right shift that makes the largest |value| fit in `bits` bits (0 if it fits).
+inline int NormalisingShift(std::span<const int64_t> values, int bits) {
+  uint64_t max_abs = 0;
+  for (int64_t v : values) max_abs = std::max(max_abs, AbsU(v));
+  return std::max(0, BitLength(max_abs) - bits);
+}
+
+// Norm16: values * 2^-shift rounded (RoundShift) into int16 [-32767, 32767], shift
+// chosen by NormalisingShift(values, 15); returns the shift (added to the exponent).
+inline int NormaliseToInt16(std::span<const int64_t> values, int16_t* out) {
+  const int shift = NormalisingShift(values, 15);
+  for (size_t i = 0; i < values.size(); ++i) {
+    out[i] = static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(values[i], shift), -32767, 32767));
+  }
+  return shift;
+}
+
+}  // namespace nanotune::quant

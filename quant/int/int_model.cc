@@ -1,0 +1,123 @@
+#include "quant/int/int_model.h"
+
+#include <stdexcept>
+#include <string>
+
+#include "quant/int/fixed_point.h"
+
+namespace nanotune::quant {
+
+IntModel StagesFromSpec(const nn::ModelSpec& spec) {
+  IntModel model;
+  model.name = spec.name;
+  model.in_c = spec.input.c;
+  model.in_h = spec.input.h;
+  model.in_w = spec.input.w;
+  const int layers = static_cast<int>(spec.layers.size());
+  auto unsupported = [&](int i, const std::string& why) {
+    throw std::invalid_argument("layer " + spec.layers[i].name + " (" + std::string(nn::ToString(spec.layers[i].kind)) +
+                                "): " + why + " is not supported by the integer path");
+  };
+  for (int i = 0; i < layers; ++i) {
+    const nn::LayerSpec& l = spec.layers[i];
+    Stage st;
+    st.in_c = l.input.c;
+    st.in_h = l.input.h;
+    st.in_w = l.input.w;
+    st.out_c = l.output.c;
+    st.out_h = l.output.h;
+    st.out_w = l.output.w;
+    st.spec_layer = i;
+    switch (l.kind) {
+      case nn::LayerKind::kConv2d:
+        st.kind = StageKind::kConv;
+        st.kernel = l.kernel;
+        st.stride = l.stride;
+        st.padding = l.padding;
+        if (i + 1 < layers && spec.layers[i + 1].kind == nn::LayerKind::kBatchNorm2d) st.bn_layer = ++i;
+        if (i + 1 >= layers || spec.layers[i + 1].kind != nn::LayerKind::kReLU) unsupported(i, "a conv without ReLU");
+        st.relu_layer = ++i;
+        break;
+      case nn::LayerKind::kMaxPool2d:
+        st.kind = StageKind::kMaxPool;
+        st.kernel = l.kernel;
+        st.stride = l.stride;
+        if (l.padding != 0) unsupported(i, "padding");
+        break;
+      case nn::LayerKind::kDropout: st.kind = StageKind::kDropout; break;
+      case nn::LayerKind::kFlatten: continue;
+      case nn::LayerKind::kLinear:
+        if (i != layers - 1) unsupported(i, "a linear layer before the last");
+        st.kind = StageKind::kLinear;
+        st.in_c = static_cast<int>(l.input.count());
+        st.in_h = st.in_w = 1;
+        st.out_exp = kOutputExponent;
+        break;
+      default: unsupported(i, "a layer outside a conv block");
+    }
+    model.stages.push_back(std::move(st));
+  }
+  return model;
+}
+
+void RefreshWeights(Stage& stage) {
+  stage.weight.resize(stage.weight_master.size());
+  for (size_t i = 0; i < stage.weight_master.size(); ++i) {
+    stage.weight[i] = static_cast<int8_t>(
+        Saturate<int32_t>(RoundShift<int32_t>(stage.weight_master[i], kWeightMasterFractionBits), -127, 127));
+  }
+}
+
+void CheckIntModel(const IntModel& model) {
+  auto fail = [&](size_t s, const std::string& what) {
+    throw std::invalid_argument("integer model '" + model.name + "': stage " + std::to_string(s) + ": " + what);
+  };
+  if (model.in_c < 1 || model.in_h < 1 || model.in_w < 1) {
+    throw std::invalid_argument("integer model '" + model.name + "': bad input shape");
+  }
+  int c = model.in_c, h = model.in_h, w = model.in_w;
+  for (size_t s = 0; s < model.stages.size(); ++s) {
+    const Stage& st = model.stages[s];
+    // A linear or dropout stage may follow a Flatten: only the element count must agree.
+    const bool flat = st.kind == StageKind::kLinear || st.kind == StageKind::kDropout;
+    if (flat ? st.in_count() != int64_t{c} * h * w : (st.in_c != c || st.in_h != h || st.in_w != w)) {
+      fail(s, "input shape does not match the previous stage's output");
+    }
+    if (st.kernel < 1 || st.stride < 1 || st.padding < 0) fail(s, "bad kernel, stride or padding");
+    if (st.has_parameters()) {
+      const size_t weights = static_cast<size_t>(st.out_c) * st.taps();
+      if (st.weight_master.size() != weights || st.multiplier.size() != size_t(st.out_c) ||
+          st.offset.size() != size_t(st.out_c) || st.weight_scale.size() != size_t(st.out_c)) {
+        fail(s, "parameter sizes do not match " + std::to_string(st.out_c) + " channels x " +
+                    std::to_string(st.taps()) + " taps");
+      }
+      if (st.scale_shift < 0 || st.scale_shift > 62) fail(s, "scale shift out of range");
+      if (st.out_exp - st.offset_exp < 0 || st.out_exp - st.offset_exp > 40) fail(s, "offset exponent out of range");
+      const int rescale = st.offset_exp - (st.in_exp - st.scale_shift);
+      if (rescale < -30 || rescale > 62) fail(s, "multiplier exponents out of range");
+    }
+    if (st.kind == StageKind::kConv &&
+        (st.out_h != (h + 2 * st.padding - st.kernel) / st.stride + 1 ||
+         st.out_w != (w + 2 * st.padding - st.kernel) / st.stride + 1)) {
+      fail(s, "output shape does not follow from kernel, stride and padding");
+    }
+    if (st.kind == StageKind::kMaxPool &&
+        (st.out_c != c || st.out_h != (h - st.kernel) / st.stride + 1 || st.out_w != (w - st.kernel) / st.stride + 1)) {
+      fail(s, "max-pool output shape");
+    }
+    if (st.kind == StageKind::kDropout && st.out_count() != st.in_count()) {
+      fail(s, "dropout changes the shape");
+    }
+    if (s + 1 < model.stages.size() && model.stages[s + 1].in_exp != st.out_exp && st.kind != StageKind::kLinear) {
+      fail(s, "output exponent differs from the next stage's input exponent");
+    }
+    c = st.out_c;
+    h = st.out_h;
+    w = st.out_w;
+  }
+  if (model.stages.empty() || model.stages.back().kind != StageKind::kLinear) {
+    throw std::invalid_argument("integer model '" + model.name + "': the last stage must be the linear layer");
+  }
+}
+
+}  // namespace nanotune::quant

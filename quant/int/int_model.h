@@ -1,0 +1,80 @@
+#pragma once
+// The integer model the GAP8 trainer runs: a sequence of stages (conv blocks with
+// batch norm and ReLU folded in, max pools, dropout, the final linear layer) with
+// int8 weights, int32 master copies, per-channel int32 multipliers and offsets and
+// power-of-two activation exponents (docs/quant.md, "Formats"). Each stage records
+// which layers of the float ModelSpec it implements, so that the method rules of
+// core/nn/finetune_mode.h decide what trains, exactly as on the float path.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/nn/model_spec.h"
+
+namespace nanotune::quant {
+
+enum class StageKind : int32_t { kConv = 0, kMaxPool = 1, kDropout = 2, kLinear = 3 };
+
+inline constexpr int kWeightMasterFractionBits = 16;  // W master = q_w * 2^16
+inline constexpr int kOutputExponent = -16;            // the final linear writes Q16 poses
+
+struct Stage {
+  StageKind kind = StageKind::kConv;
+  // Per-sample input and output shapes (channels, height, width). The linear layer
+  // sees its input as in_c = C*H*W features of 1 x 1 (PyTorch's flatten order).
+  int in_c = 0, in_h = 1, in_w = 1;
+  int out_c = 0, out_h = 1, out_w = 1;
+  int kernel = 1, stride = 1, padding = 0;  // conv, max pool
+  int in_exp = 0;   // activation exponent of the input
+  int out_exp = 0;  // of the output (kOutputExponent for the final linear)
+
+  // Conv and linear only.
+  int scale_shift = 0;  // S: multiplier m_c means m_c * 2^-S
+  int offset_exp = 0;   // e_b: offset b_c means b_c * 2^e_b
+  std::vector<int32_t> weight_master;  // [out_c][in_c * kernel * kernel]
+  std::vector<int8_t> weight;          // Saturate(RoundShift(master, 16), -127, 127)
+  std::vector<int32_t> multiplier;     // [out_c]
+  std::vector<int32_t> offset;         // [out_c]
+  // The float weight scale sigma_c = weight_scale[c] * 2^-weight_scale_shift (one int8
+  // step of channel c's unfolded weights): what converts back to float and what the
+  // learning rates refer to. Not used by the integer arithmetic itself.
+  std::vector<int32_t> weight_scale;
+  int weight_scale_shift = 0;
+
+  // The ModelSpec layers this stage implements (-1 where absent).
+  int spec_layer = -1;  // the conv / max pool / dropout / linear
+  int bn_layer = -1;    // a BatchNorm2d folded into the conv
+  int relu_layer = -1;  // a ReLU folded in
+
+  int taps() const { return in_c * kernel * kernel; }
+  int64_t in_count() const { return int64_t{in_c} * in_h * in_w; }
+  int64_t out_count() const { return int64_t{out_c} * out_h * out_w; }
+  int out_pixels() const { return out_h * out_w; }
+  bool has_parameters() const { return kind == StageKind::kConv || kind == StageKind::kLinear; }
+};
+
+struct IntModel {
+  std::string name;
+  int in_c = 1, in_h = 0, in_w = 0;  // uint8 pixels, exponent 0
+  std::vector<Stage> stages;
+
+  int64_t input_count() const { return int64_t{in_c} * in_h * in_w; }
+  int outputs() const { return stages.empty() ? 0 : stages.back().out_c; }
+};
+
+// The stage structure of a float model description (shapes, layer indices; no
+// parameters or exponents yet): Conv2d [+ BatchNorm2d] + ReLU -> a conv stage,
+// MaxPool2d, Dropout, Flatten (free) and a final Linear. Throws
+// std::invalid_argument naming the layer the integer path cannot run (a conv not
+// followed by ReLU, a Linear that is not the last layer, padding in a max pool).
+IntModel StagesFromSpec(const nn::ModelSpec& spec);
+
+// Recomputes every stage's int8 weights from its master copy.
+void RefreshWeights(Stage& stage);
+
+// Throws std::invalid_argument naming the stage when shapes, vector sizes or
+// exponents are inconsistent (e.g. a corrupt file that passed its checksum).
+void CheckIntModel(const IntModel& model);
+
+}  // namespace nanotune::quant

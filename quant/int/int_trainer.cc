@@ -1,0 +1,351 @@
+#include "quant/int/int_trainer.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <set>
+#include <stdexcept>
+#include <string>
+
+#include "quant/int/fixed_point.h"
+#include "quant/int/kernels.h"
+
+namespace nanotune::quant {
+namespace {
+
+// Scratch for the im2col of one sample of the largest stage.
+int64_t ColBytes(const IntModel& model) {
+  int64_t bytes = 1;
+  for (const Stage& s : model.stages) {
+    if (s.kind == StageKind::kConv) bytes = std::max(bytes, int64_t{s.taps()} * s.out_pixels());
+  }
+  return bytes;
+}
+
+int64_t AccCount(const IntModel& model) {
+  int64_t count = 1;
+  for (const Stage& s : model.stages) count = std::max(count, s.out_count());
+  return count;
+}
+
+// Forward of one parameter stage on one sample.
+void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y8,
+                          int32_t* y32) {
+  ForwardAccumulate(s, x, col, acc);
+  if (s.kind == StageKind::kLinear) {
+    RequantizeLinear(s, acc, in_exp, y32);
+  } else {
+    RequantizeConv(s, acc, in_exp, y8);
+  }
+}
+
+}  // namespace
+
+std::vector<int32_t> PredictQ16(const IntModel& model, std::span<const uint8_t> images, int n, int threads) {
+  if (static_cast<int64_t>(images.size()) != n * model.input_count()) {
+    throw std::invalid_argument("PredictQ16: " + std::to_string(images.size()) + " bytes are not " +
+                                std::to_string(n) + " images of " + std::to_string(model.input_count()));
+  }
+  const int outputs = model.outputs();
+  std::vector<int32_t> predictions(static_cast<size_t>(n) * outputs);
+  int64_t largest = model.input_count();
+  for (const Stage& s : model.stages) largest = std::max(largest, s.out_count());
+  const int64_t col_bytes = ColBytes(model), acc_count = AccCount(model);
+#pragma omp parallel num_threads(threads)
+  {
+    std::vector<uint8_t> a(largest), b(largest), col(col_bytes);
+    std::vector<int32_t> acc(acc_count);
+#pragma omp for schedule(static)
+    for (int i = 0; i < n; ++i) {
+      std::copy_n(images.data() + i * model.input_count(), model.input_count(), a.data());
+      for (const Stage& s : model.stages) {
+        switch (s.kind) {
+          case StageKind::kConv:
+          case StageKind::kLinear:
+            ParameterStageSample(s, a.data(), s.in_exp, col.data(), acc.data(), b.data(),
+                                 predictions.data() + int64_t{i} * outputs);
+            break;
+          case StageKind::kMaxPool: MaxPoolForward(s, a.data(), b.data(), nullptr); break;
+          case StageKind::kDropout: std::copy_n(a.data(), s.in_count(), b.data()); break;
+        }
+        std::swap(a, b);
+      }
+    }
+  }
+  return predictions;
+}
+
+IntTrainer::IntTrainer(IntModel* model, const nn::ModelSpec& spec, const IntTrainingConfig& config)
+    : model_(model), config_(config) {
+  CheckIntModel(*model);
+  const int layers = static_cast<int>(spec.layers.size());
+  auto check = [&](int layer) {
+    if (layer >= layers) {
+      throw std::invalid_argument("integer model '" + model->name + "' names layer " + std::to_string(layer) +
+                                  " but the model description has " + std::to_string(layers));
+    }
+    return layer;
+  };
+  auto trains = [&](int layer, nn::ParamRole role) {
+    return layer >= 0 && nn::Trains(config.mode, spec, check(layer), role);
+  };
+  const int first_layer = nn::FirstTrainedLayer(config.mode, spec);
+  const int stages = static_cast<int>(model->stages.size());
+  plan_.resize(stages);
+  for (int s = 0; s < stages; ++s) {
+    const Stage& st = model->stages[s];
+    for (int layer : {st.spec_layer, st.bn_layer, st.relu_layer}) {
+      if (layer >= 0 && layer == first_layer && first_stage_ < 0) first_stage_ = s;
+    }
+    if (!st.has_parameters()) continue;
+    plan_[s].weight = trains(st.spec_layer, nn::ParamRole::kWeight);
+    plan_[s].multiplier = trains(st.bn_layer, nn::ParamRole::kWeight);
+    plan_[s].offset = trains(st.bn_layer, nn::ParamRole::kBias) || trains(st.spec_layer, nn::ParamRole::kBias);
+  }
+  // What the backward reads: inputs of stages whose weights train, outputs of conv
+  // stages it crosses (ReLU mask, multiplier gradient), argmax of pools it crosses.
+  std::set<int> kept_outputs;  // -1 = the input images
+  for (int s = std::max(first_stage_, 0); first_stage_ >= 0 && s < stages; ++s) {
+    const Stage& st = model->stages[s];
+    plan_[s].input_grad = s > first_stage_;
+    if (plan_[s].weight) kept_outputs.insert(s - 1);
+    if (st.kind == StageKind::kConv) kept_outputs.insert(s);
+    if (st.kind == StageKind::kMaxPool && plan_[s].input_grad) kept_bytes_per_frame_ += st.out_count();
+  }
+  for (int k : kept_outputs) {
+    kept_bytes_per_frame_ += k < 0 ? model->input_count() : model->stages[k].out_count();
+  }
+  for (int s = 0; s < stages; ++s) {
+    const Stage& st = model->stages[s];
+    auto add = [&](TensorRole role, bool on) {
+      if (on) trained_.push_back({s, role, st.out_c, {}, 0});
+    };
+    add(TensorRole::kWeight, plan_[s].weight);
+    add(TensorRole::kMultiplier, plan_[s].multiplier);
+    add(TensorRole::kOffset, plan_[s].offset);
+  }
+  adam_.resize(trained_.size());
+  outputs_.resize(stages);
+  argmax_.resize(stages);
+  output_exp_.resize(stages);
+}
+
+std::span<int32_t> IntTrainer::Master(const TrainedTensor& t) {
+  Stage& st = model_->stages[t.stage];
+  switch (t.role) {
+    case TensorRole::kWeight: return st.weight_master;
+    case TensorRole::kMultiplier: return st.multiplier;
+    case TensorRole::kOffset: return st.offset;
+  }
+  return {};
+}
+
+int64_t IntTrainer::OptimizerStateBytes() const {
+  int64_t bytes = 0;
+  for (const FixedPointAdam& a : adam_) bytes += a.state_bytes();
+  return bytes;
+}
+
+const uint8_t* IntTrainer::StageInput(int s) const {
+  return s == 0 ? images_.data() : outputs_[s - 1].data();
+}
+
+void IntTrainer::ForwardStage(int s, int n, uint64_t step, bool training) {
+  const Stage& st = model_->stages[s];
+  const uint8_t* x = StageInput(s);
+  const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
+  const int64_t in_count = st.in_count(), out_count = st.out_count();
+  output_exp_[s] = st.out_exp;
+  if (st.kind != StageKind::kLinear) outputs_[s].resize(n * out_count);
+  if (st.kind == StageKind::kMaxPool) argmax_[s].resize(n * out_count);
+  if (st.kind == StageKind::kLinear) predictions_.resize(static_cast<size_t>(n) * st.out_c);
+  if (st.kind == StageKind::kDropout) {
+    const bool active = training && config_.dropout;
+    output_exp_[s] = in_exp + (active ? 1 : 0);
+    for (int i = 0; i < n; ++i) {
+      for (int64_t f = 0; f < in_count; ++f) {
+        const uint8_t v = x[i * in_count + f];
+        outputs_[s][i * out_count + f] =
+            !active || DropoutKeeps(config_.dropout_seed, step, i, f, in_count) ? v : uint8_t{0};
+      }
+    }
+    return;
+  }
+  const int64_t col_bytes = ColBytes(*model_), acc_count = AccCount(*model_);
+#pragma omp parallel num_threads(config_.threads)
+  {
+    std::vector<uint8_t> col(st.kind == StageKind::kConv ? col_bytes : 1);
+    std::vector<int32_t> acc(acc_count);
+#pragma omp for schedule(static)
+    for (int i = 0; i < n; ++i) {
+      const uint8_t* xi = x + i * in_count;
+      if (st.kind == StageKind::kMaxPool) {
+        MaxPoolForward(st, xi, outputs_[s].data() + i * out_count, argmax_[s].data() + i * out_count);
+      } else {
+        ParameterStageSample(st, xi, in_exp, col.data(), acc.data(),
+                             st.kind == StageKind::kConv ? outputs_[s].data() + i * out_count : nullptr,
+                             predictions_.data() + int64_t{i} * st.out_c);
+      }
+    }
+  }
+}
+
+std::span<const int32_t> IntTrainer::Forward(std::span<const uint8_t> images, int n, uint64_t step) {
+  if (static_cast<int64_t>(images.size()) != n * model_->input_count()) {
+    throw std::invalid_argument("IntTrainer::Forward: " + std::to_string(images.size()) + " bytes are not " +
+                                std::to_string(n) + " images");
+  }
+  images_ = images;
+  batch_ = n;
+  step_ = step;
+  for (int s = 0; s < static_cast<int>(model_->stages.size()); ++s) ForwardStage(s, n, step, true);
+  return predictions_;
+}
+
+// error: dL/d(stage output) per sample at *error_exp (int64, n x out_count); on
+// return the error at the stage's input (if plan_[s].input_grad).
+void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* error, int* error_exp) {
+  const Stage& st = model_->stages[s];
+  const StagePlan& plan = plan_[s];
+  const int pixels = st.out_pixels();
+  const int64_t out_count = st.out_count(), in_count = st.in_count();
+  const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
+  if (st.kind == StageKind::kConv) {  // ReLU: no error where the output is 0
+    const std::vector<uint8_t>& y = outputs_[s];
+    for (int64_t i = 0; i < n * out_count; ++i) {
+      if (y[i] == 0) (*error)[i] = 0;
+    }
+  }
+  std::vector<int16_t> e16(error->size());
+  const int e_exp = *error_exp + NormaliseToInt16(*error, e16.data());
+  auto channel_of = [&](int64_t index) { return static_cast<int>((index % out_count) / pixels); };
+  for (TrainedTensor& t : trained_) {
+    if (t.stage != s) continue;
+    if (t.role == TensorRole::kOffset) {
+      t.gradient.assign(st.out_c, 0);
+      for (int64_t i = 0; i < n * out_count; ++i) t.gradient[channel_of(i)] += e16[i];
+      t.gradient_exp = e_exp + st.offset_exp;
+    } else if (t.role == TensorRole::kMultiplier) {
+      // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md).
+      std::vector<int128> sums(st.out_c, 0);
+      for (int64_t i = 0; i < n * out_count; ++i) {
+        const int c = channel_of(i);
+        const int64_t y = outputs_[s][i];
+        const int64_t a = RoundShift<int64_t>(y, st.offset_exp - st.out_exp) - st.offset[c];
+        sums[c] += int128{e16[i]} * a;
+      }
+      int bits = 0;
+      for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
+      const int shift = std::max(0, bits - 40);
+      t.gradient.assign(st.out_c, 0);
+      for (int c = 0; c < st.out_c; ++c) {
+        const int128 numerator = RoundShift<int128>(sums[c], shift) << 20;
+        t.gradient[c] = st.multiplier[c] == 0 ? 0 : static_cast<int64_t>(DivRound(numerator, st.multiplier[c]));
+      }
+      t.gradient_exp = e_exp + st.offset_exp + shift - 20;
+    }
+  }
+  const bool need_d = plan.weight || plan.input_grad;
+  if (!need_d) return;
+  // D = E * m_c: dL/dacc.
+  std::vector<int64_t> d64(e16.size());
+  for (int64_t i = 0; i < n * out_count; ++i) d64[i] = int64_t{e16[i]} * st.multiplier[channel_of(i)];
+  std::vector<int16_t> d16(d64.size());
+  const int d_exp = e_exp + in_exp - st.scale_shift + NormaliseToInt16(d64, d16.data());
+  const uint8_t* x = StageInput(s);
+  if (plan.weight) {
+    const int64_t col_bytes = ColBytes(*model_);
+    const int64_t weights = int64_t{st.out_c} * st.taps();
+    std::vector<std::vector<int64_t>> partial(config_.threads, std::vector<int64_t>(weights, 0));
+#pragma omp parallel num_threads(config_.threads)
+    {
+      std::vector<uint8_t> col(st.kind == StageKind::kConv ? col_bytes : 1);
+      std::vector<int64_t>& g = partial[omp_get_thread_num()];
+#pragma omp for schedule(static)
+      for (int i = 0; i < n; ++i) {
+        const uint8_t* xi = x + i * in_count;
+        if (st.kind == StageKind::kConv) Im2Col(st, xi, col.data());
+        AccumulateWeightGradient(st, d16.data() + i * out_count, st.kind == StageKind::kConv ? col.data() : xi,
+                                 g.data());
+      }
+    }
+    for (TrainedTensor& t : trained_) {
+      if (t.stage != s || t.role != TensorRole::kWeight) continue;
+      t.gradient.assign(weights, 0);
+      for (const std::vector<int64_t>& g : partial) {
+        for (int64_t k = 0; k < weights; ++k) t.gradient[k] += g[k];
+      }
+      t.gradient_exp = d_exp - kWeightMasterFractionBits;
+    }
+  }
+  if (plan.input_grad) {
+    error->assign(n * in_count, 0);
+#pragma omp parallel for num_threads(config_.threads) schedule(static)
+    for (int i = 0; i < n; ++i) InputGradient(st, d16.data() + i * out_count, error->data() + i * in_count);
+    *error_exp = d_exp - in_exp;
+  }
+}
+
+void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
+  const int stages = static_cast<int>(model_->stages.size());
+  if (static_cast<int64_t>(output_grad.size()) != int64_t{batch_} * model_->outputs()) {
+    throw std::invalid_argument("IntTrainer::Backward: gradient of " + std::to_string(output_grad.size()) +
+                                " values for a batch of " + std::to_string(batch_));
+  }
+  for (TrainedTensor& t : trained_) t.gradient.clear();
+  if (first_stage_ < 0) return;
+  std::vector<int64_t> error(output_grad.begin(), output_grad.end());
+  int error_exp = exponent;
+  const int n = batch_;
+  for (int s = stages - 1; s >= first_stage_; --s) {
+    const Stage& st = model_->stages[s];
+    switch (st.kind) {
+      case StageKind::kConv:
+      case StageKind::kLinear: BackwardParameterStage(s, n, &error, &error_exp); break;
+      case StageKind::kMaxPool: {
+        std::vector<int64_t> dx(n * st.in_count());
+        for (int i = 0; i < n; ++i) {
+          MaxPoolBackward(st, error.data() + i * st.out_count(), argmax_[s].data() + i * st.out_count(),
+                          dx.data() + i * st.in_count());
+        }
+        error.swap(dx);
+        break;
+      }
+      case StageKind::kDropout: {
+        const bool active = output_exp_[s] != (s == 0 ? st.in_exp : output_exp_[s - 1]);
+        if (!active) break;
+        const int64_t count = st.in_count();
+        for (int i = 0; i < n; ++i) {
+          for (int64_t f = 0; f < count; ++f) {
+            if (!DropoutKeeps(config_.dropout_seed, step_, i, f, count)) error[i * count + f] = 0;
+          }
+        }
+        error_exp += 1;  // y = 2 x on kept elements
+        break;
+      }
+    }
+  }
+}
+
+void IntTrainer::AdamStep(std::span<const LearningRates> rates) {
+  if (rates.size() != trained_.size()) {
+    throw std::invalid_argument("IntTrainer::AdamStep: " + std::to_string(rates.size()) + " learning rates for " +
+                                std::to_string(trained_.size()) + " trained tensors");
+  }
+  for (size_t k = 0; k < trained_.size(); ++k) {
+    const TrainedTensor& t = trained_[k];
+    if (t.gradient.empty()) continue;
+    adam_[k].Step(Master(t), {t.gradient, t.gradient_exp}, rates[k]);
+    if (t.role == TensorRole::kWeight) RefreshWeights(model_->stages[t.stage]);
+  }
+}
+
+void IntTrainer::SgdStep(int lr_exp) {
+  for (const TrainedTensor& t : trained_) {
+    if (t.gradient.empty()) continue;
+    quant::SgdStep(Master(t), {t.gradient, t.gradient_exp}, lr_exp);
+    if (t.role == TensorRole::kWeight) RefreshWeights(model_->stages[t.stage]);
+  }
+}
+
+}  // namespace nanotune::quant

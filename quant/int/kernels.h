@@ -1,0 +1,42 @@
+#pragma once
+// The integer kernels of one sample, written plainly (im2col then multiply-accumulate
+// loops the compiler can vectorise): forward accumulation, requantisation, the input
+// and weight gradients, max pooling and dropout. docs/quant.md defines every step;
+// test/quant/kernels_test.cc checks them against the textbook nested-loop definitions.
+
+#include <cstdint>
+
+#include "quant/int/int_model.h"
+
+namespace nanotune::quant {
+
+// col [taps][out_pixels] of one sample's input x [in_c][in_h][in_w] (zero padding).
+void Im2Col(const Stage& stage, const uint8_t* x, uint8_t* col);
+
+// acc [out_c][out_pixels] = W col: the int32 accumulators of a conv or linear stage.
+// `col` is scratch of taps * out_pixels bytes (unused by a linear stage).
+void ForwardAccumulate(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
+
+// The requantised output of channel c before saturation, in units of 2^out_exp,
+// with the input at exponent `in_exp` (the stage's own, or one more after dropout).
+int64_t Requantize(const Stage& stage, int c, int32_t acc, int in_exp);
+// Conv: ReLU and saturation to uint8. Linear: saturation to int32 (the Q16 pose).
+void RequantizeConv(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_t* y);
+
+// dx [in_c][in_h][in_w] = sum over channels and taps of W * d, d [out_c][out_pixels]
+// the dL/dacc of one sample (int16). Exact (int64).
+void InputGradient(const Stage& stage, const int16_t* d, int64_t* dx);
+// g [out_c][taps] += sum over pixels of d * col, exact. `col` as from Im2Col.
+void AccumulateWeightGradient(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
+
+// Max pool (no padding): y = window maximum, argmax = kh * kernel + kw of the first
+// maximum in row-major window order.
+void MaxPoolForward(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
+// dx (int64, zeroed by the caller's size) gets each output's error at its argmax.
+void MaxPoolBackward(const Stage& stage, const int64_t* dy, const uint8_t* argmax, int64_t* dx);
+
+// Dropout keep bit of feature f of sample n at a training step (p = 1/2).
+bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features);
+
+}  // namespace nanotune::quant

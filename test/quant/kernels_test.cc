@@ -1,0 +1,271 @@
+// The integer kernels against their textbook nested-loop definitions, and the
+// requantisation against hand-computed values (docs/quant.md).
+#include <gtest/gtest.h>
+
+#include <random>
+#include <vector>
+
+#include "quant/int/fixed_point.h"
+#include "quant/int/kernels.h"
+#include "test/quant/random_int_model.h"
+
+namespace nanotune::quant {
+namespace {
+
+using testing::UniformInt;
+
+Stage RandomConv(std::mt19937_64& rng) {
+  Stage s;
+  s.kind = StageKind::kConv;
+  s.in_c = UniformInt(rng, 1, 5);
+  s.in_h = UniformInt(rng, 3, 11);
+  s.in_w = UniformInt(rng, 3, 11);
+  s.kernel = UniformInt(rng, 1, 3);
+  s.stride = UniformInt(rng, 1, 2);
+  s.padding = UniformInt(rng, 0, s.kernel / 2);
+  s.out_c = UniformInt(rng, 1, 6);
+  s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
+  s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+  testing::RandomizeParameters(s, rng);
+  return s;
+}
+
+std::vector<uint8_t> RandomBytes(int64_t n, std::mt19937_64& rng) {
+  std::vector<uint8_t> v(n);
+  for (auto& x : v) x = static_cast<uint8_t>(rng());
+  return v;
+}
+
+std::vector<int16_t> RandomErrors(int64_t n, std::mt19937_64& rng) {
+  std::vector<int16_t> v(n);
+  for (auto& x : v) x = static_cast<int16_t>(UniformInt(rng, -32767, 32767));
+  return v;
+}
+
+// x[ic][iy][ix] or 0 outside (zero padding).
+int InputAt(const Stage& s, const std::vector<uint8_t>& x, int ic, int iy, int ix) {
+  if (iy < 0 || iy >= s.in_h || ix < 0 || ix >= s.in_w) return 0;
+  return x[(ic * s.in_h + iy) * s.in_w + ix];
+}
+
+TEST(QuantKernels, ConvForwardMatchesDefinition) {
+  std::mt19937_64 rng(1);
+  for (int trial = 0; trial < 40; ++trial) {
+    const Stage s = RandomConv(rng);
+    const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
+    std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels());
+    std::vector<int32_t> acc(s.out_count());
+    ForwardAccumulate(s, x.data(), col.data(), acc.data());
+    for (int oc = 0; oc < s.out_c; ++oc) {
+      for (int oy = 0; oy < s.out_h; ++oy) {
+        for (int ox = 0; ox < s.out_w; ++ox) {
+          int64_t sum = 0;
+          for (int ic = 0; ic < s.in_c; ++ic) {
+            for (int ky = 0; ky < s.kernel; ++ky) {
+              for (int kx = 0; kx < s.kernel; ++kx) {
+                const int w = s.weight[((oc * s.in_c + ic) * s.kernel + ky) * s.kernel + kx];
+                sum += w * InputAt(s, x, ic, oy * s.stride - s.padding + ky, ox * s.stride - s.padding + kx);
+              }
+            }
+          }
+          ASSERT_EQ(acc[(oc * s.out_h + oy) * s.out_w + ox], sum) << "trial " << trial;
+        }
+      }
+    }
+  }
+}
+
+TEST(QuantKernels, ConvInputGradientIsTheTransposeOfTheForward) {
+  // <d, conv(x)> = <dx, x> for every x: check with x = each unit vector.
+  std::mt19937_64 rng(2);
+  for (int trial = 0; trial < 25; ++trial) {
+    const Stage s = RandomConv(rng);
+    const std::vector<int16_t> d = RandomErrors(s.out_count(), rng);
+    std::vector<int64_t> dx(s.in_count());
+    InputGradient(s, d.data(), dx.data());
+    for (int ic = 0; ic < s.in_c; ++ic) {
+      for (int iy = 0; iy < s.in_h; ++iy) {
+        for (int ix = 0; ix < s.in_w; ++ix) {
+          int64_t expected = 0;
+          for (int oc = 0; oc < s.out_c; ++oc) {
+            for (int oy = 0; oy < s.out_h; ++oy) {
+              for (int ox = 0; ox < s.out_w; ++ox) {
+                const int ky = iy - (oy * s.stride - s.padding), kx = ix - (ox * s.stride - s.padding);
+                if (ky < 0 || ky >= s.kernel || kx < 0 || kx >= s.kernel) continue;
+                expected += int64_t{s.weight[((oc * s.in_c + ic) * s.kernel + ky) * s.kernel + kx]} *
+                            d[(oc * s.out_h + oy) * s.out_w + ox];
+              }
+            }
+          }
+          ASSERT_EQ(dx[(ic * s.in_h + iy) * s.in_w + ix], expected) << "trial " << trial;
+        }
+      }
+    }
+  }
+}
+
+TEST(QuantKernels, ConvWeightGradientMatchesDefinition) {
+  std::mt19937_64 rng(3);
+  for (int trial = 0; trial < 25; ++trial) {
+    const Stage s = RandomConv(rng);
+    const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
+    const std::vector<int16_t> d = RandomErrors(s.out_count(), rng);
+    std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels());
+    Im2Col(s, x.data(), col.data());
+    std::vector<int64_t> g(int64_t{s.out_c} * s.taps(), 7);  // accumulates onto what is there
+    AccumulateWeightGradient(s, d.data(), col.data(), g.data());
+    for (int oc = 0; oc < s.out_c; ++oc) {
+      for (int ic = 0; ic < s.in_c; ++ic) {
+        for (int ky = 0; ky < s.kernel; ++ky) {
+          for (int kx = 0; kx < s.kernel; ++kx) {
+            int64_t expected = 7;
+            for (int oy = 0; oy < s.out_h; ++oy) {
+              for (int ox = 0; ox < s.out_w; ++ox) {
+                expected += int64_t{d[(oc * s.out_h + oy) * s.out_w + ox]} *
+                            InputAt(s, x, ic, oy * s.stride - s.padding + ky, ox * s.stride - s.padding + kx);
+              }
+            }
+            ASSERT_EQ(g[oc * s.taps() + (ic * s.kernel + ky) * s.kernel + kx], expected);
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(QuantKernels, WeightGradientIsExactWhereInt32WouldOverflow) {
+  // 4096 pixels of 32767 * 255: the exact sum needs 35 bits.
+  Stage s;
+  s.kind = StageKind::kConv;
+  s.in_c = s.out_c = 1;
+  s.in_h = s.out_h = 64;
+  s.in_w = s.out_w = 64;
+  s.weight_master = {65536};
+  RefreshWeights(s);
+  std::vector<uint8_t> col(4096, 255);
+  std::vector<int16_t> d(4096, 32767);
+  std::vector<int64_t> g(1, 0);
+  AccumulateWeightGradient(s, d.data(), col.data(), g.data());
+  EXPECT_EQ(g[0], int64_t{4096} * 32767 * 255);
+}
+
+TEST(QuantKernels, RequantizeHandComputed) {
+  Stage s;
+  s.kind = StageKind::kConv;
+  s.out_c = 1;
+  s.multiplier = {5};
+  s.scale_shift = 2;  // m = 5/4
+  s.offset = {1};
+  s.offset_exp = -1;  // b = 1/2
+  s.out_exp = 0;
+  // acc 3: 3 * 5/4 = 3.75 = 7.5 half-units -> 8 (tie up); + 1 -> 9 half-units = 4.5 -> 5.
+  EXPECT_EQ(Requantize(s, 0, 3, 0), 5);
+  // acc -3: -7.5 -> -7 (tie toward +inf); + 1 -> -6 half-units = -3.
+  EXPECT_EQ(Requantize(s, 0, -3, 0), -3);
+  // Input exponent 1 (after dropout) doubles the product: 7.5 -> 15 half-units + 1 = 8.
+  EXPECT_EQ(Requantize(s, 0, 3, 1), 8);
+  std::vector<int32_t> acc = {-3, 3, 1000};
+  s.out_h = 1;
+  s.out_w = 3;
+  std::vector<uint8_t> y(3);
+  RequantizeConv(s, acc.data(), 0, y.data());
+  EXPECT_EQ(y[0], 0);    // ReLU
+  EXPECT_EQ(y[1], 5);
+  EXPECT_EQ(y[2], 255);  // saturation (1250.5 -> 255)
+}
+
+TEST(QuantKernels, RequantizeWithinHalfAStepOfTheRealValue) {
+  std::mt19937_64 rng(4);
+  for (int trial = 0; trial < 2000; ++trial) {
+    Stage s;
+    s.out_c = 1;
+    s.multiplier = {UniformInt(rng, -(1 << 24), 1 << 24)};
+    s.scale_shift = UniformInt(rng, 20, 34);
+    s.out_exp = UniformInt(rng, -6, 2);
+    s.offset_exp = s.out_exp - 16;
+    s.offset = {UniformInt(rng, -(1 << 22), 1 << 22)};
+    const int in_exp = UniformInt(rng, -4, 2);
+    const int32_t acc = UniformInt(rng, -(1 << 18), 1 << 18);
+    const long double real = std::ldexp(static_cast<long double>(acc) * s.multiplier[0], in_exp - s.scale_shift) +
+                             std::ldexp(static_cast<long double>(s.offset[0]), s.offset_exp);
+    const long double in_steps = std::ldexp(real, -s.out_exp);
+    // Two roundings: half a step of the offset grid (2^-16) plus half an output step.
+    EXPECT_NEAR(static_cast<long double>(Requantize(s, 0, acc, in_exp)), in_steps, 0.5 + 1.0 / 65536);
+  }
+}
+
+TEST(QuantKernels, MaxPoolForwardAndBackward) {
+  Stage s;
+  s.kind = StageKind::kMaxPool;
+  s.in_c = s.out_c = 1;
+  s.in_h = s.in_w = 4;
+  s.out_h = s.out_w = 2;
+  s.kernel = s.stride = 2;
+  const std::vector<uint8_t> x = {1, 9, 3, 3,  //
+                                  4, 2, 3, 3,  //
+                                  0, 0, 5, 7,  //
+                                  0, 0, 7, 6};
+  std::vector<uint8_t> y(4), argmax(4);
+  MaxPoolForward(s, x.data(), y.data(), argmax.data());
+  EXPECT_EQ(y, (std::vector<uint8_t>{9, 3, 0, 7}));
+  EXPECT_EQ(argmax, (std::vector<uint8_t>{1, 0, 0, 1}));  // ties: first in row-major order
+  const std::vector<int64_t> dy = {10, 20, 30, 40};
+  std::vector<int64_t> dx(16);
+  MaxPoolBackward(s, dy.data(), argmax.data(), dx.data());
+  EXPECT_EQ(dx, (std::vector<int64_t>{0, 10, 20, 0, 0, 0, 0, 0, 30, 0, 0, 40, 0, 0, 0, 0}));
+}
+
+TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
+  int kept = 0;
+  for (int f = 0; f < 10000; ++f) kept += DropoutKeeps(7, 3, 1, f, 10000);
+  EXPECT_NEAR(kept, 5000, 250);
+  int same_step = 0, same_sample = 0;
+  for (int f = 0; f < 1000; ++f) {
+    same_step += DropoutKeeps(7, 3, 1, f, 1000) == DropoutKeeps(7, 4, 1, f, 1000);
+    same_sample += DropoutKeeps(7, 3, 1, f, 1000) == DropoutKeeps(7, 3, 2, f, 1000);
+  }
+  EXPECT_NEAR(same_step, 500, 80);
+  EXPECT_NEAR(same_sample, 500, 80);
+}
+
+TEST(QuantFixedPoint, RoundingRules) {
+  EXPECT_EQ(RoundShift<int64_t>(5, 1), 3);    // 2.5 -> 3
+  EXPECT_EQ(RoundShift<int64_t>(-5, 1), -2);  // -2.5 -> -2 (ties toward +inf)
+  EXPECT_EQ(RoundShift<int64_t>(-7, 2), -2);  // -1.75 -> -2
+  EXPECT_EQ(RoundShift<int64_t>(3, -2), 12);
+  EXPECT_EQ(DivRound(5, 2), 3);
+  EXPECT_EQ(DivRound(-5, 2), -3);  // ties away from zero
+  EXPECT_EQ(DivRound(7, -2), -4);
+  EXPECT_EQ(DivRound(-6, 4), -2);
+}
+
+TEST(QuantFixedPoint, IntegerSquareRootIsTheFloor) {
+  std::mt19937_64 rng(5);
+  for (uint64_t v = 0; v < 2000; ++v) {
+    const uint64_t r = ISqrt(v);
+    EXPECT_LE(r * r, v);
+    EXPECT_GT((r + 1) * (r + 1), v);
+  }
+  for (int k = 0; k < 2000; ++k) {
+    const uint128 v = (uint128{rng()} << 60) | rng();
+    const uint128 r = ISqrt(v);
+    EXPECT_LE(r * r, v);
+    EXPECT_GT((r + 1) * (r + 1), v);
+  }
+}
+
+TEST(QuantFixedPoint, NormaliseToInt16) {
+  std::vector<int64_t> v = {100000, -3, 65535};
+  std::vector<int16_t> out(3);
+  const int shift = NormaliseToInt16(v, out.data());
+  EXPECT_EQ(shift, 2);  // 100000 needs 17 bits
+  EXPECT_EQ(out[0], 25000);
+  EXPECT_EQ(out[1], -1);  // -0.75 -> -1
+  EXPECT_EQ(out[2], 16384);  // 16383.75 -> 16384
+  std::vector<int64_t> small = {-32767, 5};
+  EXPECT_EQ(NormaliseToInt16(small, out.data()), 0);
+  EXPECT_EQ(out[0], -32767);
+}
+
+}  // namespace
+}  // namespace nanotune::quant
