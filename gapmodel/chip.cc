@@ -93,7 +93,23 @@ Chip ParseChip(const json& root, const std::string& source) {
                                   .input_grad = rates.Positive("input_grad"),
                                   .weight_grad = rates.Positive("weight_grad")};
   }
+  if (in.Has("int8_mac_per_cycle")) {
+    const FieldReader rates = in.Object("int8_mac_per_cycle");
+    chip.int8_mac_per_cycle = MacRates{.forward = rates.Positive("forward"),
+                                       .input_grad = rates.Positive("input_grad"),
+                                       .weight_grad = rates.Positive("weight_grad")};
+  }
   return chip;
+}
+
+Chip WithInt8Kernels(const Chip& chip) {
+  if (!chip.int8_mac_per_cycle) {
+    throw std::invalid_argument("chip " + chip.name + " has no int8_mac_per_cycle in its description, so its "
+                                "integer kernels cannot be estimated (gapmodel/chips/gap8.json has them)");
+  }
+  Chip out = chip;
+  out.mac_per_cycle = chip.int8_mac_per_cycle;
+  return out;
 }
 
 Chip LoadChipFile(const std::string& path) {
@@ -145,6 +161,11 @@ json ToJson(const Chip& chip) {
     out["mac_per_cycle"] = {{"forward", chip.mac_per_cycle->forward},
                             {"input_grad", chip.mac_per_cycle->input_grad},
                             {"weight_grad", chip.mac_per_cycle->weight_grad}};
+  }
+  if (chip.int8_mac_per_cycle) {
+    out["int8_mac_per_cycle"] = {{"forward", chip.int8_mac_per_cycle->forward},
+                                 {"input_grad", chip.int8_mac_per_cycle->input_grad},
+                                 {"weight_grad", chip.int8_mac_per_cycle->weight_grad}};
   }
   return out;
 }

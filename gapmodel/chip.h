@@ -37,6 +37,9 @@ struct Chip {
   double flight_seconds = 0;
   double battery_joules = 0;
   std::optional<MacRates> mac_per_cycle;  // optional override of the calibrated model
+  // Cluster MAC/cycle of integer kernels (int8 forward, int16-error backward), for the
+  // integer trainer of quant/ (docs/gapmodel.md, "Integer kernels").
+  std::optional<MacRates> int8_mac_per_cycle;
 
   bool has_fpu() const { return fpus > 0; }
 };
@@ -53,5 +56,9 @@ Chip BuiltinChip(std::string_view name);
 std::vector<std::string> BuiltinChipNames();
 
 nlohmann::json ToJson(const Chip& chip);
+
+// The chip running integer kernels: its int8_mac_per_cycle become its rates. Throws
+// std::invalid_argument naming the chip when its description has no int8 figures.
+Chip WithInt8Kernels(const Chip& chip);
 
 }  // namespace nanotune::gapmodel

@@ -127,7 +127,9 @@ void PrintLayers(const StepCost& step) {
 int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
   const nn::FineTuneMode mode = nn::ParseFineTuneMode(options.method);
   const Precision precision = ParsePrecision(options.precision);
-  const Chip chip = ResolveChip(options.soc, options.soc_file, options.dram);
+  // int8: the integer trainer's kernels (quant/), at the chip's int8 rates.
+  const Chip resolved = ResolveChip(options.soc, options.soc_file, options.dram);
+  const Chip chip = precision == Precision::kInt8 ? WithInt8Kernels(resolved) : resolved;
   const EfficiencyModel& model = PaperCalibration().model;
   const StepCost step = ComputeStepCost(spec, mode);
   const RunEstimate steps_only = EstimateRun(step, options.size, options.epochs, 0, chip, model);
@@ -172,7 +174,8 @@ int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
   std::printf("%s, method %s, %lld frames x %d epochs, batch %lld, on %s (%.0f MHz, %d cores, %s)\n",
               spec.name.c_str(), options.method.c_str(), static_cast<long long>(options.size), options.epochs,
               static_cast<long long>(options.batch), chip.name.c_str(), chip.cluster_clock_hz * 1e-6,
-              chip.cluster_cores, chip.has_fpu() ? "FPU" : "soft-float");
+              chip.cluster_cores,
+              precision == Precision::kInt8 ? "integer kernels" : chip.has_fpu() ? "FPU" : "soft-float");
   std::printf("  parameters        %lld, trained %lld (%.2f%%)\n", static_cast<long long>(step.params),
               static_cast<long long>(step.trainable_params), 100.0 * step.trainable_params / step.params);
   std::printf("  stored per frame  %lld values + %lld mask bits = %.1f kB at 1 B/value; %s fp32, %s fp16\n",
@@ -222,7 +225,8 @@ CommandRunner SetupCost(CLI::App& app) {
   app.add_option("--epochs", options->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--batch", options->batch, "Batch size (memory plan, optimizer steps)")->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--precision", options->precision, "Stored activations: fp32, fp16, int8")
+  app.add_option("--precision", options->precision,
+                 "Stored activations: fp32, fp16, int8 (int8 also times the integer kernels, docs/quant.md)")
       ->capture_default_str();
   app.add_option("--soc", options->soc, "Built-in SoC: gap8 or gap9 (default gap9)");
   app.add_option("--soc-file", options->soc_file, "A chip description file (JSON, like gapmodel/chips/gap9.json)")

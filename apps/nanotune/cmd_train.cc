@@ -9,6 +9,7 @@
 
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
+#include "apps/nanotune/int8_runs.h"
 #include "core/data/acquisition.h"
 #include "core/nn/onnx_io.h"
 #include "core/train/finetune.h"
@@ -112,7 +113,7 @@ CommandRunner SetupPretrain(CLI::App& app) {
 
 CommandRunner SetupFinetune(CLI::App& app) {
   struct Options {
-    std::string model, flight, out, method = "all", labels = "t32+sc128", bn = "running";
+    std::string model, flight, out, method = "all", labels = "t32+sc128", bn = "running", precision = "fp32";
     int size = 512, epochs = 5, batch = 32, threads = 2, fold = 0, folds = 3, gap = 100;
     double rate = 4.0, duration = 128.0, dt = 2.0, lr = 1e-3, lambda_sc = 1.0;
     uint64_t seed = 0;
@@ -143,6 +144,8 @@ CommandRunner SetupFinetune(CLI::App& app) {
   app.add_flag("--no-augment", opt->no_augment, "No augmentation");
   app.add_flag("--no-shuffle", opt->no_shuffle, "Keep the fine-tune set in time order");
   app.add_flag("--no-dropout", opt->no_dropout, "Disable dropout");
+  app.add_option("--precision", opt->precision, "fp32, or int8: the integer GAP8 trainer (docs/quant.md)")
+      ->capture_default_str();
   app.add_flag("--force", opt->force, "Overwrite --out");
   return [opt]() {
     CheckOutputPath(opt->out, opt->force);
@@ -169,6 +172,9 @@ CommandRunner SetupFinetune(CLI::App& app) {
                                          .gap_frames = opt->gap, .folds = opt->folds, .seed = opt->seed};
     const data::FineTuneSplit split = data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
     train::BuildFineTuneItems(flight, split.finetune, options);  // fails here, before any work, if impossible
+    if (IsInt8Precision(opt->precision)) {
+      return FinetuneInt8(opt->model, opt->out, opt->force, flight, opt->flight, split, options);
+    }
     nn::Network network(nn::ImportOnnx(opt->model));
     network.set_threads(opt->threads);
     std::printf("fine-tune set: %zu frames from [%d, %d) of %s; test part: %zu frames\n", split.finetune.size(),
@@ -191,7 +197,7 @@ CommandRunner SetupFinetune(CLI::App& app) {
 
 CommandRunner SetupEvaluate(CLI::App& app) {
   struct Options {
-    std::string model, flight;
+    std::string model, flight, precision = "fp32";
     bool json = false;
     int threads = 2;
   };
@@ -200,10 +206,16 @@ CommandRunner SetupEvaluate(CLI::App& app) {
   app.add_option("--flight", opt->flight, "Flight log with labels (motion capture)")->required()->check(CLI::ExistingFile);
   app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--json", opt->json, "Print JSON");
+  app.add_option("--precision", opt->precision,
+                 "fp32, or int8: the integer path (an ONNX model is quantized on the flight; a .ntq file is loaded)")
+      ->capture_default_str();
   return [opt]() {
     const data::Flight flight = LoadFlight(opt->flight);
     const std::vector<int> frames = train::LabelledFrames(flight);
     if (frames.empty()) throw std::invalid_argument(opt->flight + " has no labelled frames (no motion capture)");
+    if (IsInt8Precision(opt->precision)) {
+      return EvaluateInt8(opt->model, opt->flight, flight, frames, opt->threads, opt->json);
+    }
     nn::Network network(nn::ImportOnnx(opt->model));
     network.set_threads(opt->threads);
     const train::Evaluation e = train::EvaluateModel(network, flight, frames);

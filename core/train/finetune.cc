@@ -25,32 +25,9 @@ class FlightObjective : public Objective {
   int64_t items() const override { return static_cast<int64_t>(items_.task.size() + items_.pairs.size()); }
 
   void MakeBatch(std::span<const int64_t> batch, uint64_t seed, nn::Tensor* images) override {
-    batch_task_.clear();
-    batch_pairs_.clear();
     batch_items_ = static_cast<int>(batch.size());
-    rows_.clear();
-    for (int64_t item : batch) {
-      data::SeededRandom random(data::SeededRandom::DeriveSeed(seed, static_cast<uint64_t>(item)));
-      if (item < static_cast<int64_t>(items_.task.size())) {
-        const geometry::TaskTarget& t = items_.task[item];
-        data::TrainingFrame frame{flight_.samples[t.frame].image, t.target};
-        if (augment_) frame = data::Augment(frame, augmentation_, random);
-        batch_task_.push_back({static_cast<int>(rows_.size()), *frame.label});
-        rows_.push_back(std::move(frame.image));
-        continue;
-      }
-      const geometry::PosePair& p = items_.pairs[item - items_.task.size()];
-      data::TrainingPair pair{{flight_.samples[p.i].image, std::nullopt},
-                              {flight_.samples[p.j].image, std::nullopt},
-                              p.odometry_ij,
-                              p.subject_motion_ij};
-      if (augment_) pair = data::Augment(pair, augmentation_, random);
-      const int row = static_cast<int>(rows_.size());
-      batch_pairs_.push_back({row, row + 1, pair.odometry_ij, pair.subject_motion_ij});
-      rows_.push_back(std::move(pair.first.image));
-      rows_.push_back(std::move(pair.second.image));
-    }
-    data::FramesToTensor(rows_, images);
+    MakeFineTuneBatch(flight_, items_, batch, seed, augment_, augmentation_, &batch_);
+    data::FramesToTensor(batch_.frames, images);
   }
 
   double Loss(const nn::Tensor& predictions, nn::Tensor* grad) override {
@@ -59,15 +36,15 @@ class FlightObjective : public Objective {
     const double share = static_cast<double>(items()) / batch_items_;
     double value = 0.0;
     geometry::PoseRows g = geometry::PoseRows::Zero(rows, 4);
-    if (!batch_task_.empty()) {
-      const geometry::LossAndGradient task = geometry::TaskLoss(p, batch_task_);
-      const double w = share * batch_task_.size() / items_.task.size();
+    if (!batch_.task.empty()) {
+      const geometry::LossAndGradient task = geometry::TaskLoss(p, batch_.task);
+      const double w = share * batch_.task.size() / items_.task.size();
       value += w * task.value;
       g += w * task.gradient;
     }
-    if (!batch_pairs_.empty()) {
-      const geometry::LossAndGradient sc = geometry::StateConsistencyLoss(p, batch_pairs_);
-      const double w = lambda_sc_ * share * batch_pairs_.size() / items_.pairs.size();
+    if (!batch_.pairs.empty()) {
+      const geometry::LossAndGradient sc = geometry::StateConsistencyLoss(p, batch_.pairs);
+      const double w = lambda_sc_ * share * batch_.pairs.size() / items_.pairs.size();
       value += w * sc.value;
       g += w * sc.gradient;
     }
@@ -82,9 +59,7 @@ class FlightObjective : public Objective {
   bool augment_;
   data::AugmentationOptions augmentation_;
   int batch_items_ = 0;
-  std::vector<cv::Mat> rows_;
-  std::vector<geometry::TaskTarget> batch_task_;
-  std::vector<geometry::PosePair> batch_pairs_;
+  FineTuneBatch batch_;
 };
 
 TrainerOptions ToTrainerOptions(const FineTuneOptions& options) {
@@ -101,6 +76,35 @@ TrainerOptions ToTrainerOptions(const FineTuneOptions& options) {
 }
 
 }  // namespace
+
+void MakeFineTuneBatch(const data::Flight& flight, const FineTuneItems& items, std::span<const int64_t> batch,
+                       uint64_t seed, bool augment, const data::AugmentationOptions& augmentation,
+                       FineTuneBatch* out) {
+  out->task.clear();
+  out->pairs.clear();
+  out->frames.clear();
+  for (int64_t item : batch) {
+    data::SeededRandom random(data::SeededRandom::DeriveSeed(seed, static_cast<uint64_t>(item)));
+    if (item < static_cast<int64_t>(items.task.size())) {
+      const geometry::TaskTarget& t = items.task[item];
+      data::TrainingFrame frame{flight.samples[t.frame].image, t.target};
+      if (augment) frame = data::Augment(frame, augmentation, random);
+      out->task.push_back({static_cast<int>(out->frames.size()), *frame.label});
+      out->frames.push_back(std::move(frame.image));
+      continue;
+    }
+    const geometry::PosePair& p = items.pairs[item - items.task.size()];
+    data::TrainingPair pair{{flight.samples[p.i].image, std::nullopt},
+                            {flight.samples[p.j].image, std::nullopt},
+                            p.odometry_ij,
+                            p.subject_motion_ij};
+    if (augment) pair = data::Augment(pair, augmentation, random);
+    const int row = static_cast<int>(out->frames.size());
+    out->pairs.push_back({row, row + 1, pair.odometry_ij, pair.subject_motion_ij});
+    out->frames.push_back(std::move(pair.first.image));
+    out->frames.push_back(std::move(pair.second.image));
+  }
+}
 
 FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
                                  const FineTuneOptions& options) {

@@ -52,6 +52,19 @@ struct FineTuneItems {
 FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
                                  const FineTuneOptions& options);
 
+// The frames and loss terms of one batch of fine-tune items (item k < task.size() is
+// task target k, the rest are pairs), augmented from `seed` as the float trainer does
+// it: the integer trainer (quant/) builds its batches with this so that both paths
+// see the same frames in the same order with the same augmentation.
+struct FineTuneBatch {
+  std::vector<cv::Mat> frames;                  // network inputs, in batch order
+  std::vector<geometry::TaskTarget> task;       // TaskTarget::frame = index into frames
+  std::vector<geometry::PosePair> pairs;        // PosePair::i/j = indices into frames
+};
+void MakeFineTuneBatch(const data::Flight& flight, const FineTuneItems& items, std::span<const int64_t> batch,
+                       uint64_t seed, bool augment, const data::AugmentationOptions& augmentation,
+                       FineTuneBatch* out);
+
 // Fine-tunes `network` in place.
 FineTuneReport FineTune(nn::Network& network, const data::Flight& flight,
                         std::span<const int> finetune_frames, const FineTuneOptions& options);

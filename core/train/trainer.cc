@@ -65,7 +65,7 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
       const int64_t begin = b * options.batch_size;
       const int64_t end = std::min(items, begin + options.batch_size);
       std::span<const int64_t> batch(order.data() + begin, end - begin);
-      objective.MakeBatch(batch, options.seed ^ (step * 0xD1B54A32D192ED03ull + 1), &images);
+      objective.MakeBatch(batch, BatchSeed(options.seed, step), &images);
       const nn::Tensor predictions = network.TrainingForward(images, step);
       loss_sum += objective.Loss(predictions, &grad) * static_cast<double>(batch.size());
       network.Backward(grad);

@@ -64,6 +64,10 @@ using EpochCallback = std::function<bool(const EpochReport&)>;
 TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptions& options,
                   const EpochCallback& on_epoch = {});
 
+// The seed Train gives Objective::MakeBatch at training step `step` (for trainers that
+// build the same batches outside Train, such as the integer one in quant/).
+inline uint64_t BatchSeed(uint64_t seed, uint64_t step) { return seed ^ (step * 0xD1B54A32D192ED03ull + 1); }
+
 // The item order of one epoch: 0..items-1, shuffled by (seed, epoch) when asked.
 std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool shuffle);
 

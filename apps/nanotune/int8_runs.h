@@ -1,0 +1,35 @@
+#pragma once
+// The `--precision int8` paths of `finetune` and `evaluate`, and what `compare`
+// prints: the integer (GAP8) trainer of quant/ run from the command line.
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/data/acquisition.h"
+#include "core/data/flight.h"
+#include "core/data/metrics.h"
+#include "core/train/finetune.h"
+
+namespace nanotune::apps {
+
+// {"mae", "r2", "frames", "outputs": {"x": {"mae", "r2"}, ...}}
+nlohmann::json RegressionJson(const data::RegressionMetrics& m);
+void PrintRegression(const std::string& title, const data::RegressionMetrics& m);
+
+// Throws std::invalid_argument naming the value unless it is fp32 or int8.
+bool IsInt8Precision(const std::string& precision);
+
+// `finetune --precision int8`: quantizes `model_path` calibrated on the fine-tune
+// frames, fine-tunes on the integer path and writes `out` (.ntq: the integer model
+// file; otherwise ONNX of the dequantized model).
+int FinetuneInt8(const std::string& model_path, const std::string& out, bool force, const data::Flight& flight,
+                 const std::string& flight_path, const data::FineTuneSplit& split,
+                 const train::FineTuneOptions& options);
+
+// `evaluate --precision int8`: a .ntq file, or an ONNX model quantized on the flight.
+int EvaluateInt8(const std::string& model_path, const std::string& flight_path, const data::Flight& flight,
+                 const std::vector<int>& frames, int threads, bool json);
+
+}  // namespace nanotune::apps

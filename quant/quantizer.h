@@ -1,0 +1,44 @@
+#pragma once
+// Float model -> integer model (the float side of quant/): batch norm folded into
+// each conv, per-output-channel int8 weight scales, power-of-two activation exponents
+// calibrated on frames; and integer -> float for evaluation and ONNX export (plain
+// float: BatchNormalization nodes carry the folded scale and offset, which OpenCV's
+// dnn and the project's own ONNX reader load like any other model). docs/quant.md.
+
+#include <span>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/nn/model.h"
+#include "quant/int/int_model.h"
+#include "quant/int/int_trainer.h"
+
+namespace nanotune::quant {
+
+struct QuantizeOptions {
+  // Headroom over the calibration maximum before choosing each activation exponent
+  // (1 = the largest calibration activation maps at most to 255).
+  double headroom = 1.0;
+};
+
+// Throws std::invalid_argument when the model has a layer the integer path cannot
+// run (see StagesFromSpec) or there are no calibration frames.
+IntModel Quantize(const nn::Model& model, std::span<const cv::Mat> calibration_frames,
+                  const QuantizeOptions& options = {});
+
+// The float model the integer one computes (up to its roundings): same ModelSpec as
+// `spec`, batch norm with mean 0 and variance 1 - eps carrying the folded affine map.
+nn::Model Dequantize(const IntModel& model, const nn::ModelSpec& spec);
+
+// Frames (CV_8UC1) -> the integer path's input bytes, n x h x w.
+std::vector<uint8_t> FramesToBytes(std::span<const cv::Mat> frames);
+
+// Adam learning rates in master units for each trained tensor, so that the integer
+// Adam steps parameters by `lr` in the float model's units (weights as unfolded
+// conv weights, multipliers as batch-norm gamma, offsets as beta / bias). `float_model`
+// is the model `model` was quantized from (for the batch-norm variances).
+std::vector<LearningRates> AdamLearningRates(const IntTrainer& trainer, const IntModel& model,
+                                             const nn::Model& float_model, double lr);
+
+}  // namespace nanotune::quant
