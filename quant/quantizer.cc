@@ -70,7 +70,7 @@ IntModel Quantize(const nn::Model& model, std::span<const cv::Mat> calibration_f
   for (Stage& s : q.stages) {
     s.in_exp = exp;
     const int last_layer = std::max({s.spec_layer, s.bn_layer, s.relu_layer});
-    if (s.kind == StageKind::kConv) s.out_exp = ActivationExponent(maxima[last_layer] * options.headroom);
+    if (s.kind == StageKind::kConv) s.out_exp = ActivationExponent(maxima[last_layer] * options.clip_fraction);
     else if (s.kind == StageKind::kLinear) s.out_exp = kOutputExponent;
     else s.out_exp = exp;
     exp = s.out_exp;

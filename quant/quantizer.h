@@ -17,9 +17,11 @@
 namespace nanotune::quant {
 
 struct QuantizeOptions {
-  // Headroom over the calibration maximum before choosing each activation exponent
-  // (1 = the largest calibration activation maps at most to 255).
-  double headroom = 1.0;
+  // Each activation exponent is the smallest that maps clip_fraction x the calibration
+  // maximum into uint8; larger (rare) values saturate at 255. 1 never saturates on
+  // the calibration set but wastes up to a bit; 0.6 measured best on the shipped
+  // models (mean |int8 - fp32| 0.014 / 0.015 against 0.016 / 0.021 at 1).
+  double clip_fraction = 0.6;
 };
 
 // Throws std::invalid_argument when the model has a layer the integer path cannot
