@@ -1,0 +1,140 @@
+// The integer backward pass against the float backward pass of the same
+// (dequantized) model on simulated frames: the gradients of what each method trains
+// agree in direction and size up to the integer path's roundings.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/data/frame_tensor.h"
+#include "core/nn/network.h"
+#include "core/nn/onnx_io.h"
+#include "core/sim/simulator.h"
+#include "quant/int/int_trainer.h"
+#include "quant/int/losses.h"
+#include "quant/quantizer.h"
+
+namespace nanotune::quant {
+namespace {
+
+struct Agreement {
+  double cosine = 0, norm_ratio = 0;
+};
+
+Agreement Compare(const std::vector<double>& a, const std::vector<double>& b) {
+  double ab = 0, aa = 0, bb = 0;
+  for (size_t k = 0; k < a.size(); ++k) {
+    ab += a[k] * b[k];
+    aa += a[k] * a[k];
+    bb += b[k] * b[k];
+  }
+  return {ab / std::sqrt(aa * bb), std::sqrt(aa / bb)};
+}
+
+class GradientTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    sim::FlightSpec spec;
+    spec.duration_s = 4.0;
+    spec.seed = 5;
+    const data::Flight flight = sim::SimulateFlight(spec);
+    for (const data::Sample& s : flight.samples) frames_.push_back(s.image);
+    float_model_ = nn::ImportOnnx(std::string(NANOTUNE_SOURCE_DIR) + "/models/frontnet_sim.onnx");
+    int_model_ = Quantize(float_model_, frames_);
+  }
+
+  // Gradients of both paths for dL/dpredictions = sign pattern / (4 N).
+  void Run(nn::FineTuneMode mode) {
+    const int n = static_cast<int>(frames_.size());
+    IntModel q = int_model_;
+    IntTrainer trainer(&q, float_model_.spec, {.mode = mode, .dropout = false, .threads = 2});
+    trainer.Forward(FramesToBytes(frames_), n, 0);
+    const int64_t w_q30 = (int64_t{1} << 30) / (4 * n);
+    std::vector<int64_t> grad(4 * n);
+    nn::Tensor float_grad(nn::Shape{n, 4, 1, 1});
+    for (int k = 0; k < 4 * n; ++k) {
+      const int sign = (k % 4 == 0 || k % 4 == 3) ? 1 : -1;
+      grad[k] = sign * (w_q30 << 10);
+      float_grad[k] = static_cast<float>(std::ldexp(static_cast<double>(grad[k]), kLossGradientExponent));
+    }
+    trainer.Backward(grad, kLossGradientExponent);
+    int_trained_ = trainer.trained();
+
+    nn::Network network(Dequantize(int_model_, float_model_.spec));
+    network.ConfigureTraining({.mode = mode, .dropout = false});
+    nn::Tensor images;
+    data::FramesToTensor(frames_, &images);
+    network.TrainingForward(images, 0);
+    network.Backward(float_grad);
+    float_grads_.clear();
+    for (const nn::TrainedParameter& p : network.TrainedParameters()) {
+      float_grads_[p.name] = std::vector<double>(p.grad->data(), p.grad->data() + p.grad->size());
+    }
+  }
+
+  // The integer gradient of `t` in the float parameter's units (docs/quant.md).
+  std::vector<double> InFloatUnits(const TrainedTensor& t) const {
+    const Stage& s = int_model_.stages[t.stage];
+    std::vector<double> out(t.gradient.size());
+    for (size_t k = 0; k < out.size(); ++k) {
+      const int c = static_cast<int>(k / (t.role == TensorRole::kWeight ? s.taps() : 1));
+      const double g = std::ldexp(static_cast<double>(t.gradient[k]), t.gradient_exp);
+      const double sigma = std::ldexp(static_cast<double>(s.weight_scale[c]), -s.weight_scale_shift);
+      const double m = std::ldexp(static_cast<double>(s.multiplier[c]), -s.scale_shift);
+      switch (t.role) {
+        case TensorRole::kOffset: out[k] = std::ldexp(g, -s.offset_exp); break;
+        case TensorRole::kMultiplier: out[k] = std::ldexp(g, s.scale_shift) * sigma; break;
+        case TensorRole::kWeight:  // dL/dq_w over the float weight per q_w step
+          out[k] = std::ldexp(g, kWeightMasterFractionBits) / (s.bn_layer >= 0 ? sigma : m);
+          break;
+      }
+    }
+    return out;
+  }
+
+  std::string FloatName(const TrainedTensor& t) const {
+    const Stage& s = int_model_.stages[t.stage];
+    const int layer = t.role == TensorRole::kWeight ? s.spec_layer : (s.bn_layer >= 0 ? s.bn_layer : s.spec_layer);
+    return float_model_.spec.layers[layer].name + (t.role == TensorRole::kOffset ? ".bias" : ".weight");
+  }
+
+  void ExpectAgreement(double min_cosine, double ratio_tolerance) {
+    ASSERT_FALSE(int_trained_.empty());
+    for (const TrainedTensor& t : int_trained_) {
+      const std::string name = FloatName(t);
+      ASSERT_TRUE(float_grads_.count(name)) << name;
+      const Agreement a = Compare(InFloatUnits(t), float_grads_[name]);
+      EXPECT_GT(a.cosine, min_cosine) << name;
+      EXPECT_NEAR(a.norm_ratio, 1.0, ratio_tolerance) << name;
+    }
+  }
+
+  static std::vector<cv::Mat> frames_;
+  static nn::Model float_model_;
+  static IntModel int_model_;
+  std::vector<TrainedTensor> int_trained_;
+  std::map<std::string, std::vector<double>> float_grads_;
+};
+
+std::vector<cv::Mat> GradientTest::frames_;
+nn::Model GradientTest::float_model_;
+IntModel GradientTest::int_model_;
+
+TEST_F(GradientTest, BatchNormScalesAndOffsets) {
+  Run(nn::FineTuneMode::kBatchNormOnly);
+  ExpectAgreement(0.98, 0.05);  // measured: cosine >= 0.990, ratio 0.97..1.01
+}
+
+TEST_F(GradientTest, LastLayer) {
+  Run(nn::FineTuneMode::kLastLayerOnly);
+  ExpectAgreement(0.999, 0.01);  // measured: 0.99995, 1.002
+}
+
+TEST_F(GradientTest, AllWeights) {
+  Run(nn::FineTuneMode::kAll);
+  // measured: cosine >= 0.979 (features.0), norm ratio 0.78 for features.0 (its output
+  // saturates at 255 more often than the rest), 0.97..1.01 elsewhere.
+  ExpectAgreement(0.97, 0.25);
+}
+
+}  // namespace
+}  // namespace nanotune::quant
