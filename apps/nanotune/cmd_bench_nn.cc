@@ -12,6 +12,7 @@
 #include "core/train/pose_loss.h"
 #include "core/train/trainer.h"
 #include "gapmodel/step_cost.h"
+#include "quant/int_bench.h"
 
 namespace nanotune::apps {
 namespace {
@@ -64,6 +65,31 @@ int64_t ExecutedTrainingMacs(const nn::ModelSpec& spec, nn::FineTuneMode mode) {
   return macs.forward + macs.weight_grad + macs.input_grad_tight;
 }
 
+// `bench train --precision int8`: the integer trainer, the same JSON keys.
+template <typename Options>
+int BenchTrainInt8(const Options& opt, nn::FineTuneMode mode) {
+  if (opt.batch_norm != "running") throw std::invalid_argument("--precision int8 folds batch norm: use --bn running");
+  const nn::Model model = LoadOrInit(opt.model);
+  const quant::IntTrainingTiming t = quant::TimeIntTraining(model, mode, opt.batch, opt.frames, opt.epochs, opt.threads);
+  const double fps = t.frames / t.seconds;
+  const int64_t macs = ExecutedTrainingMacs(model.spec, mode);
+  nlohmann::json out = {{"bench", "train"},
+                        {"precision", "int8"},
+                        {"method", opt.method},
+                        {"batch", opt.batch},
+                        {"frames", opt.frames},
+                        {"epochs", opt.epochs},
+                        {"threads", opt.threads},
+                        {"batch_norm", opt.batch_norm},
+                        {"frames_per_s", fps},
+                        {"ms_per_frame", 1e3 / fps},
+                        {"executed_mmac_per_frame", macs / 1e6},
+                        {"gmac_per_s", macs * fps / 1e9},
+                        {"kept_bytes_per_frame", t.kept_bytes_per_frame}};
+  std::cout << out.dump(2) << std::endl;
+  return 0;
+}
+
 CommandRunner SetupBenchTrain(CLI::App& app) {
   struct Options {
     std::string method = "all";
@@ -73,6 +99,7 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
     int epochs = 2;
     std::string model;
     std::string batch_norm = "running";
+    std::string precision = "fp32";
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
@@ -84,8 +111,11 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
   app.add_option("--model", opt->model, "ONNX model (default: freshly initialised Frontnet)");
   app.add_option("--bn", opt->batch_norm, "Batch norm during training: running or batch")
       ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
+  app.add_option("--precision", opt->precision, "fp32, or int8: the integer trainer of quant/ (same JSON keys)")
+      ->capture_default_str()->check(CLI::IsMember({"fp32", "int8"}));
   return [opt]() {
     const nn::FineTuneMode mode = nn::ParseFineTuneMode(opt->method);
+    if (opt->precision == "int8") return BenchTrainInt8(*opt, mode);
     nn::Network network(LoadOrInit(opt->model));
     network.ConfigureTraining({.mode = mode,
                                .batch_norm = opt->batch_norm == "batch" ? nn::BatchNormMode::kBatchStatistics
