@@ -19,16 +19,9 @@ namespace {
 
 using nlohmann::json;
 
-json MetricsJson(const data::RegressionMetrics& m) {
-  json outputs = json::object();
-  for (int k = 0; k < 4; ++k) outputs[data::kOutputNames[k]] = {{"mae", m.mae[k]}, {"r2", m.r2[k]}};
-  return {{"mae", m.mean_mae}, {"r2", m.mean_r2}, {"frames", m.frames}, {"outputs", outputs}};
-}
-
-void PrintMetrics(const std::string& title, const data::RegressionMetrics& m) {
-  std::printf("%-22s MAE %.3f (x %.3f, y %.3f, z %.3f, phi %.3f)  R2 %6.1f%%  [%d frames]\n", title.c_str(),
-              m.mean_mae, m.mae[0], m.mae[1], m.mae[2], m.mae[3], 100 * m.mean_r2, m.frames);
-}
+// The metrics printers shared with the int8 paths (apps/nanotune/int8_runs.h).
+constexpr auto* MetricsJson = &RegressionJson;
+constexpr auto* PrintMetrics = &PrintRegression;
 
 CommandRunner SetupPretrain(CLI::App& app) {
   struct Options {
