@@ -6,7 +6,9 @@
 #include <vector>
 
 #include "quant/int/fixed_point.h"
+#include "core/util/cpu_isa.h"
 #include "quant/int/kernels.h"
+#include "quant/int/kernels_avx512.h"
 #include "test/quant/random_int_model.h"
 
 namespace nanotune::quant {
@@ -72,6 +74,26 @@ TEST(QuantKernels, ConvForwardMatchesDefinition) {
         }
       }
     }
+  }
+}
+
+TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
+  if (DetectedIsa() != Isa::kAvx512) GTEST_SKIP() << "no AVX-512 VNNI on this CPU";
+  std::mt19937_64 rng(6);
+  for (int trial = 0; trial < 200; ++trial) {
+    Stage s = RandomConv(rng);
+    if (trial % 3 == 0) {  // wider layers: several tap groups and pixel blocks, odd tails
+      s.in_c = UniformInt(rng, 3, 17);
+      s.out_c = UniformInt(rng, 1, 9);
+      testing::RandomizeParameters(s, rng);
+    }
+    const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
+    std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), scratch(VnniScratchBytes(s));
+    std::vector<int32_t> portable(s.out_count()), vnni(s.out_count(), -1);
+    ForwardAccumulate(s, x.data(), col.data(), portable.data());
+    ForwardAccumulateVnni(s, x.data(), scratch.data(), vnni.data());
+    ASSERT_EQ(vnni, portable) << "trial " << trial << ": " << s.in_c << "x" << s.in_h << "x" << s.in_w << " k"
+                              << s.kernel << " s" << s.stride;
   }
 }
 
