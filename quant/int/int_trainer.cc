@@ -157,43 +157,37 @@ const uint8_t* IntTrainer::StageInput(int s) const {
   return s == 0 ? images_.data() : outputs_[s - 1].data();
 }
 
-void IntTrainer::ForwardStage(int s, int n, uint64_t step, bool training) {
+void IntTrainer::PrepareStage(int s, int n, bool training) {
   const Stage& st = model_->stages[s];
-  const uint8_t* x = StageInput(s);
   const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
-  const int64_t in_count = st.in_count(), out_count = st.out_count();
-  output_exp_[s] = st.out_exp;
-  if (st.kind != StageKind::kLinear) outputs_[s].resize(n * out_count);
-  if (st.kind == StageKind::kMaxPool) argmax_[s].resize(n * out_count);
+  output_exp_[s] = st.kind == StageKind::kDropout && training && config_.dropout ? in_exp + 1 : st.out_exp;
+  if (st.kind != StageKind::kLinear) outputs_[s].resize(n * st.out_count());
+  if (st.kind == StageKind::kMaxPool) argmax_[s].resize(n * st.out_count());
   if (st.kind == StageKind::kLinear) predictions_.resize(static_cast<size_t>(n) * st.out_c);
-  if (st.kind == StageKind::kDropout) {
-    const bool active = training && config_.dropout;
-    output_exp_[s] = in_exp + (active ? 1 : 0);
-    for (int i = 0; i < n; ++i) {
+}
+
+void IntTrainer::ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, int32_t* acc) {
+  const Stage& st = model_->stages[s];
+  const int64_t in_count = st.in_count(), out_count = st.out_count();
+  const uint8_t* xi = StageInput(s) + i * in_count;
+  switch (st.kind) {
+    case StageKind::kDropout: {
+      const bool active = output_exp_[s] != (s == 0 ? st.in_exp : output_exp_[s - 1]);
+      uint8_t* y = outputs_[s].data() + i * out_count;
       for (int64_t f = 0; f < in_count; ++f) {
-        const uint8_t v = x[i * in_count + f];
-        outputs_[s][i * out_count + f] =
-            !active || DropoutKeeps(config_.dropout_seed, step, i, f, in_count) ? v : uint8_t{0};
+        y[f] = !active || DropoutKeeps(config_.dropout_seed, step, i, f, in_count) ? xi[f] : uint8_t{0};
       }
+      break;
     }
-    return;
-  }
-  const int64_t col_bytes = ColBytes(*model_), acc_count = AccCount(*model_);
-#pragma omp parallel num_threads(config_.threads)
-  {
-    std::vector<uint8_t> col(st.kind == StageKind::kConv ? col_bytes : 1);
-    std::vector<int32_t> acc(acc_count);
-#pragma omp for schedule(static)
-    for (int i = 0; i < n; ++i) {
-      const uint8_t* xi = x + i * in_count;
-      if (st.kind == StageKind::kMaxPool) {
-        MaxPoolForward(st, xi, outputs_[s].data() + i * out_count, argmax_[s].data() + i * out_count);
-      } else {
-        ParameterStageSample(st, xi, in_exp, col.data(), acc.data(),
-                             st.kind == StageKind::kConv ? outputs_[s].data() + i * out_count : nullptr,
-                             predictions_.data() + int64_t{i} * st.out_c);
-      }
-    }
+    case StageKind::kMaxPool:
+      MaxPoolForward(st, xi, outputs_[s].data() + i * out_count, argmax_[s].data() + i * out_count);
+      break;
+    case StageKind::kConv:
+    case StageKind::kLinear:
+      ParameterStageSample(st, xi, s == 0 ? st.in_exp : output_exp_[s - 1], col, acc,
+                           st.kind == StageKind::kConv ? outputs_[s].data() + i * out_count : nullptr,
+                           predictions_.data() + int64_t{i} * st.out_c);
+      break;
   }
 }
 
@@ -205,7 +199,19 @@ std::span<const int32_t> IntTrainer::Forward(std::span<const uint8_t> images, in
   images_ = images;
   batch_ = n;
   step_ = step;
-  for (int s = 0; s < static_cast<int>(model_->stages.size()); ++s) ForwardStage(s, n, step, true);
+  const int stages = static_cast<int>(model_->stages.size());
+  for (int s = 0; s < stages; ++s) PrepareStage(s, n, true);
+  // One parallel region per batch: each sample runs through every stage.
+  const int64_t col_bytes = ColBytes(*model_), acc_count = AccCount(*model_);
+#pragma omp parallel num_threads(config_.threads)
+  {
+    std::vector<uint8_t> col(col_bytes);
+    std::vector<int32_t> acc(acc_count);
+#pragma omp for schedule(static)
+    for (int i = 0; i < n; ++i) {
+      for (int s = 0; s < stages; ++s) ForwardStageSample(s, i, step, col.data(), acc.data());
+    }
+  }
   return predictions_;
 }
 

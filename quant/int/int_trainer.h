@@ -66,7 +66,8 @@ class IntTrainer {
     bool weight = false, multiplier = false, offset = false;
     bool input_grad = false;  // the error continues to the stage in front
   };
-  void ForwardStage(int s, int n, uint64_t step, bool training);
+  void PrepareStage(int s, int n, bool training);
+  void ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, int32_t* acc);
   void BackwardParameterStage(int s, int n, std::vector<int64_t>* error, int* error_exp);
   const uint8_t* StageInput(int s) const;
 
