@@ -231,22 +231,29 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   }
   std::vector<int16_t> e16(error->size());
   const int e_exp = *error_exp + NormaliseToInt16(*error, e16.data());
-  auto channel_of = [&](int64_t index) { return static_cast<int>((index % out_count) / pixels); };
+  // Visits every (sample, channel, pixel) element as (flat index, channel).
+  auto for_each = [&](auto&& f) {
+    for (int i = 0; i < n; ++i) {
+      for (int c = 0; c < st.out_c; ++c) {
+        const int64_t base = i * out_count + int64_t{c} * pixels;
+        for (int p = 0; p < pixels; ++p) f(base + p, c);
+      }
+    }
+  };
   for (TrainedTensor& t : trained_) {
     if (t.stage != s) continue;
     if (t.role == TensorRole::kOffset) {
       t.gradient.assign(st.out_c, 0);
-      for (int64_t i = 0; i < n * out_count; ++i) t.gradient[channel_of(i)] += e16[i];
+      for_each([&](int64_t i, int c) { t.gradient[c] += e16[i]; });
       t.gradient_exp = e_exp + st.offset_exp;
     } else if (t.role == TensorRole::kMultiplier) {
       // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md).
       std::vector<int128> sums(st.out_c, 0);
-      for (int64_t i = 0; i < n * out_count; ++i) {
-        const int c = channel_of(i);
+      for_each([&](int64_t i, int c) {
         const int64_t y = outputs_[s][i];
         const int64_t a = RoundShift<int64_t>(y, st.offset_exp - st.out_exp) - st.offset[c];
         sums[c] += int128{e16[i]} * a;
-      }
+      });
       int bits = 0;
       for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
       const int shift = std::max(0, bits - 40);
@@ -262,7 +269,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   if (!need_d) return;
   // D = E * m_c: dL/dacc.
   std::vector<int64_t> d64(e16.size());
-  for (int64_t i = 0; i < n * out_count; ++i) d64[i] = int64_t{e16[i]} * st.multiplier[channel_of(i)];
+  for_each([&](int64_t i, int c) { d64[i] = int64_t{e16[i]} * st.multiplier[c]; });
   std::vector<int16_t> d16(d64.size());
   const int d_exp = e_exp + in_exp - st.scale_shift + NormaliseToInt16(d64, d16.data());
   const uint8_t* x = StageInput(s);
