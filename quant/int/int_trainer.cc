@@ -196,7 +196,7 @@ std::span<const int32_t> IntTrainer::Forward(std::span<const uint8_t> images, in
     throw std::invalid_argument("IntTrainer::Forward: " + std::to_string(images.size()) + " bytes are not " +
                                 std::to_string(n) + " images");
   }
-  images_ = images;
+  images_.assign(images.begin(), images.end());  // kept: the first stage's weight gradient reads it
   batch_ = n;
   step_ = step;
   const int stages = static_cast<int>(model_->stages.size());

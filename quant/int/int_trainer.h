@@ -81,7 +81,7 @@ class IntTrainer {
 
   int batch_ = 0;
   uint64_t step_ = 0;
-  std::span<const uint8_t> images_;
+  std::vector<uint8_t> images_;  // a copy of the last Forward's input
   std::vector<std::vector<uint8_t>> outputs_;   // per stage, uint8 activations (not the linear)
   std::vector<std::vector<uint8_t>> argmax_;    // per max-pool stage
   std::vector<int> output_exp_;                 // actual exponent of each stage's output

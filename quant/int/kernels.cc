@@ -84,11 +84,12 @@ void InputGradient(const Stage& s, const int16_t* d, int64_t* dx) {
     return;
   }
   // dcol[t][p] = sum_oc w[oc][t] d[oc][p], scattered back (col2im) as it is formed.
-  std::vector<int64_t> dcol(pixels);
+  // |w d| <= 127 * 32767 < 2^22, so int32 holds the sum of up to 512 channels exactly.
+  std::vector<int32_t> dcol(pixels);
   for (int t = 0; t < taps; ++t) {
     std::fill(dcol.begin(), dcol.end(), 0);
     for (int oc = 0; oc < s.out_c; ++oc) {
-      const int64_t w = s.weight[int64_t{oc} * taps + t];
+      const int32_t w = s.weight[int64_t{oc} * taps + t];
       if (w == 0) continue;
       const int16_t* drow = d + int64_t{oc} * pixels;
       for (int p = 0; p < pixels; ++p) dcol[p] += w * drow[p];

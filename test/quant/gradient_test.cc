@@ -131,9 +131,9 @@ TEST_F(GradientTest, LastLayer) {
 
 TEST_F(GradientTest, AllWeights) {
   Run(nn::FineTuneMode::kAll);
-  // measured: cosine >= 0.979 (features.0), norm ratio 0.78 for features.0 (its output
-  // saturates at 255 more often than the rest), 0.97..1.01 elsewhere.
-  ExpectAgreement(0.97, 0.25);
+  // measured: cosine >= 0.990, norm ratio 0.97..1.012 (features.0 reads the images the
+  // trainer must keep: this test caught it reading the caller's freed buffer).
+  ExpectAgreement(0.985, 0.05);
 }
 
 }  // namespace
