@@ -8,6 +8,7 @@ packages=(
   libonnx-dev libprotobuf-dev protobuf-compiler
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev
+  zlib1g-dev binutils  # quant: CRC-32 of the .ntq file; objdump for the no-float test
 )
 missing=()
 for p in "${packages[@]}"; do
