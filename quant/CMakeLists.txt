@@ -1,5 +1,16 @@
-# quant: the integer-only GAP8 path (to come: issue 11). Until it has sources, an
-# interface target keeps the dependency graph stable.
-add_library(nanotune_quant INTERFACE)
-add_library(nanotune::quant ALIAS nanotune_quant)
-target_link_libraries(nanotune_quant INTERFACE nanotune::train)
+# quant: the integer-only GAP8 trainer and its float side (docs/quant.md).
+# nanotune_quant_int: integer arithmetic only (test/quant/no_float_test.cc disassembles
+# it and fails on any floating-point instruction): kernels, losses, optimizers, the
+# training step. nanotune_quant: the quantizer, the model file, the fine-tune driver.
+nanotune_add_module(NAME quant_int DIR ${CMAKE_CURRENT_SOURCE_DIR}/int
+  SOURCES int_model.cc int_trainer.cc kernels.cc kernels_avx512.cc losses.cc optimizer.cc trig.cc
+  PUBLIC_DEPS nanotune::nn nanotune::util)
+# Each ISA's kernels carry their own flags, selected at run time (core/util/cpu_isa.h).
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/int/kernels_avx512.cc PROPERTIES
+  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512vl;-mavx512vnni")
+
+find_package(ZLIB REQUIRED)
+nanotune_add_module(NAME quant
+  SOURCES int_bench.cc int_finetune.cc int_model_file.cc quantizer.cc
+  PUBLIC_DEPS nanotune::quant_int nanotune::train nanotune::data nanotune::nn nanotune::util
+  PRIVATE_DEPS ZLIB::ZLIB)

@@ -9,6 +9,7 @@ packages=(
   libgtest-dev libgmock-dev
   libcli11-dev nlohmann-json3-dev
   libssl-dev openmpi-bin libopenmpi-dev
+  zlib1g-dev binutils  # quant: CRC-32 of the .ntq file; objdump for the no-float test
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -22,6 +22,7 @@ set(NANOTUNE_TESTED_quant nanotune::quant)
 set(NANOTUNE_TESTED_gapmodel nanotune::gapmodel)
 set(NANOTUNE_TESTED_services nanotune::services)
 set(NANOTUNE_TEST_HELPERS_services nanotune::sim)  # flights to replay through the daemon
+set(NANOTUNE_TEST_HELPERS_quant nanotune::sim opencv_dnn)  # flights to calibrate on; OpenCV reads the export
 # what else a suite needs to make its inputs or check its outputs: independent oracles
 # (OpenCV's dnn runs our ONNX export), or higher modules that write a real input file
 set(NANOTUNE_TEST_HELPERS_core_nn opencv_dnn opencv_imgcodecs)
@@ -66,6 +67,14 @@ if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/core_experiments/mpi_matches_serial.sh
             $<TARGET_FILE:nanotune> ${MPIEXEC_EXECUTABLE})
   set_tests_properties(experiment_mpi_matches_serial PROPERTIES TIMEOUT 600)
+endif()
+
+# test/quant/no_float_test.cc disassembles the integer-only library.
+if(TARGET test_quant)
+  target_compile_definitions(test_quant PRIVATE
+    NANOTUNE_QUANT_INT_ARCHIVE="$<TARGET_FILE:nanotune_quant_int>"
+    NANOTUNE_OBJDUMP="${CMAKE_OBJDUMP}" NANOTUNE_NM="${CMAKE_NM}")
+  add_dependencies(test_quant nanotune_quant_int)
 endif()
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)

@@ -10,6 +10,9 @@
 
 namespace nanotune::nn {
 
+// BatchNorm's epsilon: PyTorch's default, the one PULP-Frontnet was trained with.
+inline constexpr float kBatchNormEps = 1e-5f;
+
 enum class LayerKind { kConv2d, kBatchNorm2d, kReLU, kMaxPool2d, kDropout, kFlatten, kLinear };
 
 std::string_view ToString(LayerKind kind);

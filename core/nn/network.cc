@@ -314,4 +314,20 @@ void Network::Backward(const Tensor& output_grad) { impl_->Backward(output_grad)
 std::vector<TrainedParameter> Network::TrainedParameters() { return impl_->TrainedParameters(); }
 double Network::KeptBytesPerFrame() const { return impl_->KeptBytesPerFrame(); }
 
+void ObserveLayerOutputs(const Model& model, const Tensor& images, int threads,
+                         const std::function<void(int layer, std::span<const float> output)>& observe) {
+  Model copy = model;  // layers bind to their parameters
+  CheckModelShapes(copy);
+  LayerContext context;
+  context.threads = threads;
+  BatchActivation a, b;
+  ToChannelMajor(images, &a);
+  for (size_t i = 0; i < copy.spec.layers.size(); ++i) {
+    const std::unique_ptr<Layer> layer = MakeLayer(copy.spec.layers[i], &copy.layers[i]);
+    layer->Forward(a, &b, context);
+    observe(static_cast<int>(i), std::span<const float>(b.data(), static_cast<size_t>(b.size())));
+    std::swap(a, b);
+  }
+}
+
 }  // namespace nanotune::nn

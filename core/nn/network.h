@@ -4,7 +4,9 @@
 // only what the configured fine-tuning method's backward needs.
 
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -53,5 +55,11 @@ class Network {
  private:
   std::unique_ptr<NetworkImpl> impl_;
 };
+
+// Float inference of `model` layer by layer (running statistics, no dropout, no fusion),
+// calling observe(layer_index, the layer's output for the whole batch) after each layer
+// of the spec: the hook a quantizer calibrates activation ranges on.
+void ObserveLayerOutputs(const Model& model, const Tensor& images, int threads,
+                         const std::function<void(int layer, std::span<const float> output)>& observe);
 
 }  // namespace nanotune::nn

@@ -21,7 +21,6 @@ namespace {
 
 // PyTorch writes BatchNormalization with these; nanotune's BatchNorm2d uses the same
 // epsilon and PyTorch's momentum 0.1 (ONNX's momentum is 1 - PyTorch's).
-constexpr float kBatchNormEpsilon = 1e-5f;
 constexpr float kOnnxBatchNormMomentum = 0.9f;
 // PULP-Frontnet's dropout before the last Linear; eval-mode exports drop the node.
 constexpr float kFrontnetDropout = 0.5f;
@@ -367,8 +366,8 @@ class Importer {
 
   void AddBatchNorm(const onnx::NodeProto& node, int index) {
     RequireSpatial(node);
-    const float epsilon = FloatAttribute(node, "epsilon", kBatchNormEpsilon);
-    if (std::abs(epsilon - kBatchNormEpsilon) > 1e-9f) {
+    const float epsilon = FloatAttribute(node, "epsilon", kBatchNormEps);
+    if (std::abs(epsilon - kBatchNormEps) > 1e-9f) {
       throw std::runtime_error(Describe(node) + ": unsupported epsilon " + FormatFloat(epsilon) +
                                " (nanotune's BatchNorm2d uses 1e-5)");
     }
@@ -600,7 +599,7 @@ onnx::ModelProto ToProto(const Model& model) {
           node.add_input(n + suffix);
           AddInitializer(graph, n + suffix, {layer.input.c}, *tensor);
         }
-        AddFloat(node, "epsilon", kBatchNormEpsilon);
+        AddFloat(node, "epsilon", kBatchNormEps);
         AddFloat(node, "momentum", kOnnxBatchNormMomentum);
         break;
       }

@@ -12,7 +12,6 @@
 
 namespace nanotune::nn {
 
-inline constexpr float kBatchNormEps = 1e-5f;
 inline constexpr float kBatchNormMomentum = 0.1f;
 
 class BatchNorm2d : public Layer {
