@@ -1,11 +1,13 @@
 // `nanotune bench train` and `nanotune bench infer`: throughput of the float
 // (GAP9-path) network on this machine, as one JSON object each.
+#include <algorithm>
 #include <chrono>
 #include <iostream>
 #include <random>
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/nn/network.h"
 #include "core/nn/onnx_io.h"
@@ -20,6 +22,14 @@ using Clock = std::chrono::steady_clock;
 
 nn::Model LoadOrInit(const std::string& path) {
   return path.empty() ? nn::InitModel(nn::FrontnetSpec(), 1) : nn::ImportOnnx(path);
+}
+
+// Bytes an inference keeps per frame at its peak: the input and the two largest
+// consecutive activations (a layer's input and output), float.
+double InferenceBytesPerFrame(const nn::ModelSpec& spec) {
+  double largest = static_cast<double>(spec.input.count());
+  for (const nn::LayerSpec& layer : spec.layers) largest = std::max(largest, static_cast<double>(layer.output.count()));
+  return 4.0 * (static_cast<double>(spec.input.count()) + 2.0 * largest);
 }
 
 // Random frames and labels: throughput does not depend on the pixel values.
@@ -76,17 +86,20 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
-  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--frames", opt->frames, "Frames per epoch")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(IntegerIn(1, 65536));
+  app.add_option("--frames", opt->frames, "Frames per epoch")->capture_default_str()->check(IntegerIn(1, 100000000));
+  AddThreadsOption(app, opt->threads);
   app.add_option("--epochs", opt->epochs, "Timed epochs (after one warm-up epoch)")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()->check(IntegerIn(1, 100000));
   app.add_option("--model", opt->model, "ONNX model (default: freshly initialised Frontnet)");
   app.add_option("--bn", opt->batch_norm, "Batch norm during training: running or batch")
       ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
   return [opt]() {
     const nn::FineTuneMode mode = nn::ParseFineTuneMode(opt->method);
     nn::Network network(LoadOrInit(opt->model));
+    // An epoch's item order holds 8 bytes per frame; a batch keeps its activations.
+    RequireMemory(8.0 * opt->frames + std::min(opt->batch, opt->frames) * InferenceBytesPerFrame(network.spec()) * 3.0,
+                  "bench train --frames " + std::to_string(opt->frames) + " --batch " + std::to_string(opt->batch));
     network.ConfigureTraining({.mode = mode,
                                .batch_norm = opt->batch_norm == "batch" ? nn::BatchNormMode::kBatchStatistics
                                                                          : nn::BatchNormMode::kRunningStatistics,
@@ -104,7 +117,7 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
     const train::TrainResult result = train::Train(network, objective, options);
     const double fps = result.frames / result.seconds;
     const int64_t macs = ExecutedTrainingMacs(network.spec(), mode);
-    nlohmann::json out = {{"bench", "train"},
+    nlohmann::json out = {{"benchmark", "train"},
                           {"method", opt->method},
                           {"batch", opt->batch},
                           {"frames", opt->frames},
@@ -116,7 +129,7 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
                           {"executed_mmac_per_frame", macs / 1e6},
                           {"gmac_per_s", macs * fps / 1e9},
                           {"kept_bytes_per_frame", result.kept_bytes_per_frame}};
-    std::cout << out.dump(2) << std::endl;
+    std::cout << DumpJson(out) << std::endl;
     return 0;
   };
 }
@@ -129,13 +142,14 @@ CommandRunner SetupBenchInfer(CLI::App& app) {
     std::string model;
   };
   auto opt = std::make_shared<Options>();
-  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--seconds", opt->seconds, "Measuring time")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--batch", opt->batch, "Batch size")->capture_default_str()->check(IntegerIn(1, 65536));
+  AddThreadsOption(app, opt->threads);
+  app.add_option("--seconds", opt->seconds, "Measuring time")->capture_default_str()->check(PositiveAtMost(3600));
   app.add_option("--model", opt->model, "ONNX model (default: freshly initialised Frontnet)");
   return [opt]() {
     nn::Network network(LoadOrInit(opt->model));
     network.set_threads(opt->threads);
+    RequireMemory(opt->batch * InferenceBytesPerFrame(network.spec()), "bench infer --batch " + std::to_string(opt->batch));
     const nn::FeatureShape in = network.spec().input;
     nn::Tensor images(nn::Shape{opt->batch, in.c, in.h, in.w});
     std::mt19937_64 rng(5);
@@ -150,14 +164,14 @@ CommandRunner SetupBenchInfer(CLI::App& app) {
       elapsed = std::chrono::duration<double>(Clock::now() - start).count();
     }
     const double fps = runs * opt->batch / elapsed;
-    nlohmann::json out = {{"bench", "infer"},
+    nlohmann::json out = {{"benchmark", "infer"},
                           {"batch", opt->batch},
                           {"threads", opt->threads},
                           {"runs", runs},
                           {"frames_per_s", fps},
                           {"ms_per_frame", 1e3 / fps},
                           {"gmac_per_s", network.spec().ForwardMacs() * fps / 1e9}};
-    std::cout << out.dump(2) << std::endl;
+    std::cout << DumpJson(out) << std::endl;
     return 0;
   };
 }

@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/finetune_mode.h"
@@ -59,7 +60,7 @@ int RunTable2(const CostOptions& options, const nn::ModelSpec& spec) {
   const Calibration& calibration = PaperCalibration();
   const auto rows = ReproduceTable2(spec, calibration.model);
   if (options.json_output) {
-    std::cout << ToJson(rows).dump(2) << "\n";
+    std::cout << DumpJson(ToJson(rows)) << "\n";
     PrintCalibration(calibration, stderr);
     return 0;
   }
@@ -166,7 +167,7 @@ int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
         {"memory", ToJson(memory)},
         {"layers", LayersJson(step)},
     };
-    std::cout << out.dump(2) << "\n";
+    std::cout << DumpJson(out) << "\n";
     return memory.fits() ? 0 : 2;
   }
   std::printf("%s, method %s, %lld frames x %d epochs, batch %lld, on %s (%.0f MHz, %d cores, %s)\n",
@@ -218,10 +219,10 @@ CommandRunner SetupCost(CLI::App& app) {
   app.add_option("--method", options->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")
       ->capture_default_str();
   app.add_option("--size", options->size, "Fine-tuning set size, frames")->capture_default_str()
-      ->check(CLI::PositiveNumber);
-  app.add_option("--epochs", options->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
+      ->check(IntegerIn(1, 1000000));
+  app.add_option("--epochs", options->epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   app.add_option("--batch", options->batch, "Batch size (memory plan, optimizer steps)")->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(IntegerIn(1, 65536));
   app.add_option("--precision", options->precision, "Stored activations: fp32, fp16, int8")
       ->capture_default_str();
   app.add_option("--soc", options->soc, "Built-in SoC: gap8 or gap9 (default gap9)");

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/data/acquisition.h"
 #include "core/nn/onnx_io.h"
@@ -36,11 +37,11 @@ CommandRunner SetupDemo(CLI::App& app) {
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "Sim-pretrained ONNX model")->capture_default_str();
-  app.add_option("--subject", opt->subject, "Field subject 1..3")->capture_default_str()->check(CLI::Range(1, 3));
+  app.add_option("--subject", opt->subject, "Field subject 1..3")->capture_default_str()->check(IntegerIn(1, 3));
   app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
-  app.add_option("--epochs", opt->epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--seed", opt->seed, "Seed of the flight, the fine-tune segment and training")->capture_default_str();
-  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--epochs", opt->epochs, "Fine-tuning epochs")->capture_default_str()->check(IntegerIn(1, 100000));
+  AddSeedOption(app, opt->seed, "Seed of the flight, the fine-tune segment and training");
+  AddThreadsOption(app, opt->threads);
   return [opt]() {
     using Clock = std::chrono::steady_clock;
     const auto start = Clock::now();

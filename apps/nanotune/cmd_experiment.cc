@@ -5,6 +5,7 @@
 #include <memory>
 #include <sstream>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/experiments/experiment.h"
 #include "core/experiments/runner.h"
@@ -14,26 +15,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::vector<int> ParseSubjects(const std::string& list) {
-  std::vector<int> subjects;
-  std::stringstream stream(list);
-  std::string item;
-  while (std::getline(stream, item, ',')) {
-    try {
-      size_t used = 0;
-      const int subject = std::stoi(item, &used);
-      if (used != item.size()) throw std::invalid_argument(item);
-      subjects.push_back(subject);
-    } catch (const std::exception&) {
-      throw std::invalid_argument("--subjects: '" + item + "' is not a subject number (expected e.g. 1,2,3)");
-    }
-  }
-  if (subjects.empty()) throw std::invalid_argument("--subjects is empty (expected e.g. 1,2,3)");
-  return subjects;
-}
-
 struct ExperimentFlags {
-  std::string data, out, model, subjects = "1,2,3", real_world_model;
+  std::string data, out, model, real_world_model;
+  std::vector<int> subjects = {1, 2, 3};
   int folds = 3, epochs = 5, threads = 2;
   uint64_t seed = 0;
   bool quick = false, no_real_world = false, training_progress = false;
@@ -45,11 +29,12 @@ void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& 
   app.add_option("--data", f.data, "Folder of `nanotune simulate --preset paper` (field_subject<N>.lcmlog)")->required();
   app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/")->required();
   app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
-  f.folds_option = app.add_option("--folds", f.folds, "Folds (random 128 s segments) per subject")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--subjects", f.subjects, "Subjects, comma-separated")->capture_default_str();
-  f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--seed", f.seed, "Seed of folds, shuffling, augmentation and dropout")->capture_default_str();
-  app.add_option("--threads", f.threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  f.folds_option = app.add_option("--folds", f.folds, "Folds (random 128 s segments) per subject")->capture_default_str()->check(IntegerIn(1, 1000));
+  app.add_option("--subjects", f.subjects, "Subjects, comma-separated (e.g. 1,2)")->delimiter(',')->capture_default_str()
+      ->check(IntegerIn(1, 3));
+  f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()->check(IntegerIn(1, 100000));
+  AddSeedOption(app, f.seed, "Seed of folds, shuffling, augmentation and dropout");
+  AddThreadsOption(app, f.threads);
   app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
   app.add_flag("--training-progress", f.training_progress, "Show the trainer's per-batch progress line");
   if (kind != experiments::ExperimentKind::kTable1) return;
@@ -68,7 +53,7 @@ CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
     options.data_dir = f->data;
     options.out_dir = f->out;
     options.model_path = f->model;
-    options.subjects = ParseSubjects(f->subjects);
+    options.subjects = f->subjects;
     options.protocol.folds = f->quick && f->folds_option->count() == 0 ? 1 : f->folds;
     options.epochs = f->quick && f->epochs_option->count() == 0 ? 2 : f->epochs;
     options.seed = f->seed;

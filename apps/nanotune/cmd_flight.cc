@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/data/flight_info.h"
 #include "core/data/flight_log.h"
@@ -105,7 +106,7 @@ CommandRunner SetupInfo(CLI::App& command) {
   return [path, as_json]() {
     const data::FlightInfo info = data::ReadFlightInfo(*path);
     if (*as_json) {
-      std::cout << InfoJson(*path, info).dump(2) << "\n";
+      std::cout << DumpJson(InfoJson(*path, info)) << "\n";
     } else {
       PrintInfo(*path, info);
     }

@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/onnx_io.h"
@@ -74,7 +75,7 @@ CommandRunner SetupInfo(CLI::App& app) {
       source = options->model_path;
     }
     if (options->json) {
-      std::cout << SpecJson(spec, source).dump(2) << "\n";
+      std::cout << DumpJson(SpecJson(spec, source)) << "\n";
     } else {
       PrintTable(spec, source);
     }

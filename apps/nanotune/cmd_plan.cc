@@ -9,6 +9,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/nn/finetune_mode.h"
 #include "gapmodel/paper_table2.h"
@@ -80,11 +81,10 @@ int RunPlan(const PlanOptions& o) {
     json ranked = json::array(), dropped = json::array();
     for (const auto& c : result.ranked) ranked.push_back(CandidateJson(c));
     for (const auto& c : result.dropped) dropped.push_back(CandidateJson(c));
-    std::cout << json{{"soc", ToJson(request.chip)},
-                      {"ranked_by", request.expected_mae.empty() ? "energy" : "expected_mae"},
-                      {"ranked", ranked},
-                      {"dropped", dropped}}
-                     .dump(2)
+    std::cout << DumpJson(json{{"soc", ToJson(request.chip)},
+                               {"ranked_by", request.expected_mae.empty() ? "energy" : "expected_mae"},
+                               {"ranked", ranked},
+                               {"dropped", dropped}})
               << "\n";
     return result.ranked.empty() ? 2 : 0;
   }
@@ -125,15 +125,17 @@ CommandRunner SetupPlan(CLI::App& app) {
   app.add_option("--soc-file", o->soc_file, "A chip description file (JSON)")->check(CLI::ExistingFile);
   app.add_option("--dram", o->dram, "Off-chip DRAM available, e.g. 8MiB (default: the chip's)");
   app.add_option("--time", o->time, "Time budget, e.g. 60s or 2min (default: none)");
-  app.add_option("--energy", o->energy_joules, "Energy budget, joules (default: none)")->check(CLI::PositiveNumber);
+  app.add_option("--energy", o->energy_joules, "Energy budget, joules (default: none)")->check(PositiveAtMost(1e9));
   app.add_option("--results", o->results, "CSV of experiment results with columns method,size,mae")
       ->check(CLI::ExistingFile);
   app.add_option("--methods", o->methods, "Methods to consider")->delimiter(',')->capture_default_str();
-  app.add_option("--sizes", o->sizes, "Fine-tuning set sizes")->delimiter(',')->capture_default_str();
-  app.add_option("--batches", o->batches, "Batch sizes")->delimiter(',')->capture_default_str();
-  app.add_option("--epochs", o->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--sizes", o->sizes, "Fine-tuning set sizes")->delimiter(',')->capture_default_str()
+      ->check(IntegerIn(1, 1000000));
+  app.add_option("--batches", o->batches, "Batch sizes")->delimiter(',')->capture_default_str()
+      ->check(IntegerIn(1, 65536));
+  app.add_option("--epochs", o->epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   app.add_option("--precision", o->precision, "Stored activations: fp32, fp16, int8")->capture_default_str();
-  app.add_option("--top", o->top, "Rows to print")->capture_default_str();
+  app.add_option("--top", o->top, "Rows to print")->capture_default_str()->check(IntegerIn(1, 1000000));
   app.add_flag("--show-dropped", o->show_dropped, "List dropped configurations with the reason");
   app.add_flag("--json", o->json_output, "Print JSON");
   return [o]() { return RunPlan(*o); };

@@ -3,15 +3,18 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
 #include <nlohmann/json.hpp>
 #include <omp.h>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/data/flight_info.h"
 #include "core/data/flight_log.h"
@@ -73,7 +76,7 @@ struct SimulateOptions {
   double duration_s = 60.0;
   double rate_hz = 4.0;
   uint64_t seed = 1;
-  int64_t room_seed = -1;
+  std::optional<uint64_t> room_seed;
   std::string preset;
   std::string out;
   int threads = 0;
@@ -117,13 +120,20 @@ int RunSimulate(const SimulateOptions& options) {
   if (options.out.empty()) throw std::invalid_argument("--out is required");
   if (!options.preset.empty()) return RunPreset(options);
   RefuseExisting(options.out);
+  CheckOutputPath(options.out, /*force=*/false);  // a missing folder fails now, not after rendering
+  // Frames are kept in memory until the log is written: refuse what cannot fit before
+  // rendering anything (computed in double: rate x duration cannot overflow).
+  const double frames = std::floor(options.duration_s * options.rate_hz) + 1.0;
+  RequireMemory(frames * (data::kFrameWidth * data::kFrameHeight + 512.0),
+                "simulate --duration " + PlainNumber(options.duration_s) + " --rate " + PlainNumber(options.rate_hz) +
+                    " (" + PlainNumber(frames) + " frames)");
   sim::FlightSpec spec;
   spec.domain = sim::ParseDomain(options.domain);
   spec.subject = options.subject;
   spec.duration_s = options.duration_s;
   spec.rate_hz = options.rate_hz;
   spec.seed = options.seed;
-  if (options.room_seed >= 0) spec.room_seed = static_cast<uint64_t>(options.room_seed);
+  spec.room_seed = options.room_seed;
   spec.threads = options.threads;
   spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
   Progress progress(fs::path(options.out).filename().string());
@@ -137,23 +147,28 @@ CommandRunner SetupSimulate(CLI::App& app) {
   auto options = std::make_shared<SimulateOptions>();
   app.add_option("--domain", options->domain, "sim (clean pretraining world) or field (deployment world)")
       ->capture_default_str();
-  app.add_option("--subject", options->subject, "0: a random person; 1..3: the field subjects")->capture_default_str();
-  app.add_option("--duration", options->duration_s, "flight duration, s")->capture_default_str();
-  app.add_option("--rate", options->rate_hz, "frame rate, Hz")->capture_default_str();
-  app.add_option("--seed", options->seed, "seed of every random choice (the preset's too)")->capture_default_str();
-  app.add_option("--room-seed", options->room_seed, "seed of the room (default: derived from --seed)");
+  app.add_option("--subject", options->subject, "0: a random person; 1..3: the field subjects")->capture_default_str()
+      ->check(IntegerIn(0, 3));
+  app.add_option("--duration", options->duration_s, "flight duration, s")->capture_default_str()
+      ->check(PositiveAtMost(1e9));
+  app.add_option("--rate", options->rate_hz, "frame rate, Hz")->capture_default_str()->check(PositiveAtMost(100));
+  AddSeedOption(app, options->seed, "seed of every random choice (the preset's too)");
+  app.add_option_function<uint64_t>(
+         "--room-seed", [options](const uint64_t& seed) { options->room_seed = seed; },
+         "seed of the room (default: derived from --seed)")
+      ->check(Seed());
   app.add_option("--preset", options->preset, "'paper': write the whole benchmark into the --out directory");
   app.add_option("--out", options->out, "output .lcmlog file (a directory with --preset)")->required();
-  app.add_option("--threads", options->threads, "rendering threads (0: OpenMP default)")->capture_default_str();
+  AddThreadsOption(app, options->threads, /*allow_default=*/true);
   app.add_flag("--perfect-odometry", options->perfect_odometry, "odometry equal to the drone's true pose");
   app.add_option("--odometry-xy-walk", options->odometry.xy_random_walk, "x, y random walk, m/sqrt(s)")
-      ->capture_default_str();
+      ->capture_default_str()->check(RealIn(0, 10));
   app.add_option("--odometry-yaw-walk", options->odometry.yaw_random_walk, "yaw random walk, rad/sqrt(s)")
-      ->capture_default_str();
+      ->capture_default_str()->check(RealIn(0, 10));
   app.add_option("--odometry-z-sigma", options->odometry.z_sigma_base, "z noise at zero range, m")
-      ->capture_default_str();
+      ->capture_default_str()->check(RealIn(0, 10));
   app.add_option("--odometry-z-sigma-4m", options->odometry.z_sigma_at_4m, "z noise added at 4 m range (grows as z^8), m")
-      ->capture_default_str();
+      ->capture_default_str()->check(RealIn(0, 10));
   return [options] { return RunSimulate(*options); };
 }
 
@@ -163,10 +178,11 @@ NANOTUNE_REGISTER_COMMAND("simulate", "Simulate flights (a room, a person, the d
 CommandRunner SetupBenchSimulate(CLI::App& app) {
   auto frames = std::make_shared<int>(2000);
   auto threads = std::make_shared<int>(0);
-  app.add_option("--frames", *frames, "frames per domain")->capture_default_str();
-  app.add_option("--threads", *threads, "rendering threads (0: OpenMP default)")->capture_default_str();
+  app.add_option("--frames", *frames, "frames per domain")->capture_default_str()->check(IntegerIn(1, 10000000));
+  AddThreadsOption(app, *threads, /*allow_default=*/true);
   return [frames, threads] {
-    if (*frames < 1) throw std::invalid_argument("--frames must be positive, got " + std::to_string(*frames));
+    RequireMemory(*frames * (data::kFrameWidth * data::kFrameHeight + 512.0),
+                  "bench simulate --frames " + std::to_string(*frames));
     nlohmann::json result = {{"benchmark", "simulate"},
                              {"threads", *threads > 0 ? *threads : omp_get_max_threads()},
                              {"frames_per_domain", *frames}};
@@ -187,7 +203,7 @@ CommandRunner SetupBenchSimulate(CLI::App& app) {
     }
     result["seconds"] = total_seconds;
     result["frames_per_s"] = 2.0 * *frames / total_seconds;
-    std::printf("%s\n", result.dump().c_str());
+    std::printf("%s\n", DumpJson(result, -1).c_str());
     return 0;
   };
 }

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <optional>
 
 #include <nlohmann/json.hpp>
 
@@ -112,9 +113,10 @@ CommandRunner SetupPretrain(CLI::App& app) {
 
 CommandRunner SetupFinetune(CLI::App& app) {
   struct Options {
-    std::string model, flight, out, method = "all", labels = "t32+sc128", bn = "running";
-    int size = 512, epochs = 5, batch = 32, threads = 2, fold = 0, folds = 3, gap = 100;
-    double rate = 4.0, duration = 128.0, dt = 2.0, lr = 1e-3, lambda_sc = 1.0;
+    std::string model, flight, out, method = "all", labels = "t32+sc128", bn = "running", optimizer = "adam";
+    int size = 512, epochs = 5, batch = 32, threads = 2, fold = 0, folds = 3, gap = 100, segment_start = -1;
+    double rate = 4.0, duration = 128.0, dt = 2.0, lr = 1e-3, lambda_sc = 1.0, eps = 1e-8, momentum = 0.0;
+    std::vector<double> betas = {0.9, 0.999};
     uint64_t seed = 0;
     bool no_augment = false, no_shuffle = false, no_dropout = false, force = false;
   };
@@ -125,27 +127,43 @@ CommandRunner SetupFinetune(CLI::App& app) {
   app.add_option("--out", opt->out, "Fine-tuned ONNX model to write")->required();
   app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
   app.add_option("--labels", opt->labels, "Label setup: " + data::ValidLabelSetupNames())->capture_default_str();
-  app.add_option("--size", opt->size, "Fine-tune set size (frames)")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--rate", opt->rate, "Acquisition rate in Hz")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--duration", opt->duration, "Fine-tune segment duration in s")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--dt", opt->dt, "State-consistency time delta in s")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--batch", opt->batch, "Items per batch")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--lr", opt->lr, "Adam learning rate")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str();
-  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str();
-  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str();
-  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str();
+  app.add_option("--size", opt->size, "Fine-tune set size (frames)")->capture_default_str()->check(IntegerIn(1, 1000000));
+  app.add_option("--rate", opt->rate, "Acquisition rate in Hz")->capture_default_str()->check(PositiveAtMost(1000));
+  app.add_option("--duration", opt->duration, "Fine-tune segment duration in s")->capture_default_str()
+      ->check(PositiveAtMost(86400));
+  app.add_option("--dt", opt->dt, "State-consistency time delta in s")->capture_default_str()->check(PositiveAtMost(3600));
+  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
+  app.add_option("--batch", opt->batch, "Items per batch")->capture_default_str()->check(IntegerIn(1, 4096));
+  app.add_option("--optimizer", opt->optimizer, "adam or sgd (PyTorch's torch.optim semantics)")
+      ->capture_default_str()->check(CLI::IsMember({"adam", "sgd"}));
+  app.add_option("--lr", opt->lr, "Learning rate")->capture_default_str()->check(PositiveAtMost(1));
+  app.add_option("--betas", opt->betas, "Adam's B1,B2")->delimiter(',')->expected(2)->capture_default_str()
+      ->check(RealIn(0, 1, false, /*hi_excluded=*/true));
+  app.add_option("--eps", opt->eps, "Adam's eps")->capture_default_str()->check(PositiveAtMost(1));
+  app.add_option("--momentum", opt->momentum, "SGD momentum")->capture_default_str()
+      ->check(RealIn(0, 1, false, /*hi_excluded=*/true));
+  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str()
+      ->check(RealIn(0, 1000));
+  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str()
+      ->check(IntegerIn(0, 999));
+  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str()
+      ->check(IntegerIn(1, 1000));
+  app.add_option("--segment-start", opt->segment_start,
+                 "Start the fine-tune segment at this flight frame instead of a random fold")
+      ->check(IntegerIn(0, 1000000000));
+  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str()
+      ->check(IntegerIn(0, 1000000));
   app.add_option("--bn", opt->bn, "Batch norm while fine-tuning: running (as on the drone) or batch")
       ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
-  app.add_option("--seed", opt->seed, "Seed (segment, subsets, shuffling, augmentation)")->capture_default_str();
-  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  AddSeedOption(app, opt->seed, "Seed (segment, subsets, shuffling, augmentation)");
+  AddThreadsOption(app, opt->threads);
   app.add_flag("--no-augment", opt->no_augment, "No augmentation");
   app.add_flag("--no-shuffle", opt->no_shuffle, "Keep the fine-tune set in time order");
   app.add_flag("--no-dropout", opt->no_dropout, "Disable dropout");
   app.add_flag("--force", opt->force, "Overwrite --out");
   return [opt]() {
-    CheckOutputPath(opt->out, opt->force);
+    // Everything that can be refused is refused before any work.
+    CheckOutputPath(opt->out, opt->force, {opt->model, opt->flight});
     train::FineTuneOptions options;
     options.method = nn::ParseFineTuneMode(opt->method);
     options.labels = data::ParseLabelSetup(opt->labels);
@@ -154,20 +172,28 @@ CommandRunner SetupFinetune(CLI::App& app) {
     options.epochs = opt->epochs;
     options.batch_size = opt->batch;
     options.lr = opt->lr;
+    options.optimizer = opt->optimizer == "sgd" ? train::OptimizerKind::kSgd : train::OptimizerKind::kAdam;
+    options.beta1 = opt->betas.at(0);
+    options.beta2 = opt->betas.at(1);
+    options.eps = opt->eps;
+    options.momentum = opt->momentum;
     options.augment = !opt->no_augment;
     options.shuffle = !opt->no_shuffle;
     options.dropout = !opt->no_dropout;
     options.batch_norm = opt->bn == "batch" ? nn::BatchNormMode::kBatchStatistics : nn::BatchNormMode::kRunningStatistics;
     options.seed = opt->seed;
     options.threads = opt->threads;
-    if (opt->fold < 0 || opt->fold >= opt->folds) {
-      throw std::invalid_argument("--fold " + std::to_string(opt->fold) + " is not in [0, --folds " +
-                                  std::to_string(opt->folds) + ")");
+    train::CheckFineTuneOptions(options);
+    if (opt->fold >= opt->folds) {
+      throw std::invalid_argument("--fold " + std::to_string(opt->fold) + " is not in 0.." +
+                                  std::to_string(opt->folds - 1) + " (--folds " + std::to_string(opt->folds) + ")");
     }
     const data::Flight flight = LoadFlight(opt->flight);
     data::AcquisitionOptions acquisition{.duration_s = opt->duration, .rate_hz = opt->rate, .size = opt->size,
                                          .gap_frames = opt->gap, .folds = opt->folds, .seed = opt->seed};
-    const data::FineTuneSplit split = data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
+    const data::FineTuneSplit split = opt->segment_start >= 0
+                                          ? data::AcquireFineTuneSplit(flight, acquisition, opt->segment_start)
+                                          : data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
     train::BuildFineTuneItems(flight, split.finetune, options);  // fails here, before any work, if impossible
     nn::Network network(nn::ImportOnnx(opt->model));
     network.set_threads(opt->threads);
@@ -176,14 +202,16 @@ CommandRunner SetupFinetune(CLI::App& app) {
     const bool test_labelled = !split.test.empty() && flight.samples[split.test.front()].label.has_value();
     if (test_labelled) PrintMetrics("before fine-tuning", train::Evaluate(network, flight, split.test));
     const train::FineTuneReport report = train::FineTune(network, flight, split.finetune, options);
-    nn::ExportOnnx(network.model(), opt->out);
+    // Evaluated before writing: a model whose predictions are not finite is never saved.
+    std::optional<train::Evaluation> after;
+    if (test_labelled) after = train::EvaluateModel(network, flight, split.test);
+    nn::ExportOnnx(network.model(), opt->out, opt->force ? Overwrite::kYes : Overwrite::kNo);
     std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward) -> %s\n",
                 opt->method.c_str(), report.task_items, report.pairs, report.training.seconds,
                 report.training.kept_bytes_per_frame / 1024.0, opt->out.c_str());
-    if (test_labelled) {
-      const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
-      PrintMetrics("after fine-tuning", after.metrics);
-      if (after.degeneration.degenerate) std::printf("warning: %s\n", after.degeneration.message.c_str());
+    if (after) {
+      PrintMetrics("after fine-tuning", after->metrics);
+      if (after->degeneration.degenerate) std::printf("warning: %s\n", after->degeneration.message.c_str());
     }
     return 0;
   };
@@ -198,7 +226,7 @@ CommandRunner SetupEvaluate(CLI::App& app) {
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "ONNX model")->required()->check(CLI::ExistingFile);
   app.add_option("--flight", opt->flight, "Flight log with labels (motion capture)")->required()->check(CLI::ExistingFile);
-  app.add_option("--threads", opt->threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+  AddThreadsOption(app, opt->threads);
   app.add_flag("--json", opt->json, "Print JSON");
   return [opt]() {
     const data::Flight flight = LoadFlight(opt->flight);
@@ -206,14 +234,14 @@ CommandRunner SetupEvaluate(CLI::App& app) {
     if (frames.empty()) throw std::invalid_argument(opt->flight + " has no labelled frames (no motion capture)");
     nn::Network network(nn::ImportOnnx(opt->model));
     network.set_threads(opt->threads);
-    const train::Evaluation e = train::EvaluateModel(network, flight, frames);
+    const train::Evaluation e = train::EvaluateModel(network, flight, frames);  // throws on a non-finite pose
     if (opt->json) {
       json out = MetricsJson(e.metrics);
       out["model"] = opt->model;
       out["flight"] = opt->flight;
       out["degenerate"] = e.degeneration.degenerate;
       out["degeneration"] = e.degeneration.message;
-      std::cout << out.dump(2) << std::endl;
+      std::cout << DumpJson(out) << std::endl;
     } else {
       PrintMetrics(opt->flight, e.metrics);
       if (e.degeneration.degenerate) std::printf("warning: %s\n", e.degeneration.message.c_str());

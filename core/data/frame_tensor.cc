@@ -1,6 +1,14 @@
 #include "core/data/frame_tensor.h"
 
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <stdexcept>
+#include <vector>
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -35,11 +43,47 @@ void FramesToTensor(std::span<const cv::Mat> frames, nn::Tensor* images) {
   for (size_t n = 0; n < frames.size(); ++n) FrameToSample(frames[n], static_cast<int>(n), images);
 }
 
-cv::Mat ReadFramePng(const std::string& path) {
-  cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (image.empty()) throw std::invalid_argument(path + ": not a readable image");
-  CheckFrame(image, path);
+cv::Mat DecodeFramePng(std::span<const unsigned char> bytes, const std::string& what) {
+  cv::Mat image;
+  if (!bytes.empty()) {
+    const cv::Mat buffer(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<unsigned char*>(bytes.data()));
+    try {
+      image = cv::imdecode(buffer, cv::IMREAD_UNCHANGED);
+    } catch (const cv::Exception& e) {
+      throw std::invalid_argument(what + ": not a readable image (" + e.what() + ")");
+    }
+  }
+  if (image.empty()) throw std::invalid_argument(what + ": not a readable image");
+  CheckFrame(image, what);
   return image;
+}
+
+cv::Mat ReadFramePng(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument(path + ": cannot be opened for reading: " + std::strerror(errno));
+  const std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw std::invalid_argument(path + ": reading failed: " + std::strerror(errno));
+  return DecodeFramePng(bytes, path);
+}
+
+FrameFolder ReadFrameFolder(const std::string& folder) {
+  namespace fs = std::filesystem;
+  std::error_code error;
+  if (!fs::is_directory(folder, error)) throw std::invalid_argument(folder + ": not a folder");
+  std::vector<fs::path> files;
+  for (const auto& entry : fs::directory_iterator(folder)) {
+    std::string ext = entry.path().extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+    if (ext == ".png" && entry.is_regular_file(error)) files.push_back(entry.path());
+  }
+  std::sort(files.begin(), files.end());
+  if (files.empty()) throw std::invalid_argument("no PNG files in " + folder);
+  FrameFolder result;
+  for (const fs::path& file : files) {
+    result.paths.push_back(file.string());
+    result.frames.push_back(ReadFramePng(file.string()));
+  }
+  return result;
 }
 
 }  // namespace nanotune::data

@@ -4,6 +4,7 @@
 
 #include <span>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -21,6 +22,18 @@ void FramesToTensor(std::span<const cv::Mat> frames, nn::Tensor* images);
 void FrameToSample(const cv::Mat& frame, int n, nn::Tensor* images);
 
 // Reads a gray-scale PNG frame; wrong sizes or colour images are errors, never resized.
+// An unreadable file (no permission) is reported as unreadable, not as a bad image.
 cv::Mat ReadFramePng(const std::string& path);
+// The same from the bytes of a PNG file; `what` names it in errors.
+cv::Mat DecodeFramePng(std::span<const unsigned char> bytes, const std::string& what);
+
+// The PNG frames of a folder (names ending in .png, any case), sorted by name.
+struct FrameFolder {
+  std::vector<std::string> paths;  // folder/name, in the order of `frames`
+  std::vector<cv::Mat> frames;
+};
+// Reads and checks every frame before returning, so a bad file fails the whole read
+// (naming it) before any work. Throws std::invalid_argument when the folder holds no PNG.
+FrameFolder ReadFrameFolder(const std::string& folder);
 
 }  // namespace nanotune::data

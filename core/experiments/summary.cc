@@ -1,5 +1,6 @@
 #include "core/experiments/summary.h"
 
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -16,6 +17,7 @@
 #include "core/report/csv.h"
 #include "core/report/markdown.h"
 #include "core/report/plot.h"
+#include "core/util/atomic_file.h"
 
 namespace nanotune::experiments {
 namespace {
@@ -613,13 +615,7 @@ void WriteSummaries(const Experiment& experiment, const std::vector<RunRow>& row
   }
   AllSettingsTable(groups, out);
   const std::string md_path = (fs::path(dir) / "summary.md").string();
-  const std::string tmp = md_path + ".tmp";
-  {
-    std::ofstream md(tmp);
-    md << out.markdown;
-    if (!md) throw std::runtime_error("cannot write " + tmp);
-  }
-  fs::rename(tmp, md_path);
+  WriteFileAtomically(md_path, out.markdown, Overwrite::kYes);
   log << "wrote " << md_path << "\n";
 }
 

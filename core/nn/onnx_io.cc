@@ -16,6 +16,8 @@
 #include <onnx/checker.h>
 #include <onnx/onnx_pb.h>
 
+#include "core/util/atomic_file.h"
+
 namespace nanotune::nn {
 namespace {
 
@@ -27,6 +29,10 @@ constexpr float kOnnxBatchNormMomentum = 0.9f;
 constexpr float kFrontnetDropout = 0.5f;
 constexpr int kOpsetVersion = 13;
 constexpr int kIrVersion = 7;
+// Largest |value| an imported parameter may have. Frontnet's largest (a running
+// variance of the first batch norm, on 0..255 pixels) is far below; 1e8 leaves room
+// for any real network while refusing values whose products overflow float.
+constexpr float kMaxAbsParameter = 1e8f;
 constexpr const char* kInputName = "image";
 constexpr const char* kOutputName = "pose";
 
@@ -165,6 +171,22 @@ std::vector<float> FloatValues(const onnx::TensorProto& tensor) {
   return values;
 }
 
+// Rejects what no trained network holds: a NaN or an infinity (which would make every
+// prediction NaN) or a magnitude beyond kMaxAbsParameter (whose products overflow
+// float). Names the initializer, the element and its user.
+void CheckPlausible(const std::string& name, const std::vector<float>& values, const std::string& user) {
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (!std::isfinite(values[i]) || std::abs(values[i]) > kMaxAbsParameter) {
+      throw std::runtime_error("initializer '" + name + "' (of " + user + ") holds " + FormatFloat(values[i]) +
+                               " at element " + std::to_string(i) +
+                               (std::isfinite(values[i]) ? ", beyond the plausible magnitude " +
+                                                               FormatFloat(kMaxAbsParameter)
+                                                         : ", not a finite number") +
+                               ": the model is corrupt or diverged in training");
+    }
+  }
+}
+
 // Walks a sequential ONNX graph and builds the spec and parameters layer by layer.
 class Importer {
  public:
@@ -290,6 +312,7 @@ class Importer {
                                " but " + user + " needs " + DimsToString(want));
     }
     const std::vector<float> values = FloatValues(tensor);
+    CheckPlausible(tensor.name(), values, user);
     Tensor result(shape);
     std::memcpy(result.data(), values.data(), values.size() * sizeof(float));
     return result;
@@ -379,6 +402,13 @@ class Importer {
     p.bias = ToTensor(Constant(node, 2), {c}, {c, 1, 1, 1}, user);
     p.running_mean = ToTensor(Constant(node, 3), {c}, {c, 1, 1, 1}, user);
     p.running_var = ToTensor(Constant(node, 4), {c}, {c, 1, 1, 1}, user);
+    for (int k = 0; k < c; ++k) {
+      if (!(p.running_var[k] >= 0.0f)) {
+        throw std::runtime_error("initializer '" + Constant(node, 4).name() + "' (running variance of " + user +
+                                 ") holds " + FormatFloat(p.running_var[k]) + " at element " + std::to_string(k) +
+                                 ": a variance is never negative (corrupt model?)");
+      }
+    }
     builder_.BatchNorm2d(LayerName(Constant(node, 1).name(), node, index));
     parameters_.push_back(std::move(p));
   }
@@ -648,6 +678,23 @@ onnx::ModelProto ToProto(const Model& model) {
   return proto;
 }
 
+// No model with a NaN or an infinity is ever written: it would predict NaN everywhere.
+void CheckFiniteParameters(const Model& model, const std::string& path) {
+  for (size_t i = 0; i < model.layers.size(); ++i) {
+    const LayerParameters& p = model.layers[i];
+    for (const auto& [tensor, what] : {std::pair{&p.weight, "weight"}, {&p.bias, "bias"},
+                                       {&p.running_mean, "running mean"}, {&p.running_var, "running variance"}}) {
+      for (int64_t k = 0; k < tensor->size(); ++k) {
+        if (!std::isfinite((*tensor)[k])) {
+          throw std::runtime_error("refusing to write '" + path + "': the " + what + " of layer '" +
+                                   model.spec.layers.at(i).name + "' holds " + FormatFloat((*tensor)[k]) +
+                                   " at element " + std::to_string(k));
+        }
+      }
+    }
+  }
+}
+
 }  // namespace
 
 Model ImportOnnx(const std::string& path) {
@@ -669,31 +716,20 @@ Model ImportOnnx(const std::string& path) {
   return model;
 }
 
-void ExportOnnx(const Model& model, const std::string& path) {
+void ExportOnnx(const Model& model, const std::string& path, Overwrite overwrite) {
   CheckModelShapes(model);
+  CheckFiniteParameters(model, path);
   const onnx::ModelProto proto = ToProto(model);
   try {
     onnx::checker::check_model(proto);
   } catch (const std::exception& e) {
     throw std::runtime_error("exported model '" + model.spec.name + "' fails onnx::checker: " + e.what());
   }
-  // Write beside the target and rename, so an existing file is never left half-written.
-  const std::string temporary = path + ".tmp";
-  {
-    std::ofstream out(temporary, std::ios::binary | std::ios::trunc);
-    if (!out || !proto.SerializeToOstream(&out) || !out.flush()) {
-      std::error_code ignored;
-      std::filesystem::remove(temporary, ignored);
-      throw std::runtime_error("cannot write ONNX file '" + temporary + "'");
-    }
+  std::string bytes;
+  if (!proto.SerializeToString(&bytes)) {
+    throw std::runtime_error("cannot serialise model '" + model.spec.name + "' for '" + path + "'");
   }
-  std::error_code error;
-  std::filesystem::rename(temporary, path, error);
-  if (error) {
-    const std::string reason = error.message();
-    std::filesystem::remove(temporary, error);
-    throw std::runtime_error("cannot rename '" + temporary + "' to '" + path + "': " + reason);
-  }
+  WriteFileAtomically(path, bytes, overwrite);
 }
 
 }  // namespace nanotune::nn

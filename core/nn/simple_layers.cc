@@ -26,7 +26,8 @@ void ReLU::Forward(const BatchActivation& x, BatchActivation* y, const LayerCont
   ParallelFor(x.shape().c, ctx.threads, [&](int64_t c) {
     const float* in = x.channel(c);
     float* out = y->channel(c);
-    for (int64_t i = 0; i < m; ++i) out[i] = std::max(0.0f, in[i]);
+    // NaN stays NaN, as ONNX and PyTorch define Relu (std::max(0.0f, NaN) would be 0).
+    for (int64_t i = 0; i < m; ++i) out[i] = in[i] < 0.0f ? 0.0f : in[i];
     if (keep) PackPositive(out, m, mask_.row(c));
   });
 }

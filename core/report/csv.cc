@@ -6,6 +6,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "core/util/atomic_file.h"
+
 namespace nanotune::report {
 
 std::string CsvField(std::string_view field) {
@@ -105,19 +107,10 @@ CsvTable ReadCsv(const std::string& path) {
   return ParseCsv(text.str());
 }
 
-void WriteCsvAtomically(const std::string& path, const CsvTable& table) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot write " + tmp);
-    out << CsvLine(table.header);
-    for (const CsvRow& row : table.rows) out << CsvLine(row);
-    out.close();
-    if (!out) throw std::runtime_error("writing " + tmp + " failed");
-  }
-  std::error_code error;
-  std::filesystem::rename(tmp, path, error);
-  if (error) throw std::runtime_error("cannot rename " + tmp + " to " + path + ": " + error.message());
+void WriteCsvAtomically(const std::string& path, const CsvTable& table, Overwrite overwrite) {
+  std::string text = CsvLine(table.header);
+  for (const CsvRow& row : table.rows) text += CsvLine(row);
+  WriteFileAtomically(path, text, overwrite);
 }
 
 void AppendCsvRows(const std::string& path, const std::vector<CsvRow>& rows) {

@@ -7,6 +7,8 @@
 #include <string_view>
 #include <vector>
 
+#include "core/util/atomic_file.h"
+
 namespace nanotune::report {
 
 using CsvRow = std::vector<std::string>;
@@ -32,9 +34,9 @@ CsvTable ParseCsv(std::string_view text);
 // Reads a CSV file; throws std::runtime_error naming the path when it cannot be read.
 CsvTable ReadCsv(const std::string& path);
 
-// Writes header + rows to `path` via a temporary file and a rename, so that a reader
-// never sees half a file. Throws std::runtime_error naming the path on failure.
-void WriteCsvAtomically(const std::string& path, const CsvTable& table);
+// Writes header + rows to `path` through an AtomicFile, so that a reader never sees
+// half a file. Throws std::runtime_error naming the path on failure.
+void WriteCsvAtomically(const std::string& path, const CsvTable& table, Overwrite overwrite = Overwrite::kYes);
 
 // Appends rows to a file in one write and flushes: after a crash mid-write, the line
 // cut short is dropped by ParseCsv (it has too few fields or no final '\n').

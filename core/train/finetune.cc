@@ -1,6 +1,7 @@
 #include "core/train/finetune.h"
 
 #include <algorithm>
+#include <cmath>
 #include <stdexcept>
 
 #include "core/data/acquisition.h"
@@ -94,16 +95,35 @@ TrainerOptions ToTrainerOptions(const FineTuneOptions& options) {
   t.seed = options.seed;
   t.shuffle = options.shuffle;
   t.threads = options.threads;
-  t.adam.lr = options.lr;
+  t.optimizer = options.optimizer;
+  t.adam = {.lr = options.lr, .beta1 = options.beta1, .beta2 = options.beta2, .eps = options.eps};
+  t.sgd = {.lr = options.lr, .momentum = options.momentum};
   t.progress = options.progress;
   t.label = options.label;
   return t;
 }
 
+void Require(bool ok, const std::string& what, double value) {
+  if (!ok) throw std::invalid_argument(what + ", got " + std::to_string(value));
+}
+
 }  // namespace
+
+void CheckFineTuneOptions(const FineTuneOptions& o) {
+  Require(std::isfinite(o.lambda_sc) && o.lambda_sc >= 0.0, "lambda_sc must be a finite number >= 0", o.lambda_sc);
+  Require(std::isfinite(o.lr) && o.lr > 0.0, "the learning rate must be a finite number > 0", o.lr);
+  Require(std::isfinite(o.dt_s) && o.dt_s > 0.0, "the state-consistency dt must be a finite number > 0 s", o.dt_s);
+  Require(o.beta1 >= 0.0 && o.beta1 < 1.0, "Adam's beta1 must be in [0, 1)", o.beta1);
+  Require(o.beta2 >= 0.0 && o.beta2 < 1.0, "Adam's beta2 must be in [0, 1)", o.beta2);
+  Require(std::isfinite(o.eps) && o.eps > 0.0, "Adam's eps must be a finite number > 0", o.eps);
+  Require(o.momentum >= 0.0 && o.momentum < 1.0, "SGD momentum must be in [0, 1)", o.momentum);
+  Require(o.epochs >= 1, "epochs must be >= 1", o.epochs);
+  Require(o.batch_size >= 1, "the batch size must be >= 1", o.batch_size);
+}
 
 FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
                                  const FineTuneOptions& options) {
+  CheckFineTuneOptions(options);
   if (finetune_frames.empty()) throw std::invalid_argument("the fine-tune set is empty");
   const data::LabelSetupSpec& spec = data::Spec(options.labels);
   data::CheckFlightSupports(flight, finetune_frames, options.labels);
@@ -136,7 +156,6 @@ FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int
 
 FineTuneReport FineTune(nn::Network& network, const data::Flight& flight, std::span<const int> finetune_frames,
                         const FineTuneOptions& options) {
-  if (options.lambda_sc < 0) throw std::invalid_argument("lambda_sc must be >= 0");
   FineTuneItems items = BuildFineTuneItems(flight, finetune_frames, options);
   FineTuneReport report;
   report.task_items = static_cast<int>(items.task.size());
@@ -164,17 +183,15 @@ TrainResult TrainSupervised(nn::Network& network, const data::Flight& flight, st
   return Train(network, objective, options, on_epoch);
 }
 
-std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Flight& flight,
-                                            std::span<const int> frames, int batch_size) {
+std::vector<geometry::Pose4d> PredictImages(nn::Network& network, std::span<const cv::Mat> frames,
+                                            int batch_size) {
+  if (batch_size < 1) throw std::invalid_argument("the batch size must be >= 1, got " + std::to_string(batch_size));
   std::vector<geometry::Pose4d> poses;
   poses.reserve(frames.size());
-  std::vector<cv::Mat> batch;
   nn::Tensor images;
   for (size_t begin = 0; begin < frames.size(); begin += batch_size) {
     const size_t end = std::min(frames.size(), begin + batch_size);
-    batch.clear();
-    for (size_t k = begin; k < end; ++k) batch.push_back(flight.samples.at(frames[k]).image);
-    data::FramesToTensor(batch, &images);
+    data::FramesToTensor(frames.subspan(begin, end - begin), &images);
     const nn::Tensor out = network.Predict(images);
     for (int n = 0; n < out.shape().n; ++n) {
       const float* p = out.sample(n);
@@ -182,6 +199,24 @@ std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Fl
     }
   }
   return poses;
+}
+
+int FirstNonFinitePose(std::span<const geometry::Pose4d> poses) {
+  for (size_t k = 0; k < poses.size(); ++k) {
+    const geometry::Pose4d& p = poses[k];
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z) || !std::isfinite(p.phi)) {
+      return static_cast<int>(k);
+    }
+  }
+  return -1;
+}
+
+std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Flight& flight,
+                                            std::span<const int> frames, int batch_size) {
+  std::vector<cv::Mat> images;
+  images.reserve(frames.size());
+  for (int frame : frames) images.push_back(flight.samples.at(frame).image);
+  return PredictImages(network, images, batch_size);
 }
 
 Evaluation EvaluateModel(nn::Network& network, const data::Flight& flight, std::span<const int> frames) {
@@ -193,6 +228,10 @@ Evaluation EvaluateModel(nn::Network& network, const data::Flight& flight, std::
     labels.push_back(*flight.samples[frame].label);
   }
   const std::vector<geometry::Pose4d> predictions = PredictFrames(network, flight, frames);
+  if (const int bad = FirstNonFinitePose(predictions); bad >= 0) {
+    throw std::runtime_error("the model predicts a non-finite pose for frame " + std::to_string(frames[bad]) +
+                             " of " + flight.name + ": it cannot be evaluated (diverged or corrupt model?)");
+  }
   return {data::ComputeRegressionMetrics(predictions, labels), data::CheckDegeneration(predictions, labels)};
 }
 

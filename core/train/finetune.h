@@ -23,7 +23,10 @@ struct FineTuneOptions {
   double lambda_sc = 1.0;   // L = L_task + lambda_sc * L_sc
   int epochs = 5;
   int batch_size = 32;      // items per batch (a pair item puts two frames in the batch)
-  double lr = 1e-3;         // Adam
+  double lr = 1e-3;         // of the optimizer
+  OptimizerKind optimizer = OptimizerKind::kAdam;
+  double beta1 = 0.9, beta2 = 0.999, eps = 1e-8;  // Adam (PyTorch's defaults)
+  double momentum = 0.0;                          // SGD
   bool augment = true;      // photometric, flip, time reversal of pairs
   data::AugmentationOptions augmentation;
   bool shuffle = true;
@@ -40,6 +43,11 @@ struct FineTuneReport {
   int task_items = 0;  // frames with a task-loss target
   int pairs = 0;       // state-consistency pairs
 };
+
+// Throws std::invalid_argument naming the option when a number is not finite or out of
+// its range (lambda_sc >= 0, lr > 0, dt > 0, betas in [0, 1), eps > 0, epochs and batch
+// >= 1). BuildFineTuneItems and FineTune call it first.
+void CheckFineTuneOptions(const FineTuneOptions& options);
 
 // What a label setup makes of the fine-tune frames: task targets (flight index and
 // target pose) and state-consistency pairs (flight indices, motions). Throws
@@ -63,12 +71,19 @@ TrainResult TrainSupervised(nn::Network& network, const data::Flight& flight, st
                             const data::AugmentationOptions& augmentation = {},
                             const EpochCallback& on_epoch = {});
 
+// Predictions for frames (inference path, `batch_size` at a time), in the order given.
+std::vector<geometry::Pose4d> PredictImages(nn::Network& network, std::span<const cv::Mat> frames,
+                                            int batch_size = 64);
+// Index of the first prediction holding a NaN or an infinity, or -1.
+int FirstNonFinitePose(std::span<const geometry::Pose4d> poses);
+
 // Predictions for flight frames (inference path), in the order given.
 std::vector<geometry::Pose4d> PredictFrames(nn::Network& network, const data::Flight& flight,
                                             std::span<const int> frames, int batch_size = 64);
 
 // MAE and R^2 of the network on labelled flight frames, and whether its predictions
-// collapsed towards a constant (the degeneration guard).
+// collapsed towards a constant (the degeneration guard). Throws std::runtime_error
+// naming the frame when a prediction is not finite: a NaN MAE is never an answer.
 struct Evaluation {
   data::RegressionMetrics metrics;
   data::DegenerationVerdict degeneration;

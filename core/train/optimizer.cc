@@ -14,8 +14,12 @@ void Adam::Step(const std::vector<nn::TrainedParameter>& parameters) {
     }
     ++s.step;
     // The arithmetic of torch.optim.Adam's single-tensor path, in float like PyTorch.
-    const float beta1 = static_cast<float>(options_.beta1);
+    // PyTorch passes 1 - beta as a Python (double) scalar that the kernel rounds to
+    // float: 0.1f and 0.001f, not 1.0f - 0.9f = 0.100000024f and 1.0f - 0.999f =
+    // 0.00099998713f, which would bias every step.
     const float beta2 = static_cast<float>(options_.beta2);
+    const float one_minus_beta1 = static_cast<float>(1.0 - options_.beta1);
+    const float one_minus_beta2 = static_cast<float>(1.0 - options_.beta2);
     const double bias_correction1 = 1.0 - std::pow(options_.beta1, static_cast<double>(s.step));
     const double bias_correction2 = 1.0 - std::pow(options_.beta2, static_cast<double>(s.step));
     const float step_size = static_cast<float>(options_.lr / bias_correction1);
@@ -27,8 +31,8 @@ void Adam::Step(const std::vector<nn::TrainedParameter>& parameters) {
     float* v = s.v.data();
     for (int64_t i = 0; i < p.value->size(); ++i) {
       const float g = grad[i];
-      m[i] += (1.0f - beta1) * (g - m[i]);  // exp_avg.lerp_(grad, 1 - beta1)
-      v[i] = v[i] * beta2 + (1.0f - beta2) * g * g;
+      m[i] += one_minus_beta1 * (g - m[i]);  // exp_avg.lerp_(grad, 1 - beta1)
+      v[i] = v[i] * beta2 + one_minus_beta2 * g * g;  // mul_(beta2).addcmul_(g, g, 1 - beta2)
       const float denom = std::sqrt(v[i]) / bias_correction2_sqrt + eps;
       value[i] -= step_size * (m[i] / denom);
     }

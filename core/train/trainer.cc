@@ -1,6 +1,7 @@
 #include "core/train/trainer.h"
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <random>
 #include <stdexcept>
@@ -30,6 +31,50 @@ std::unique_ptr<Optimizer> MakeOptimizer(const TrainerOptions& options) {
   return std::make_unique<Adam>(options.adam);
 }
 
+double LearningRate(const TrainerOptions& options) {
+  return options.optimizer == OptimizerKind::kSgd ? options.sgd.lr : options.adam.lr;
+}
+
+// Stops a run whose loss or parameters are no longer finite: continuing would only
+// spread NaN through the model, and a caller that saves the result must not save it.
+[[noreturn]] void ThrowDiverged(const TrainerOptions& options, int epoch, int64_t batch, int64_t batches,
+                                const std::string& what) {
+  char where[96];
+  std::snprintf(where, sizeof where, "epoch %d, batch %lld of %lld", epoch, static_cast<long long>(batch + 1),
+                static_cast<long long>(batches));
+  throw std::runtime_error(options.label + " diverged at " + where + ": " + what +
+                           "; the run was stopped and nothing was saved (try a smaller learning rate than " +
+                           std::to_string(LearningRate(options)) + ", or check the model and labels)");
+}
+
+// The name of the first trained parameter holding a non-finite value, or "".
+std::string FirstNonFiniteParameter(const std::vector<nn::TrainedParameter>& parameters) {
+  for (const nn::TrainedParameter& p : parameters) {
+    const float* v = p.value->data();
+    for (int64_t i = 0; i < p.value->size(); ++i) {
+      if (!std::isfinite(v[i])) return p.name;
+    }
+  }
+  return {};
+}
+
+void CheckOptions(const TrainerOptions& options) {
+  const double lr = LearningRate(options);
+  if (!(std::isfinite(lr) && lr > 0.0)) {
+    throw std::invalid_argument("learning rate must be a finite number > 0, got " + std::to_string(lr));
+  }
+  const AdamOptions& a = options.adam;
+  if (options.optimizer == OptimizerKind::kAdam &&
+      !(a.beta1 >= 0.0 && a.beta1 < 1.0 && a.beta2 >= 0.0 && a.beta2 < 1.0 && a.eps > 0.0 && std::isfinite(a.eps))) {
+    throw std::invalid_argument("Adam needs betas in [0, 1) and a finite eps > 0, got betas " +
+                                std::to_string(a.beta1) + ", " + std::to_string(a.beta2) + " and eps " +
+                                std::to_string(a.eps));
+  }
+  if (options.optimizer == OptimizerKind::kSgd && !(options.sgd.momentum >= 0.0 && options.sgd.momentum < 1.0)) {
+    throw std::invalid_argument("SGD momentum must be in [0, 1), got " + std::to_string(options.sgd.momentum));
+  }
+}
+
 void PrintProgress(const TrainerOptions& options, int epoch, int64_t done, int64_t total,
                    double loss, double elapsed, double total_work_done_fraction) {
   const double eta = total_work_done_fraction > 0 ? elapsed * (1.0 / total_work_done_fraction - 1.0) : 0.0;
@@ -47,6 +92,7 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
   if (options.batch_size < 1) {
     throw std::invalid_argument("batch size must be >= 1, got " + std::to_string(options.batch_size));
   }
+  CheckOptions(options);
   const int64_t items = objective.items();
   if (items < 1) throw std::invalid_argument("training set is empty");
   network.set_threads(options.threads);
@@ -67,9 +113,15 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
       std::span<const int64_t> batch(order.data() + begin, end - begin);
       objective.MakeBatch(batch, options.seed ^ (step * 0xD1B54A32D192ED03ull + 1), &images);
       const nn::Tensor predictions = network.TrainingForward(images, step);
-      loss_sum += objective.Loss(predictions, &grad) * static_cast<double>(batch.size());
+      const double loss = objective.Loss(predictions, &grad);
+      if (!std::isfinite(loss)) ThrowDiverged(options, epoch, b, batches, "the loss is " + std::to_string(loss));
+      loss_sum += loss * static_cast<double>(batch.size());
       network.Backward(grad);
-      optimizer->Step(network.TrainedParameters());
+      const std::vector<nn::TrainedParameter> parameters = network.TrainedParameters();
+      optimizer->Step(parameters);
+      if (const std::string bad = FirstNonFiniteParameter(parameters); !bad.empty()) {
+        ThrowDiverged(options, epoch, b, batches, "parameter '" + bad + "' is no longer finite");
+      }
       result.frames += images.shape().n;
       result.kept_bytes_per_frame = network.KeptBytesPerFrame();
       ++step;

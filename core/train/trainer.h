@@ -60,7 +60,11 @@ struct TrainResult {
 // Runs after each epoch; return false to stop early (e.g. a checkpointing caller).
 using EpochCallback = std::function<bool(const EpochReport&)>;
 
-// Trains `network` (configured with ConfigureTraining) on `objective`.
+// Trains `network` (configured with ConfigureTraining) on `objective`. Throws
+// std::invalid_argument for impossible options (a learning rate that is not finite and
+// > 0, betas outside [0, 1)) before any work, and std::runtime_error naming the epoch
+// and batch as soon as a batch's loss or a trained parameter is not finite: the network
+// is then unusable and must not be saved.
 TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptions& options,
                   const EpochCallback& on_epoch = {});
 

@@ -77,5 +77,64 @@ TEST(TrainerTest, RejectsImpossibleOptions) {
   EXPECT_THROW(Train(network, empty, options), std::invalid_argument);
 }
 
+// An objective whose loss turns NaN at its third batch (a diverged run, bad labels).
+class NanAfterTwoBatches : public RandomObjective {
+ public:
+  using RandomObjective::RandomObjective;
+  double Loss(const nn::Tensor& predictions, nn::Tensor* grad) override {
+    const double loss = RandomObjective::Loss(predictions, grad);
+    return ++calls_ >= 3 ? std::nan("") : loss;
+  }
+
+ private:
+  int calls_ = 0;
+};
+
+TEST(TrainerTest, StopsWithAnErrorNamingTheBatchWhenTheLossIsNotFinite) {
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
+  NanAfterTwoBatches objective(8, 5);
+  TrainerOptions options;
+  options.batch_size = 4;  // 2 batches per epoch: the third is epoch 2, batch 1
+  options.progress = false;
+  try {
+    Train(network, objective, options);
+    FAIL() << "a NaN loss must stop the run";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("epoch 2, batch 1 of 2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("nan"), std::string::npos) << e.what();
+  }
+}
+
+TEST(TrainerTest, StopsWhenTheParametersBlowUp) {
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
+  RandomObjective objective(4, 5);
+  TrainerOptions options;
+  options.adam.lr = 1e38;  // finite, but the weights it makes overflow the next forward
+  options.progress = false;
+  try {
+    Train(network, objective, options);
+    FAIL() << "a run whose parameters overflow must stop";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("diverged at epoch"), std::string::npos) << e.what();
+  }
+}
+
+TEST(TrainerTest, RejectsNonFiniteLearningRatesAndBetasBeforeAnyWork) {
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
+  RandomObjective objective(4, 5);
+  TrainerOptions options;
+  options.progress = false;
+  for (double lr : {std::nan(""), INFINITY, 0.0, -1e-3}) {
+    options.adam.lr = lr;
+    EXPECT_THROW(Train(network, objective, options), std::invalid_argument) << lr;
+  }
+  options.adam.lr = 1e-3;
+  options.adam.beta2 = 1.0;
+  EXPECT_THROW(Train(network, objective, options), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace nanotune::train
