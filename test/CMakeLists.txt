@@ -16,5 +16,15 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   target_link_libraries(test_${module} PRIVATE nanotune_services nanotune_gapmodel nanotune_quant
     nanotune_core GTest::gtest GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
   target_compile_definitions(test_${module} PRIVATE NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}")
+  # Suites that run the `nanotune` executable test the one just built, never a stale one.
+  if(module MATCHES "^(apps|core_sim|core_data)$")
+    add_dependencies(test_${module} nanotune)
+  endif()
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
+
+# libFuzzer targets: clang only, built by scripts/fuzz.sh in their own build folder.
+option(NANOTUNE_BUILD_FUZZERS "Build the libFuzzer targets of test/fuzz (clang; see scripts/fuzz.sh)" OFF)
+if(NANOTUNE_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
+endif()

@@ -6,9 +6,9 @@
 
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -23,6 +23,8 @@
 #include <nanotune_msgs/mocap_pose_t.hpp>
 #include <nanotune_msgs/odometry_t.hpp>
 #include <opencv2/imgcodecs.hpp>
+
+#include "core/util/atomic_file.h"
 
 namespace nanotune::data {
 namespace {
@@ -140,6 +142,12 @@ struct Timed {
   T value;
 };
 
+// Physical bounds of a pose: a nano-drone and its subject are within a kilometre of
+// the origin; an unwrapped yaw of 10^4 rad is ~1600 turns. Anything beyond is a
+// corrupt value (x = 1e300 would otherwise become a 300-digit MAE).
+constexpr double kMaxAbsPosition = 1000.0;
+constexpr double kMaxAbsYaw = 10000.0;
+
 bool IsFinite(const Pose4d& pose) {
   return std::isfinite(pose.x) && std::isfinite(pose.y) && std::isfinite(pose.z) &&
          std::isfinite(pose.phi);
@@ -252,19 +260,6 @@ void CheckChannels(const FlightChannels& channels) {
   }
 }
 
-// Moves `from` to `to` unless `to` exists (atomically where the file system allows).
-void RenameNoReplace(const std::string& from, const std::string& to) {
-  if (renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return;
-  if (errno == EEXIST) throw std::runtime_error("flight log " + Quoted(to) + " already exists");
-  if (errno != EINVAL && errno != ENOSYS) {
-    throw std::runtime_error("cannot rename " + Quoted(from) + " to " + Quoted(to) + ": " +
-                             std::strerror(errno));
-  }
-  // A file system without RENAME_NOREPLACE: check, then rename.
-  if (fs::exists(to)) throw std::runtime_error("flight log " + Quoted(to) + " already exists");
-  fs::rename(from, to);
-}
-
 // The lookup the reader uses on a channel's values, sorted by utime.
 template <typename T>
 std::optional<T> LatestWithin(const std::vector<Timed<T>>& series, int64_t utime) {
@@ -324,6 +319,15 @@ std::optional<Timed<Pose4d>> PoseFromMessage(const Message& message, const std::
     issues.push_back({channel, message.utime, "pose skipped: it contains NaN or infinity"});
     return std::nullopt;
   }
+  if (std::abs(message.x) > kMaxAbsPosition || std::abs(message.y) > kMaxAbsPosition ||
+      std::abs(message.z) > kMaxAbsPosition || std::abs(message.yaw) > kMaxAbsYaw) {
+    char text[160];
+    std::snprintf(text, sizeof text, "pose skipped: (%.6g m, %.6g m, %.6g m, %.6g rad) is outside the physical "
+                  "bounds |x|, |y|, |z| <= %.0f m, |yaw| <= %.0f rad", message.x, message.y, message.z,
+                  message.yaw, kMaxAbsPosition, kMaxAbsYaw);
+    issues.push_back({channel, message.utime, text});
+    return std::nullopt;
+  }
   return Timed<Pose4d>{message.utime, pose};
 }
 
@@ -335,6 +339,12 @@ void ForEachLogEvent(const std::string& path, const std::function<void(const Log
   if (!fs::is_regular_file(path, error)) {
     throw std::runtime_error("flight log " + Quoted(path) + " does not exist or is not a file");
   }
+  // A file we may not read (no permission) is unreadable, not "not an LCM log".
+  const int probe = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (probe < 0) {
+    throw std::runtime_error("flight log " + Quoted(path) + " cannot be read: " + std::strerror(errno));
+  }
+  ::close(probe);
   const int64_t file_size = static_cast<int64_t>(fs::file_size(path, error));
   if (error) throw std::runtime_error("cannot read flight log " + Quoted(path));
   if (file_size == 0) return;
@@ -379,7 +389,7 @@ void ForEachLogEvent(const std::string& path, const std::function<void(const Log
 
 struct FlightLogWriter::State {
   std::string path;
-  std::string temp_path;
+  std::unique_ptr<AtomicFile> file;  // LCM writes its temporary file; Commit() publishes it
   FlightChannels channels;
   std::unique_ptr<lcm::LogFile> log;
   int64_t samples = 0;
@@ -403,25 +413,18 @@ FlightLogWriter::FlightLogWriter(const std::string& path, const FlightChannels& 
     : state_(std::make_unique<State>()) {
   CheckChannels(channels);
   if (fs::exists(path)) throw std::runtime_error("flight log " + Quoted(path) + " already exists");
-  // A temporary name beside the final one (same file system, so the rename is atomic).
-  static std::atomic<int> writers{0};
   state_->path = path;
-  state_->temp_path =
-      path + ".partial-" + std::to_string(getpid()) + "-" + std::to_string(writers++);
+  state_->file = std::make_unique<AtomicFile>(path, Overwrite::kNo);
   state_->channels = channels;
-  state_->log = std::make_unique<lcm::LogFile>(state_->temp_path, "w");
+  state_->log = std::make_unique<lcm::LogFile>(state_->file->temporary_path(), "w");
   if (!state_->log->good()) {
     throw std::runtime_error("cannot create flight log " + Quoted(path) + " (temporary " +
-                             Quoted(state_->temp_path) + "): " + std::strerror(errno));
+                             Quoted(state_->file->temporary_path()) + "): " + std::strerror(errno));
   }
 }
 
-FlightLogWriter::~FlightLogWriter() {
-  if (state_->log) {  // not closed: discard the partial file
-    state_->log.reset();
-    std::remove(state_->temp_path.c_str());
-  }
-}
+// Not closed: the AtomicFile removes the temporary file, nothing is left behind.
+FlightLogWriter::~FlightLogWriter() { state_->log.reset(); }
 
 void FlightLogWriter::Append(const Sample& sample) {
   if (!state_->log) throw std::logic_error("FlightLogWriter::Append after Close");
@@ -447,17 +450,12 @@ void FlightLogWriter::Append(const Sample& sample) {
 void FlightLogWriter::Close() {
   if (!state_->log) throw std::logic_error("FlightLogWriter::Close called twice");
   FILE* file = state_->log->getFilePtr();
-  if (fflush(file) != 0 || ferror(file) != 0 || fsync(fileno(file)) != 0) {
+  if (fflush(file) != 0 || ferror(file) != 0) {
     throw std::runtime_error("writing flight log " + Quoted(state_->path) + " failed: " +
                              std::strerror(errno));
   }
-  state_->log.reset();  // closes the file
-  try {
-    RenameNoReplace(state_->temp_path, state_->path);
-  } catch (...) {
-    std::remove(state_->temp_path.c_str());
-    throw;
-  }
+  state_->log.reset();  // closes LCM's handle; Commit() fsyncs the file and renames it
+  state_->file->Commit();
 }
 
 int64_t FlightLogWriter::samples_written() const { return state_->samples; }

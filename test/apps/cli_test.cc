@@ -30,7 +30,7 @@ const std::string kSharedModel = std::string(NANOTUNE_SHARED_DIR) + "/models/fro
 class CliTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!fs::exists(testing_cli::NanotuneBinary())) GTEST_SKIP() << "nanotune is not built";
+    ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << "nanotune is not built";
     dir_ = fs::temp_directory_path() / ("nanotune_cli_" + std::to_string(::getpid()) + "_" +
                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(dir_);

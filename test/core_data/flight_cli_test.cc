@@ -24,7 +24,7 @@ const fs::path kNanotune = testing_cli::NanotuneBinary();
 class FlightCliTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!fs::exists(kNanotune)) GTEST_SKIP() << kNanotune << " is not built";
+    ASSERT_TRUE(fs::exists(kNanotune)) << kNanotune << " is not built";
     log_ = dir_.File("cli.lcmlog");
     WriteFlightLog(testing::SyntheticFlight(5), log_);
   }

@@ -1,5 +1,8 @@
 #include "core/data/flight_log.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -466,6 +469,47 @@ TEST(FlightLogTest, FileThatIsNotALogThrowsNamingIt) {
     EXPECT_THAT(e.what(), HasSubstr("not an LCM log"));
   }
   EXPECT_THROW(ReadFlightLog(dir.File("missing.lcmlog")), std::runtime_error);
+}
+
+TEST(FlightLogTest, PoseOutsidePhysicalBoundsIsReportedAndSkipped) {
+  ScratchDir dir;
+  const std::string path = dir.File("far.lcmlog");
+  {
+    RawLogWriter log(path);
+    for (int i = 0; i < 2; ++i) {
+      const int64_t utime = FrameUtime(i);
+      log.Write(kChannels.camera, utime, GrayFrame(utime, kFrameWidth, kFrameHeight));
+      log.Write(kChannels.odometry, utime, Odometry(utime, 1.0));
+      log.Write(kChannels.subject_mocap, utime, Mocap(utime, "subject", i == 1 ? 1e300 : 2.0, 0.0, 0.0));
+    }
+  }
+  const FlightLogReadResult read = ReadFlightLog(path);
+  ASSERT_EQ(read.flight.samples.size(), 2u);
+  EXPECT_TRUE(read.flight.samples[0].subject_truth.has_value());
+  EXPECT_FALSE(read.flight.samples[1].subject_truth.has_value());  // 1e300 m is never a label
+  ASSERT_EQ(read.issues.size(), 1u);
+  ExpectIssue(read.issues[0], kChannels.subject_mocap, FrameUtime(1), "outside the physical bounds");
+}
+
+TEST(FlightLogTest, UnreadableFileIsReportedAsUnreadable) {
+  ScratchDir dir;
+  const std::string path = dir.File("locked.lcmlog");
+  WriteFlightLog(SyntheticFlight(2), path);
+  ASSERT_EQ(::chmod(path.c_str(), 0), 0);
+  ASSERT_EQ(::chmod(dir.path().c_str(), 0755), 0);  // the folder is searchable, the file is not readable
+  // Tests often run as root, for whom permissions do not apply: read as "nobody" then.
+  const bool root = ::geteuid() == 0;
+  if (root) ASSERT_EQ(::seteuid(65534), 0);
+  std::string message;
+  try {
+    ReadFlightLog(path);
+  } catch (const std::runtime_error& e) {
+    message = e.what();
+  }
+  if (root) ASSERT_EQ(::seteuid(0), 0);
+  EXPECT_THAT(message, HasSubstr("cannot be read"));
+  EXPECT_THAT(message, HasSubstr(path));
+  EXPECT_THAT(message, ::testing::Not(HasSubstr("not an LCM log")));
 }
 
 TEST(FlightLogTest, EmptyFlightRoundTrips) {

@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -344,6 +345,67 @@ TEST(OnnxImportErrorTest, WrongBatchNormShapeIsNamed) {
   const std::string path = TempPath("wrong_bn.onnx");
   SaveProto(proto, path);
   EXPECT_THAT(ImportError(path), AllOf(HasSubstr("features.11.running_var"), HasSubstr("[32]"), HasSubstr("[64]")));
+}
+
+// The shared model with element `index` of initializer `name` set to `value`.
+std::string ModelWithValue(const std::string& name, int index, float value, const std::string& file) {
+  onnx::ModelProto proto = LoadProto(test_data::SharedModelPath());
+  bool found = false;
+  for (auto& tensor : *proto.mutable_graph()->mutable_initializer()) {
+    if (tensor.name() != name) continue;
+    std::memcpy(tensor.mutable_raw_data()->data() + index * sizeof(float), &value, sizeof(float));
+    found = true;
+  }
+  EXPECT_TRUE(found) << name;
+  const std::string path = TempPath(file);
+  SaveProto(proto, path);
+  return path;
+}
+
+TEST(OnnxImportErrorTest, NonFiniteOrAbsurdWeightsAreNamed) {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float inf = std::numeric_limits<float>::infinity();
+  EXPECT_THAT(ImportError(ModelWithValue("features.0.weight", 5, nan, "nan.onnx")),
+              AllOf(HasSubstr("features.0.weight"), HasSubstr("element 5"), HasSubstr("not a finite number")));
+  EXPECT_THAT(ImportError(ModelWithValue("fc.bias", 1, -inf, "inf.onnx")),
+              AllOf(HasSubstr("fc.bias"), HasSubstr("not a finite number")));
+  EXPECT_THAT(ImportError(ModelWithValue("features.4.weight", 0, 1e30f, "huge.onnx")),
+              AllOf(HasSubstr("features.4.weight"), HasSubstr("plausible magnitude")));
+  EXPECT_THAT(ImportError(ModelWithValue("features.1.running_var", 3, -0.5f, "negvar.onnx")),
+              AllOf(HasSubstr("features.1.running_var"), HasSubstr("element 3"), HasSubstr("never negative")));
+  EXPECT_THAT(ImportError(ModelWithValue("features.1.running_var", 0, nan, "nanvar.onnx")),
+              HasSubstr("features.1.running_var"));
+}
+
+TEST(OnnxExportTest, RefusesNonFiniteParametersAndWritesNothing) {
+  Model model = RealModel();
+  model.layers.back().bias[2] = std::numeric_limits<float>::quiet_NaN();
+  const std::string folder = TempPath("nan_export");
+  std::filesystem::remove_all(folder);
+  std::filesystem::create_directories(folder);
+  try {
+    ExportOnnx(model, folder + "/model.onnx");
+    FAIL() << "a NaN parameter must not be written";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), AllOf(HasSubstr("bias"), HasSubstr("fc"), HasSubstr("element 2")));
+  }
+  EXPECT_TRUE(std::filesystem::is_empty(folder));  // no model, no temporary file
+}
+
+TEST(OnnxExportTest, WritesNoFixedTemporaryNameAndCanRefuseToOverwrite) {
+  const std::string folder = TempPath("atomic_export");
+  std::filesystem::remove_all(folder);
+  std::filesystem::create_directories(folder);
+  const std::string path = folder + "/model.onnx";
+  { std::ofstream(path + ".tmp") << "a user's own file"; }
+  ExportOnnx(RealModel(), path);
+  std::ifstream user(path + ".tmp");
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(user), {}), "a user's own file");
+  EXPECT_THROW(ExportOnnx(RealModel(), path, Overwrite::kNo), std::runtime_error);
+  EXPECT_NO_THROW(ImportOnnx(path));
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(folder)) files += entry.is_regular_file();
+  EXPECT_EQ(files, 2);
 }
 
 TEST(OnnxImportErrorTest, NonFloatInitializerIsNamed) {

@@ -26,7 +26,7 @@ const fs::path kNanotune = testing_cli::NanotuneBinary();
 class SimulateCliTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!fs::exists(kNanotune)) GTEST_SKIP() << kNanotune << " is not built";
+    ASSERT_TRUE(fs::exists(kNanotune)) << kNanotune << " is not built";
     dir_ = fs::temp_directory_path() / ("nanotune_simulate_cli_" + std::to_string(getpid()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);

@@ -1,4 +1,9 @@
+#include <cmath>
+#include <limits>
+
 #include <gtest/gtest.h>
+
+#include "core/geometry/state_consistency.h"
 
 #include "core/data/acquisition.h"
 #include "core/nn/network.h"
@@ -97,6 +102,108 @@ TEST(FineTuneTest, StateConsistencyRunsOnPairsAndIsDeterministic) {
   EXPECT_EQ(ra.training.epochs[0].loss, rb.training.epochs[0].loss);
   const auto pa = PredictFrames(a, flight, frames), pb = PredictFrames(b, flight, frames);
   for (size_t i = 0; i < pa.size(); ++i) ASSERT_EQ(pa[i].x, pb[i].x);
+}
+
+// The state-consistency loss of a network's predictions over the pairs of `items`.
+double ScLoss(nn::Network& network, const data::Flight& flight, const FineTuneItems& items) {
+  std::vector<int> frames;
+  std::vector<geometry::PosePair> rows;
+  for (const geometry::PosePair& p : items.pairs) {
+    rows.push_back({static_cast<int>(frames.size()), static_cast<int>(frames.size()) + 1, p.odometry_ij,
+                    p.subject_motion_ij});
+    frames.push_back(p.i);
+    frames.push_back(p.j);
+  }
+  const std::vector<geometry::Pose4d> poses = PredictFrames(network, flight, frames);
+  return geometry::StateConsistencyLoss(geometry::ToRows(poses), rows).value;
+}
+
+FineTuneOptions DeterministicOptions() {
+  FineTuneOptions options;
+  options.augment = false;
+  options.dropout = false;
+  options.shuffle = false;
+  options.progress = false;
+  options.threads = 1;
+  return options;
+}
+
+TEST(FineTuneTest, StateConsistencyFineTuningLowersTheStateConsistencyLoss) {
+  const data::Flight flight = SyntheticFlight(160);
+  const std::vector<int> frames = Range(0, 160);
+  FineTuneOptions options = DeterministicOptions();
+  options.method = nn::FineTuneMode::kLastLayerOnly;
+  options.labels = LabelSetup::kScPerfect;  // true drone and subject motion: only SC pairs
+  options.epochs = 10;
+  options.lr = 1e-3;
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 4));
+  const FineTuneItems items = BuildFineTuneItems(flight, frames, options);
+  ASSERT_TRUE(items.task.empty());
+  ASSERT_GT(items.pairs.size(), 100u);
+  const double before = ScLoss(network, flight, items);
+  const FineTuneReport report = FineTune(network, flight, frames, options);
+  const double after = ScLoss(network, flight, items);
+  // Gradient descent on L_sc itself: the pairs' residual must fall, and the trainer's
+  // reported epoch loss too.
+  EXPECT_LT(after, 0.8 * before) << before << " -> " << after;
+  EXPECT_LT(report.training.epochs.back().loss, report.training.epochs.front().loss);
+}
+
+// With plain SGD and the whole set in one batch, one step moves the parameters by
+// -lr (g_task + lambda_sc g_sc): lambda 0 is the task gradient alone, lambda 2 adds
+// twice the state-consistency part that lambda 1 adds.
+TEST(FineTuneTest, LambdaScWeighsTheStateConsistencyGradient) {
+  const data::Flight flight = SyntheticFlight(600);
+  const std::vector<int> frames = Range(0, 512);
+  FineTuneOptions options = DeterministicOptions();
+  options.method = nn::FineTuneMode::kLastLayerOnly;
+  options.labels = LabelSetup::kT32Sc128;
+  options.epochs = 1;
+  options.batch_size = 1000;  // one batch: every task item and pair
+  options.optimizer = OptimizerKind::kSgd;
+  options.lr = 0.05;
+  const nn::Model start = nn::InitModel(nn::FrontnetSpec(), 6);
+  const int fc = start.spec.IndexOf("fc");
+  auto step = [&](double lambda) {
+    options.lambda_sc = lambda;
+    nn::Network network(start);
+    FineTune(network, flight, frames, options);
+    std::vector<double> delta;
+    const nn::Tensor& w = network.model().layers[fc].weight;
+    for (int64_t k = 0; k < w.size(); ++k) delta.push_back(double{w[k]} - start.layers[fc].weight[k]);
+    return delta;
+  };
+  const std::vector<double> d0 = step(0.0), d1 = step(1.0), d2 = step(2.0);
+  double largest_sc = 0.0, largest_task = 0.0;
+  for (size_t k = 0; k < d0.size(); ++k) {
+    largest_sc = std::max(largest_sc, std::abs(d1[k] - d0[k]));
+    largest_task = std::max(largest_task, std::abs(d0[k]));
+  }
+  ASSERT_GT(largest_sc, 1e-4);    // the SC part moves the weights...
+  ASSERT_GT(largest_task, 1e-4);  // ...and so does the task part
+  const double tolerance = 1e-3 * largest_sc + 1e-7;  // float rounding of the weights
+  for (size_t k = 0; k < d0.size(); ++k) {
+    ASSERT_NEAR(d2[k] - d0[k], 2.0 * (d1[k] - d0[k]), tolerance) << "weight " << k;
+  }
+}
+
+TEST(FineTuneTest, NonFiniteOptionsAreRefusedBeforeAnyWork) {
+  const data::Flight flight = SyntheticFlight(100);
+  const std::vector<int> frames = Range(0, 100);
+  for (double bad : {std::nan(""), std::numeric_limits<double>::infinity(), -1.0}) {
+    FineTuneOptions options = DeterministicOptions();
+    options.lambda_sc = bad;
+    EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument) << bad;
+    options = DeterministicOptions();
+    options.lr = bad;
+    EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument) << bad;
+    options = DeterministicOptions();
+    options.dt_s = bad;
+    EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument) << bad;
+  }
+  FineTuneOptions options = DeterministicOptions();
+  options.beta2 = 1.0;
+  EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument);
 }
 
 }  // namespace

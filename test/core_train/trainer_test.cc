@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include <gtest/gtest.h>
@@ -127,7 +128,7 @@ TEST(TrainerTest, RejectsNonFiniteLearningRatesAndBetasBeforeAnyWork) {
   RandomObjective objective(4, 5);
   TrainerOptions options;
   options.progress = false;
-  for (double lr : {std::nan(""), INFINITY, 0.0, -1e-3}) {
+  for (double lr : {std::nan(""), std::numeric_limits<double>::infinity(), 0.0, -1e-3}) {
     options.adam.lr = lr;
     EXPECT_THROW(Train(network, objective, options), std::invalid_argument) << lr;
   }

@@ -1,6 +1,8 @@
 #include "gapmodel/time_model.h"
 
 #include <cmath>
+#include <tuple>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -45,6 +47,36 @@ TEST(TimeModelTest, EveryTableTwoTimeWithinFivePercent) {
   EXPECT_EQ(checked, 16);
   EXPECT_LT(PaperCalibration().max_abs_relative_error, 0.05);
   EXPECT_EQ(PaperCalibration().relative_errors.size(), 16u);
+}
+
+// Leave-one-out: fitted on 15 of Table II's 16 times, the model predicts the 16th
+// within 5%, for each of the 16 (a fit that only memorised its inputs would not).
+TEST(TimeModelTest, EachTableTwoTimeIsPredictedWithinFivePercentWhenLeftOutOfTheFit) {
+  const nn::ModelSpec spec = nn::FrontnetSpec();
+  const Chip gap9 = BuiltinChip("gap9"), gap8 = BuiltinChip("gap8");
+  std::vector<TimingObservation> all;
+  std::vector<StepCost> steps;
+  for (const PaperTimes& t : kTimes) {
+    const StepCost step = ComputeStepCost(spec, t.mode);
+    for (const auto& [frames, s9, s8] : {std::tuple{512, t.gap9_512, t.gap8_512}, {128, t.gap9_128, t.gap8_128}}) {
+      all.push_back({step.macs, frames, 5, gap9, static_cast<double>(s9)});
+      steps.push_back(step);
+      all.push_back({step.macs, frames, 5, gap8, static_cast<double>(s8)});
+      steps.push_back(step);
+    }
+  }
+  ASSERT_EQ(all.size(), 16u);
+  for (size_t left_out = 0; left_out < all.size(); ++left_out) {
+    std::vector<TimingObservation> rest;
+    for (size_t k = 0; k < all.size(); ++k) {
+      if (k != left_out) rest.push_back(all[k]);
+    }
+    const Calibration fit = Calibrate(rest);
+    const TimingObservation& o = all[left_out];
+    const double predicted = EstimateRun(steps[left_out], o.frames, o.epochs, 0, o.chip, fit.model).seconds;
+    EXPECT_NEAR(predicted / o.seconds, 1.0, 0.05)
+        << "left out #" << left_out << ": " << o.chip.name << ", " << o.frames << " frames";
+  }
 }
 
 TEST(TimeModelTest, CalibratedRatesArePhysicallyPlausible) {

@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets of test/fuzz with clang (ASan + UBSan, the whole project
+# instrumented) in build-fuzz/, then runs each for SECONDS (default 20) from a seed
+# corpus made with nanotune itself. Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
+# A crash leaves its input in build-fuzz/crashes/<target>/ and fails the script.
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+seconds="${1:-20}"
+shift || true
+targets=("$@")
+[ ${#targets[@]} -gt 0 ] || targets=(onnx_import_fuzz flight_log_fuzz png_folder_fuzz)
+build="$root/build-fuzz"
+"$root/scripts/install_deps.sh"
+launcher=()
+command -v ccache > /dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+flags="-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -O1 -g"
+cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
+  -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ "${launcher[@]}" \
+  -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS_RELEASE="-DNDEBUG" \
+  -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
+  -DNANOTUNE_BUILD_FUZZERS=ON -DNANOTUNE_NATIVE=OFF > "$build.cmake.log"
+cmake --build "$build" -j "$(nproc)" --target nanotune "${targets[@]}"
+
+# Seeds: a real model, a short simulated flight and its PNG frames.
+corpus="$build/corpus"
+if [ ! -d "$corpus/png_folder_fuzz" ]; then
+  mkdir -p "$corpus"/{onnx_import_fuzz,flight_log_fuzz,png_folder_fuzz}
+  cp "$root/models/frontnet_sim.onnx" "$corpus/onnx_import_fuzz/"
+  "$build/apps/nanotune" simulate --duration 2 --rate 2 --threads 1 --out "$corpus/flight_log_fuzz/seed.lcmlog" > /dev/null
+  "$build/apps/nanotune" flight frames "$corpus/flight_log_fuzz/seed.lcmlog" --out "$corpus/png_folder_fuzz" > /dev/null
+fi
+export ASAN_OPTIONS="detect_leaks=1:allocator_may_return_null=1"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+status=0
+for target in "${targets[@]}"; do
+  crashes="$build/crashes/$target"
+  mkdir -p "$crashes" "$build/work/$target"
+  echo "fuzz: $target for ${seconds}s"
+  start=$(date +%s)
+  # The seed corpus stays read-only; new inputs go to work/<target>.
+  if ! "$build/test/fuzz/$target" -max_total_time="$seconds" -rss_limit_mb=2048 -max_len=1500000 \
+      -timeout=10 -print_final_stats=1 -artifact_prefix="$crashes/" \
+      "$build/work/$target" "$corpus/$target" > "$build/$target.log" 2>&1; then
+    status=1
+    echo "fuzz: $target FAILED (log: $build/$target.log, input in $crashes/)"
+    tail -30 "$build/$target.log"
+  fi
+  echo "fuzz: $target done in $(( $(date +%s) - start ))s: $(grep -Eo 'stat::number_of_executed_units: *[0-9]+' "$build/$target.log" | grep -Eo '[0-9]+$' || echo '?') runs"
+done
+exit $status

@@ -1,0 +1,251 @@
+// Bad input never becomes a silent wrong answer, a crash or lost data (issue 9), end
+// to end through the built `nanotune`: bounded flags with plain-number messages,
+// strict seeds, memory checked before allocating, outputs that are never inputs,
+// early errors, non-finite models refused, and a written model that evaluates to
+// what the command reported.
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <regex>
+#include <sstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <onnx/onnx_pb.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/data/acquisition.h"
+#include "core/data/flight_log.h"
+#include "core/nn/onnx_io.h"
+#include "core/report/csv.h"
+#include "core/sim/simulator.h"
+#include "core/train/finetune.h"
+#include "test/common/cli_runner.h"
+
+namespace nanotune {
+namespace {
+
+namespace fs = std::filesystem;
+using testing_cli::RunNanotune;
+
+std::string Read(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+const std::string kSharedModel = std::string(NANOTUNE_SHARED_DIR) + "/models/frontnet160x32.onnx";
+
+std::string Q(const std::string& path) { return "'" + path + "'"; }
+
+class RobustnessTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    folder_ = new fs::path(fs::temp_directory_path() / ("nanotune_robust_" + std::to_string(::getpid())));
+    fs::remove_all(*folder_);
+    fs::create_directories(*folder_);
+    sim::FlightSpec spec;
+    spec.domain = sim::Domain::kField;
+    spec.subject = 1;
+    spec.duration_s = 40.0;
+    spec.rate_hz = 4.0;
+    spec.seed = 5;
+    data::WriteFlightLog(sim::SimulateFlight(spec), (*folder_ / "flight.lcmlog").string());
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*folder_);
+    delete folder_;
+  }
+  void SetUp() override {
+    // A missing binary is a failure, never a silent skip (the targets depend on it).
+    ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is not built";
+    dir_ = *folder_ / ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    fs::create_directories(dir_);
+  }
+  std::string P(const std::string& name) const { return (dir_ / name).string(); }
+  static std::string Flight() { return (*folder_ / "flight.lcmlog").string(); }
+  // Runs nanotune; returns its exit status, stdout and stderr in out_ / err_.
+  int Run(const std::string& args) {
+    const int status = RunNanotune(args, P("stdout"), P("stderr"));
+    out_ = Read(P("stdout"));
+    err_ = Read(P("stderr"));
+    return status;
+  }
+  std::string Finetune() const {
+    return "finetune --model " + Q(kSharedModel) + " --flight " + Q(Flight()) +
+           " --method fc --epochs 1 --labels ideal --size 20 --duration 10 --rate 2 --gap 8 --threads 1";
+  }
+
+  static fs::path* folder_;
+  fs::path dir_;
+  std::string out_, err_;
+};
+fs::path* RobustnessTest::folder_ = nullptr;
+
+TEST_F(RobustnessTest, NumericFlagsNameTheFlagAndTheRangeInPlainNumbers) {
+  struct Case {
+    std::string args, flag, range;
+  };
+  const std::vector<Case> cases = {
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --size 0", "--size", "1..1000000"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --epochs -1", "--epochs", "1..100000"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --lr nan", "--lr", "greater than 0 and at most 1"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --lr 1e6", "--lr", "at most 1"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --lambda-sc inf", "--lambda-sc", "at least 0 and at most 1000"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --lambda-sc -1", "--lambda-sc", "at least 0"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --rate 1e9", "--rate", "at most 1000"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --betas 0.9,1", "--betas", "less than 1"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --threads 65536", "--threads", "1..256"},
+      {"evaluate --model " + Q(kSharedModel) + " --flight " + Q(Flight()) + " --threads 0", "--threads", "1..256"},
+      {"simulate --duration inf --out " + Q(P("f.lcmlog")), "--duration", "at most 1000000000"},
+      {"simulate --seed -1 --out " + Q(P("f.lcmlog")), "--seed", "0..18446744073709551615"},
+      {"simulate --seed 18446744073709551616 --out " + Q(P("f.lcmlog")), "--seed", "0..18446744073709551615"},
+      {"simulate --seed 1e23 --out " + Q(P("f.lcmlog")), "--seed", "0..18446744073709551615"},
+      {"simulate --threads 100000 --out " + Q(P("f.lcmlog")), "--threads", "0..256"},
+      {"bench infer --batch 100000", "--batch", "1..65536"},
+      {"bench train --frames 2147483647", "--frames", "1..100000000"},
+      {"plan --energy nan", "--energy", "greater than 0"},
+      {"plan --top -1", "--top", "1..1000000"},
+      {"plan --sizes 0", "--sizes", "1..1000000"},
+      {"experiment table1 --data . --out . --subjects 1,x", "--subjects", "1..3"},
+  };
+  for (const Case& c : cases) {
+    EXPECT_NE(Run(c.args), 0) << c.args;
+    EXPECT_NE(err_.find(c.flag), std::string::npos) << c.args << "\n" << err_;
+    EXPECT_NE(err_.find(c.range), std::string::npos) << c.args << "\n" << err_;
+    EXPECT_EQ(err_.find("179769313"), std::string::npos) << err_;  // never DBL_MAX in 310 digits
+  }
+  EXPECT_FALSE(fs::exists(P("f.lcmlog")));
+  EXPECT_FALSE(fs::exists(P("m.onnx")));
+}
+
+TEST_F(RobustnessTest, RequestsBeyondTheMachinesMemoryFailBeforeAllocatingSayingHowMuch) {
+  EXPECT_EQ(Run("simulate --duration 1e8 --out " + Q(P("f.lcmlog"))), 1);
+  EXPECT_NE(err_.find("GiB"), std::string::npos) << err_;
+  EXPECT_NE(err_.find("this machine has"), std::string::npos) << err_;
+  EXPECT_FALSE(fs::exists(P("f.lcmlog")));
+  EXPECT_EQ(Run("bench infer --batch 65536 --seconds 0.1"), 1);
+  EXPECT_NE(err_.find("would need"), std::string::npos) << err_;
+}
+
+TEST_F(RobustnessTest, AnOutputIsNeverAnInputWhateverTheFlags) {
+  const std::string flight_before = Read(Flight());
+  fs::copy_file(kSharedModel, P("model.onnx"));
+  EXPECT_NE(Run(Finetune() + " --out " + Q(Flight()) + " --force"), 0);
+  EXPECT_NE(err_.find("is also an input"), std::string::npos) << err_;
+  EXPECT_EQ(Read(Flight()), flight_before);
+  // Through another spelling of the same path.
+  EXPECT_NE(Run(Finetune() + " --out " + Q(Flight() + "/../flight.lcmlog") + " --force"), 0);
+
+  fs::create_directories(dir_ / "frames");
+  cv::imwrite(P("frames/a.png"), cv::Mat(96, 160, CV_8UC1, cv::Scalar(90)));
+  const std::string image_before = Read(P("frames/a.png"));
+  EXPECT_NE(Run("predict --model " + Q(P("model.onnx")) + " --images " + Q(P("frames")) + " --out " +
+                Q(P("frames/a.png")) + " --force"),
+            0);
+  EXPECT_NE(err_.find("is also an input"), std::string::npos) << err_;
+  EXPECT_EQ(Read(P("frames/a.png")), image_before);
+  EXPECT_NE(Run("predict --model " + Q(P("model.onnx")) + " --images " + Q(P("frames")) + " --out " +
+                Q(P("model.onnx")) + " --force"),
+            0);
+  EXPECT_EQ(Read(P("model.onnx")), Read(kSharedModel));
+}
+
+TEST_F(RobustnessTest, ErrorsComeBeforeAnyWork) {
+  // A missing output folder, or a bad option, fails before the baseline evaluation.
+  EXPECT_NE(Run(Finetune() + " --out " + Q(P("no_such_folder/m.onnx"))), 0);
+  EXPECT_NE(err_.find("does not exist"), std::string::npos) << err_;
+  EXPECT_EQ(out_.find("before fine-tuning"), std::string::npos) << out_;
+  EXPECT_NE(Run(Finetune() + " --out " + Q(P("m.onnx")) + " --lambda-sc -1"), 0);
+  EXPECT_EQ(out_.find("before fine-tuning"), std::string::npos) << out_;
+  EXPECT_NE(Run("simulate --duration 5 --out " + Q(P("no_such_folder/f.lcmlog"))), 0);
+  EXPECT_NE(err_.find("does not exist"), std::string::npos) << err_;
+  EXPECT_EQ(err_.find("frames/s"), std::string::npos) << err_;  // nothing was rendered
+}
+
+TEST_F(RobustnessTest, ModelsWithNonFiniteWeightsAreRefusedNamingTheInitializer) {
+  onnx::ModelProto proto;
+  {
+    std::ifstream in(kSharedModel, std::ios::binary);
+    ASSERT_TRUE(proto.ParseFromIstream(&in));
+  }
+  for (auto& tensor : *proto.mutable_graph()->mutable_initializer()) {
+    if (tensor.name() != "features.0.weight") continue;
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    std::memcpy(tensor.mutable_raw_data()->data(), &nan, sizeof nan);
+  }
+  {
+    std::ofstream out(P("nan.onnx"), std::ios::binary);
+    ASSERT_TRUE(proto.SerializeToOstream(&out));
+  }
+  EXPECT_EQ(Run("evaluate --json --model " + Q(P("nan.onnx")) + " --flight " + Q(Flight())), 1);
+  EXPECT_NE(err_.find("features.0.weight"), std::string::npos) << err_;
+  EXPECT_EQ(out_.find("mae"), std::string::npos) << out_;
+  EXPECT_NE(Run(Finetune() + " --model " + Q(P("nan.onnx")) + " --out " + Q(P("m.onnx"))), 0);
+  EXPECT_FALSE(fs::exists(P("m.onnx")));
+}
+
+TEST_F(RobustnessTest, PredictQuotesFileNamesInItsCsv) {
+  fs::create_directories(dir_ / "frames");
+  const std::string odd = "a,\"b\".png";
+  cv::imwrite(P("frames/" + odd), cv::Mat(96, 160, CV_8UC1, cv::Scalar(120)));
+  cv::imwrite(P("frames/plain.png"), cv::Mat(96, 160, CV_8UC1, cv::Scalar(60)));
+  ASSERT_EQ(Run("predict --model " + Q(kSharedModel) + " --images " + Q(P("frames")) + " --out " + Q(P("p.csv"))), 0)
+      << err_;
+  const report::CsvTable table = report::ReadCsv(P("p.csv"));
+  ASSERT_EQ(table.rows.size(), 2u);
+  EXPECT_EQ(table.dropped_lines, 0);
+  EXPECT_EQ(table.rows[0][0], odd);
+  EXPECT_EQ(table.rows[1][0], "plain.png");
+  for (const auto& row : table.rows) EXPECT_TRUE(std::isfinite(std::stod(row[1])));
+  // No temporary file is left beside the output.
+  int files = 0;
+  for (const auto& entry : fs::directory_iterator(dir_)) files += entry.is_regular_file();
+  EXPECT_EQ(files, 3);  // p.csv, stdout, stderr
+}
+
+TEST_F(RobustnessTest, JsonOfANonUtf8FileNameIsPrintedNotThrown) {
+  const std::string name = P("flight-\xff\xfe.lcmlog");
+  fs::copy_file(Flight(), name);
+  ASSERT_EQ(Run("flight info --json " + Q(name)), 0) << err_;
+  EXPECT_NO_THROW((void)nlohmann::json::parse(out_)) << out_;
+  ASSERT_EQ(Run("evaluate --json --threads 1 --model " + Q(kSharedModel) + " --flight " + Q(name)), 0) << err_;
+  const auto eval = nlohmann::json::parse(out_);
+  EXPECT_NE(eval["flight"].get<std::string>().find("\xEF\xBF\xBD"), std::string::npos);  // U+FFFD
+}
+
+// The model finetune writes loads back and evaluates, on the test part it reported
+// on, to the MAE it printed.
+TEST_F(RobustnessTest, TheWrittenModelEvaluatesToWhatFinetuneReported) {
+  ASSERT_EQ(Run(Finetune() + " --seed 3 --out " + Q(P("m.onnx"))), 0) << err_;
+  std::smatch match;
+  ASSERT_TRUE(std::regex_search(out_, match, std::regex("after fine-tuning +MAE ([0-9.]+)"))) << out_;
+  const double printed = std::stod(match[1]);
+  const data::Flight flight = data::ReadFlightLog(Flight()).flight;
+  const data::AcquisitionOptions acquisition{.duration_s = 10, .rate_hz = 2, .size = 20, .gap_frames = 8,
+                                             .folds = 3, .seed = 3};
+  const data::FineTuneSplit split = data::AcquireFineTuneFolds(flight, acquisition).at(0);
+  nn::Network network(nn::ImportOnnx(P("m.onnx")));
+  const double mae = train::Evaluate(network, flight, split.test).mean_mae;
+  EXPECT_NEAR(mae, printed, 0.0005 + 1e-9);
+  // and it differs from the start model's (the fine-tuning did something).
+  nn::Network start(nn::ImportOnnx(kSharedModel));
+  EXPECT_NE(train::Evaluate(start, flight, split.test).mean_mae, mae);
+}
+
+TEST_F(RobustnessTest, BenchmarksNameThemselvesWithOneKey) {
+  ASSERT_EQ(Run("bench infer --seconds 0.05 --threads 1"), 0) << err_;
+  EXPECT_EQ(nlohmann::json::parse(out_)["benchmark"], "infer");
+  ASSERT_EQ(Run("bench train --frames 8 --batch 8 --epochs 1 --threads 1 --method fc"), 0) << err_;
+  EXPECT_EQ(nlohmann::json::parse(out_)["benchmark"], "train");
+  ASSERT_EQ(Run("bench simulate --frames 2 --threads 1"), 0) << err_;
+  EXPECT_EQ(nlohmann::json::parse(out_)["benchmark"], "simulate");
+}
+
+}  // namespace
+}  // namespace nanotune
