@@ -8,7 +8,7 @@ packages=(
   libonnx-dev libprotobuf-dev protobuf-compiler
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev
-  clang libclang-rt-14-dev  # libFuzzer and the sanitizer runtimes for scripts/fuzz.sh
+  clang libclang-rt-14-dev libomp-14-dev  # clang, libFuzzer, sanitizer runtimes, OpenMP: scripts/fuzz.sh
 )
 missing=()
 for p in "${packages[@]}"; do

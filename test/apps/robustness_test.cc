@@ -3,10 +3,18 @@
 // strict seeds, memory checked before allocating, outputs that are never inputs,
 // early errors, non-finite models refused, and a written model that evaluates to
 // what the command reported.
+#ifndef ONNX_ML
+#define ONNX_ML 1
+#endif
+#ifndef ONNX_NAMESPACE
+#define ONNX_NAMESPACE onnx
+#endif
+
 #include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
