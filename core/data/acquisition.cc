@@ -69,12 +69,17 @@ void ValidateOptions(const Flight& flight, const AcquisitionOptions& o) {
     throw std::invalid_argument("max fine-tune fraction must be in (0, 1], got " +
                                 Num(o.max_finetune_fraction));
   }
-  const int max_size = static_cast<int>(std::floor(o.rate_hz * o.duration_s + 1e-9));
+  if (!std::isfinite(o.duration_s) || !std::isfinite(o.rate_hz)) {
+    throw std::invalid_argument("fine-tune duration and rate must be finite, got " + Num(o.duration_s) + " s and " +
+                                Num(o.rate_hz) + " Hz");
+  }
+  // In double: rate x duration can exceed any int (1e9 Hz x 128 s).
+  const double max_size = std::floor(o.rate_hz * o.duration_s + 1e-9);
   if (o.size > max_size) {
     throw std::invalid_argument(
         "fine-tune set size " + std::to_string(o.size) + " exceeds rate x duration = " +
-        Num(o.rate_hz) + " Hz x " + Num(o.duration_s) + " s = " + std::to_string(max_size) +
-        " frames; use a size <= " + std::to_string(max_size) + ", a duration >= " +
+        Num(o.rate_hz) + " Hz x " + Num(o.duration_s) + " s = " + Num(max_size) +
+        " frames; use a size <= " + Num(max_size) + ", a duration >= " +
         Num(o.size / o.rate_hz) + " s or a rate >= " + Num(o.size / o.duration_s) + " Hz");
   }
   const double flight_rate = FlightFrameRate(flight);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -147,6 +148,18 @@ TEST(AcquisitionTest, ImpossibleRequestsSayWhatIsPossible) {
   // Start 688 ends at the last frame (1199); start 689 would need a frame at 300 s.
   EXPECT_NO_THROW(AcquireFineTuneSplit(flight, AcquisitionOptions{}, 688));
   EXPECT_THROW(AcquireFineTuneSplit(flight, AcquisitionOptions{}, 689), std::invalid_argument);
+}
+
+TEST(AcquisitionTest, HugeRatesAndDurationsDoNotOverflowTheSizeCheck) {
+  const Flight flight = MakeFlight(1200, 4.0);
+  AcquisitionOptions fast;
+  fast.rate_hz = 1e9;  // 1e9 Hz x 128 s overflows an int: the size check must not wrap
+  EXPECT_THAT([&] { AcquireFineTuneFolds(flight, fast); },
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  ::testing::AllOf(HasSubstr("rate <= 4 Hz"), ::testing::Not(HasSubstr("-2147483648")))));
+  AcquisitionOptions endless;
+  endless.duration_s = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(AcquireFineTuneFolds(flight, endless), std::invalid_argument);
 }
 
 TEST(AcquisitionTest, PairsAreDtApartInsideTheFineTuneSet) {
