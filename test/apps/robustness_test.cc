@@ -246,6 +246,22 @@ TEST_F(RobustnessTest, TheWrittenModelEvaluatesToWhatFinetuneReported) {
   EXPECT_NE(train::Evaluate(start, flight, split.test).mean_mae, mae);
 }
 
+TEST_F(RobustnessTest, FinetuneTakesThePyTorchOptimizerOptionsAndAFixedSegment) {
+  ASSERT_EQ(Run(Finetune() + " --optimizer adam --betas 0.8,0.99 --eps 1e-7 --segment-start 12 --out " +
+                Q(P("adam.onnx"))),
+            0)
+      << err_;
+  EXPECT_NE(out_.find("from [12, "), std::string::npos) << out_;
+  ASSERT_EQ(Run(Finetune() + " --optimizer sgd --lr 0.001 --momentum 0.9 --segment-start 12 --out " +
+                Q(P("sgd.onnx"))),
+            0)
+      << err_;
+  EXPECT_NE(Read(P("adam.onnx")), Read(P("sgd.onnx")));  // the optimizer was used
+  EXPECT_NE(Run(Finetune() + " --betas 0.9 --out " + Q(P("x.onnx"))), 0);  // two values needed
+  EXPECT_NE(Run(Finetune() + " --optimizer rmsprop --out " + Q(P("x.onnx"))), 0);
+  EXPECT_NE(err_.find("rmsprop"), std::string::npos) << err_;
+}
+
 TEST_F(RobustnessTest, BenchmarksNameThemselvesWithOneKey) {
   ASSERT_EQ(Run("bench infer --seconds 0.05 --threads 1"), 0) << err_;
   EXPECT_EQ(nlohmann::json::parse(out_)["benchmark"], "infer");
