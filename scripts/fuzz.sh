@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer targets of test/fuzz with clang (ASan + UBSan, the whole project
-# instrumented) in build-fuzz/, then runs each for SECONDS (default 20) from a seed
-# corpus made with nanotune itself. Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
+# instrumented) in build-fuzz/, then runs each for SECONDS (default 20) from the seed
+# corpus in test/fuzz/corpus/. Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
 # A crash leaves its input in build-fuzz/crashes/<target>/ and fails the script.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -19,28 +19,28 @@ cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS_RELEASE="-DNDEBUG" \
   -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
   -DNANOTUNE_BUILD_FUZZERS=ON -DNANOTUNE_NATIVE=OFF > "$build.cmake.log"
-cmake --build "$build" -j "$(nproc)" --target nanotune "${targets[@]}"
+cmake --build "$build" -j "$(nproc)" --target "${targets[@]}"
 
-# Seeds: a real model, a short simulated flight and its PNG frames.
-corpus="$build/corpus"
-if [ ! -d "$corpus/png_folder_fuzz" ]; then
-  mkdir -p "$corpus"/{onnx_import_fuzz,flight_log_fuzz,png_folder_fuzz}
-  cp "$root/models/frontnet_sim.onnx" "$corpus/onnx_import_fuzz/"
-  "$build/apps/nanotune" simulate --duration 2 --rate 2 --threads 1 --out "$corpus/flight_log_fuzz/seed.lcmlog" > /dev/null
-  "$build/apps/nanotune" flight frames "$corpus/flight_log_fuzz/seed.lcmlog" --out "$corpus/png_folder_fuzz" > /dev/null
-fi
+# Seeds (read-only): test/fuzz/corpus/<target>/ (a 1 s simulated flight and its PNG
+# frames, made with `nanotune simulate` and `nanotune flight frames`) and the shipped
+# model; new inputs go to build-fuzz/work/<target>/.
+corpus="$root/test/fuzz/corpus"
+mkdir -p "$build/seeds/onnx_import_fuzz"
+cp -n "$root/models/frontnet_sim.onnx" "$build/seeds/onnx_import_fuzz/" 2> /dev/null || true
 export ASAN_OPTIONS="detect_leaks=1:allocator_may_return_null=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 status=0
 for target in "${targets[@]}"; do
   crashes="$build/crashes/$target"
-  mkdir -p "$crashes" "$build/work/$target"
+  mkdir -p "$crashes" "$build/work/$target" "$corpus/$target" "$build/seeds/$target"
   echo "fuzz: $target for ${seconds}s"
   start=$(date +%s)
-  # The seed corpus stays read-only; new inputs go to work/<target>.
-  if ! "$build/test/fuzz/$target" -max_total_time="$seconds" -rss_limit_mb=2048 -max_len=1500000 \
+  # The ONNX seed is a 1.2 MB model; logs and PNGs stay small so runs stay fast.
+  max_len=65536
+  [ "$target" = onnx_import_fuzz ] && max_len=1500000
+  if ! "$build/test/fuzz/$target" -max_total_time="$seconds" -rss_limit_mb=2048 -max_len="$max_len" \
       -timeout=10 -print_final_stats=1 -artifact_prefix="$crashes/" \
-      "$build/work/$target" "$corpus/$target" > "$build/$target.log" 2>&1; then
+      "$build/work/$target" "$corpus/$target" "$build/seeds/$target" > "$build/$target.log" 2>&1; then
     status=1
     echo "fuzz: $target FAILED (log: $build/$target.log, input in $crashes/)"
     tail -30 "$build/$target.log"
