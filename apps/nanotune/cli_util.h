@@ -65,7 +65,7 @@ inline CLI::Validator IntegerIn(int64_t lo, int64_t hi) {
         }
         return {};
       },
-      "INT in " + range, "IntegerIn");
+      range, "IntegerIn");
 }
 
 // A real number in [lo, hi]; `lo_excluded` / `hi_excluded` open either end (a rate is
@@ -82,7 +82,7 @@ inline CLI::Validator RealIn(double lo, double hi, bool lo_excluded = false, boo
         }
         return {};
       },
-      "NUMBER " + range, "RealIn");
+      (lo_excluded ? "(" : "[") + PlainNumber(lo) + ", " + PlainNumber(hi) + (hi_excluded ? ")" : "]"), "RealIn");
 }
 
 // A number > 0 and at most `hi`.
