@@ -10,6 +10,7 @@ shift || true
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=(onnx_import_fuzz flight_log_fuzz png_folder_fuzz)
 build="$root/build-fuzz"
+mkdir -p "$build"
 "$root/scripts/install_deps.sh"
 launcher=()
 command -v ccache > /dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
@@ -18,7 +19,7 @@ cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ "${launcher[@]}" \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS_RELEASE="-DNDEBUG" \
   -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
-  -DNANOTUNE_BUILD_FUZZERS=ON -DNANOTUNE_NATIVE=OFF > "$build.cmake.log"
+  -DNANOTUNE_BUILD_FUZZERS=ON -DNANOTUNE_NATIVE=OFF > "$build/cmake.log"
 cmake --build "$build" -j "$(nproc)" --target "${targets[@]}"
 
 # Seeds (read-only): test/fuzz/corpus/<target>/ (a 1 s simulated flight and its PNG

@@ -5,11 +5,12 @@
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="$root/build-asan"
+mkdir -p "$build"
 "$root/scripts/install_deps.sh"
 launcher=()
 command -v ccache > /dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
 cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1 -DNDEBUG" \
-  -DCMAKE_C_FLAGS_RELEASE="-O1 -DNDEBUG" -DNANOTUNE_SANITIZE=ON "${launcher[@]}" > "$build.cmake.log"
+  -DCMAKE_C_FLAGS_RELEASE="-O1 -DNDEBUG" -DNANOTUNE_SANITIZE=ON "${launcher[@]}" > "$build/cmake.log"
 cmake --build "$build" -j "$(nproc)"
 cd "$build"
 # OpenMP's thread pool and LCM's globals are not leaks of ours.
