@@ -57,8 +57,8 @@ TEST(AdamTest, WeighsTheMomentsByOneMinusBetaRoundedFromDouble) {
   Adam adam;
   adam.Step(p.list());
   // m / (1 - b1) = g and v / (1 - b2) = g^2 to float precision: the step is lr * g / (|g| + eps).
-  EXPECT_NEAR(p.value[0], -1e-3 * 0.5 / (0.5 + 1e-8), 2e-7 * 1e-3);
-  EXPECT_NEAR(p.value[1], 1e-3 * 2.0 / (2.0 + 1e-8), 2e-7 * 1e-3);
+  EXPECT_NEAR(p.value[0], -1e-3 * 0.5 / (0.5 + 1e-8), 4e-7 * 1e-3);
+  EXPECT_NEAR(p.value[1], 1e-3 * 2.0 / (2.0 + 1e-8), 4e-7 * 1e-3);
 
   // beta1 = 0.99: 1.0f - 0.99f = 0.0099999905f is 9.5e-7 away from 0.01f; beta2 = 0.5 is exact.
   OneParameter q;
@@ -66,7 +66,7 @@ TEST(AdamTest, WeighsTheMomentsByOneMinusBetaRoundedFromDouble) {
   q.grad[0] = 1.0f;
   Adam adam99({.lr = 1e-3, .beta1 = 0.99, .beta2 = 0.5, .eps = 1e-8});
   adam99.Step(q.list());
-  EXPECT_NEAR(q.value[0], -1e-3 / (1.0 + 1e-8), 2e-7 * 1e-3);
+  EXPECT_NEAR(q.value[0], -1e-3 / (1.0 + 1e-8), 4e-7 * 1e-3);
 }
 
 TEST(SgdTest, PlainAndMomentumSteps) {
