@@ -10,6 +10,7 @@ packages=(
   libcli11-dev nlohmann-json3-dev
   libssl-dev openmpi-bin libopenmpi-dev
   zlib1g-dev binutils  # quant: CRC-32 of the .ntq file; objdump for the no-float test
+  clang libclang-rt-14-dev libomp-14-dev  # clang, libFuzzer, sanitizer runtimes, OpenMP: scripts/fuzz.sh
 )
 missing=()
 for p in "${packages[@]}"; do

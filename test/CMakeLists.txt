@@ -27,8 +27,8 @@ set(NANOTUNE_TEST_HELPERS_quant nanotune::sim opencv_dnn)  # flights to calibrat
 # (OpenCV's dnn runs our ONNX export), or higher modules that write a real input file
 set(NANOTUNE_TEST_HELPERS_core_nn opencv_dnn opencv_imgcodecs)
 set(NANOTUNE_TEST_HELPERS_gapmodel nanotune::experiments)  # a real results.csv for plan --results
-# runs the executable; makes its input flights with the simulator
-set(NANOTUNE_TESTED_apps nanotune::sim)
+# runs the executable; makes its input flights with the simulator, checks what it wrote
+set(NANOTUNE_TESTED_apps nanotune::sim nanotune::train)
 
 file(GLOB NANOTUNE_TEST_DIRS LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(dir ${NANOTUNE_TEST_DIRS})
@@ -75,6 +75,12 @@ if(TARGET test_quant)
     NANOTUNE_QUANT_INT_ARCHIVE="$<TARGET_FILE:nanotune_quant_int>"
     NANOTUNE_OBJDUMP="${CMAKE_OBJDUMP}" NANOTUNE_NM="${CMAKE_NM}")
   add_dependencies(test_quant nanotune_quant_int)
+endif()
+
+# libFuzzer targets: clang only, built by scripts/fuzz.sh in their own build folder.
+option(NANOTUNE_BUILD_FUZZERS "Build the libFuzzer targets of test/fuzz (clang; see scripts/fuzz.sh)" OFF)
+if(NANOTUNE_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
 endif()
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)

@@ -14,6 +14,7 @@
 #include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/data_dir.h"
 #include "core/data/flight_log.h"
@@ -71,12 +72,12 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
     std::string model = ShippedModelPath().string();
   };
   auto opt = std::make_shared<Options>();
-  app.add_option("--seconds", opt->seconds, "Load duration")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--frame-hz", opt->frame_hz, "Camera frame rate")->capture_default_str()->check(CLI::Range(1.0, 100.0));
-  app.add_option("--odometry-hz", opt->odometry_hz, "Odometry rate")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--seconds", opt->seconds, "Load duration")->capture_default_str()->check(PositiveAtMost(3600));
+  app.add_option("--frame-hz", opt->frame_hz, "Camera frame rate")->capture_default_str()->check(RealIn(1.0, 100.0));
+  app.add_option("--odometry-hz", opt->odometry_hz, "Odometry rate")->capture_default_str()->check(PositiveAtMost(1000));
   app.add_flag("--no-finetune", opt->no_finetune, "Measure without a fine-tune running");
   app.add_option("--method", opt->method, "Fine-tuning method of the background job")->capture_default_str();
-  app.add_option("--threads", opt->threads, "Fine-tuning threads")->capture_default_str()->check(CLI::PositiveNumber);
+  AddThreadsOption(app, opt->threads)->description("Fine-tuning threads");
   app.add_option("--model", opt->model, "ONNX model")->capture_default_str()->check(CLI::ExistingFile);
   return [opt]() {
     char dir_template[] = "/tmp/nanotune-bench-daemon-XXXXXX";

@@ -7,6 +7,7 @@
 
 #include <lcm/lcm-cpp.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "services/aideck_bridge.h"
 #include "services/daemon.h"
@@ -31,7 +32,7 @@ CommandRunner SetupAiDeck(CLI::App& app) {
       "frame Frontnet takes (binned to 162 columns, centre 160x96), publish image_t. Reconnects when the stream "
       "ends; stops on SIGINT/SIGTERM.");
   app.add_option("--host", opt->host, "AI-deck address")->capture_default_str();
-  app.add_option("--port", opt->port, "Streamer TCP port")->capture_default_str()->check(CLI::Range(1, 65535));
+  app.add_option("--port", opt->port, "Streamer TCP port")->capture_default_str()->check(IntegerIn(1, 65535));
   app.add_option("--lcm", opt->url, "LCM URL to publish on")->required();
   return [opt]() {
     lcm::LCM lcm(opt->url);

@@ -7,6 +7,7 @@
 #include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "services/command_auth.h"
 #include "services/daemon.h"
@@ -51,7 +52,7 @@ CommandRunner SetupCommand(CLI::App& app) {
       ->required()->check(CLI::IsMember({"collect", "finetune", "swap", "rollback", "save", "status"}));
   app.add_option("--args", opt->args, "Arguments as a JSON object")->capture_default_str();
   app.add_option("--timeout", opt->timeout_s, "Seconds to wait for the answer")->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(PositiveAtMost(86400));
   return [opt]() {
     if (opt->key_file.empty() && !opt->insecure) throw std::invalid_argument("command: pass --key-file FILE or --insecure");
     const nlohmann::json args = nlohmann::json::parse(opt->args, nullptr, false);

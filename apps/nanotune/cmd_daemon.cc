@@ -4,6 +4,7 @@
 
 #include <lcm/lcm-cpp.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "services/daemon.h"
 
@@ -28,8 +29,7 @@ CommandRunner SetupDaemon(CLI::App& app) {
   auto* insecure = app.add_flag("--insecure-commands", opt->insecure_commands,
                                 "Accept unsigned commands from anyone on the LCM network (logged, shown in status)");
   key->excludes(insecure);
-  app.add_option("--threads", opt->threads, "Fine-tuning threads (inference has its own)")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+  AddThreadsOption(app, opt->threads)->description("Fine-tuning threads (inference has its own)");
   app.add_option("--camera-channel", opt->channels.camera, "image_t in")->capture_default_str();
   app.add_option("--odometry-channel", opt->channels.odometry, "odometry_t in")->capture_default_str();
   app.add_option("--pose-channel", opt->channels.pose, "pose_estimate_t out")->capture_default_str();

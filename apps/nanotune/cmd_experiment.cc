@@ -6,6 +6,7 @@
 #include <iostream>
 #include <memory>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/data_dir.h"
 #include "core/data/label_setup.h"
@@ -40,21 +41,24 @@ void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& 
   app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/")->required();
   app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
   f.folds_option = app.add_option("--folds", f.folds, "Folds (random segments) per subject and seed")
-                       ->capture_default_str()->check(CLI::Range(1, 100));
-  app.add_option("--subjects", f.subjects, "Subjects, comma-separated")->delimiter(',')->capture_default_str();
+                       ->capture_default_str()->check(IntegerIn(1, 1000));
+  app.add_option("--subjects", f.subjects, "Subjects, comma-separated (e.g. 1,2)")->delimiter(',')->capture_default_str()
+      ->check(IntegerIn(1, 3));
   if (sweep) {
-    app.add_option("--epochs", f.epochs_list, "Fine-tuning epochs (a list sweeps them)")->delimiter(',')->capture_default_str();
+    app.add_option("--epochs", f.epochs_list, "Fine-tuning epochs (a list sweeps them)")->delimiter(',')
+        ->capture_default_str()->check(IntegerIn(1, 100000));
   } else {
-    f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()->check(CLI::Range(1, 10000));
+    f.epochs_option = app.add_option("--epochs", f.epochs, "Fine-tuning epochs")->capture_default_str()
+                          ->check(IntegerIn(1, 100000));
   }
-  auto* seed = app.add_option("--seed", f.seed, "Seed of folds, shuffling, augmentation and dropout")->capture_default_str();
+  auto* seed = AddSeedOption(app, f.seed, "Seed of folds, shuffling, augmentation and dropout");
   app.add_option("--seeds", f.seeds, "A seed sweep: the whole grid once per seed, comma-separated (instead of --seed)")
-      ->delimiter(',')->excludes(seed);
-  app.add_option("--threads", f.threads, "Threads (per MPI rank)")->capture_default_str()->check(CLI::Range(1, 1024));
+      ->delimiter(',')->excludes(seed)->check(Seed());
+  AddThreadsOption(app, f.threads)->description("Threads (per MPI rank)");
   app.add_option("--segment-s", f.segment_s, "Fine-tuning segment per fold, s (the paper: 128)")
-      ->capture_default_str()->check(CLI::Range(1.0, 100000.0));
+      ->capture_default_str()->check(RealIn(1.0, 100000.0));
   app.add_option("--gap-frames", f.gap_frames, "Frames discarded on each side of the segment (the paper: 100)")
-      ->capture_default_str()->check(CLI::Range(0, 100000));
+      ->capture_default_str()->check(IntegerIn(0, 100000));
   if (!sweep) app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
   app.add_flag("--training-progress", f.training_progress, "Show the trainer's per-batch progress line");
   if (sweep) {

@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/data_dir.h"
 #include "core/nn/model_spec.h"
@@ -82,7 +83,7 @@ CommandRunner SetupInfo(CLI::App& app) {
       nlohmann::json out = SpecJson(spec, source);
       out["data_dir"] = data_dir;
       out["shipped_model"] = shipped_model ? ShippedModelPath().string() : "";
-      std::cout << out.dump(2) << "\n";
+      std::cout << DumpJson(out) << "\n";
     } else {
       PrintTable(spec, source);
       std::cout << "data: " << data_dir << " (shipped model "

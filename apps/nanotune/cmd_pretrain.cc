@@ -27,15 +27,15 @@ CommandRunner SetupPretrain(CLI::App& app) {
   app.add_option("--train", opt->train, "Training flight log")->required()->check(CLI::ExistingFile);
   app.add_option("--val", opt->val, "Validation flight log (best epoch is kept)")->required()->check(CLI::ExistingFile);
   app.add_option("--out", opt->out, "ONNX model to write (and OUT.json with the run's record)")->required();
-  app.add_option("--epochs", p.epochs, "Epochs")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--batch", p.batch_size, "Batch size")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--lr", p.lr, "Adam learning rate (first epoch)")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--epochs", p.epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
+  app.add_option("--batch", p.batch_size, "Batch size")->capture_default_str()->check(IntegerIn(1, 4096));
+  app.add_option("--lr", p.lr, "Adam learning rate (first epoch)")->capture_default_str()->check(PositiveAtMost(1));
   app.add_option("--schedule", opt->schedule, "Learning-rate schedule over the epochs: cosine or constant")
       ->capture_default_str()->check(CLI::IsMember({"cosine", "constant"}));
   app.add_option("--min-lr-fraction", p.min_lr_fraction, "Cosine schedule: last epoch's lr as a fraction of --lr")
-      ->capture_default_str()->check(CLI::Range(0.0, 1.0));
-  app.add_option("--seed", p.seed, "Seed (initialisation, shuffling, augmentation, dropout)")->capture_default_str();
-  app.add_option("--threads", p.threads, "Threads")->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()->check(RealIn(0.0, 1.0));
+  AddSeedOption(app, p.seed, "Seed (initialisation, shuffling, augmentation, dropout)");
+  AddThreadsOption(app, p.threads);
   app.add_option("--init", opt->init, "Start from this ONNX model instead of a fresh initialisation")
       ->check(CLI::ExistingFile);
   app.add_flag("--no-augment", opt->no_augment, "No photometric augmentation or flips");

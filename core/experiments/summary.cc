@@ -1,5 +1,6 @@
 #include "core/experiments/summary.h"
 
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
