@@ -9,7 +9,9 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
-option(NANOTUNE_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
+# Off by default: the kernels pick the CPU's level at run time (cmake/NanotuneIsa.cmake),
+# so one binary (and the package) is fast on every x86-64.
+option(NANOTUNE_NATIVE "Compile everything for the build machine's CPU (-march=native)" OFF)
 option(NANOTUNE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(NANOTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
 
@@ -45,6 +47,7 @@ target_compile_definitions(nanotune_flags INTERFACE
   NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
 
 include(cmake/Lcm.cmake)
+include(cmake/NanotuneIsa.cmake)
 
 add_subdirectory(lcm_types)
 add_subdirectory(core)

@@ -7,3 +7,10 @@ target_link_libraries(nanotune_core
   PRIVATE onnx onnx_proto protobuf::libprotobuf)
 target_include_directories(nanotune_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(nanotune_core PRIVATE ONNX_ML=1 ONNX_NAMESPACE=onnx)
+
+# --- Run-time CPU dispatch: per-level kernel units (cmake/NanotuneIsa.cmake) --------
+# Keep with the target that builds core/nn/internal/ when core is split into modules.
+nanotune_isa_sources(
+  AVX512 ${CMAKE_CURRENT_SOURCE_DIR}/nn/internal/kernels_avx512.cc
+  AVX2 ${CMAKE_CURRENT_SOURCE_DIR}/nn/internal/kernels_avx2.cc)
+# ------------------------------------------------------------------------------------

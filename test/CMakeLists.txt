@@ -18,3 +18,7 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   target_compile_definitions(test_${module} PRIVATE NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}")
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
+
+# The float kernels' suites once more per lower CPU level, and the kernel units'
+# symbol check (cmake/NanotuneIsa.cmake).
+nanotune_isa_tests(nanotune_core test_core_nn test_core_train)

@@ -11,6 +11,7 @@
 #include "core/nn/onnx_io.h"
 #include "core/train/pose_loss.h"
 #include "core/train/trainer.h"
+#include "core/util/cpu_isa.h"
 #include "gapmodel/step_cost.h"
 
 namespace nanotune::apps {
@@ -105,6 +106,7 @@ CommandRunner SetupBenchTrain(CLI::App& app) {
     const double fps = result.frames / result.seconds;
     const int64_t macs = ExecutedTrainingMacs(network.spec(), mode);
     nlohmann::json out = {{"bench", "train"},
+                          {"isa", std::string(IsaName(ActiveIsa()))},
                           {"method", opt->method},
                           {"batch", opt->batch},
                           {"frames", opt->frames},
@@ -151,6 +153,7 @@ CommandRunner SetupBenchInfer(CLI::App& app) {
     }
     const double fps = runs * opt->batch / elapsed;
     nlohmann::json out = {{"bench", "infer"},
+                          {"isa", std::string(IsaName(ActiveIsa()))},
                           {"batch", opt->batch},
                           {"threads", opt->threads},
                           {"runs", runs},

@@ -1,5 +1,6 @@
 // `nanotune info [--model FILE.onnx] [--json]`: the layers of a network with their
-// output shapes, parameter counts and forward MACs, all computed from the layer shapes.
+// output shapes, parameter counts and forward MACs, all computed from the layer shapes;
+// and the CPU level the kernels run at (NANOTUNE_ISA forces a lower one).
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -10,6 +11,7 @@
 #include "apps/nanotune/command.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/onnx_io.h"
+#include "core/util/cpu_isa.h"
 
 namespace nanotune::apps {
 namespace {
@@ -33,7 +35,9 @@ nlohmann::json SpecJson(const nn::ModelSpec& spec, const std::string& source) {
   return {{"model", spec.name},          {"source", source},
           {"input", ShapeJson(spec.input)}, {"output", ShapeJson(spec.output())},
           {"parameters", spec.ParameterCount()}, {"forward_macs", spec.ForwardMacs()},
-          {"layers", layers}};
+          {"layers", layers},
+          {"isa", std::string(IsaName(ActiveIsa()))},
+          {"detected_isa", std::string(IsaName(DetectedIsa()))}};
 }
 
 // 14138880 -> "14,138,880"
@@ -56,7 +60,9 @@ void PrintTable(const nn::ModelSpec& spec, const std::string& source) {
     std::cout << line;
   }
   std::cout << "parameters: " << WithThousands(spec.ParameterCount()) << "\n"
-            << "forward_macs: " << WithThousands(spec.ForwardMacs()) << " per frame\n";
+            << "forward_macs: " << WithThousands(spec.ForwardMacs()) << " per frame\n"
+            << "isa: " << IsaName(ActiveIsa()) << " (this CPU has " << IsaName(DetectedIsa())
+            << "; NANOTUNE_ISA=avx512|avx2|portable forces a lower level)\n";
 }
 
 CommandRunner SetupInfo(CLI::App& app) {

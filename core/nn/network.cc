@@ -8,6 +8,7 @@
 
 #include "core/nn/internal/batch_norm.h"
 #include "core/nn/internal/conv2d.h"
+#include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/linear.h"
 #include "core/nn/internal/network_impl.h"
 #include "core/nn/internal/simple_layers.h"
@@ -32,6 +33,9 @@ NetworkImpl::NetworkImpl(Model model) : model_(std::move(model)) {
   // Eigen must not start threads of its own: parallelism (and the fixed order of
   // reductions that makes results independent of the thread count) is ours.
   Eigen::setNbThreads(1);
+  // Chooses the kernels' CPU level now, so that a bad NANOTUNE_ISA throws here and
+  // not inside a parallel loop.
+  Kernels();
   const auto& specs = model_.spec.layers;
   for (size_t i = 0; i < specs.size(); ++i) {
     layers_.push_back(MakeLayer(specs[i], &model_.layers[i]));

@@ -2,7 +2,7 @@
 // the double-precision reference layers, on shapes that exercise every tiling
 // path: all kernel sizes, strides and paddings, channel counts that are not
 // multiples of 16, output-channel groups of 1, 2 and 4 vectors, tiles that cross
-// rows and samples, and the fused 2x2 max-pool.
+// rows and samples, and the fused 2x2 max-pool; at every CPU level this machine has.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -122,138 +122,150 @@ Tensor RunConvForward(const Inputs& in, int threads, const ConvEpilogue& epilogu
 }
 
 TEST(ConvKernelsTest, ConvForwardMatchesDoubleReference) {
-  uint64_t seed = 100;
-  for (const ConvCase& c : Cases()) {
-    SCOPED_TRACE(c.Label());
-    const Inputs in = MakeInputs(c, seed += 10);
-    const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
-    const Tensor out = RunConvForward(in, 2);
-    ASSERT_EQ(out.size(), static_cast<int64_t>(ref.y.v.size()));
-    for (int64_t i = 0; i < out.size(); ++i) {
-      ASSERT_NEAR(out[i], ref.y.v[i], Tolerance(in.spec, ref.bound.v[i])) << "output " << i;
+  test_ref::ForEachIsa([&] {
+    uint64_t seed = 100;
+    for (const ConvCase& c : Cases()) {
+      SCOPED_TRACE(c.Label());
+      const Inputs in = MakeInputs(c, seed += 10);
+      const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
+      const Tensor out = RunConvForward(in, 2);
+      ASSERT_EQ(out.size(), static_cast<int64_t>(ref.y.v.size()));
+      for (int64_t i = 0; i < out.size(); ++i) {
+        ASSERT_NEAR(out[i], ref.y.v[i], Tolerance(in.spec, ref.bound.v[i])) << "output " << i;
+      }
     }
-  }
+  });
 }
 
 TEST(ConvKernelsTest, EpilogueScalesShiftsAndClamps) {
-  uint64_t seed = 500;
-  for (const ConvCase& c : Cases()) {
-    SCOPED_TRACE(c.Label());
-    const Inputs in = MakeInputs(c, seed += 10);
-    const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
-    Epilogue e = RandomEpilogue(c.cout, seed + 5);
-    e.relu = c.kernel % 2 == 1;
-    const Tensor out = RunConvForward(in, 1, e.view());
-    const FeatureShape o = in.spec.output;
-    for (int64_t i = 0; i < out.size(); ++i) {
-      const int channel = static_cast<int>(i / (int64_t{o.h} * o.w) % o.c);
-      const double tol = std::abs(e.scale[channel]) * Tolerance(in.spec, ref.bound.v[i]) + 1e-6;
-      ASSERT_NEAR(out[i], e.Apply(channel, ref.y.v[i]), tol) << "output " << i;
+  test_ref::ForEachIsa([&] {
+    uint64_t seed = 500;
+    for (const ConvCase& c : Cases()) {
+      SCOPED_TRACE(c.Label());
+      const Inputs in = MakeInputs(c, seed += 10);
+      const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
+      Epilogue e = RandomEpilogue(c.cout, seed + 5);
+      e.relu = c.kernel % 2 == 1;
+      const Tensor out = RunConvForward(in, 1, e.view());
+      const FeatureShape o = in.spec.output;
+      for (int64_t i = 0; i < out.size(); ++i) {
+        const int channel = static_cast<int>(i / (int64_t{o.h} * o.w) % o.c);
+        const double tol = std::abs(e.scale[channel]) * Tolerance(in.spec, ref.bound.v[i]) + 1e-6;
+        ASSERT_NEAR(out[i], e.Apply(channel, ref.y.v[i]), tol) << "output " << i;
+      }
     }
-  }
+  });
 }
 
 TEST(ConvKernelsTest, PixelMajorOutputKeepsTheConsumersZeroBorder) {
-  uint64_t seed = 900;
-  for (const ConvCase& c : Cases()) {
-    SCOPED_TRACE(c.Label());
-    const Inputs in = MakeInputs(c, seed += 10);
-    const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
-    PackedConvWeights packed;
-    packed.Pack(in.spec, in.weight.data());
-    PixelMajorActivation x, y;
-    ToPixelMajor(in.x, c.padding + 1, &x);  // a wider border than needed is fine
-    const int out_pad = 2;
-    DirectConv(in.spec, packed, in.bias_or_null(), {}, x, out_pad, &y, 2);
-    const FeatureShape o = in.spec.output;
-    for (int n = 0; n < c.batch; ++n) {
-      for (int h = -out_pad; h < o.h + out_pad; ++h) {
-        for (int w = -out_pad; w < o.w + out_pad; ++w) {
-          const bool inside = h >= 0 && h < o.h && w >= 0 && w < o.w;
-          for (int ch = 0; ch < o.c; ++ch) {
-            const float v = y.at(n, h, w)[ch];
-            if (!inside) {
-              ASSERT_EQ(v, 0.0f) << "border " << n << "," << h << "," << w;
-              continue;
+  test_ref::ForEachIsa([&] {
+    uint64_t seed = 900;
+    for (const ConvCase& c : Cases()) {
+      SCOPED_TRACE(c.Label());
+      const Inputs in = MakeInputs(c, seed += 10);
+      const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
+      PackedConvWeights packed;
+      packed.Pack(in.spec, in.weight.data());
+      PixelMajorActivation x, y;
+      ToPixelMajor(in.x, c.padding + 1, &x);  // a wider border than needed is fine
+      const int out_pad = 2;
+      DirectConv(in.spec, packed, in.bias_or_null(), {}, x, out_pad, &y, 2);
+      const FeatureShape o = in.spec.output;
+      for (int n = 0; n < c.batch; ++n) {
+        for (int h = -out_pad; h < o.h + out_pad; ++h) {
+          for (int w = -out_pad; w < o.w + out_pad; ++w) {
+            const bool inside = h >= 0 && h < o.h && w >= 0 && w < o.w;
+            for (int ch = 0; ch < o.c; ++ch) {
+              const float v = y.at(n, h, w)[ch];
+              if (!inside) {
+                ASSERT_EQ(v, 0.0f) << "border " << n << "," << h << "," << w;
+                continue;
+              }
+              const int64_t i = ((int64_t{n} * o.c + ch) * o.h + h) * o.w + w;
+              ASSERT_NEAR(v, ref.y.v[i], Tolerance(in.spec, ref.bound.v[i]));
             }
-            const int64_t i = ((int64_t{n} * o.c + ch) * o.h + h) * o.w + w;
-            ASSERT_NEAR(v, ref.y.v[i], Tolerance(in.spec, ref.bound.v[i]));
           }
         }
       }
     }
-  }
+  });
 }
 
 TEST(ConvKernelsTest, FusedMaxPoolEqualsConvThenPool) {
-  // Even and odd conv outputs (the pool drops the last odd row/column), every group width.
-  const ConvCase cases[] = {{{1, 12, 16}, 32, 5, 2, 2, false, 1}, {{3, 9, 11}, 17, 3, 1, 1, true, 3},
-                            {{6, 8, 10}, 64, 3, 1, 1, false, 2}, {{4, 7, 7}, 5, 2, 1, 0, true, 1},
-                            {{2, 10, 13}, 100, 3, 1, 1, false, 3}};
-  const LayerSpec pool = ModelSpecBuilder("p", {1, 8, 8}).MaxPool2d("p", 2, 2).Build().layers[0];
-  ASSERT_TRUE(CanFuseMaxPool(pool));
-  uint64_t seed = 1300;
-  for (const ConvCase& c : cases) {
-    SCOPED_TRACE(c.Label());
-    const Inputs in = MakeInputs(c, seed += 10);
-    const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
-    const Epilogue e = RandomEpilogue(c.cout, seed + 5);
-    const LayerSpec pool_spec =
-        ModelSpecBuilder("p", in.spec.output).MaxPool2d("p", 2, 2).Build().layers[0];
-    PackedConvWeights packed;
-    packed.Pack(in.spec, in.weight.data());
-    PixelMajorActivation x, y;
-    ToPixelMajor(in.x, c.padding, &x);
-    DirectConv(in.spec, packed, in.bias_or_null(), e.view(), x, 1, &y, 2, &pool_spec);
-    ASSERT_EQ(y.shape(), pool_spec.output);
-    const FeatureShape o = in.spec.output;
-    for (int n = 0; n < c.batch; ++n) {
-      for (int ch = 0; ch < o.c; ++ch) {
-        for (int ph = 0; ph < o.h / 2; ++ph) {
-          for (int pw = 0; pw < o.w / 2; ++pw) {
-            double best = -INFINITY, tol = 0.0;
-            for (int dy = 0; dy < 2; ++dy) {
-              for (int dx = 0; dx < 2; ++dx) {
-                const int64_t i = ((int64_t{n} * o.c + ch) * o.h + 2 * ph + dy) * o.w + 2 * pw + dx;
-                best = std::max(best, e.Apply(ch, ref.y.v[i]));
-                tol = std::max(tol, std::abs(e.scale[ch]) * Tolerance(in.spec, ref.bound.v[i]) + 1e-6);
+  test_ref::ForEachIsa([&] {
+    // Even and odd conv outputs (the pool drops the last odd row/column), every group width.
+    const ConvCase cases[] = {{{1, 12, 16}, 32, 5, 2, 2, false, 1}, {{3, 9, 11}, 17, 3, 1, 1, true, 3},
+                              {{6, 8, 10}, 64, 3, 1, 1, false, 2}, {{4, 7, 7}, 5, 2, 1, 0, true, 1},
+                              {{2, 10, 13}, 100, 3, 1, 1, false, 3}};
+    const LayerSpec pool = ModelSpecBuilder("p", {1, 8, 8}).MaxPool2d("p", 2, 2).Build().layers[0];
+    ASSERT_TRUE(CanFuseMaxPool(pool));
+    uint64_t seed = 1300;
+    for (const ConvCase& c : cases) {
+      SCOPED_TRACE(c.Label());
+      const Inputs in = MakeInputs(c, seed += 10);
+      const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
+      const Epilogue e = RandomEpilogue(c.cout, seed + 5);
+      const LayerSpec pool_spec =
+          ModelSpecBuilder("p", in.spec.output).MaxPool2d("p", 2, 2).Build().layers[0];
+      PackedConvWeights packed;
+      packed.Pack(in.spec, in.weight.data());
+      PixelMajorActivation x, y;
+      ToPixelMajor(in.x, c.padding, &x);
+      DirectConv(in.spec, packed, in.bias_or_null(), e.view(), x, 1, &y, 2, &pool_spec);
+      ASSERT_EQ(y.shape(), pool_spec.output);
+      const FeatureShape o = in.spec.output;
+      for (int n = 0; n < c.batch; ++n) {
+        for (int ch = 0; ch < o.c; ++ch) {
+          for (int ph = 0; ph < o.h / 2; ++ph) {
+            for (int pw = 0; pw < o.w / 2; ++pw) {
+              double best = -INFINITY, tol = 0.0;
+              for (int dy = 0; dy < 2; ++dy) {
+                for (int dx = 0; dx < 2; ++dx) {
+                  const int64_t i = ((int64_t{n} * o.c + ch) * o.h + 2 * ph + dy) * o.w + 2 * pw + dx;
+                  best = std::max(best, e.Apply(ch, ref.y.v[i]));
+                  tol = std::max(tol, std::abs(e.scale[ch]) * Tolerance(in.spec, ref.bound.v[i]) + 1e-6);
+                }
               }
+              ASSERT_NEAR(y.at(n, ph, pw)[ch], best, tol) << n << "," << ch << "," << ph << "," << pw;
             }
-            ASSERT_NEAR(y.at(n, ph, pw)[ch], best, tol) << n << "," << ch << "," << ph << "," << pw;
           }
         }
       }
     }
-  }
+  });
 }
 
 TEST(ConvKernelsTest, LayoutConversionsRoundTrip) {
-  const Tensor images = test_ref::RandomTensor(Shape{2, 3, 4, 5}, 3);
-  PixelMajorActivation pm;
-  ToPixelMajor(images, 1, &pm);
-  EXPECT_EQ(pm.at(1, 2, 3)[2], images.at(1, 2, 2, 3));
-  EXPECT_EQ(pm.at(0, -1, 0)[0], 0.0f);
-  EXPECT_EQ(pm.at(1, 3, 5)[1], 0.0f);  // right border
-  BatchActivation cm, back;
-  ToChannelMajor(pm, &cm);
-  EXPECT_EQ(0, std::memcmp(FromChannelMajor(cm).data(), images.data(), images.size() * sizeof(float)));
-  ToPixelMajor(cm, 2, &pm);
-  ToChannelMajor(pm, &back);
-  EXPECT_EQ(0, std::memcmp(back.data(), cm.data(), cm.size() * sizeof(float)));
+  test_ref::ForEachIsa([&] {
+    const Tensor images = test_ref::RandomTensor(Shape{2, 3, 4, 5}, 3);
+    PixelMajorActivation pm;
+    ToPixelMajor(images, 1, &pm);
+    EXPECT_EQ(pm.at(1, 2, 3)[2], images.at(1, 2, 2, 3));
+    EXPECT_EQ(pm.at(0, -1, 0)[0], 0.0f);
+    EXPECT_EQ(pm.at(1, 3, 5)[1], 0.0f);  // right border
+    BatchActivation cm, back;
+    ToChannelMajor(pm, &cm);
+    EXPECT_EQ(0, std::memcmp(FromChannelMajor(cm).data(), images.data(), images.size() * sizeof(float)));
+    ToPixelMajor(cm, 2, &pm);
+    ToChannelMajor(pm, &back);
+    EXPECT_EQ(0, std::memcmp(back.data(), cm.data(), cm.size() * sizeof(float)));
+  });
 }
 
 TEST(ConvKernelsTest, ConvForwardIsBitIdenticalWithOneAndTwoThreads) {
-  const ConvCase cases[] = {{{1, 96, 160}, 32, 5, 2, 2, false, 3}, {{32, 24, 40}, 32, 3, 2, 1, true, 5},
-                            {{64, 6, 10}, 128, 3, 2, 1, false, 7}};
-  uint64_t seed = 1700;
-  for (const ConvCase& c : cases) {
-    SCOPED_TRACE(c.Label());
-    const Inputs in = MakeInputs(c, seed += 10);
-    const Epilogue e = RandomEpilogue(c.cout, seed + 5);
-    const Tensor one = RunConvForward(in, 1, e.view()), two = RunConvForward(in, 2, e.view());
-    ASSERT_EQ(one.size(), two.size());
-    EXPECT_EQ(0, std::memcmp(one.data(), two.data(), one.size() * sizeof(float)));
-  }
+  test_ref::ForEachIsa([&] {
+    const ConvCase cases[] = {{{1, 96, 160}, 32, 5, 2, 2, false, 3}, {{32, 24, 40}, 32, 3, 2, 1, true, 5},
+                              {{64, 6, 10}, 128, 3, 2, 1, false, 7}};
+    uint64_t seed = 1700;
+    for (const ConvCase& c : cases) {
+      SCOPED_TRACE(c.Label());
+      const Inputs in = MakeInputs(c, seed += 10);
+      const Epilogue e = RandomEpilogue(c.cout, seed + 5);
+      const Tensor one = RunConvForward(in, 1, e.view()), two = RunConvForward(in, 2, e.view());
+      ASSERT_EQ(one.size(), two.size());
+      EXPECT_EQ(0, std::memcmp(one.data(), two.data(), one.size() * sizeof(float)));
+    }
+  });
 }
 
 // A small network with every inference path: a fused 2x2 pool, a conv with bias and
@@ -268,52 +280,58 @@ ModelSpec MixedSpec() {
 }
 
 TEST(ConvKernelsTest, PredictMatchesTheUnfusedTrainingForward) {
-  for (const ModelSpec& spec : {MixedSpec(), FrontnetSpec()}) {
-    SCOPED_TRACE(spec.name);
-    Network network(test_ref::RandomModel(spec, 31));
-    network.ConfigureTraining({.batch_norm = BatchNormMode::kRunningStatistics, .dropout = false});
-    const Tensor images = test_ref::RandomTensor(Shape{3, spec.input.c, spec.input.h, spec.input.w}, 8);
-    const Tensor expected = network.TrainingForward(images, 0);
-    const Tensor predicted = network.Predict(images);
-    ASSERT_EQ(predicted.shape(), expected.shape());
-    for (int64_t i = 0; i < expected.size(); ++i) {
-      EXPECT_NEAR(predicted[i], expected[i], 1e-4 * std::max(1.0f, std::abs(expected[i]))) << i;
+  test_ref::ForEachIsa([&] {
+    for (const ModelSpec& spec : {MixedSpec(), FrontnetSpec()}) {
+      SCOPED_TRACE(spec.name);
+      Network network(test_ref::RandomModel(spec, 31));
+      network.ConfigureTraining({.batch_norm = BatchNormMode::kRunningStatistics, .dropout = false});
+      const Tensor images = test_ref::RandomTensor(Shape{3, spec.input.c, spec.input.h, spec.input.w}, 8);
+      const Tensor expected = network.TrainingForward(images, 0);
+      const Tensor predicted = network.Predict(images);
+      ASSERT_EQ(predicted.shape(), expected.shape());
+      for (int64_t i = 0; i < expected.size(); ++i) {
+        EXPECT_NEAR(predicted[i], expected[i], 1e-4 * std::max(1.0f, std::abs(expected[i]))) << i;
+      }
     }
-  }
+  });
 }
 
 TEST(ConvKernelsTest, PredictIsBitIdenticalWithOneAndTwoThreads) {
-  for (const ModelSpec& spec : {MixedSpec(), FrontnetSpec()}) {
-    SCOPED_TRACE(spec.name);
-    Network network(test_ref::RandomModel(spec, 32));
-    const Tensor images = test_ref::RandomTensor(Shape{3, spec.input.c, spec.input.h, spec.input.w}, 9);
-    network.set_threads(1);
-    const Tensor one = network.Predict(images);
-    network.set_threads(2);
-    const Tensor two = network.Predict(images);
-    EXPECT_EQ(0, std::memcmp(one.data(), two.data(), one.size() * sizeof(float)));
-  }
+  test_ref::ForEachIsa([&] {
+    for (const ModelSpec& spec : {MixedSpec(), FrontnetSpec()}) {
+      SCOPED_TRACE(spec.name);
+      Network network(test_ref::RandomModel(spec, 32));
+      const Tensor images = test_ref::RandomTensor(Shape{3, spec.input.c, spec.input.h, spec.input.w}, 9);
+      network.set_threads(1);
+      const Tensor one = network.Predict(images);
+      network.set_threads(2);
+      const Tensor two = network.Predict(images);
+      EXPECT_EQ(0, std::memcmp(one.data(), two.data(), one.size() * sizeof(float)));
+    }
+  });
 }
 
 TEST(ConvKernelsTest, PredictSeesParametersChangedThroughTrainedParameters) {
-  const ModelSpec spec = MixedSpec();
-  Network network(test_ref::RandomModel(spec, 33));
-  network.ConfigureTraining({.batch_norm = BatchNormMode::kRunningStatistics, .dropout = false});
-  const Tensor images = test_ref::RandomTensor(Shape{2, spec.input.c, spec.input.h, spec.input.w}, 10);
-  const Tensor before = network.Predict(images);  // packs the weights
-  for (const TrainedParameter& p : network.TrainedParameters()) {
-    if (p.name == "c0.weight" || p.name == "c3.weight") {
-      for (int64_t i = 0; i < p.value->size(); ++i) (*p.value)[i] *= -1.5f;
+  test_ref::ForEachIsa([&] {
+    const ModelSpec spec = MixedSpec();
+    Network network(test_ref::RandomModel(spec, 33));
+    network.ConfigureTraining({.batch_norm = BatchNormMode::kRunningStatistics, .dropout = false});
+    const Tensor images = test_ref::RandomTensor(Shape{2, spec.input.c, spec.input.h, spec.input.w}, 10);
+    const Tensor before = network.Predict(images);  // packs the weights
+    for (const TrainedParameter& p : network.TrainedParameters()) {
+      if (p.name == "c0.weight" || p.name == "c3.weight") {
+        for (int64_t i = 0; i < p.value->size(); ++i) (*p.value)[i] *= -1.5f;
+      }
     }
-  }
-  const Tensor after = network.Predict(images);
-  const Tensor expected = network.TrainingForward(images, 0);
-  bool changed = false;
-  for (int64_t i = 0; i < after.size(); ++i) {
-    changed = changed || after[i] != before[i];
-    EXPECT_NEAR(after[i], expected[i], 1e-4 * std::max(1.0f, std::abs(expected[i]))) << i;
-  }
-  EXPECT_TRUE(changed);
+    const Tensor after = network.Predict(images);
+    const Tensor expected = network.TrainingForward(images, 0);
+    bool changed = false;
+    for (int64_t i = 0; i < after.size(); ++i) {
+      changed = changed || after[i] != before[i];
+      EXPECT_NEAR(after[i], expected[i], 1e-4 * std::max(1.0f, std::abs(expected[i]))) << i;
+    }
+    EXPECT_TRUE(changed);
+  });
 }
 
 }  // namespace

@@ -23,8 +23,7 @@ struct LayerCase {
 
 class LayerGradientTest : public ::testing::TestWithParam<LayerCase> {};
 
-TEST_P(LayerGradientTest, ForwardAndGradientsMatchDoubleReference) {
-  const LayerCase& test_case = GetParam();
+void CheckLayer(const LayerCase& test_case) {
   const LayerSpec& spec = test_case.spec.layers.back();
   const int batch = 3;
   Model model = test_ref::RandomModel(test_case.spec, 11);
@@ -89,6 +88,16 @@ TEST_P(LayerGradientTest, ForwardAndGradientsMatchDoubleReference) {
       const double fd = test_ref::CentralDifference(&p.back().bias[i], h, loss);
       EXPECT_NEAR(layer->bias_grad()[i], fd, test_ref::GradientTolerance(fd)) << test_case.label << " db[" << i << "]";
     }
+  }
+}
+
+// Every layer at every CPU level this machine has (the kernels come from its table).
+TEST_P(LayerGradientTest, ForwardAndGradientsMatchDoubleReference) {
+  for (Isa isa : test_ref::AvailableIsas()) {
+    SCOPED_TRACE(IsaName(isa));
+    test_ref::ScopedIsa level(isa);
+    CheckLayer(GetParam());
+    if (HasFatalFailure()) return;
   }
 }
 

@@ -1,10 +1,14 @@
 #pragma once
 // Conversions and random data shared by the core/nn tests.
 
+#include <gtest/gtest.h>
+
 #include <random>
+#include <string>
 #include <vector>
 
 #include "core/nn/internal/activation.h"
+#include "core/nn/internal/kernel_table.h"
 #include "core/nn/model.h"
 #include "test/core_nn/reference_util.h"
 
@@ -55,6 +59,38 @@ inline nn::Model RandomModel(const nn::ModelSpec& spec, uint64_t seed) {
     }
   }
   return model;
+}
+
+// The CPU levels this machine runs, best first: tests run every kernel at each.
+inline std::vector<Isa> AvailableIsas() {
+  std::vector<Isa> levels;
+  for (Isa isa : {Isa::kAvx512, Isa::kAvx2, Isa::kPortable}) {
+    if (nn::KernelsFor(isa) != nullptr) levels.push_back(isa);
+  }
+  return levels;
+}
+
+// Runs the kernels of `isa` while in scope, then those in use before.
+class ScopedIsa {
+ public:
+  explicit ScopedIsa(Isa isa) : before_(nn::Kernels().isa) { nn::SetKernelsForTesting(isa); }
+  ~ScopedIsa() { nn::SetKernelsForTesting(before_); }
+  ScopedIsa(const ScopedIsa&) = delete;
+  ScopedIsa& operator=(const ScopedIsa&) = delete;
+
+ private:
+  Isa before_;
+};
+
+// Runs fn() at every CPU level this machine has; stops at the first fatal failure.
+template <typename Fn>
+void ForEachIsa(const Fn& fn) {
+  for (Isa isa : AvailableIsas()) {
+    SCOPED_TRACE(std::string("NANOTUNE_ISA level ") + std::string(IsaName(isa)));
+    ScopedIsa level(isa);
+    fn();
+    if (::testing::Test::HasFatalFailure()) return;
+  }
 }
 
 // Tolerance for a float analytic gradient against a double finite difference.

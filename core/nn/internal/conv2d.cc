@@ -2,25 +2,17 @@
 
 #include <algorithm>
 #include <cassert>
+#include <vector>
 
 #include <Eigen/Core>
 
-#if defined(__AVX512F__)
-#include <immintrin.h>
-#endif
-
 #include "core/nn/internal/conv_kernels.h"
+#include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/parallel.h"
 #include "core/nn/internal/reductions.h"
 
 namespace nanotune::nn {
 namespace {
-
-using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-using RowMap = Eigen::Map<RowMatrix>;
-using ConstRowMap = Eigen::Map<const RowMatrix>;
-using StridedRowMap = Eigen::Map<RowMatrix, 0, Eigen::OuterStride<>>;
-using ConstStridedRowMap = Eigen::Map<const RowMatrix, 0, Eigen::OuterStride<>>;
 
 struct ConvGeometry {
   int cin, hin, win, cout, hout, wout, k, stride, pad;
@@ -32,38 +24,6 @@ struct ConvGeometry {
 ConvGeometry GeometryOf(const LayerSpec& spec) {
   return {spec.input.c, spec.input.h, spec.input.w, spec.output.c, spec.output.h, spec.output.w,
           spec.kernel,  spec.stride,  spec.padding};
-}
-
-// dst[i] = src[2 i] for i < count: stride-2 im2col rows, 16 at a time.
-inline void GatherEven(const float* src, int count, float* dst) {
-  int i = 0;
-#if defined(__AVX512F__)
-  const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
-  // The last vector reads src[2 i + 31]; stop while that stays inside the row.
-  for (; i + 16 < count; i += 16) {
-    _mm512_storeu_ps(dst + i, _mm512_permutex2var_ps(_mm512_loadu_ps(src + 2 * i), even,
-                                                     _mm512_loadu_ps(src + 2 * i + 16)));
-  }
-#endif
-  for (; i < count; ++i) dst[i] = src[2 * i];
-}
-
-// dst[2 i] += src[i] for i < count: stride-2 col2im rows, 16 at a time.
-inline void ScatterAddEven(const float* src, int count, float* dst) {
-  int i = 0;
-#if defined(__AVX512F__)
-  const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
-  const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
-  const __m512 zero = _mm512_setzero_ps();
-  // Odd positions get + 0: the last vector touches dst[2 i + 31], inside the row.
-  for (; i + 16 < count; i += 16) {
-    const __m512 v = _mm512_loadu_ps(src + i);
-    _mm512_storeu_ps(dst + 2 * i, _mm512_add_ps(_mm512_loadu_ps(dst + 2 * i), _mm512_permutex2var_ps(v, lo, zero)));
-    _mm512_storeu_ps(dst + 2 * i + 16,
-                     _mm512_add_ps(_mm512_loadu_ps(dst + 2 * i + 16), _mm512_permutex2var_ps(v, hi, zero)));
-  }
-#endif
-  for (; i < count; ++i) dst[2 * i] += src[i];
 }
 
 // Output columns ow whose input column iw = ow * stride - pad + kw lies inside [0, win).
@@ -81,6 +41,7 @@ ValidRange ValidColumns(int kw, int stride, int pad, int win, int wout) {
 
 // Samples [n0, n1) of x -> col [patch, (n1-n0) * out_pixels], row-major.
 void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, float* col) {
+  const KernelTable& kernels = Kernels();
   const int64_t cols = (n1 - n0) * g.out_pixels();
   const int64_t x_channel = x.per_channel();
   for (int ci = 0; ci < g.cin; ++ci) {
@@ -102,7 +63,7 @@ void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, flo
               std::copy(src_row + valid.begin, src_row + valid.end, dst + valid.begin);
             } else {
               if (g.stride == 2) {
-                GatherEven(src_row + 2 * valid.begin, valid.end - valid.begin, dst + valid.begin);
+                kernels.gather_even(src_row + 2 * valid.begin, valid.end - valid.begin, dst + valid.begin);
               } else {
                 for (int ow = valid.begin; ow < valid.end; ++ow) dst[ow] = src_row[ow * g.stride];
               }
@@ -117,6 +78,7 @@ void Im2Col(const ConvGeometry& g, const BatchActivation& x, int n0, int n1, flo
 
 // dx[samples n0..n1) += col2im(dcol). dx must be zero there beforehand.
 void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchActivation* dx) {
+  const KernelTable& kernels = Kernels();
   const int64_t cols = (n1 - n0) * g.out_pixels();
   const int64_t x_channel = dx->per_channel();
   for (int ci = 0; ci < g.cin; ++ci) {
@@ -134,7 +96,7 @@ void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchAc
               for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow] += src[ow];
             } else {
               if (g.stride == 2) {
-                ScatterAddEven(src + valid.begin, valid.end - valid.begin, dst_row + 2 * valid.begin);
+                kernels.scatter_add_even(src + valid.begin, valid.end - valid.begin, dst_row + 2 * valid.begin);
               } else {
                 for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow * g.stride] += src[ow];
               }
@@ -171,9 +133,10 @@ Tensor::Storage& ThreadScratch(int slot, int64_t size) {
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,
                  const ConvEpilogue& epilogue) {
-#if defined(__AVX512F__)
-  // The direct kernels (conv_kernels.h) beat im2col + GEMM at every Frontnet shape.
-  {
+  const KernelTable& kernels = Kernels();
+  if (kernels.isa != Isa::kPortable) {
+    // The direct kernels (conv_kernels.h) beat im2col + GEMM at every Frontnet shape
+    // once the tiles are SIMD; the portable level keeps im2col + Eigen's SSE2 GEMM.
     thread_local PixelMajorActivation padded;
     thread_local PackedConvWeights packed;
     // (A parallel region costs more than the copy for all but the largest inputs.)
@@ -182,26 +145,26 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
     DirectConv(spec, packed, bias, epilogue, padded, y, threads);
     return;
   }
-#endif
   const ConvGeometry g = GeometryOf(spec);
   const int batch = x.batch();
   y->Resize(batch, spec.output);
   const Chunking chunking(batch, g.out_pixels());
   const int64_t y_channel = y->per_channel();
-  ConstRowMap w(weight, g.cout, g.patch());
   ParallelFor(chunking.chunks, threads, [&](int64_t chunk) {
     const int n0 = chunking.begin(chunk);
     const int n1 = chunking.end(chunk, batch);
     const int64_t cols = (n1 - n0) * g.out_pixels();
     float* col = ThreadScratch(0, g.patch() * cols).data();
     Im2Col(g, x, n0, n1, col);
-    StridedRowMap out(y->data() + n0 * g.out_pixels(), g.cout, cols, Eigen::OuterStride<>(y_channel));
-    out.noalias() = w * ConstRowMap(col, g.patch(), cols);
+    float* out = y->data() + n0 * g.out_pixels();
+    // out [cout, cols] = w [cout, patch] * col [patch, cols]
+    kernels.gemm({g.cout, static_cast<int>(cols), static_cast<int>(g.patch()), weight, g.patch(), false, col, cols,
+                  false, out, y_channel});
     if (bias == nullptr && epilogue.scale == nullptr && epilogue.shift == nullptr && !epilogue.relu) {
       return;
     }
     for (int co = 0; co < g.cout; ++co) {
-      float* row = out.row(co).data();
+      float* row = out + co * y_channel;
       const float scale = epilogue.scale ? epilogue.scale[co] : 1.0f;
       const float shift = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale : 0.0f);
       if (epilogue.relu) {
@@ -236,31 +199,37 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
     dx->SetZero();
   }
   // Partial weight gradients per chunk, summed in chunk order below (determinism).
-  std::vector<RowMatrix> partial(weight_grad ? chunking.chunks : 0);
-  ConstRowMap w(params_->weight.data(), g.cout, g.patch());
+  const int64_t weight_size = g.cout * g.patch();
+  std::vector<float> partial(weight_grad ? chunking.chunks * weight_size : 0);
+  const KernelTable& kernels = Kernels();
+  const float* w = params_->weight.data();
   ParallelFor(chunking.chunks, ctx.threads, [&](int64_t chunk) {
     const int n0 = chunking.begin(chunk);
     const int n1 = chunking.end(chunk, batch);
-    const int64_t cols = (n1 - n0) * g.out_pixels();
-    ConstStridedRowMap dout(dy.data() + n0 * g.out_pixels(), g.cout, cols,
-                            Eigen::OuterStride<>(dy_channel));
+    const int cols = static_cast<int>((n1 - n0) * g.out_pixels());
+    const int patch = static_cast<int>(g.patch());
+    const float* dout = dy.data() + n0 * g.out_pixels();  // [cout, cols], rows dy_channel apart
     if (weight_grad) {
       float* col = ThreadScratch(0, g.patch() * cols).data();
       Im2Col(g, x, n0, n1, col);
-      partial[chunk].noalias() = dout * ConstRowMap(col, g.patch(), cols).transpose();
+      // partial [cout, patch] = dout [cout, cols] * col [patch, cols]^T
+      kernels.gemm({g.cout, patch, cols, dout, dy_channel, false, col, cols, true,
+                    partial.data() + chunk * weight_size, patch});
     }
     if (input_grad) {
       float* dcol = ThreadScratch(1, g.patch() * cols).data();
-      RowMap dcol_map(dcol, g.patch(), cols);
-      dcol_map.noalias() = w.transpose() * dout;
+      // dcol [patch, cols] = w [cout, patch]^T * dout [cout, cols]
+      kernels.gemm({patch, cols, g.cout, w, patch, true, dout, dy_channel, false, dcol, cols});
       Col2ImAdd(g, dcol, n0, n1, dx);
     }
   });
   if (weight_grad) {
     weight_grad_.Resize(params_->weight.shape());
-    RowMap dw(weight_grad_.data(), g.cout, g.patch());
-    dw = partial[0];
-    for (int64_t c = 1; c < chunking.chunks; ++c) dw += partial[c];
+    Eigen::Map<Eigen::ArrayXf> dw(weight_grad_.data(), weight_size);
+    dw = Eigen::Map<const Eigen::ArrayXf>(partial.data(), weight_size);
+    for (int64_t c = 1; c < chunking.chunks; ++c) {
+      dw += Eigen::Map<const Eigen::ArrayXf>(partial.data() + c * weight_size, weight_size);
+    }
   }
   if (needs_.bias_grad && spec_.has_bias) {
     bias_grad_.Resize(params_->bias.shape());

@@ -16,8 +16,9 @@
 //    same code, with no work wasted on narrow feature maps.
 //  - For inference the batch norm is folded into a per-channel scale and shift,
 //    and a following ReLU and 2x2 max-pool are applied as the tile is written.
-// The kernels use AVX-512 intrinsics; builds without AVX-512 run the same code on a
-// portable 16-lane type (correct, not tuned).
+// The tile kernels come from the CPU level's KernelTable (kernel_table.h): AVX-512,
+// AVX2 (16 lanes as two registers) or a portable 16-lane type; the weight packing
+// (16 * blocks channels per group) is the same at every level.
 // Every output value is one dot product summed in a fixed order (kh, kw, ci) and
 // then scaled, shifted and clamped, whatever the tiling or the thread count: the
 // results are the same bits with 1 or 2 threads.

@@ -1,13 +1,10 @@
 #include "core/nn/internal/simple_layers.h"
 
-#if defined(__AVX512F__) && defined(__BMI2__)
-#include <immintrin.h>
-#endif
-
 #include <algorithm>
 #include <cassert>
 #include <limits>
 
+#include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/mask_kernels.h"
 #include "core/nn/internal/parallel.h"
 #include "core/util/mix64.h"
@@ -44,45 +41,6 @@ void ReLU::Backward(const BatchActivation&, const BatchActivation& dy, BatchActi
 namespace {
 constexpr int kMaxRow = 512;  // output row width of the 2x2 fast path's index buffer
 
-#if defined(__AVX512F__) && defined(__BMI2__)
-// 16 outputs of a 2x2 / stride-2 max-pool from rows r0 and r1 (32 values each);
-// returns their argmax codes, 2 bits each (kh * 2 + kw), output k at bits 2k.
-inline uint32_t MaxPool2x2x16(const float* r0, const float* r1, float* out) {
-  const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
-  const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
-  const __m512 r0_lo = _mm512_loadu_ps(r0), r0_hi = _mm512_loadu_ps(r0 + 16);
-  const __m512 r1_lo = _mm512_loadu_ps(r1), r1_hi = _mm512_loadu_ps(r1 + 16);
-  const __m512 a = _mm512_permutex2var_ps(r0_lo, even, r0_hi), b = _mm512_permutex2var_ps(r0_lo, odd, r0_hi);
-  const __m512 c = _mm512_permutex2var_ps(r1_lo, even, r1_hi), d = _mm512_permutex2var_ps(r1_lo, odd, r1_hi);
-  // First maximum wins (PyTorch): a later value is taken only when strictly greater.
-  const __mmask16 take_b = _mm512_cmp_ps_mask(b, a, _CMP_GT_OQ);
-  const __mmask16 take_d = _mm512_cmp_ps_mask(d, c, _CMP_GT_OQ);
-  const __m512 top = _mm512_mask_mov_ps(a, take_b, b), bottom = _mm512_mask_mov_ps(c, take_d, d);
-  const __mmask16 take_bottom = _mm512_cmp_ps_mask(bottom, top, _CMP_GT_OQ);
-  _mm512_storeu_ps(out, _mm512_mask_mov_ps(top, take_bottom, bottom));
-  const uint32_t kw = (take_bottom & take_d) | (~take_bottom & take_b & 0xFFFF);
-  return _pdep_u32(kw, 0x55555555u) | _pdep_u32(take_bottom, 0xAAAAAAAAu);
-}
-
-// The backward of MaxPool2x2x16: routes 16 gradients to their argmax positions in
-// rows r0 and r1 (32 values each), zero elsewhere.
-inline void MaxPool2x2x16Backward(uint32_t codes, const float* g, float* r0, float* r1) {
-  const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
-  const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
-  const __mmask16 kw = static_cast<__mmask16>(_pext_u32(codes, 0x55555555u));
-  const __mmask16 kh = static_cast<__mmask16>(_pext_u32(codes, 0xAAAAAAAAu));
-  const __m512 value = _mm512_loadu_ps(g);
-  const __m512 a = _mm512_maskz_mov_ps(~kh & ~kw, value), b = _mm512_maskz_mov_ps(~kh & kw, value);
-  const __m512 c = _mm512_maskz_mov_ps(kh & ~kw, value), d = _mm512_maskz_mov_ps(kh & kw, value);
-  _mm512_storeu_ps(r0, _mm512_permutex2var_ps(a, lo, b));
-  _mm512_storeu_ps(r0 + 16, _mm512_permutex2var_ps(a, hi, b));
-  _mm512_storeu_ps(r1, _mm512_permutex2var_ps(c, lo, d));
-  _mm512_storeu_ps(r1 + 16, _mm512_permutex2var_ps(c, hi, d));
-}
-constexpr int kPoolVector = 16;
-#else
-constexpr int kPoolVector = 0;  // no vector path
-#endif
 }  // namespace
 
 void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
@@ -98,9 +56,13 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
     argmax_.Clear();
   }
   const bool window2 = k == 2 && s == 2;
+  const KernelTable& kernels = Kernels();
+  // Outputs per row the level's vector kernel takes (a multiple of 16), the rest scalar.
+  const int vector_outputs = kernels.pool_vector > 0 ? out.w / kernels.pool_vector * kernels.pool_vector : 0;
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
     PackedBits::Writer indices(keep ? argmax_.row(c) : nullptr, bits);
     uint8_t row_indices[kMaxRow];
+    uint32_t codes[kMaxRow / 16];
     for (int n = 0; n < batch; ++n) {
       const float* src = x.channel(c) + n * x.pixels();
       float* dst = y->channel(c) + n * y->pixels();
@@ -110,13 +72,13 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
           const float* r0 = src + int64_t{2 * oh} * in.w;
           const float* r1 = r0 + in.w;
           float* o = dst + int64_t{oh} * out.w;
-          int ow = 0;
-#if defined(__AVX512F__) && defined(__BMI2__)
-          for (; ow + kPoolVector <= out.w; ow += kPoolVector) {
-            const uint32_t codes = MaxPool2x2x16(r0 + 2 * ow, r1 + 2 * ow, o + ow);
-            if (keep) indices.PutMany(codes, kPoolVector);
+          int ow = vector_outputs;
+          if (vector_outputs > 0) {
+            kernels.max_pool_2x2(r0, r1, vector_outputs, o, codes);
+            if (keep) {
+              for (int q = 0; q < vector_outputs / 16; ++q) indices.PutMany(codes[q], 16);
+            }
           }
-#endif
           const int vector_end = ow;
           for (; ow < out.w; ++ow) {
             const float a = r0[2 * ow], b = r0[2 * ow + 1], cc = r1[2 * ow], d = r1[2 * ow + 1];
@@ -166,9 +128,12 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
   if (!tiles) dx->SetZero();
   const int bits = argmax_.bits();
   const bool window2 = tiles && k == 2 && out.w <= kMaxRow;
+  const KernelTable& kernels = Kernels();
+  const int vector_outputs = kernels.pool_vector > 0 ? out.w / kernels.pool_vector * kernels.pool_vector : 0;
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
     PackedBits::Reader indices(argmax_.row(c), bits);
     uint8_t row_indices[kMaxRow];
+    uint32_t codes[kMaxRow / 16];
     for (int n = 0; n < batch; ++n) {
       const float* g = dy.channel(c) + n * dy.pixels();
       float* dst = dx->channel(c) + n * dx->pixels();
@@ -177,13 +142,11 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
           const float* go = g + int64_t{oh} * out.w;
           float* r0 = dst + int64_t{2 * oh} * in.w;
           float* r1 = r0 + in.w;
-          int ow = 0;
-#if defined(__AVX512F__) && defined(__BMI2__)
-          for (; ow + kPoolVector <= out.w; ow += kPoolVector) {
-            MaxPool2x2x16Backward(static_cast<uint32_t>(indices.NextMany(kPoolVector)), go + ow, r0 + 2 * ow,
-                                  r1 + 2 * ow);
+          int ow = vector_outputs;
+          if (vector_outputs > 0) {
+            for (int q = 0; q < vector_outputs / 16; ++q) codes[q] = static_cast<uint32_t>(indices.NextMany(16));
+            kernels.max_pool_2x2_backward(codes, go, vector_outputs, r0, r1);
           }
-#endif
           for (int k = ow; k < out.w; ++k) row_indices[k] = static_cast<uint8_t>(indices.Next());
           for (; ow < out.w; ++ow) {
             const int index = row_indices[ow];

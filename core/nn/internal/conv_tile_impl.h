@@ -1,0 +1,117 @@
+#pragma once
+// The direct convolution's register tiles (conv_kernels.h), written once over a
+// level's 16-lane vector operations and instantiated by each level's unit
+// (kernels_<level>.cc) with its own Ops. Include only from those units: Ops lives in
+// their anonymous namespace, so every instantiation here is local to its unit (see
+// kernel_table.h on why that matters).
+//
+// Ops provides: a 16-lane type Vec; Zero(), Load(p), Broadcast(p), MulAdd(a, b, c)
+// (a * b + c), Max(a, b) (a > b ? a : b), ClampAtZero(a), Store(p, v, lanes) (the
+// first `lanes` lanes, none when lanes <= 0); and MaxTileUnits(blocks, window_pixels),
+// the tile sizes the level's registers hold.
+
+#include <cstddef>
+#include <utility>
+
+#include "core/nn/internal/kernel_table.h"
+
+namespace nanotune::nn {
+
+template <typename Ops>
+struct ConvTiles {
+  using Vec = typename Ops::Vec;
+
+  // acc[r][b] += w[b] * in[r][j] for the 16 * B output channels of one tap j.
+  template <int B, int R>
+  static inline void AccumulateTap(const float* const* in, int64_t j, const float* w, Vec (&acc)[R][B]) {
+    Vec weight[B];
+#pragma GCC unroll 4
+    for (int b = 0; b < B; ++b) weight[b] = Ops::Load(w + 16 * b);
+#pragma GCC unroll 16
+    for (int r = 0; r < R; ++r) {
+      const Vec x = Ops::Broadcast(in[r] + j);
+#pragma GCC unroll 4
+      for (int b = 0; b < B; ++b) acc[r][b] = Ops::MulAdd(weight[b], x, acc[r][b]);
+    }
+  }
+
+  // One tile: R pixels x 16 * B output channels, summed over the taps (kh, kw, ci) in
+  // that order (for one kh the taps (kw, ci) of a pixel are contiguous inputs), then
+  // scaled, shifted and clamped. With G > 1 every G consecutive pixels are one
+  // max-pool window and only their maximum is stored, to out[r / G].
+  template <int B, int R, int G>
+  static void Tile(const TileArgs& a) {
+    static_assert(R % G == 0);
+    Vec acc[R][B];
+#pragma GCC unroll 16
+    for (int r = 0; r < R; ++r) {
+#pragma GCC unroll 4
+      for (int b = 0; b < B; ++b) acc[r][b] = Ops::Zero();
+    }
+    const float* in[R];
+#pragma GCC unroll 16
+    for (int r = 0; r < R; ++r) in[r] = a.in[r];
+    const float* w = a.weights;
+    for (int kh = 0; kh < a.kernel; ++kh) {
+      const int64_t begin = kh * a.row_stride, end = begin + a.row_taps;
+      int64_t j = begin;
+      for (; j + 2 <= end; j += 2, w += 32 * B) {  // two taps per trip: fewer loop overheads
+        AccumulateTap(in, j, w, acc);
+        AccumulateTap(in, j + 1, w + 16 * B, acc);
+      }
+      if (j < end) {
+        AccumulateTap(in, j, w, acc);
+        w += 16 * B;
+      }
+    }
+    const int out_channels = a.out_channels;
+    const bool relu = a.relu;
+#pragma GCC unroll 4
+    for (int b = 0; b < B; ++b) {
+      const Vec scale = Ops::Load(a.scale + 16 * b);
+      const Vec shift = Ops::Load(a.shift + 16 * b);
+#pragma GCC unroll 16
+      for (int u = 0; u < R / G; ++u) {
+        Vec best = Ops::MulAdd(acc[u * G][b], scale, shift);
+        if (relu) best = Ops::ClampAtZero(best);
+#pragma GCC unroll 16
+        for (int g = 1; g < G; ++g) {
+          Vec v = Ops::MulAdd(acc[u * G + g][b], scale, shift);
+          if (relu) v = Ops::ClampAtZero(v);
+          best = Ops::Max(v, best);  // v > best ? v : best, as MaxPool2d
+        }
+        Ops::Store(a.out[u] + 16 * b, best, out_channels - 16 * b);
+      }
+    }
+  }
+
+  template <size_t N>
+  struct KernelList {
+    TileKernel kernel[N];
+  };
+  // list.kernel[u - 1]: the tile kernel for u output units of G pixels each.
+  template <int B, int G, size_t... U>
+  static constexpr KernelList<sizeof...(U)> List(std::index_sequence<U...>) {
+    return {{&Tile<B, G * (static_cast<int>(U) + 1), G>...}};
+  }
+  template <int B, int G>
+  static TileKernel Pick(int units) {
+    constexpr int most = Ops::MaxTileUnits(B, G);
+    static_assert(most >= 1);
+    static constexpr KernelList<most> list = List<B, G>(std::make_index_sequence<most>());
+    return units >= 1 && units <= most ? list.kernel[units - 1] : nullptr;
+  }
+
+  // The kernel for `blocks` (1, 2 or 4) vector blocks, windows of 1 or 4 pixels.
+  static TileKernel For(int blocks, int window_pixels, int units) {
+    const bool pooled = window_pixels == 4;
+    switch (blocks) {
+      case 1: return pooled ? Pick<1, 4>(units) : Pick<1, 1>(units);
+      case 2: return pooled ? Pick<2, 4>(units) : Pick<2, 1>(units);
+      default: return pooled ? Pick<4, 4>(units) : Pick<4, 1>(units);
+    }
+  }
+  static int MaxUnits(int blocks, int window_pixels) { return Ops::MaxTileUnits(blocks, window_pixels); }
+};
+
+}  // namespace nanotune::nn

@@ -1,0 +1,102 @@
+#pragma once
+// The SIMD kernels of core/nn, one table per CPU level (core/util/cpu_isa.h), chosen
+// once per process from ActiveIsa(): one binary runs on every x86-64 and uses what
+// the CPU has. Each level's kernels live in their own translation unit compiled with
+// that level's target flags (kernels_avx512.cc, kernels_avx2.cc, kernels_portable.cc;
+// see cmake/NanotuneIsa.cmake); everything else is compiled for baseline x86-64.
+//
+// Why the tables hold only plain functions over raw pointers: an inline function or
+// template instantiated in an AVX-512 unit and also elsewhere would be merged by the
+// linker, and the baseline code could end up calling AVX-512 instructions. So the
+// level units include no project headers but this one, keep their code in an
+// anonymous namespace, and rename Eigen's namespace for their GEMMs
+// (scripts/check_isa_symbols.sh checks the objects share no symbols).
+//
+// Float kernels agree across levels within the float tests' error bounds; every
+// level sums each output in the same fixed order whatever the thread count.
+
+#include <cstdint>
+
+#include "core/util/cpu_isa.h"
+
+namespace nanotune::nn {
+
+// One register tile of the direct convolution (conv_kernels.h): R pixels x 16 * B
+// output channels, summed over the taps (kh, kw, ci).
+struct TileArgs {
+  const float* const* in;  // per pixel: its receptive field's top-left input, channel 0
+  float* const* out;       // per output unit (pixel or pool window): where its channels go
+  const float* weights;    // the group's packed weights
+  const float* scale;      // the group's epilogue, one value per output channel
+  const float* shift;
+  int64_t row_stride;      // floats between input rows
+  int kernel;
+  int row_taps;            // kernel * cin: the contiguous (kw, ci) inputs of one kernel row
+  int out_channels;        // valid output channels of the group (<= 16 * B)
+  bool relu;
+};
+using TileKernel = void (*)(const TileArgs&);
+
+// C = op(A) op(B), all row-major: C is m x n (leading dimension ldc), op(A) m x k,
+// op(B) k x n; a transposed operand is stored as its transpose (A as k x m).
+struct GemmArgs {
+  int m, n, k;
+  const float* a;
+  int64_t lda;
+  bool transpose_a;
+  const float* b;
+  int64_t ldb;
+  bool transpose_b;
+  float* c;
+  int64_t ldc;
+};
+
+struct KernelTable {
+  Isa isa;
+
+  // Direct convolution. Output-channel vector blocks (of 16) per group for `cout`
+  // channels; the most output units (pixels, or pool windows of `window_pixels`) a
+  // tile of `blocks` holds; and that tile's kernel, for 1 <= units <= that most.
+  int (*blocks_for)(int cout);
+  int (*max_tile_units)(int blocks, int window_pixels);
+  TileKernel (*tile_kernel)(int blocks, int window_pixels, int units);
+
+  // dst[j * dst_stride + i] = src[i * src_stride + j] for i < rows, j < cols.
+  void (*transpose)(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride);
+
+  // dst[i] = src[2 i] and dst[2 i] += src[i] for i < count: stride-2 im2col / col2im rows.
+  void (*gather_even)(const float* src, int count, float* dst);
+  void (*scatter_add_even)(const float* src, int count, float* dst);
+
+  // mask bit i = (values[i] > 0) (mask words zeroed past the data); and
+  // out[i] = bit i ? in[i] * scale : 0 (out may alias in). See mask_kernels.h.
+  void (*pack_positive)(const float* values, int64_t count, uint64_t* mask);
+  void (*apply_mask)(const uint64_t* mask, const float* in, float scale, int64_t count, float* out);
+
+  // 2x2 / stride-2 max-pool of `outputs` (a multiple of pool_vector) outputs from input
+  // rows r0 and r1, writing per 16 outputs one word of 2-bit argmax codes (kh * 2 + kw,
+  // output k at bits 2k; the first maximum wins), and its backward. pool_vector 0: none.
+  int pool_vector;
+  void (*max_pool_2x2)(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes);
+  void (*max_pool_2x2_backward)(const uint32_t* codes, const float* g, int outputs, float* r0, float* r1);
+
+  // Eigen's GEMM compiled for this level.
+  void (*gemm)(const GemmArgs& args);
+};
+
+// The table of ActiveIsa() (throws as ActiveIsa() does on a bad NANOTUNE_ISA).
+const KernelTable& Kernels();
+
+// The table of `isa`, or null when this CPU cannot run it: tests run every level.
+const KernelTable* KernelsFor(Isa isa);
+
+// Makes Kernels() return `isa`'s table (which this CPU must have) until the next call;
+// for tests, which loop over the levels. Not to be called while kernels run.
+void SetKernelsForTesting(Isa isa);
+
+// The levels' tables, each defined in its own unit.
+const KernelTable& Avx512KernelTable();
+const KernelTable& Avx2KernelTable();
+const KernelTable& PortableKernelTable();
+
+}  // namespace nanotune::nn

@@ -1,0 +1,211 @@
+// The AVX-512 level's kernels (kernel_table.h). Compiled with -mavx512f/bw/dq/vl/vnni,
+// -mbmi2 and -mfma (cmake/NanotuneIsa.cmake); everything here is local to this unit.
+#define Eigen nanotune_eigen_avx512
+#include "core/nn/internal/gemm_impl.h"
+
+#include <immintrin.h>
+
+#include <cstdint>
+
+#include "core/nn/internal/conv_tile_impl.h"
+#include "core/nn/internal/kernel_table.h"
+
+namespace nanotune::nn {
+namespace {
+
+struct Avx512Ops {
+  using Vec = __m512;
+  static Vec Zero() { return _mm512_setzero_ps(); }
+  static Vec Load(const float* p) { return _mm512_loadu_ps(p); }
+  static Vec Broadcast(const float* p) { return _mm512_set1_ps(*p); }
+  static Vec MulAdd(Vec a, Vec b, Vec c) { return _mm512_fmadd_ps(a, b, c); }
+  // (The maskz form: GCC 12 warns about the undefined source operand of plain _mm512_max_ps.)
+  static Vec Max(Vec a, Vec b) { return _mm512_maskz_max_ps(0xffff, a, b); }
+  static Vec ClampAtZero(Vec a) { return Max(a, _mm512_setzero_ps()); }
+  static void Store(float* p, Vec v, int lanes) {
+    if (lanes >= 16) {
+      _mm512_storeu_ps(p, v);
+    } else if (lanes > 0) {
+      _mm512_mask_storeu_ps(p, static_cast<__mmask16>((1u << lanes) - 1), v);
+    }
+  }
+  // The accumulators, B weight vectors and one broadcast input fit in 32 registers.
+  static constexpr int MaxTileUnits(int blocks, int window_pixels) {
+    return (blocks == 1 ? 16 : blocks == 2 ? 12 : 6) / window_pixels;
+  }
+};
+using Tiles = ConvTiles<Avx512Ops>;
+
+// Wide groups reuse each broadcast input more, but must not be mostly zero padding.
+int BlocksFor(int cout) {
+  if (cout <= 16) return 1;
+  if (cout % 64 == 0) return 4;
+  return 2;
+}
+
+// 16 x 16 blocks through registers (partial blocks with masked loads and stores).
+void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
+  if (rows == 1 || cols == 1) {  // a strided copy (one channel, or one pixel)
+    for (int i = 0; i < rows; ++i) {
+      for (int j = 0; j < cols; ++j) dst[j * dst_stride + i] = src[i * src_stride + j];
+    }
+    return;
+  }
+  for (int i0 = 0; i0 < rows; i0 += 16) {
+    const int block_rows = rows - i0 < 16 ? rows - i0 : 16;
+    const __mmask16 row_mask = static_cast<__mmask16>((1u << block_rows) - 1);
+    for (int j0 = 0; j0 < cols; j0 += 16) {
+      const int block_cols = cols - j0 < 16 ? cols - j0 : 16;
+      const __mmask16 col_mask = static_cast<__mmask16>((1u << block_cols) - 1);
+      __m512 r[16], t[16];
+      for (int i = 0; i < 16; ++i) {
+        r[i] = i < block_rows ? _mm512_maskz_loadu_ps(col_mask, src + (i0 + i) * src_stride + j0)
+                              : _mm512_setzero_ps();
+      }
+      // Interleave pairs of rows, then quadruples, then 128- and 256-bit lanes.
+      for (int i = 0; i < 8; ++i) {
+        t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+        t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+      }
+      for (int i = 0; i < 4; ++i) {
+        r[4 * i] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], _MM_SHUFFLE(1, 0, 1, 0));
+        r[4 * i + 1] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], _MM_SHUFFLE(3, 2, 3, 2));
+        r[4 * i + 2] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], _MM_SHUFFLE(1, 0, 1, 0));
+        r[4 * i + 3] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], _MM_SHUFFLE(3, 2, 3, 2));
+      }
+      for (int i = 0; i < 2; ++i) {
+        for (int j = 0; j < 4; ++j) {
+          t[8 * i + j] = _mm512_shuffle_f32x4(r[8 * i + j], r[8 * i + j + 4], 0x88);
+          t[8 * i + j + 4] = _mm512_shuffle_f32x4(r[8 * i + j], r[8 * i + j + 4], 0xdd);
+        }
+      }
+      for (int j = 0; j < 8; ++j) {
+        r[j] = _mm512_shuffle_f32x4(t[j], t[j + 8], 0x88);
+        r[j + 8] = _mm512_shuffle_f32x4(t[j], t[j + 8], 0xdd);
+      }
+      for (int j = 0; j < block_cols; ++j) _mm512_mask_storeu_ps(dst + (j0 + j) * dst_stride + i0, row_mask, r[j]);
+    }
+  }
+}
+
+void GatherEven(const float* src, int count, float* dst) {
+  int i = 0;
+  const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+  // The last vector reads src[2 i + 31]; stop while that stays inside the row.
+  for (; i + 16 < count; i += 16) {
+    _mm512_storeu_ps(dst + i, _mm512_permutex2var_ps(_mm512_loadu_ps(src + 2 * i), even,
+                                                     _mm512_loadu_ps(src + 2 * i + 16)));
+  }
+  for (; i < count; ++i) dst[i] = src[2 * i];
+}
+
+void ScatterAddEven(const float* src, int count, float* dst) {
+  int i = 0;
+  const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+  const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
+  const __m512 zero = _mm512_setzero_ps();
+  // Odd positions get + 0: the last vector touches dst[2 i + 31], inside the row.
+  for (; i + 16 < count; i += 16) {
+    const __m512 v = _mm512_loadu_ps(src + i);
+    _mm512_storeu_ps(dst + 2 * i, _mm512_add_ps(_mm512_loadu_ps(dst + 2 * i), _mm512_permutex2var_ps(v, lo, zero)));
+    _mm512_storeu_ps(dst + 2 * i + 16,
+                     _mm512_add_ps(_mm512_loadu_ps(dst + 2 * i + 16), _mm512_permutex2var_ps(v, hi, zero)));
+  }
+  for (; i < count; ++i) dst[2 * i] += src[i];
+}
+
+void PackPositive(const float* values, int64_t count, uint64_t* mask) {
+  int64_t i = 0;
+  const __m512 zero = _mm512_setzero_ps();
+  for (; i + 64 <= count; i += 64) {
+    uint64_t word = 0;
+    for (int q = 0; q < 4; ++q) {
+      const __mmask16 bits = _mm512_cmp_ps_mask(_mm512_loadu_ps(values + i + 16 * q), zero, _CMP_GT_OQ);
+      word |= static_cast<uint64_t>(bits) << (16 * q);
+    }
+    mask[i >> 6] = word;
+  }
+  for (; i < count; i += 64) {
+    uint64_t word = 0;
+    const int64_t len = count - i < 64 ? count - i : 64;
+    for (int64_t b = 0; b < len; ++b) word |= static_cast<uint64_t>(values[i + b] > 0.0f) << b;
+    mask[i >> 6] = word;
+  }
+}
+
+void ApplyMask(const uint64_t* mask, const float* in, float scale, int64_t count, float* out) {
+  int64_t i = 0;
+  const __m512 s = _mm512_set1_ps(scale);
+  for (; i + 64 <= count; i += 64) {
+    const uint64_t word = mask[i >> 6];
+    for (int q = 0; q < 4; ++q) {
+      const __mmask16 bits = static_cast<__mmask16>(word >> (16 * q));
+      _mm512_storeu_ps(out + i + 16 * q, _mm512_maskz_mul_ps(bits, _mm512_loadu_ps(in + i + 16 * q), s));
+    }
+  }
+  for (; i < count; ++i) out[i] = ((mask[i >> 6] >> (i & 63)) & 1) ? in[i] * scale : 0.0f;
+}
+
+// 16 outputs of a 2x2 / stride-2 max-pool from rows r0 and r1 (32 values each);
+// returns their argmax codes, 2 bits each (kh * 2 + kw), output k at bits 2k.
+inline uint32_t MaxPool2x2x16(const float* r0, const float* r1, float* out) {
+  const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+  const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+  const __m512 r0_lo = _mm512_loadu_ps(r0), r0_hi = _mm512_loadu_ps(r0 + 16);
+  const __m512 r1_lo = _mm512_loadu_ps(r1), r1_hi = _mm512_loadu_ps(r1 + 16);
+  const __m512 a = _mm512_permutex2var_ps(r0_lo, even, r0_hi), b = _mm512_permutex2var_ps(r0_lo, odd, r0_hi);
+  const __m512 c = _mm512_permutex2var_ps(r1_lo, even, r1_hi), d = _mm512_permutex2var_ps(r1_lo, odd, r1_hi);
+  // First maximum wins (PyTorch): a later value is taken only when strictly greater.
+  const __mmask16 take_b = _mm512_cmp_ps_mask(b, a, _CMP_GT_OQ);
+  const __mmask16 take_d = _mm512_cmp_ps_mask(d, c, _CMP_GT_OQ);
+  const __m512 top = _mm512_mask_mov_ps(a, take_b, b), bottom = _mm512_mask_mov_ps(c, take_d, d);
+  const __mmask16 take_bottom = _mm512_cmp_ps_mask(bottom, top, _CMP_GT_OQ);
+  _mm512_storeu_ps(out, _mm512_mask_mov_ps(top, take_bottom, bottom));
+  const uint32_t kw = (take_bottom & take_d) | (~take_bottom & take_b & 0xFFFF);
+  return _pdep_u32(kw, 0x55555555u) | _pdep_u32(take_bottom, 0xAAAAAAAAu);
+}
+
+void MaxPool2x2(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes) {
+  for (int o = 0; o < outputs; o += 16) *codes++ = MaxPool2x2x16(r0 + 2 * o, r1 + 2 * o, out + o);
+}
+
+// Routes 16 gradients to their argmax positions in rows r0 and r1 (32 values each), zero elsewhere.
+inline void MaxPool2x2x16Backward(uint32_t codes, const float* g, float* r0, float* r1) {
+  const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+  const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
+  const __mmask16 kw = static_cast<__mmask16>(_pext_u32(codes, 0x55555555u));
+  const __mmask16 kh = static_cast<__mmask16>(_pext_u32(codes, 0xAAAAAAAAu));
+  const __m512 value = _mm512_loadu_ps(g);
+  const __m512 a = _mm512_maskz_mov_ps(~kh & ~kw, value), b = _mm512_maskz_mov_ps(~kh & kw, value);
+  const __m512 c = _mm512_maskz_mov_ps(kh & ~kw, value), d = _mm512_maskz_mov_ps(kh & kw, value);
+  _mm512_storeu_ps(r0, _mm512_permutex2var_ps(a, lo, b));
+  _mm512_storeu_ps(r0 + 16, _mm512_permutex2var_ps(a, hi, b));
+  _mm512_storeu_ps(r1, _mm512_permutex2var_ps(c, lo, d));
+  _mm512_storeu_ps(r1 + 16, _mm512_permutex2var_ps(c, hi, d));
+}
+
+void MaxPool2x2Backward(const uint32_t* codes, const float* g, int outputs, float* r0, float* r1) {
+  for (int o = 0; o < outputs; o += 16) MaxPool2x2x16Backward(*codes++, g + o, r0 + 2 * o, r1 + 2 * o);
+}
+
+constexpr KernelTable kTable = {
+    .isa = Isa::kAvx512,
+    .blocks_for = &BlocksFor,
+    .max_tile_units = &Tiles::MaxUnits,
+    .tile_kernel = &Tiles::For,
+    .transpose = &Transpose,
+    .gather_even = &GatherEven,
+    .scatter_add_even = &ScatterAddEven,
+    .pack_positive = &PackPositive,
+    .apply_mask = &ApplyMask,
+    .pool_vector = 16,
+    .max_pool_2x2 = &MaxPool2x2,
+    .max_pool_2x2_backward = &MaxPool2x2Backward,
+    .gemm = &EigenGemm,
+};
+
+}  // namespace
+
+const KernelTable& Avx512KernelTable() { return kTable; }
+
+}  // namespace nanotune::nn

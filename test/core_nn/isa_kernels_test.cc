@@ -1,0 +1,181 @@
+// Each CPU level's kernel table (core/nn/internal/kernel_table.h), called directly,
+// against plain scalar references written here: the stride-2 gather/scatter, the
+// ReLU masks, the 2x2 max-pool and its backward, the transpose and the GEMM. Integer
+// and data-movement results must be the same bits at every level; the GEMM within
+// the float rounding bound of a double reference.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "core/nn/internal/kernel_table.h"
+#include "core/util/cpu_isa.h"
+#include "test/core_nn/test_util.h"
+
+namespace nanotune::nn {
+namespace {
+
+std::vector<float> Random(int64_t n, uint64_t seed) {
+  const auto v = test_ref::RandomVector(n, seed);
+  return {v.begin(), v.end()};
+}
+
+std::vector<const KernelTable*> Tables() {
+  std::vector<const KernelTable*> tables;
+  for (Isa isa : test_ref::AvailableIsas()) tables.push_back(KernelsFor(isa));
+  return tables;
+}
+
+TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
+  for (Isa isa : {Isa::kPortable, Isa::kAvx2, Isa::kAvx512}) {
+    const KernelTable* table = KernelsFor(isa);
+    if (static_cast<int>(isa) <= static_cast<int>(DetectedIsa())) {
+      ASSERT_NE(table, nullptr) << IsaName(isa);
+      EXPECT_EQ(table->isa, isa);
+    } else {
+      EXPECT_EQ(table, nullptr) << IsaName(isa);
+    }
+  }
+  EXPECT_EQ(Kernels().isa, ActiveIsa());
+  const char* forced = std::getenv("NANOTUNE_ISA");
+  if (forced != nullptr && *forced != '\0') EXPECT_EQ(IsaName(ActiveIsa()), forced);
+}
+
+TEST(IsaKernelsTest, StrideTwoGatherAndScatterMatchScalarLoops) {
+  for (const KernelTable* k : Tables()) {
+    SCOPED_TRACE(IsaName(k->isa));
+    for (int count = 0; count <= 70; ++count) {
+      const std::vector<float> src = Random(2 * count + 1, count);
+      std::vector<float> dst(count + 3, -7.0f);
+      k->gather_even(src.data(), count, dst.data());
+      for (int i = 0; i < count; ++i) ASSERT_EQ(dst[i], src[2 * i]) << count << " " << i;
+      for (int i = count; i < count + 3; ++i) ASSERT_EQ(dst[i], -7.0f) << "wrote past the row";
+
+      const std::vector<float> add = Random(count, count + 100);
+      std::vector<float> row = Random(2 * count + 1, count + 200);
+      const std::vector<float> before = row;
+      k->scatter_add_even(add.data(), count, row.data());
+      for (int i = 0; i < 2 * count + 1; ++i) {
+        const float expected = i % 2 == 0 && i / 2 < count ? before[i] + add[i / 2] : before[i];
+        ASSERT_EQ(row[i], expected) << count << " " << i;
+      }
+    }
+  }
+}
+
+TEST(IsaKernelsTest, ReluMasksMatchComparisonsBitForBit) {
+  for (const KernelTable* k : Tables()) {
+    SCOPED_TRACE(IsaName(k->isa));
+    for (int64_t count : {1, 63, 64, 65, 128, 200}) {
+      std::vector<float> values = Random(count, count);
+      values[0] = 0.0f;
+      if (count > 2) values[2] = -0.0f;
+      if (count > 5) values[5] = std::numeric_limits<float>::quiet_NaN();
+      std::vector<uint64_t> mask((count + 63) / 64, ~uint64_t{0});
+      k->pack_positive(values.data(), count, mask.data());
+      for (int64_t i = 0; i < count; ++i) {
+        ASSERT_EQ((mask[i / 64] >> (i % 64)) & 1, values[i] > 0.0f ? 1u : 0u) << count << " " << i;
+      }
+      for (int64_t i = count; i < static_cast<int64_t>(mask.size()) * 64; ++i) {
+        ASSERT_EQ((mask[i / 64] >> (i % 64)) & 1, 0u) << "bits past the data must be zero";
+      }
+      const std::vector<float> in = Random(count, count + 1);
+      std::vector<float> out(count);
+      k->apply_mask(mask.data(), in.data(), 2.5f, count, out.data());
+      for (int64_t i = 0; i < count; ++i) {
+        const float expected = values[i] > 0.0f ? in[i] * 2.5f : 0.0f;
+        ASSERT_EQ(out[i], expected) << count << " " << i;
+        ASSERT_FALSE(std::signbit(out[i]) && !(values[i] > 0.0f)) << "a masked value is +0";
+      }
+    }
+  }
+}
+
+TEST(IsaKernelsTest, MaxPoolRowsTakeTheFirstMaximumAndRouteGradientsBack) {
+  for (const KernelTable* k : Tables()) {
+    SCOPED_TRACE(IsaName(k->isa));
+    if (k->pool_vector == 0) continue;  // the portable level pools in MaxPool2d's loop
+    const int outputs = 2 * k->pool_vector;
+    // Values from a small set, so that windows have ties (the first maximum wins).
+    std::vector<float> r0(2 * outputs), r1(2 * outputs);
+    for (int i = 0; i < 2 * outputs; ++i) {
+      r0[i] = static_cast<float>((i * 7 + 3) % 5) - 2.0f;
+      r1[i] = static_cast<float>((i * 11 + 1) % 5) - 2.0f;
+    }
+    std::vector<float> out(outputs);
+    std::vector<uint32_t> codes(outputs / 16);
+    k->max_pool_2x2(r0.data(), r1.data(), outputs, out.data(), codes.data());
+    for (int o = 0; o < outputs; ++o) {
+      const float window[4] = {r0[2 * o], r0[2 * o + 1], r1[2 * o], r1[2 * o + 1]};
+      int best = 0;
+      for (int j = 1; j < 4; ++j) best = window[j] > window[best] ? j : best;
+      ASSERT_EQ(out[o], window[best]) << o;
+      ASSERT_EQ((codes[o / 16] >> (2 * (o % 16))) & 3, static_cast<uint32_t>(best)) << o;
+    }
+    const std::vector<float> g = Random(outputs, 3);
+    std::vector<float> d0(2 * outputs, 9.0f), d1(2 * outputs, 9.0f);
+    k->max_pool_2x2_backward(codes.data(), g.data(), outputs, d0.data(), d1.data());
+    for (int o = 0; o < outputs; ++o) {
+      const int best = static_cast<int>((codes[o / 16] >> (2 * (o % 16))) & 3);
+      const float got[4] = {d0[2 * o], d0[2 * o + 1], d1[2 * o], d1[2 * o + 1]};
+      for (int j = 0; j < 4; ++j) ASSERT_EQ(got[j], j == best ? g[o] : 0.0f) << o << " " << j;
+    }
+  }
+}
+
+TEST(IsaKernelsTest, TransposeMovesEveryValue) {
+  for (const KernelTable* k : Tables()) {
+    SCOPED_TRACE(IsaName(k->isa));
+    for (int rows : {1, 3, 8, 16, 17, 40}) {
+      for (int cols : {1, 5, 8, 16, 33}) {
+        const int64_t src_stride = cols + 2, dst_stride = rows + 3;
+        const std::vector<float> src = Random(rows * src_stride, rows * 100 + cols);
+        std::vector<float> dst(cols * dst_stride, -5.0f);
+        k->transpose(src.data(), src_stride, rows, cols, dst.data(), dst_stride);
+        for (int j = 0; j < cols; ++j) {
+          for (int64_t i = 0; i < dst_stride; ++i) {
+            const float expected = i < rows ? src[i * src_stride + j] : -5.0f;
+            ASSERT_EQ(dst[j * dst_stride + i], expected) << rows << "x" << cols << " " << i << "," << j;
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(IsaKernelsTest, GemmMatchesADoubleProductInEveryTransposition) {
+  const int m = 19, n = 37, k = 70;
+  for (const KernelTable* table : Tables()) {
+    SCOPED_TRACE(IsaName(table->isa));
+    for (bool ta : {false, true}) {
+      for (bool tb : {false, true}) {
+        // Leading dimensions wider than the rows: the strided views of the conv layers.
+        const int64_t lda = (ta ? m : k) + 3, ldb = (tb ? k : n) + 1, ldc = n + 5;
+        const std::vector<float> a = Random((ta ? k : m) * lda, 1), b = Random((tb ? n : k) * ldb, 2);
+        std::vector<float> c(m * ldc, 42.0f);
+        table->gemm({m, n, k, a.data(), lda, ta, b.data(), ldb, tb, c.data(), ldc});
+        for (int i = 0; i < m; ++i) {
+          for (int j = 0; j < ldc; ++j) {
+            if (j >= n) {
+              ASSERT_EQ(c[i * ldc + j], 42.0f) << "wrote past the row";
+              continue;
+            }
+            double exact = 0.0, bound = 0.0;
+            for (int p = 0; p < k; ++p) {
+              const double term = double{ta ? a[p * lda + i] : a[i * lda + p]} * (tb ? b[j * ldb + p] : b[p * ldb + j]);
+              exact += term;
+              bound += std::abs(term);
+            }
+            ASSERT_NEAR(c[i * ldc + j], exact, k * 0x1.0p-24 * bound) << ta << tb << " " << i << "," << j;
+          }
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace nanotune::nn
