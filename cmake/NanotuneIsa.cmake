@@ -58,6 +58,7 @@ function(nanotune_isa_tests library)
     endforeach()
   endforeach()
   if(NOT TEST isa_symbols)
-    add_test(NAME isa_symbols COMMAND ${CMAKE_SOURCE_DIR}/cmake/check_isa_symbols.sh $<TARGET_OBJECTS:${library}>)
+    add_test(NAME isa_symbols COMMAND ${CMAKE_SOURCE_DIR}/cmake/check_isa_symbols.sh $<TARGET_OBJECTS:${library}>
+      COMMAND_EXPAND_LISTS)
   endif()
 endfunction()

@@ -5,6 +5,7 @@
 // the float rounding bound of a double reference.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -173,6 +174,47 @@ TEST(IsaKernelsTest, GemmMatchesADoubleProductInEveryTransposition) {
           }
         }
       }
+    }
+  }
+}
+
+TEST(IsaKernelsTest, ChannelReductionsAndBatchNormLoopsMatchDoubleArithmetic) {
+  for (const KernelTable* k : Tables()) {
+    SCOPED_TRACE(IsaName(k->isa));
+    for (int64_t n : {1, 7, 512, 513, 3000}) {
+      const std::vector<float> x = Random(n, n), g = Random(n, n + 1);
+      const float c = 0.25f;
+      double sum = 0.0, sq = 0.0, prod = 0.0, bound = 0.0;
+      for (int64_t i = 0; i < n; ++i) {
+        sum += x[i];
+        sq += (double{x[i]} - c) * (double{x[i]} - c);
+        prod += double{g[i]} * (double{x[i]} - c);
+        bound += 2.0;  // |x|, |g| <= 1 and |x - c| <= 1.25: every term and partial sum is small
+      }
+      // Float sums over blocks of kReductionBlock values: within block * 2^-24 * sum |terms|.
+      const double tol = kReductionBlock * 0x1.0p-24 * bound;
+      EXPECT_NEAR(k->sum(x.data(), n), sum, tol) << n;
+      EXPECT_NEAR(k->sum_squared_deviations(x.data(), c, n), sq, 2 * tol) << n;
+      EXPECT_NEAR(k->sum_product_deviations(g.data(), x.data(), c, n), prod, 2 * tol) << n;
+
+      std::vector<float> y(n), added = g;
+      for (bool relu : {false, true}) {
+        k->affine(x.data(), 1.5f, -0.2f, relu, n, y.data());
+        for (int64_t i = 0; i < n; ++i) {
+          const double expected = double{x[i]} * 1.5 - 0.2;
+          ASSERT_NEAR(y[i], relu ? std::max(0.0, expected) : expected, 4e-7) << n << " " << i;
+        }
+      }
+      std::vector<float> grad = g;
+      k->batch_norm_input_grad({x.data(), n, 0.1f, 2.0f, 0.75f, 0.05f, -0.3f}, grad.data());
+      for (int64_t i = 0; i < n; ++i) {
+        const double expected = 0.75 * (double{g[i]} - 0.05 - (double{x[i]} - 0.1) * 2.0 * -0.3);
+        ASSERT_NEAR(grad[i], expected, 2e-6) << n << " " << i;
+      }
+      k->add(x.data(), n, added.data());
+      for (int64_t i = 0; i < n; ++i) ASSERT_EQ(added[i], g[i] + x[i]) << n << " " << i;
+      k->scale(-2.0f, n, added.data());
+      for (int64_t i = 0; i < n; ++i) ASSERT_EQ(added[i], (g[i] + x[i]) * -2.0f) << n << " " << i;
     }
   }
 }

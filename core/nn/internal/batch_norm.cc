@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 
+#include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/mask_kernels.h"
 #include "core/nn/internal/parallel.h"
 #include "core/nn/internal/reductions.h"
@@ -45,6 +46,7 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
   } else {
     relu_mask_.Clear();
   }
+  const KernelTable& kernels = Kernels();
   ParallelFor(channels, ctx.threads, [&](int64_t c) {
     const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
     Eigen::Map<Eigen::ArrayXf> out(y->channel(c), m);
@@ -66,12 +68,8 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
     }
     const float scale = params_->weight[c] * invstd_[c];
     const float shift = params_->bias[c] - mean_[c] * scale;
-    if (fused_relu_) {
-      out = (in * scale + shift).max(0.0f);
-      if (keep_mask) PackPositive(out.data(), m, relu_mask_.row(c));
-    } else {
-      out = in * scale + shift;
-    }
+    kernels.affine(in.data(), scale, shift, fused_relu_, m, out.data());
+    if (keep_mask) PackPositive(out.data(), m, relu_mask_.row(c));
   });
 }
 
@@ -90,6 +88,7 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
   g_buffer->Resize(dy.batch(), dy.shape());
   if (needs_.weight_grad) weight_grad_.Resize(params_->weight.shape());
   if (needs_.bias_grad) bias_grad_.Resize(params_->bias.shape());
+  const KernelTable& kernels = Kernels();
   ParallelFor(channels, ctx.threads, [&](int64_t c) {
     Eigen::Map<Eigen::ArrayXf> g(g_buffer->channel(c), m);
     if (fused_relu_) {
@@ -106,13 +105,12 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
     if (!input_grad) return;
     const float scale = params_->weight[c] * invstd;
     if (!batch_stats) {
-      g *= scale;
+      kernels.scale(scale, m, g.data());
       return;
     }
     const float mean_g = static_cast<float>(sum_g / m);
     const float mean_g_xhat = static_cast<float>(sum_g_xhat / m);
-    const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
-    g = scale * (g - mean_g - ((in - mean) * invstd) * mean_g_xhat);
+    kernels.batch_norm_input_grad({x.channel(c), m, mean, invstd, scale, mean_g, mean_g_xhat}, g.data());
   });
 }
 

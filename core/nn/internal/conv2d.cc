@@ -4,7 +4,6 @@
 #include <cassert>
 #include <vector>
 
-#include <Eigen/Core>
 
 #include "core/nn/internal/conv_kernels.h"
 #include "core/nn/internal/kernel_table.h"
@@ -93,7 +92,7 @@ void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchAc
             if (ih < 0 || ih >= g.hin) continue;
             float* dst_row = dst + int64_t{ih} * g.win + (kw - g.pad);
             if (g.stride == 1) {
-              for (int ow = valid.begin; ow < valid.end; ++ow) dst_row[ow] += src[ow];
+              kernels.add(src + valid.begin, valid.end - valid.begin, dst_row + valid.begin);
             } else {
               if (g.stride == 2) {
                 kernels.scatter_add_even(src + valid.begin, valid.end - valid.begin, dst_row + 2 * valid.begin);
@@ -225,10 +224,9 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   });
   if (weight_grad) {
     weight_grad_.Resize(params_->weight.shape());
-    Eigen::Map<Eigen::ArrayXf> dw(weight_grad_.data(), weight_size);
-    dw = Eigen::Map<const Eigen::ArrayXf>(partial.data(), weight_size);
+    std::copy(partial.begin(), partial.begin() + weight_size, weight_grad_.data());
     for (int64_t c = 1; c < chunking.chunks; ++c) {
-      dw += Eigen::Map<const Eigen::ArrayXf>(partial.data() + c * weight_size, weight_size);
+      kernels.add(partial.data() + c * weight_size, weight_size, weight_grad_.data());
     }
   }
   if (needs_.bias_grad && spec_.has_bias) {

@@ -51,6 +51,17 @@ struct GemmArgs {
   int64_t ldc;
 };
 
+// Batch norm's input gradient for one channel of `count` values, with batch statistics:
+// g = scale * (g - mean_g - (x - mean) * invstd * mean_g_xhat).
+struct BatchNormGradArgs {
+  const float* x;
+  int64_t count;
+  float mean, invstd, scale, mean_g, mean_g_xhat;
+};
+
+// Long reductions sum float blocks of this many values, and the block sums in double.
+inline constexpr int64_t kReductionBlock = 512;
+
 struct KernelTable {
   Isa isa;
 
@@ -82,6 +93,18 @@ struct KernelTable {
 
   // Eigen's GEMM compiled for this level.
   void (*gemm)(const GemmArgs& args);
+
+  // The reductions of reductions.h, and batch norm's per-channel loops:
+  // out = in * scale + shift (clamped at zero with relu; out may alias in), its
+  // input gradient with batch statistics, and values *= scale.
+  double (*sum)(const float* x, int64_t n);
+  double (*sum_squared_deviations)(const float* x, float c, int64_t n);
+  double (*sum_product_deviations)(const float* g, const float* x, float c, int64_t n);
+  void (*affine)(const float* in, float scale, float shift, bool relu, int64_t n, float* out);
+  void (*batch_norm_input_grad)(const BatchNormGradArgs& args, float* g);
+  void (*scale)(float scale, int64_t n, float* values);
+  // dst[i] += src[i]: stride-1 col2im rows, and the chunks' partial weight gradients.
+  void (*add)(const float* src, int64_t n, float* dst);
 };
 
 // The table of ActiveIsa() (throws as ActiveIsa() does on a bad NANOTUNE_ISA).

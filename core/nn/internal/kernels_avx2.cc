@@ -5,6 +5,7 @@
 // partial tiles, whose sums run in the same order but may fuse differently.
 #define Eigen nanotune_eigen_avx2
 #include "core/nn/internal/gemm_impl.h"
+#include "core/nn/internal/channel_kernels_impl.h"
 
 #include <immintrin.h>
 
@@ -216,6 +217,13 @@ constexpr KernelTable kTable = {
     .max_pool_2x2 = &MaxPool2x2,
     .max_pool_2x2_backward = &MaxPool2x2Backward,
     .gemm = &EigenGemm,
+    .sum = &SumKernel,
+    .sum_squared_deviations = &SumSquaredDeviationsKernel,
+    .sum_product_deviations = &SumProductDeviationsKernel,
+    .affine = &AffineKernel,
+    .batch_norm_input_grad = &BatchNormInputGradKernel,
+    .scale = &ScaleKernel,
+    .add = &AddKernel,
 };
 
 }  // namespace

@@ -2,6 +2,7 @@
 // -mbmi2 and -mfma (cmake/NanotuneIsa.cmake); everything here is local to this unit.
 #define Eigen nanotune_eigen_avx512
 #include "core/nn/internal/gemm_impl.h"
+#include "core/nn/internal/channel_kernels_impl.h"
 
 #include <immintrin.h>
 
@@ -202,6 +203,13 @@ constexpr KernelTable kTable = {
     .max_pool_2x2 = &MaxPool2x2,
     .max_pool_2x2_backward = &MaxPool2x2Backward,
     .gemm = &EigenGemm,
+    .sum = &SumKernel,
+    .sum_squared_deviations = &SumSquaredDeviationsKernel,
+    .sum_product_deviations = &SumProductDeviationsKernel,
+    .affine = &AffineKernel,
+    .batch_norm_input_grad = &BatchNormInputGradKernel,
+    .scale = &ScaleKernel,
+    .add = &AddKernel,
 };
 
 }  // namespace

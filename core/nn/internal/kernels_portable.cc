@@ -3,6 +3,7 @@
 // other levels' tests compare against.
 #define Eigen nanotune_eigen_portable
 #include "core/nn/internal/gemm_impl.h"
+#include "core/nn/internal/channel_kernels_impl.h"
 
 #include <cstdint>
 #include <cstring>
@@ -93,6 +94,13 @@ constexpr KernelTable kTable = {
     .max_pool_2x2 = nullptr,
     .max_pool_2x2_backward = nullptr,
     .gemm = &EigenGemm,
+    .sum = &SumKernel,
+    .sum_squared_deviations = &SumSquaredDeviationsKernel,
+    .sum_product_deviations = &SumProductDeviationsKernel,
+    .affine = &AffineKernel,
+    .batch_norm_input_grad = &BatchNormInputGradKernel,
+    .scale = &ScaleKernel,
+    .add = &AddKernel,
 };
 
 }  // namespace
