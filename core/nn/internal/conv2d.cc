@@ -107,11 +107,15 @@ void Col2ImAdd(const ConvGeometry& g, const float* dcol, int n0, int n1, BatchAc
   }
 }
 
+// Samples cut into chunks of about `target_columns` output pixels, whatever the thread
+// count, and at least `min_chunks` per batch where it has as many samples. The
+// backward's chunks are wider (its weight-gradient GEMMs reduce over the columns, and
+// every chunk adds one more partial weight gradient to sum).
 struct Chunking {
   int samples_per_chunk;
   int64_t chunks;
-  Chunking(int batch, int64_t out_pixels)
-      : samples_per_chunk(SamplesPerChunk(out_pixels)),
+  Chunking(int batch, int64_t out_pixels, int64_t target_columns = 128, int min_chunks = 1)
+      : samples_per_chunk(std::min(SamplesPerChunk(out_pixels, target_columns), std::max(1, batch / min_chunks))),
         chunks((batch + samples_per_chunk - 1) / samples_per_chunk) {}
   int begin(int64_t chunk) const { return static_cast<int>(chunk * samples_per_chunk); }
   int end(int64_t chunk, int batch) const {
@@ -188,7 +192,7 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
                       const LayerContext& ctx) {
   const ConvGeometry g = GeometryOf(spec_);
   const int batch = dy.batch();
-  const Chunking chunking(batch, g.out_pixels());
+  const Chunking chunking(batch, g.out_pixels(), 512, 4);
   const int64_t dy_channel = dy.per_channel();
   const bool weight_grad = needs_.weight_grad;
   const bool input_grad = needs_.input_grad && dx != nullptr;
@@ -199,7 +203,12 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   }
   // Partial weight gradients per chunk, summed in chunk order below (determinism).
   const int64_t weight_size = g.cout * g.patch();
-  std::vector<float> partial(weight_grad ? chunking.chunks * weight_size : 0);
+  // (Reused across calls: the GEMMs overwrite every value, so no zeroing.)
+  thread_local Tensor::Storage partial_buffer;
+  if (weight_grad && static_cast<int64_t>(partial_buffer.size()) < chunking.chunks * weight_size) {
+    partial_buffer.resize(chunking.chunks * weight_size);
+  }
+  float* const partial = partial_buffer.data();
   const KernelTable& kernels = Kernels();
   const float* w = params_->weight.data();
   ParallelFor(chunking.chunks, ctx.threads, [&](int64_t chunk) {
@@ -213,7 +222,7 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
       Im2Col(g, x, n0, n1, col);
       // partial [cout, patch] = dout [cout, cols] * col [patch, cols]^T
       kernels.gemm({g.cout, patch, cols, dout, dy_channel, false, col, cols, true,
-                    partial.data() + chunk * weight_size, patch});
+                    partial + chunk * weight_size, patch});
     }
     if (input_grad) {
       float* dcol = ThreadScratch(1, g.patch() * cols).data();
@@ -224,9 +233,9 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   });
   if (weight_grad) {
     weight_grad_.Resize(params_->weight.shape());
-    std::copy(partial.begin(), partial.begin() + weight_size, weight_grad_.data());
+    std::copy(partial, partial + weight_size, weight_grad_.data());
     for (int64_t c = 1; c < chunking.chunks; ++c) {
-      kernels.add(partial.data() + c * weight_size, weight_size, weight_grad_.data());
+      kernels.add(partial + c * weight_size, weight_size, weight_grad_.data());
     }
   }
   if (needs_.bias_grad && spec_.has_bias) {
