@@ -42,7 +42,9 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
   }
   EXPECT_EQ(Kernels().isa, ActiveIsa());
   const char* forced = std::getenv("NANOTUNE_ISA");
-  if (forced != nullptr && *forced != '\0') EXPECT_EQ(IsaName(ActiveIsa()), forced);
+  if (forced != nullptr && *forced != '\0') {
+    EXPECT_EQ(IsaName(ActiveIsa()), forced);
+  }
 }
 
 TEST(IsaKernelsTest, StrideTwoGatherAndScatterMatchScalarLoops) {
