@@ -36,6 +36,14 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
     if (static_cast<int>(isa) <= static_cast<int>(DetectedIsa())) {
       ASSERT_NE(table, nullptr) << IsaName(isa);
       EXPECT_EQ(table->isa, isa);
+      // Every kernel is filled in (the pool kernels exactly when there is a vector path).
+      EXPECT_TRUE(table->blocks_for && table->max_tile_units && table->tile_kernel && table->transpose &&
+                  table->gather_even && table->scatter_add_even && table->pack_positive && table->apply_mask &&
+                  table->gemm && table->sum && table->sum_squared_deviations && table->sum_product_deviations &&
+                  table->affine && table->batch_norm_input_grad && table->scale && table->add)
+          << IsaName(isa);
+      EXPECT_EQ(table->max_pool_2x2 != nullptr, table->pool_vector > 0);
+      EXPECT_EQ(table->max_pool_2x2_backward != nullptr, table->pool_vector > 0);
     } else {
       EXPECT_EQ(table, nullptr) << IsaName(isa);
     }

@@ -58,5 +58,20 @@ void AddKernel(const float* src, int64_t n, float* dst) { Eigen::Map<Eigen::Arra
 
 void ScaleKernel(float scale, int64_t n, float* values) { Eigen::Map<Eigen::ArrayXf>(values, n) *= scale; }
 
+// A table with the entries every level fills from this header and gemm_impl.h (the
+// rest null, for the level to fill).
+constexpr KernelTable EigenKernelTable() {
+  KernelTable table{};
+  table.gemm = &EigenGemm;
+  table.sum = &SumKernel;
+  table.sum_squared_deviations = &SumSquaredDeviationsKernel;
+  table.sum_product_deviations = &SumProductDeviationsKernel;
+  table.affine = &AffineKernel;
+  table.batch_norm_input_grad = &BatchNormInputGradKernel;
+  table.scale = &ScaleKernel;
+  table.add = &AddKernel;
+  return table;
+}
+
 }  // namespace
 }  // namespace nanotune::nn

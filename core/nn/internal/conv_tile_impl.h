@@ -114,4 +114,20 @@ struct ConvTiles {
   static int MaxUnits(int blocks, int window_pixels) { return Ops::MaxTileUnits(blocks, window_pixels); }
 };
 
+namespace {
+
+// Vector blocks per output-channel group and tile sizes for levels with 32 vector
+// registers (AVX-512; the portable level mirrors it): wide groups reuse each broadcast
+// input more, but must not be mostly zero padding; the accumulators, B weight vectors
+// and one broadcast input fit in the registers.
+[[maybe_unused]] int WideBlocksFor(int cout) {
+  if (cout <= 16) return 1;
+  if (cout % 64 == 0) return 4;
+  return 2;
+}
+constexpr int WideTileUnits(int blocks, int window_pixels) {
+  return (blocks == 1 ? 16 : blocks == 2 ? 12 : 6) / window_pixels;
+}
+
+}  // namespace
 }  // namespace nanotune::nn

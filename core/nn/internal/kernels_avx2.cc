@@ -203,28 +203,23 @@ void MaxPool2x2Backward(const uint32_t* codes, const float* g, int outputs, floa
   }
 }
 
-constexpr KernelTable kTable = {
-    .isa = Isa::kAvx2,
-    .blocks_for = &BlocksFor,
-    .max_tile_units = &Tiles::MaxUnits,
-    .tile_kernel = &Tiles::For,
-    .transpose = &Transpose,
-    .gather_even = &GatherEven,
-    .scatter_add_even = &ScatterAddEven,
-    .pack_positive = &PackPositive,
-    .apply_mask = &ApplyMask,
-    .pool_vector = 16,
-    .max_pool_2x2 = &MaxPool2x2,
-    .max_pool_2x2_backward = &MaxPool2x2Backward,
-    .gemm = &EigenGemm,
-    .sum = &SumKernel,
-    .sum_squared_deviations = &SumSquaredDeviationsKernel,
-    .sum_product_deviations = &SumProductDeviationsKernel,
-    .affine = &AffineKernel,
-    .batch_norm_input_grad = &BatchNormInputGradKernel,
-    .scale = &ScaleKernel,
-    .add = &AddKernel,
-};
+constexpr KernelTable MakeTable() {
+  KernelTable table = EigenKernelTable();
+  table.isa = Isa::kAvx2;
+  table.blocks_for = &BlocksFor;
+  table.max_tile_units = &Tiles::MaxUnits;
+  table.tile_kernel = &Tiles::For;
+  table.transpose = &Transpose;
+  table.gather_even = &GatherEven;
+  table.scatter_add_even = &ScatterAddEven;
+  table.pack_positive = &PackPositive;
+  table.apply_mask = &ApplyMask;
+  table.pool_vector = 16;
+  table.max_pool_2x2 = &MaxPool2x2;
+  table.max_pool_2x2_backward = &MaxPool2x2Backward;
+  return table;
+}
+constexpr KernelTable kTable = MakeTable();
 
 }  // namespace
 

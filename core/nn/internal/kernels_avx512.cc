@@ -30,19 +30,9 @@ struct Avx512Ops {
       _mm512_mask_storeu_ps(p, static_cast<__mmask16>((1u << lanes) - 1), v);
     }
   }
-  // The accumulators, B weight vectors and one broadcast input fit in 32 registers.
-  static constexpr int MaxTileUnits(int blocks, int window_pixels) {
-    return (blocks == 1 ? 16 : blocks == 2 ? 12 : 6) / window_pixels;
-  }
+  static constexpr int MaxTileUnits(int blocks, int window_pixels) { return WideTileUnits(blocks, window_pixels); }
 };
 using Tiles = ConvTiles<Avx512Ops>;
-
-// Wide groups reuse each broadcast input more, but must not be mostly zero padding.
-int BlocksFor(int cout) {
-  if (cout <= 16) return 1;
-  if (cout % 64 == 0) return 4;
-  return 2;
-}
 
 // 16 x 16 blocks through registers (partial blocks with masked loads and stores).
 void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
@@ -189,28 +179,23 @@ void MaxPool2x2Backward(const uint32_t* codes, const float* g, int outputs, floa
   for (int o = 0; o < outputs; o += 16) MaxPool2x2x16Backward(*codes++, g + o, r0 + 2 * o, r1 + 2 * o);
 }
 
-constexpr KernelTable kTable = {
-    .isa = Isa::kAvx512,
-    .blocks_for = &BlocksFor,
-    .max_tile_units = &Tiles::MaxUnits,
-    .tile_kernel = &Tiles::For,
-    .transpose = &Transpose,
-    .gather_even = &GatherEven,
-    .scatter_add_even = &ScatterAddEven,
-    .pack_positive = &PackPositive,
-    .apply_mask = &ApplyMask,
-    .pool_vector = 16,
-    .max_pool_2x2 = &MaxPool2x2,
-    .max_pool_2x2_backward = &MaxPool2x2Backward,
-    .gemm = &EigenGemm,
-    .sum = &SumKernel,
-    .sum_squared_deviations = &SumSquaredDeviationsKernel,
-    .sum_product_deviations = &SumProductDeviationsKernel,
-    .affine = &AffineKernel,
-    .batch_norm_input_grad = &BatchNormInputGradKernel,
-    .scale = &ScaleKernel,
-    .add = &AddKernel,
-};
+constexpr KernelTable MakeTable() {
+  KernelTable table = EigenKernelTable();
+  table.isa = Isa::kAvx512;
+  table.blocks_for = &WideBlocksFor;
+  table.max_tile_units = &Tiles::MaxUnits;
+  table.tile_kernel = &Tiles::For;
+  table.transpose = &Transpose;
+  table.gather_even = &GatherEven;
+  table.scatter_add_even = &ScatterAddEven;
+  table.pack_positive = &PackPositive;
+  table.apply_mask = &ApplyMask;
+  table.pool_vector = 16;
+  table.max_pool_2x2 = &MaxPool2x2;
+  table.max_pool_2x2_backward = &MaxPool2x2Backward;
+  return table;
+}
+constexpr KernelTable kTable = MakeTable();
 
 }  // namespace
 

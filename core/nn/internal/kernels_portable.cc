@@ -41,17 +41,9 @@ struct PortableOps {
   static void Store(float* p, Vec v, int lanes) {
     if (lanes > 0) std::memcpy(p, v.lane, (lanes < 16 ? lanes : 16) * sizeof(float));
   }
-  static constexpr int MaxTileUnits(int blocks, int window_pixels) {
-    return (blocks == 1 ? 16 : blocks == 2 ? 12 : 6) / window_pixels;
-  }
+  static constexpr int MaxTileUnits(int blocks, int window_pixels) { return WideTileUnits(blocks, window_pixels); }
 };
 using Tiles = ConvTiles<PortableOps>;
-
-int BlocksFor(int cout) {
-  if (cout <= 16) return 1;
-  if (cout % 64 == 0) return 4;
-  return 2;
-}
 
 void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
   for (int i = 0; i < rows; ++i) {
@@ -80,28 +72,23 @@ void ApplyMask(const uint64_t* mask, const float* in, float scale, int64_t count
   for (int64_t i = 0; i < count; ++i) out[i] = ((mask[i >> 6] >> (i & 63)) & 1) ? in[i] * scale : 0.0f;
 }
 
-constexpr KernelTable kTable = {
-    .isa = Isa::kPortable,
-    .blocks_for = &BlocksFor,
-    .max_tile_units = &Tiles::MaxUnits,
-    .tile_kernel = &Tiles::For,
-    .transpose = &Transpose,
-    .gather_even = &GatherEven,
-    .scatter_add_even = &ScatterAddEven,
-    .pack_positive = &PackPositive,
-    .apply_mask = &ApplyMask,
-    .pool_vector = 0,  // MaxPool2d's scalar loop
-    .max_pool_2x2 = nullptr,
-    .max_pool_2x2_backward = nullptr,
-    .gemm = &EigenGemm,
-    .sum = &SumKernel,
-    .sum_squared_deviations = &SumSquaredDeviationsKernel,
-    .sum_product_deviations = &SumProductDeviationsKernel,
-    .affine = &AffineKernel,
-    .batch_norm_input_grad = &BatchNormInputGradKernel,
-    .scale = &ScaleKernel,
-    .add = &AddKernel,
-};
+constexpr KernelTable MakeTable() {
+  KernelTable table = EigenKernelTable();
+  table.isa = Isa::kPortable;
+  table.blocks_for = &WideBlocksFor;
+  table.max_tile_units = &Tiles::MaxUnits;
+  table.tile_kernel = &Tiles::For;
+  table.transpose = &Transpose;
+  table.gather_even = &GatherEven;
+  table.scatter_add_even = &ScatterAddEven;
+  table.pack_positive = &PackPositive;
+  table.apply_mask = &ApplyMask;
+  table.pool_vector = 0;  // MaxPool2d's scalar loop
+  table.max_pool_2x2 = nullptr;
+  table.max_pool_2x2_backward = nullptr;
+  return table;
+}
+constexpr KernelTable kTable = MakeTable();
 
 }  // namespace
 
