@@ -10,7 +10,7 @@
 // linker, and the baseline code could end up calling AVX-512 instructions. So the
 // level units include no project headers but this one, keep their code in an
 // anonymous namespace, and rename Eigen's namespace for their GEMMs
-// (scripts/check_isa_symbols.sh checks the objects share no symbols).
+// (cmake/check_isa_symbols.sh, ctest isa_symbols, checks the objects share no symbols).
 //
 // Float kernels agree across levels within the float tests' error bounds; every
 // level sums each output in the same fixed order whatever the thread count.

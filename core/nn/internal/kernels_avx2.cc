@@ -1,8 +1,8 @@
 // The AVX2 level's kernels (kernel_table.h), for the ground laptops without AVX-512
 // (AMD before Zen 4, Intel consumer parts). Compiled with -mavx2 -mfma -mbmi2
-// (cmake/NanotuneIsa.cmake); everything here is local to this unit. The results
-// match the AVX-512 level's bit for bit except for the GEMM and the direct conv's
-// partial tiles, whose sums run in the same order but may fuse differently.
+// (cmake/NanotuneIsa.cmake); everything here is local to this unit. Data movement,
+// masks and pool codes give the AVX-512 level's bits; float sums agree within the
+// float tests' bounds.
 #define Eigen nanotune_eigen_avx2
 #include "core/nn/internal/gemm_impl.h"
 #include "core/nn/internal/channel_kernels_impl.h"
