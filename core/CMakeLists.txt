@@ -8,6 +8,8 @@ nanotune_add_module(NAME nn DIR ${CMAKE_CURRENT_SOURCE_DIR}/nn
   SOURCES finetune_mode.cc model.cc model_spec.cc network.cc onnx_io.cc tensor.cc
           internal/activation.cc internal/batch_norm.cc internal/conv2d.cc
           internal/conv_kernels.cc internal/linear.cc internal/simple_layers.cc
+          internal/kernel_table.cc internal/kernels_avx512.cc internal/kernels_avx2.cc
+          internal/kernels_portable.cc
   PUBLIC_DEPS nanotune::util Eigen3::Eigen
   PRIVATE_DEPS OpenMP::OpenMP_CXX onnx onnx_proto protobuf::libprotobuf)
 target_compile_definitions(nanotune_nn PRIVATE ONNX_ML=1 ONNX_NAMESPACE=onnx)
@@ -51,3 +53,9 @@ if(MPI_C_FOUND)
     # The C API only: Open MPI's deprecated C++ bindings would need libmpi_cxx.
     COMPILE_DEFINITIONS "NANOTUNE_HAVE_MPI=1;OMPI_SKIP_MPICXX=1;MPICH_SKIP_MPICXX=1")
 endif()
+
+# Run-time CPU dispatch: each level's kernels in their own unit with their own target
+# flags (cmake/NanotuneIsa.cmake); everything else is baseline x86-64.
+nanotune_isa_sources(
+  AVX512 ${CMAKE_CURRENT_SOURCE_DIR}/nn/internal/kernels_avx512.cc
+  AVX2 ${CMAKE_CURRENT_SOURCE_DIR}/nn/internal/kernels_avx2.cc)
