@@ -1,5 +1,7 @@
 #include "gapmodel/planner.h"
 
+#include <unistd.h>
+
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -80,7 +82,9 @@ TEST(PlannerTest, TimeAndEnergyBudgets) {
 class ResultsCsvTest : public ::testing::Test {
  protected:
   std::string Write(const std::string& text) {
-    path_ = std::filesystem::temp_directory_path() / "nanotune_planner_test_results.csv";
+    // One file per process: ctest runs this fixture's tests two at a time.
+    path_ = std::filesystem::temp_directory_path() /
+            ("nanotune_planner_test_results_" + std::to_string(getpid()) + ".csv");
     std::ofstream(path_) << text;
     return path_.string();
   }
