@@ -96,25 +96,14 @@ int RunPreset(const SimulateOptions& options) {
   fs::create_directories(dir);
   for (const sim::PresetFile& file : files) {
     const std::string path = (dir / file.file_name).string();
-    size_t total = 0;
-    for (const sim::FlightSpec& spec : file.segments) total += static_cast<size_t>(std::lround(spec.duration_s * spec.rate_hz));
     Progress progress(file.file_name);
-    data::FlightLogWriter writer(path);
-    data::Flight all;  // poses only, for the summary (the frames go straight to the log)
-    all.name = file.file_name;
-    for (sim::FlightSpec spec : file.segments) {
-      spec.threads = options.threads;
-      if (options.perfect_odometry) spec.odometry = sim::OdometryNoise::Perfect();
-      else spec.odometry = options.odometry;
-      const size_t before = all.samples.size();
-      data::Flight flight = sim::SimulateFlight(spec, [&](size_t done, size_t) { progress.Update(before + done, total); });
-      for (data::Sample& sample : flight.samples) {
-        writer.Append(sample);
-        sample.image.release();
-        all.samples.push_back(std::move(sample));
-      }
-    }
-    writer.Close();
+    const data::Flight all = sim::WritePresetFile(
+        file, path,
+        [&](sim::FlightSpec& spec) {
+          spec.threads = options.threads;
+          spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
+        },
+        [&](size_t done, size_t total) { progress.Update(done, total); });
     PrintSummary(path, all);
   }
   return 0;

@@ -6,6 +6,7 @@
 
 #include <omp.h>
 
+#include "core/data/flight_log.h"
 #include "core/sim/camera.h"
 #include "core/sim/motion.h"
 #include "core/sim/person.h"
@@ -210,6 +211,29 @@ std::vector<PresetFile> PaperPreset(uint64_t seed) {
     files.push_back({"field_subject" + std::to_string(subject) + ".lcmlog", {spec}});
   }
   return files;
+}
+
+data::Flight WritePresetFile(const PresetFile& file, const std::string& path,
+                             const std::function<void(FlightSpec&)>& adjust, const ProgressCallback& progress) {
+  size_t total = 0;
+  for (const FlightSpec& spec : file.segments) total += static_cast<size_t>(std::lround(spec.duration_s * spec.rate_hz));
+  data::FlightLogWriter writer(path);
+  data::Flight all;
+  all.name = file.file_name;
+  for (FlightSpec spec : file.segments) {
+    if (adjust) adjust(spec);
+    const size_t before = all.samples.size();
+    data::Flight flight = SimulateFlight(spec, [&](size_t done, size_t) {
+      if (progress) progress(before + done, total);
+    });
+    for (data::Sample& sample : flight.samples) {
+      writer.Append(sample);
+      sample.image.release();
+      all.samples.push_back(std::move(sample));
+    }
+  }
+  writer.Close();
+  return all;
 }
 
 }  // namespace nanotune::sim

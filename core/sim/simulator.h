@@ -65,4 +65,14 @@ std::vector<PresetFile> PaperPreset(uint64_t seed = 2024);
 // frames), all from seeds other than the paper preset's.
 std::vector<PresetFile> PretrainPreset(uint64_t seed = 2024, int segments = 300);
 
+// Simulates the segments of `file` one after the other and streams their frames into
+// a flight log at `path`, so a preset never holds more than one segment's frames; the
+// log appears only when complete (data::FlightLogWriter). `adjust` is applied to each
+// segment's spec first (threads, odometry noise); `progress` gets (frames done, frames
+// in the file). Returns the samples without their images, for a summary. Throws like
+// FlightLogWriter when `path` exists.
+data::Flight WritePresetFile(const PresetFile& file, const std::string& path,
+                             const std::function<void(FlightSpec&)>& adjust = {},
+                             const ProgressCallback& progress = {});
+
 }  // namespace nanotune::sim
