@@ -183,7 +183,7 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
     std::lock_guard lock(times.mutex);
     const int64_t sent = static_cast<int64_t>(flight.samples.size());
     const int64_t received = static_cast<int64_t>(times.latency_ms.size());
-    nlohmann::json out = {{"bench", "daemon"},
+    nlohmann::json out = {{"benchmark", "daemon"},
                           {"seconds", opt->seconds},
                           {"frame_hz", opt->frame_hz},
                           {"odometry_hz", opt->odometry_hz},

@@ -84,7 +84,8 @@ int BenchTrainInt8(const Options& opt, nn::FineTuneMode mode) {
   const quant::IntTrainingTiming t = quant::TimeIntTraining(model, mode, opt.batch, opt.frames, opt.epochs, opt.threads);
   const double fps = t.frames / t.seconds;
   const int64_t macs = ExecutedTrainingMacs(model.spec, mode);
-  nlohmann::json out = {{"bench", "train"},
+  nlohmann::json out = {{"benchmark", "train"},
+                        {"isa", std::string(IsaName(ActiveIsa()))},
                         {"precision", "int8"},
                         {"method", opt.method},
                         {"batch", opt.batch},
