@@ -71,11 +71,15 @@ CommandRunner SetupCompare(CLI::App& app) {
   app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   app.add_option("--batch", opt->batch, "Items per batch")->capture_default_str()->check(IntegerIn(1, 4096));
   app.add_option("--lr", opt->lr, "Adam learning rate")->capture_default_str()->check(PositiveAtMost(1));
-  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str();
-  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str();
-  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str();
-  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str();
-  app.add_option("--seed", opt->seed, "Seed (segment, subsets, shuffling, augmentation)")->capture_default_str();
+  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str()
+      ->check(RealIn(0, 1000));
+  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str()
+      ->check(IntegerIn(0, 999));
+  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str()
+      ->check(IntegerIn(1, 1000));
+  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str()
+      ->check(IntegerIn(0, 1000000));
+  AddSeedOption(app, opt->seed, "Seed (segment, subsets, shuffling, augmentation)");
   AddThreadsOption(app, opt->threads);
   app.add_flag("--no-augment", opt->no_augment, "No augmentation");
   app.add_flag("--no-shuffle", opt->no_shuffle, "Keep the fine-tune set in time order");
