@@ -10,6 +10,7 @@
 
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
+#include "apps/nanotune/finetune_flags.h"
 #include "apps/nanotune/int8_runs.h"
 #include "core/nn/onnx_io.h"
 #include "gapmodel/chip.h"
@@ -86,26 +87,9 @@ CommandRunner SetupCompare(CLI::App& app) {
   app.add_flag("--no-dropout", opt->no_dropout, "Disable dropout");
   app.add_flag("--json", opt->json, "Print one JSON object");
   return [opt]() {
-    train::FineTuneOptions options;
-    options.method = nn::ParseFineTuneMode(opt->method);
-    options.labels = data::ParseLabelSetup(opt->labels);
-    options.dt_s = opt->dt;
-    options.lambda_sc = opt->lambda_sc;
-    options.epochs = opt->epochs;
-    options.batch_size = opt->batch;
-    options.lr = opt->lr;
-    options.augment = !opt->no_augment;
-    options.shuffle = !opt->no_shuffle;
-    options.dropout = !opt->no_dropout;
-    options.seed = opt->seed;
-    options.threads = opt->threads;
-    if (opt->fold < 0 || opt->fold >= opt->folds) {
-      throw std::invalid_argument("--fold " + std::to_string(opt->fold) + " is not in [0, --folds " +
-                                  std::to_string(opt->folds) + ")");
-    }
+    train::FineTuneOptions options = FineTuneOptionsFromFlags(*opt);
+    const data::AcquisitionOptions acquisition = AcquisitionFromFlags(*opt);
     const data::Flight flight = LoadFlight(opt->flight);
-    data::AcquisitionOptions acquisition{.duration_s = opt->duration, .rate_hz = opt->rate, .size = opt->size,
-                                         .gap_frames = opt->gap, .folds = opt->folds, .seed = opt->seed};
     const data::FineTuneSplit split = data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
     train::BuildFineTuneItems(flight, split.finetune, options);  // fails here, before any work, if impossible
     if (split.test.empty() || !flight.samples[split.test.front()].label) {

@@ -8,6 +8,7 @@
 
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
+#include "apps/nanotune/finetune_flags.h"
 #include "apps/nanotune/int8_runs.h"
 #include "core/data/acquisition.h"
 #include "core/nn/onnx_io.h"
@@ -78,33 +79,16 @@ CommandRunner SetupFinetune(CLI::App& app) {
   return [opt]() {
     // Everything that can be refused is refused before any work.
     CheckOutputPath(opt->out, opt->force, {opt->model, opt->flight});
-    train::FineTuneOptions options;
-    options.method = nn::ParseFineTuneMode(opt->method);
-    options.labels = data::ParseLabelSetup(opt->labels);
-    options.dt_s = opt->dt;
-    options.lambda_sc = opt->lambda_sc;
-    options.epochs = opt->epochs;
-    options.batch_size = opt->batch;
-    options.lr = opt->lr;
+    train::FineTuneOptions options = FineTuneOptionsFromFlags(*opt);
     options.optimizer = opt->optimizer == "sgd" ? train::OptimizerKind::kSgd : train::OptimizerKind::kAdam;
     options.beta1 = opt->betas.at(0);
     options.beta2 = opt->betas.at(1);
     options.eps = opt->eps;
     options.momentum = opt->momentum;
-    options.augment = !opt->no_augment;
-    options.shuffle = !opt->no_shuffle;
-    options.dropout = !opt->no_dropout;
     options.batch_norm = opt->bn == "batch" ? nn::BatchNormMode::kBatchStatistics : nn::BatchNormMode::kRunningStatistics;
-    options.seed = opt->seed;
-    options.threads = opt->threads;
     train::CheckFineTuneOptions(options);
-    if (opt->fold >= opt->folds) {
-      throw std::invalid_argument("--fold " + std::to_string(opt->fold) + " is not in 0.." +
-                                  std::to_string(opt->folds - 1) + " (--folds " + std::to_string(opt->folds) + ")");
-    }
+    const data::AcquisitionOptions acquisition = AcquisitionFromFlags(*opt);
     const data::Flight flight = LoadFlight(opt->flight);
-    data::AcquisitionOptions acquisition{.duration_s = opt->duration, .rate_hz = opt->rate, .size = opt->size,
-                                         .gap_frames = opt->gap, .folds = opt->folds, .seed = opt->seed};
     const data::FineTuneSplit split = opt->segment_start >= 0
                                           ? data::AcquireFineTuneSplit(flight, acquisition, opt->segment_start)
                                           : data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
