@@ -43,6 +43,8 @@ endif()
 # linked privately, so they never reach a consumer of the installed package.
 add_library(nanotune_flags INTERFACE)
 target_compile_options(nanotune_flags INTERFACE -Wall -Wextra -Wpedantic -Wno-sign-compare
+  # An OpenMP pragma in a module that does not link OpenMP is silently serial code.
+  -Werror=unknown-pragmas
   # GCC 12 reports false "may be used uninitialized" inside Eigen's AVX-512 intrinsics.
   -Wno-maybe-uninitialized)
 if(NANOTUNE_NATIVE)

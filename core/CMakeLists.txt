@@ -20,9 +20,9 @@ nanotune_add_module(NAME geometry DIR ${CMAKE_CURRENT_SOURCE_DIR}/geometry
 
 nanotune_add_module(NAME data DIR ${CMAKE_CURRENT_SOURCE_DIR}/data
   SOURCES acquisition.cc augmentation.cc flight_info.cc flight_log.cc frame_tensor.cc
-          label_setup.cc metrics.cc
-  PUBLIC_DEPS nanotune::geometry nanotune::nn nanotune::util opencv_core
-  PRIVATE_DEPS opencv_imgproc opencv_imgcodecs nanotune_lcm_types)
+          label_setup.cc lcm_messages.cc metrics.cc
+  PUBLIC_DEPS nanotune::geometry nanotune::nn nanotune::util nanotune::lcm_types opencv_core
+  PRIVATE_DEPS opencv_imgproc opencv_imgcodecs)
 
 nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
   SOURCES camera.cc domain.cc motion.cc odometry.cc person.cc renderer.cc room.cc
@@ -32,7 +32,8 @@ nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
 
 nanotune_add_module(NAME train DIR ${CMAKE_CURRENT_SOURCE_DIR}/train
   SOURCES finetune.cc optimizer.cc pose_loss.cc pretrain.cc trainer.cc
-  PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util)
+  PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util
+  PRIVATE_DEPS OpenMP::OpenMP_CXX)
 
 nanotune_add_module(NAME report DIR ${CMAKE_CURRENT_SOURCE_DIR}/report
   SOURCES markdown.cc plot.cc statistics.cc

@@ -109,6 +109,7 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
         {epoch, loss_sum / static_cast<double>(n_items),
          std::chrono::duration<double>(Clock::now() - epoch_start).count()});
     if (options.progress) std::fprintf(stderr, "\n");
+    if (options.on_epoch && !options.on_epoch(report.training.epochs.back())) break;
   }
   report.training.kept_bytes_per_frame = static_cast<double>(trainer.KeptBytesPerFrame());
   report.training.seconds = std::chrono::duration<double>(Clock::now() - start).count();

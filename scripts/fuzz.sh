@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer targets of test/fuzz with clang (ASan + UBSan, the whole project
-# instrumented) in build-fuzz/, then runs each for SECONDS (default 20) from the seed
-# corpus in test/fuzz/corpus/. Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
-# A crash leaves its input in build-fuzz/crashes/<target>/ and fails the script.
+# instrumented; build-asan/, see scripts/sanitized_build.sh), then runs each for SECONDS
+# (default 20) from the seed corpus in test/fuzz/corpus/. ctest runs each for a few
+# seconds (label `fuzz`); this is the longer run. Usage: scripts/fuzz.sh [SECONDS] [TARGET...]
+# A crash leaves its input in build-asan/crashes/<target>/ and fails the script.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 seconds="${1:-20}"
@@ -11,22 +12,12 @@ targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then  # every target: test/fuzz/*_fuzz.cc
   for source in "$root"/test/fuzz/*_fuzz.cc; do targets+=("$(basename "$source" .cc)"); done
 fi
-build="$root/build-fuzz"
-mkdir -p "$build"
-"$root/scripts/install_deps.sh"
-launcher=()
-command -v ccache > /dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-flags="-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -O1 -g"
-cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ "${launcher[@]}" \
-  -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS_RELEASE="-DNDEBUG" \
-  -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
-  -DNANOTUNE_BUILD_FUZZERS=ON -DNANOTUNE_NATIVE=OFF > "$build/cmake.log"
-cmake --build "$build" -j "$(nproc)" --target "${targets[@]}"
+build="$root/build-asan"
+"$root/scripts/sanitized_build.sh" "${targets[@]}"
 
 # Seeds (read-only): test/fuzz/corpus/<target>/ (a 1 s simulated flight and its PNG
 # frames, made with `nanotune simulate` and `nanotune flight frames`) and the shipped
-# model; new inputs go to build-fuzz/work/<target>/.
+# model; new inputs go to build-asan/work/<target>/.
 corpus="$root/test/fuzz/corpus"
 mkdir -p "$build/seeds/onnx_import_fuzz"
 cp -n "$root/models/frontnet_sim.onnx" "$build/seeds/onnx_import_fuzz/" 2> /dev/null || true

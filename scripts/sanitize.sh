@@ -1,19 +1,16 @@
 #!/usr/bin/env bash
-# Builds nanotune with AddressSanitizer + UndefinedBehaviorSanitizer
-# (-DNANOTUNE_SANITIZE=ON, Release at -O1 to stay lean) in build-asan/ and runs the
-# test suite there. Extra arguments go to ctest, e.g. scripts/sanitize.sh -R core_train.
+# The test suite under AddressSanitizer + UndefinedBehaviorSanitizer (clang, in
+# build-asan/, see scripts/sanitized_build.sh), with a short smoke run of every fuzz
+# target (ctest label `fuzz`). Left out, as properties of the optimised gcc build
+# rather than of the code: the per-ISA reruns, the package and MPI tests, and the
+# disassembly check of the integer library. Extra arguments go to ctest, e.g.
+# scripts/sanitize.sh -R core_train.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
-build="$root/build-asan"
-mkdir -p "$build"
-"$root/scripts/install_deps.sh"
-launcher=()
-command -v ccache > /dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1 -DNDEBUG" \
-  -DCMAKE_C_FLAGS_RELEASE="-O1 -DNDEBUG" -DNANOTUNE_SANITIZE=ON "${launcher[@]}" > "$build/cmake.log"
-cmake --build "$build" -j "$(nproc)"
-cd "$build"
-# OpenMP's thread pool and LCM's globals are not leaks of ours.
-export ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:strict_string_checks=1"
+# OpenMP's thread pool and LCM's globals are not leaks of ours (the fuzz tests turn
+# leak detection back on for the readers they drive).
+export ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
-ctest --output-on-failure -j "$(nproc)" --timeout 3600 "$@"
+"$root/scripts/sanitized_build.sh" nanotune_tests nanotune_fuzzers
+cd "$root/build-asan"
+ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.' "$@"

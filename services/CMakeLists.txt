@@ -7,6 +7,6 @@ nanotune_add_module(NAME services
           sample_assembler.cc
   PUBLIC_DEPS nanotune::train nanotune::data nanotune::geometry nanotune::nn nanotune::util
               nanotune::lcm_types nlohmann_json::nlohmann_json opencv_core
-  PRIVATE_DEPS OpenSSL::Crypto opencv_imgproc opencv_imgcodecs)
+  PRIVATE_DEPS nanotune::quant OpenSSL::Crypto opencv_imgproc opencv_imgcodecs)
 install(FILES python/nanotune_client.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nanotune/examples
         COMPONENT runtime)

@@ -30,7 +30,7 @@ std::vector<uint8_t> UnsignedEncoding(const nanotune_msgs::daemon_command_t& com
   nanotune_msgs::daemon_command_t unsigned_command = command;
   unsigned_command.tag_size = 0;
   unsigned_command.tag.clear();
-  return EncodeMessage(unsigned_command);
+  return data::EncodeMessage(unsigned_command);
 }
 
 }  // namespace

@@ -195,7 +195,7 @@ void Daemon::OnCamera(const lcm::ReceiveBuffer* buffer, const std::string& chann
   if (!camera_time_.Accept(message->utime)) {
     return rejects_.Count(RejectCause::kTimeBackwards, channel, "frame utime " + std::to_string(message->utime));
   }
-  cv::Mat image = FrameImage(*message);
+  cv::Mat image = data::FrameImage(*message);
   if (!inference_->Submit({message->utime, message->seq, image, arrival})) {
     rejects_.Count(RejectCause::kQueueFull, channel, "inference busy");
   } else {
@@ -213,7 +213,7 @@ void Daemon::OnOdometry(const lcm::ReceiveBuffer* buffer, const std::string& cha
   if (!odometry_time_.Accept(message->utime)) {
     return rejects_.Count(RejectCause::kTimeBackwards, channel, "odometry utime " + std::to_string(message->utime));
   }
-  assembler_.AddOdometry(message->utime, OdometryPose(*message));
+  assembler_.AddOdometry(message->utime, data::OdometryPose(*message));
 }
 
 void Daemon::OnMocap(const lcm::ReceiveBuffer* buffer, const std::string& channel) {
@@ -226,8 +226,8 @@ void Daemon::OnMocap(const lcm::ReceiveBuffer* buffer, const std::string& channe
   if (!(drone ? drone_time_ : subject_time_).Accept(message->utime)) {
     return rejects_.Count(RejectCause::kTimeBackwards, channel, "mocap utime " + std::to_string(message->utime));
   }
-  if (drone) assembler_.AddDroneMocap(message->utime, MocapPose(*message));
-  else assembler_.AddSubjectMocap(message->utime, MocapPose(*message));
+  if (drone) assembler_.AddDroneMocap(message->utime, data::MocapPose(*message));
+  else assembler_.AddSubjectMocap(message->utime, data::MocapPose(*message));
 }
 
 void Daemon::OnSample(const data::Sample& sample) {

@@ -1,9 +1,11 @@
 #include "services/finetune_worker.h"
 
+#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <iostream>
 #include <numeric>
@@ -13,6 +15,7 @@
 
 #include "core/data/flight_log.h"
 #include "core/nn/network.h"
+#include "quant/int_finetune.h"
 
 namespace nanotune::services {
 
@@ -40,10 +43,11 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
     else if (key == "holdback") request.holdback_fraction = value.get<double>();
     else if (key == "swap") request.swap = value.get<bool>();
     else if (key == "precision") {
-      if (value.get<std::string>() != "float") {
-        throw std::invalid_argument("finetune: precision \"" + value.get<std::string>() +
-                                    "\" is not available (valid: float; the integer path comes with quant/)");
+      const std::string precision = value.get<std::string>();
+      if (precision != "fp32" && precision != "float" && precision != "int8") {
+        throw std::invalid_argument("finetune: precision \"" + precision + "\" (valid: fp32, int8)");
       }
+      request.int8 = precision == "int8";
     } else {
       throw std::invalid_argument("finetune: unknown argument \"" + key +
                                   "\" (valid: method, labels, epochs, dt, precision, collection, holdback, seed, lr, "
@@ -98,10 +102,23 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
     std::lock_guard lock(state->mutex);
     state->text = std::move(text);
   };
+  state->epochs_done = 0;
+  state->epochs_total = std::max(1, request.options.epochs);
+  request.options.on_epoch = [state, say](const train::EpochReport& epoch) {
+    state->epochs_done = epoch.epoch;
+    say("finetune: epoch " + std::to_string(epoch.epoch) + "/" + std::to_string(state->epochs_total.load()) +
+        ", loss " + std::to_string(epoch.loss));
+    std::lock_guard lock(state->done_mutex);
+    return !state->abandoned;  // an abandoned job stops at the end of its epoch
+  };
   thread_ = std::thread([state, say, request = std::move(request), base = std::move(base), done = std::move(done)]() {
-    // Lower priority for this thread and the OpenMP threads it creates (Linux
-    // priorities are per thread and inherited), so inference wins the cores.
+    // SCHED_IDLE for this thread and the OpenMP threads it creates (Linux policies
+    // are per thread and inherited): a frame arriving for inference preempts training
+    // at once, where nice +10 alone still let it wait a scheduler slice (p99 ~4 ms on
+    // two cores). Nice +10 stays as the fallback where SCHED_IDLE is refused.
     setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
+    const sched_param idle{.sched_priority = 0};
+    sched_setscheduler(static_cast<pid_t>(syscall(SYS_gettid)), SCHED_IDLE, &idle);
     FineTuneOutcome outcome;
     const auto start = std::chrono::steady_clock::now();
     try {
@@ -117,9 +134,16 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
       std::iota(held_back.begin(), held_back.end(), n - held);
       say("finetune: " + std::to_string(n - held) + " frames, " + std::to_string(request.options.epochs) +
           " epochs, " + std::to_string(held) + " held back");
-      nn::Network network(*base);
-      outcome.report = train::FineTune(network, flight, train_frames, request.options);
-      auto model = std::make_shared<nn::Model>(network.model());
+      std::shared_ptr<nn::Model> model;
+      if (request.int8) {
+        quant::IntModel int_model = quant::QuantizeOnFlight(*base, flight, train_frames);
+        outcome.report = quant::FineTuneInt(int_model, *base, flight, train_frames, request.options);
+        model = std::make_shared<nn::Model>(quant::Dequantize(int_model, base->spec));
+      } else {
+        nn::Network network(*base);
+        outcome.report = train::FineTune(network, flight, train_frames, request.options);
+        model = std::make_shared<nn::Model>(network.model());
+      }
       say("finetune: checking on " + std::to_string(held) + " held-back frames");
       outcome.check = CheckCandidate(*base, *model, flight, held_back, request.options.dt_s, request.options.threads);
       outcome.model = std::move(model);
@@ -141,7 +165,9 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
 
 double FineTuneWorker::progress() const {
   if (state_->finished) return 1.0;
-  return state_->running ? 0.0 : -1.0;
+  if (!state_->running) return -1.0;
+  // Training is most of a job; the check on the held-back frames is the rest.
+  return 0.95 * state_->epochs_done.load() / state_->epochs_total.load();
 }
 
 std::string FineTuneWorker::progress_text() const {

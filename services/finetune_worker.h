@@ -2,8 +2,8 @@
 // The fine-tune worker: one background job at a time that fine-tunes a copy of the
 // live model on a collected flight (core/train/finetune.h) and checks the result
 // on the flight's held-back frames (services/model_check.h). It runs on its own
-// thread with its own OpenMP threads at a lower scheduling priority (nice +10), so
-// that inference, which has its own thread, is never delayed by it.
+// thread with its own OpenMP threads under SCHED_IDLE (nice +10 where that is
+// refused), so that inference, which has its own thread, preempts it at once.
 
 #include <atomic>
 #include <chrono>
@@ -24,9 +24,12 @@ struct FineTuneRequest {
   std::string collection;          // flight log path
   double holdback_fraction = 0.25; // the flight's last frames, kept for the check
   bool swap = false;               // go live at once when the check passes
+  // The GAP8 integer trainer (quant/): the live model is quantized on the collection,
+  // fine-tuned in integers, and its dequantized weights are the candidate.
+  bool int8 = false;
 };
-// Reads {"method", "labels", "epochs", "dt", "precision", "collection", "holdback",
-// "seed", "lr", "batch", "swap"}; throws std::invalid_argument naming a bad value.
+// Reads {"method", "labels", "epochs", "dt", "precision" (fp32 or int8), "collection",
+// "holdback", "seed", "lr", "batch", "swap"}; throws std::invalid_argument naming a bad value.
 // `default_collection` is used when "collection" is absent; `threads` for training.
 FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::string& default_collection,
                                      int threads);
@@ -49,14 +52,14 @@ class FineTuneWorker {
   // False when a job is running. `done` runs on the worker thread at the end.
   bool Start(FineTuneRequest request, std::shared_ptr<const nn::Model> base, Done done);
   bool running() const { return state_->running.load(); }
-  // 0 at the start, 1 when done (FineTune reports no progress by epoch yet), and
-  // a line for status.
+  // The share done: 0 at the start, 0.95 after the last epoch, 1 when checked (-1
+  // when idle); and a line for status (the epoch and its loss while training).
   double progress() const;
   std::string progress_text() const;
   // Lets a running job go: its `done` will not be called (waits for one in progress),
-  // and its thread is detached, to end with the process. Training has no cancel
-  // point, and a daemon asked to stop must not wait for a long fine-tune whose
-  // result it would discard anyway (nothing of it is on disk before `done`).
+  // training stops at the end of the current epoch, and the thread is detached: a
+  // daemon asked to stop must not wait for a fine-tune whose result it would discard
+  // anyway (nothing of it is on disk before `done`).
   void Abandon();
 
  private:
@@ -64,6 +67,7 @@ class FineTuneWorker {
   struct State {
     std::atomic<bool> running{false};
     std::atomic<bool> finished{false};
+    std::atomic<int> epochs_done{0}, epochs_total{1};
     std::mutex mutex;
     std::string text;
     std::chrono::steady_clock::time_point start;

@@ -198,13 +198,8 @@ std::optional<nanotune_msgs::daemon_status_t> DecodeChecked(const void* data, in
 }
 
 std::optional<RejectCause> ValidateFrame(const nanotune_msgs::image_t& m, std::string* detail) {
-  if (m.pixel_format != nanotune_msgs::image_t::GRAY8 || m.width != data::kFrameWidth ||
-      m.height != data::kFrameHeight || m.stride < m.width ||
-      static_cast<int64_t>(m.size) != static_cast<int64_t>(m.stride) * m.height ||
-      static_cast<int64_t>(m.data.size()) != m.size) {
-    *detail = "frame " + std::to_string(m.width) + "x" + std::to_string(m.height) + " format " +
-              std::to_string(m.pixel_format) + " stride " + std::to_string(m.stride) + " size " +
-              std::to_string(m.size) + "; expected 160x96 GRAY8 with size = stride * 96";
+  if (auto problem = data::FrameMessageProblem(m)) {
+    *detail = "frame " + *problem;
     return RejectCause::kWrongFormat;
   }
   if (m.utime <= 0) {
@@ -214,69 +209,32 @@ std::optional<RejectCause> ValidateFrame(const nanotune_msgs::image_t& m, std::s
   return std::nullopt;
 }
 
-std::optional<RejectCause> ValidateOdometry(const nanotune_msgs::odometry_t& m, std::string* detail) {
-  if (!AllFinite({m.x, m.y, m.z, m.yaw, m.vx, m.vy, m.vz, m.yaw_rate})) {
-    *detail = "odometry with a NaN or infinite field";
+namespace {
+
+// NaN anywhere is kNotFinite; a finite pose beyond the physical bounds is kWrongFormat.
+std::optional<RejectCause> ValidatePose(const char* what, const geometry::Pose4d& pose,
+                                        std::initializer_list<double> other_fields, std::string* detail) {
+  if (!AllFinite(other_fields)) {
+    *detail = std::string(what) + " with a NaN or infinite field";
     return RejectCause::kNotFinite;
   }
+  if (auto problem = data::PoseProblem(pose)) {
+    *detail = std::string(what) + ": " + *problem;
+    return AllFinite({pose.x, pose.y, pose.z, pose.phi}) ? RejectCause::kWrongFormat : RejectCause::kNotFinite;
+  }
   return std::nullopt;
+}
+
+}  // namespace
+
+std::optional<RejectCause> ValidateOdometry(const nanotune_msgs::odometry_t& m, std::string* detail) {
+  return ValidatePose("odometry", data::OdometryPose(m), {m.vx, m.vy, m.vz, m.yaw_rate}, detail);
 }
 
 std::optional<RejectCause> ValidateMocap(const nanotune_msgs::mocap_pose_t& m, std::string* detail) {
-  if (!AllFinite({m.x, m.y, m.z, m.roll, m.pitch, m.yaw})) {
-    *detail = "mocap pose with a NaN or infinite field";
-    return RejectCause::kNotFinite;
-  }
-  return std::nullopt;
+  return ValidatePose("mocap pose", data::MocapPose(m), {m.roll, m.pitch}, detail);
 }
 
-cv::Mat FrameImage(const nanotune_msgs::image_t& m) {
-  cv::Mat image(data::kFrameHeight, data::kFrameWidth, CV_8UC1);
-  for (int row = 0; row < data::kFrameHeight; ++row) {
-    std::memcpy(image.ptr<uint8_t>(row), m.data.data() + static_cast<size_t>(row) * m.stride, data::kFrameWidth);
-  }
-  return image;
-}
-
-nanotune_msgs::image_t FrameMessage(const cv::Mat& frame, int64_t utime, int64_t seq) {
-  nanotune_msgs::image_t m{};
-  m.utime = utime;
-  m.seq = seq;
-  m.width = frame.cols;
-  m.height = frame.rows;
-  m.pixel_format = nanotune_msgs::image_t::GRAY8;
-  m.stride = frame.cols;
-  m.size = frame.cols * frame.rows;
-  m.data.resize(m.size);
-  for (int row = 0; row < frame.rows; ++row) {
-    std::memcpy(m.data.data() + static_cast<size_t>(row) * m.stride, frame.ptr<uint8_t>(row), frame.cols);
-  }
-  return m;
-}
-
-nanotune_msgs::odometry_t OdometryMessage(int64_t utime, const geometry::Pose4d& pose) {
-  nanotune_msgs::odometry_t m{};
-  m.utime = utime;
-  m.x = pose.x;
-  m.y = pose.y;
-  m.z = pose.z;
-  m.yaw = pose.phi;
-  return m;
-}
-
-nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const std::string& body, const geometry::Pose4d& pose) {
-  nanotune_msgs::mocap_pose_t m{};
-  m.utime = utime;
-  m.body = body;
-  m.x = pose.x;
-  m.y = pose.y;
-  m.z = pose.z;
-  m.yaw = pose.phi;
-  return m;
-}
-
-geometry::Pose4d OdometryPose(const nanotune_msgs::odometry_t& m) { return {m.x, m.y, m.z, m.yaw}; }
-geometry::Pose4d MocapPose(const nanotune_msgs::mocap_pose_t& m) { return {m.x, m.y, m.z, m.yaw}; }
 
 bool TimeOrderGuard::Accept(int64_t utime) {
   std::lock_guard lock(mutex_);

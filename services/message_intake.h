@@ -18,6 +18,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/data/lcm_messages.h"
 #include "core/geometry/pose4.h"
 #include "nanotune_msgs/daemon_command_t.hpp"
 #include "nanotune_msgs/daemon_status_t.hpp"
@@ -73,31 +74,12 @@ template <typename T>
 std::optional<T> DecodeChecked(const void* data, int size, RejectCause* cause);
 
 // Checks a decoded message's contents. Returns the cause, or nullopt when usable.
+// The message <-> value mapping (FrameImage, OdometryPose, ...) is core/data/lcm_messages.h.
 std::optional<RejectCause> ValidateFrame(const nanotune_msgs::image_t& message, std::string* detail);
 std::optional<RejectCause> ValidateOdometry(const nanotune_msgs::odometry_t& message, std::string* detail);
 std::optional<RejectCause> ValidateMocap(const nanotune_msgs::mocap_pose_t& message, std::string* detail);
 
-// A validated image_t as the 96x160 CV_8UC1 frame the network takes (rows copied
-// out of a possibly padded stride).
-cv::Mat FrameImage(const nanotune_msgs::image_t& message);
-// The inverse, for clients and tests: a 160x96 GRAY8 image_t of `frame`.
-nanotune_msgs::image_t FrameMessage(const cv::Mat& frame, int64_t utime, int64_t seq);
 
-// For clients and tests: the messages of a drone pose in O (velocities zero) and of a
-// motion-capture body pose (roll and pitch zero).
-nanotune_msgs::odometry_t OdometryMessage(int64_t utime, const geometry::Pose4d& pose);
-nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const std::string& body, const geometry::Pose4d& pose);
-
-geometry::Pose4d OdometryPose(const nanotune_msgs::odometry_t& message);
-geometry::Pose4d MocapPose(const nanotune_msgs::mocap_pose_t& message);
-
-// Encodes any LCM message into a byte vector.
-template <typename T>
-std::vector<uint8_t> EncodeMessage(const T& message) {
-  std::vector<uint8_t> bytes(message.getEncodedSize());
-  message.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  return bytes;
-}
 
 // Rejects a utime that does not strictly increase on a channel (thread-safe).
 class TimeOrderGuard {

@@ -21,7 +21,8 @@ set(NANOTUNE_TESTED_core_experiments nanotune::experiments)
 set(NANOTUNE_TESTED_quant nanotune::quant)
 set(NANOTUNE_TESTED_gapmodel nanotune::gapmodel)
 set(NANOTUNE_TESTED_services nanotune::services)
-set(NANOTUNE_TEST_HELPERS_services nanotune::sim)  # flights to replay through the daemon
+# flights to replay through the daemon; the integer trainer an int8 fine-tune must match
+set(NANOTUNE_TEST_HELPERS_services nanotune::sim nanotune::quant)
 set(NANOTUNE_TEST_HELPERS_quant nanotune::sim opencv_dnn)  # flights to calibrate on; OpenCV reads the export
 # what else a suite needs to make its inputs or check its outputs: independent oracles
 # (OpenCV's dnn runs our ONNX export), or higher modules that write a real input file
@@ -54,6 +55,16 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
 
+# Every suite and what they run, in one target (scripts/sanitize.sh builds just this).
+set(NANOTUNE_TEST_SUITES)
+foreach(dir ${NANOTUNE_TEST_DIRS})
+  get_filename_component(module ${dir} NAME)
+  if(TARGET test_${module})
+    list(APPEND NANOTUNE_TEST_SUITES test_${module})
+  endif()
+endforeach()
+add_custom_target(nanotune_tests DEPENDS ${NANOTUNE_TEST_SUITES} nanotune)
+
 # Suites that run the binary build it first, always (a stale binary is never tested).
 foreach(suite test_apps test_services)
   if(TARGET ${suite})
@@ -77,7 +88,8 @@ if(TARGET test_quant)
   add_dependencies(test_quant nanotune_quant_int)
 endif()
 
-# libFuzzer targets: clang only, built by scripts/fuzz.sh in their own build folder.
+# libFuzzer targets and their smoke runs: clang only, in the sanitizer build folder
+# (scripts/sanitize.sh, scripts/fuzz.sh).
 option(NANOTUNE_BUILD_FUZZERS "Build the libFuzzer targets of test/fuzz (clang; see scripts/fuzz.sh)" OFF)
 if(NANOTUNE_BUILD_FUZZERS)
   add_subdirectory(fuzz)

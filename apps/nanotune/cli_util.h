@@ -176,6 +176,13 @@ inline void CheckOutputPath(const std::string& path, bool force, const std::vect
   if (!std::filesystem::is_directory(folder, error)) {
     throw std::invalid_argument(flag + " " + path + ": folder " + folder.string() + " does not exist");
   }
+  // A temporary file beside the target, removed at once: a folder that cannot take the
+  // output fails now, not after the work.
+  try {
+    AtomicFile probe(path, force ? Overwrite::kYes : Overwrite::kNo);
+  } catch (const std::runtime_error& e) {
+    throw std::invalid_argument(flag + " " + path + ": " + e.what());
+  }
 }
 
 }  // namespace nanotune::apps

@@ -18,6 +18,7 @@
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/data_dir.h"
 #include "core/data/flight_log.h"
+#include "core/data/lcm_messages.h"
 #include "core/sim/simulator.h"
 #include "services/daemon.h"
 
@@ -155,7 +156,7 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
                                                 std::chrono::duration<double>(frame_next ? frame_t : odometry_t)));
       if (frame_next) {
         const data::Sample& s = flight.samples[next_frame];
-        nanotune_msgs::image_t frame = services::FrameMessage(s.image, s.utime, static_cast<int64_t>(next_frame));
+        nanotune_msgs::image_t frame = data::FrameMessage(s.image, s.utime, static_cast<int64_t>(next_frame));
         {
           std::lock_guard lock(times.mutex);
           times.sent[static_cast<int64_t>(next_frame)] = Clock::now();
@@ -165,7 +166,7 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
       } else {
         const size_t k = std::min(flight.samples.size() - 1, static_cast<size_t>(odometry_t / frame_dt));
         // A microsecond after the schedule time: never equal to a frame's utime.
-        nanotune_msgs::odometry_t odometry = services::OdometryMessage(
+        nanotune_msgs::odometry_t odometry = data::OdometryMessage(
             utime0 + static_cast<int64_t>(odometry_t * 1e6) + 1, flight.samples[k].odometry);
         lcm.publish(options.channels.odometry, &odometry);
         ++odometry_index;

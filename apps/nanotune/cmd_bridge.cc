@@ -9,6 +9,7 @@
 
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
+#include "core/data/lcm_messages.h"
 #include "services/aideck_bridge.h"
 #include "services/daemon.h"
 #include "services/message_intake.h"
@@ -41,7 +42,7 @@ CommandRunner SetupAiDeck(CLI::App& app) {
     std::signal(SIGTERM, OnSignal);
     int64_t seq = 0;
     services::AiDeckBridge bridge(opt->host, opt->port, [&](const cv::Mat& frame) {
-      nanotune_msgs::image_t message = services::FrameMessage(frame, services::WallClockUs(), seq++);
+      nanotune_msgs::image_t message = data::FrameMessage(frame, services::WallClockUs(), seq++);
       lcm.publish(opt->channel, &message);
     });
     while (!g_stop) {

@@ -53,38 +53,14 @@ json EstimateJson(const gapmodel::RunEstimate& e, const gapmodel::Chip& chip, co
 }
 
 CommandRunner SetupCompare(CLI::App& app) {
-  struct Options {
-    std::string model, flight, method = "all", labels = "t32+sc128";
-    int size = 512, epochs = 5, batch = 32, threads = 2, fold = 0, folds = 3, gap = 100;
-    double rate = 4.0, duration = 128.0, dt = 2.0, lr = 1e-3, lambda_sc = 1.0;
-    uint64_t seed = 0;
-    bool no_augment = false, no_shuffle = false, no_dropout = false, json = false;
+  struct Options : FineTuneFlags {
+    std::string model, flight;
+    bool json = false;
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "Pretrained ONNX model")->required()->check(CLI::ExistingFile);
   app.add_option("--flight", opt->flight, "Flight log of the deployment")->required()->check(CLI::ExistingFile);
-  app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
-  app.add_option("--labels", opt->labels, "Label setup: " + data::ValidLabelSetupNames())->capture_default_str();
-  app.add_option("--size", opt->size, "Fine-tune set size (frames)")->capture_default_str()->check(IntegerIn(1, 1000000));
-  app.add_option("--rate", opt->rate, "Acquisition rate in Hz")->capture_default_str()->check(PositiveAtMost(1000));
-  app.add_option("--duration", opt->duration, "Fine-tune segment duration in s")->capture_default_str()->check(PositiveAtMost(1e6));
-  app.add_option("--dt", opt->dt, "State-consistency time delta in s")->capture_default_str()->check(PositiveAtMost(3600));
-  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
-  app.add_option("--batch", opt->batch, "Items per batch")->capture_default_str()->check(IntegerIn(1, 4096));
-  app.add_option("--lr", opt->lr, "Adam learning rate")->capture_default_str()->check(PositiveAtMost(1));
-  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str()
-      ->check(RealIn(0, 1000));
-  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str()
-      ->check(IntegerIn(0, 999));
-  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str()
-      ->check(IntegerIn(1, 1000));
-  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str()
-      ->check(IntegerIn(0, 1000000));
-  AddSeedOption(app, opt->seed, "Seed (segment, subsets, shuffling, augmentation)");
-  AddThreadsOption(app, opt->threads);
-  app.add_flag("--no-augment", opt->no_augment, "No augmentation");
-  app.add_flag("--no-shuffle", opt->no_shuffle, "Keep the fine-tune set in time order");
-  app.add_flag("--no-dropout", opt->no_dropout, "Disable dropout");
+  AddFineTuneFlags(app, *opt);
   app.add_flag("--json", opt->json, "Print one JSON object");
   return [opt]() {
     train::FineTuneOptions options = FineTuneOptionsFromFlags(*opt);

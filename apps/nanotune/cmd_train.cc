@@ -24,55 +24,31 @@ constexpr auto* MetricsJson = &RegressionJson;
 constexpr auto* PrintMetrics = &PrintRegression;
 
 CommandRunner SetupFinetune(CLI::App& app) {
-  struct Options {
-    std::string model, flight, out, method = "all", labels = "t32+sc128", bn = "running", optimizer = "adam",
-        precision = "fp32";
-    int size = 512, epochs = 5, batch = 32, threads = 2, fold = 0, folds = 3, gap = 100, segment_start = -1;
-    double rate = 4.0, duration = 128.0, dt = 2.0, lr = 1e-3, lambda_sc = 1.0, eps = 1e-8, momentum = 0.0;
+  struct Options : FineTuneFlags {
+    std::string model, flight, out, bn = "running", optimizer = "adam", precision = "fp32";
+    int segment_start = -1;
+    double eps = 1e-8, momentum = 0.0;
     std::vector<double> betas = {0.9, 0.999};
-    uint64_t seed = 0;
-    bool no_augment = false, no_shuffle = false, no_dropout = false, force = false;
+    bool force = false;
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "Pretrained ONNX model")->required()->check(CLI::ExistingFile);
   app.add_option("--flight", opt->flight, "Flight log of the deployment (fine-tune and test parts)")
       ->required()->check(CLI::ExistingFile);
   app.add_option("--out", opt->out, "Fine-tuned ONNX model to write")->required();
-  app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
-  app.add_option("--labels", opt->labels, "Label setup: " + data::ValidLabelSetupNames())->capture_default_str();
-  app.add_option("--size", opt->size, "Fine-tune set size (frames)")->capture_default_str()->check(IntegerIn(1, 1000000));
-  app.add_option("--rate", opt->rate, "Acquisition rate in Hz")->capture_default_str()->check(PositiveAtMost(1000));
-  app.add_option("--duration", opt->duration, "Fine-tune segment duration in s")->capture_default_str()
-      ->check(PositiveAtMost(86400));
-  app.add_option("--dt", opt->dt, "State-consistency time delta in s")->capture_default_str()->check(PositiveAtMost(3600));
-  app.add_option("--epochs", opt->epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
-  app.add_option("--batch", opt->batch, "Items per batch")->capture_default_str()->check(IntegerIn(1, 4096));
+  AddFineTuneFlags(app, *opt);
   app.add_option("--optimizer", opt->optimizer, "adam or sgd (PyTorch's torch.optim semantics)")
       ->capture_default_str()->check(CLI::IsMember({"adam", "sgd"}));
-  app.add_option("--lr", opt->lr, "Learning rate")->capture_default_str()->check(PositiveAtMost(1));
   app.add_option("--betas", opt->betas, "Adam's B1,B2")->delimiter(',')->expected(2)->capture_default_str()
       ->check(RealIn(0, 1, false, /*hi_excluded=*/true));
   app.add_option("--eps", opt->eps, "Adam's eps")->capture_default_str()->check(PositiveAtMost(1));
   app.add_option("--momentum", opt->momentum, "SGD momentum")->capture_default_str()
       ->check(RealIn(0, 1, false, /*hi_excluded=*/true));
-  app.add_option("--lambda-sc", opt->lambda_sc, "Weight of the state-consistency loss")->capture_default_str()
-      ->check(RealIn(0, 1000));
-  app.add_option("--fold", opt->fold, "Which random segment (0-based) of --folds")->capture_default_str()
-      ->check(IntegerIn(0, 999));
-  app.add_option("--folds", opt->folds, "Number of random segments drawn from --seed")->capture_default_str()
-      ->check(IntegerIn(1, 1000));
   app.add_option("--segment-start", opt->segment_start,
                  "Start the fine-tune segment at this flight frame instead of a random fold")
       ->check(IntegerIn(0, 1000000000));
-  app.add_option("--gap", opt->gap, "Frames discarded between fine-tune and test parts")->capture_default_str()
-      ->check(IntegerIn(0, 1000000));
   app.add_option("--bn", opt->bn, "Batch norm while fine-tuning: running (as on the drone) or batch")
       ->capture_default_str()->check(CLI::IsMember({"running", "batch"}));
-  AddSeedOption(app, opt->seed, "Seed (segment, subsets, shuffling, augmentation)");
-  AddThreadsOption(app, opt->threads);
-  app.add_flag("--no-augment", opt->no_augment, "No augmentation");
-  app.add_flag("--no-shuffle", opt->no_shuffle, "Keep the fine-tune set in time order");
-  app.add_flag("--no-dropout", opt->no_dropout, "Disable dropout");
   app.add_option("--precision", opt->precision, "fp32, or int8: the integer GAP8 trainer (docs/quant.md)")
       ->capture_default_str();
   app.add_flag("--force", opt->force, "Overwrite --out");

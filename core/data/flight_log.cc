@@ -24,6 +24,7 @@
 #include <nanotune_msgs/odometry_t.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/data/lcm_messages.h"
 #include "core/util/atomic_file.h"
 
 namespace nanotune::data {
@@ -142,11 +143,6 @@ struct Timed {
   T value;
 };
 
-// Physical bounds of a pose: a nano-drone and its subject are within a kilometre of
-// the origin; an unwrapped yaw of 10^4 rad is ~1600 turns. Anything beyond is a
-// corrupt value (x = 1e300 would otherwise become a 300-digit MAE).
-constexpr double kMaxAbsPosition = 1000.0;
-constexpr double kMaxAbsYaw = 10000.0;
 
 bool IsFinite(const Pose4d& pose) {
   return std::isfinite(pose.x) && std::isfinite(pose.y) && std::isfinite(pose.z) &&
@@ -159,63 +155,15 @@ double CanonicalAngle(double angle) {
                                                                    : geometry::WrapAngle(angle);
 }
 
-template <typename Message>
-std::vector<uint8_t> Encode(const Message& message) {
-  std::vector<uint8_t> bytes(message.getEncodedSize());
-  const int written = message.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  if (written != static_cast<int>(bytes.size())) {
-    throw std::runtime_error("LCM encoding of " + std::string(Message::getTypeName()) + " failed");
-  }
-  return bytes;
-}
 
-nanotune_msgs::image_t ImageMessage(const Sample& sample, int64_t seq) {
-  nanotune_msgs::image_t message{};
-  message.utime = sample.utime;
-  message.seq = seq;
-  message.width = sample.image.cols;
-  message.height = sample.image.rows;
-  message.pixel_format = nanotune_msgs::image_t::GRAY8;
-  message.stride = sample.image.cols;
-  message.size = message.stride * message.height;
-  message.data.resize(message.size);
-  for (int row = 0; row < sample.image.rows; ++row) {
-    std::memcpy(message.data.data() + static_cast<size_t>(row) * message.stride,
-                sample.image.ptr<uint8_t>(row), sample.image.cols);
-  }
-  return message;
-}
 
-nanotune_msgs::odometry_t OdometryMessage(const Sample& sample,
-                                          const std::optional<Timed<Pose4d>>& previous) {
-  nanotune_msgs::odometry_t message{};
-  message.utime = sample.utime;
-  message.x = sample.odometry.x;
-  message.y = sample.odometry.y;
-  message.z = sample.odometry.z;
-  message.yaw = sample.odometry.phi;
-  message.vx = message.vy = message.vz = message.yaw_rate = 0.0;
-  if (previous) {
-    const double dt = (sample.utime - previous->utime) * 1e-6;
-    message.vx = (sample.odometry.x - previous->value.x) / dt;
-    message.vy = (sample.odometry.y - previous->value.y) / dt;
-    message.vz = (sample.odometry.z - previous->value.z) / dt;
-    message.yaw_rate = geometry::WrapAngle(sample.odometry.phi - previous->value.phi) / dt;
-  }
-  return message;
-}
-
-nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const char* body, const Pose4d& pose) {
-  nanotune_msgs::mocap_pose_t message{};
-  message.utime = utime;
-  message.body = body;
-  message.x = pose.x;
-  message.y = pose.y;
-  message.z = pose.z;
-  message.roll = 0.0;
-  message.pitch = 0.0;
-  message.yaw = pose.phi;
-  return message;
+// The odometry's rate of change since the previous sample (zero for the first).
+Pose4d OdometryRate(const Sample& sample, const std::optional<Timed<Pose4d>>& previous) {
+  if (!previous) return {};
+  const double dt = (sample.utime - previous->utime) * 1e-6;
+  return {(sample.odometry.x - previous->value.x) / dt, (sample.odometry.y - previous->value.y) / dt,
+          (sample.odometry.z - previous->value.z) / dt,
+          geometry::WrapAngle(sample.odometry.phi - previous->value.phi) / dt};
 }
 
 // Throws std::invalid_argument when `sample` (number `index`, following one at
@@ -286,49 +234,21 @@ std::optional<Message> Decode(const LogEventView& event, std::vector<LogIssue>& 
 std::optional<cv::Mat> FrameFromMessage(const nanotune_msgs::image_t& message,
                                         const std::string& channel,
                                         std::vector<LogIssue>& issues) {
-  auto reject = [&](const std::string& why) {
-    issues.push_back({channel, message.utime, "frame skipped: " + why});
+  if (auto problem = FrameMessageProblem(message)) {
+    issues.push_back({channel, message.utime, "frame skipped: " + *problem});
     return std::nullopt;
-  };
-  if (message.pixel_format != nanotune_msgs::image_t::GRAY8) {
-    return reject("pixel format " + std::to_string(message.pixel_format) + " is not GRAY8 (" +
-                  std::to_string(nanotune_msgs::image_t::GRAY8) + ")");
   }
-  if (message.width != kFrameWidth || message.height != kFrameHeight) {
-    return reject("size " + std::to_string(message.width) + "x" + std::to_string(message.height) +
-                  " is not " + std::to_string(kFrameWidth) + "x" + std::to_string(kFrameHeight));
-  }
-  if (message.stride < message.width ||
-      static_cast<int64_t>(message.size) != static_cast<int64_t>(message.stride) * message.height) {
-    return reject("stride " + std::to_string(message.stride) + " and size " +
-                  std::to_string(message.size) + " do not fit the frame");
-  }
-  cv::Mat image(kFrameHeight, kFrameWidth, CV_8UC1);
-  for (int row = 0; row < kFrameHeight; ++row) {
-    std::memcpy(image.ptr<uint8_t>(row),
-                message.data.data() + static_cast<size_t>(row) * message.stride, kFrameWidth);
-  }
-  return image;
+  return FrameImage(message);
 }
 
-template <typename Message>
-std::optional<Timed<Pose4d>> PoseFromMessage(const Message& message, const std::string& channel,
+// `pose` as sent at `utime`, its yaw wrapped, or nullopt (reported) when it is not physical.
+std::optional<Timed<Pose4d>> PoseFromMessage(int64_t utime, const Pose4d& pose, const std::string& channel,
                                              std::vector<LogIssue>& issues) {
-  const Pose4d pose{message.x, message.y, message.z, CanonicalAngle(message.yaw)};
-  if (!IsFinite(pose)) {
-    issues.push_back({channel, message.utime, "pose skipped: it contains NaN or infinity"});
+  if (auto problem = PoseProblem(pose)) {
+    issues.push_back({channel, utime, "pose skipped: " + *problem});
     return std::nullopt;
   }
-  if (std::abs(message.x) > kMaxAbsPosition || std::abs(message.y) > kMaxAbsPosition ||
-      std::abs(message.z) > kMaxAbsPosition || std::abs(message.yaw) > kMaxAbsYaw) {
-    char text[160];
-    std::snprintf(text, sizeof text, "pose skipped: (%.6g m, %.6g m, %.6g m, %.6g rad) is outside the physical "
-                  "bounds |x|, |y|, |z| <= %.0f m, |yaw| <= %.0f rad", message.x, message.y, message.z,
-                  message.yaw, kMaxAbsPosition, kMaxAbsYaw);
-    issues.push_back({channel, message.utime, text});
-    return std::nullopt;
-  }
-  return Timed<Pose4d>{message.utime, pose};
+  return Timed<Pose4d>{utime, {pose.x, pose.y, pose.z, CanonicalAngle(pose.phi)}};
 }
 
 }  // namespace
@@ -432,16 +352,17 @@ void FlightLogWriter::Append(const Sample& sample) {
               state_->previous_odometry ? std::optional(state_->previous_odometry->utime)
                                         : std::nullopt);
   const FlightChannels& channels = state_->channels;
-  state_->Write(channels.camera, sample.utime, Encode(ImageMessage(sample, state_->samples)));
-  state_->Write(channels.odometry, sample.utime,
-                Encode(OdometryMessage(sample, state_->previous_odometry)));
+  state_->Write(channels.camera, sample.utime,
+                EncodeMessage(FrameMessage(sample.image, sample.utime, state_->samples)));
+  const Pose4d rate = OdometryRate(sample, state_->previous_odometry);
+  state_->Write(channels.odometry, sample.utime, EncodeMessage(OdometryMessage(sample.utime, sample.odometry, rate)));
   if (sample.drone_truth) {
     state_->Write(channels.drone_mocap, sample.utime,
-                  Encode(MocapMessage(sample.utime, kDroneBody, *sample.drone_truth)));
+                  EncodeMessage(MocapMessage(sample.utime, kDroneBody, *sample.drone_truth)));
   }
   if (sample.subject_truth) {
     state_->Write(channels.subject_mocap, sample.utime,
-                  Encode(MocapMessage(sample.utime, kSubjectBody, *sample.subject_truth)));
+                  EncodeMessage(MocapMessage(sample.utime, kSubjectBody, *sample.subject_truth)));
   }
   state_->previous_odometry = Timed<Pose4d>{sample.utime, sample.odometry};
   ++state_->samples;
@@ -489,11 +410,13 @@ FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels&
           }
         } else if (channel == channels.odometry) {
           if (auto message = Decode<nanotune_msgs::odometry_t>(event, issues)) {
-            if (auto pose = PoseFromMessage(*message, channel, issues)) odometry.push_back(*pose);
+            if (auto pose = PoseFromMessage(message->utime, OdometryPose(*message), channel, issues)) {
+              odometry.push_back(*pose);
+            }
           }
         } else if (channel == channels.drone_mocap || channel == channels.subject_mocap) {
           if (auto message = Decode<nanotune_msgs::mocap_pose_t>(event, issues)) {
-            if (auto pose = PoseFromMessage(*message, channel, issues)) {
+            if (auto pose = PoseFromMessage(message->utime, MocapPose(*message), channel, issues)) {
               (channel == channels.drone_mocap ? drone : subject).push_back(*pose);
             }
           }

@@ -215,9 +215,14 @@ DroneFollower::DroneFollower(const Eigen::Vector2d& area_min, const Eigen::Vecto
 
 void DroneFollower::StartNextMode(const Eigen::Vector3d& head) {
   const double u = rng_.Uniform();
-  mode_ = u < 0.35 ? Mode::kFront : u < 0.75 ? Mode::kOrbit : Mode::kHold;
+  // Frontnet's follower keeps in front of the face, so real flights see the
+  // subject mostly from the front; back views come from the subject turning
+  // away (hold) and from the pilot swinging round the subject (sweep).
+  mode_ = u < 0.6 ? Mode::kFront : u < 0.85 ? Mode::kSweep : Mode::kHold;
   time_left_ = rng_.Uniform(3.0, 10.0);
-  orbit_rate_ = rng_.Uniform(0.2, 0.7) * (rng_.Bernoulli(0.5) ? 1.0 : -1.0);
+  sweep_amplitude_ = rng_.Uniform(0.4, 1.8);
+  sweep_rate_ = rng_.Uniform(0.25, 0.6) * (rng_.Bernoulli(0.5) ? 1.0 : -1.0);
+  sweep_phase_ = 0.0;
   // Frontnet's follower keeps ~1.5 m and ~1.4 m altitude; the pilot also flies
   // closer, farther, higher and lower.
   distance_ = rng_.Bernoulli(0.4) ? rng_.Uniform(1.35, 1.65) : rng_.Uniform(0.9, 2.6);
@@ -232,11 +237,14 @@ void DroneFollower::Step(double dt, const Eigen::Vector3d& head, double facing) 
   if (time_left_ <= 0.0) StartNextMode(head);
   switch (mode_) {
     case Mode::kFront:
-      bearing_ += std::clamp(geometry::WrapAngle(facing - bearing_), -1.0 * dt, 1.0 * dt);
+      bearing_ += std::clamp(geometry::WrapAngle(facing - bearing_), -1.5 * dt, 1.5 * dt);
       break;
-    case Mode::kOrbit:
-      bearing_ += orbit_rate_ * dt;
+    case Mode::kSweep: {
+      sweep_phase_ += sweep_rate_ * dt;
+      const double target = facing + sweep_amplitude_ * std::sin(sweep_phase_);
+      bearing_ += std::clamp(geometry::WrapAngle(target - bearing_), -1.0 * dt, 1.0 * dt);
       break;
+    }
     case Mode::kHold:
       break;
   }

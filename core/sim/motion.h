@@ -1,7 +1,7 @@
 #pragma once
 // How the subject and the drone move. The subject runs a small behaviour machine
 // (stand, turn, walk, gesture) whose mix and pace make a motion style; the drone
-// follows or orbits the subject at about 1 to 2.5 m like Frontnet's follower,
+// follows the subject's face or swings round it at about 1 to 2.5 m like Frontnet's follower,
 // with the lag, overshoot and small unsteady motions of a nano-drone.
 // Both are stepped at a fixed rate (core/sim/simulator.cc uses 100 Hz).
 
@@ -84,7 +84,7 @@ class DroneFollower {
   const DroneState& state() const { return state_; }
 
  private:
-  enum class Mode { kFront, kOrbit, kHold };
+  enum class Mode { kFront, kSweep, kHold };
   void StartNextMode(const Eigen::Vector3d& head);
 
   Eigen::Vector2d area_min_, area_max_;
@@ -93,7 +93,9 @@ class DroneFollower {
   Mode mode_ = Mode::kFront;
   double time_left_ = 0.0;
   double bearing_ = 0.0;  // world angle from the subject to the drone's set point
-  double orbit_rate_ = 0.0;
+  double sweep_amplitude_ = 0.0;  // rad either side of the subject's face
+  double sweep_rate_ = 0.0;       // rad/s of the sweep's phase
+  double sweep_phase_ = 0.0;
   double distance_ = 1.5;
   double altitude_ = 1.4;
   double yaw_offset_ = 0.0;  // slow error of the yaw controller (the person off-centre)

@@ -169,7 +169,7 @@ FineTuneReport FineTune(nn::Network& network, const data::Flight& flight, std::s
                              .dropout = options.dropout,
                              .dropout_seed = data::SeededRandom::DeriveSeed(options.seed, 3)});
   FlightObjective objective(flight, std::move(items), options.lambda_sc, options.augment, options.augmentation);
-  report.training = Train(network, objective, ToTrainerOptions(options));
+  report.training = Train(network, objective, ToTrainerOptions(options), options.on_epoch);
   return report;
 }
 

@@ -36,6 +36,9 @@ struct FineTuneOptions {
   int threads = 2;
   bool progress = true;
   std::string label = "finetune";  // progress-line prefix
+  // After each epoch (a progress bar, a job's status); returning false stops the run
+  // there (a cancelled job: the network then holds the epochs done so far).
+  EpochCallback on_epoch;
 };
 
 struct FineTuneReport {

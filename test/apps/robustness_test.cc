@@ -174,6 +174,10 @@ TEST_F(RobustnessTest, ErrorsComeBeforeAnyWork) {
   EXPECT_NE(Run("simulate --duration 5 --out " + Q(P("no_such_folder/f.lcmlog"))), 0);
   EXPECT_NE(err_.find("does not exist"), std::string::npos) << err_;
   EXPECT_EQ(err_.find("frames/s"), std::string::npos) << err_;  // nothing was rendered
+  // A folder that exists but takes no files (procfs refuses even root) fails as early.
+  EXPECT_NE(Run(Finetune() + " --out /proc/nanotune_m.onnx"), 0);
+  EXPECT_NE(err_.find("--out /proc/nanotune_m.onnx: cannot write"), std::string::npos) << err_;
+  EXPECT_EQ(out_.find("before fine-tuning"), std::string::npos) << out_;
 }
 
 TEST_F(RobustnessTest, ModelsWithNonFiniteWeightsAreRefusedNamingTheInitializer) {

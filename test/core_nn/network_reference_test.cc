@@ -1,5 +1,7 @@
 // The project's float forward pass on the real PULP-Frontnet against PyTorch's
 // reference outputs, and against OpenCV dnn running the project's own export.
+#include <cmath>
+
 #include <gtest/gtest.h>
 #include <opencv2/dnn.hpp>
 
@@ -39,6 +41,24 @@ TEST(NetworkReferenceTest, TrainingForwardInEvalSemanticsMatchesPredict) {
     for (int j = 0; j < 4; ++j) {
       EXPECT_NEAR(trained.at(n, j, 0, 0), reference[n][j], 1e-4);
       EXPECT_NEAR(trained.at(n, j, 0, 0), predicted.at(n, j, 0, 0), 1e-5);
+    }
+  }
+}
+
+TEST(NetworkReferenceTest, ANanPixelMakesThatFramesPoseNanAndNoOther) {
+  // ONNX (and PyTorch) propagate NaN through Conv, Relu and MaxPool; a fused kernel
+  // that clamps with max(x, 0) would hide it and report a finite, wrong pose.
+  Network network(ImportOnnx(test_data::SharedModelPath()));
+  Tensor images = test_data::ReferenceInputs(2);
+  images.at(1, 0, 40, 77) = std::nanf("");
+  const auto reference = test_data::ReadReferenceOutputs();
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kAll,
+                             .batch_norm = BatchNormMode::kRunningStatistics,
+                             .dropout = false});
+  for (const Tensor& out : {network.Predict(images), network.TrainingForward(images, 0)}) {
+    for (int j = 0; j < 4; ++j) {
+      EXPECT_NEAR(out.at(0, j, 0, 0), reference[0][j], 1e-4) << "output " << j;
+      EXPECT_TRUE(std::isnan(out.at(1, j, 0, 0))) << "output " << j << " is " << out.at(1, j, 0, 0);
     }
   }
 }

@@ -85,7 +85,8 @@ TEST(SimFlightTest, BadSpecsAreRejected) {
 }
 
 // Labels over a long flight of each domain: the spans of the real data set
-// (x about 0.5..3 m, y across the image, z about -1..1 m, phi the full circle).
+// (x about 0.5..3 m, y across the image, z about -1..1 m, phi the full circle),
+// with the follower's bias: the subject is seen from the front most of the time.
 TEST(SimFlightTest, LabelsSpanTheExpectedRanges) {
   for (Domain domain : {Domain::kSim, Domain::kField}) {
     const data::Flight flight = SimulateFlight(ShortSpec(domain, domain == Domain::kField ? 3 : 0, 11, 300.0));
@@ -116,7 +117,9 @@ TEST(SimFlightTest, LabelsSpanTheExpectedRanges) {
     EXPECT_LT(zs.back(), 1.2);
     EXPECT_LT(quantile(zs, 0.05), -0.1);
     EXPECT_GT(quantile(zs, 0.95), 0.3);
-    for (int octant = 0; octant < 8; ++octant) EXPECT_GT(phi_octants[octant], 20) << "phi octant " << octant;
+    for (int octant = 0; octant < 8; ++octant) EXPECT_GE(phi_octants[octant], 4) << "phi octant " << octant;
+    const int front = phi_octants[3] + phi_octants[4], back = phi_octants[0] + phi_octants[7];
+    EXPECT_GT(front, 2 * back);
     EXPECT_GT(in_view, 0.8 * flight.samples.size());
   }
 }

@@ -1,4 +1,4 @@
-# libFuzzer targets (clang only; scripts/fuzz.sh builds them in build-fuzz/ with the
+# libFuzzer targets (clang only; scripts/sanitized_build.sh builds them in build-asan/ with the
 # sources instrumented: CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link,address,undefined).
 # Every target is added with nanotune_add_fuzzer(name source libs...) and linked to the
 # module whose reader or decoder it feeds.
@@ -19,3 +19,29 @@ foreach(decoder command_verifier cpx daemon_status_decode image_decode mocap_dec
 endforeach()
 get_property(fuzzers GLOBAL PROPERTY NANOTUNE_FUZZERS)
 add_custom_target(nanotune_fuzzers DEPENDS ${fuzzers})
+
+# A smoke run of each target in ctest (label `fuzz`): NANOTUNE_FUZZ_SMOKE_SECONDS from
+# the seed corpus (test/fuzz/corpus/<target>/, read-only; the ONNX importer starts from
+# the shipped model) into a fresh work folder. A crash fails the test and leaves its
+# input in <build>/test/fuzz/crashes/<target>/. scripts/fuzz.sh runs them for longer.
+set(NANOTUNE_FUZZ_SMOKE_SECONDS 8 CACHE STRING "Seconds of each fuzz target's ctest smoke run")
+foreach(fuzzer ${fuzzers})
+  set(work ${CMAKE_CURRENT_BINARY_DIR}/work/${fuzzer})
+  set(crashes ${CMAKE_CURRENT_BINARY_DIR}/crashes/${fuzzer})
+  set(seeds ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${fuzzer})
+  set(max_len 65536)
+  if(fuzzer STREQUAL "onnx_import_fuzz")
+    set(seeds ${PROJECT_SOURCE_DIR}/models)
+    set(max_len 1500000)
+  endif()
+  file(MAKE_DIRECTORY ${work} ${crashes})
+  set(corpora ${work})
+  if(IS_DIRECTORY ${seeds})
+    list(APPEND corpora ${seeds})
+  endif()
+  add_test(NAME fuzz.${fuzzer}
+    COMMAND ${fuzzer} -max_total_time=${NANOTUNE_FUZZ_SMOKE_SECONDS} -rss_limit_mb=2048 -max_len=${max_len}
+            -timeout=10 -print_final_stats=1 -artifact_prefix=${crashes}/ ${corpora})
+  set_tests_properties(fuzz.${fuzzer} PROPERTIES LABELS fuzz TIMEOUT 300
+    ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1:allocator_may_return_null=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+endforeach()

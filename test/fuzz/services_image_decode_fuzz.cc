@@ -13,7 +13,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!message) return 0;
   std::string detail;
   if (!ValidateFrame(*message, &detail)) {
-    const cv::Mat frame = FrameImage(*message);  // reads stride * 96 bytes: must stay in bounds
+    const cv::Mat frame = nanotune::data::FrameImage(*message);  // reads stride * 96 bytes: must stay in bounds
     (void)frame;
   }
   return 0;

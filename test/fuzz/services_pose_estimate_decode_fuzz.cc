@@ -13,7 +13,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   RejectCause cause;
   auto message = DecodeChecked<nanotune_msgs::pose_estimate_t>(data, static_cast<int>(size), &cause);
   if (!message) return 0;
-  const std::vector<uint8_t> again = EncodeMessage(*message);
+  const std::vector<uint8_t> again = nanotune::data::EncodeMessage(*message);
   if (again.size() != size || std::memcmp(again.data(), data, size) != 0) std::abort();
   return 0;
 }

@@ -46,7 +46,7 @@ TEST(DaemonHostile, BadMessagesAreCountedByCauseAndNeverGivePoses) {
   daemon.Start();
 
   PublishSample(lcm, flight.samples[0], 0);
-  const std::vector<uint8_t> frame = EncodeMessage(FrameMessage(flight.samples[1].image, flight.samples[1].utime, 1));
+  const std::vector<uint8_t> frame = data::EncodeMessage(data::FrameMessage(flight.samples[1].image, flight.samples[1].utime, 1));
   lcm.publish("NANOTUNE_CAMERA", frame.data(), static_cast<unsigned>(frame.size() - 10));  // truncated
   std::vector<uint8_t> longer = frame;
   longer.resize(frame.size() + 100, 0);
@@ -57,9 +57,9 @@ TEST(DaemonHostile, BadMessagesAreCountedByCauseAndNeverGivePoses) {
   odometry.x = std::nan("");
   lcm.publish("NANOTUNE_ODOMETRY", &odometry);  // NaN
   cv::Mat small(48, 80, CV_8UC1, cv::Scalar(3));
-  nanotune_msgs::image_t wrong = FrameMessage(small, flight.samples[1].utime, 1);
+  nanotune_msgs::image_t wrong = data::FrameMessage(small, flight.samples[1].utime, 1);
   lcm.publish("NANOTUNE_CAMERA", &wrong);  // wrong format
-  nanotune_msgs::image_t again = FrameMessage(flight.samples[0].image, flight.samples[0].utime, 0);
+  nanotune_msgs::image_t again = data::FrameMessage(flight.samples[0].image, flight.samples[0].utime, 0);
   lcm.publish("NANOTUNE_CAMERA", &again);  // time going backwards
   lcm.publish("NANOTUNE_COMMAND", frame.data(), 7);  // an undecodable command
   PublishSample(lcm, flight.samples[1], 1);

@@ -103,16 +103,16 @@ class Listener {
 
 // Publishes a sample's events in a log's order: frame, odometry, drone and subject mocap.
 inline void PublishSample(lcm::LCM& lcm, const data::Sample& sample, int64_t seq) {
-  nanotune_msgs::image_t frame = FrameMessage(sample.image, sample.utime, seq);
+  nanotune_msgs::image_t frame = data::FrameMessage(sample.image, sample.utime, seq);
   lcm.publish("NANOTUNE_CAMERA", &frame);
-  nanotune_msgs::odometry_t odometry = OdometryMessage(sample.utime, sample.odometry);
+  nanotune_msgs::odometry_t odometry = data::OdometryMessage(sample.utime, sample.odometry);
   lcm.publish("NANOTUNE_ODOMETRY", &odometry);
   if (sample.drone_truth) {
-    nanotune_msgs::mocap_pose_t m = MocapMessage(sample.utime, "drone", *sample.drone_truth);
+    nanotune_msgs::mocap_pose_t m = data::MocapMessage(sample.utime, "drone", *sample.drone_truth);
     lcm.publish("NANOTUNE_MOCAP_DRONE", &m);
   }
   if (sample.subject_truth) {
-    nanotune_msgs::mocap_pose_t m = MocapMessage(sample.utime, "subject", *sample.subject_truth);
+    nanotune_msgs::mocap_pose_t m = data::MocapMessage(sample.utime, "subject", *sample.subject_truth);
     lcm.publish("NANOTUNE_MOCAP_SUBJECT", &m);
   }
 }

@@ -14,7 +14,7 @@ std::vector<uint8_t> ValidFrameBytes(int64_t utime = 1000) {
   cv::Mat frame(96, 160, CV_8UC1);
   for (int r = 0; r < 96; ++r)
     for (int c = 0; c < 160; ++c) frame.at<uint8_t>(r, c) = static_cast<uint8_t>(r + c);
-  return EncodeMessage(FrameMessage(frame, utime, 7));
+  return data::EncodeMessage(data::FrameMessage(frame, utime, 7));
 }
 
 RejectCause CauseOfFrame(const std::vector<uint8_t>& bytes) {
@@ -38,7 +38,7 @@ TEST(Intake, ValidFrameDecodesToTheSamePixels) {
   ASSERT_TRUE(message);
   std::string detail;
   EXPECT_FALSE(ValidateFrame(*message, &detail));
-  const cv::Mat image = FrameImage(*message);
+  const cv::Mat image = data::FrameImage(*message);
   EXPECT_EQ(image.at<uint8_t>(10, 20), 30);
   EXPECT_EQ(message->seq, 7);
 }
@@ -51,7 +51,7 @@ TEST(Intake, TruncatedOversizedAndForeignMessagesAreRejectedByCause) {
   oversized.push_back(0);
   EXPECT_EQ(CauseOfFrame(oversized), RejectCause::kOversized);
   nanotune_msgs::odometry_t odometry{};
-  EXPECT_EQ(CauseOfFrame(EncodeMessage(odometry)), RejectCause::kWrongFingerprint);
+  EXPECT_EQ(CauseOfFrame(data::EncodeMessage(odometry)), RejectCause::kWrongFingerprint);
   EXPECT_EQ(CauseOfFrame({}), RejectCause::kTruncated);
 }
 
@@ -68,7 +68,7 @@ TEST(Intake, HugeOrNegativeLengthFieldsNeverReachTheDecoder) {
   command.nonce = "n";
   command.command = "status";
   command.args_json = "{}";
-  std::vector<uint8_t> cmd = EncodeMessage(command);
+  std::vector<uint8_t> cmd = data::EncodeMessage(command);
   PutInt32(cmd, 16, 0);
   RejectCause cause;
   EXPECT_FALSE(DecodeChecked<nanotune_msgs::daemon_command_t>(cmd.data(), static_cast<int>(cmd.size()), &cause));
@@ -77,7 +77,7 @@ TEST(Intake, HugeOrNegativeLengthFieldsNeverReachTheDecoder) {
 
 TEST(Intake, WrongFrameFormatsAndNonFiniteFieldsAreRejected) {
   cv::Mat small(48, 80, CV_8UC1, cv::Scalar(1));
-  nanotune_msgs::image_t message = FrameMessage(small, 1, 0);
+  nanotune_msgs::image_t message = data::FrameMessage(small, 1, 0);
   std::string detail;
   EXPECT_EQ(ValidateFrame(message, &detail), RejectCause::kWrongFormat);
   nanotune_msgs::odometry_t odometry{};
@@ -89,6 +89,11 @@ TEST(Intake, WrongFrameFormatsAndNonFiniteFieldsAreRejected) {
   mocap.body = "subject";
   mocap.yaw = INFINITY;
   EXPECT_EQ(ValidateMocap(mocap, &detail), RejectCause::kNotFinite);
+  // Finite but unphysical (a corrupt sender): rejected as the flight log reader does.
+  mocap.yaw = 0.0;
+  mocap.x = 1e300;
+  EXPECT_EQ(ValidateMocap(mocap, &detail), RejectCause::kWrongFormat);
+  EXPECT_NE(detail.find("outside the physical bounds"), std::string::npos) << detail;
 }
 
 TEST(Intake, TimeGoingBackwardsIsRejected) {

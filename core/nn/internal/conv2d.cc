@@ -171,7 +171,10 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
       const float scale = epilogue.scale ? epilogue.scale[co] : 1.0f;
       const float shift = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale : 0.0f);
       if (epilogue.relu) {
-        for (int64_t i = 0; i < cols; ++i) row[i] = std::max(0.0f, row[i] * scale + shift);
+        for (int64_t i = 0; i < cols; ++i) {
+          const float v = row[i] * scale + shift;
+          row[i] = v < 0.0f ? 0.0f : v;  // NaN stays NaN, as ONNX defines Relu
+        }
       } else {
         for (int64_t i = 0; i < cols; ++i) row[i] = row[i] * scale + shift;
       }

@@ -6,9 +6,10 @@
 // kernel_table.h on why that matters).
 //
 // Ops provides: a 16-lane type Vec; Zero(), Load(p), Broadcast(p), MulAdd(a, b, c)
-// (a * b + c), Max(a, b) (a > b ? a : b), ClampAtZero(a), Store(p, v, lanes) (the
-// first `lanes` lanes, none when lanes <= 0); and MaxTileUnits(blocks, window_pixels),
-// the tile sizes the level's registers hold.
+// (a * b + c), Max(a, b) (a > b ? a : b, so b when either is NaN), ClampAtZero(a)
+// (NaN stays NaN, as ONNX defines Relu), Store(p, v, lanes) (the first `lanes` lanes,
+// none when lanes <= 0); and MaxTileUnits(blocks, window_pixels), the tile sizes the
+// level's registers hold.
 
 #include <cstddef>
 #include <utility>

@@ -33,7 +33,7 @@ struct Avx2Ops {
   }
   // a > b ? a : b (vmaxps returns its second operand unless the first is greater).
   static Vec Max(Vec a, Vec b) { return {_mm256_max_ps(a.lo, b.lo), _mm256_max_ps(a.hi, b.hi)}; }
-  static Vec ClampAtZero(Vec a) { return Max(a, Zero()); }
+  static Vec ClampAtZero(Vec a) { return Max(Zero(), a); }  // NaN stays NaN
   static void Store(float* p, Vec v, int lanes) {
     if (lanes >= 16) {
       _mm256_storeu_ps(p, v.lo);

@@ -22,7 +22,7 @@ struct Avx512Ops {
   static Vec MulAdd(Vec a, Vec b, Vec c) { return _mm512_fmadd_ps(a, b, c); }
   // (The maskz form: GCC 12 warns about the undefined source operand of plain _mm512_max_ps.)
   static Vec Max(Vec a, Vec b) { return _mm512_maskz_max_ps(0xffff, a, b); }
-  static Vec ClampAtZero(Vec a) { return Max(a, _mm512_setzero_ps()); }
+  static Vec ClampAtZero(Vec a) { return Max(_mm512_setzero_ps(), a); }  // NaN stays NaN
   static void Store(float* p, Vec v, int lanes) {
     if (lanes >= 16) {
       _mm512_storeu_ps(p, v);

@@ -37,7 +37,7 @@ struct PortableOps {
     for (int i = 0; i < 16; ++i) a.lane[i] = a.lane[i] > b.lane[i] ? a.lane[i] : b.lane[i];
     return a;
   }
-  static Vec ClampAtZero(Vec a) { return Max(a, Zero()); }
+  static Vec ClampAtZero(Vec a) { return Max(Zero(), a); }  // NaN stays NaN
   static void Store(float* p, Vec v, int lanes) {
     if (lanes > 0) std::memcpy(p, v.lane, (lanes < 16 ? lanes : 16) * sizeof(float));
   }

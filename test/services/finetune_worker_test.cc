@@ -1,0 +1,130 @@
+// The fine-tune worker on its own: the precision argument, progress by epoch, the
+// integer (GAP8) path, and a job abandoned mid-way stopping at its epoch's end.
+#include "services/finetune_worker.h"
+
+#include <chrono>
+#include <cmath>
+#include <numeric>
+#include <condition_variable>
+#include <mutex>
+#include <optional>
+#include <atomic>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "core/data/flight_log.h"
+#include "core/nn/network.h"
+#include "core/nn/onnx_io.h"
+#include "core/train/finetune.h"
+#include "quant/int_finetune.h"
+#include "test/services/daemon_test_util.h"
+
+namespace nanotune::services {
+namespace {
+
+using namespace services::testing;
+
+TEST(FineTuneRequestTest, PrecisionIsFp32OrInt8AndNothingElse) {
+  EXPECT_FALSE(ParseFineTuneRequest(R"({"precision": "fp32"})", "c.lcmlog", 1).int8);
+  EXPECT_TRUE(ParseFineTuneRequest(R"({"precision": "int8"})", "c.lcmlog", 1).int8);
+  try {
+    ParseFineTuneRequest(R"({"precision": "fp16"})", "c.lcmlog", 1);
+    FAIL() << "fp16 accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("\"fp16\" (valid: fp32, int8)"), std::string::npos) << e.what();
+  }
+}
+
+// Runs one job to its end and returns its outcome, sampling progress() meanwhile.
+struct Job {
+  std::mutex mutex;
+  std::condition_variable cv;
+  std::optional<FineTuneOutcome> outcome;
+};
+
+class FineTuneWorkerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const std::string dir = FreshDir("worker");
+    collection_ = dir + "/collection.lcmlog";
+    data::WriteFlightLog(ShortFlight(sim::Domain::kField, 40, 22, 1'700'000'000'000'000, 1), collection_);
+    base_ = std::make_shared<nn::Model>(nn::ImportOnnx(ShippedModel()));
+  }
+  FineTuneRequest Request(const std::string& args) { return ParseFineTuneRequest(args, collection_, 2); }
+  std::string collection_;
+  std::shared_ptr<const nn::Model> base_;
+};
+
+TEST_F(FineTuneWorkerTest, ProgressRisesByEpochAndTheInt8CandidateIsTheIntegerTrainersModel) {
+  for (const char* precision : {"fp32", "int8"}) {
+    SCOPED_TRACE(precision);
+    FineTuneWorker worker;
+    Job job;
+    FineTuneRequest request = Request(std::string(R"({"labels": "ideal", "method": "fc", "epochs": 3, "precision": ")") +
+                                      precision + "\"}");
+    request.options.progress = false;
+    ASSERT_TRUE(worker.Start(request, base_, [&](const FineTuneOutcome& o) {
+      std::lock_guard lock(job.mutex);
+      job.outcome = o;
+      job.cv.notify_all();
+    }));
+    std::vector<double> seen;
+    for (;;) {
+      {
+        std::unique_lock lock(job.mutex);
+        if (job.cv.wait_for(lock, std::chrono::milliseconds(5), [&] { return job.outcome.has_value(); })) break;
+      }
+      const double p = worker.progress();
+      if (seen.empty() || p != seen.back()) seen.push_back(p);
+    }
+    ASSERT_TRUE(job.outcome->ok) << job.outcome->error;
+    EXPECT_EQ(job.outcome->report.training.epochs.size(), 3u);
+    // Seen in order and never backwards; the epochs' marks are 0.95 * k / 3.
+    for (size_t k = 1; k < seen.size(); ++k) EXPECT_GE(seen[k], seen[k - 1]);
+    EXPECT_LE(seen.back(), 1.0);
+    while (worker.running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    EXPECT_EQ(worker.progress(), 1.0);
+    // The candidate is what the chosen trainer makes of the frames not held back.
+    const data::Flight flight = data::ReadFlightLog(collection_).flight;
+    const int n = static_cast<int>(flight.samples.size());
+    std::vector<int> train_frames(n - static_cast<int>(std::lround(n * request.holdback_fraction)));
+    std::iota(train_frames.begin(), train_frames.end(), 0);
+    nn::Model expected;
+    if (std::string(precision) == "int8") {
+      quant::IntModel int_model = quant::QuantizeOnFlight(*base_, flight, train_frames);
+      quant::FineTuneInt(int_model, *base_, flight, train_frames, request.options);
+      expected = quant::Dequantize(int_model, base_->spec);
+    } else {
+      nn::Network network(*base_);
+      train::FineTune(network, flight, train_frames, request.options);
+      expected = network.model();
+    }
+    const nn::Tensor& fc = job.outcome->model->layers.back().weight;
+    const nn::Tensor& want = expected.layers.back().weight;
+    ASSERT_EQ(fc.size(), want.size());
+    EXPECT_EQ(std::vector<float>(fc.data(), fc.data() + fc.size()), std::vector<float>(want.data(), want.data() + want.size()));
+    const nn::Tensor& old = base_->layers.back().weight;
+    EXPECT_NE(std::vector<float>(fc.data(), fc.data() + fc.size()), std::vector<float>(old.data(), old.data() + old.size()));
+  }
+}
+
+TEST_F(FineTuneWorkerTest, AnAbandonedJobStopsAtTheEndOfItsEpoch) {
+  FineTuneWorker worker;
+  FineTuneRequest request = Request(R"({"labels": "ideal", "epochs": 1000})");
+  request.options.progress = false;
+  std::atomic<bool> called{false};
+  ASSERT_TRUE(worker.Start(request, base_, [&](const FineTuneOutcome&) { called = true; }));
+  while (worker.progress() <= 0.0) std::this_thread::sleep_for(std::chrono::milliseconds(2));  // an epoch done
+  worker.Abandon();
+  // 1000 epochs would take minutes (tens under the sanitizers); the job ends after one.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (worker.running() && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_FALSE(worker.running()) << "the abandoned job kept training";
+  EXPECT_FALSE(called);
+}
+
+}  // namespace
+}  // namespace nanotune::services
