@@ -19,9 +19,13 @@ namespace nanotune::quant {
 struct QuantizeOptions {
   // Each activation exponent is the smallest that maps clip_fraction x the calibration
   // maximum into uint8; larger (rare) values saturate at 255. 1 never saturates on
-  // the calibration set but wastes up to a bit; 0.6 measured best on the shipped
-  // models (mean |int8 - fp32| 0.014 / 0.015 against 0.016 / 0.021 at 1).
-  double clip_fraction = 0.6;
+  // the calibration set but wastes up to a bit. Saturation helps inference a little
+  // and hurts training: the saturated activations pass no gradient. Measured on the
+  // shipped sim model and the real Frontnet (mean |int8 - fp32| on a field and a sim
+  // flight; the worst cosine of an integer gradient against the float one,
+  // test/quant/gradient_test.cc): 0.6 gives 0.011-0.015 and 0.91; 0.8 gives
+  // 0.007-0.020 and 0.974; 1 gives 0.008-0.020 and 0.970.
+  double clip_fraction = 0.8;
 };
 
 // Throws std::invalid_argument when the model has a layer the integer path cannot

@@ -2,8 +2,9 @@
 # The test suite under AddressSanitizer + UndefinedBehaviorSanitizer (clang, in
 # build-asan/, see scripts/sanitized_build.sh), with a short smoke run of every fuzz
 # target (ctest label `fuzz`). Left out, as properties of the optimised gcc build
-# rather than of the code: the per-ISA reruns, the package and MPI tests, and the
-# disassembly check of the integer library. Extra arguments go to ctest, e.g.
+# rather than of the code: the per-ISA reruns, the package and MPI tests, the
+# disassembly check of the integer library, and the kernel units' symbol check
+# (UBSan emits typeinfo for the function types it checks). Extra arguments go to ctest, e.g.
 # scripts/sanitize.sh -R core_train.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -13,4 +14,4 @@ export ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 "$root/scripts/sanitized_build.sh" nanotune_tests nanotune_fuzzers
 cd "$root/build-asan"
-ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.' "$@"
+ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.|^isa_symbols$' "$@"

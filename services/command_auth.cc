@@ -1,3 +1,4 @@
+#include <limits>
 #include "services/command_auth.h"
 
 #include <sys/stat.h>
@@ -15,6 +16,15 @@
 
 namespace nanotune::services {
 namespace {
+
+// a - b, clamped to the int64 range: send times come off the wire and may be anything.
+int64_t SaturatedDifference(int64_t a, int64_t b) {
+  int64_t difference;
+  if (__builtin_sub_overflow(a, b, &difference)) {
+    return b < 0 ? std::numeric_limits<int64_t>::max() : std::numeric_limits<int64_t>::min();
+  }
+  return difference;
+}
 
 std::string Hex(const uint8_t* bytes, size_t size) {
   static const char* digits = "0123456789abcdef";
@@ -101,12 +111,12 @@ std::optional<RejectCause> CommandVerifier::Verify(const nanotune_msgs::daemon_c
     }
   }
   // Only an authentic command gets this far, so only authentic nonces take memory.
-  const int64_t age = now_us - command.utime;
+  const int64_t age = SaturatedDifference(now_us, command.utime);
   if (age > options_.window_us || age < -options_.window_us) return RejectCause::kStale;
   if (command.nonce.empty() || command.nonce.size() > 128) return RejectCause::kBadCommand;
   std::lock_guard lock(mutex_);
   for (auto it = seen_.begin(); it != seen_.end();) {
-    it = (now_us - it->second > 2 * options_.window_us) ? seen_.erase(it) : std::next(it);
+    it = (SaturatedDifference(now_us, it->second) > 2 * options_.window_us) ? seen_.erase(it) : std::next(it);
   }
   if (!seen_.emplace(command.nonce, command.utime).second) return RejectCause::kReplayed;
   return std::nullopt;

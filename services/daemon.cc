@@ -1,9 +1,11 @@
 #include "services/daemon.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <sstream>
+#include <thread>
 
 #include "core/nn/onnx_io.h"
 #include "core/util/atomic_file.h"
@@ -256,6 +258,12 @@ void Daemon::OnSample(const data::Sample& sample) {
   RequestStatus();
 }
 
+int Daemon::FineTuneThreads() const {
+  if (options_.threads > 0) return options_.threads;
+  const int cores = static_cast<int>(std::thread::hardware_concurrency());
+  return std::max(1, cores - options_.inference_threads);
+}
+
 void Daemon::OnPose(const PoseResult& pose) {
   nanotune_msgs::pose_estimate_t message{};
   message.utime = pose.utime;
@@ -340,7 +348,7 @@ void Daemon::RunCommand(const nanotune_msgs::daemon_command_t& command) {
       std::lock_guard lock(state_mutex_);
       default_collection = last_collection_;
     }
-    FineTuneRequest request = ParseFineTuneRequest(command.args_json, default_collection, options_.threads);
+    FineTuneRequest request = ParseFineTuneRequest(command.args_json, default_collection, FineTuneThreads());
     if (!fs::exists(request.collection)) throw std::invalid_argument("finetune: no collection " + request.collection);
     const StoredModel base = inference_->model();
     const std::string nonce = command.nonce;

@@ -48,7 +48,10 @@ struct DaemonOptions {
   std::string state_dir;
   std::string key_file;    // empty: no key
   bool insecure_commands = false;
-  int threads = 2;         // fine-tune threads
+  // Fine-tune threads; 0: the cores inference does not use (at least 1). Two training
+  // threads on a 2-core laptop push the p99 frame-to-pose latency to ~4 ms, one keeps
+  // it under 2 ms (docs/daemon.md).
+  int threads = 0;
   DaemonChannels channels;
   // From DIR/daemon.json when present (docs/daemon.md), else these defaults.
   int inference_threads = 1;
@@ -86,6 +89,10 @@ class Daemon {
   std::vector<std::string> store_problems() const { return store_.Problems(); }
   int64_t poses_out() const { return poses_out_.load(); }
   int64_t frames_in() const { return frames_in_.load(); }
+
+  // The fine-tune threads: options.threads, or the cores inference does not use (at
+  // least 1) when it is 0.
+  int FineTuneThreads() const;
 
  private:
   struct Answer {

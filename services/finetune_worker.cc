@@ -1,6 +1,5 @@
 #include "services/finetune_worker.h"
 
-#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -112,13 +111,12 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
     return !state->abandoned;  // an abandoned job stops at the end of its epoch
   };
   thread_ = std::thread([state, say, request = std::move(request), base = std::move(base), done = std::move(done)]() {
-    // SCHED_IDLE for this thread and the OpenMP threads it creates (Linux policies
-    // are per thread and inherited): a frame arriving for inference preempts training
-    // at once, where nice +10 alone still let it wait a scheduler slice (p99 ~4 ms on
-    // two cores). Nice +10 stays as the fallback where SCHED_IDLE is refused.
+    // Lower priority for this thread and the OpenMP threads it creates (Linux
+    // priorities are per thread and inherited), so inference wins the cores. (SCHED_IDLE
+    // was tried: p99 3.4 ms against 4.1 with two training threads on two cores, but it
+    // starves training whenever anything else runs. Leaving inference a core, the
+    // daemon's default, is what keeps p99 under 2 ms.)
     setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
-    const sched_param idle{.sched_priority = 0};
-    sched_setscheduler(static_cast<pid_t>(syscall(SYS_gettid)), SCHED_IDLE, &idle);
     FineTuneOutcome outcome;
     const auto start = std::chrono::steady_clock::now();
     try {

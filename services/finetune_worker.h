@@ -2,8 +2,8 @@
 // The fine-tune worker: one background job at a time that fine-tunes a copy of the
 // live model on a collected flight (core/train/finetune.h) and checks the result
 // on the flight's held-back frames (services/model_check.h). It runs on its own
-// thread with its own OpenMP threads under SCHED_IDLE (nice +10 where that is
-// refused), so that inference, which has its own thread, preempts it at once.
+// thread with its own OpenMP threads at a lower scheduling priority (nice +10), so
+// that inference, which has its own thread, is not delayed by it.
 
 #include <atomic>
 #include <chrono>

@@ -39,7 +39,9 @@ bool WalkLayout(std::string_view layout, int64_t expected_hash, const uint8_t* d
       return false;
     }
     if (!need(length)) return false;
-    if (data[pos + length - 1] != 0) {
+    // A C string on the wire: one NUL, the last byte. An earlier NUL would cut the
+    // string where LCM's encoder (strlen) stops, so it could not be sent on as read.
+    if (data[pos + length - 1] != 0 || std::memchr(data + pos, 0, length - 1) != nullptr) {
       *cause = RejectCause::kUndecodable;
       return false;
     }

@@ -69,7 +69,7 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
     double odometry_hz = 100.0;
     bool no_finetune = false;
     std::string method = "all";
-    int threads = 2;
+    int threads = 0;
     std::string model = ShippedModelPath().string();
   };
   auto opt = std::make_shared<Options>();
@@ -78,7 +78,8 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
   app.add_option("--odometry-hz", opt->odometry_hz, "Odometry rate")->capture_default_str()->check(PositiveAtMost(1000));
   app.add_flag("--no-finetune", opt->no_finetune, "Measure without a fine-tune running");
   app.add_option("--method", opt->method, "Fine-tuning method of the background job")->capture_default_str();
-  AddThreadsOption(app, opt->threads)->description("Fine-tuning threads");
+  AddThreadsOption(app, opt->threads, /*allow_default=*/true)
+      ->description("Fine-tuning threads; 0: the daemon's default (the cores inference does not use)");
   app.add_option("--model", opt->model, "ONNX model")->capture_default_str()->check(CLI::ExistingFile);
   return [opt]() {
     char dir_template[] = "/tmp/nanotune-bench-daemon-XXXXXX";
@@ -189,7 +190,7 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
                           {"frame_hz", opt->frame_hz},
                           {"odometry_hz", opt->odometry_hz},
                           {"finetune", opt->no_finetune ? "none" : opt->method},
-                          {"finetune_threads", opt->threads},
+                          {"finetune_threads", daemon.FineTuneThreads()},
                           {"finetune_running_throughout", opt->no_finetune ? false : finetune_running},
                           {"frames_sent", sent},
                           {"poses_received", received},

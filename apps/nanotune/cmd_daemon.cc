@@ -29,7 +29,8 @@ CommandRunner SetupDaemon(CLI::App& app) {
   auto* insecure = app.add_flag("--insecure-commands", opt->insecure_commands,
                                 "Accept unsigned commands from anyone on the LCM network (logged, shown in status)");
   key->excludes(insecure);
-  AddThreadsOption(app, opt->threads)->description("Fine-tuning threads (inference has its own)");
+  AddThreadsOption(app, opt->threads, /*allow_default=*/true)
+      ->description("Fine-tuning threads; 0: the cores inference does not use, at least 1 (inference has its own)");
   app.add_option("--camera-channel", opt->channels.camera, "image_t in")->capture_default_str();
   app.add_option("--odometry-channel", opt->channels.odometry, "odometry_t in")->capture_default_str();
   app.add_option("--pose-channel", opt->channels.pose, "pose_estimate_t out")->capture_default_str();

@@ -10,6 +10,9 @@ cmake --build "$work/build" >"$work/build.log"
 model="$prefix/share/nanotune/models/frontnet_sim.onnx"
 "$work/build/consumer" "$model" >"$work/consumer.txt"
 [ "$(wc -l <"$work/consumer.txt")" -eq 4 ] || { echo "consumer printed $(wc -l <"$work/consumer.txt") lines, not 4"; exit 1; }
+expected="ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad
+refused"
+[ "$("$work/build/consumer_all_modules")" = "$expected" ] || { echo "consumer_all_modules printed something else"; exit 1; }
 
 # The same frame through the build tree's `nanotune predict` gives the same poses.
 python3 - "$work/gray.png" <<'PY'

@@ -48,7 +48,7 @@ class FineTuneWorkerTest : public ::testing::Test {
   void SetUp() override {
     const std::string dir = FreshDir("worker");
     collection_ = dir + "/collection.lcmlog";
-    data::WriteFlightLog(ShortFlight(sim::Domain::kField, 40, 22, 1'700'000'000'000'000, 1), collection_);
+    data::WriteFlightLog(ShortFlight(sim::Domain::kField, 40, 22, 1'700'000'000'000'000, 3), collection_);
     base_ = std::make_shared<nn::Model>(nn::ImportOnnx(ShippedModel()));
   }
   FineTuneRequest Request(const std::string& args) { return ParseFineTuneRequest(args, collection_, 2); }
@@ -61,7 +61,7 @@ TEST_F(FineTuneWorkerTest, ProgressRisesByEpochAndTheInt8CandidateIsTheIntegerTr
     SCOPED_TRACE(precision);
     FineTuneWorker worker;
     Job job;
-    FineTuneRequest request = Request(std::string(R"({"labels": "ideal", "method": "fc", "epochs": 3, "precision": ")") +
+    FineTuneRequest request = Request(std::string(R"({"labels": "ideal", "method": "fc", "epochs": 3, "holdback": 0.5, "precision": ")") +
                                       precision + "\"}");
     request.options.progress = false;
     ASSERT_TRUE(worker.Start(request, base_, [&](const FineTuneOutcome& o) {

@@ -73,6 +73,15 @@ TEST(Intake, HugeOrNegativeLengthFieldsNeverReachTheDecoder) {
   RejectCause cause;
   EXPECT_FALSE(DecodeChecked<nanotune_msgs::daemon_command_t>(cmd.data(), static_cast<int>(cmd.size()), &cause));
   EXPECT_EQ(cause, RejectCause::kUndecodable);
+
+  // A NUL inside a string: LCM would decode it, but its encoder (strlen) would cut the
+  // string there, so the message could not be passed on as received.
+  command.command = "status";
+  std::vector<uint8_t> with_nul = data::EncodeMessage(command);
+  ASSERT_TRUE(DecodeChecked<nanotune_msgs::daemon_command_t>(with_nul.data(), static_cast<int>(with_nul.size()), &cause));
+  with_nul[16 + 4 + 2 + 4 + 2] = 0;  // hash, utime, nonce ("n" + NUL), command's length, "st|a"
+  EXPECT_FALSE(DecodeChecked<nanotune_msgs::daemon_command_t>(with_nul.data(), static_cast<int>(with_nul.size()), &cause));
+  EXPECT_EQ(cause, RejectCause::kUndecodable);
 }
 
 TEST(Intake, WrongFrameFormatsAndNonFiniteFieldsAreRejected) {
