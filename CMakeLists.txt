@@ -32,6 +32,7 @@ pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+find_package(ZLIB REQUIRED)  # quant: the CRC-32 of the .ntq file
 # Open MPI spreads `nanotune experiment` runs over ranks (mpirun, srun); without it the
 # experiments run in one process and refuse to start under a launcher.
 option(NANOTUNE_MPI "Build the experiments' MPI support when MPI is found" ON)

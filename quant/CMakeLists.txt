@@ -10,7 +10,6 @@ nanotune_add_module(NAME quant_int DIR ${CMAKE_CURRENT_SOURCE_DIR}/int
 set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/int/kernels_avx512.cc PROPERTIES
   COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512vl;-mavx512vnni")
 
-find_package(ZLIB REQUIRED)
 nanotune_add_module(NAME quant
   SOURCES int_bench.cc int_finetune.cc int_model_file.cc quantizer.cc
   PUBLIC_DEPS nanotune::quant_int nanotune::train nanotune::data nanotune::nn nanotune::util

@@ -140,9 +140,16 @@ IntModel ParseIntModel(const std::string& bytes, const std::string& path) {
     for (int v : {s.in_c, s.in_h, s.in_w, s.out_c, s.out_h, s.out_w, s.kernel}) {
       if (v < 1 || v > (1 << 20)) r.Fail(prefix + "shape", "impossible dimension " + std::to_string(v));
     }
+    // In 64 bits before any int product of the Stage (taps(), out_pixels()) is formed:
+    // hostile dimensions would overflow them.
+    if (s.in_count() > kMaxElements || s.out_count() > kMaxElements) {
+      r.Fail(prefix + "shape", "impossible size " + std::to_string(s.in_count()) + " -> " +
+                                   std::to_string(s.out_count()) + " elements");
+    }
     if (s.has_parameters()) {
-      const int64_t weights = int64_t{s.out_c} * s.taps();
-      if (weights > kMaxElements) r.Fail(prefix + "weight", "impossible size");
+      const int64_t taps = int64_t{s.in_c} * s.kernel * s.kernel;
+      const int64_t weights = int64_t{s.out_c} * taps;
+      if (taps > kMaxElements || weights > kMaxElements) r.Fail(prefix + "weight", "impossible size");
       s.weight = r.GetArray<int8_t>(prefix + "weight", weights);
       s.weight_master = r.GetArray<int32_t>(prefix + "weight_master", weights);
       s.multiplier = r.GetArray<int32_t>(prefix + "multiplier", s.out_c);

@@ -4,7 +4,10 @@
 # target (ctest label `fuzz`). Left out, as properties of the optimised gcc build
 # rather than of the code: the per-ISA reruns, the package and MPI tests, the
 # disassembly check of the integer library, and the kernel units' symbol check
-# (UBSan emits typeinfo for the function types it checks). Extra arguments go to ctest, e.g.
+# (UBSan emits typeinfo for the function types it checks). Also left out: the two
+# suites whose thresholds are margins measured on the gcc build's numbers (the integer
+# vs float gradient agreement, the daemon's health residuals); clang's floating-point
+# results are not bit-identical to gcc's, so those margins do not carry over. Extra arguments go to ctest, e.g.
 # scripts/sanitize.sh -R core_train.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -14,4 +17,4 @@ export ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 "$root/scripts/sanitized_build.sh" nanotune_tests nanotune_fuzzers
 cd "$root/build-asan"
-ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.|^isa_symbols$' "$@"
+ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.' "$@"

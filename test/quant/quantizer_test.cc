@@ -3,6 +3,7 @@
 // OpenCV's dnn on its ONNX export), quantized inference stays near the float model,
 // and the file round-trips and rejects corruption naming the file and the field.
 #include <gtest/gtest.h>
+#include <zlib.h>
 
 #include <filesystem>
 #include <random>
@@ -147,6 +148,19 @@ TEST(IntModelFile, CorruptFilesNameTheFileAndField) {
   bad = bytes;
   bad[8 + 4 + name + 12 + 4 + 4 + 12] = 5;  // out_c 32 -> 5
   ExpectError(bad, "stages[0].weight");
+
+  // Dimensions each in range whose products overflow an int (found by
+  // quant_model_file_fuzz), with a valid checksum: refused, not computed with.
+  bad = bytes;
+  const size_t stage0 = 8 + 4 + name + 12 + 4;  // its kind
+  auto put = [&](size_t at, uint32_t v) {
+    for (int i = 0; i < 4; ++i) bad[at + i] = static_cast<char>((v >> (8 * i)) & 0xFF);
+  };
+  put(stage0 + 4, 1u << 20);       // in_c
+  put(stage0 + 4 + 24, 1u << 20);  // kernel
+  put(bad.size() - 4, static_cast<uint32_t>(crc32(0L, reinterpret_cast<const Bytef*>(bad.data()),
+                                                  static_cast<uInt>(bad.size() - 4))));
+  ExpectError(bad, "stages[0].");
 }
 
 }  // namespace
