@@ -147,9 +147,10 @@ IntModel ParseIntModel(const std::string& bytes, const std::string& path) {
                                    std::to_string(s.out_count()) + " elements");
     }
     if (s.has_parameters()) {
-      const int64_t taps = int64_t{s.in_c} * s.kernel * s.kernel;
-      const int64_t weights = int64_t{s.out_c} * taps;
-      if (taps > kMaxElements || weights > kMaxElements) r.Fail(prefix + "weight", "impossible size");
+      const int64_t taps = int64_t{s.in_c} * s.kernel * s.kernel;  // <= 2^60
+      if (taps > kMaxElements) r.Fail(prefix + "weight", "impossible size");
+      const int64_t weights = int64_t{s.out_c} * taps;                 // <= 2^48 now
+      if (weights > kMaxElements) r.Fail(prefix + "weight", "impossible size");
       s.weight = r.GetArray<int8_t>(prefix + "weight", weights);
       s.weight_master = r.GetArray<int32_t>(prefix + "weight_master", weights);
       s.multiplier = r.GetArray<int32_t>(prefix + "multiplier", s.out_c);

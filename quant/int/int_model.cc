@@ -72,12 +72,19 @@ void CheckIntModel(const IntModel& model) {
   auto fail = [&](size_t s, const std::string& what) {
     throw std::invalid_argument("integer model '" + model.name + "': stage " + std::to_string(s) + ": " + what);
   };
-  if (model.in_c < 1 || model.in_h < 1 || model.in_w < 1) {
+  // Every dimension within 2^20, so that products of three stay inside int64.
+  constexpr int kMaxDimension = 1 << 20;
+  const auto bad_dimension = [](int v) { return v < 1 || v > kMaxDimension; };
+  if (bad_dimension(model.in_c) || bad_dimension(model.in_h) || bad_dimension(model.in_w)) {
     throw std::invalid_argument("integer model '" + model.name + "': bad input shape");
   }
   int c = model.in_c, h = model.in_h, w = model.in_w;
   for (size_t s = 0; s < model.stages.size(); ++s) {
     const Stage& st = model.stages[s];
+    for (int v : {st.in_c, st.in_h, st.in_w, st.out_c, st.out_h, st.out_w, st.kernel}) {
+      if (bad_dimension(v)) fail(s, "dimension " + std::to_string(v) + " outside 1.." + std::to_string(kMaxDimension));
+    }
+    if (int64_t{st.in_c} * st.kernel * st.kernel > (int64_t{1} << 28)) fail(s, "more than 2^28 taps per output");
     // A linear or dropout stage may follow a Flatten: only the element count must agree.
     const bool flat = st.kind == StageKind::kLinear || st.kind == StageKind::kDropout;
     if (flat ? st.in_count() != int64_t{c} * h * w : (st.in_c != c || st.in_h != h || st.in_w != w)) {
