@@ -36,7 +36,7 @@ TEST(FineTuneRequestTest, PrecisionIsFp32OrInt8AndNothingElse) {
   }
 }
 
-// Runs one job to its end and returns its outcome, sampling progress() meanwhile.
+// Where a job's done callback leaves its outcome for the test thread.
 struct Job {
   std::mutex mutex;
   std::condition_variable cv;
