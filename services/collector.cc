@@ -1,10 +1,13 @@
 #include "services/collector.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <iostream>
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
+
+#include "core/util/atomic_file.h"
 
 namespace nanotune::services {
 namespace {
@@ -12,6 +15,9 @@ namespace fs = std::filesystem;
 // The paper's subject-still criterion (core/data/acquisition.h StillOptions).
 constexpr double kStillSpeed = 0.1;
 constexpr double kStillDuration = 1.0;
+// How often a collection is synced to disk: a power loss costs at most this much
+// flight, and a 48 Hz collection does not pay an fdatasync per frame.
+constexpr int64_t kSyncPeriodUs = 1'000'000;
 }  // namespace
 
 CollectOptions ParseCollectOptions(const std::string& args_json) {
@@ -75,6 +81,10 @@ bool Collector::Offer(const data::Sample& sample) {
   }
   writer_->Append(sample);
   last_utime_ = sample.utime;
+  if (!last_sync_utime_ || sample.utime - *last_sync_utime_ >= kSyncPeriodUs) {
+    writer_->Sync();
+    last_sync_utime_ = sample.utime;
+  }
   if (options_.size > 0 && writer_->samples_written() >= options_.size) {
     writer_->Close();
     finished_ = true;
@@ -110,22 +120,32 @@ double Collector::progress() const {
 std::vector<std::string> RecoverPartialCollections(const std::string& dir) {
   std::vector<std::string> recovered;
   if (!fs::exists(dir)) return recovered;
+  // Listed first: recovering writes (and removes) files in `dir`.
+  std::vector<fs::path> partial_files;
   for (const auto& entry : fs::directory_iterator(dir)) {
-    const std::string name = entry.path().filename().string();
-    const size_t at = name.find(".partial-");
-    if (at == std::string::npos || !entry.is_regular_file()) continue;
-    const std::string final_path = (entry.path().parent_path() / name.substr(0, at)).string();
+    if (entry.is_regular_file() && AtomicFile::TargetOfTemporary(entry.path().string())) {
+      partial_files.push_back(entry.path());
+    }
+  }
+  std::sort(partial_files.begin(), partial_files.end());
+  for (const fs::path& partial : partial_files) {
+    const std::string final_path = *AtomicFile::TargetOfTemporary(partial.string());
+    if (fs::exists(final_path)) {
+      std::cerr << "daemon: " << partial << " is an interrupted collection for " << final_path
+                << ", which exists already: left in place\n";
+      continue;
+    }
     try {
-      data::FlightLogReadResult read = data::ReadFlightLog(entry.path().string());
-      if (!fs::exists(final_path) && !read.flight.samples.empty()) {
+      const data::FlightLogReadResult read = data::ReadFlightLog(partial.string());
+      if (!read.flight.samples.empty()) {
         data::WriteFlightLog(read.flight, final_path);
         recovered.push_back(final_path);
         std::cerr << "daemon: recovered " << read.flight.samples.size() << " frames of an interrupted collection into "
                   << final_path << "\n";
       }
-      fs::remove(entry.path());
+      fs::remove(partial);
     } catch (const std::exception& e) {
-      std::cerr << "daemon: cannot recover " << entry.path() << ": " << e.what() << " (left in place)\n";
+      std::cerr << "daemon: cannot recover " << partial << ": " << e.what() << " (left in place)\n";
     }
   }
   return recovered;

@@ -4,11 +4,12 @@
 // and `experiment` read the result), sub-sampled to `rate_hz`, optionally only the
 // subject-still frames, until `duration_s` of flight time or `size` frames.
 //
-// The log appears under its final name when the collection ends. A crash before
-// that leaves the writer's partial file (`NAME.partial-PID-N`) holding every event
-// the kernel received; RecoverPartialCollections() turns such files into complete
-// logs on the next start (the readable events, in order; at most the last event of
-// the crashed process, the one being written, is lost).
+// The log appears under its final name when the collection ends. Until then the
+// writer's temporary file beside it (util/atomic_file.h) holds every sample offered
+// so far: each is handed to the kernel as it is appended, and synced to disk once a
+// second of flight time. RecoverPartialCollections() turns what a killed daemon left
+// into complete logs on the next start (a sample being written at the kill, or not yet
+// synced at a power loss, can be lost; nothing before it).
 
 #include <cstdint>
 #include <memory>
@@ -56,15 +57,16 @@ class Collector {
   CollectOptions options_;
   mutable std::mutex mutex_;
   std::unique_ptr<data::FlightLogWriter> writer_;
-  std::optional<int64_t> first_utime_, last_utime_;
+  std::optional<int64_t> first_utime_, last_utime_, last_sync_utime_;
   std::optional<data::Sample> previous_subject_;  // for the subject's speed
   int64_t still_since_ = -1;
   double elapsed_s_ = 0.0;
   bool finished_ = false;
 };
 
-// Turns the partial logs a crash left in `dir` into complete logs (named without
-// the ".partial-..." suffix, when that name is free) and returns their paths.
+// Turns the partial logs a killed collector left in `dir` into complete logs under the
+// names they were being written for (when that name is free) and returns their paths.
+// Call it only while no collector writes to `dir` (the daemon holds its state dir).
 std::vector<std::string> RecoverPartialCollections(const std::string& dir);
 
 }  // namespace nanotune::services

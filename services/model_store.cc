@@ -1,10 +1,14 @@
 #include "services/model_store.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -59,6 +63,14 @@ bool AllParametersFinite(const nn::Model& model) {
 }
 
 ModelStore::ModelStore(std::string dir) : dir_(std::move(dir)) {
+  fs::create_directories(dir_);
+  const std::string lock_path = dir_ + "/lock";
+  lock_.fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (lock_.fd < 0) throw std::runtime_error("cannot open " + lock_path + ": " + std::strerror(errno));
+  if (::flock(lock_.fd, LOCK_EX | LOCK_NB) != 0) {
+    const std::string why = errno == EWOULDBLOCK ? "another daemon is using it" : std::strerror(errno);
+    throw std::runtime_error("state directory " + dir_ + " is locked: " + why);
+  }
   fs::create_directories(dir_ + "/models");
   fs::create_directories(dir_ + "/collections");
   const std::string path = dir_ + "/journal.json";
@@ -76,6 +88,10 @@ ModelStore::ModelStore(std::string dir) : dir_(std::move(dir)) {
   for (const char* key : {"models", "live", "events"}) {
     if (!journal_.contains(key) || !journal_[key].is_array()) journal_[key] = nlohmann::json::array();
   }
+}
+
+ModelStore::Descriptor::~Descriptor() {
+  if (fd >= 0) ::close(fd);
 }
 
 void ModelStore::SaveJournalLocked() {

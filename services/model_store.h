@@ -34,6 +34,9 @@ class ModelStore {
  public:
   // Creates DIR, DIR/models and DIR/collections when missing and reads the journal
   // (a journal that is not valid JSON is an error naming it: it is never guessed at).
+  // Holds DIR for as long as it lives (an flock on DIR/lock, released by the kernel
+  // when the process dies): a second store on DIR, in this process or another, throws
+  // std::runtime_error, so two daemons never write one journal.
   explicit ModelStore(std::string dir);
 
   // Adds a model (written atomically, checksummed, journaled) and returns its id:
@@ -66,7 +69,18 @@ class ModelStore {
   std::optional<StoredModel> LoadLocked(const std::string& id);
   const nlohmann::json* FindModelLocked(const std::string& id) const;
 
+  // An open descriptor closed on destruction (which releases the flock), also when the
+  // constructor throws after taking it.
+  struct Descriptor {
+    int fd = -1;
+    Descriptor() = default;
+    Descriptor(const Descriptor&) = delete;
+    Descriptor& operator=(const Descriptor&) = delete;
+    ~Descriptor();
+  };
+
   std::string dir_;
+  Descriptor lock_;
   mutable std::mutex mutex_;
   nlohmann::json journal_;
   std::vector<std::string> problems_;

@@ -315,6 +315,14 @@ struct FlightLogWriter::State {
   int64_t samples = 0;
   std::optional<Timed<Pose4d>> previous_odometry;
 
+  // Hands LCM's stdio buffer to the kernel.
+  void Flush() {
+    FILE* stream = log->getFilePtr();
+    if (fflush(stream) != 0 || ferror(stream) != 0) {
+      throw std::runtime_error("writing flight log " + Quoted(path) + " failed: " + std::strerror(errno));
+    }
+  }
+
   void Write(const std::string& channel, int64_t utime, std::vector<uint8_t> bytes) {
     lcm::LogEvent event;
     event.eventnum = 0;  // LCM numbers events itself
@@ -366,15 +374,20 @@ void FlightLogWriter::Append(const Sample& sample) {
   }
   state_->previous_odometry = Timed<Pose4d>{sample.utime, sample.odometry};
   ++state_->samples;
+  state_->Flush();
+}
+
+void FlightLogWriter::Sync() {
+  if (!state_->log) throw std::logic_error("FlightLogWriter::Sync after Close");
+  state_->Flush();
+  if (::fdatasync(fileno(state_->log->getFilePtr())) != 0) {
+    throw std::runtime_error("writing flight log " + Quoted(state_->path) + " failed: " + std::strerror(errno));
+  }
 }
 
 void FlightLogWriter::Close() {
   if (!state_->log) throw std::logic_error("FlightLogWriter::Close called twice");
-  FILE* file = state_->log->getFilePtr();
-  if (fflush(file) != 0 || ferror(file) != 0) {
-    throw std::runtime_error("writing flight log " + Quoted(state_->path) + " failed: " +
-                             std::strerror(errno));
-  }
+  state_->Flush();
   state_->log.reset();  // closes LCM's handle; Commit() fsyncs the file and renames it
   state_->file->Commit();
 }

@@ -46,6 +46,10 @@ void WriteFlightLog(const Flight& flight, const std::string& path,
 // Writes a flight log sample by sample, for flights too long to hold in memory:
 // the same events and checks as WriteFlightLog. The log appears under `path` only
 // when Close() succeeds; a writer destroyed before that removes its partial file.
+// Each appended sample is handed to the kernel before Append returns, so a process
+// killed mid-collection leaves every earlier sample in its temporary file (named as
+// util/atomic_file.h's AtomicFile::TargetOfTemporary recognises), and Sync() puts
+// them on disk as well, for a machine that loses power.
 class FlightLogWriter {
  public:
   // Throws like WriteFlightLog when `path` exists or cannot be created.
@@ -57,6 +61,8 @@ class FlightLogWriter {
   // Throws std::invalid_argument for a sample WriteFlightLog would refuse (its utime
   // must be after the previous sample's); nothing of it is written then.
   void Append(const Sample& sample);
+  // Waits until what was appended is on disk (fdatasync).
+  void Sync();
   // Flushes and moves the log to `path`.
   void Close();
   int64_t samples_written() const;

@@ -25,6 +25,9 @@ fs::path FolderOf(const std::string& path) {
   return parent.empty() ? fs::path(".") : parent;
 }
 
+constexpr std::string_view kTemporaryMarker = ".tmp-";
+constexpr size_t kTemporaryRandomChars = 6;  // mkostemp's XXXXXX
+
 void FsyncFolder(const fs::path& folder) {
   const int fd = ::open(folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd < 0) return;  // the rename is done; a folder we cannot open cannot be synced
@@ -49,8 +52,11 @@ AtomicFile::AtomicFile(std::string path, Overwrite overwrite)
   if (overwrite_ == Overwrite::kNo && fs::exists(fs::symlink_status(path_, error))) {
     throw std::runtime_error(Quoted(path_) + " already exists (choose another name, or --force)");
   }
-  std::string pattern =
-      (folder / ("." + fs::path(path_).filename().string() + ".tmp-XXXXXX")).string();
+  std::string name = ".";  // appended piece by piece: GCC 12 warns (-Wrestrict) on "." + string
+  name += fs::path(path_).filename().string();
+  name += kTemporaryMarker;
+  name.append(kTemporaryRandomChars, 'X');
+  std::string pattern = (folder / name).string();
   fd_ = ::mkostemp(pattern.data(), O_CLOEXEC);
   if (fd_ < 0) {
     throw std::runtime_error("cannot write " + Quoted(path_) + ": cannot create a file in " +
@@ -65,6 +71,17 @@ AtomicFile::AtomicFile(std::string path, Overwrite overwrite)
 }
 
 AtomicFile::~AtomicFile() { Discard(); }
+
+std::optional<std::string> AtomicFile::TargetOfTemporary(const std::string& temporary_path) {
+  const fs::path path(temporary_path);
+  const std::string name = path.filename().string();
+  const size_t suffix = kTemporaryMarker.size() + kTemporaryRandomChars;
+  if (name.size() <= 1 + suffix || name[0] != '.' ||
+      name.compare(name.size() - suffix, kTemporaryMarker.size(), kTemporaryMarker) != 0) {
+    return std::nullopt;
+  }
+  return (path.parent_path() / name.substr(1, name.size() - 1 - suffix)).string();
+}
 
 void AtomicFile::Discard() noexcept {
   if (fd_ >= 0) {

@@ -6,6 +6,7 @@
 // a writer destroyed without a Commit() (an exception, an early return) removes its
 // temporary file, so a failed run leaves nothing behind.
 
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -35,6 +36,11 @@ class AtomicFile {
 
   const std::string& path() const { return path_; }
   const std::string& temporary_path() const { return temporary_path_; }
+
+  // The target that a temporary file of this class was named for ("DIR/.NAME.tmp-XXXXXX"
+  // stands for "DIR/NAME"), or nullopt when `temporary_path` is not named like one. It
+  // lets a restart find what a killed writer left behind (services' collections).
+  static std::optional<std::string> TargetOfTemporary(const std::string& temporary_path);
 
  private:
   void Discard() noexcept;

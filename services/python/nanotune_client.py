@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """A minimal nanotune daemon client: prints the poses and sends one signed command.
 
-Needs the Python `lcm` module (pip install lcm) and the generated bindings:
+Needs the Python `lcm` module (pip install lcm; Debian does not package it) and the
+generated bindings (pure Python, no `lcm` needed to sign):
     PYTHONPATH=build/lcm_types/lcm_gen/python python3 services/python/nanotune_client.py \
         --lcm tcpq://127.0.0.1:7700 --key-file key status
 
@@ -17,11 +18,13 @@ import os
 import secrets
 import time
 
-import lcm
 from nanotune_msgs import daemon_command_t, daemon_status_t, pose_estimate_t
 
 
 def signed_command(name, args, key):
+    """A daemon_command_t for `name` with JSON `args`, signed under `key` (bytes; None:
+    unsigned, for a daemon started with --insecure-commands). Tested against the
+    daemon's verifier by test/services/python_client_test.cc."""
     command = daemon_command_t()
     command.utime = int(time.time() * 1e6)
     command.nonce = secrets.token_hex(16)
@@ -50,6 +53,10 @@ def main():
             raise SystemExit(f"{options.key_file} must be readable by its owner only (chmod 600)")
         key = open(options.key_file, "rb").read().rstrip()
 
+    try:
+        import lcm  # only the transport needs it
+    except ImportError:
+        raise SystemExit("nanotune_client: the Python lcm module is missing (pip install lcm)")
     bus = lcm.LCM(options.lcm)
     seen = []
     bus.subscribe("NANOTUNE_POSE", lambda _, data: seen.append(pose_estimate_t.decode(data)))

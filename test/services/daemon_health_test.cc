@@ -103,17 +103,19 @@ TEST(DaemonHealth, TheAlarmStartsACollectionWhenAsked) {
   options.auto_collect_options = {.duration_s = 3.0, .rate_hz = 0.0, .size = 0, .still_only = false};
   lcm::LCM lcm("memq://");
   Listener listener(lcm);
-  Daemon daemon(options, &lcm);
-  daemon.Start();
-  for (size_t k = 0; k < field.samples.size(); ++k) {
-    PublishSample(lcm, field.samples[k], static_cast<int64_t>(k));
-    ASSERT_TRUE(listener.WaitPoses(k + 1));
-    // Let the status thread see the alarm before the flight is over (not a timing
-    // assertion: it only paces the replay once the alarm is up).
-    if (daemon.health().alarm) std::this_thread::sleep_for(std::chrono::milliseconds(30));
-  }
-  daemon.Stop();
-  EXPECT_TRUE(daemon.health().alarm);
+  {
+    Daemon daemon(options, &lcm);
+    daemon.Start();
+    for (size_t k = 0; k < field.samples.size(); ++k) {
+      PublishSample(lcm, field.samples[k], static_cast<int64_t>(k));
+      ASSERT_TRUE(listener.WaitPoses(k + 1));
+      // Let the status thread see the alarm before the flight is over (not a timing
+      // assertion: it only paces the replay once the alarm is up).
+      if (daemon.health().alarm) std::this_thread::sleep_for(std::chrono::milliseconds(30));
+    }
+    daemon.Stop();
+    EXPECT_TRUE(daemon.health().alarm);
+  }  // the daemon holds its state dir until it is gone
   const std::vector<std::string> collections = ModelStore(state).Collections();
   ASSERT_EQ(collections.size(), 1u);
   const data::Flight collected = data::ReadFlightLog(collections[0]).flight;

@@ -139,6 +139,19 @@ TEST(DaemonHostile, InsecureModeIsReportedInStatus) {
   EXPECT_EQ(answer->answer_state, "done");
 }
 
+TEST(DaemonHostile, ASecondDaemonOnTheSameStateDirRefusesToStart) {
+  const std::string state = FreshDir("two") + "/state";
+  lcm::LCM lcm("memq://");
+  Daemon first(InsecureOptions(state), &lcm);
+  try {
+    Daemon second(InsecureOptions(state), &lcm);
+    ADD_FAILURE() << "two daemons share " << state;
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("is locked"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(first.live_model_id().empty());  // the first one is unharmed
+}
+
 TEST(DaemonHostile, ACorruptLiveModelIsReportedAndTheLastGoodOneLoaded) {
   const std::string state = FreshDir("corrupt") + "/state";
   lcm::LCM lcm("memq://");

@@ -72,17 +72,38 @@ TEST(ModelStore, LastGoodModelSurvivesARestartAndACorruptFileIsSkipped) {
 
 TEST(ModelStore, RollbackReturnsToThePreviousLiveModel) {
   const std::string dir = FreshDir("rollback");
-  ModelStore store(dir);
-  EXPECT_FALSE(store.Rollback());
-  const std::string a = store.Add(nn::InitModel(nn::FrontnetSpec(), 1), "base", "");
-  store.MakeLive(a);
-  const std::string b = store.Add(nn::InitModel(nn::FrontnetSpec(), 2), "ft", a);
-  store.MakeLive(b);
-  auto back = store.Rollback();
-  ASSERT_TRUE(back);
-  EXPECT_EQ(back->id, a);
-  EXPECT_EQ(store.live_id(), a);
-  EXPECT_EQ(ModelStore(dir).LoadLastGood()->id, a);
+  std::string a;
+  {
+    ModelStore store(dir);
+    EXPECT_FALSE(store.Rollback());
+    a = store.Add(nn::InitModel(nn::FrontnetSpec(), 1), "base", "");
+    store.MakeLive(a);
+    const std::string b = store.Add(nn::InitModel(nn::FrontnetSpec(), 2), "ft", a);
+    store.MakeLive(b);
+    auto back = store.Rollback();
+    ASSERT_TRUE(back);
+    EXPECT_EQ(back->id, a);
+    EXPECT_EQ(store.live_id(), a);
+  }
+  EXPECT_EQ(ModelStore(dir).LoadLastGood()->id, a);  // after a restart
+}
+
+TEST(ModelStore, OneStoreHoldsItsDirectoryAtATime) {
+  const std::string dir = FreshDir("lock");
+  {
+    ModelStore first(dir);
+    try {
+      ModelStore second(dir);
+      ADD_FAILURE() << "a second store opened " << dir;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("is locked"), std::string::npos) << e.what();
+    }
+  }
+  // A bad journal fails the constructor after it took the lock; the lock is released.
+  std::ofstream(dir + "/journal.json") << "{not json";
+  EXPECT_THROW(ModelStore{dir}, std::runtime_error);
+  fs::remove(dir + "/journal.json");
+  EXPECT_NO_THROW(ModelStore{dir});
 }
 
 TEST(ModelStore, NonFiniteParametersAreDetected) {

@@ -1,0 +1,111 @@
+// A collection survives the daemon being killed in the middle of it: every sample
+// offered before the kill is in the log the next start recovers.
+#include "services/collector.h"
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "core/data/flight_log.h"
+#include "services/daemon.h"
+#include "services/model_store.h"
+#include "test/common/flight_test_util.h"
+#include "test/services/daemon_test_util.h"
+
+namespace nanotune::services {
+namespace {
+
+namespace fs = std::filesystem;
+using data::testing::PatternImage;
+using data::testing::ScratchDir;
+using data::testing::SyntheticFlight;
+
+constexpr int kOffered = 9;
+
+// Offers the first `count` samples of the synthetic flight to a collector writing
+// `path` (every frame, no end), then dies by SIGKILL as a crashed daemon would: no
+// destructor runs, nothing is closed.
+void CollectThenGetKilled(const std::string& path, int count) {
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    CollectOptions options;
+    options.rate_hz = 0;
+    options.duration_s = 1e6;
+    Collector collector(path, options);
+    const data::Flight flight = SyntheticFlight(count);
+    for (const data::Sample& sample : flight.samples) collector.Offer(sample);
+    kill(getpid(), SIGKILL);
+    _exit(1);  // not reached
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL) << "status " << status;
+}
+
+TEST(CollectorTest, AKilledCollectionIsRecoveredWithEverySampleOffered) {
+  ScratchDir dir;
+  const std::string path = dir.File("c1.lcmlog");
+  CollectThenGetKilled(path, kOffered);
+  ASSERT_FALSE(fs::exists(path));  // not closed, so not published
+
+  EXPECT_EQ(RecoverPartialCollections(dir.path().string()), std::vector<std::string>{path});
+  const data::FlightLogReadResult read = data::ReadFlightLog(path);
+  EXPECT_TRUE(read.issues.empty());
+  ASSERT_EQ(read.flight.samples.size(), static_cast<size_t>(kOffered));
+  const data::Flight offered = SyntheticFlight(kOffered);
+  for (int i = 0; i < kOffered; ++i) {
+    EXPECT_EQ(read.flight.samples[i].utime, offered.samples[i].utime);
+    EXPECT_EQ(cv::norm(read.flight.samples[i].image, PatternImage(i), cv::NORM_INF), 0.0) << "frame " << i;
+  }
+  // Nothing is left to recover a second time, and nothing else is in the folder.
+  EXPECT_TRUE(RecoverPartialCollections(dir.path().string()).empty());
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
+}
+
+TEST(CollectorTest, APartialLogIsLeftInPlaceWhenItsNameWasTakenMeanwhile) {
+  ScratchDir dir;
+  const std::string path = dir.File("c1.lcmlog");
+  CollectThenGetKilled(path, 3);
+  data::WriteFlightLog(SyntheticFlight(1), path);  // someone else's log under that name
+
+  EXPECT_TRUE(RecoverPartialCollections(dir.path().string()).empty());
+  EXPECT_EQ(data::ReadFlightLog(path).flight.samples.size(), 1u);  // theirs, untouched
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 2);  // ours kept
+}
+
+TEST(CollectorTest, TheNextDaemonStartRecoversAndJournalsAKilledCollection) {
+  const std::string state = testing::FreshDir("recover") + "/state";
+  fs::create_directories(state + "/collections");
+  const std::string path = state + "/collections/c1.lcmlog";
+  CollectThenGetKilled(path, kOffered);
+  {
+    lcm::LCM lcm("memq://");
+    Daemon daemon(testing::InsecureOptions(state), &lcm);
+  }
+  EXPECT_EQ(ModelStore(state).Collections(), std::vector<std::string>{path});
+  EXPECT_EQ(data::ReadFlightLog(path).flight.samples.size(), static_cast<size_t>(kOffered));
+}
+
+TEST(CollectorTest, AFinishedCollectionIsPublishedAndLeavesNoPartialFile) {
+  ScratchDir dir;
+  const std::string path = dir.File("c1.lcmlog");
+  CollectOptions options;
+  options.rate_hz = 0;
+  options.size = 4;
+  Collector collector(path, options);
+  bool ended = false;
+  for (const data::Sample& sample : SyntheticFlight(6).samples) ended = collector.Offer(sample) || ended;
+  EXPECT_TRUE(ended);
+  EXPECT_TRUE(collector.finished());
+  EXPECT_EQ(data::ReadFlightLog(path).flight.samples.size(), 4u);
+  EXPECT_TRUE(RecoverPartialCollections(dir.path().string()).empty());
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
+}
+
+}  // namespace
+}  // namespace nanotune::services
