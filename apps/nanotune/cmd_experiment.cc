@@ -9,6 +9,7 @@
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/data_dir.h"
+#include "apps/nanotune/int8_runs.h"
 #include "core/data/label_setup.h"
 #include "core/experiments/experiment.h"
 #include "core/experiments/mpi_ranks.h"
@@ -20,7 +21,7 @@ namespace {
 namespace fs = std::filesystem;
 
 struct ExperimentFlags {
-  std::string data, out, model, real_world_model;
+  std::string data, out, model, real_world_model, precision = "fp32";
   std::vector<int> subjects = {1, 2, 3};
   int folds = 3, epochs = 5, threads = 2, gap_frames = 100;
   double segment_s = 128.0;
@@ -38,7 +39,7 @@ struct ExperimentFlags {
 void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& f) {
   const bool sweep = kind == experiments::ExperimentKind::kSweep;
   app.add_option("--data", f.data, "Folder of `nanotune simulate --preset paper` (field_subject<N>.lcmlog)")->required();
-  app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/")->required();
+  app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/ (OUT/<experiment>-int8/ with --precision int8)")->required();
   app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
   f.folds_option = app.add_option("--folds", f.folds, "Folds (random segments) per subject and seed")
                        ->capture_default_str()->check(IntegerIn(1, 1000));
@@ -61,6 +62,10 @@ void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& 
       ->capture_default_str()->check(IntegerIn(0, 100000));
   if (!sweep) app.add_flag("--quick", f.quick, "Smoke run: fewer grid points, 1 fold, 2 epochs unless --folds/--epochs are given");
   app.add_flag("--training-progress", f.training_progress, "Show the trainer's per-batch progress line");
+  app.add_option("--precision", f.precision,
+                 "fp32, or int8: every run on the integer GAP8 path, quantized on the frames the drone has "
+                 "(writes OUT/<experiment>-int8/; docs/quant.md)")
+      ->capture_default_str()->check(CLI::IsMember({"fp32", "int8"}));
   if (sweep) {
     app.add_option("--methods", f.methods, "Fine-tuning methods (all, bn, fc, bias, bias_fc)")->delimiter(',')->capture_default_str();
     app.add_option("--labels", f.labels, "Label setups (ideal, sc-perfect, ..., t32+sc, t32+sc128)")->delimiter(',')->capture_default_str();
@@ -114,6 +119,7 @@ CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
     options.threads = f->threads;
     options.training_progress = f->training_progress;
     options.ranks = ranks.get();
+    if (IsInt8Precision(f->precision)) options.precision = Int8RunPrecision();
     experiments::GridOptions grid;
     grid.quick = f->quick;
     grid.segment_s = options.protocol.segment_s;

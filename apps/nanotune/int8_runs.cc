@@ -16,6 +16,38 @@ namespace nanotune::apps {
 
 using nlohmann::json;
 
+namespace {
+
+class Int8RunModel : public experiments::RunModel {
+ public:
+  Int8RunModel(const nn::Model& start, const data::Flight& flight, std::span<const int> calibration_frames,
+               int threads)
+      : float_model_(start), model_(quant::QuantizeOnFlight(start, flight, calibration_frames)), threads_(threads) {}
+  void FineTune(const data::Flight& flight, std::span<const int> frames, const train::FineTuneOptions& options) override {
+    quant::FineTuneInt(model_, float_model_, flight, frames, options);
+  }
+  train::Evaluation Evaluate(const data::Flight& flight, std::span<const int> frames) override {
+    return quant::EvaluateIntModel(model_, flight, frames, threads_);
+  }
+
+ private:
+  nn::Model float_model_;  // the description and learning-rate units of FineTuneInt
+  quant::IntModel model_;
+  int threads_;
+};
+
+}  // namespace
+
+experiments::RunPrecision Int8RunPrecision() {
+  experiments::RunPrecision precision;
+  precision.name = "int8";
+  precision.make = [](const nn::Model& start, const data::Flight& flight, std::span<const int> calibration_frames,
+                      int threads) -> std::unique_ptr<experiments::RunModel> {
+    return std::make_unique<Int8RunModel>(start, flight, calibration_frames, threads);
+  };
+  return precision;
+}
+
 json RegressionJson(const data::RegressionMetrics& m) {
   json outputs = json::object();
   for (int k = 0; k < 4; ++k) outputs[data::kOutputNames[k]] = {{"mae", m.mae[k]}, {"r2", m.r2[k]}};

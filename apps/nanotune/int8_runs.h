@@ -1,6 +1,6 @@
 #pragma once
-// The `--precision int8` paths of `finetune` and `evaluate`, and what `compare`
-// prints: the integer (GAP8) trainer of quant/ run from the command line.
+// The `--precision int8` paths of `finetune`, `evaluate` and `experiment`, and what
+// `compare` prints: the integer (GAP8) trainer of quant/ run from the command line.
 
 #include <string>
 #include <vector>
@@ -10,6 +10,7 @@
 #include "core/data/acquisition.h"
 #include "core/data/flight.h"
 #include "core/data/metrics.h"
+#include "core/experiments/runner.h"
 #include "core/train/finetune.h"
 
 namespace nanotune::apps {
@@ -31,5 +32,10 @@ int FinetuneInt8(const std::string& model_path, const std::string& out, bool for
 // `evaluate --precision int8`: a .ntq file, or an ONNX model quantized on the flight.
 int EvaluateInt8(const std::string& model_path, const std::string& flight_path, const data::Flight& flight,
                  const std::vector<int>& frames, int threads, bool json);
+
+// `experiment ... --precision int8`: every run quantizes its start model calibrated on
+// the frames the drone has (QuantizeOnFlight on the run's calibration frames), then
+// fine-tunes and evaluates it on the integer path.
+experiments::RunPrecision Int8RunPrecision();
 
 }  // namespace nanotune::apps

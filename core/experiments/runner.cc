@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <iostream>
 #include <map>
+#include <numeric>
 #include <optional>
 #include <set>
 #include <stdexcept>
@@ -27,6 +28,32 @@ namespace {
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+
+// The float (GAP9) path: the runner's default RunModel.
+class FloatRunModel : public RunModel {
+ public:
+  FloatRunModel(const nn::Model& start, int threads) : network_(start) { network_.set_threads(threads); }
+  void FineTune(const data::Flight& flight, std::span<const int> frames, const train::FineTuneOptions& options) override {
+    train::FineTune(network_, flight, frames, options);
+  }
+  train::Evaluation Evaluate(const data::Flight& flight, std::span<const int> frames) override {
+    return train::EvaluateModel(network_, flight, frames);
+  }
+
+ private:
+  nn::Network network_;
+};
+
+std::unique_ptr<RunModel> MakeRunModel(const RunPrecision& precision, const nn::Model& start, const data::Flight& flight,
+                                       std::span<const int> calibration_frames, int threads) {
+  if (!precision.make) return std::make_unique<FloatRunModel>(start, threads);
+  return precision.make(start, flight, calibration_frames, threads);
+}
+
+// OUT/<experiment>/ for the float path, OUT/<experiment>-<precision>/ otherwise.
+std::string OutputName(const std::string& experiment, const RunPrecision& precision) {
+  return precision.make ? experiment + "-" + precision.name : experiment;
+}
 
 // One seed per (base seed, subject, fold), the same for every grid point, so that
 // settings are compared on the same shuffles and augmentations.
@@ -207,6 +234,8 @@ std::vector<PlannedRun> MakePlan(const Experiment& experiment, const RunnerOptio
                                             "max_finetune_fraction=" + FormatValue(options.protocol.max_finetune_fraction),
                                             "batch_size=" + std::to_string(options.batch_size),
                                             "flight" + std::to_string(subject) + "=" + in.flight_digests.at(subject)};
+          // (fp32 adds nothing, so results.csv files from before there was a choice resume.)
+          if (options.precision.make) parts.push_back("precision=" + options.precision.name);
           for (int tested : run.test_subjects) {
             if (tested != subject) parts.push_back("flight" + std::to_string(tested) + "=" + in.flight_digests.at(tested));
           }
@@ -239,8 +268,8 @@ std::vector<RunRow> ExecuteRun(const PlannedRun& run, const Inputs& in, const Ru
   const uint64_t seed = run.context.seed;
   const Clock::time_point run_start = Clock::now();
   const SubjectFolds& own = in.folds.at({seed, subject});
-  nn::Network network(settings.start == StartModel::kRealWorld ? in.real_model : in.sim_model);
-  network.set_threads(options.threads);
+  const nn::Model& start = settings.start == StartModel::kRealWorld ? in.real_model : in.sim_model;
+  std::unique_ptr<RunModel> model;
   RunRow base;
   base.settings = settings;
   base.context = run.context;
@@ -264,11 +293,18 @@ std::vector<RunRow> ExecuteRun(const PlannedRun& run, const Inputs& in, const Ru
       fine_tune.threads = options.threads;
       fine_tune.progress = options.training_progress;
       fine_tune.label = name + " " + SubjectName(subject);
-      train::FineTune(network, *own.flight, split.finetune, fine_tune);
+      model = MakeRunModel(options.precision, start, *own.flight, split.finetune, options.threads);
+      model->FineTune(*own.flight, split.finetune, fine_tune);
       base.finetune_frames = static_cast<int>(split.finetune.size());
     } catch (const std::invalid_argument& error) {
       skip_reason = error.what();
     }
+  } else {
+    // A baseline has no fine-tune set: the drone has its fold's whole segment.
+    std::vector<int> segment(base.segment_begin < own.folds[fold].segment_end
+                                 ? own.folds[fold].segment_end - base.segment_begin : 0);
+    std::iota(segment.begin(), segment.end(), base.segment_begin);
+    model = MakeRunModel(options.precision, start, *own.flight, segment, options.threads);
   }
   std::vector<RunRow> rows;
   for (int test_subject : run.test_subjects) {
@@ -284,7 +320,7 @@ std::vector<RunRow> ExecuteRun(const PlannedRun& run, const Inputs& in, const Ru
       rows.push_back(std::move(row));
       continue;
     }
-    const train::Evaluation evaluation = train::EvaluateModel(network, *tested.flight, frames);
+    const train::Evaluation evaluation = model->Evaluate(*tested.flight, frames);
     FillMetrics(row, evaluation.metrics);
     const data::DegenerationVerdict& verdict = evaluation.degeneration;
     row.degenerate = verdict.degenerate;
@@ -350,7 +386,7 @@ RunnerReport RunExperiment(const Experiment& experiment, const RunnerOptions& op
   LoadInputs(experiment, options, needs_real_world, root, log, in);
   const std::vector<PlannedRun> plan = MakePlan(experiment, options, in);
 
-  const fs::path dir = fs::path(options.out_dir) / name;
+  const fs::path dir = fs::path(options.out_dir) / OutputName(name, options.precision);
   RunnerReport report;
   report.results_csv = (dir / "results.csv").string();
   report.planned = static_cast<int>(plan.size());

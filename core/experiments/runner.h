@@ -1,20 +1,50 @@
 #pragma once
 // Runs an experiment's grid over seeds x subjects x folds: loads the field flights and
 // the start model, draws the folds, fine-tunes and evaluates each run, appends its rows
-// to OUT/<experiment>/results.csv (skipping runs already there), prints progress with
+// to OUT/<experiment>/results.csv (OUT/<experiment>-<precision>/ for a plugged-in
+// RunPrecision; skipping runs already there), prints progress with
 // an ETA, and finally writes results.csv in a canonical order, the summaries and the
 // figures (core/experiments/summary.h). Given Ranks (MPI), the pending runs are spread
 // over the ranks and rank 0 gathers them: the files are the same bytes as a serial run.
 
 #include <cstdint>
+#include <functional>
 #include <iosfwd>
+#include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
+#include "core/data/flight.h"
 #include "core/experiments/experiment.h"
 #include "core/experiments/ranks.h"
+#include "core/nn/model.h"
+#include "core/train/finetune.h"
 
 namespace nanotune::experiments {
+
+// One run's network, from its start model through fine-tuning to evaluation, in the
+// arithmetic of one target: the float (GAP9) path of core/train by default, or one a
+// higher module plugs in (apps: quant/'s integer GAP8 path) through RunPrecision.
+class RunModel {
+ public:
+  virtual ~RunModel() = default;
+  virtual void FineTune(const data::Flight& flight, std::span<const int> frames,
+                        const train::FineTuneOptions& options) = 0;
+  virtual train::Evaluation Evaluate(const data::Flight& flight, std::span<const int> frames) = 0;
+};
+
+struct RunPrecision {
+  // "fp32", or the plugged-in target's name: runs are keyed by it (an int8 row is never
+  // reused as an fp32 one) and written to OUT/<experiment>-<name>/ (fp32: OUT/<experiment>/).
+  std::string name = "fp32";
+  // Makes a run's model from the start model. `calibration_frames` of `flight` are what
+  // the drone has before this run's fine-tune (its fine-tune set; a baseline, every frame
+  // of its fold's segment). Empty: the float path.
+  std::function<std::unique_ptr<RunModel>(const nn::Model& start, const data::Flight& flight,
+                                          std::span<const int> calibration_frames, int threads)>
+      make;
+};
 
 // The paper's protocol (Sec. "Experiment setup").
 struct Protocol {
@@ -39,6 +69,7 @@ struct RunnerOptions {
   bool training_progress = false;      // the trainer's own per-batch line
   std::ostream* log = nullptr;         // progress; nullptr = std::cerr
   Ranks* ranks = nullptr;              // MPI ranks; nullptr = this process runs everything
+  RunPrecision precision;              // float unless a higher module plugs one in
 };
 
 struct RunnerReport {

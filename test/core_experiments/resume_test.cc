@@ -2,6 +2,7 @@
 // Frontnet, 1 epoch on 8 frames -- seconds, not minutes.
 #include "core/experiments/runner.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -11,6 +12,7 @@
 #include "core/data/flight_log.h"
 #include "core/experiments/results.h"
 #include "core/nn/model_spec.h"
+#include "core/nn/network.h"
 #include "core/nn/onnx_io.h"
 #include "core/util/csv.h"
 #include "test/common/synthetic_flight_util.h"
@@ -204,6 +206,69 @@ TEST_F(RunnerTest, CrossSubjectRunsEvaluateOnEverySubject) {
   }
   EXPECT_EQ(off_diagonal, 4);
   EXPECT_TRUE(fs::exists(dir_ / "out" / "table1" / "r2_matrix.png"));
+}
+
+// A stand-in for a plugged-in target (apps plug in quant/'s int8 path): the float path
+// under another name, recording what the runner hands it.
+struct ProbeLog {
+  int made = 0, fine_tuned = 0;
+  std::vector<size_t> calibration_sizes;
+};
+
+class ProbeRunModel : public RunModel {
+ public:
+  ProbeRunModel(const nn::Model& start, ProbeLog& log) : network_(start), log_(log) { network_.set_threads(1); }
+  void FineTune(const data::Flight& flight, std::span<const int> frames, const train::FineTuneOptions& options) override {
+    ++log_.fine_tuned;
+    train::FineTune(network_, flight, frames, options);
+  }
+  train::Evaluation Evaluate(const data::Flight& flight, std::span<const int> frames) override {
+    return train::EvaluateModel(network_, flight, frames);
+  }
+
+ private:
+  nn::Network network_;
+  ProbeLog& log_;
+};
+
+TEST_F(RunnerTest, APluggedInPrecisionRunsEveryRunInItsOwnFolderAndKeys) {
+  const Experiment e = TinyExperiment(false);
+  RunExperiment(e, options_);
+  ProbeLog probe;
+  options_.precision.name = "probe";
+  options_.precision.make = [&probe](const nn::Model& start, const data::Flight&, std::span<const int> calibration,
+                                     int) -> std::unique_ptr<RunModel> {
+    ++probe.made;
+    probe.calibration_sizes.push_back(calibration.size());
+    return std::make_unique<ProbeRunModel>(start, probe);
+  };
+  const RunnerReport report = RunExperiment(e, options_);
+  EXPECT_EQ(report.reused, 0);  // the fp32 rows are not its rows
+  EXPECT_EQ(report.results_csv, (dir_ / "out" / "methods-probe" / "results.csv").string());
+  // Per subject: a model for each of the three settings, in grid order: the baseline
+  // (calibrated on its segment: 8 s at 4 Hz), t32+sc (whose fine-tune refuses its set:
+  // a skipped row) and ideal (calibrated on its 8 frames).
+  EXPECT_EQ(probe.made, 6);
+  EXPECT_EQ(probe.fine_tuned, 4);
+  ASSERT_EQ(probe.calibration_sizes.size(), 6u);
+  EXPECT_EQ(probe.calibration_sizes[0], 32u);
+  EXPECT_EQ(probe.calibration_sizes[2], 8u);
+
+  // The same arithmetic gives the same numbers: every column but the inputs digest.
+  const CsvTable fp32 = ParseCsv(ResultsText());
+  const CsvTable plugged = ParseCsv(ResultsText("methods-probe"));
+  ASSERT_EQ(plugged.rows.size(), fp32.rows.size());
+  const int inputs = fp32.Column("inputs");
+  for (size_t r = 0; r < fp32.rows.size(); ++r) {
+    for (size_t c = 0; c < fp32.header.size(); ++c) {
+      if (static_cast<int>(c) == inputs) {
+        EXPECT_NE(plugged.rows[r][c], fp32.rows[r][c]);
+      } else {
+        EXPECT_EQ(plugged.rows[r][c], fp32.rows[r][c]) << "row " << r << " column " << fp32.header[c];
+      }
+    }
+  }
+  EXPECT_EQ(RunExperiment(e, options_).reused, 6);  // and it resumes
 }
 
 TEST_F(RunnerTest, MissingDataFailsBeforeAnyWorkNamingTheFile) {
