@@ -3,12 +3,12 @@
 # it and fails on any floating-point instruction): kernels, losses, optimizers, the
 # training step. nanotune_quant: the quantizer, the model file, the fine-tune driver.
 nanotune_add_module(NAME quant_int DIR ${CMAKE_CURRENT_SOURCE_DIR}/int
-  SOURCES int_model.cc int_trainer.cc kernels.cc kernels_avx512.cc losses.cc optimizer.cc trig.cc
+  SOURCES int_model.cc int_trainer.cc kernels.cc kernels_avx2.cc kernels_avx512.cc losses.cc optimizer.cc trig.cc
   PUBLIC_DEPS nanotune::nn nanotune::util
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
-# Each ISA's kernels carry their own flags, selected at run time (core/util/cpu_isa.h).
-set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/int/kernels_avx512.cc PROPERTIES
-  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512vl;-mavx512vnni")
+# Each level's kernels carry their own flags, selected at run time (core/util/cpu_isa.h).
+nanotune_isa_sources(AVX512 ${CMAKE_CURRENT_SOURCE_DIR}/int/kernels_avx512.cc
+                     AVX2 ${CMAKE_CURRENT_SOURCE_DIR}/int/kernels_avx2.cc)
 
 nanotune_add_module(NAME quant
   SOURCES int_bench.cc int_finetune.cc int_model_file.cc quantizer.cc

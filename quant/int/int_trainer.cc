@@ -10,7 +10,7 @@
 #include "quant/int/fixed_point.h"
 #include "core/util/cpu_isa.h"
 #include "quant/int/kernels.h"
-#include "quant/int/kernels_avx512.h"
+#include "quant/int/kernels_isa.h"
 
 namespace nanotune::quant {
 namespace {
@@ -223,37 +223,50 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   const int pixels = st.out_pixels();
   const int64_t out_count = st.out_count(), in_count = st.in_count();
   const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
+  const int threads = config_.threads;
   if (st.kind == StageKind::kConv) {  // ReLU: no error where the output is 0
-    const std::vector<uint8_t>& y = outputs_[s];
+    const uint8_t* y = outputs_[s].data();
+    int64_t* e = error->data();
+#pragma omp parallel for num_threads(threads) schedule(static)
     for (int64_t i = 0; i < n * out_count; ++i) {
-      if (y[i] == 0) (*error)[i] = 0;
+      if (y[i] == 0) e[i] = 0;
     }
   }
   std::vector<int16_t> e16(error->size());
   const int e_exp = *error_exp + NormaliseToInt16(*error, e16.data());
-  // Visits every (sample, channel, pixel) element as (flat index, channel).
-  auto for_each = [&](auto&& f) {
+  // Visits channel c's elements of every sample as their flat index. The per-channel
+  // sums below run a channel per thread; integer sums are exact, so the bits do not
+  // depend on the thread count.
+  auto for_channel = [&](int c, auto&& f) {
     for (int i = 0; i < n; ++i) {
-      for (int c = 0; c < st.out_c; ++c) {
-        const int64_t base = i * out_count + int64_t{c} * pixels;
-        for (int p = 0; p < pixels; ++p) f(base + p, c);
-      }
+      const int64_t base = i * out_count + int64_t{c} * pixels;
+      for (int p = 0; p < pixels; ++p) f(base + p);
     }
   };
   for (TrainedTensor& t : trained_) {
     if (t.stage != s) continue;
     if (t.role == TensorRole::kOffset) {
       t.gradient.assign(st.out_c, 0);
-      for_each([&](int64_t i, int c) { t.gradient[c] += e16[i]; });
+#pragma omp parallel for num_threads(threads) schedule(static)
+      for (int c = 0; c < st.out_c; ++c) {
+        int64_t sum = 0;
+        for_channel(c, [&](int64_t i) { sum += e16[i]; });
+        t.gradient[c] = sum;
+      }
       t.gradient_exp = e_exp + st.offset_exp;
     } else if (t.role == TensorRole::kMultiplier) {
       // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md).
       std::vector<int128> sums(st.out_c, 0);
-      for_each([&](int64_t i, int c) {
-        const int64_t y = outputs_[s][i];
-        const int64_t a = RoundShift<int64_t>(y, st.offset_exp - st.out_exp) - st.offset[c];
-        sums[c] += int128{e16[i]} * a;
-      });
+      const uint8_t* outputs = outputs_[s].data();
+#pragma omp parallel for num_threads(threads) schedule(static)
+      for (int c = 0; c < st.out_c; ++c) {
+        int128 sum = 0;
+        for_channel(c, [&](int64_t i) {
+          const int64_t a = RoundShift<int64_t>(outputs[i], st.offset_exp - st.out_exp) - st.offset[c];
+          sum += int128{e16[i]} * a;
+        });
+        sums[c] = sum;
+      }
       int bits = 0;
       for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
       const int shift = std::max(0, bits - 40);
@@ -269,15 +282,18 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   if (!need_d) return;
   // D = E * m_c: dL/dacc.
   std::vector<int64_t> d64(e16.size());
-  for_each([&](int64_t i, int c) { d64[i] = int64_t{e16[i]} * st.multiplier[c]; });
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int c = 0; c < st.out_c; ++c) {
+    for_channel(c, [&](int64_t i) { d64[i] = int64_t{e16[i]} * st.multiplier[c]; });
+  }
   std::vector<int16_t> d16(d64.size());
   const int d_exp = e_exp + in_exp - st.scale_shift + NormaliseToInt16(d64, d16.data());
   const uint8_t* x = StageInput(s);
   if (plan.weight) {
     const int64_t col_bytes = ColBytes(*model_);
     const int64_t weights = int64_t{st.out_c} * st.taps();
-    std::vector<std::vector<int64_t>> partial(config_.threads, std::vector<int64_t>(weights, 0));
-#pragma omp parallel num_threads(config_.threads)
+    std::vector<std::vector<int64_t>> partial(threads, std::vector<int64_t>(weights, 0));
+#pragma omp parallel num_threads(threads)
     {
       std::vector<uint8_t> col(st.kind == StageKind::kConv ? col_bytes : 1);
       std::vector<int64_t>& g = partial[omp_get_thread_num()];
@@ -300,7 +316,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   }
   if (plan.input_grad) {
     error->assign(n * in_count, 0);
-#pragma omp parallel for num_threads(config_.threads) schedule(static)
+#pragma omp parallel for num_threads(threads) schedule(static)
     for (int i = 0; i < n; ++i) InputGradient(st, d16.data() + i * out_count, error->data() + i * in_count);
     *error_exp = d_exp - in_exp;
   }
@@ -355,7 +371,7 @@ void IntTrainer::AdamStep(std::span<const LearningRates> rates) {
   for (size_t k = 0; k < trained_.size(); ++k) {
     const TrainedTensor& t = trained_[k];
     if (t.gradient.empty()) continue;
-    adam_[k].Step(Master(t), {t.gradient, t.gradient_exp}, rates[k]);
+    adam_[k].Step(Master(t), {t.gradient, t.gradient_exp}, rates[k], config_.threads);
     if (t.role == TensorRole::kWeight) RefreshWeights(model_->stages[t.stage]);
   }
 }

@@ -2,29 +2,40 @@
 
 #include <algorithm>
 #include <cstring>
+#include <vector>
 
+#include "core/util/cpu_isa.h"
 #include "core/util/mix64.h"
 #include "quant/int/fixed_point.h"
+#include "quant/int/kernels_isa.h"
+#include "quant/int/kernels_loops.h"
 
 namespace nanotune::quant {
 
+namespace {
+
+Isa Level() {
+  static const Isa level = ActiveIsa();
+  return level;
+}
+
+}  // namespace
+
 void Im2Col(const Stage& s, const uint8_t* x, uint8_t* col) {
-  const int k = s.kernel, pixels = s.out_pixels();
-  for (int ic = 0; ic < s.in_c; ++ic) {
-    for (int ky = 0; ky < k; ++ky) {
-      for (int kx = 0; kx < k; ++kx) {
-        uint8_t* row = col + (int64_t{ic} * k * k + ky * k + kx) * pixels;
-        for (int oy = 0; oy < s.out_h; ++oy) {
-          const int iy = oy * s.stride - s.padding + ky;
-          for (int ox = 0; ox < s.out_w; ++ox) {
-            const int ix = ox * s.stride - s.padding + kx;
-            const bool inside = iy >= 0 && iy < s.in_h && ix >= 0 && ix < s.in_w;
-            row[oy * s.out_w + ox] = inside ? x[(int64_t{ic} * s.in_h + iy) * s.in_w + ix] : 0;
-          }
-        }
-      }
-    }
+  switch (Level()) {
+    case Isa::kAvx512: return Im2ColAvx512(s, x, col);
+    case Isa::kAvx2: return Im2ColAvx2(s, x, col);
+    case Isa::kPortable: return Im2ColLoops(s, x, col);
   }
+}
+
+void Im2ColPortable(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
+
+int64_t VnniScratchBytes(const Stage& s) {
+  // The plain im2col (taps x pixels) followed by the packed copy: [tap group of 4]
+  // [pixel, padded to 16][4 taps].
+  const int64_t groups = (s.taps() + 3) / 4, padded = (int64_t{s.out_pixels()} + 15) / 16 * 16;
+  return int64_t{s.taps()} * s.out_pixels() + groups * padded * 4;
 }
 
 void ForwardAccumulate(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
@@ -74,58 +85,29 @@ void RequantizeLinear(const Stage& s, const int32_t* acc, int in_exp, int32_t* y
 }
 
 void InputGradient(const Stage& s, const int16_t* d, int64_t* dx) {
-  const int taps = s.taps(), pixels = s.out_pixels(), k = s.kernel;
-  std::fill(dx, dx + s.in_count(), 0);
-  if (s.kind == StageKind::kLinear) {
-    for (int oc = 0; oc < s.out_c; ++oc) {
-      const int8_t* w = s.weight.data() + int64_t{oc} * taps;
-      for (int t = 0; t < taps; ++t) dx[t] += int64_t{w[t]} * d[oc];
-    }
-    return;
-  }
-  // dcol[t][p] = sum_oc w[oc][t] d[oc][p], scattered back (col2im) as it is formed.
-  // |w d| <= 127 * 32767 < 2^22, so int32 holds the sum of up to 512 channels exactly.
-  std::vector<int32_t> dcol(pixels);
-  for (int t = 0; t < taps; ++t) {
-    std::fill(dcol.begin(), dcol.end(), 0);
-    for (int oc = 0; oc < s.out_c; ++oc) {
-      const int32_t w = s.weight[int64_t{oc} * taps + t];
-      if (w == 0) continue;
-      const int16_t* drow = d + int64_t{oc} * pixels;
-      for (int p = 0; p < pixels; ++p) dcol[p] += w * drow[p];
-    }
-    const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
-    for (int oy = 0; oy < s.out_h; ++oy) {
-      const int iy = oy * s.stride - s.padding + ky;
-      if (iy < 0 || iy >= s.in_h) continue;
-      for (int ox = 0; ox < s.out_w; ++ox) {
-        const int ix = ox * s.stride - s.padding + kx;
-        if (ix < 0 || ix >= s.in_w) continue;
-        dx[(int64_t{ic} * s.in_h + iy) * s.in_w + ix] += dcol[oy * s.out_w + ox];
-      }
-    }
+  thread_local std::vector<int32_t> dcol;
+  dcol.resize(s.out_pixels());
+  switch (Level()) {
+    case Isa::kAvx512: return InputGradientAvx512(s, d, dcol.data(), dx);
+    case Isa::kAvx2: return InputGradientAvx2(s, d, dcol.data(), dx);
+    case Isa::kPortable: return InputGradientLoops(s, d, dcol.data(), dx);
   }
 }
 
+void InputGradientPortable(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
+  InputGradientLoops(s, d, dcol, dx);
+}
+
 void AccumulateWeightGradient(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  const int taps = s.taps(), pixels = s.out_pixels();
-  // Partial sums of 128 products (|d x| < 2^23) cannot overflow int32: exact.
-  constexpr int kChunk = 128;
-  for (int oc = 0; oc < s.out_c; ++oc) {
-    const int16_t* drow = d + int64_t{oc} * pixels;
-    int64_t* grow = g + int64_t{oc} * taps;
-    for (int t = 0; t < taps; ++t) {
-      const uint8_t* crow = col + int64_t{t} * pixels;
-      int64_t total = 0;
-      for (int begin = 0; begin < pixels; begin += kChunk) {
-        const int end = std::min(pixels, begin + kChunk);
-        int32_t partial = 0;
-        for (int p = begin; p < end; ++p) partial += int32_t{drow[p]} * int32_t{crow[p]};
-        total += partial;
-      }
-      grow[t] += total;
-    }
+  switch (Level()) {
+    case Isa::kAvx512: return AccumulateWeightGradientAvx512(s, d, col, g);
+    case Isa::kAvx2: return AccumulateWeightGradientAvx2(s, d, col, g);
+    case Isa::kPortable: return AccumulateWeightGradientLoops(s, d, col, g);
   }
+}
+
+void AccumulateWeightGradientPortable(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
+  AccumulateWeightGradientLoops(s, d, col, g);
 }
 
 void MaxPoolForward(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {

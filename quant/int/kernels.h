@@ -1,7 +1,7 @@
 #pragma once
 // The integer kernels of one sample, written plainly (im2col then multiply-accumulate
-// loops the compiler can vectorise): forward accumulation, requantisation, the input
-// and weight gradients, max pooling and dropout. docs/quant.md defines every step;
+// loops the compiler vectorises for each CPU level: kernels_loops.h): forward
+// accumulation, requantisation, the input and weight gradients, max pooling and dropout. docs/quant.md defines every step;
 // test/quant/kernels_test.cc checks them against the textbook nested-loop definitions.
 
 #include <cstdint>
@@ -10,8 +10,15 @@
 
 namespace nanotune::quant {
 
+// The kernels with a copy per CPU level (kernels_isa.h) run the one ActiveIsa() picks;
+// the *Portable functions are the baseline loops themselves, the reference the levels
+// are tested against.
+
 // col [taps][out_pixels] of one sample's input x [in_c][in_h][in_w] (zero padding).
 void Im2Col(const Stage& stage, const uint8_t* x, uint8_t* col);
+void Im2ColPortable(const Stage& stage, const uint8_t* x, uint8_t* col);
+// Scratch bytes the VNNI conv forward (kernels_isa.h) needs for one sample of `stage`.
+int64_t VnniScratchBytes(const Stage& stage);
 
 // acc [out_c][out_pixels] = W col: the int32 accumulators of a conv or linear stage.
 // `col` is scratch of taps * out_pixels bytes (unused by a linear stage).
@@ -27,8 +34,11 @@ void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_
 // dx [in_c][in_h][in_w] = sum over channels and taps of W * d, d [out_c][out_pixels]
 // the dL/dacc of one sample (int16). Exact (int64).
 void InputGradient(const Stage& stage, const int16_t* d, int64_t* dx);
+// The same with caller scratch `dcol` of out_pixels int32.
+void InputGradientPortable(const Stage& stage, const int16_t* d, int32_t* dcol, int64_t* dx);
 // g [out_c][taps] += sum over pixels of d * col, exact. `col` as from Im2Col.
 void AccumulateWeightGradient(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
+void AccumulateWeightGradientPortable(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
 
 // Max pool (no padding): y = window maximum, argmax = kh * kernel + kw of the first
 // maximum in row-major window order.

@@ -1,11 +1,9 @@
-#include "quant/int/kernels_avx512.h"
-
+// kernels_loops.h compiled for AVX-512, and the VNNI conv forward (quant/CMakeLists.txt
+// sets the flags).
 #include <immintrin.h>
 
-#include <algorithm>
-#include <cstring>
-
-#include "quant/int/kernels.h"
+#include "quant/int/kernels_isa.h"
+#include "quant/int/kernels_loops.h"
 
 namespace nanotune::quant {
 namespace {
@@ -15,9 +13,14 @@ int64_t PaddedPixels(const Stage& s) { return (int64_t{s.out_pixels()} + 15) / 1
 
 }  // namespace
 
-int64_t VnniScratchBytes(const Stage& s) {
-  // The plain im2col (taps x pixels) followed by the packed copy.
-  return int64_t{s.taps()} * s.out_pixels() + Groups(s) * PaddedPixels(s) * 4;
+void Im2ColAvx512(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
+
+void InputGradientAvx512(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
+  InputGradientLoops(s, d, dcol, dx);
+}
+
+void AccumulateWeightGradientAvx512(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
+  AccumulateWeightGradientLoops(s, d, col, g);
 }
 
 void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {
@@ -25,8 +28,8 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
   const int64_t groups = Groups(s), padded = PaddedPixels(s);
   uint8_t* col = scratch;
   uint8_t* packed = scratch + int64_t{taps} * pixels;  // [group][pixel][4 taps], zero padded
-  Im2Col(s, x, col);
-  std::memset(packed, 0, groups * padded * 4);
+  Im2ColLoops(s, x, col);
+  for (int64_t b = 0; b < groups * padded * 4; ++b) packed[b] = 0;
   for (int t = 0; t < taps; ++t) {
     const uint8_t* row = col + int64_t{t} * pixels;
     uint8_t* dst = packed + (t / 4) * padded * 4 + (t % 4);
@@ -45,7 +48,7 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
         const __m512i a = _mm512_loadu_si512(packed + (g * padded + p0) * 4);
         sum = _mm512_dpbusd_epi32(sum, a, _mm512_set1_epi32(w4));
       }
-      const int64_t remaining = std::min<int64_t>(16, pixels - p0);
+      const int64_t remaining = pixels - p0 < 16 ? pixels - p0 : 16;
       const __mmask16 mask = static_cast<__mmask16>((1u << remaining) - 1);
       _mm512_mask_storeu_epi32(out + p0, mask, sum);
     }

@@ -24,7 +24,7 @@ void SgdStep(std::span<int32_t> master, const GradientView& g, int lr_exp) {
   }
 }
 
-void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, const LearningRates& lr) {
+void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, const LearningRates& lr, int threads) {
   assert(master.size() == g.values.size());
   if (!started_) {
     uint64_t max_abs = 0;
@@ -40,7 +40,9 @@ void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, cons
   beta2_power_q30_ = RoundShift<int64_t>(beta2_power_q30_ * kAdamBeta2Q30, 30);
   const int64_t correction1 = kOneQ30 - beta1_power_q30_;
   const int64_t correction2 = kOneQ30 - beta2_power_q30_;
-  for (size_t i = 0; i < master.size(); ++i) {
+  const int64_t count = static_cast<int64_t>(master.size());
+#pragma omp parallel for num_threads(threads) schedule(static) if (count >= 4096)
+  for (int64_t i = 0; i < count; ++i) {
     const int64_t gi = Saturate<int64_t>(RoundShift<int64_t>(g.values[i], reference_exp_ - g.exponent),
                                          -kGradientLimit, kGradientLimit);
     m_[i] = static_cast<int64_t>(RoundShift<int128>(

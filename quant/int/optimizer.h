@@ -32,7 +32,8 @@ class FixedPointAdam {
  public:
   // Steps `master` by the Adam update of `gradient`. The tensor's reference
   // exponent is fixed at the first call from the gradient's largest value.
-  void Step(std::span<int32_t> master, const GradientView& gradient, const LearningRates& lr);
+  // Elements are independent: `threads` share them without changing a bit.
+  void Step(std::span<int32_t> master, const GradientView& gradient, const LearningRates& lr, int threads = 1);
   int64_t steps() const { return steps_; }
   int64_t state_bytes() const { return static_cast<int64_t>((m_.size() + v_.size()) * sizeof(int64_t)); }
 

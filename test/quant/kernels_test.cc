@@ -8,7 +8,7 @@
 #include "quant/int/fixed_point.h"
 #include "core/util/cpu_isa.h"
 #include "quant/int/kernels.h"
-#include "quant/int/kernels_avx512.h"
+#include "quant/int/kernels_isa.h"
 #include "test/quant/random_int_model.h"
 
 namespace nanotune::quant {
@@ -95,6 +95,72 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
     ASSERT_EQ(vnni, portable) << "trial " << trial << ": " << s.in_c << "x" << s.in_h << "x" << s.in_w << " k"
                               << s.kernel << " s" << s.stride;
   }
+}
+
+Stage RandomLinear(std::mt19937_64& rng) {
+  Stage s;
+  s.kind = StageKind::kLinear;
+  s.in_c = UniformInt(rng, 1, 300);
+  s.in_h = s.in_w = s.kernel = s.stride = 1;
+  s.out_c = UniformInt(rng, 1, 6);
+  s.out_h = s.out_w = 1;
+  testing::RandomizeParameters(s, rng);
+  return s;
+}
+
+// Each level's im2col, input gradient and weight gradient against the baseline loops,
+// on random shapes that exercise every vector tail, stride and padding, and on errors
+// at the int16 extremes.
+TEST(QuantKernels, EveryLevelGivesTheBaselineBitsForImToColAndGradients) {
+  struct Level {
+    Isa isa;
+    void (*im2col)(const Stage&, const uint8_t*, uint8_t*);
+    void (*input_gradient)(const Stage&, const int16_t*, int32_t*, int64_t*);
+    void (*weight_gradient)(const Stage&, const int16_t*, const uint8_t*, int64_t*);
+  };
+  const Level levels[] = {{Isa::kAvx2, Im2ColAvx2, InputGradientAvx2, AccumulateWeightGradientAvx2},
+                          {Isa::kAvx512, Im2ColAvx512, InputGradientAvx512, AccumulateWeightGradientAvx512}};
+  int checked_levels = 0;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    ++checked_levels;
+    std::mt19937_64 rng(11);
+    for (int trial = 0; trial < 150; ++trial) {
+      Stage s = trial % 5 == 4 ? RandomLinear(rng) : RandomConv(rng);
+      if (trial % 3 == 0 && s.kind == StageKind::kConv) {  // wider and larger: several vectors a row
+        s.in_c = UniformInt(rng, 3, 9);
+        s.in_h = UniformInt(rng, 12, 40);
+        s.in_w = UniformInt(rng, 12, 70);
+        s.out_c = UniformInt(rng, 1, 9);
+        s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
+        s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+        testing::RandomizeParameters(s, rng);
+      }
+      const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
+      std::vector<int16_t> d = RandomErrors(s.out_count(), rng);
+      if (trial % 4 == 1) {
+        for (auto& v : d) v = (v & 1) ? 32767 : -32767;  // the largest products
+      }
+      const std::string shape = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
+      std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), level_col(col.size(), 7);
+      if (s.kind == StageKind::kConv) {
+        Im2ColPortable(s, x.data(), col.data());
+        level.im2col(s, x.data(), level_col.data());
+        ASSERT_EQ(level_col, col) << shape;
+      }
+      const uint8_t* input = s.kind == StageKind::kConv ? col.data() : x.data();
+      std::vector<int64_t> g(int64_t{s.out_c} * s.taps(), 5), level_g = g;
+      AccumulateWeightGradientPortable(s, d.data(), input, g.data());
+      level.weight_gradient(s, d.data(), input, level_g.data());
+      ASSERT_EQ(level_g, g) << shape;
+      std::vector<int32_t> dcol(s.out_pixels());
+      std::vector<int64_t> dx(s.in_count()), level_dx(s.in_count(), -3);
+      InputGradientPortable(s, d.data(), dcol.data(), dx.data());
+      level.input_gradient(s, d.data(), dcol.data(), level_dx.data());
+      ASSERT_EQ(level_dx, dx) << shape;
+    }
+  }
+  if (checked_levels == 0) GTEST_SKIP() << "no AVX2 on this CPU";
 }
 
 TEST(QuantKernels, ConvInputGradientIsTheTransposeOfTheForward) {

@@ -75,6 +75,33 @@ TEST(NoFloat, IntegerLibraryHasNoFloatingPointInstructions) {
   EXPECT_EQ(offending, 0) << report;
 }
 
+// A level's unit (kernels_avx2.cc, kernels_avx512.cc) must define only its own
+// functions: an inline or template copy it shared with baseline code could be what the
+// linker keeps, and run AVX-512 instructions on a CPU without them.
+TEST(NoFloat, LevelUnitsDefineOnlyTheirOwnFunctions) {
+  const std::string symbols = RunCommand(std::string(NANOTUNE_NM) + " -g --defined-only -C '" +
+                                         NANOTUNE_QUANT_INT_ARCHIVE + "'");
+  std::istringstream lines(symbols);
+  std::string line, member, report;
+  int units = 0, defined = 0;
+  while (std::getline(lines, line)) {
+    if (line.size() > 5 && line.substr(line.size() - 3) == ".o:") {
+      member = line.substr(0, line.size() - 1);
+      units += member == "kernels_avx2.cc.o" || member == "kernels_avx512.cc.o";
+      continue;
+    }
+    const std::string level = member == "kernels_avx2.cc.o" ? "Avx2(" : member == "kernels_avx512.cc.o" ? "Avx512(" : "";
+    if (level.empty() || line.empty()) continue;
+    ++defined;
+    const bool own = line.find("nanotune::quant::") != std::string::npos &&
+                     (line.find(level) != std::string::npos || line.find("Vnni(") != std::string::npos);
+    if (!own && line.find("DW.ref.__gxx_personality_v0") == std::string::npos) report += member + ": " + line + "\n";
+  }
+  EXPECT_EQ(units, 2) << symbols;
+  EXPECT_GE(defined, 7);  // three kernels per level and the VNNI forward
+  EXPECT_TRUE(report.empty()) << report;
+}
+
 TEST(NoFloat, IntegerLibraryCallsNoMathOrSoftFloat) {
   const std::string undefined = RunCommand(std::string(NANOTUNE_NM) + " -u -C '" + NANOTUNE_QUANT_INT_ARCHIVE + "'");
   static const std::regex math(

@@ -2,10 +2,20 @@
 // backward stops at nn::FirstTrainedLayer, and results are bit-identical across runs
 // and thread counts.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <memory>
 #include <random>
+#include <string>
 
 #include "core/nn/finetune_mode.h"
+#include "core/nn/model_spec.h"
+#include "core/util/cpu_isa.h"
+#include "core/util/mix64.h"
 #include "quant/int/int_trainer.h"
 #include "test/quant/random_int_model.h"
 
@@ -30,8 +40,8 @@ std::vector<LearningRates> Rates(const IntTrainer& trainer, const IntModel& mode
 }
 
 // Three steps of training from the random model; returns the trained model.
-IntModel TrainSteps(nn::FineTuneMode mode, int threads, std::vector<int32_t>* predictions = nullptr) {
-  const nn::ModelSpec spec = testing::SmallSpec();
+IntModel TrainSteps(nn::FineTuneMode mode, int threads, std::vector<int32_t>* predictions = nullptr,
+                    const nn::ModelSpec& spec = testing::SmallSpec()) {
   IntModel model = testing::RandomIntModel(spec, 31);
   IntTrainer trainer(&model, spec, {.mode = mode, .dropout = true, .dropout_seed = 5, .threads = threads});
   const std::vector<LearningRates> rates = Rates(trainer, model);
@@ -84,6 +94,77 @@ TEST(IntTrainer, BitIdenticalAcrossRunsAndThreadCounts) {
       EXPECT_TRUE(SameParameters(one.stages[s], three.stages[s])) << "stage " << s;
     }
   }
+}
+
+// Frontnet's first stages at a quarter of its size: rows long enough for every vector
+// width and tail of the level kernels.
+nn::ModelSpec WideSpec() {
+  nn::ModelSpecBuilder b("wide", {1, 24, 40});
+  b.Conv2d("c0", 8, 5, 2, 2, false).BatchNorm2d("b0").ReLU("r0").MaxPool2d("p0", 2, 2);
+  b.Conv2d("c1", 16, 3, 1, 1, false).BatchNorm2d("b1").ReLU("r1");
+  b.Conv2d("c2", 16, 3, 2, 1, false).BatchNorm2d("b2").ReLU("r2");
+  b.Flatten("flatten").Dropout("dropout", 0.5f).Linear("fc", 4, true);
+  return b.Build();
+}
+
+// What three training steps of every method leave, as one 64-bit digest per method.
+std::map<std::string, uint64_t> StepDigests() {
+  std::map<std::string, uint64_t> digests;
+  for (nn::FineTuneMode mode : nn::AllFineTuneModes()) {
+    std::vector<int32_t> predictions;
+    const IntModel trained = TrainSteps(mode, 2, &predictions, WideSpec());
+    uint64_t h = 0;
+    auto add = [&h](int64_t v) { h = MixSeed(h, static_cast<uint64_t>(v)); };
+    for (const Stage& st : trained.stages) {
+      for (int64_t v : st.weight_master) add(v);
+      for (int64_t v : st.multiplier) add(v);
+      for (int64_t v : st.offset) add(v);
+    }
+    for (int32_t v : predictions) add(v);
+    digests[std::string(nn::ToString(mode))] = h;
+  }
+  return digests;
+}
+
+// Run by the test below in a child process at one level (the level is fixed for a
+// process): prints the digests. Skipped when not asked for.
+TEST(IntTrainer, DigestsAtTheLevelInUse) {
+  if (std::getenv("NANOTUNE_PRINT_STEP_DIGESTS") == nullptr) GTEST_SKIP() << "run by EveryLevelTrainsToTheSameBits";
+  for (const auto& [mode, digest] : StepDigests()) std::printf("DIGEST %s %016llx\n", mode.c_str(), static_cast<unsigned long long>(digest));
+}
+
+TEST(IntTrainer, EveryLevelTrainsToTheSameBits) {
+  char self[4096];
+  const ssize_t length = readlink("/proc/self/exe", self, sizeof(self) - 1);
+  ASSERT_GT(length, 0);
+  self[length] = 0;
+  std::map<std::string, std::string> by_level;
+  for (Isa level : {Isa::kPortable, Isa::kAvx2, Isa::kAvx512}) {
+    if (static_cast<int>(level) > static_cast<int>(DetectedIsa())) continue;
+    const std::string command = "NANOTUNE_PRINT_STEP_DIGESTS=1 NANOTUNE_ISA=" + std::string(IsaName(level)) + " '" +
+                                self + "' --gtest_filter=IntTrainer.DigestsAtTheLevelInUse 2>&1";
+    std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(command.c_str(), "r"), pclose);
+    ASSERT_TRUE(pipe);
+    std::string out, digests;
+    char buffer[4096];
+    while (size_t n = fread(buffer, 1, sizeof buffer, pipe.get())) out.append(buffer, n);
+    for (size_t at = out.find("DIGEST "); at != std::string::npos; at = out.find("DIGEST ", at + 1)) {
+      digests += out.substr(at, out.find('\n', at) - at) + "\n";
+    }
+    ASSERT_EQ(std::count(digests.begin(), digests.end(), '\n'), 5) << out;  // one per method
+    by_level[std::string(IsaName(level))] = digests;
+  }
+  for (const auto& [level, digests] : by_level) {
+    EXPECT_EQ(digests, by_level.at("portable")) << level << " trains to other bits than portable";
+  }
+  // And the child's digests are this process's (whatever level it runs at).
+  std::string here;
+  for (const auto& [mode, digest] : StepDigests()) {
+    char line[64];
+    std::snprintf(line, sizeof(line), "DIGEST %s %016llx\n", mode.c_str(), static_cast<unsigned long long>(digest));
+    here += line;
+  }
+  EXPECT_EQ(here, by_level.at("portable"));
 }
 
 TEST(IntTrainer, InferenceMatchesTrainingForwardWithoutDropout) {

@@ -1,0 +1,17 @@
+// kernels_loops.h compiled for AVX2 (quant/CMakeLists.txt sets the flags).
+#include "quant/int/kernels_isa.h"
+#include "quant/int/kernels_loops.h"
+
+namespace nanotune::quant {
+
+void Im2ColAvx2(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
+
+void InputGradientAvx2(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
+  InputGradientLoops(s, d, dcol, dx);
+}
+
+void AccumulateWeightGradientAvx2(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
+  AccumulateWeightGradientLoops(s, d, col, g);
+}
+
+}  // namespace nanotune::quant

@@ -1,0 +1,30 @@
+#pragma once
+// The per-level copies of the integer kernels (core/util/cpu_isa.h): kernels.h's entry
+// points pick one of these from ActiveIsa(), and tests call each directly against the
+// baseline loops. Each level's unit is compiled with its own target flags
+// (quant/CMakeLists.txt) and defines nothing but the functions below, so no baseline
+// caller can be linked to code it cannot run. Call a level's function only when
+// ActiveIsa() is at least that level. Integer sums are exact: every level gives the
+// bits the baseline loops give.
+
+#include <cstdint>
+
+#include "quant/int/int_model.h"
+
+namespace nanotune::quant {
+
+// AVX2 + FMA + BMI2 (x86-64-v3): the baseline loops, vectorised for 256-bit registers.
+void Im2ColAvx2(const Stage& stage, const uint8_t* x, uint8_t* col);
+void InputGradientAvx2(const Stage& stage, const int16_t* d, int32_t* dcol, int64_t* dx);
+void AccumulateWeightGradientAvx2(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
+
+// AVX-512 F/BW/VL + VNNI: the same for 512-bit registers, and the conv forward with
+// vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
+void Im2ColAvx512(const Stage& stage, const uint8_t* x, uint8_t* col);
+void InputGradientAvx512(const Stage& stage, const int16_t* d, int32_t* dcol, int64_t* dx);
+void AccumulateWeightGradientAvx512(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
+// acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
+// (kernels.h).
+void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);
+
+}  // namespace nanotune::quant

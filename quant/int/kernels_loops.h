@@ -1,0 +1,160 @@
+#pragma once
+// The loops of im2col and the integer backward kernels, included by the baseline
+// (kernels.cc) and by each level's unit (kernels_avx2.cc, kernels_avx512.cc), which
+// compile them with their own target flags: the compiler vectorises the same source for
+// each level, and since every sum is exact, each level gives the same bits.
+//
+// Internal linkage only (an unnamed namespace, plain loops, no library templates): a
+// level's unit must not emit a symbol that the linker could also hand to baseline code
+// (test/quant/no_float_test.cc checks the units' symbols). Include nowhere else.
+
+#include <cstdint>
+
+#include "quant/int/int_model.h"
+
+namespace nanotune::quant {
+namespace {
+
+// col [taps][out_pixels] of one sample's input x [in_c][in_h][in_w] (zero padding).
+// Each output row is split into the columns left of the input, inside it and right of
+// it, so the inner loop has no test.
+inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
+  const int k = s.kernel, stride = s.stride, out_w = s.out_w, pixels = s.out_pixels();
+  for (int ic = 0; ic < s.in_c; ++ic) {
+    const uint8_t* plane = x + int64_t{ic} * s.in_h * s.in_w;
+    for (int ky = 0; ky < k; ++ky) {
+      for (int kx = 0; kx < k; ++kx) {
+        uint8_t* row = col + (int64_t{ic} * k * k + ky * k + kx) * pixels;
+        const int shift = kx - s.padding;  // ix = ox * stride + shift
+        int first = 0;                      // first ox with ix >= 0
+        while (first < out_w && first * stride + shift < 0) ++first;
+        int end = out_w;                    // one past the last ox with ix < in_w
+        while (end > first && (end - 1) * stride + shift >= s.in_w) --end;
+        for (int oy = 0; oy < s.out_h; ++oy) {
+          uint8_t* out = row + oy * out_w;
+          const int iy = oy * stride - s.padding + ky;
+          if (iy < 0 || iy >= s.in_h) {
+            for (int ox = 0; ox < out_w; ++ox) out[ox] = 0;
+            continue;
+          }
+          const uint8_t* in = plane + int64_t{iy} * s.in_w + shift;
+          for (int ox = 0; ox < first; ++ox) out[ox] = 0;
+          if (stride == 1) {
+            for (int ox = first; ox < end; ++ox) out[ox] = in[ox];
+          } else {
+            for (int ox = first; ox < end; ++ox) out[ox] = in[ox * stride];
+          }
+          for (int ox = end; ox < out_w; ++ox) out[ox] = 0;
+        }
+      }
+    }
+  }
+}
+
+// dx [in_c][in_h][in_w] = sum over channels and taps of W * d for a conv stage, or W^T d
+// for a linear one; d [out_c][out_pixels] is dL/dacc of one sample. `dcol` is scratch
+// of out_pixels int32. Exact: |w d| <= 127 * 32767 < 2^22, so int32 holds the sum over
+// up to 512 channels (int_model.cc's CheckIntModel bounds out_c), and dx is int64.
+inline void InputGradientLoops(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
+  const int taps = s.taps(), pixels = s.out_pixels(), k = s.kernel;
+  const int8_t* weight = s.weight.data();
+  const int64_t in_count = s.in_count();
+  for (int64_t i = 0; i < in_count; ++i) dx[i] = 0;
+  if (s.kind == StageKind::kLinear) {
+    for (int oc = 0; oc < s.out_c; ++oc) {
+      const int8_t* w = weight + int64_t{oc} * taps;
+      const int64_t e = d[oc];
+      for (int t = 0; t < taps; ++t) dx[t] += w[t] * e;
+    }
+    return;
+  }
+  // dcol[t][p] = sum_oc w[oc][t] d[oc][p], scattered back (col2im) as it is formed.
+  // Four channels a pass: a quarter of the read-modify-writes of dcol.
+  for (int t = 0; t < taps; ++t) {
+    for (int p = 0; p < pixels; ++p) dcol[p] = 0;
+    int oc = 0;
+    for (; oc + 4 <= s.out_c; oc += 4) {
+      const int32_t w0 = weight[int64_t{oc} * taps + t], w1 = weight[int64_t{oc + 1} * taps + t],
+                    w2 = weight[int64_t{oc + 2} * taps + t], w3 = weight[int64_t{oc + 3} * taps + t];
+      const int16_t* d0 = d + int64_t{oc} * pixels;
+      const int16_t* d1 = d0 + pixels;
+      const int16_t* d2 = d1 + pixels;
+      const int16_t* d3 = d2 + pixels;
+      for (int p = 0; p < pixels; ++p) dcol[p] += w0 * d0[p] + w1 * d1[p] + w2 * d2[p] + w3 * d3[p];
+    }
+    for (; oc < s.out_c; ++oc) {
+      const int32_t w = weight[int64_t{oc} * taps + t];
+      const int16_t* drow = d + int64_t{oc} * pixels;
+      for (int p = 0; p < pixels; ++p) dcol[p] += w * drow[p];
+    }
+    const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const int iy = oy * s.stride - s.padding + ky;
+      if (iy < 0 || iy >= s.in_h) continue;
+      int64_t* dx_row = dx + (int64_t{ic} * s.in_h + iy) * s.in_w;
+      const int32_t* dcol_row = dcol + oy * s.out_w;
+      for (int ox = 0; ox < s.out_w; ++ox) {
+        const int ix = ox * s.stride - s.padding + kx;
+        if (ix < 0 || ix >= s.in_w) continue;
+        dx_row[ix] += dcol_row[ox];
+      }
+    }
+  }
+}
+
+// g [out_c][taps] += sum over pixels of d * col, exact: partial sums of 128 products
+// (|d x| < 2^23) cannot overflow int32.
+inline void AccumulateWeightGradientLoops(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
+  const int taps = s.taps(), pixels = s.out_pixels();
+  constexpr int kChunk = 128;
+  int oc = 0;
+  // Four channels a pass over a tap's row: each col byte is loaded once for four sums.
+  for (; oc + 4 <= s.out_c; oc += 4) {
+    const int16_t* d0 = d + int64_t{oc} * pixels;
+    const int16_t* d1 = d0 + pixels;
+    const int16_t* d2 = d1 + pixels;
+    const int16_t* d3 = d2 + pixels;
+    int64_t* g0 = g + int64_t{oc} * taps;
+    for (int t = 0; t < taps; ++t) {
+      const uint8_t* crow = col + int64_t{t} * pixels;
+      int64_t total0 = 0, total1 = 0, total2 = 0, total3 = 0;
+      for (int begin = 0; begin < pixels; begin += kChunk) {
+        const int end = pixels - begin < kChunk ? pixels : begin + kChunk;
+        int32_t p0 = 0, p1 = 0, p2 = 0, p3 = 0;
+        for (int p = begin; p < end; ++p) {
+          const int32_t c = crow[p];
+          p0 += int32_t{d0[p]} * c;
+          p1 += int32_t{d1[p]} * c;
+          p2 += int32_t{d2[p]} * c;
+          p3 += int32_t{d3[p]} * c;
+        }
+        total0 += p0;
+        total1 += p1;
+        total2 += p2;
+        total3 += p3;
+      }
+      g0[t] += total0;
+      g0[taps + t] += total1;
+      g0[2 * int64_t{taps} + t] += total2;
+      g0[3 * int64_t{taps} + t] += total3;
+    }
+  }
+  for (; oc < s.out_c; ++oc) {
+    const int16_t* drow = d + int64_t{oc} * pixels;
+    int64_t* grow = g + int64_t{oc} * taps;
+    for (int t = 0; t < taps; ++t) {
+      const uint8_t* crow = col + int64_t{t} * pixels;
+      int64_t total = 0;
+      for (int begin = 0; begin < pixels; begin += kChunk) {
+        const int end = pixels - begin < kChunk ? pixels : begin + kChunk;
+        int32_t partial = 0;
+        for (int p = begin; p < end; ++p) partial += int32_t{drow[p]} * int32_t{crow[p]};
+        total += partial;
+      }
+      grow[t] += total;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace nanotune::quant
