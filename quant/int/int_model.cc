@@ -74,6 +74,7 @@ void CheckIntModel(const IntModel& model) {
   };
   // Every dimension within 2^20, so that products of three stay inside int64.
   constexpr int kMaxDimension = 1 << 20;
+  constexpr int64_t kMaxTaps = 1 << 16;
   const auto bad_dimension = [](int v) { return v < 1 || v > kMaxDimension; };
   if (bad_dimension(model.in_c) || bad_dimension(model.in_h) || bad_dimension(model.in_w)) {
     throw std::invalid_argument("integer model '" + model.name + "': bad input shape");
@@ -84,7 +85,11 @@ void CheckIntModel(const IntModel& model) {
     for (int v : {st.in_c, st.in_h, st.in_w, st.out_c, st.out_h, st.out_w, st.kernel}) {
       if (bad_dimension(v)) fail(s, "dimension " + std::to_string(v) + " outside 1.." + std::to_string(kMaxDimension));
     }
-    if (int64_t{st.in_c} * st.kernel * st.kernel > (int64_t{1} << 28)) fail(s, "more than 2^28 taps per output");
+    // The int32 accumulators are exact: 65536 x 127 x 255 < 2^31.
+    if (int64_t{st.in_c} * st.kernel * st.kernel > kMaxTaps) {
+      fail(s, std::to_string(int64_t{st.in_c} * st.kernel * st.kernel) + " taps per output, more than " +
+                  std::to_string(kMaxTaps) + " (int32 accumulators)");
+    }
     // A linear or dropout stage may follow a Flatten: only the element count must agree.
     const bool flat = st.kind == StageKind::kLinear || st.kind == StageKind::kDropout;
     if (flat ? st.in_count() != int64_t{c} * h * w : (st.in_c != c || st.in_h != h || st.in_w != w)) {

@@ -39,27 +39,16 @@ int64_t VnniScratchBytes(const Stage& s) {
 }
 
 void ForwardAccumulate(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
-  const int taps = s.taps(), pixels = s.out_pixels();
-  if (s.kind == StageKind::kLinear) {
-    for (int oc = 0; oc < s.out_c; ++oc) {
-      const int8_t* w = s.weight.data() + int64_t{oc} * taps;
-      int32_t sum = 0;
-      for (int k = 0; k < taps; ++k) sum += int32_t{w[k]} * int32_t{x[k]};
-      acc[oc] = sum;
-    }
-    return;
+  switch (Level()) {
+    case Isa::kAvx512:  // a linear stage here; convs take ForwardAccumulateVnni (int_trainer.cc)
+      return ForwardAccumulateAvx512(s, x, col, acc);
+    case Isa::kAvx2: return ForwardAccumulateAvx2(s, x, col, acc);
+    case Isa::kPortable: return ForwardAccumulateLoops(s, x, col, acc);
   }
-  Im2Col(s, x, col);
-  for (int oc = 0; oc < s.out_c; ++oc) {
-    int32_t* out = acc + int64_t{oc} * pixels;
-    std::fill(out, out + pixels, 0);
-    const int8_t* w = s.weight.data() + int64_t{oc} * taps;
-    for (int k = 0; k < taps; ++k) {
-      const int32_t wk = w[k];
-      const uint8_t* row = col + int64_t{k} * pixels;
-      for (int p = 0; p < pixels; ++p) out[p] += wk * int32_t{row[p]};
-    }
-  }
+}
+
+void ForwardAccumulatePortable(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
+  ForwardAccumulateLoops(s, x, col, acc);
 }
 
 int64_t Requantize(const Stage& s, int c, int32_t acc, int in_exp) {

@@ -23,6 +23,7 @@ int64_t VnniScratchBytes(const Stage& stage);
 // acc [out_c][out_pixels] = W col: the int32 accumulators of a conv or linear stage.
 // `col` is scratch of taps * out_pixels bytes (unused by a linear stage).
 void ForwardAccumulate(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
+void ForwardAccumulatePortable(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
 
 // The requantised output of channel c before saturation, in units of 2^out_exp,
 // with the input at exponent `in_exp` (the stage's own, or one more after dropout).

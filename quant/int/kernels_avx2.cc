@@ -6,6 +6,10 @@ namespace nanotune::quant {
 
 void Im2ColAvx2(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
 
+void ForwardAccumulateAvx2(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
+  ForwardAccumulateLoops(s, x, col, acc);
+}
+
 void InputGradientAvx2(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
   InputGradientLoops(s, d, dcol, dx);
 }

@@ -15,6 +15,10 @@ int64_t PaddedPixels(const Stage& s) { return (int64_t{s.out_pixels()} + 15) / 1
 
 void Im2ColAvx512(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
 
+void ForwardAccumulateAvx512(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
+  ForwardAccumulateLoops(s, x, col, acc);
+}
+
 void InputGradientAvx512(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
   InputGradientLoops(s, d, dcol, dx);
 }

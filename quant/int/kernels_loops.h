@@ -51,6 +51,46 @@ inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
   }
 }
 
+// acc [out_c][out_pixels] = W col for a conv stage (col from Im2ColLoops), or W x for
+// a linear one. Four taps a pass over the output row: a quarter of its
+// read-modify-writes. Exact: CheckIntModel bounds taps to 65536, and 65536 x 127 x 255
+// < 2^31.
+inline void ForwardAccumulateLoops(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
+  const int taps = s.taps(), pixels = s.out_pixels();
+  const int8_t* weight = s.weight.data();
+  if (s.kind == StageKind::kLinear) {
+    for (int oc = 0; oc < s.out_c; ++oc) {
+      const int8_t* w = weight + int64_t{oc} * taps;
+      int32_t sum = 0;
+      for (int t = 0; t < taps; ++t) sum += int32_t{w[t]} * int32_t{x[t]};
+      acc[oc] = sum;
+    }
+    return;
+  }
+  Im2ColLoops(s, x, col);
+  for (int oc = 0; oc < s.out_c; ++oc) {
+    int32_t* out = acc + int64_t{oc} * pixels;
+    for (int p = 0; p < pixels; ++p) out[p] = 0;
+    const int8_t* w = weight + int64_t{oc} * taps;
+    int t = 0;
+    for (; t + 4 <= taps; t += 4) {
+      const int32_t w0 = w[t], w1 = w[t + 1], w2 = w[t + 2], w3 = w[t + 3];
+      const uint8_t* r0 = col + int64_t{t} * pixels;
+      const uint8_t* r1 = r0 + pixels;
+      const uint8_t* r2 = r1 + pixels;
+      const uint8_t* r3 = r2 + pixels;
+      for (int p = 0; p < pixels; ++p) {
+        out[p] += w0 * int32_t{r0[p]} + w1 * int32_t{r1[p]} + w2 * int32_t{r2[p]} + w3 * int32_t{r3[p]};
+      }
+    }
+    for (; t < taps; ++t) {
+      const int32_t wt = w[t];
+      const uint8_t* row = col + int64_t{t} * pixels;
+      for (int p = 0; p < pixels; ++p) out[p] += wt * int32_t{row[p]};
+    }
+  }
+}
+
 // dx [in_c][in_h][in_w] = sum over channels and taps of W * d for a conv stage, or W^T d
 // for a linear one; d [out_c][out_pixels] is dL/dacc of one sample. `dcol` is scratch
 // of out_pixels int32. Exact: |w d| <= 127 * 32767 < 2^22, so int32 holds the sum over

@@ -57,7 +57,7 @@ TEST(QuantKernels, ConvForwardMatchesDefinition) {
     const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
     std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels());
     std::vector<int32_t> acc(s.out_count());
-    ForwardAccumulate(s, x.data(), col.data(), acc.data());
+    ForwardAccumulatePortable(s, x.data(), col.data(), acc.data());
     for (int oc = 0; oc < s.out_c; ++oc) {
       for (int oy = 0; oy < s.out_h; ++oy) {
         for (int ox = 0; ox < s.out_w; ++ox) {
@@ -90,7 +90,7 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
     const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
     std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), scratch(VnniScratchBytes(s));
     std::vector<int32_t> portable(s.out_count()), vnni(s.out_count(), -1);
-    ForwardAccumulate(s, x.data(), col.data(), portable.data());
+    ForwardAccumulatePortable(s, x.data(), col.data(), portable.data());
     ForwardAccumulateVnni(s, x.data(), scratch.data(), vnni.data());
     ASSERT_EQ(vnni, portable) << "trial " << trial << ": " << s.in_c << "x" << s.in_h << "x" << s.in_w << " k"
                               << s.kernel << " s" << s.stride;
@@ -108,18 +108,19 @@ Stage RandomLinear(std::mt19937_64& rng) {
   return s;
 }
 
-// Each level's im2col, input gradient and weight gradient against the baseline loops,
-// on random shapes that exercise every vector tail, stride and padding, and on errors
-// at the int16 extremes.
-TEST(QuantKernels, EveryLevelGivesTheBaselineBitsForImToColAndGradients) {
+// Each level's im2col, forward, input gradient and weight gradient against the
+// baseline loops, on random shapes that exercise every vector tail, stride and
+// padding, and on errors at the int16 extremes.
+TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
   struct Level {
     Isa isa;
     void (*im2col)(const Stage&, const uint8_t*, uint8_t*);
+    void (*forward)(const Stage&, const uint8_t*, uint8_t*, int32_t*);
     void (*input_gradient)(const Stage&, const int16_t*, int32_t*, int64_t*);
     void (*weight_gradient)(const Stage&, const int16_t*, const uint8_t*, int64_t*);
   };
-  const Level levels[] = {{Isa::kAvx2, Im2ColAvx2, InputGradientAvx2, AccumulateWeightGradientAvx2},
-                          {Isa::kAvx512, Im2ColAvx512, InputGradientAvx512, AccumulateWeightGradientAvx512}};
+  const Level levels[] = {{Isa::kAvx2, Im2ColAvx2, ForwardAccumulateAvx2, InputGradientAvx2, AccumulateWeightGradientAvx2},
+                          {Isa::kAvx512, Im2ColAvx512, ForwardAccumulateAvx512, InputGradientAvx512, AccumulateWeightGradientAvx512}};
   int checked_levels = 0;
   for (const Level& level : levels) {
     if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
@@ -148,6 +149,11 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBitsForImToColAndGradients) {
         level.im2col(s, x.data(), level_col.data());
         ASSERT_EQ(level_col, col) << shape;
       }
+      std::vector<uint8_t> scratch(col.size() + 1);
+      std::vector<int32_t> acc(s.out_count()), level_acc(s.out_count(), 9);
+      ForwardAccumulatePortable(s, x.data(), scratch.data(), acc.data());
+      level.forward(s, x.data(), scratch.data(), level_acc.data());
+      ASSERT_EQ(level_acc, acc) << shape;
       const uint8_t* input = s.kind == StageKind::kConv ? col.data() : x.data();
       std::vector<int64_t> g(int64_t{s.out_c} * s.taps(), 5), level_g = g;
       AccumulateWeightGradientPortable(s, d.data(), input, g.data());

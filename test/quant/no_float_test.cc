@@ -98,7 +98,7 @@ TEST(NoFloat, LevelUnitsDefineOnlyTheirOwnFunctions) {
     if (!own && line.find("DW.ref.__gxx_personality_v0") == std::string::npos) report += member + ": " + line + "\n";
   }
   EXPECT_EQ(units, 2) << symbols;
-  EXPECT_GE(defined, 7);  // three kernels per level and the VNNI forward
+  EXPECT_GE(defined, 9);  // four kernels per level and the VNNI forward
   EXPECT_TRUE(report.empty()) << report;
 }
 

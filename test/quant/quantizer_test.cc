@@ -16,6 +16,7 @@
 #include "core/sim/simulator.h"
 #include "quant/int_model_file.h"
 #include "quant/quantizer.h"
+#include "test/quant/random_int_model.h"
 
 namespace nanotune::quant {
 namespace {
@@ -161,6 +162,19 @@ TEST(IntModelFile, CorruptFilesNameTheFileAndField) {
   put(bad.size() - 4, static_cast<uint32_t>(crc32(0L, reinterpret_cast<const Bytef*>(bad.data()),
                                                   static_cast<uInt>(bad.size() - 4))));
   ExpectError(bad, "stages[0].");
+}
+
+TEST(IntModelCheck, TapsBeyondExactInt32AccumulatorsAreRefused) {
+  IntModel model = testing::RandomIntModel(testing::SmallSpec(), 3);
+  Stage& fc = model.stages.back();
+  ASSERT_EQ(fc.kind, StageKind::kLinear);
+  fc.in_c = 65537;  // 65537 x 127 x 255 > 2^31 - 1: an int32 sum could overflow
+  try {
+    CheckIntModel(model);
+    ADD_FAILURE() << "accepted 65537 taps";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("65537 taps per output"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
