@@ -95,8 +95,8 @@ if(NANOTUNE_BUILD_FUZZERS)
   add_subdirectory(fuzz)
 endif()
 
-# The float kernels' suites once more per lower CPU level, and the kernel units'
-# symbol check (cmake/NanotuneIsa.cmake).
-nanotune_isa_tests(nanotune_nn test_core_nn test_core_train)
+# The kernels' suites (float, and quant's integer ones) once more per lower CPU level,
+# and the float kernel units' symbol check (cmake/NanotuneIsa.cmake).
+nanotune_isa_tests(nanotune_nn test_core_nn test_core_train test_quant)
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)

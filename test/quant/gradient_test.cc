@@ -122,9 +122,11 @@ IntModel GradientTest::int_model_;
 TEST_F(GradientTest, BatchNormScalesAndOffsets) {
   Run(nn::FineTuneMode::kBatchNormOnly);
   // measured on the first sim model: cosine >= 0.990, ratio 0.97..1.01; on the current
-  // one (calibration clip 0.8, quant/quantizer.h) the worst is cosine 0.974 (features.1,
-  // whose gradient crosses every requantization).
-  ExpectAgreement(0.97, 0.12);
+  // one (calibration clip 0.8, quant/quantizer.h) the worst is features.1 (whose
+  // gradient crosses every requantization): cosine 0.9737, norm ratio 1.1198 at avx512
+  // and avx2, 0.9732 and 1.1212 at portable (the float calibration differs in its last
+  // bits per level, so the integer model does). The ratio bound 0.15 leaves that 3%.
+  ExpectAgreement(0.97, 0.15);
 }
 
 TEST_F(GradientTest, LastLayer) {
@@ -138,7 +140,7 @@ TEST_F(GradientTest, AllWeights) {
   // 0.974 on the current one (features.0/1 and features.4; see BatchNormScalesAndOffsets).
   // features.0 reads the images the trainer must keep: this test caught it reading the
   // caller's freed buffer.
-  ExpectAgreement(0.97, 0.12);
+  ExpectAgreement(0.97, 0.15);
 }
 
 }  // namespace
