@@ -96,7 +96,7 @@ void CheckIntModel(const IntModel& model) {
       fail(s, "input shape does not match the previous stage's output");
     }
     if (st.kernel < 1 || st.stride < 1 || st.padding < 0) fail(s, "bad kernel, stride or padding");
-    if (st.kind == StageKind::kConv && st.out_c > 512) fail(s, "more than 512 output channels (int32 input gradient)");
+    if (st.has_parameters() && st.out_c > 512) fail(s, "more than 512 output channels (int32 input gradient)");
     if (st.has_parameters()) {
       const size_t weights = static_cast<size_t>(st.out_c) * st.taps();
       if (st.weight_master.size() != weights || st.multiplier.size() != size_t(st.out_c) ||

@@ -289,22 +289,63 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   std::vector<int16_t> d16(d64.size());
   const int d_exp = e_exp + in_exp - st.scale_shift + NormaliseToInt16(d64, d16.data());
   const uint8_t* x = StageInput(s);
-  if (plan.weight) {
-    const int64_t col_bytes = ColBytes(*model_);
-    const int64_t weights = int64_t{st.out_c} * st.taps();
-    std::vector<std::vector<int64_t>> partial(threads, std::vector<int64_t>(weights, 0));
+  // Samples go in groups whose rows (pixels x samples) are at least kGroupRow long, so
+  // that stages with small outputs (3x5 pixels at the end of Frontnet) still vectorise;
+  // one group per thread at a time. The sums are exact, so grouping and thread count
+  // do not change a bit.
+  constexpr int kGroupRow = 256;
+  const int group = std::min(n, std::max(1, kGroupRow / pixels));
+  const int groups = (n + group - 1) / group;
+  const int taps = st.taps();
+  const int64_t weights = int64_t{st.out_c} * taps;
+  std::vector<std::vector<int64_t>> partial(plan.weight ? threads : 0, std::vector<int64_t>(weights, 0));
+  std::vector<int64_t> input_error(plan.input_grad ? n * in_count : 0);
 #pragma omp parallel num_threads(threads)
-    {
-      std::vector<uint8_t> col(st.kind == StageKind::kConv ? col_bytes : 1);
-      std::vector<int64_t>& g = partial[omp_get_thread_num()];
+  {
+    const int64_t row = int64_t{group} * pixels;
+    std::vector<int16_t> d_rows(group > 1 ? st.out_c * row : 0);  // [out_c][samples x pixels]
+    std::vector<uint8_t> col(st.kind == StageKind::kConv ? int64_t{taps} * pixels : 0);
+    std::vector<uint8_t> col_rows(plan.weight && group > 1 ? taps * row : 0);  // [taps][samples x pixels]
+    std::vector<int32_t> dcol(plan.input_grad ? row : 0);
 #pragma omp for schedule(static)
-      for (int i = 0; i < n; ++i) {
-        const uint8_t* xi = x + i * in_count;
-        if (st.kind == StageKind::kConv) Im2Col(st, xi, col.data());
-        AccumulateWeightGradient(st, d16.data() + i * out_count, st.kind == StageKind::kConv ? col.data() : xi,
-                                 g.data());
+    for (int k = 0; k < groups; ++k) {
+      const int first = k * group, count = std::min(group, n - first);
+      const int64_t length = int64_t{count} * pixels;
+      const int16_t* d = d16.data() + first * out_count;  // one sample: already [out_c][pixels]
+      if (count > 1) {
+        for (int c = 0; c < st.out_c; ++c) {
+          for (int j = 0; j < count; ++j) {
+            const int16_t* from = d + j * out_count + int64_t{c} * pixels;
+            std::copy(from, from + pixels, d_rows.data() + c * length + int64_t{j} * pixels);
+          }
+        }
+        d = d_rows.data();
       }
+      if (plan.weight) {
+        const uint8_t* rows = nullptr;
+        if (count == 1) {
+          if (st.kind == StageKind::kConv) Im2Col(st, x + first * in_count, col.data());
+          rows = st.kind == StageKind::kConv ? col.data() : x + first * in_count;
+        } else {
+          for (int j = 0; j < count; ++j) {
+            const uint8_t* xj = x + (first + j) * in_count;
+            if (st.kind == StageKind::kConv) {
+              Im2Col(st, xj, col.data());
+              for (int t = 0; t < taps; ++t) {
+                std::copy_n(col.data() + int64_t{t} * pixels, pixels, col_rows.data() + t * length + int64_t{j} * pixels);
+              }
+            } else {  // a linear stage's taps are its inputs, one "pixel" per sample
+              for (int t = 0; t < taps; ++t) col_rows[t * length + j] = xj[t];
+            }
+          }
+          rows = col_rows.data();
+        }
+        AccumulateWeightGradientRows(d, rows, st.out_c, taps, length, partial[omp_get_thread_num()].data());
+      }
+      if (plan.input_grad) InputGradientGroup(st, d, count, dcol.data(), input_error.data() + first * in_count);
     }
+  }
+  if (plan.weight) {
     for (TrainedTensor& t : trained_) {
       if (t.stage != s || t.role != TensorRole::kWeight) continue;
       t.gradient.assign(weights, 0);
@@ -315,9 +356,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     }
   }
   if (plan.input_grad) {
-    error->assign(n * in_count, 0);
-#pragma omp parallel for num_threads(threads) schedule(static)
-    for (int i = 0; i < n; ++i) InputGradient(st, d16.data() + i * out_count, error->data() + i * in_count);
+    error->swap(input_error);
     *error_exp = d_exp - in_exp;
   }
 }

@@ -73,30 +73,39 @@ void RequantizeLinear(const Stage& s, const int32_t* acc, int in_exp, int32_t* y
   }
 }
 
-void InputGradient(const Stage& s, const int16_t* d, int64_t* dx) {
-  thread_local std::vector<int32_t> dcol;
-  dcol.resize(s.out_pixels());
+void InputGradientGroup(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
   switch (Level()) {
-    case Isa::kAvx512: return InputGradientAvx512(s, d, dcol.data(), dx);
-    case Isa::kAvx2: return InputGradientAvx2(s, d, dcol.data(), dx);
-    case Isa::kPortable: return InputGradientLoops(s, d, dcol.data(), dx);
+    case Isa::kAvx512: return InputGradientGroupAvx512(s, d, count, dcol, dx);
+    case Isa::kAvx2: return InputGradientGroupAvx2(s, d, count, dcol, dx);
+    case Isa::kPortable: return InputGradientGroupLoops(s, d, count, dcol, dx);
   }
 }
 
-void InputGradientPortable(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
-  InputGradientLoops(s, d, dcol, dx);
+void InputGradientGroupPortable(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
+  InputGradientGroupLoops(s, d, count, dcol, dx);
+}
+
+void InputGradient(const Stage& s, const int16_t* d, int64_t* dx) {
+  std::vector<int32_t> dcol(s.out_pixels());
+  InputGradientGroup(s, d, 1, dcol.data(), dx);  // one sample: [out_c][out_pixels] is the group layout
+}
+
+void AccumulateWeightGradientRows(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
+                                  int64_t* g) {
+  switch (Level()) {
+    case Isa::kAvx512: return WeightGradientRowsAvx512(d, col, out_c, taps, length, g);
+    case Isa::kAvx2: return WeightGradientRowsAvx2(d, col, out_c, taps, length, g);
+    case Isa::kPortable: return WeightGradientRowsLoops(d, col, out_c, taps, length, g);
+  }
+}
+
+void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
+                                          int64_t* g) {
+  WeightGradientRowsLoops(d, col, out_c, taps, length, g);
 }
 
 void AccumulateWeightGradient(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  switch (Level()) {
-    case Isa::kAvx512: return AccumulateWeightGradientAvx512(s, d, col, g);
-    case Isa::kAvx2: return AccumulateWeightGradientAvx2(s, d, col, g);
-    case Isa::kPortable: return AccumulateWeightGradientLoops(s, d, col, g);
-  }
-}
-
-void AccumulateWeightGradientPortable(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  AccumulateWeightGradientLoops(s, d, col, g);
+  AccumulateWeightGradientRows(d, col, s.out_c, s.taps(), s.out_pixels(), g);
 }
 
 void MaxPoolForward(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {

@@ -35,11 +35,20 @@ void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_
 // dx [in_c][in_h][in_w] = sum over channels and taps of W * d, d [out_c][out_pixels]
 // the dL/dacc of one sample (int16). Exact (int64).
 void InputGradient(const Stage& stage, const int16_t* d, int64_t* dx);
-// The same with caller scratch `dcol` of out_pixels int32.
-void InputGradientPortable(const Stage& stage, const int16_t* d, int32_t* dcol, int64_t* dx);
+// The same for `count` samples at once, their d side by side per channel ([out_c]
+// [count * out_pixels]): rows long enough to vectorise where a stage's outputs are
+// small. dx [count][in_count]; `dcol` scratch of count * out_pixels int32.
+void InputGradientGroup(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
+void InputGradientGroupPortable(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
+
 // g [out_c][taps] += sum over pixels of d * col, exact. `col` as from Im2Col.
 void AccumulateWeightGradient(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
-void AccumulateWeightGradientPortable(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
+// g [out_c][taps] += sum_j d[oc][j] col[t][j] over rows of `length` (one sample's
+// pixels, or several samples' side by side). Exact.
+void AccumulateWeightGradientRows(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
+                                  int64_t* g);
+void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
+                                          int64_t* g);
 
 // Max pool (no padding): y = window maximum, argmax = kh * kernel + kw of the first
 // maximum in row-major window order.

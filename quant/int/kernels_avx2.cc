@@ -10,12 +10,12 @@ void ForwardAccumulateAvx2(const Stage& s, const uint8_t* x, uint8_t* col, int32
   ForwardAccumulateLoops(s, x, col, acc);
 }
 
-void InputGradientAvx2(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
-  InputGradientLoops(s, d, dcol, dx);
+void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
+  InputGradientGroupLoops(s, d, count, dcol, dx);
 }
 
-void AccumulateWeightGradientAvx2(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  AccumulateWeightGradientLoops(s, d, col, g);
+void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
+  WeightGradientRowsLoops(d, col, out_c, taps, length, g);
 }
 
 }  // namespace nanotune::quant

@@ -19,12 +19,12 @@ void ForwardAccumulateAvx512(const Stage& s, const uint8_t* x, uint8_t* col, int
   ForwardAccumulateLoops(s, x, col, acc);
 }
 
-void InputGradientAvx512(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
-  InputGradientLoops(s, d, dcol, dx);
+void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
+  InputGradientGroupLoops(s, d, count, dcol, dx);
 }
 
-void AccumulateWeightGradientAvx512(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  AccumulateWeightGradientLoops(s, d, col, g);
+void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
+  WeightGradientRowsLoops(d, col, out_c, taps, length, g);
 }
 
 void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {

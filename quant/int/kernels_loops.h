@@ -91,82 +91,84 @@ inline void ForwardAccumulateLoops(const Stage& s, const uint8_t* x, uint8_t* co
   }
 }
 
-// dx [in_c][in_h][in_w] = sum over channels and taps of W * d for a conv stage, or W^T d
-// for a linear one; d [out_c][out_pixels] is dL/dacc of one sample. `dcol` is scratch
-// of out_pixels int32. Exact: |w d| <= 127 * 32767 < 2^22, so int32 holds the sum over
-// up to 512 channels (int_model.cc's CheckIntModel bounds out_c), and dx is int64.
-inline void InputGradientLoops(const Stage& s, const int16_t* d, int32_t* dcol, int64_t* dx) {
+// The input gradient of `count` samples of a conv or linear stage at once: d holds
+// their dL/dacc side by side per channel, [out_c][count * out_pixels], so that a
+// stage with small outputs still has rows long enough to vectorise; dx [count]
+// [in_c][in_h][in_w] (zeroed here) = W^T d, scattered back (col2im) one tap at a time.
+// `dcol` is scratch of count * out_pixels int32. Exact: |w d| <= 127 * 32767 < 2^22,
+// so int32 holds the sum over up to 512 channels (CheckIntModel bounds out_c), and dx
+// is int64.
+inline void InputGradientGroupLoops(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
   const int taps = s.taps(), pixels = s.out_pixels(), k = s.kernel;
   const int8_t* weight = s.weight.data();
-  const int64_t in_count = s.in_count();
-  for (int64_t i = 0; i < in_count; ++i) dx[i] = 0;
-  if (s.kind == StageKind::kLinear) {
-    for (int oc = 0; oc < s.out_c; ++oc) {
-      const int8_t* w = weight + int64_t{oc} * taps;
-      const int64_t e = d[oc];
-      for (int t = 0; t < taps; ++t) dx[t] += w[t] * e;
-    }
-    return;
-  }
-  // dcol[t][p] = sum_oc w[oc][t] d[oc][p], scattered back (col2im) as it is formed.
-  // Four channels a pass: a quarter of the read-modify-writes of dcol.
+  const int64_t in_count = s.in_count(), length = int64_t{count} * pixels;
+  for (int64_t i = 0; i < count * in_count; ++i) dx[i] = 0;
   for (int t = 0; t < taps; ++t) {
-    for (int p = 0; p < pixels; ++p) dcol[p] = 0;
+    // dcol[j] = sum_oc w[oc][t] d[oc][j], four channels a pass (a quarter of the
+    // read-modify-writes of dcol).
+    for (int64_t j = 0; j < length; ++j) dcol[j] = 0;
     int oc = 0;
     for (; oc + 4 <= s.out_c; oc += 4) {
       const int32_t w0 = weight[int64_t{oc} * taps + t], w1 = weight[int64_t{oc + 1} * taps + t],
                     w2 = weight[int64_t{oc + 2} * taps + t], w3 = weight[int64_t{oc + 3} * taps + t];
-      const int16_t* d0 = d + int64_t{oc} * pixels;
-      const int16_t* d1 = d0 + pixels;
-      const int16_t* d2 = d1 + pixels;
-      const int16_t* d3 = d2 + pixels;
-      for (int p = 0; p < pixels; ++p) dcol[p] += w0 * d0[p] + w1 * d1[p] + w2 * d2[p] + w3 * d3[p];
+      const int16_t* d0 = d + oc * length;
+      const int16_t* d1 = d0 + length;
+      const int16_t* d2 = d1 + length;
+      const int16_t* d3 = d2 + length;
+      for (int64_t j = 0; j < length; ++j) dcol[j] += w0 * d0[j] + w1 * d1[j] + w2 * d2[j] + w3 * d3[j];
     }
     for (; oc < s.out_c; ++oc) {
       const int32_t w = weight[int64_t{oc} * taps + t];
-      const int16_t* drow = d + int64_t{oc} * pixels;
-      for (int p = 0; p < pixels; ++p) dcol[p] += w * drow[p];
+      const int16_t* drow = d + oc * length;
+      for (int64_t j = 0; j < length; ++j) dcol[j] += w * drow[j];
+    }
+    if (s.kind == StageKind::kLinear) {  // one "pixel" per sample, tap t is input t
+      for (int j = 0; j < count; ++j) dx[j * in_count + t] = dcol[j];
+      continue;
     }
     const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
-    for (int oy = 0; oy < s.out_h; ++oy) {
-      const int iy = oy * s.stride - s.padding + ky;
-      if (iy < 0 || iy >= s.in_h) continue;
-      int64_t* dx_row = dx + (int64_t{ic} * s.in_h + iy) * s.in_w;
-      const int32_t* dcol_row = dcol + oy * s.out_w;
-      for (int ox = 0; ox < s.out_w; ++ox) {
-        const int ix = ox * s.stride - s.padding + kx;
-        if (ix < 0 || ix >= s.in_w) continue;
-        dx_row[ix] += dcol_row[ox];
+    for (int j = 0; j < count; ++j) {
+      for (int oy = 0; oy < s.out_h; ++oy) {
+        const int iy = oy * s.stride - s.padding + ky;
+        if (iy < 0 || iy >= s.in_h) continue;
+        int64_t* dx_row = dx + j * in_count + (int64_t{ic} * s.in_h + iy) * s.in_w;
+        const int32_t* dcol_row = dcol + int64_t{j} * pixels + oy * s.out_w;
+        for (int ox = 0; ox < s.out_w; ++ox) {
+          const int ix = ox * s.stride - s.padding + kx;
+          if (ix < 0 || ix >= s.in_w) continue;
+          dx_row[ix] += dcol_row[ox];
+        }
       }
     }
   }
 }
 
-// g [out_c][taps] += sum over pixels of d * col, exact: partial sums of 128 products
-// (|d x| < 2^23) cannot overflow int32.
-inline void AccumulateWeightGradientLoops(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  const int taps = s.taps(), pixels = s.out_pixels();
-  constexpr int kChunk = 128;
+// g [out_c][taps] += sum_j d[oc][j] col[t][j] over rows of `length`: the weight
+// gradient of one sample (length = out_pixels, col from im2col) or of several side by
+// side. Exact: partial sums of 128 products (|d x| < 2^23) cannot overflow int32.
+inline void WeightGradientRowsLoops(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
+                                    int64_t* g) {
+  constexpr int64_t kChunk = 128;
   int oc = 0;
   // Four channels a pass over a tap's row: each col byte is loaded once for four sums.
-  for (; oc + 4 <= s.out_c; oc += 4) {
-    const int16_t* d0 = d + int64_t{oc} * pixels;
-    const int16_t* d1 = d0 + pixels;
-    const int16_t* d2 = d1 + pixels;
-    const int16_t* d3 = d2 + pixels;
+  for (; oc + 4 <= out_c; oc += 4) {
+    const int16_t* d0 = d + oc * length;
+    const int16_t* d1 = d0 + length;
+    const int16_t* d2 = d1 + length;
+    const int16_t* d3 = d2 + length;
     int64_t* g0 = g + int64_t{oc} * taps;
     for (int t = 0; t < taps; ++t) {
-      const uint8_t* crow = col + int64_t{t} * pixels;
+      const uint8_t* crow = col + t * length;
       int64_t total0 = 0, total1 = 0, total2 = 0, total3 = 0;
-      for (int begin = 0; begin < pixels; begin += kChunk) {
-        const int end = pixels - begin < kChunk ? pixels : begin + kChunk;
+      for (int64_t begin = 0; begin < length; begin += kChunk) {
+        const int64_t end = length - begin < kChunk ? length : begin + kChunk;
         int32_t p0 = 0, p1 = 0, p2 = 0, p3 = 0;
-        for (int p = begin; p < end; ++p) {
-          const int32_t c = crow[p];
-          p0 += int32_t{d0[p]} * c;
-          p1 += int32_t{d1[p]} * c;
-          p2 += int32_t{d2[p]} * c;
-          p3 += int32_t{d3[p]} * c;
+        for (int64_t j = begin; j < end; ++j) {
+          const int32_t c = crow[j];
+          p0 += int32_t{d0[j]} * c;
+          p1 += int32_t{d1[j]} * c;
+          p2 += int32_t{d2[j]} * c;
+          p3 += int32_t{d3[j]} * c;
         }
         total0 += p0;
         total1 += p1;
@@ -179,16 +181,16 @@ inline void AccumulateWeightGradientLoops(const Stage& s, const int16_t* d, cons
       g0[3 * int64_t{taps} + t] += total3;
     }
   }
-  for (; oc < s.out_c; ++oc) {
-    const int16_t* drow = d + int64_t{oc} * pixels;
+  for (; oc < out_c; ++oc) {
+    const int16_t* drow = d + oc * length;
     int64_t* grow = g + int64_t{oc} * taps;
     for (int t = 0; t < taps; ++t) {
-      const uint8_t* crow = col + int64_t{t} * pixels;
+      const uint8_t* crow = col + t * length;
       int64_t total = 0;
-      for (int begin = 0; begin < pixels; begin += kChunk) {
-        const int end = pixels - begin < kChunk ? pixels : begin + kChunk;
+      for (int64_t begin = 0; begin < length; begin += kChunk) {
+        const int64_t end = length - begin < kChunk ? length : begin + kChunk;
         int32_t partial = 0;
-        for (int p = begin; p < end; ++p) partial += int32_t{drow[p]} * int32_t{crow[p]};
+        for (int64_t j = begin; j < end; ++j) partial += int32_t{drow[j]} * int32_t{crow[j]};
         total += partial;
       }
       grow[t] += total;

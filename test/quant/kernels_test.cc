@@ -110,17 +110,22 @@ Stage RandomLinear(std::mt19937_64& rng) {
 
 // Each level's im2col, forward, input gradient and weight gradient against the
 // baseline loops, on random shapes that exercise every vector tail, stride and
-// padding, and on errors at the int16 extremes.
+// padding, and on errors at the int16 extremes. The gradients run on a group of
+// samples side by side, as the trainer calls them, and must equal the samples one by
+// one.
 TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
   struct Level {
     Isa isa;
     void (*im2col)(const Stage&, const uint8_t*, uint8_t*);
     void (*forward)(const Stage&, const uint8_t*, uint8_t*, int32_t*);
-    void (*input_gradient)(const Stage&, const int16_t*, int32_t*, int64_t*);
-    void (*weight_gradient)(const Stage&, const int16_t*, const uint8_t*, int64_t*);
+    void (*input_gradient)(const Stage&, const int16_t*, int, int32_t*, int64_t*);
+    void (*weight_gradient)(const int16_t*, const uint8_t*, int, int, int64_t, int64_t*);
   };
-  const Level levels[] = {{Isa::kAvx2, Im2ColAvx2, ForwardAccumulateAvx2, InputGradientAvx2, AccumulateWeightGradientAvx2},
-                          {Isa::kAvx512, Im2ColAvx512, ForwardAccumulateAvx512, InputGradientAvx512, AccumulateWeightGradientAvx512}};
+  const Level levels[] = {
+      {Isa::kPortable, Im2ColPortable, ForwardAccumulatePortable, InputGradientGroupPortable,
+       AccumulateWeightGradientRowsPortable},
+      {Isa::kAvx2, Im2ColAvx2, ForwardAccumulateAvx2, InputGradientGroupAvx2, WeightGradientRowsAvx2},
+      {Isa::kAvx512, Im2ColAvx512, ForwardAccumulateAvx512, InputGradientGroupAvx512, WeightGradientRowsAvx512}};
   int checked_levels = 0;
   for (const Level& level : levels) {
     if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
@@ -137,36 +142,58 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
         s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
         testing::RandomizeParameters(s, rng);
       }
-      const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
-      std::vector<int16_t> d = RandomErrors(s.out_count(), rng);
+      const int count = UniformInt(rng, 1, 4);
+      const int taps = s.taps(), pixels = s.out_pixels();
+      const int64_t length = int64_t{count} * pixels, in_count = s.in_count(), out_count = s.out_count();
+      const std::vector<uint8_t> x = RandomBytes(count * in_count, rng);
+      std::vector<int16_t> d = RandomErrors(count * out_count, rng);  // [sample][out_c][pixels]
       if (trial % 4 == 1) {
         for (auto& v : d) v = (v & 1) ? 32767 : -32767;  // the largest products
       }
-      const std::string shape = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
-      std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), level_col(col.size(), 7);
-      if (s.kind == StageKind::kConv) {
-        Im2ColPortable(s, x.data(), col.data());
-        level.im2col(s, x.data(), level_col.data());
-        ASSERT_EQ(level_col, col) << shape;
+      const std::string shape = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa)) +
+                                ", " + std::to_string(count) + " samples";
+      // Per sample, with the baseline loops: the expected values.
+      std::vector<uint8_t> col(int64_t{taps} * pixels), col_rows(taps * length);
+      std::vector<int64_t> g(int64_t{s.out_c} * taps, 5), dx(count * in_count);
+      std::vector<int32_t> dcol(length);
+      for (int j = 0; j < count; ++j) {
+        const uint8_t* xj = x.data() + j * in_count;
+        const int16_t* dj = d.data() + j * out_count;
+        if (s.kind == StageKind::kConv) {
+          Im2ColPortable(s, xj, col.data());
+          std::vector<uint8_t> level_col(col.size(), 7);
+          level.im2col(s, xj, level_col.data());
+          ASSERT_EQ(level_col, col) << shape;
+        }
+        std::vector<uint8_t> scratch(col.size() + 1);
+        std::vector<int32_t> acc(out_count), level_acc(out_count, 9);
+        ForwardAccumulatePortable(s, xj, scratch.data(), acc.data());
+        level.forward(s, xj, scratch.data(), level_acc.data());
+        ASSERT_EQ(level_acc, acc) << shape;
+        const uint8_t* input = s.kind == StageKind::kConv ? col.data() : xj;
+        AccumulateWeightGradientRowsPortable(dj, input, s.out_c, taps, pixels, g.data());
+        InputGradientGroupPortable(s, dj, 1, dcol.data(), dx.data() + j * in_count);
+        for (int t = 0; t < taps; ++t) {
+          for (int p = 0; p < pixels; ++p) col_rows[t * length + int64_t{j} * pixels + p] = input[int64_t{t} * pixels + p];
+        }
       }
-      std::vector<uint8_t> scratch(col.size() + 1);
-      std::vector<int32_t> acc(s.out_count()), level_acc(s.out_count(), 9);
-      ForwardAccumulatePortable(s, x.data(), scratch.data(), acc.data());
-      level.forward(s, x.data(), scratch.data(), level_acc.data());
-      ASSERT_EQ(level_acc, acc) << shape;
-      const uint8_t* input = s.kind == StageKind::kConv ? col.data() : x.data();
-      std::vector<int64_t> g(int64_t{s.out_c} * s.taps(), 5), level_g = g;
-      AccumulateWeightGradientPortable(s, d.data(), input, g.data());
-      level.weight_gradient(s, d.data(), input, level_g.data());
+      // The group, side by side: [out_c][samples x pixels] and [taps][samples x pixels].
+      std::vector<int16_t> d_rows(s.out_c * length);
+      for (int c = 0; c < s.out_c; ++c) {
+        for (int j = 0; j < count; ++j) {
+          for (int p = 0; p < pixels; ++p) {
+            d_rows[c * length + int64_t{j} * pixels + p] = d[j * out_count + int64_t{c} * pixels + p];
+          }
+        }
+      }
+      std::vector<int64_t> level_g(g.size(), 5), level_dx(dx.size(), -3);
+      level.weight_gradient(d_rows.data(), col_rows.data(), s.out_c, taps, length, level_g.data());
       ASSERT_EQ(level_g, g) << shape;
-      std::vector<int32_t> dcol(s.out_pixels());
-      std::vector<int64_t> dx(s.in_count()), level_dx(s.in_count(), -3);
-      InputGradientPortable(s, d.data(), dcol.data(), dx.data());
-      level.input_gradient(s, d.data(), dcol.data(), level_dx.data());
+      level.input_gradient(s, d_rows.data(), count, dcol.data(), level_dx.data());
       ASSERT_EQ(level_dx, dx) << shape;
     }
   }
-  if (checked_levels == 0) GTEST_SKIP() << "no AVX2 on this CPU";
+  ASSERT_GE(checked_levels, 1);
 }
 
 TEST(QuantKernels, ConvInputGradientIsTheTransposeOfTheForward) {
