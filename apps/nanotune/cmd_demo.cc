@@ -6,6 +6,8 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <string>
+#include <utility>
 
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
@@ -87,8 +89,10 @@ CommandRunner SetupDemo(CLI::App& app) {
       int64_t frames_per_epoch;  // network inputs, both frames of every pair
     };
     std::vector<Result> results;
+    int step_number = 3;
     for (const Variant& v : variants) {
-      std::printf("3. Fine-tuning '%s', %s, %d epochs...\n", opt->method.c_str(), v.title, opt->epochs);
+      std::printf("%d. Fine-tuning '%s', %s, %d epochs...\n", step_number++, opt->method.c_str(), v.title,
+                  opt->epochs);
       nn::Network network(pretrained);
       train::FineTuneOptions options;
       options.method = method;
@@ -118,11 +122,15 @@ CommandRunner SetupDemo(CLI::App& app) {
     for (const Result& r : results) {
       std::printf("  %s, %lld frames x %d epochs:\n", r.name.c_str(), static_cast<long long>(r.frames_per_epoch),
                   opt->epochs);
-      for (const char* soc : {"gap9", "gap8"}) {
-        const gapmodel::RunEstimate run =
-            gapmodel::EstimateRun(step, r.frames_per_epoch, opt->epochs, 0, gapmodel::BuiltinChip(soc), model);
-        std::printf("    %s: %7.1f s, %6.2f J, %5.1f%% of a 7-minute flight\n", soc, run.seconds, run.joules,
-                    100.0 * run.flight_time_share);
+      // GAP8 has no FPU: float through soft-float, or quant/'s integer trainer (docs/quant.md).
+      const gapmodel::Chip gap8 = gapmodel::BuiltinChip("gap8");
+      const std::pair<const char*, gapmodel::Chip> chips[] = {{"gap9", gapmodel::BuiltinChip("gap9")},
+                                                              {"gap8 soft-float", gap8},
+                                                              {"gap8 int8", gapmodel::WithInt8Kernels(gap8)}};
+      for (const auto& [name, chip] : chips) {
+        const gapmodel::RunEstimate run = gapmodel::EstimateRun(step, r.frames_per_epoch, opt->epochs, 0, chip, model);
+        std::printf("    %-16s %7.1f s, %6.2f J, %6.1f%% of a 7-minute flight\n", (std::string(name) + ":").c_str(),
+                    run.seconds, run.joules, 100.0 * run.flight_time_share);
       }
     }
     std::printf("\ndemo finished in %.0f s\n", std::chrono::duration<double>(Clock::now() - start).count());
