@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <fstream>
 
 #include <gtest/gtest.h>
 
@@ -76,6 +77,16 @@ TEST(CollectorTest, APartialLogIsLeftInPlaceWhenItsNameWasTakenMeanwhile) {
   EXPECT_TRUE(RecoverPartialCollections(dir.path().string()).empty());
   EXPECT_EQ(data::ReadFlightLog(path).flight.samples.size(), 1u);  // theirs, untouched
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 2);  // ours kept
+}
+
+TEST(CollectorTest, AnUnreadablePartialLogIsLeftInPlaceAndTheRestRecovered) {
+  ScratchDir dir;
+  CollectThenGetKilled(dir.File("c1.lcmlog"), 3);
+  const std::string garbage = dir.File(".c2.lcmlog.tmp-AbC123");  // named as AtomicFile names its files
+  std::ofstream(garbage) << "not an LCM log";
+  EXPECT_EQ(RecoverPartialCollections(dir.path().string()), std::vector<std::string>{dir.File("c1.lcmlog")});
+  EXPECT_TRUE(fs::exists(garbage));  // kept for a person to look at, never deleted
+  EXPECT_FALSE(fs::exists(dir.File("c2.lcmlog")));
 }
 
 TEST(CollectorTest, TheNextDaemonStartRecoversAndJournalsAKilledCollection) {
