@@ -224,16 +224,25 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   const int64_t out_count = st.out_count(), in_count = st.in_count();
   const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
   const int threads = config_.threads;
-  if (st.kind == StageKind::kConv) {  // ReLU: no error where the output is 0
-    const uint8_t* y = outputs_[s].data();
-    int64_t* e = error->data();
-#pragma omp parallel for num_threads(threads) schedule(static)
-    for (int64_t i = 0; i < n * out_count; ++i) {
-      if (y[i] == 0) e[i] = 0;
-    }
+  // E = Norm16(the error, zero where a conv's ReLU output is 0), in two parallel passes
+  // over the int64 error: its largest |value|, then the rounding to int16.
+  const int64_t count = n * out_count;
+  const int64_t* error_in = error->data();
+  const uint8_t* relu = st.kind == StageKind::kConv ? outputs_[s].data() : nullptr;
+  uint64_t error_max = 0;
+#pragma omp parallel for num_threads(threads) schedule(static) reduction(max : error_max)
+  for (int64_t i = 0; i < count; ++i) {
+    if (relu == nullptr || relu[i] != 0) error_max = std::max(error_max, AbsU(error_in[i]));
   }
-  std::vector<int16_t> e16(error->size());
-  const int e_exp = *error_exp + NormaliseToInt16(*error, e16.data());
+  const int e_shift = std::max(0, BitLength(error_max) - 15);
+  std::vector<int16_t> e16(count);
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int64_t i = 0; i < count; ++i) {
+    e16[i] = relu != nullptr && relu[i] == 0
+                 ? 0
+                 : static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(error_in[i], e_shift), -32767, 32767));
+  }
+  const int e_exp = *error_exp + e_shift;
   // Visits channel c's elements of every sample as their flat index. The per-channel
   // sums below run a channel per thread; integer sums are exact, so the bits do not
   // depend on the thread count.
@@ -280,14 +289,26 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   }
   const bool need_d = plan.weight || plan.input_grad;
   if (!need_d) return;
-  // D = E * m_c: dL/dacc.
-  std::vector<int64_t> d64(e16.size());
+  // D = Norm16(E * m_c): dL/dacc. Formed per channel without the int64 product tensor:
+  // the largest |E m_c| is the largest over channels of |m_c| times the channel's
+  // largest |E|, so the shift is Norm16's own.
+  uint64_t max_abs = 0;
+#pragma omp parallel for num_threads(threads) schedule(static) reduction(max : max_abs)
+  for (int c = 0; c < st.out_c; ++c) {
+    uint64_t channel_max = 0;
+    for_channel(c, [&](int64_t i) { channel_max = std::max(channel_max, AbsU(e16[i])); });
+    max_abs = std::max(max_abs, channel_max * AbsU(st.multiplier[c]));
+  }
+  const int d_shift = std::max(0, BitLength(max_abs) - 15);
+  std::vector<int16_t> d16(e16.size());
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int c = 0; c < st.out_c; ++c) {
-    for_channel(c, [&](int64_t i) { d64[i] = int64_t{e16[i]} * st.multiplier[c]; });
+    const int64_t m = st.multiplier[c];
+    for_channel(c, [&](int64_t i) {
+      d16[i] = static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(e16[i] * m, d_shift), -32767, 32767));
+    });
   }
-  std::vector<int16_t> d16(d64.size());
-  const int d_exp = e_exp + in_exp - st.scale_shift + NormaliseToInt16(d64, d16.data());
+  const int d_exp = e_exp + in_exp - st.scale_shift + d_shift;
   const uint8_t* x = StageInput(s);
   // Samples go in groups whose rows (pixels x samples) are at least kGroupRow long, so
   // that stages with small outputs (3x5 pixels at the end of Frontnet) still vectorise;
