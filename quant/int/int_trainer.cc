@@ -235,7 +235,8 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     if (relu == nullptr || relu[i] != 0) error_max = std::max(error_max, AbsU(error_in[i]));
   }
   const int e_shift = std::max(0, BitLength(error_max) - 15);
-  std::vector<int16_t> e16(count);
+  e16_.resize(count);
+  int16_t* e16 = e16_.data();
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int64_t i = 0; i < count; ++i) {
     e16[i] = relu != nullptr && relu[i] == 0
@@ -300,7 +301,8 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     max_abs = std::max(max_abs, channel_max * AbsU(st.multiplier[c]));
   }
   const int d_shift = std::max(0, BitLength(max_abs) - 15);
-  std::vector<int16_t> d16(e16.size());
+  d16_.resize(count);
+  int16_t* d16 = d16_.data();
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int c = 0; c < st.out_c; ++c) {
     const int64_t m = st.multiplier[c];
@@ -332,7 +334,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     for (int k = 0; k < groups; ++k) {
       const int first = k * group, count = std::min(group, n - first);
       const int64_t length = int64_t{count} * pixels;
-      const int16_t* d = d16.data() + first * out_count;  // one sample: already [out_c][pixels]
+      const int16_t* d = d16 + first * out_count;  // one sample: already [out_c][pixels]
       if (count > 1) {
         for (int c = 0; c < st.out_c; ++c) {
           for (int j = 0; j < count; ++j) {

@@ -86,6 +86,9 @@ class IntTrainer {
   std::vector<std::vector<uint8_t>> argmax_;    // per max-pool stage
   std::vector<int> output_exp_;                 // actual exponent of each stage's output
   std::vector<int32_t> predictions_;
+  // The backward's int16 error and dL/dacc of the stage at hand, kept across stages and
+  // steps: resized, never cleared, so a step does not zero and fault in fresh pages.
+  std::vector<int16_t> e16_, d16_;
 };
 
 }  // namespace nanotune::quant
