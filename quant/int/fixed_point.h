@@ -63,20 +63,28 @@ constexpr int BitLength(uint128 v) {
 
 constexpr uint64_t AbsU(int64_t v) { return v < 0 ? uint64_t(0) - uint64_t(v) : uint64_t(v); }
 
+// The right shift that makes a largest |value| of `max_abs` fit in `bits` bits (0 if
+// it fits).
+constexpr int ShiftToFit(uint64_t max_abs, int bits) { return std::max(0, BitLength(max_abs) - bits); }
+
+// One value of Norm16: v * 2^-shift rounded (RoundShift) into int16 [-32767, 32767].
+constexpr int16_t RoundToInt16(int64_t v, int shift) {
+  return static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(v, shift), -32767, 32767));
+}
+
 // The right shift that makes the largest |value| fit in `bits` bits (0 if it fits).
 inline int NormalisingShift(std::span<const int64_t> values, int bits) {
   uint64_t max_abs = 0;
   for (int64_t v : values) max_abs = std::max(max_abs, AbsU(v));
-  return std::max(0, BitLength(max_abs) - bits);
+  return ShiftToFit(max_abs, bits);
 }
 
-// Norm16: values * 2^-shift rounded (RoundShift) into int16 [-32767, 32767], shift
-// chosen by NormalisingShift(values, 15); returns the shift (added to the exponent).
+// Norm16: every value through RoundToInt16 with the shift NormalisingShift(values, 15);
+// returns the shift (added to the exponent). The trainer forms the same in parallel
+// passes (quant/int/int_trainer.cc).
 inline int NormaliseToInt16(std::span<const int64_t> values, int16_t* out) {
   const int shift = NormalisingShift(values, 15);
-  for (size_t i = 0; i < values.size(); ++i) {
-    out[i] = static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(values[i], shift), -32767, 32767));
-  }
+  for (size_t i = 0; i < values.size(); ++i) out[i] = RoundToInt16(values[i], shift);
   return shift;
 }
 

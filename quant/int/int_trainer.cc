@@ -234,14 +234,12 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   for (int64_t i = 0; i < count; ++i) {
     if (relu == nullptr || relu[i] != 0) error_max = std::max(error_max, AbsU(error_in[i]));
   }
-  const int e_shift = std::max(0, BitLength(error_max) - 15);
+  const int e_shift = ShiftToFit(error_max, 15);
   e16_.resize(count);
   int16_t* e16 = e16_.data();
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int64_t i = 0; i < count; ++i) {
-    e16[i] = relu != nullptr && relu[i] == 0
-                 ? 0
-                 : static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(error_in[i], e_shift), -32767, 32767));
+    e16[i] = relu != nullptr && relu[i] == 0 ? int16_t{0} : RoundToInt16(error_in[i], e_shift);
   }
   const int e_exp = *error_exp + e_shift;
   // Visits channel c's elements of every sample as their flat index. The per-channel
@@ -300,15 +298,13 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     for_channel(c, [&](int64_t i) { channel_max = std::max(channel_max, AbsU(e16[i])); });
     max_abs = std::max(max_abs, channel_max * AbsU(st.multiplier[c]));
   }
-  const int d_shift = std::max(0, BitLength(max_abs) - 15);
+  const int d_shift = ShiftToFit(max_abs, 15);
   d16_.resize(count);
   int16_t* d16 = d16_.data();
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int c = 0; c < st.out_c; ++c) {
     const int64_t m = st.multiplier[c];
-    for_channel(c, [&](int64_t i) {
-      d16[i] = static_cast<int16_t>(Saturate<int64_t>(RoundShift<int64_t>(e16[i] * m, d_shift), -32767, 32767));
-    });
+    for_channel(c, [&](int64_t i) { d16[i] = RoundToInt16(e16[i] * m, d_shift); });
   }
   const int d_exp = e_exp + in_exp - st.scale_shift + d_shift;
   const uint8_t* x = StageInput(s);
