@@ -7,8 +7,10 @@
 # (UBSan emits typeinfo for the function types it checks). Also left out: the two
 # suites whose thresholds are margins measured on the gcc build's numbers (the integer
 # vs float gradient agreement, the daemon's health residuals); clang's floating-point
-# results are not bit-identical to gcc's, so those margins do not carry over. Extra arguments go to ctest, e.g.
-# scripts/sanitize.sh -R core_train.
+# results are not bit-identical to gcc's, so those margins do not carry over. And the
+# two statistical checks of simulated flights' label ranges and still intervals (100 s
+# under ASan, the longest runs after the daemon's cross-process cycle): they render
+# nothing the other simulator tests do not, and the main run keeps them. Extra arguments go to ctest, e.g. scripts/sanitize.sh -R core_train.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 # OpenMP's thread pool and LCM's globals are not leaks of ours (the fuzz tests turn
@@ -17,4 +19,4 @@ export ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 "$root/scripts/sanitized_build.sh" nanotune_tests nanotune_fuzzers
 cd "$root/build-asan"
-ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.' "$@"
+ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.|^SimFlightTest\.(LabelsSpanTheExpectedRanges|FieldSubjectsHaveStillIntervalsAndAlsoMove)$' "$@"
