@@ -8,18 +8,16 @@
 #include <string>
 
 #include "quant/int/fixed_point.h"
-#include "core/util/cpu_isa.h"
 #include "quant/int/kernels.h"
-#include "quant/int/kernels_isa.h"
 
 namespace nanotune::quant {
 namespace {
 
-// Scratch for the im2col of one sample of the largest stage.
+// Scratch of ForwardAccumulate for one sample of the largest conv stage.
 int64_t ColBytes(const IntModel& model) {
   int64_t bytes = 1;
   for (const Stage& s : model.stages) {
-    if (s.kind == StageKind::kConv) bytes = std::max({bytes, int64_t{s.taps()} * s.out_pixels(), VnniScratchBytes(s)});
+    if (s.kind == StageKind::kConv) bytes = std::max(bytes, VnniScratchBytes(s));
   }
   return bytes;
 }
@@ -33,12 +31,7 @@ int64_t AccCount(const IntModel& model) {
 // Forward of one parameter stage on one sample.
 void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y8,
                           int32_t* y32) {
-  static const bool vnni = ActiveIsa() == Isa::kAvx512;
-  if (vnni && s.kind == StageKind::kConv) {
-    ForwardAccumulateVnni(s, x, col, acc);
-  } else {
-    ForwardAccumulate(s, x, col, acc);
-  }
+  ForwardAccumulate(s, x, col, acc);
   if (s.kind == StageKind::kLinear) {
     RequantizeLinear(s, acc, in_exp, y32);
   } else {

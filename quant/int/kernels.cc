@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cstring>
-#include <vector>
 
 #include "core/util/cpu_isa.h"
 #include "core/util/mix64.h"
@@ -40,8 +39,8 @@ int64_t VnniScratchBytes(const Stage& s) {
 
 void ForwardAccumulate(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
   switch (Level()) {
-    case Isa::kAvx512:  // a linear stage here; convs take ForwardAccumulateVnni (int_trainer.cc)
-      return ForwardAccumulateAvx512(s, x, col, acc);
+    case Isa::kAvx512:
+      return s.kind == StageKind::kConv ? ForwardAccumulateVnni(s, x, col, acc) : ForwardAccumulateAvx512(s, x, col, acc);
     case Isa::kAvx2: return ForwardAccumulateAvx2(s, x, col, acc);
     case Isa::kPortable: return ForwardAccumulateLoops(s, x, col, acc);
   }
@@ -85,11 +84,6 @@ void InputGradientGroupPortable(const Stage& s, const int16_t* d, int count, int
   InputGradientGroupLoops(s, d, count, dcol, dx);
 }
 
-void InputGradient(const Stage& s, const int16_t* d, int64_t* dx) {
-  std::vector<int32_t> dcol(s.out_pixels());
-  InputGradientGroup(s, d, 1, dcol.data(), dx);  // one sample: [out_c][out_pixels] is the group layout
-}
-
 void AccumulateWeightGradientRows(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
                                   int64_t* g) {
   switch (Level()) {
@@ -102,10 +96,6 @@ void AccumulateWeightGradientRows(const int16_t* d, const uint8_t* col, int out_
 void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
                                           int64_t* g) {
   WeightGradientRowsLoops(d, col, out_c, taps, length, g);
-}
-
-void AccumulateWeightGradient(const Stage& s, const int16_t* d, const uint8_t* col, int64_t* g) {
-  AccumulateWeightGradientRows(d, col, s.out_c, s.taps(), s.out_pixels(), g);
 }
 
 void MaxPoolForward(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {

@@ -20,8 +20,10 @@ void Im2ColPortable(const Stage& stage, const uint8_t* x, uint8_t* col);
 // Scratch bytes the VNNI conv forward (kernels_isa.h) needs for one sample of `stage`.
 int64_t VnniScratchBytes(const Stage& stage);
 
-// acc [out_c][out_pixels] = W col: the int32 accumulators of a conv or linear stage.
-// `col` is scratch of taps * out_pixels bytes (unused by a linear stage).
+// acc [out_c][out_pixels] = W col: the int32 accumulators of a conv or linear stage
+// (a conv at AVX-512 through the VNNI kernel). `col` is scratch of
+// VnniScratchBytes(stage) bytes (unused by a linear stage); the Portable loops need
+// only taps * out_pixels of it.
 void ForwardAccumulate(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
 void ForwardAccumulatePortable(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
 
@@ -32,19 +34,17 @@ int64_t Requantize(const Stage& stage, int c, int32_t acc, int in_exp);
 void RequantizeConv(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_t* y);
 
-// dx [in_c][in_h][in_w] = sum over channels and taps of W * d, d [out_c][out_pixels]
-// the dL/dacc of one sample (int16). Exact (int64).
-void InputGradient(const Stage& stage, const int16_t* d, int64_t* dx);
-// The same for `count` samples at once, their d side by side per channel ([out_c]
-// [count * out_pixels]): rows long enough to vectorise where a stage's outputs are
-// small. dx [count][in_count]; `dcol` scratch of count * out_pixels int32.
+// dx [in_c][in_h][in_w] = sum over channels and taps of W * d for each of `count`
+// samples, d their dL/dacc (int16) side by side per channel ([out_c][count *
+// out_pixels]; one sample's [out_c][out_pixels] as it is): rows long enough to
+// vectorise where a stage's outputs are small. dx [count][in_count], exact (int64);
+// `dcol` scratch of count * out_pixels int32.
 void InputGradientGroup(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
 void InputGradientGroupPortable(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
 
-// g [out_c][taps] += sum over pixels of d * col, exact. `col` as from Im2Col.
-void AccumulateWeightGradient(const Stage& stage, const int16_t* d, const uint8_t* col, int64_t* g);
-// g [out_c][taps] += sum_j d[oc][j] col[t][j] over rows of `length` (one sample's
-// pixels, or several samples' side by side). Exact.
+// g [out_c][taps] += sum_j d[oc][j] col[t][j] over rows of `length`: one sample's
+// pixels (col as from Im2Col, length = out_pixels), or several samples' side by side.
+// Exact.
 void AccumulateWeightGradientRows(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,
                                   int64_t* g);
 void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,

@@ -203,7 +203,8 @@ TEST(QuantKernels, ConvInputGradientIsTheTransposeOfTheForward) {
     const Stage s = RandomConv(rng);
     const std::vector<int16_t> d = RandomErrors(s.out_count(), rng);
     std::vector<int64_t> dx(s.in_count());
-    InputGradient(s, d.data(), dx.data());
+    std::vector<int32_t> dcol(s.out_pixels());
+    InputGradientGroup(s, d.data(), 1, dcol.data(), dx.data());
     for (int ic = 0; ic < s.in_c; ++ic) {
       for (int iy = 0; iy < s.in_h; ++iy) {
         for (int ix = 0; ix < s.in_w; ++ix) {
@@ -234,7 +235,7 @@ TEST(QuantKernels, ConvWeightGradientMatchesDefinition) {
     std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels());
     Im2Col(s, x.data(), col.data());
     std::vector<int64_t> g(int64_t{s.out_c} * s.taps(), 7);  // accumulates onto what is there
-    AccumulateWeightGradient(s, d.data(), col.data(), g.data());
+    AccumulateWeightGradientRows(d.data(), col.data(), s.out_c, s.taps(), s.out_pixels(), g.data());
     for (int oc = 0; oc < s.out_c; ++oc) {
       for (int ic = 0; ic < s.in_c; ++ic) {
         for (int ky = 0; ky < s.kernel; ++ky) {
@@ -266,7 +267,7 @@ TEST(QuantKernels, WeightGradientIsExactWhereInt32WouldOverflow) {
   std::vector<uint8_t> col(4096, 255);
   std::vector<int16_t> d(4096, 32767);
   std::vector<int64_t> g(1, 0);
-  AccumulateWeightGradient(s, d.data(), col.data(), g.data());
+  AccumulateWeightGradientRows(d.data(), col.data(), s.out_c, s.taps(), s.out_pixels(), g.data());
   EXPECT_EQ(g[0], int64_t{4096} * 32767 * 255);
 }
 
