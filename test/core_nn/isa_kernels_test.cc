@@ -43,6 +43,7 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
                   table->affine && table->batch_norm_input_grad && table->scale && table->add)
           << IsaName(isa);
       EXPECT_EQ(table->max_pool_2x2 != nullptr, table->pool_vector > 0);
+      EXPECT_EQ(table->wgrad_blocks_for != nullptr && table->wgrad_kernel != nullptr, table->wgrad_channels > 0);
       EXPECT_EQ(table->max_pool_2x2_backward != nullptr, table->pool_vector > 0);
     } else {
       EXPECT_EQ(table, nullptr) << IsaName(isa);
@@ -150,6 +151,61 @@ TEST(IsaKernelsTest, TransposeMovesEveryValue) {
           for (int64_t i = 0; i < dst_stride; ++i) {
             const float expected = i < rows ? src[i * src_stride + j] : -5.0f;
             ASSERT_EQ(dst[j * dst_stride + i], expected) << rows << "x" << cols << " " << i << "," << j;
+          }
+        }
+      }
+    }
+  }
+}
+
+// The weight gradient's tile: sums over rows of pixels with their own offsets and
+// steps, R channels of which `channels` are written, against a double reference; the
+// same bits at every level (one fused multiply-add per pixel, in pixel order).
+TEST(IsaKernelsTest, WeightGradientTilesSumTheirPixelsInOrderAtEveryLevel) {
+  const int rows = 3, row_pixels = 5, x_step = 40, dy_step = 11;
+  const std::vector<int64_t> x_rows = {0, 250, 530}, dy_rows = {0, 70, 150};
+  const std::vector<float> x = Random(800, 3), dy = Random(240, 4);
+  std::vector<float> first;
+  for (const KernelTable* table : Tables()) {
+    if (table->wgrad_channels == 0) continue;
+    SCOPED_TRACE(IsaName(table->isa));
+    const int r_max = table->wgrad_channels;
+    ASSERT_LE(r_max, 16);
+    for (int row_vectors : {1, 2, 3, 6}) {
+      const int blocks = table->wgrad_blocks_for(row_vectors);
+      ASSERT_EQ(row_vectors % blocks, 0);
+      const WeightGradKernel kernel = table->wgrad_kernel(blocks);
+      ASSERT_NE(kernel, nullptr);
+      const int taps = 16 * blocks, out_stride = taps + 7;
+      for (int channels : {r_max, r_max - 3}) {
+        std::vector<float> out(r_max * out_stride, 42.0f);
+        kernel({x.data(), x_rows.data(), x_step, dy.data(), dy_rows.data(), dy_step, rows, row_pixels, out.data(),
+                out_stride, channels});
+        for (int r = 0; r < r_max; ++r) {
+          for (int t = 0; t < out_stride; ++t) {
+            if (r >= channels || t >= taps) {
+              ASSERT_EQ(out[r * out_stride + t], 42.0f) << "wrote outside the tile: " << r << "," << t;
+              continue;
+            }
+            double exact = 0.0, bound = 0.0;
+            for (int row = 0; row < rows; ++row) {
+              for (int p = 0; p < row_pixels; ++p) {
+                const double term = double{x[x_rows[row] + p * x_step + t]} * dy[dy_rows[row] + p * dy_step + r];
+                exact += term;
+                bound += std::abs(term);
+              }
+            }
+            ASSERT_NEAR(out[r * out_stride + t], exact, rows * row_pixels * 0x1.0p-24 * bound) << r << "," << t;
+          }
+        }
+        if (blocks == 1 && channels == r_max) {
+          // Rows every level writes: the first min(R) channels of one block.
+          std::vector<float> head;
+          for (int r = 0; r < 4; ++r) head.insert(head.end(), out.begin() + r * out_stride, out.begin() + r * out_stride + 16);
+          if (first.empty()) {
+            first = head;
+          } else {
+            EXPECT_EQ(head, first) << "another level summed in another order";
           }
         }
       }

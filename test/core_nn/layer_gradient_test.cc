@@ -111,6 +111,10 @@ std::vector<LayerCase> Cases() {
   // Rows of 35 and 22 outputs: the 16-wide stride-2 gather/scatter plus remainders.
   cases.push_back({"conv3x3_s2_p1_wide", Input({2, 5, 70}).Conv2d("c", 3, 3, 2, 1, false).Build()});
   cases.push_back({"conv5x5_s2_p2_wide", Input({1, 6, 44}).Conv2d("c", 4, 5, 2, 2, false).Build()});
+  // Kernel rows of whole 16-tap vectors: the direct weight gradient (conv2d.cc), with
+  // output channels that leave its last tile of channels partial.
+  cases.push_back({"conv3x3_s1_p1_cin16", Input({16, 5, 6}).Conv2d("c", 13, 3, 1, 1, false).Build()});
+  cases.push_back({"conv3x3_s2_p1_cin32_bias", Input({32, 7, 9}).Conv2d("c", 10, 3, 2, 1, true).Build()});
   cases.push_back({"conv1x1_s1_p0", Input({6, 3, 4}).Conv2d("c", 2, 1, 1, 0, true).Build()});
   cases.push_back({"bn_running", Input({3, 4, 5}).BatchNorm2d("bn").Build()});
   cases.push_back({"bn_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(), BatchNormMode::kBatchStatistics});

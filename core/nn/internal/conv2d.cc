@@ -131,6 +131,124 @@ Tensor::Storage& ThreadScratch(int slot, int64_t size) {
   return buffer;
 }
 
+// Whether the level's direct weight gradient runs this conv: every kernel row's taps
+// (kw, ci) must fill whole vectors (all Frontnet convs but features.0, cin 1).
+bool UsesDirectWeightGradient(const KernelTable& kernels, const ConvGeometry& g) {
+  return kernels.wgrad_channels > 0 && (int64_t{g.k} * g.cin) % 16 == 0;
+}
+
+// Whether the input gradient runs as a direct convolution (DirectInputGradient): the
+// direct kernels exist above the portable level, and a stride-1 conv's input gradient
+// is itself a stride-1 conv.
+bool UsesDirectInputGradient(const KernelTable& kernels, const ConvGeometry& g) {
+  return kernels.isa != Isa::kPortable && g.stride == 1 && g.pad <= g.k - 1;
+}
+
+// Offsets of the output rows' first pixels, for samples [0, batch) of `map` (hout rows
+// per sample, `stride` input rows apart, starting `pad` rows and columns inside the
+// border), from its sample 0's corner at (-pad, -pad).
+void RowOffsets(const PixelMajorActivation& map, int batch, int rows, int stride, int pad,
+                std::vector<int64_t>* offsets) {
+  const float* const origin = map.at(0, -pad, -pad);
+  offsets->resize(int64_t{batch} * rows);
+  for (int n = 0; n < batch; ++n) {
+    for (int r = 0; r < rows; ++r) (*offsets)[n * rows + r] = map.at(n, r * stride - pad, -pad) - origin;
+  }
+}
+
+// dW [cout][cin][k][k] from the pixel-major output gradient and a pixel-major copy of
+// x, in the level's tiles (WeightGradTileArgs). Why not im2col + GEMM: the copy of x
+// into columns cost nearly as much as the GEMM, and a pixel-major input holds every
+// kernel row's taps contiguously already. Each chunk of samples sums its pixels into
+// its own partial, and the partials are added in chunk order: the same bits with 1
+// or 2 threads.
+void DirectWeightGradient(const ConvGeometry& g, const Chunking& chunking, const BatchActivation& x,
+                          const PixelMajorActivation& dy, int threads, float* dw) {
+  const KernelTable& kernels = Kernels();
+  const int batch = dy.batch();
+  const int channels = kernels.wgrad_channels;
+  const int64_t row_taps = int64_t{g.k} * g.cin;
+  const int row_vectors = static_cast<int>(row_taps / 16);
+  const int blocks = kernels.wgrad_blocks_for(row_vectors);
+  const WeightGradKernel kernel = kernels.wgrad_kernel(blocks);
+  assert(kernel != nullptr && row_vectors % blocks == 0 && channels <= PixelMajorActivation::kReadSlack);
+  const int tiles_per_row = row_vectors / blocks;
+  const int channel_blocks = (g.cout + channels - 1) / channels;
+  const int64_t patch = g.patch();
+  const int64_t weight_size = g.cout * patch;
+
+  // (Reused across calls. The workers must see them through the pointers below, not
+  // as their own thread_locals.)
+  thread_local PixelMajorActivation padded;
+  thread_local std::vector<int64_t> x_row_buffer, dy_row_buffer;
+  thread_local Tensor::Storage partial_buffer;
+  ToPixelMajor(x, g.pad, &padded, threads);
+  RowOffsets(padded, batch, g.hout, g.stride, g.pad, &x_row_buffer);
+  RowOffsets(dy, batch, g.hout, 1, 0, &dy_row_buffer);
+  const float* const x_origin = padded.at(0, -g.pad, -g.pad);
+  const float* const dy_origin = dy.at(0, 0, 0);
+  const int64_t* const x_rows = x_row_buffer.data();
+  const int64_t* const dy_rows = dy_row_buffer.data();
+  const int64_t x_row_stride = padded.row_stride();
+  if (static_cast<int64_t>(partial_buffer.size()) < chunking.chunks * weight_size) {
+    partial_buffer.resize(chunking.chunks * weight_size);
+  }
+  // partial [chunk][cout][kh][kw][ci]: the taps in the input's order.
+  float* const partial = partial_buffer.data();
+  ParallelFor(chunking.chunks * channel_blocks, threads, [&](int64_t task) {
+    const int64_t chunk = task / channel_blocks;
+    const int co = static_cast<int>(task % channel_blocks) * channels;
+    const int64_t first_row = int64_t{chunking.begin(chunk)} * g.hout;
+    const int rows = (chunking.end(chunk, batch) - chunking.begin(chunk)) * g.hout;
+    for (int kh = 0; kh < g.k; ++kh) {
+      for (int t = 0; t < tiles_per_row; ++t) {
+        const int64_t tap = kh * row_taps + int64_t{t} * 16 * blocks;
+        kernel({x_origin + kh * x_row_stride + t * 16 * blocks, x_rows + first_row, int64_t{g.stride} * g.cin,
+                dy_origin + co, dy_rows + first_row, g.cout, rows, g.wout,
+                partial + chunk * weight_size + co * patch + tap, patch, std::min(channels, g.cout - co)});
+      }
+    }
+  });
+  // Per output channel: the chunks' partials added in chunk order into chunk 0's,
+  // then [kh][kw][ci] -> [ci][kh][kw].
+  const int taps = g.k * g.k;
+  ParallelFor(g.cout, threads, [&](int64_t co) {
+    float* sum = partial + co * patch;
+    for (int64_t c = 1; c < chunking.chunks; ++c) kernels.add(sum + c * weight_size, patch, sum);
+    float* dst = dw + co * patch;
+    for (int t = 0; t < taps; ++t) {
+      for (int ci = 0; ci < g.cin; ++ci) dst[int64_t{ci} * taps + t] = sum[int64_t{t} * g.cin + ci];
+    }
+  });
+}
+
+// dx of a stride-1 conv as the direct convolution of dy (padded by k - 1 - pad) with
+// the weights flipped in space and with input and output channels swapped: the
+// forward's fast kernels, with no col2im and no zeroing of dx.
+void DirectInputGradient(const LayerSpec& spec, const float* weight, const PixelMajorActivation& dy,
+                         BatchActivation* dx, int threads) {
+  const int cin = spec.input.c, cout = spec.output.c, k = spec.kernel;
+  LayerSpec transposed;
+  transposed.kind = LayerKind::kConv2d;
+  transposed.input = spec.output;
+  transposed.output = spec.input;
+  transposed.kernel = k;
+  transposed.padding = k - 1 - spec.padding;
+  assert(spec.stride == 1 && dy.pad() == transposed.padding);
+  thread_local Tensor::Storage flipped;
+  thread_local PackedConvWeights packed;
+  flipped.resize(int64_t{cin} * cout * k * k);
+  for (int co = 0; co < cout; ++co) {
+    for (int ci = 0; ci < cin; ++ci) {
+      const float* src = weight + (int64_t{co} * cin + ci) * k * k;
+      float* dst = flipped.data() + (int64_t{ci} * cout + co) * k * k;
+      for (int t = 0; t < k * k; ++t) dst[k * k - 1 - t] = src[t];
+    }
+  }
+  packed.Pack(transposed, flipped.data());
+  DirectConv(transposed, packed, nullptr, {}, dy, dx, threads);
+}
+
 }  // namespace
 
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
@@ -197,9 +315,22 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   const int batch = dy.batch();
   const Chunking chunking(batch, g.out_pixels(), 512, 4);
   const int64_t dy_channel = dy.per_channel();
-  const bool weight_grad = needs_.weight_grad;
-  const bool input_grad = needs_.input_grad && dx != nullptr;
-  assert((!weight_grad || x.batch() == batch) && "weight gradient needs the forward input");
+  const KernelTable& kernels = Kernels();
+  const bool direct_weight_grad = needs_.weight_grad && UsesDirectWeightGradient(kernels, g);
+  const bool direct_input_grad = needs_.input_grad && dx != nullptr && UsesDirectInputGradient(kernels, g);
+  // What is left for im2col + GEMM (and col2im) below.
+  const bool weight_grad = needs_.weight_grad && !direct_weight_grad;
+  const bool input_grad = needs_.input_grad && dx != nullptr && !direct_input_grad;
+  assert((!needs_.weight_grad || x.batch() == batch) && "weight gradient needs the forward input");
+  if (direct_weight_grad || direct_input_grad) {
+    thread_local PixelMajorActivation dy_pm;
+    ToPixelMajor(dy, direct_input_grad ? g.k - 1 - g.pad : 0, &dy_pm, ctx.threads);
+    if (direct_weight_grad) {
+      weight_grad_.Resize(params_->weight.shape());
+      DirectWeightGradient(g, chunking, x, dy_pm, ctx.threads, weight_grad_.data());
+    }
+    if (direct_input_grad) DirectInputGradient(spec_, params_->weight.data(), dy_pm, dx, ctx.threads);
+  }
   if (input_grad) {
     dx->Resize(batch, spec_.input);
     dx->SetZero();
@@ -212,9 +343,8 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
     partial_buffer.resize(chunking.chunks * weight_size);
   }
   float* const partial = partial_buffer.data();
-  const KernelTable& kernels = Kernels();
   const float* w = params_->weight.data();
-  ParallelFor(chunking.chunks, ctx.threads, [&](int64_t chunk) {
+  ParallelFor(weight_grad || input_grad ? chunking.chunks : 0, ctx.threads, [&](int64_t chunk) {
     const int n0 = chunking.begin(chunk);
     const int n1 = chunking.end(chunk, batch);
     const int cols = static_cast<int>((n1 - n0) * g.out_pixels());

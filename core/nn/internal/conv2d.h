@@ -1,9 +1,11 @@
 #pragma once
 // 2-D convolution (square kernel, any stride and zero padding, optional bias).
-// Forward runs the direct AVX-512 kernels of core/nn/internal/conv_kernels.h where the build
-// has them, else im2col + Eigen GEMM over chunks of samples. Backward is im2col +
-// GEMM per chunk (weight gradient: dY col^T; input gradient: col2im(W^T dY)),
-// recomputing im2col instead of keeping it.
+// Above the portable CPU level the forward runs the direct kernels of
+// core/nn/internal/conv_kernels.h; so does the backward where it can: the weight
+// gradient from pixel-major x and dy when a kernel row's taps fill whole vectors,
+// and a stride-1 conv's input gradient as the direct conv of dy with the flipped
+// weights. The rest (and the portable level) is im2col + Eigen GEMM per chunk of
+// samples (weight gradient: dY col^T; input gradient: col2im(W^T dY)).
 
 #include <vector>
 

@@ -165,7 +165,7 @@ void PixelMajorActivation::Resize(int batch, FeatureShape shape, int pad) {
   batch_ = batch;
   shape_ = shape;
   pad_ = pad;
-  data_.resize(batch * sample_stride());
+  data_.resize(batch * sample_stride() + kReadSlack);
   if (pad == 0) return;
   const int64_t row = row_stride();
   const int64_t border = pad * pixel_stride();

@@ -34,9 +34,13 @@ namespace nanotune::nn {
 
 // Feature maps stored pixel-major, (N, H + 2 pad, W + 2 pad, C), with a zero border
 // of `pad` pixels around each map. The border is zero after every Resize; kernels
-// write only the interior, so it stays zero when a buffer is reused.
+// write only the interior, so it stays zero when a buffer is reused. Kernels may read
+// up to kReadSlack floats past the last pixel (the weight gradient's last tile of
+// channels), which the buffer holds.
 class PixelMajorActivation {
  public:
+  static constexpr int64_t kReadSlack = 16;
+
   // The interior's contents are unspecified afterwards.
   void Resize(int batch, FeatureShape shape, int pad);
 

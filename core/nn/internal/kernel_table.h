@@ -37,6 +37,25 @@ struct TileArgs {
 };
 using TileKernel = void (*)(const TileArgs&);
 
+// One tile of a convolution's weight gradient (conv2d.cc), summed over pixels from
+// pixel-major input and output gradient: for R output channels r and 16 * B
+// consecutive taps t of one kernel row (taps (kw, ci), contiguous in the input),
+// out[r * out_stride + t] = sum over the pixels p, in order, of dy[p][r] * x[p][t].
+struct WeightGradTileArgs {
+  const float* x;               // the tile's first tap, for the pixel at offset 0
+  const int64_t* x_rows;        // per output row: where its first pixel's taps start, from x
+  int64_t x_step;               // floats between neighbouring pixels of a row in x
+  const float* dy;              // the tile's first channel, for the pixel at offset 0
+  const int64_t* dy_rows;       // per output row: where its first pixel's gradient starts
+  int64_t dy_step;              // floats between neighbouring pixels of a row in dy
+  int rows;
+  int row_pixels;
+  float* out;
+  int64_t out_stride;
+  int channels;                 // valid output channels (<= R): the rows of out written
+};
+using WeightGradKernel = void (*)(const WeightGradTileArgs&);
+
 // C = op(A) op(B), all row-major: C is m x n (leading dimension ldc), op(A) m x k,
 // op(B) k x n; a transposed operand is stored as its transpose (A as k x m).
 struct GemmArgs {
@@ -71,6 +90,14 @@ struct KernelTable {
   int (*blocks_for)(int cout);
   int (*max_tile_units)(int blocks, int window_pixels);
   TileKernel (*tile_kernel)(int blocks, int window_pixels, int units);
+
+  // Direct weight gradient: tiles of wgrad_channels (R) output channels x 16 * B taps,
+  // B = wgrad_blocks_for(a kernel row's taps / 16) (a divisor of it); the kernel reads
+  // R channels of dy per pixel, so past the last channel it reads R - 1 more floats.
+  // wgrad_channels 0: the level has none (im2col + GEMM).
+  int wgrad_channels;
+  int (*wgrad_blocks_for)(int row_vectors);
+  WeightGradKernel (*wgrad_kernel)(int blocks);
 
   // dst[j * dst_stride + i] = src[i * src_stride + j] for i < rows, j < cols.
   void (*transpose)(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride);

@@ -16,6 +16,7 @@ namespace {
 
 struct Avx512Ops {
   using Vec = __m512;
+  static constexpr int kLanes = 16;
   static Vec Zero() { return _mm512_setzero_ps(); }
   static Vec Load(const float* p) { return _mm512_loadu_ps(p); }
   static Vec Broadcast(const float* p) { return _mm512_set1_ps(*p); }
@@ -33,6 +34,21 @@ struct Avx512Ops {
   static constexpr int MaxTileUnits(int blocks, int window_pixels) { return WideTileUnits(blocks, window_pixels); }
 };
 using Tiles = ConvTiles<Avx512Ops>;
+
+// Weight-gradient tiles of 8 channels x 16 B taps: 8 B accumulators, B inputs and one
+// broadcast in the 32 registers; three blocks (every 3x3 kernel row of 16 c channels)
+// load 11 vectors per 24 multiply-adds.
+using WeightGradTile = WeightGradTiles<Avx512Ops>;
+constexpr int kWeightGradChannels = 8;
+int WeightGradBlocksFor(int row_vectors) { return row_vectors % 3 == 0 ? 3 : row_vectors % 2 == 0 ? 2 : 1; }
+WeightGradKernel WeightGradKernelFor(int blocks) {
+  switch (blocks) {
+    case 1: return &WeightGradTile::Tile<1, kWeightGradChannels>;
+    case 2: return &WeightGradTile::Tile<2, kWeightGradChannels>;
+    case 3: return &WeightGradTile::Tile<3, kWeightGradChannels>;
+    default: return nullptr;
+  }
+}
 
 // 16 x 16 blocks through registers (partial blocks with masked loads and stores).
 void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
@@ -185,6 +201,9 @@ constexpr KernelTable MakeTable() {
   table.blocks_for = &WideBlocksFor;
   table.max_tile_units = &Tiles::MaxUnits;
   table.tile_kernel = &Tiles::For;
+  table.wgrad_channels = kWeightGradChannels;
+  table.wgrad_blocks_for = &WeightGradBlocksFor;
+  table.wgrad_kernel = &WeightGradKernelFor;
   table.transpose = &Transpose;
   table.gather_even = &GatherEven;
   table.scatter_add_even = &ScatterAddEven;
