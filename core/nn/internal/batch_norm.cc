@@ -1,5 +1,6 @@
 #include "core/nn/internal/batch_norm.h"
 
+#include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <stdexcept>
@@ -68,8 +69,12 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
     }
     const float scale = params_->weight[c] * invstd_[c];
     const float shift = params_->bias[c] - mean_[c] * scale;
-    kernels.affine(in.data(), scale, shift, fused_relu_, m, out.data());
-    if (keep_mask) PackPositive(out.data(), m, relu_mask_.row(c));
+    // Block by block, so that the mask reads the outputs while they are in cache.
+    for (int64_t i = 0; i < m; i += kReductionBlock) {
+      const int64_t len = std::min(kReductionBlock, m - i);
+      kernels.affine(in.data() + i, scale, shift, fused_relu_, len, out.data() + i);
+      if (keep_mask) PackPositive(out.data() + i, len, relu_mask_.row(c) + i / 64);
+    }
   });
 }
 
@@ -90,27 +95,32 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
   if (needs_.bias_grad) bias_grad_.Resize(params_->bias.shape());
   const KernelTable& kernels = Kernels();
   ParallelFor(channels, ctx.threads, [&](int64_t c) {
-    Eigen::Map<Eigen::ArrayXf> g(g_buffer->channel(c), m);
-    if (fused_relu_) {
-      ApplyMask(relu_mask_.row(c), dy.channel(c), 1.0f, m, g.data());
-    } else {
-      g = Eigen::Map<const Eigen::ArrayXf>(dy.channel(c), m);
-    }
+    float* const g = g_buffer->channel(c);
     const float mean = mean_[c];
     const float invstd = invstd_[c];
-    const double sum_g = Sum(g.data(), m);
-    const double sum_g_xhat = need_xhat ? SumProductDeviations(g.data(), x.channel(c), mean, m) * invstd : 0.0;
+    const float scale = params_->weight[c] * invstd;
+    // One pass in blocks of kReductionBlock: the masked gradient, its sums (the block
+    // sums the reductions of reductions.h would form, added in the same order) and,
+    // with running statistics, dx = scale * g while the block is in cache.
+    double sum_g = 0.0, sum_g_dev = 0.0;
+    for (int64_t i = 0; i < m; i += kReductionBlock) {
+      const int64_t len = std::min(kReductionBlock, m - i);
+      if (fused_relu_) {
+        ApplyMask(relu_mask_.row(c) + i / 64, dy.channel(c) + i, 1.0f, len, g + i);
+      } else {
+        std::copy(dy.channel(c) + i, dy.channel(c) + i + len, g + i);
+      }
+      sum_g += Sum(g + i, len);
+      if (need_xhat) sum_g_dev += SumProductDeviations(g + i, x.channel(c) + i, mean, len);
+      if (input_grad && !batch_stats) kernels.scale(scale, len, g + i);
+    }
+    const double sum_g_xhat = sum_g_dev * invstd;
     if (needs_.bias_grad) bias_grad_[c] = static_cast<float>(sum_g);
     if (needs_.weight_grad) weight_grad_[c] = static_cast<float>(sum_g_xhat);
-    if (!input_grad) return;
-    const float scale = params_->weight[c] * invstd;
-    if (!batch_stats) {
-      kernels.scale(scale, m, g.data());
-      return;
-    }
+    if (!input_grad || !batch_stats) return;
     const float mean_g = static_cast<float>(sum_g / m);
     const float mean_g_xhat = static_cast<float>(sum_g_xhat / m);
-    kernels.batch_norm_input_grad({x.channel(c), m, mean, invstd, scale, mean_g, mean_g_xhat}, g.data());
+    kernels.batch_norm_input_grad({x.channel(c), m, mean, invstd, scale, mean_g, mean_g_xhat}, g);
   });
 }
 

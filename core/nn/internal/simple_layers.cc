@@ -81,6 +81,20 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
             }
           }
           const int vector_end = ow;
+          const int tail = out.w - vector_end;
+          if (tail > 0 && kernels.pool_vector == 16) {
+            // The row's last outputs through the vector kernel too, on 16-output rows
+            // padded with -inf (which never wins): the same values and codes, without
+            // the scalar loop and its one-at-a-time index writes.
+            alignas(64) float t0[32], t1[32], t_out[16];
+            std::fill(std::copy(r0 + 2 * vector_end, r0 + 2 * out.w, t0), t0 + 32, -std::numeric_limits<float>::infinity());
+            std::fill(std::copy(r1 + 2 * vector_end, r1 + 2 * out.w, t1), t1 + 32, -std::numeric_limits<float>::infinity());
+            uint32_t tail_codes;
+            kernels.max_pool_2x2(t0, t1, 16, t_out, &tail_codes);
+            std::copy(t_out, t_out + tail, o + vector_end);
+            if (keep) indices.PutMany(tail_codes & ((uint64_t{1} << (2 * tail)) - 1), tail);
+            continue;
+          }
           for (; ow < out.w; ++ow) {
             const float a = r0[2 * ow], b = r0[2 * ow + 1], cc = r1[2 * ow], d = r1[2 * ow + 1];
             const float top = b > a ? b : a, bottom = d > cc ? d : cc;
@@ -147,6 +161,17 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
           if (vector_outputs > 0) {
             for (int q = 0; q < vector_outputs / 16; ++q) codes[q] = static_cast<uint32_t>(indices.NextMany(16));
             kernels.max_pool_2x2_backward(codes, go, vector_outputs, r0, r1);
+          }
+          const int tail = out.w - ow;
+          if (tail > 0 && kernels.pool_vector == 16) {
+            // The row's last outputs through the vector kernel, on padded 16-output rows.
+            alignas(64) float t0[32], t1[32], t_g[16] = {};
+            std::copy(go + ow, go + out.w, t_g);
+            const uint32_t tail_codes = static_cast<uint32_t>(indices.NextMany(tail));
+            kernels.max_pool_2x2_backward(&tail_codes, t_g, 16, t0, t1);
+            std::copy(t0, t0 + 2 * tail, r0 + 2 * ow);
+            std::copy(t1, t1 + 2 * tail, r1 + 2 * ow);
+            continue;
           }
           for (int k = ow; k < out.w; ++k) row_indices[k] = static_cast<uint8_t>(indices.Next());
           for (; ow < out.w; ++ow) {
