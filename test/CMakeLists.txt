@@ -95,8 +95,9 @@ if(NANOTUNE_BUILD_FUZZERS)
   add_subdirectory(fuzz)
 endif()
 
-# The kernels' suites (float, and quant's integer ones) once more per lower CPU level,
-# and the float kernel units' symbol check (cmake/NanotuneIsa.cmake).
-nanotune_isa_tests(nanotune_nn test_core_nn test_core_train test_quant)
+# The whole GoogleTest suite once more per lower CPU level (NANOTUNE_ISA set; the
+# executable the apps and services suites run inherits it), and the float kernel
+# units' symbol check (cmake/NanotuneIsa.cmake).
+nanotune_isa_tests(nanotune_nn ${NANOTUNE_TEST_SUITES})
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 namespace nanotune::experiments {
 namespace {
@@ -61,7 +62,9 @@ TEST(SummaryTest, MeansAndIntervalsOverRunsWithEnvironmentAveragedPerRun) {
 }
 
 TEST(SummaryTest, SkippedAndDegenerateRunsAreCounted) {
-  const Experiment e = MakeExperiment(ExperimentKind::kLosses, {.quick = true});
+  GridOptions quick;
+  quick.quick = true;
+  const Experiment e = MakeExperiment(ExperimentKind::kLosses, quick);
   RunSettings unknown;
   unknown.labels = data::LabelSetup::kScUnknown;
   unknown.dt_s = 2.0;
@@ -79,7 +82,7 @@ TEST(SummaryTest, SkippedAndDegenerateRunsAreCounted) {
   EXPECT_NEAR(groups[0].mae.mean, 0.6, 1e-12);
   ASSERT_EQ(groups[0].skip_reasons.size(), 1u);
 
-  const fs::path dir = fs::temp_directory_path() / "nanotune_summary_test";
+  const fs::path dir = fs::temp_directory_path() / ("nanotune_summary_test_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   std::ostringstream log;

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/dnn.hpp>
+#include <unistd.h>
 
 #include "core/nn/network.h"
 #include "core/nn/onnx_io.h"
@@ -73,7 +74,7 @@ TEST(NetworkReferenceTest, OpenCvOnOurExportAgreesWithOurForward) {
       layer.running_var[i] = 1.0f + 0.1f * static_cast<float>(i % 5);
     }
   }
-  const std::string path = ::testing::TempDir() + "/nanotune_network_export.onnx";
+  const std::string path = ::testing::TempDir() + "/nanotune_network_export_" + std::to_string(::getpid()) + ".onnx";
   std::remove(path.c_str());
   ExportOnnx(model, path);
   Network network(model);

@@ -23,6 +23,7 @@
 #include <gtest/gtest.h>
 #include <onnx/checker.h>
 #include <onnx/onnx_pb.h>
+#include <unistd.h>
 
 #include "test/core_nn/reference_inputs_util.h"
 
@@ -32,7 +33,10 @@ namespace {
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 
-std::string TempPath(const std::string& name) { return ::testing::TempDir() + "/nanotune_onnx_" + name; }
+// Per process: ctest runs this suite at several CPU levels at once.
+std::string TempPath(const std::string& name) {
+  return ::testing::TempDir() + "/nanotune_onnx_" + std::to_string(::getpid()) + "_" + name;
+}
 
 onnx::ModelProto LoadProto(const std::string& path) {
   std::ifstream in(path, std::ios::binary);

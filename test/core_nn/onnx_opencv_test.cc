@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 #include <opencv2/dnn.hpp>
+#include <unistd.h>
 
 #include "core/nn/onnx_io.h"
 #include "test/core_nn/reference_inputs_util.h"
@@ -39,7 +40,7 @@ TEST(OnnxOpenCvTest, SharedModelReproducesPyTorchReference) {
 }
 
 TEST(OnnxOpenCvTest, ExportedModelGivesSameOutputsAsSharedModel) {
-  const std::string path = ::testing::TempDir() + "/nanotune_onnx_opencv_export.onnx";
+  const std::string path = ::testing::TempDir() + "/nanotune_onnx_opencv_export_" + std::to_string(::getpid()) + ".onnx";
   ExportOnnx(ImportOnnx(test_data::SharedModelPath()), path);
   const cv::Mat shared = RunOpenCv(test_data::SharedModelPath());
   const cv::Mat exported = RunOpenCv(path);

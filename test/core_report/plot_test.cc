@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <unistd.h>
 
 namespace nanotune::report {
 namespace {
@@ -76,7 +77,7 @@ TEST(PlotTest, LinePlotHasTheRequestedSizeAndDrawsEverySeries) {
 }
 
 TEST(PlotTest, WritesAPngOfThatSize) {
-  const fs::path dir = fs::temp_directory_path() / "nanotune_plot_test";
+  const fs::path dir = fs::temp_directory_path() / ("nanotune_plot_test_" + std::to_string(::getpid()));
   fs::create_directories(dir);
   const std::string path = (dir / "plot.png").string();
   LinePlotOptions options;

@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 namespace nanotune::report {
 namespace {
@@ -42,7 +43,7 @@ TEST(CsvTest, LinesCutShortAreDropped) {
 }
 
 TEST(CsvTest, AtomicWriteAndAppend) {
-  const fs::path dir = fs::temp_directory_path() / "nanotune_csv_test";
+  const fs::path dir = fs::temp_directory_path() / ("nanotune_csv_test_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   const std::string path = (dir / "t.csv").string();

@@ -6,6 +6,7 @@
 #include <string>
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include "gapmodel/run_inputs.h"
 
@@ -50,7 +51,7 @@ TEST(ChipTest, UnknownBuiltinNamesTheValue) {
 class ChipFileTest : public ::testing::Test {
  protected:
   std::string Write(const std::string& name, const std::string& text) {
-    const auto path = std::filesystem::temp_directory_path() / ("nanotune_chip_test_" + name);
+    const auto path = std::filesystem::temp_directory_path() / ("nanotune_chip_test_" + std::to_string(::getpid()) + "_" + name);
     std::ofstream(path) << text;
     paths_.push_back(path);
     return path.string();

@@ -9,6 +9,7 @@
 #include <random>
 
 #include <opencv2/dnn.hpp>
+#include <unistd.h>
 
 #include "core/data/frame_tensor.h"
 #include "core/nn/network.h"
@@ -86,7 +87,7 @@ TEST(Quantizer, QuantizedInferenceStaysNearTheFloatModel) {
 TEST(Quantizer, DequantizedExportIsReadByOpenCv) {
   const nn::Model model = ShippedModel();
   const nn::Model dequantized = Dequantize(Quantize(model, Frames(8, 3)), model.spec);
-  const std::string path = ::testing::TempDir() + "/quant_dequantized.onnx";
+  const std::string path = ::testing::TempDir() + "/quant_dequantized_" + std::to_string(::getpid()) + ".onnx";
   nn::ExportOnnx(dequantized, path);
   cv::dnn::Net net = cv::dnn::readNetFromONNX(path);
   const std::vector<cv::Mat> frames = Frames(2, 4);
@@ -114,7 +115,7 @@ TEST(IntModelFile, RoundTripsBitForBit) {
     EXPECT_EQ(back.stages[s].multiplier, q.stages[s].multiplier);
     EXPECT_EQ(back.stages[s].out_exp, q.stages[s].out_exp);
   }
-  const std::string path = ::testing::TempDir() + "/quant_roundtrip.ntq";
+  const std::string path = ::testing::TempDir() + "/quant_roundtrip_" + std::to_string(::getpid()) + ".ntq";
   SaveIntModel(q, path, true);
   EXPECT_EQ(SerializeIntModel(LoadIntModel(path)), bytes);
   EXPECT_THROW(SaveIntModel(q, path, false), std::runtime_error);  // exists, no overwrite

@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include "services/command_auth.h"
 
@@ -73,7 +74,7 @@ TEST(CommandAuth, ForgedStaleReplayedAndUnsignedCommandsAreRejected) {
 }
 
 TEST(CommandAuth, KeyFileMustBeOwnerOnlyAndLongEnough) {
-  const std::string path = ::testing::TempDir() + "/nanotune_key_test";
+  const std::string path = ::testing::TempDir() + "/nanotune_key_test_" + std::to_string(::getpid());
   std::filesystem::remove(path);
   { std::ofstream(path) << "0123456789abcdef0123\n"; }
   chmod(path.c_str(), 0644);

@@ -12,6 +12,7 @@
 
 #include <gtest/gtest.h>
 #include <lcm/lcm-cpp.hpp>
+#include <unistd.h>
 
 #include "core/data/flight.h"
 #include "core/sim/simulator.h"
@@ -22,7 +23,7 @@ namespace nanotune::services::testing {
 inline std::string ShippedModel() { return std::string(NANOTUNE_SOURCE_DIR) + "/models/frontnet_sim.onnx"; }
 
 inline std::string FreshDir(const std::string& name) {
-  const std::string dir = ::testing::TempDir() + "/nanotune_daemon_" + name;
+  const std::string dir = ::testing::TempDir() + "/nanotune_daemon_" + name + "_" + std::to_string(::getpid());
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
   return dir;

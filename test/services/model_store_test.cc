@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include "core/nn/model_spec.h"
 #include "services/model_store.h"
@@ -14,7 +15,7 @@ namespace {
 namespace fs = std::filesystem;
 
 std::string FreshDir(const std::string& name) {
-  const std::string dir = ::testing::TempDir() + "/nanotune_store_" + name;
+  const std::string dir = ::testing::TempDir() + "/nanotune_store_" + name + "_" + std::to_string(::getpid());
   fs::remove_all(dir);
   return dir;
 }
