@@ -17,6 +17,11 @@
 namespace nanotune::nn {
 namespace {
 
+// The first n lanes of 8 (n <= 0: none, n >= 8: all), as a maskload/maskstore mask.
+inline __m256i FirstLanes(int n) {
+  return _mm256_cmpgt_epi32(_mm256_set1_epi32(n), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+}
+
 // 16 lanes as two 8-lane registers: the weights keep the AVX-512 level's packing.
 struct Avx2Ops {
   struct Vec {
@@ -39,11 +44,8 @@ struct Avx2Ops {
       _mm256_storeu_ps(p, v.lo);
       _mm256_storeu_ps(p + 8, v.hi);
     } else if (lanes > 0) {
-      const __m256i n = _mm256_set1_epi32(lanes);
-      const __m256i lo = _mm256_cmpgt_epi32(n, _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-      const __m256i hi = _mm256_cmpgt_epi32(n, _mm256_setr_epi32(8, 9, 10, 11, 12, 13, 14, 15));
-      _mm256_maskstore_ps(p, lo, v.lo);
-      _mm256_maskstore_ps(p + 8, hi, v.hi);
+      _mm256_maskstore_ps(p, FirstLanes(lanes), v.lo);
+      _mm256_maskstore_ps(p + 8, FirstLanes(lanes - 8), v.hi);
     }
   }
   // 16 registers: 2 R B accumulators, 2 B weights and one broadcast input. (Four
@@ -76,13 +78,25 @@ WeightGradKernel WeightGradKernelFor(int blocks) {
   return blocks == 1 ? &WeightGradTile::Tile<2, kWeightGradChannels> : nullptr;
 }
 
-// 8 x 8 blocks through registers; the edges one value at a time.
+// 8 x 8 blocks through registers, partial blocks with masked loads and stores (the
+// direct convolution's tiles are 6 pixels wide, and feature rows 5, 10, 20 or 40).
 void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
-  const int full_rows = rows / 8 * 8, full_cols = cols / 8 * 8;
-  for (int i0 = 0; i0 < full_rows; i0 += 8) {
-    for (int j0 = 0; j0 < full_cols; j0 += 8) {
+  if (rows == 1 || cols == 1) {  // a strided copy (one channel, or one pixel)
+    for (int i = 0; i < rows; ++i) {
+      for (int j = 0; j < cols; ++j) dst[j * dst_stride + i] = src[i * src_stride + j];
+    }
+    return;
+  }
+  for (int i0 = 0; i0 < rows; i0 += 8) {
+    const int block_rows = rows - i0 < 8 ? rows - i0 : 8;
+    const __m256i row_mask = FirstLanes(block_rows);
+    for (int j0 = 0; j0 < cols; j0 += 8) {
+      const int block_cols = cols - j0 < 8 ? cols - j0 : 8;
+      const __m256i col_mask = FirstLanes(block_cols);
       __m256 r[8], t[8];
-      for (int i = 0; i < 8; ++i) r[i] = _mm256_loadu_ps(src + (i0 + i) * src_stride + j0);
+      for (int i = 0; i < 8; ++i) {
+        r[i] = i < block_rows ? _mm256_maskload_ps(src + (i0 + i) * src_stride + j0, col_mask) : _mm256_setzero_ps();
+      }
       for (int i = 0; i < 4; ++i) {
         t[2 * i] = _mm256_unpacklo_ps(r[2 * i], r[2 * i + 1]);
         t[2 * i + 1] = _mm256_unpackhi_ps(r[2 * i], r[2 * i + 1]);
@@ -97,11 +111,8 @@ void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* 
         t[j] = _mm256_permute2f128_ps(r[j], r[j + 4], 0x20);
         t[j + 4] = _mm256_permute2f128_ps(r[j], r[j + 4], 0x31);
       }
-      for (int j = 0; j < 8; ++j) _mm256_storeu_ps(dst + (j0 + j) * dst_stride + i0, t[j]);
+      for (int j = 0; j < block_cols; ++j) _mm256_maskstore_ps(dst + (j0 + j) * dst_stride + i0, row_mask, t[j]);
     }
-  }
-  for (int i = 0; i < rows; ++i) {
-    for (int j = i < full_rows ? full_cols : 0; j < cols; ++j) dst[j * dst_stride + i] = src[i * src_stride + j];
   }
 }
 
