@@ -115,6 +115,9 @@ std::vector<LayerCase> Cases() {
   // output channels that leave its last tile of channels partial.
   cases.push_back({"conv3x3_s1_p1_cin16", Input({16, 5, 6}).Conv2d("c", 13, 3, 1, 1, false).Build()});
   cases.push_back({"conv3x3_s2_p1_cin32_bias", Input({32, 7, 9}).Conv2d("c", 10, 3, 2, 1, true).Build()});
+  // Maps one pixel high or wide: stride 2's input gradient has parity classes with no pixels.
+  cases.push_back({"conv3x3_s2_p1_one_row", Input({2, 1, 6}).Conv2d("c", 3, 3, 2, 1, false).Build()});
+  cases.push_back({"conv3x3_s2_p1_one_column", Input({2, 5, 1}).Conv2d("c", 3, 3, 2, 1, false).Build()});
   cases.push_back({"conv1x1_s1_p0", Input({6, 3, 4}).Conv2d("c", 2, 1, 1, 0, true).Build()});
   cases.push_back({"bn_running", Input({3, 4, 5}).BatchNorm2d("bn").Build()});
   cases.push_back({"bn_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(), BatchNormMode::kBatchStatistics});
