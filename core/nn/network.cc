@@ -91,12 +91,13 @@ Tensor NetworkImpl::Predict(const Tensor& images) {
 BatchActivation& NetworkImpl::RunInference(const Tensor& images, size_t end_step) {
   const LayerContext ctx = Context(false, 0);
   const auto& specs = model_.spec.layers;
-  if (packed_version_ != parameters_version_) {
+  if (packed_.size() != specs.size()) {
     packed_.resize(specs.size());
-    for (size_t i = 0; i < specs.size(); ++i) {
-      if (specs[i].kind == LayerKind::kConv2d) packed_[i].Pack(specs[i], model_.layers[i].weight.data());
-    }
-    packed_version_ = parameters_version_;
+    repack_.assign(specs.size(), true);
+  }
+  for (size_t i = 0; i < specs.size(); ++i) {
+    if (repack_[i] && specs[i].kind == LayerKind::kConv2d) packed_[i].Pack(specs[i], model_.layers[i].weight.data());
+    repack_[i] = false;
   }
   // Convolutions and max-pools run pixel-major on the direct kernels, every other
   // layer channel-major on its own Forward. A pixel-major output carries the zero
@@ -276,13 +277,13 @@ void NetworkImpl::Backward(const Tensor& output_grad) {
 }
 
 std::vector<TrainedParameter> NetworkImpl::TrainedParameters() {
-  ++parameters_version_;  // the caller may change the values: Predict repacks
   std::vector<TrainedParameter> result;
   for (size_t i = 0; i < layers_.size(); ++i) {
     Layer& layer = *layers_[i];
     const std::string& name = model_.spec.layers[i].name;
     if (layer.backward_needs().weight_grad) {
       result.push_back({name + ".weight", &model_.layers[i].weight, &layer.weight_grad()});
+      if (i < repack_.size()) repack_[i] = true;  // the caller may change them: Predict repacks
     }
     if (layer.backward_needs().bias_grad) {
       result.push_back({name + ".bias", &model_.layers[i].bias, &layer.bias_grad()});

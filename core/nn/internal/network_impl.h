@@ -65,10 +65,10 @@ class NetworkImpl {
   BatchActivation scratch_[2];
   BatchActivation grad_[2];
 
-  // Inference state. Conv weights are packed for the direct kernels at the first
-  // Predict after TrainedParameters() (the only way to change them) was last called.
-  uint64_t parameters_version_ = 0;
-  uint64_t packed_version_ = ~uint64_t{0};
+  // Inference state. A conv's weights are packed for the direct kernels at the first
+  // Predict, and again after TrainedParameters() (the only way to change them) handed
+  // them out: frozen layers are packed once, not at every training step.
+  std::vector<bool> repack_;                             // per layer
   std::vector<PackedConvWeights> packed_;                // per layer; empty unless a conv
   std::vector<PixelMajorActivation> predict_pixel_major_;  // per step output (+ the input)
   BatchActivation predict_channel_major_[2];

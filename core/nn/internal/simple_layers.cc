@@ -217,19 +217,31 @@ void Dropout::Forward(const BatchActivation& x, BatchActivation* y, const LayerC
   const uint64_t threshold = static_cast<uint64_t>(static_cast<double>(p) * (1u << 24));
   const int64_t features = x.shape().count();
   const int batch = x.batch();
-  mask_.Resize(1, features * batch, 1);
-  uint64_t* mask = mask_.row(0);
+  const int64_t count = features * batch;
+  mask_.Resize(1, count, 1);
+  uint64_t* const mask = mask_.row(0);
+  const float* const in = x.data();
+  float* const out = y->data();
   const uint64_t base = Mix64(ctx.dropout_seed ^ Mix64(ctx.step));
-  for (int64_t f = 0; f < features; ++f) {
-    // Feature-major layout (F, N): element (f, n) at f * batch + n.
-    for (int n = 0; n < batch; ++n) {
-      const int64_t i = f * batch + n;
-      const uint64_t h = Mix64(base ^ Mix64((uint64_t(n) << 32) | uint64_t(f)));
-      const bool kept = (h >> 40) >= threshold;
-      if (kept) PackedBits::Set(mask, i, 1, 1);
-      y->data()[i] = kept ? x.data()[i] * scale : 0.0f;
+  // Each element's hash is its own, so the mask is built a word at a time, in parallel.
+  const int64_t words = (count + 63) / 64;
+  constexpr int64_t kWordsPerTask = 16;
+  ParallelFor((words + kWordsPerTask - 1) / kWordsPerTask, ctx.threads, [&](int64_t task) {
+    const int64_t word_end = std::min(words, (task + 1) * kWordsPerTask);
+    for (int64_t w = task * kWordsPerTask; w < word_end; ++w) {
+      uint64_t word = 0;
+      const int64_t end = std::min(count, (w + 1) * 64);
+      for (int64_t i = w * 64; i < end; ++i) {
+        // Feature-major layout (F, N): element (f, n) at f * batch + n.
+        const uint64_t f = static_cast<uint64_t>(i / batch), n = static_cast<uint64_t>(i % batch);
+        const uint64_t h = Mix64(base ^ Mix64((n << 32) | f));
+        const bool kept = (h >> 40) >= threshold;
+        word |= uint64_t{kept} << (i - w * 64);
+        out[i] = kept ? in[i] * scale : 0.0f;
+      }
+      mask[w] = word;
     }
-  }
+  });
 }
 
 void Dropout::Backward(const BatchActivation&, const BatchActivation& dy, BatchActivation* dx,
