@@ -115,46 +115,43 @@ struct ConvTiles {
   static int MaxUnits(int blocks, int window_pixels) { return Ops::MaxTileUnits(blocks, window_pixels); }
 };
 
-// The weight gradient's tiles (WeightGradTileArgs): R output channels x V vectors of
-// Ops::kLanes taps of accumulators (V * kLanes = 16 * B); per pixel, V vector loads of
-// the input's taps and R broadcasts of the output gradient, R * V multiply-adds, each
-// sum in pixel order. (The AVX2 level instantiates it with plain 8-lane registers:
-// GCC keeps an array of its two-register Vec in memory here.)
+// The weight gradient's tiles (WeightGradTileArgs): R output channels x 16 * B taps of
+// accumulators; per pixel, B vector loads of the input's taps and R broadcasts of the
+// output gradient, R * B multiply-adds, each sum in pixel order.
 template <typename Ops>
 struct WeightGradTiles {
   using Vec = typename Ops::Vec;
-  static constexpr int kLanes = Ops::kLanes;
 
-  template <int V, int R>
+  template <int B, int R>
   static void Tile(const WeightGradTileArgs& a) {
-    Vec acc[R][V];
+    Vec acc[R][B];
 #pragma GCC unroll 16
     for (int r = 0; r < R; ++r) {
-#pragma GCC unroll 8
-      for (int v = 0; v < V; ++v) acc[r][v] = Ops::Zero();
+#pragma GCC unroll 4
+      for (int b = 0; b < B; ++b) acc[r][b] = Ops::Zero();
     }
     for (int row = 0; row < a.rows; ++row) {
       const float* x = a.x + a.x_rows[row];
       const float* dy = a.dy + a.dy_rows[row];
       for (int p = 0; p < a.row_pixels; ++p, x += a.x_step, dy += a.dy_step) {
-        Vec in[V];
-#pragma GCC unroll 8
-        for (int v = 0; v < V; ++v) in[v] = Ops::Load(x + kLanes * v);
+        Vec in[B];
+#pragma GCC unroll 4
+        for (int b = 0; b < B; ++b) in[b] = Ops::Load(x + 16 * b);
 #pragma GCC unroll 16
         for (int r = 0; r < R; ++r) {
           const Vec g = Ops::Broadcast(dy + r);
-#pragma GCC unroll 8
-          for (int v = 0; v < V; ++v) acc[r][v] = Ops::MulAdd(in[v], g, acc[r][v]);
+#pragma GCC unroll 4
+          for (int b = 0; b < B; ++b) acc[r][b] = Ops::MulAdd(in[b], g, acc[r][b]);
         }
       }
     }
-    // (Unrolled with the test inside: a loop that stops at a.channels made GCC keep acc
-    // in memory, storing it on every pixel.)
+    // (Unrolled with the test inside: a loop that stopped at a.channels made GCC keep
+    // acc in memory at the AVX2 level, storing it on every pixel.)
 #pragma GCC unroll 16
     for (int r = 0; r < R; ++r) {
       if (r >= a.channels) break;
-#pragma GCC unroll 8
-      for (int v = 0; v < V; ++v) Ops::Store(a.out + r * a.out_stride + kLanes * v, acc[r][v], kLanes);
+#pragma GCC unroll 4
+      for (int b = 0; b < B; ++b) Ops::Store(a.out + r * a.out_stride + 16 * b, acc[r][b], 16);
     }
   }
 };

@@ -59,23 +59,13 @@ using Tiles = ConvTiles<Avx2Ops>;
 
 int BlocksFor(int) { return 1; }
 
-// The weight gradient's tiles on plain 8-lane registers: 6 channels x 16 taps are 12
-// accumulators, two for the input and one broadcast. (A GCC vector type rather than
-// __m256, which may alias anything: with it GCC kept the accumulators in memory.)
-struct Avx2HalfOps {
-  using Vec = float __attribute__((vector_size(32)));
-  static constexpr int kLanes = 8;
-  static Vec Zero() { return Vec{}; }
-  static Vec Load(const float* p) { return static_cast<Vec>(_mm256_loadu_ps(p)); }
-  static Vec Broadcast(const float* p) { return static_cast<Vec>(_mm256_broadcast_ss(p)); }
-  static Vec MulAdd(Vec a, Vec b, Vec c) { return static_cast<Vec>(_mm256_fmadd_ps(a, b, c)); }
-  static void Store(float* p, Vec v, int) { _mm256_storeu_ps(p, v); }
-};
-using WeightGradTile = WeightGradTiles<Avx2HalfOps>;
+// Weight-gradient tiles of 6 channels x 16 taps: 12 accumulator registers, two for the
+// input and one broadcast.
+using WeightGradTile = WeightGradTiles<Avx2Ops>;
 constexpr int kWeightGradChannels = 6;
 int WeightGradBlocksFor(int) { return 1; }
 WeightGradKernel WeightGradKernelFor(int blocks) {
-  return blocks == 1 ? &WeightGradTile::Tile<2, kWeightGradChannels> : nullptr;
+  return blocks == 1 ? &WeightGradTile::Tile<1, kWeightGradChannels> : nullptr;
 }
 
 // 8 x 8 blocks through registers, partial blocks with masked loads and stores (the

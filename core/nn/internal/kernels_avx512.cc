@@ -16,7 +16,6 @@ namespace {
 
 struct Avx512Ops {
   using Vec = __m512;
-  static constexpr int kLanes = 16;
   static Vec Zero() { return _mm512_setzero_ps(); }
   static Vec Load(const float* p) { return _mm512_loadu_ps(p); }
   static Vec Broadcast(const float* p) { return _mm512_set1_ps(*p); }
