@@ -73,5 +73,6 @@ for level in $levels; do
     "$(awk -v a="$ours" -v b="$best" 'BEGIN { print b / a }')")")
 done
 echo
-echo "level   method    nanotune   pytorch  speed-up   (train: frames/s, batch 32, 2 threads; infer: ms/frame, batch 1, 1 thread; pytorch: its faster format)"
+echo "train: frames/s, batch 32, 2 threads; infer: ms/frame, batch 1, 1 thread; pytorch: its faster format"
+echo "level   method    nanotune   pytorch  speed-up"
 printf '%s\n' "${summary[@]}"

@@ -201,7 +201,9 @@ TEST(IsaKernelsTest, WeightGradientTilesSumTheirPixelsInOrderAtEveryLevel) {
         if (blocks == 1 && channels == r_max) {
           // Rows every level writes: the first min(R) channels of one block.
           std::vector<float> head;
-          for (int r = 0; r < 4; ++r) head.insert(head.end(), out.begin() + r * out_stride, out.begin() + r * out_stride + 16);
+          for (int r = 0; r < 4; ++r) {
+            head.insert(head.end(), out.begin() + r * out_stride, out.begin() + r * out_stride + 16);
+          }
           if (first.empty()) {
             first = head;
           } else {

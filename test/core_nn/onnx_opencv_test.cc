@@ -40,7 +40,8 @@ TEST(OnnxOpenCvTest, SharedModelReproducesPyTorchReference) {
 }
 
 TEST(OnnxOpenCvTest, ExportedModelGivesSameOutputsAsSharedModel) {
-  const std::string path = ::testing::TempDir() + "/nanotune_onnx_opencv_export_" + std::to_string(::getpid()) + ".onnx";
+  const std::string path =
+      ::testing::TempDir() + "/nanotune_onnx_opencv_export_" + std::to_string(::getpid()) + ".onnx";
   ExportOnnx(ImportOnnx(test_data::SharedModelPath()), path);
   const cv::Mat shared = RunOpenCv(test_data::SharedModelPath());
   const cv::Mat exported = RunOpenCv(path);

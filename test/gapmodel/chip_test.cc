@@ -51,7 +51,8 @@ TEST(ChipTest, UnknownBuiltinNamesTheValue) {
 class ChipFileTest : public ::testing::Test {
  protected:
   std::string Write(const std::string& name, const std::string& text) {
-    const auto path = std::filesystem::temp_directory_path() / ("nanotune_chip_test_" + std::to_string(::getpid()) + "_" + name);
+    const auto path =
+        std::filesystem::temp_directory_path() / ("nanotune_chip_test_" + std::to_string(::getpid()) + "_" + name);
     std::ofstream(path) << text;
     paths_.push_back(path);
     return path.string();

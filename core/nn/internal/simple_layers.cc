@@ -86,9 +86,10 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
             // The row's last outputs through the vector kernel too, on 16-output rows
             // padded with -inf (which never wins): the same values and codes, without
             // the scalar loop and its one-at-a-time index writes.
+            constexpr float kLowest = -std::numeric_limits<float>::infinity();
             alignas(64) float t0[32], t1[32], t_out[16];
-            std::fill(std::copy(r0 + 2 * vector_end, r0 + 2 * out.w, t0), t0 + 32, -std::numeric_limits<float>::infinity());
-            std::fill(std::copy(r1 + 2 * vector_end, r1 + 2 * out.w, t1), t1 + 32, -std::numeric_limits<float>::infinity());
+            std::fill(std::copy(r0 + 2 * vector_end, r0 + 2 * out.w, t0), t0 + 32, kLowest);
+            std::fill(std::copy(r1 + 2 * vector_end, r1 + 2 * out.w, t1), t1 + 32, kLowest);
             uint32_t tail_codes;
             kernels.max_pool_2x2(t0, t1, 16, t_out, &tail_codes);
             std::copy(t_out, t_out + tail, o + vector_end);
