@@ -137,11 +137,14 @@ bool UsesDirectWeightGradient(const KernelTable& kernels, const ConvGeometry& g)
   return kernels.wgrad_channels > 0 && (int64_t{g.k} * g.cin) % 16 == 0;
 }
 
+// The padding of dy that makes a stride-1 conv's input gradient a conv of dy: k - 1 - pad.
+int TransposedPadding(const ConvGeometry& g) { return g.k - 1 - g.pad; }
+
 // Whether the input gradient runs as a direct convolution (DirectInputGradient): the
 // direct kernels exist above the portable level, and a stride-1 conv's input gradient
 // is itself a stride-1 conv.
 bool UsesDirectInputGradient(const KernelTable& kernels, const ConvGeometry& g) {
-  return kernels.isa != Isa::kPortable && g.stride == 1 && g.pad <= g.k - 1;
+  return kernels.isa != Isa::kPortable && g.stride == 1 && TransposedPadding(g) >= 0;
 }
 
 // Offsets of the output rows' first pixels, for samples [0, batch) of `map` (hout rows
@@ -233,7 +236,7 @@ void DirectInputGradient(const LayerSpec& spec, const float* weight, const Pixel
   transposed.input = spec.output;
   transposed.output = spec.input;
   transposed.kernel = k;
-  transposed.padding = k - 1 - spec.padding;
+  transposed.padding = TransposedPadding(GeometryOf(spec));
   assert(spec.stride == 1 && dy.pad() == transposed.padding);
   thread_local Tensor::Storage flipped;
   thread_local PackedConvWeights packed;
@@ -324,7 +327,7 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   assert((!needs_.weight_grad || x.batch() == batch) && "weight gradient needs the forward input");
   if (direct_weight_grad || direct_input_grad) {
     thread_local PixelMajorActivation dy_pm;
-    ToPixelMajor(dy, direct_input_grad ? g.k - 1 - g.pad : 0, &dy_pm, ctx.threads);
+    ToPixelMajor(dy, direct_input_grad ? TransposedPadding(g) : 0, &dy_pm, ctx.threads);
     if (direct_weight_grad) {
       weight_grad_.Resize(params_->weight.shape());
       DirectWeightGradient(g, chunking, x, dy_pm, ctx.threads, weight_grad_.data());

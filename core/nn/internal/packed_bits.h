@@ -36,17 +36,13 @@ class PackedBits {
   uint64_t* row(int64_t r) { return words_.data() + r * words_per_row_; }
   const uint64_t* row(int64_t r) const { return words_.data() + r * words_per_row_; }
 
-  // Within a row; the row must have been zeroed (Resize does) before Set.
-  static void Set(uint64_t* row, int64_t i, int bits, uint64_t value) {
-    const int64_t bit = i * bits;
-    row[bit >> 6] |= value << (bit & 63);
-  }
+  // Within a row.
   static uint64_t Get(const uint64_t* row, int64_t i, int bits) {
     const int64_t bit = i * bits;
     return (row[bit >> 6] >> (bit & 63)) & ((uint64_t{1} << bits) - 1);
   }
 
-  // Sequential access within one row: cheaper than Set/Get per code.
+  // Sequential access within one row: cheaper than Get per code.
   class Writer {
    public:
     Writer(uint64_t* row, int bits) : out_(row), bits_(bits) {}
