@@ -36,29 +36,41 @@ constexpr int128 DivRound(int128 n, int128 d) {
   return n >= 0 ? (n + d / 2) / d : -((-n + d / 2) / d);
 }
 
-// floor(sqrt(v)) for v >= 0, exact (bit-by-bit, no float).
-constexpr uint64_t ISqrt(uint128 v) {
-  uint128 result = 0;
-  uint128 bit = static_cast<uint128>(1) << 126;
-  while (bit > v) bit >>= 2;
-  while (bit != 0) {
-    if (v >= result + bit) {
-      v -= result + bit;
-      result = (result >> 1) + bit;
-    } else {
-      result >>= 1;
-    }
-    bit >>= 2;
-  }
-  return static_cast<uint64_t>(result);
-}
-
 // Number of bits of |v| (0 for 0).
 constexpr int BitLength(uint64_t v) { return v == 0 ? 0 : 64 - __builtin_clzll(v); }
 
 constexpr int BitLength(uint128 v) {
   const uint64_t high = static_cast<uint64_t>(v >> 64);
   return high != 0 ? 64 + BitLength(high) : BitLength(static_cast<uint64_t>(v));
+}
+
+// floor(sqrt(v)) for v < 2^64, digit by digit from v's top even bit. The selects
+// compile to conditional moves: the branches of a data-dependent loop would mispredict
+// about half the time.
+constexpr uint64_t ISqrt64(uint64_t v) {
+  if (v == 0) return 0;
+  uint64_t result = 0;
+  for (uint64_t bit = uint64_t{1} << ((BitLength(v) - 1) & ~1); bit != 0; bit >>= 2) {
+    const uint64_t trial = result + bit;
+    const bool take = v >= trial;
+    v -= take ? trial : 0;
+    result = (result >> 1) + (take ? bit : 0);
+  }
+  return result;
+}
+
+// floor(sqrt(v)), exact. Above 2^64: Newton's iteration x <- (x + v / x) / 2 from
+// above, which stops at the floor, seeded with (ISqrt64 of v's top bits + 1) scaled
+// back, a bound from above good to 2^-31, so two or three divisions finish it.
+constexpr uint64_t ISqrt(uint128 v) {
+  if ((v >> 64) == 0) return ISqrt64(static_cast<uint64_t>(v));
+  const int shift = (BitLength(v) - 63) & ~1;  // even; v >> shift has at most 64 bits
+  uint128 x = (uint128{ISqrt64(static_cast<uint64_t>(v >> shift))} + 1) << (shift / 2);
+  for (;;) {
+    const uint128 next = (x + v / x) >> 1;
+    if (next >= x) return static_cast<uint64_t>(x);
+    x = next;
+  }
 }
 
 constexpr uint64_t AbsU(int64_t v) { return v < 0 ? uint64_t(0) - uint64_t(v) : uint64_t(v); }

@@ -318,7 +318,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     std::vector<int16_t> d_rows(group > 1 ? st.out_c * row : 0);  // [out_c][samples x pixels]
     std::vector<uint8_t> col(st.kind == StageKind::kConv ? int64_t{taps} * pixels : 0);
     std::vector<uint8_t> col_rows(plan.weight && group > 1 ? taps * row : 0);  // [taps][samples x pixels]
-    std::vector<int32_t> dcol(plan.input_grad ? row : 0);
+    std::vector<int32_t> dcol(plan.input_grad ? InputGradientScratch(st, group) : 0);
 #pragma omp for schedule(static)
     for (int k = 0; k < groups; ++k) {
       const int first = k * group, count = std::min(group, n - first);

@@ -31,10 +31,11 @@ void Im2Col(const Stage& s, const uint8_t* x, uint8_t* col) {
 void Im2ColPortable(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
 
 int64_t VnniScratchBytes(const Stage& s) {
-  // The plain im2col (taps x pixels) followed by the packed copy: [tap group of 4]
-  // [pixel, padded to 16][4 taps].
+  // The weights as words ([out_c][tap group], first: the buffer's alignment), the
+  // plain im2col (taps x pixels) and the packed copy ([tap group of 4][pixel, padded
+  // to 16][4 taps]).
   const int64_t groups = (s.taps() + 3) / 4, padded = (int64_t{s.out_pixels()} + 15) / 16 * 16;
-  return int64_t{s.taps()} * s.out_pixels() + groups * padded * 4;
+  return int64_t{s.taps()} * s.out_pixels() + groups * padded * 4 + int64_t{s.out_c} * groups * 4;
 }
 
 void ForwardAccumulate(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
@@ -57,19 +58,28 @@ int64_t Requantize(const Stage& s, int c, int32_t acc, int in_exp) {
 }
 
 void RequantizeConv(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
-  const int pixels = s.out_pixels();
-  for (int c = 0; c < s.out_c; ++c) {
-    for (int p = 0; p < pixels; ++p) {
-      const int64_t i = int64_t{c} * pixels + p;
-      y[i] = static_cast<uint8_t>(Saturate<int64_t>(Requantize(s, c, acc[i], in_exp), 0, 255));
-    }
+  switch (Level()) {
+    case Isa::kAvx512: return RequantizeConvAvx512(s, acc, in_exp, y);
+    case Isa::kAvx2: return RequantizeConvAvx2(s, acc, in_exp, y);
+    case Isa::kPortable: return RequantizeConvLoops(s, acc, in_exp, y);
   }
+}
+
+void RequantizeConvPortable(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+  RequantizeConvLoops(s, acc, in_exp, y);
 }
 
 void RequantizeLinear(const Stage& s, const int32_t* acc, int in_exp, int32_t* y) {
   for (int c = 0; c < s.out_c; ++c) {
     y[c] = static_cast<int32_t>(Saturate<int64_t>(Requantize(s, c, acc[c], in_exp), INT32_MIN, INT32_MAX));
   }
+}
+
+int64_t InputGradientScratch(const Stage& s, int count) {
+  // The loops need a row of count * out_pixels. The AVX-512 kernel: kInputGradientTaps
+  // rows and d in channel pairs, each padded to 32 j, and the weights in pairs.
+  const int64_t pairs = (s.out_c + 1) / 2, padded = (int64_t{count} * s.out_pixels() + 31) / 32 * 32;
+  return (kInputGradientTaps + pairs) * padded + int64_t{s.taps()} * pairs;
 }
 
 void InputGradientGroup(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
@@ -99,26 +109,15 @@ void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, 
 }
 
 void MaxPoolForward(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
-  const int k = s.kernel;
-  for (int c = 0; c < s.out_c; ++c) {
-    for (int oy = 0; oy < s.out_h; ++oy) {
-      for (int ox = 0; ox < s.out_w; ++ox) {
-        int best = -1, best_index = 0;
-        for (int ky = 0; ky < k; ++ky) {
-          for (int kx = 0; kx < k; ++kx) {
-            const int v = x[(int64_t{c} * s.in_h + oy * s.stride + ky) * s.in_w + ox * s.stride + kx];
-            if (v > best) {
-              best = v;
-              best_index = ky * k + kx;
-            }
-          }
-        }
-        const int64_t o = (int64_t{c} * s.out_h + oy) * s.out_w + ox;
-        y[o] = static_cast<uint8_t>(best);
-        if (argmax != nullptr) argmax[o] = static_cast<uint8_t>(best_index);
-      }
-    }
+  switch (Level()) {
+    case Isa::kAvx512: return MaxPoolForwardAvx512(s, x, y, argmax);
+    case Isa::kAvx2: return MaxPoolForwardAvx2(s, x, y, argmax);
+    case Isa::kPortable: return MaxPoolForwardLoops(s, x, y, argmax);
   }
+}
+
+void MaxPoolForwardPortable(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
+  MaxPoolForwardLoops(s, x, y, argmax);
 }
 
 void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {

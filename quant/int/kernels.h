@@ -32,15 +32,17 @@ void ForwardAccumulatePortable(const Stage& stage, const uint8_t* x, uint8_t* co
 int64_t Requantize(const Stage& stage, int c, int32_t acc, int in_exp);
 // Conv: ReLU and saturation to uint8. Linear: saturation to int32 (the Q16 pose).
 void RequantizeConv(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+void RequantizeConvPortable(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_t* y);
 
 // dx [in_c][in_h][in_w] = sum over channels and taps of W * d for each of `count`
 // samples, d their dL/dacc (int16) side by side per channel ([out_c][count *
 // out_pixels]; one sample's [out_c][out_pixels] as it is): rows long enough to
 // vectorise where a stage's outputs are small. dx [count][in_count], exact (int64);
-// `dcol` scratch of count * out_pixels int32.
-void InputGradientGroup(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
-void InputGradientGroupPortable(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
+// `scratch` of InputGradientScratch(stage, count) int32.
+int64_t InputGradientScratch(const Stage& stage, int count);
+void InputGradientGroup(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx);
+void InputGradientGroupPortable(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx);
 
 // g [out_c][taps] += sum_j d[oc][j] col[t][j] over rows of `length`: one sample's
 // pixels (col as from Im2Col, length = out_pixels), or several samples' side by side.
@@ -53,6 +55,7 @@ void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, 
 // Max pool (no padding): y = window maximum, argmax = kh * kernel + kw of the first
 // maximum in row-major window order.
 void MaxPoolForward(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
+void MaxPoolForwardPortable(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 // dx (int64, zeroed by the caller's size) gets each output's error at its argmax.
 void MaxPoolBackward(const Stage& stage, const int64_t* dy, const uint8_t* argmax, int64_t* dx);
 

@@ -19,43 +19,210 @@ void ForwardAccumulateAvx512(const Stage& s, const uint8_t* x, uint8_t* col, int
   ForwardAccumulateLoops(s, x, col, acc);
 }
 
-void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
-  InputGradientGroupLoops(s, d, count, dcol, dx);
+namespace {
+
+int64_t PairCount(const Stage& s) { return (s.out_c + 1) / 2; }
+int64_t PaddedLength(const Stage& s, int count) { return (int64_t{count} * s.out_pixels() + 31) / 32 * 32; }
+
+__mmask32 FirstLanes32(int64_t n) { return n >= 32 ? ~__mmask32{0} : static_cast<__mmask32>((1u << n) - 1); }
+
+// The sum of a vector's 16 int32 lanes, in int64 (exact).
+int64_t SumLanes64(__m512i v) {
+  const __m512i low = _mm512_cvtepi32_epi64(_mm512_castsi512_si256(v));
+  const __m512i high = _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(v, 1));
+  return _mm512_reduce_add_epi64(_mm512_add_epi64(low, high));
 }
 
-void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
-  WeightGradientRowsLoops(d, col, out_c, taps, length, g);
+}  // namespace
+
+// dcol [t][j] = sum_oc w[oc][t] d[oc][j] as a VNNI product over channel pairs: d
+// interleaved as [pair][j][2] int16 and each weight pair broadcast as one word, so one
+// vpdpwssd adds two channels' products for 16 j. Per lane that is 2 x 127 x 32767 <
+// 2^23 per instruction, and CheckIntModel bounds out_c to 512, so int32 holds the sum;
+// then each tap's row goes to dx as the loops do. `scratch` is laid out as
+// InputGradientScratch (kernels.cc) sizes it.
+void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx) {
+  constexpr int kTaps = kInputGradientTaps;
+  const int taps = s.taps();
+  const int64_t pairs = PairCount(s), length = int64_t{count} * s.out_pixels(), padded = PaddedLength(s, count);
+  int32_t* dcol = scratch;                                           // [kTaps][padded]
+  int32_t* d_pairs = dcol + kTaps * padded;                          // [pair][padded] words
+  int32_t* w_pairs = d_pairs + pairs * padded;                       // [tap][pair] words
+  for (int64_t i = 0; i < int64_t{count} * s.in_count(); ++i) dx[i] = 0;
+  for (int64_t q = 0; q < pairs; ++q) {
+    const int16_t* even = d + 2 * q * length;
+    const int16_t* odd = 2 * q + 1 < s.out_c ? even + length : nullptr;
+    uint16_t* out = reinterpret_cast<uint16_t*>(d_pairs + q * padded);
+    for (int64_t j = 0; j < padded; j += 32) {
+      const __mmask32 mask = FirstLanes32(length - j);
+      const __m512i e = _mm512_maskz_loadu_epi16(mask, even + j);
+      const __m512i o = odd != nullptr ? _mm512_maskz_loadu_epi16(mask, odd + j) : _mm512_setzero_si512();
+      // unpack works within 128-bit lanes: interleave, then put the lanes back in j order.
+      const __m512i lo = _mm512_unpacklo_epi16(e, o), hi = _mm512_unpackhi_epi16(e, o);
+      const __m512i first = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(11, 10, 3, 2, 9, 8, 1, 0), hi);
+      const __m512i second = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(15, 14, 7, 6, 13, 12, 5, 4), hi);
+      _mm512_storeu_si512(out + 2 * j, first);
+      _mm512_storeu_si512(out + 2 * j + 32, second);
+    }
+  }
+  const int8_t* weight = s.weight.data();
+  for (int t = 0; t < taps; ++t) {
+    for (int64_t q = 0; q < pairs; ++q) {
+      const uint16_t even = static_cast<uint16_t>(weight[2 * q * taps + t]);
+      const uint16_t odd = 2 * q + 1 < s.out_c ? static_cast<uint16_t>(weight[(2 * q + 1) * taps + t]) : 0;
+      w_pairs[t * pairs + q] = static_cast<int32_t>(uint32_t{even} | (uint32_t{odd} << 16));
+    }
+  }
+  for (int t0 = 0; t0 < taps; t0 += kTaps) {
+    const int tile_taps = taps - t0 < kTaps ? taps - t0 : kTaps;
+    for (int64_t j = 0; j < padded; j += 32) {
+      __m512i sum[kTaps][2];
+      for (int tt = 0; tt < kTaps; ++tt) sum[tt][0] = sum[tt][1] = _mm512_setzero_si512();
+      for (int64_t q = 0; q < pairs; ++q) {
+        const __m512i a0 = _mm512_loadu_si512(d_pairs + q * padded + j);
+        const __m512i a1 = _mm512_loadu_si512(d_pairs + q * padded + j + 16);
+        for (int tt = 0; tt < kTaps; ++tt) {
+          // Taps past the last repeat it: the same work, never scattered.
+          const int t = t0 + (tt < tile_taps ? tt : tile_taps - 1);
+          const __m512i w = _mm512_set1_epi32(w_pairs[t * pairs + q]);
+          sum[tt][0] = _mm512_dpwssd_epi32(sum[tt][0], a0, w);
+          sum[tt][1] = _mm512_dpwssd_epi32(sum[tt][1], a1, w);
+        }
+      }
+      for (int tt = 0; tt < kTaps; ++tt) {
+        _mm512_storeu_si512(dcol + tt * padded + j, sum[tt][0]);
+        _mm512_storeu_si512(dcol + tt * padded + j + 16, sum[tt][1]);
+      }
+    }
+    for (int tt = 0; tt < tile_taps; ++tt) ScatterTapRow(s, t0 + tt, dcol + tt * padded, count, dx);
+  }
 }
+
+// g [oc][t] += sum_j d[oc][j] col[t][j] in tiles of 4 channels x 4 taps: per 32 j, 4
+// loads of d, 4 of col (widened to int16) and 16 vpdpwssd. A lane adds two products
+// below 2^23 per instruction, so int32 lanes are exact over 128 instructions (4096 j);
+// each such chunk is then summed into int64.
+void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
+  constexpr int kRows = 4;
+  constexpr int64_t kChunk = 128 * 32;
+  for (int oc0 = 0; oc0 < out_c; oc0 += kRows) {
+    const int channels = out_c - oc0 < kRows ? out_c - oc0 : kRows;
+    const int16_t* d_row[kRows];
+    for (int r = 0; r < kRows; ++r) d_row[r] = d + (oc0 + (r < channels ? r : channels - 1)) * length;
+    for (int t0 = 0; t0 < taps; t0 += kRows) {
+      const int tile_taps = taps - t0 < kRows ? taps - t0 : kRows;
+      const uint8_t* c_row[kRows];
+      for (int q = 0; q < kRows; ++q) c_row[q] = col + (t0 + (q < tile_taps ? q : tile_taps - 1)) * length;
+      int64_t total[kRows][kRows] = {};
+      for (int64_t begin = 0; begin < length; begin += kChunk) {
+        const int64_t end = length - begin < kChunk ? length : begin + kChunk;
+        __m512i sum[kRows][kRows];
+        for (int r = 0; r < kRows; ++r) {
+          for (int q = 0; q < kRows; ++q) sum[r][q] = _mm512_setzero_si512();
+        }
+        for (int64_t j = begin; j < end; j += 32) {
+          const __mmask32 mask = FirstLanes32(end - j);
+          __m512i a[kRows], b[kRows];
+          for (int r = 0; r < kRows; ++r) a[r] = _mm512_maskz_loadu_epi16(mask, d_row[r] + j);
+          for (int q = 0; q < kRows; ++q) b[q] = _mm512_cvtepu8_epi16(_mm256_maskz_loadu_epi8(mask, c_row[q] + j));
+          for (int r = 0; r < kRows; ++r) {
+            for (int q = 0; q < kRows; ++q) sum[r][q] = _mm512_dpwssd_epi32(sum[r][q], a[r], b[q]);
+          }
+        }
+        for (int r = 0; r < kRows; ++r) {
+          for (int q = 0; q < kRows; ++q) total[r][q] += SumLanes64(sum[r][q]);
+        }
+      }
+      for (int r = 0; r < channels; ++r) {
+        for (int q = 0; q < tile_taps; ++q) g[(oc0 + r) * int64_t{taps} + t0 + q] += total[r][q];
+      }
+    }
+  }
+}
+
+void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+  RequantizeConvLoops(s, acc, in_exp, y);
+}
+
+void MaxPoolForwardAvx512(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
+  MaxPoolForwardLoops(s, x, y, argmax);
+}
+
+namespace {
+
+// acc for `channels` (<= 8) output channels from `first` and 16 * Blocks pixels from
+// p0: one vpdpbusd per channel and pixel block for each group of 4 taps, each packed
+// load shared by every channel, each weight word broadcast from memory.
+template <int Blocks>
+void VnniTile(const uint8_t* packed, int64_t padded, const int32_t* w4, int64_t groups, int first, int channels,
+              int64_t p0, int pixels, int32_t* acc) {
+  constexpr int kChannels = 8;
+  __m512i sum[kChannels][Blocks];
+  for (int c = 0; c < kChannels; ++c) {
+    for (int b = 0; b < Blocks; ++b) sum[c][b] = _mm512_setzero_si512();
+  }
+  for (int64_t g = 0; g < groups; ++g) {
+    __m512i a[Blocks];
+    for (int b = 0; b < Blocks; ++b) a[b] = _mm512_loadu_si512(packed + (g * padded + p0 + 16 * b) * 4);
+    for (int c = 0; c < kChannels; ++c) {
+      // Channels past `channels` repeat the last one: the same work, never stored.
+      const __m512i w = _mm512_set1_epi32(w4[(first + (c < channels ? c : channels - 1)) * groups + g]);
+      for (int b = 0; b < Blocks; ++b) sum[c][b] = _mm512_dpbusd_epi32(sum[c][b], a[b], w);
+    }
+  }
+  for (int c = 0; c < channels && c < kChannels; ++c) {
+    int32_t* out = acc + int64_t{first + c} * pixels;
+    for (int b = 0; b < Blocks; ++b) {
+      const int64_t p = p0 + 16 * b;
+      const int64_t remaining = pixels - p < 16 ? pixels - p : 16;
+      _mm512_mask_storeu_epi32(out + p, static_cast<__mmask16>((1u << remaining) - 1), sum[c][b]);
+    }
+  }
+}
+
+}  // namespace
 
 void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {
   const int taps = s.taps(), pixels = s.out_pixels();
   const int64_t groups = Groups(s), padded = PaddedPixels(s);
-  uint8_t* col = scratch;
-  uint8_t* packed = scratch + int64_t{taps} * pixels;  // [group][pixel][4 taps], zero padded
+  int32_t* w4 = reinterpret_cast<int32_t*>(scratch);  // [out_c][group]
+  uint8_t* col = scratch + int64_t{s.out_c} * groups * 4;
+  uint8_t* packed = col + int64_t{taps} * pixels;  // [group][pixel, padded to 16][4 taps]
   Im2ColLoops(s, x, col);
-  for (int64_t b = 0; b < groups * padded * 4; ++b) packed[b] = 0;
-  for (int t = 0; t < taps; ++t) {
-    const uint8_t* row = col + int64_t{t} * pixels;
-    uint8_t* dst = packed + (t / 4) * padded * 4 + (t % 4);
-    for (int p = 0; p < pixels; ++p) dst[p * 4] = row[p];
+  // Four tap rows interleaved into words, 16 pixels at a time; taps past the last and
+  // pixels past the row are zero.
+  const __m128i zero = _mm_setzero_si128();
+  for (int64_t g = 0; g < groups; ++g) {
+    for (int64_t p = 0; p < padded; p += 16) {
+      const int64_t remaining = pixels - p < 16 ? pixels - p : 16;
+      const __mmask16 mask = static_cast<__mmask16>((1u << remaining) - 1);
+      __m128i r[4];
+      for (int j = 0; j < 4; ++j) {
+        const int64_t t = 4 * g + j;
+        r[j] = t < taps ? _mm_maskz_loadu_epi8(mask, col + t * pixels + p) : zero;
+      }
+      const __m128i lo01 = _mm_unpacklo_epi8(r[0], r[1]), hi01 = _mm_unpackhi_epi8(r[0], r[1]);
+      const __m128i lo23 = _mm_unpacklo_epi8(r[2], r[3]), hi23 = _mm_unpackhi_epi8(r[2], r[3]);
+      uint8_t* dst = packed + (g * padded + p) * 4;
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst), _mm_unpacklo_epi16(lo01, lo23));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 16), _mm_unpackhi_epi16(lo01, lo23));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 32), _mm_unpacklo_epi16(hi01, hi23));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 48), _mm_unpackhi_epi16(hi01, hi23));
+    }
   }
   for (int oc = 0; oc < s.out_c; ++oc) {
     const int8_t* w = s.weight.data() + int64_t{oc} * taps;
-    int32_t* out = acc + int64_t{oc} * pixels;
-    for (int64_t p0 = 0; p0 < padded; p0 += 16) {
-      __m512i sum = _mm512_setzero_si512();
-      for (int64_t g = 0; g < groups; ++g) {
-        int32_t w4 = 0;  // four int8 weights of taps 4g..4g+3 (0 beyond the last tap)
-        for (int j = 0; j < 4 && 4 * g + j < taps; ++j) {
-          w4 |= static_cast<int32_t>(static_cast<uint8_t>(w[4 * g + j])) << (8 * j);
-        }
-        const __m512i a = _mm512_loadu_si512(packed + (g * padded + p0) * 4);
-        sum = _mm512_dpbusd_epi32(sum, a, _mm512_set1_epi32(w4));
-      }
-      const int64_t remaining = pixels - p0 < 16 ? pixels - p0 : 16;
-      const __mmask16 mask = static_cast<__mmask16>((1u << remaining) - 1);
-      _mm512_mask_storeu_epi32(out + p0, mask, sum);
+    for (int64_t g = 0; g < groups; ++g) {
+      uint32_t word = 0;  // taps 4g..4g+3, 0 beyond the last
+      for (int j = 0; j < 4 && 4 * g + j < taps; ++j) word |= uint32_t{static_cast<uint8_t>(w[4 * g + j])} << (8 * j);
+      w4[oc * groups + g] = static_cast<int32_t>(word);
     }
+  }
+  for (int oc = 0; oc < s.out_c; oc += 8) {
+    const int channels = s.out_c - oc < 8 ? s.out_c - oc : 8;
+    int64_t p0 = 0;
+    for (; p0 + 32 <= padded; p0 += 32) VnniTile<2>(packed, padded, w4, groups, oc, channels, p0, pixels, acc);
+    if (p0 < padded) VnniTile<1>(packed, padded, w4, groups, oc, channels, p0, pixels, acc);
   }
 }
 

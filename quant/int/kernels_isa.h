@@ -13,11 +13,16 @@
 
 namespace nanotune::quant {
 
+// Taps of W^T d the AVX-512 input gradient forms at once (InputGradientScratch).
+inline constexpr int kInputGradientTaps = 8;
+
 // AVX2 + FMA + BMI2 (x86-64-v3): the baseline loops, vectorised for 256-bit registers.
 void Im2ColAvx2(const Stage& stage, const uint8_t* x, uint8_t* col);
 void ForwardAccumulateAvx2(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
 void InputGradientGroupAvx2(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
 void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
+void RequantizeConvAvx2(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+void MaxPoolForwardAvx2(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 
 // AVX-512 F/BW/VL + VNNI: the same for 512-bit registers, and the conv forward with
 // vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
@@ -25,6 +30,8 @@ void Im2ColAvx512(const Stage& stage, const uint8_t* x, uint8_t* col);
 void ForwardAccumulateAvx512(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
 void InputGradientGroupAvx512(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
 void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
+void RequantizeConvAvx512(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+void MaxPoolForwardAvx512(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);

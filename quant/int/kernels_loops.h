@@ -1,5 +1,5 @@
 #pragma once
-// The loops of im2col and the integer backward kernels, included by the baseline
+// The loops of im2col, requantisation, max pooling and the integer backward kernels, included by the baseline
 // (kernels.cc) and by each level's unit (kernels_avx2.cc, kernels_avx512.cc), which
 // compile them with their own target flags: the compiler vectorises the same source for
 // each level, and since every sum is exact, each level gives the same bits.
@@ -91,6 +91,38 @@ inline void ForwardAccumulateLoops(const Stage& s, const uint8_t* x, uint8_t* co
   }
 }
 
+// dx += tap t's share of the input gradient: dcol [count x out_pixels] (tap t's row
+// of W^T d for each sample) added where tap t reads its input (col2im); a linear
+// stage's tap t is input t. Each output row is split like Im2ColLoops's, so the inner
+// loop has no test.
+inline void ScatterTapRow(const Stage& s, int t, const int32_t* dcol, int count, int64_t* dx) {
+  const int64_t in_count = s.in_count(), pixels = s.out_pixels();
+  if (s.kind == StageKind::kLinear) {  // one "pixel" per sample
+    for (int j = 0; j < count; ++j) dx[j * in_count + t] += dcol[j];
+    return;
+  }
+  const int k = s.kernel, stride = s.stride, out_w = s.out_w;
+  const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
+  const int shift = kx - s.padding;  // ix = ox * stride + shift
+  int first = 0;                      // first ox with ix >= 0
+  while (first < out_w && first * stride + shift < 0) ++first;
+  int end = out_w;  // one past the last ox with ix < in_w
+  while (end > first && (end - 1) * stride + shift >= s.in_w) --end;
+  for (int j = 0; j < count; ++j) {
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const int iy = oy * stride - s.padding + ky;
+      if (iy < 0 || iy >= s.in_h) continue;
+      int64_t* dx_row = dx + j * in_count + (int64_t{ic} * s.in_h + iy) * s.in_w + shift;
+      const int32_t* dcol_row = dcol + j * pixels + oy * out_w;
+      if (stride == 1) {
+        for (int ox = first; ox < end; ++ox) dx_row[ox] += dcol_row[ox];
+      } else {
+        for (int ox = first; ox < end; ++ox) dx_row[ox * stride] += dcol_row[ox];
+      }
+    }
+  }
+}
+
 // The input gradient of `count` samples of a conv or linear stage at once: d holds
 // their dL/dacc side by side per channel, [out_c][count * out_pixels], so that a
 // stage with small outputs still has rows long enough to vectorise; dx [count]
@@ -99,7 +131,7 @@ inline void ForwardAccumulateLoops(const Stage& s, const uint8_t* x, uint8_t* co
 // so int32 holds the sum over up to 512 channels (CheckIntModel bounds out_c), and dx
 // is int64.
 inline void InputGradientGroupLoops(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
-  const int taps = s.taps(), pixels = s.out_pixels(), k = s.kernel;
+  const int taps = s.taps(), pixels = s.out_pixels();
   const int8_t* weight = s.weight.data();
   const int64_t in_count = s.in_count(), length = int64_t{count} * pixels;
   for (int64_t i = 0; i < count * in_count; ++i) dx[i] = 0;
@@ -122,24 +154,7 @@ inline void InputGradientGroupLoops(const Stage& s, const int16_t* d, int count,
       const int16_t* drow = d + oc * length;
       for (int64_t j = 0; j < length; ++j) dcol[j] += w * drow[j];
     }
-    if (s.kind == StageKind::kLinear) {  // one "pixel" per sample, tap t is input t
-      for (int j = 0; j < count; ++j) dx[j * in_count + t] = dcol[j];
-      continue;
-    }
-    const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
-    for (int j = 0; j < count; ++j) {
-      for (int oy = 0; oy < s.out_h; ++oy) {
-        const int iy = oy * s.stride - s.padding + ky;
-        if (iy < 0 || iy >= s.in_h) continue;
-        int64_t* dx_row = dx + j * in_count + (int64_t{ic} * s.in_h + iy) * s.in_w;
-        const int32_t* dcol_row = dcol + int64_t{j} * pixels + oy * s.out_w;
-        for (int ox = 0; ox < s.out_w; ++ox) {
-          const int ix = ox * s.stride - s.padding + kx;
-          if (ix < 0 || ix >= s.in_w) continue;
-          dx_row[ix] += dcol_row[ox];
-        }
-      }
-    }
+    ScatterTapRow(s, t, dcol, count, dx);
   }
 }
 
@@ -195,6 +210,82 @@ inline void WeightGradientRowsLoops(const int16_t* d, const uint8_t* col, int ou
       }
       grow[t] += total;
     }
+  }
+}
+
+// RoundShift(v, shift) (fixed_point.h) as (v * scale + half) >> right for a shift
+// fixed over a loop: the same value for either sign of the shift, in a form the
+// compiler vectorises.
+struct LoopShift {
+  int64_t scale = 1, half = 0;
+  int right = 0;
+};
+
+inline LoopShift MakeLoopShift(int shift) {
+  LoopShift r;
+  if (shift <= 0) {
+    r.scale = int64_t{1} << -shift;
+  } else {
+    r.half = int64_t{1} << (shift - 1);
+    r.right = shift;
+  }
+  return r;
+}
+
+// Requantize (kernels.cc) of every output of a conv stage, ReLU and saturation to
+// uint8: y = clamp(RoundShift(RoundShift(acc m_c, s1) + b_c, s2), 0, 255).
+inline void RequantizeConvLoops(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+  const LoopShift first = MakeLoopShift(s.offset_exp - (in_exp - s.scale_shift));
+  const LoopShift second = MakeLoopShift(s.out_exp - s.offset_exp);
+  const int pixels = s.out_pixels();
+  for (int c = 0; c < s.out_c; ++c) {
+    const int64_t m = s.multiplier[c], b = s.offset[c];
+    const int32_t* in = acc + int64_t{c} * pixels;
+    uint8_t* out = y + int64_t{c} * pixels;
+    for (int p = 0; p < pixels; ++p) {
+      const int64_t at_offset = (int64_t{in[p]} * m * first.scale + first.half) >> first.right;
+      const int64_t v = ((at_offset + b) * second.scale + second.half) >> second.right;
+      out[p] = static_cast<uint8_t>(v < 0 ? 0 : (v > 255 ? 255 : v));
+    }
+  }
+}
+
+// Max pool (no padding): y = window maximum; with kArgmax, argmax = kh * kernel + kw of
+// the first maximum in row-major window order (a later tap replaces it only if larger).
+template <bool kArgmax>
+inline void MaxPoolForwardRows(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
+  const int k = s.kernel, stride = s.stride, out_w = s.out_w;
+  for (int c = 0; c < s.out_c; ++c) {
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const uint8_t* window_row = x + (int64_t{c} * s.in_h + oy * stride) * s.in_w;
+      const int64_t o = (int64_t{c} * s.out_h + oy) * out_w;
+      uint8_t* best = y + o;
+      uint8_t* index = kArgmax ? argmax + o : nullptr;
+      for (int ox = 0; ox < out_w; ++ox) best[ox] = window_row[ox * stride];
+      if (kArgmax) {
+        for (int ox = 0; ox < out_w; ++ox) index[ox] = 0;
+      }
+      for (int ky = 0; ky < k; ++ky) {
+        for (int kx = ky == 0 ? 1 : 0; kx < k; ++kx) {
+          const uint8_t* in = window_row + int64_t{ky} * s.in_w + kx;
+          const uint8_t tap = static_cast<uint8_t>(ky * k + kx);
+          for (int ox = 0; ox < out_w; ++ox) {
+            const uint8_t v = in[ox * stride];
+            const bool larger = v > best[ox];
+            best[ox] = larger ? v : best[ox];
+            if (kArgmax) index[ox] = larger ? tap : index[ox];
+          }
+        }
+      }
+    }
+  }
+}
+
+inline void MaxPoolForwardLoops(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
+  if (argmax != nullptr) {
+    MaxPoolForwardRows<true>(s, x, y, argmax);
+  } else {
+    MaxPoolForwardRows<false>(s, x, y, nullptr);
   }
 }
 

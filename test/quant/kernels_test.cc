@@ -2,7 +2,9 @@
 // requantisation against hand-computed values (docs/quant.md).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "quant/int/fixed_point.h"
@@ -84,7 +86,7 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
     Stage s = RandomConv(rng);
     if (trial % 3 == 0) {  // wider layers: several tap groups and pixel blocks, odd tails
       s.in_c = UniformInt(rng, 3, 17);
-      s.out_c = UniformInt(rng, 1, 9);
+      s.out_c = UniformInt(rng, 1, 20);  // several tiles of 8 channels, and a partial one
       testing::RandomizeParameters(s, rng);
     }
     const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
@@ -155,7 +157,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
       // Per sample, with the baseline loops: the expected values.
       std::vector<uint8_t> col(int64_t{taps} * pixels), col_rows(taps * length);
       std::vector<int64_t> g(int64_t{s.out_c} * taps, 5), dx(count * in_count);
-      std::vector<int32_t> dcol(length);
+      std::vector<int32_t> dcol(InputGradientScratch(s, count));
       for (int j = 0; j < count; ++j) {
         const uint8_t* xj = x.data() + j * in_count;
         const int16_t* dj = d.data() + j * out_count;
@@ -203,7 +205,7 @@ TEST(QuantKernels, ConvInputGradientIsTheTransposeOfTheForward) {
     const Stage s = RandomConv(rng);
     const std::vector<int16_t> d = RandomErrors(s.out_count(), rng);
     std::vector<int64_t> dx(s.in_count());
-    std::vector<int32_t> dcol(s.out_pixels());
+    std::vector<int32_t> dcol(InputGradientScratch(s, 1));
     InputGradientGroup(s, d.data(), 1, dcol.data(), dx.data());
     for (int ic = 0; ic < s.in_c; ++ic) {
       for (int iy = 0; iy < s.in_h; ++iy) {
@@ -256,19 +258,23 @@ TEST(QuantKernels, ConvWeightGradientMatchesDefinition) {
 }
 
 TEST(QuantKernels, WeightGradientIsExactWhereInt32WouldOverflow) {
-  // 4096 pixels of 32767 * 255: the exact sum needs 35 bits.
+  // 12,288 pixels of 32767 * 255: the exact sum needs 37 bits, and a kernel's int32
+  // partial sums (4096 products a lane chunk at AVX-512) sit at their limit.
   Stage s;
   s.kind = StageKind::kConv;
   s.in_c = s.out_c = 1;
-  s.in_h = s.out_h = 64;
-  s.in_w = s.out_w = 64;
+  s.in_h = s.out_h = 96;
+  s.in_w = s.out_w = 128;
   s.weight_master = {65536};
   RefreshWeights(s);
-  std::vector<uint8_t> col(4096, 255);
-  std::vector<int16_t> d(4096, 32767);
+  std::vector<uint8_t> col(12288, 255);
+  std::vector<int16_t> d(12288, 32767);
   std::vector<int64_t> g(1, 0);
   AccumulateWeightGradientRows(d.data(), col.data(), s.out_c, s.taps(), s.out_pixels(), g.data());
-  EXPECT_EQ(g[0], int64_t{4096} * 32767 * 255);
+  EXPECT_EQ(g[0], int64_t{12288} * 32767 * 255);
+  std::vector<int16_t> negative(12288, -32767);
+  AccumulateWeightGradientRows(negative.data(), col.data(), s.out_c, s.taps(), s.out_pixels(), g.data());
+  EXPECT_EQ(g[0], 0);
 }
 
 TEST(QuantKernels, RequantizeHandComputed) {
@@ -337,6 +343,79 @@ TEST(QuantKernels, MaxPoolForwardAndBackward) {
   EXPECT_EQ(dx, (std::vector<int64_t>{0, 10, 20, 0, 0, 0, 0, 0, 30, 0, 0, 40, 0, 0, 0, 0}));
 }
 
+// Each level's requantisation (against Requantize, element by element, clamped) and
+// max pool (against the window maximum and its first position) on random shapes, with
+// shifts of either sign around the offset.
+TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
+  struct Level {
+    Isa isa;
+    void (*requantize)(const Stage&, const int32_t*, int, uint8_t*);
+    void (*max_pool)(const Stage&, const uint8_t*, uint8_t*, uint8_t*);
+  };
+  const Level levels[] = {{Isa::kPortable, RequantizeConvPortable, MaxPoolForwardPortable},
+                          {Isa::kAvx2, RequantizeConvAvx2, MaxPoolForwardAvx2},
+                          {Isa::kAvx512, RequantizeConvAvx512, MaxPoolForwardAvx512}};
+  int checked_levels = 0;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    ++checked_levels;
+    std::mt19937_64 rng(23);
+    for (int trial = 0; trial < 200; ++trial) {
+      const std::string where = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
+      Stage conv = RandomConv(rng);
+      conv.scale_shift = UniformInt(rng, 14, 30);
+      conv.out_exp = UniformInt(rng, -6, 2);
+      conv.offset_exp = conv.out_exp + UniformInt(rng, -18, 3);  // the second shift: either sign
+      const int in_exp = UniformInt(rng, -8, 24);                // the first shift: either sign
+      std::vector<int32_t> acc(conv.out_count());
+      for (auto& a : acc) a = UniformInt(rng, -(1 << 17), 1 << 17);
+      std::vector<uint8_t> y(conv.out_count(), 77);
+      level.requantize(conv, acc.data(), in_exp, y.data());
+      for (int64_t i = 0; i < conv.out_count(); ++i) {
+        const int64_t v = Requantize(conv, static_cast<int>(i / conv.out_pixels()), acc[i], in_exp);
+        ASSERT_EQ(y[i], std::clamp<int64_t>(v, 0, 255)) << where << ", output " << i;
+      }
+
+      Stage pool;
+      pool.kind = StageKind::kMaxPool;
+      pool.in_c = pool.out_c = UniformInt(rng, 1, 4);
+      pool.kernel = UniformInt(rng, 1, 3);
+      pool.stride = UniformInt(rng, 1, 3);
+      pool.in_h = UniformInt(rng, pool.kernel, 12);
+      pool.in_w = UniformInt(rng, pool.kernel, 70);
+      pool.out_h = (pool.in_h - pool.kernel) / pool.stride + 1;
+      pool.out_w = (pool.in_w - pool.kernel) / pool.stride + 1;
+      std::vector<uint8_t> x = RandomBytes(pool.in_count(), rng);
+      if (trial % 2 == 0) {
+        for (auto& v : x) v &= 3;  // many ties
+      }
+      std::vector<uint8_t> best(pool.out_count(), 1), index(pool.out_count(), 99), alone(pool.out_count(), 2);
+      level.max_pool(pool, x.data(), best.data(), index.data());
+      level.max_pool(pool, x.data(), alone.data(), nullptr);
+      ASSERT_EQ(alone, best) << where;
+      for (int c = 0; c < pool.out_c; ++c) {
+        for (int oy = 0; oy < pool.out_h; ++oy) {
+          for (int ox = 0; ox < pool.out_w; ++ox) {
+            int expected = -1, expected_index = 0;
+            for (int t = 0; t < pool.kernel * pool.kernel; ++t) {
+              const int iy = oy * pool.stride + t / pool.kernel, ix = ox * pool.stride + t % pool.kernel;
+              const int v = x[(c * pool.in_h + iy) * pool.in_w + ix];
+              if (v > expected) {
+                expected = v;
+                expected_index = t;
+              }
+            }
+            const int o = (c * pool.out_h + oy) * pool.out_w + ox;
+            ASSERT_EQ(best[o], expected) << where << ", output " << o;
+            ASSERT_EQ(index[o], expected_index) << where << ", output " << o;
+          }
+        }
+      }
+    }
+  }
+  ASSERT_GE(checked_levels, 1);
+}
+
 TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
   int kept = 0;
   for (int f = 0; f < 10000; ++f) kept += DropoutKeeps(7, 3, 1, f, 10000);
@@ -374,6 +453,21 @@ TEST(QuantFixedPoint, IntegerSquareRootIsTheFloor) {
     EXPECT_LE(r * r, v);
     EXPECT_GT((r + 1) * (r + 1), v);
   }
+  // Around perfect squares of every size, where a root off by one shows, up to the
+  // largest 128-bit value (root 2^64 - 1).
+  for (int k = 0; k < 4000; ++k) {
+    const uint64_t root = rng() >> (k % 64);
+    const uint128 square = uint128{root} * root;
+    EXPECT_EQ(ISqrt(square), root);
+    if (square > 0) {
+      EXPECT_EQ(ISqrt(square - 1), root - 1);
+    }
+    if (root != UINT64_MAX) {
+      EXPECT_EQ(ISqrt(square + 2 * uint128{root}), root);  // (r + 1)^2 - 1
+    }
+  }
+  EXPECT_EQ(ISqrt(~uint128{0}), UINT64_MAX);
+  EXPECT_EQ(ISqrt(uint128{1} << 64), uint64_t{1} << 32);
 }
 
 TEST(QuantFixedPoint, NormaliseToInt16) {
