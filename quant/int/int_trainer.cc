@@ -28,6 +28,13 @@ int64_t AccCount(const IntModel& model) {
   return count;
 }
 
+// The first `count` elements of `buffer`, which only grows: its contents are
+// overwritten, so a step neither zeroes nor faults in fresh pages.
+int64_t* GrowTo(std::vector<int64_t>* buffer, int64_t count) {
+  if (static_cast<int64_t>(buffer->size()) < count) buffer->resize(count);
+  return buffer->data();
+}
+
 // Forward of one parameter stage on one sample.
 void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y8,
                           int32_t* y32) {
@@ -256,17 +263,29 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
       }
       t.gradient_exp = e_exp + st.offset_exp;
     } else if (t.role == TensorRole::kMultiplier) {
-      // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md).
+      // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md). When e_y >= e_b
+      // the shift is exact, so the sum is 2^(e_y - e_b) sum E y - b_c sum E: two int64
+      // sums (|E y| < 2^23) in place of an int128 product per element, the same value.
       std::vector<int128> sums(st.out_c, 0);
       const uint8_t* outputs = outputs_[s].data();
+      const int y_shift = st.out_exp - st.offset_exp;
 #pragma omp parallel for num_threads(threads) schedule(static)
       for (int c = 0; c < st.out_c; ++c) {
-        int128 sum = 0;
-        for_channel(c, [&](int64_t i) {
-          const int64_t a = RoundShift<int64_t>(outputs[i], st.offset_exp - st.out_exp) - st.offset[c];
-          sum += int128{e16[i]} * a;
-        });
-        sums[c] = sum;
+        if (y_shift >= 0) {
+          int64_t sum_e = 0, sum_ey = 0;
+          for_channel(c, [&](int64_t i) {
+            sum_e += e16[i];
+            sum_ey += int32_t{e16[i]} * int32_t{outputs[i]};
+          });
+          sums[c] = (int128{sum_ey} << y_shift) - int128{st.offset[c]} * sum_e;
+        } else {
+          int128 sum = 0;
+          for_channel(c, [&](int64_t i) {
+            const int64_t a = RoundShift<int64_t>(outputs[i], -y_shift) - st.offset[c];
+            sum += int128{e16[i]} * a;
+          });
+          sums[c] = sum;
+        }
       }
       int bits = 0;
       for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
@@ -311,7 +330,8 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   const int taps = st.taps();
   const int64_t weights = int64_t{st.out_c} * taps;
   std::vector<std::vector<int64_t>> partial(plan.weight ? threads : 0, std::vector<int64_t>(weights, 0));
-  std::vector<int64_t> input_error(plan.input_grad ? n * in_count : 0);
+  // The input gradient goes to the spare buffer, which then becomes the error.
+  int64_t* input_error = plan.input_grad ? GrowTo(&spare_error_, n * in_count) : nullptr;
 #pragma omp parallel num_threads(threads)
   {
     const int64_t row = int64_t{group} * pixels;
@@ -354,7 +374,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
         }
         AccumulateWeightGradientRows(d, rows, st.out_c, taps, length, partial[omp_get_thread_num()].data());
       }
-      if (plan.input_grad) InputGradientGroup(st, d, count, dcol.data(), input_error.data() + first * in_count);
+      if (plan.input_grad) InputGradientGroup(st, d, count, dcol.data(), input_error + first * in_count);
     }
   }
   if (plan.weight) {
@@ -368,7 +388,7 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
     }
   }
   if (plan.input_grad) {
-    error->swap(input_error);
+    error->swap(spare_error_);
     *error_exp = d_exp - in_exp;
   }
 }
@@ -381,7 +401,8 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
   }
   for (TrainedTensor& t : trained_) t.gradient.clear();
   if (first_stage_ < 0) return;
-  std::vector<int64_t> error(output_grad.begin(), output_grad.end());
+  std::vector<int64_t>& error = error_;
+  std::copy(output_grad.begin(), output_grad.end(), GrowTo(&error, output_grad.size()));
   int error_exp = exponent;
   const int n = batch_;
   for (int s = stages - 1; s >= first_stage_; --s) {
@@ -390,12 +411,13 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
       case StageKind::kConv:
       case StageKind::kLinear: BackwardParameterStage(s, n, &error, &error_exp); break;
       case StageKind::kMaxPool: {
-        std::vector<int64_t> dx(n * st.in_count());
+        int64_t* dx = GrowTo(&spare_error_, n * st.in_count());
+#pragma omp parallel for num_threads(config_.threads) schedule(static)
         for (int i = 0; i < n; ++i) {
           MaxPoolBackward(st, error.data() + i * st.out_count(), argmax_[s].data() + i * st.out_count(),
-                          dx.data() + i * st.in_count());
+                          dx + i * st.in_count());
         }
-        error.swap(dx);
+        error.swap(spare_error_);
         break;
       }
       case StageKind::kDropout: {

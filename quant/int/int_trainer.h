@@ -89,6 +89,9 @@ class IntTrainer {
   // The backward's int16 error and dL/dacc of the stage at hand, kept across stages and
   // steps: resized, never cleared, so a step does not zero and fault in fresh pages.
   std::vector<int16_t> e16_, d16_;
+  // The int64 error at the stage at hand and the buffer its input gradient is written
+  // to, swapped at each stage; they only grow (their sizes are not the error's).
+  std::vector<int64_t> error_, spare_error_;
 };
 
 }  // namespace nanotune::quant

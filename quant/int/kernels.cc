@@ -122,6 +122,23 @@ void MaxPoolForwardPortable(const Stage& s, const uint8_t* x, uint8_t* y, uint8_
 
 void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {
   const int k = s.kernel;
+  if (s.stride == k && s.in_h == s.out_h * k && s.in_w == s.out_w * k) {
+    // The windows tile the input (Frontnet's 2x2 pool): each input is written once,
+    // with its window's error or 0, and nothing needs clearing first.
+    for (int c = 0; c < s.out_c; ++c) {
+      for (int oy = 0; oy < s.out_h; ++oy) {
+        const int64_t o_row = (int64_t{c} * s.out_h + oy) * s.out_w;
+        for (int ky = 0; ky < k; ++ky) {
+          int64_t* dx_row = dx + (int64_t{c} * s.in_h + oy * k + ky) * s.in_w;
+          for (int ox = 0; ox < s.out_w; ++ox) {
+            const int64_t o = o_row + ox;
+            for (int kx = 0; kx < k; ++kx) dx_row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : 0;
+          }
+        }
+      }
+    }
+    return;
+  }
   std::fill(dx, dx + s.in_count(), 0);
   for (int c = 0; c < s.out_c; ++c) {
     for (int oy = 0; oy < s.out_h; ++oy) {

@@ -338,9 +338,27 @@ TEST(QuantKernels, MaxPoolForwardAndBackward) {
   EXPECT_EQ(y, (std::vector<uint8_t>{9, 3, 0, 7}));
   EXPECT_EQ(argmax, (std::vector<uint8_t>{1, 0, 0, 1}));  // ties: first in row-major order
   const std::vector<int64_t> dy = {10, 20, 30, 40};
-  std::vector<int64_t> dx(16);
+  std::vector<int64_t> dx(16, 99);  // every input is written, whatever was there
   MaxPoolBackward(s, dy.data(), argmax.data(), dx.data());
   EXPECT_EQ(dx, (std::vector<int64_t>{0, 10, 20, 0, 0, 0, 0, 0, 30, 0, 0, 40, 0, 0, 0, 0}));
+
+  // Overlapping windows (3x3, stride 2, on 5x5) add up where they share a maximum.
+  Stage overlap = s;
+  overlap.in_h = overlap.in_w = 5;
+  overlap.kernel = 3;
+  overlap.stride = 2;
+  const std::vector<uint8_t> x5 = {0, 0, 0, 0, 0,  //
+                                   0, 0, 0, 0, 0,  //
+                                   0, 0, 9, 0, 0,  //
+                                   0, 0, 0, 0, 8,  //
+                                   0, 0, 0, 0, 0};
+  MaxPoolForward(overlap, x5.data(), y.data(), argmax.data());
+  EXPECT_EQ(y, (std::vector<uint8_t>{9, 9, 9, 9}));  // all four windows hold the centre
+  std::vector<int64_t> dx5(25, 99);
+  MaxPoolBackward(overlap, dy.data(), argmax.data(), dx5.data());
+  std::vector<int64_t> expected(25, 0);
+  expected[12] = 10 + 20 + 30 + 40;
+  EXPECT_EQ(dx5, expected);
 }
 
 // Each level's requantisation (against Requantize, element by element, clamped) and
