@@ -217,75 +217,81 @@ std::span<const int32_t> IntTrainer::Forward(std::span<const uint8_t> images, in
 
 // error: dL/d(stage output) per sample at *error_exp (int64, n x out_count); on
 // return the error at the stage's input (if plan_[s].input_grad).
-void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* error, int* error_exp) {
+void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int64_t>* error, int* error_exp) {
   const Stage& st = model_->stages[s];
   const StagePlan& plan = plan_[s];
   const int pixels = st.out_pixels();
+  // With a tiling max pool behind the stage, the error is the pool's (one value per
+  // window, at its argmax, 0 elsewhere), so everything up to D is formed at the pool's
+  // resolution and D is spread to the windows at the end: the same values without the
+  // stage-sized int64 error. The pool's output is the stage's output at each argmax.
+  const bool pooled = pool >= 0;
+  const int row_pixels = pooled ? model_->stages[pool].out_pixels() : pixels;
+  const int64_t row_count = int64_t{st.out_c} * row_pixels;  // per sample
   const int64_t out_count = st.out_count(), in_count = st.in_count();
   const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
   const int threads = config_.threads;
-  // E = Norm16(the error, zero where a conv's ReLU output is 0), in two parallel passes
-  // over the int64 error: its largest |value|, then the rounding to int16.
-  const int64_t count = n * out_count;
+  // E = Norm16(the error, zero where a conv's ReLU output is 0): the largest |value|
+  // over rows (a channel of a sample each) in parallel, then per channel, one thread's
+  // each, E and the sums the batch-norm gradients need, in one pass. Integer sums are
+  // exact, so the bits do not depend on the thread count.
+  const int64_t count = n * row_count;
   const int64_t* error_in = error->data();
-  const uint8_t* relu = st.kind == StageKind::kConv ? outputs_[s].data() : nullptr;
+  const uint8_t* relu = st.kind != StageKind::kConv ? nullptr : (pooled ? outputs_[pool] : outputs_[s]).data();
+  const int64_t rows = int64_t{n} * st.out_c;  // row r: sample r / out_c, channel r % out_c
   uint64_t error_max = 0;
 #pragma omp parallel for num_threads(threads) schedule(static) reduction(max : error_max)
-  for (int64_t i = 0; i < count; ++i) {
-    if (relu == nullptr || relu[i] != 0) error_max = std::max(error_max, AbsU(error_in[i]));
+  for (int64_t r = 0; r < rows; ++r) {
+    const int64_t base = r * row_pixels;
+    error_max =
+        std::max(error_max, MaskedMaxAbs(error_in + base, relu == nullptr ? nullptr : relu + base, row_pixels));
   }
   const int e_shift = ShiftToFit(error_max, 15);
   e16_.resize(count);
   int16_t* e16 = e16_.data();
+  std::vector<ErrorRowSums> channel_sums(st.out_c);
 #pragma omp parallel for num_threads(threads) schedule(static)
-  for (int64_t i = 0; i < count; ++i) {
-    e16[i] = relu != nullptr && relu[i] == 0 ? int16_t{0} : RoundToInt16(error_in[i], e_shift);
+  for (int c = 0; c < st.out_c; ++c) {
+    ErrorRowSums total;
+    for (int i = 0; i < n; ++i) {
+      const int64_t base = i * row_count + int64_t{c} * row_pixels;
+      const ErrorRowSums row =
+          RoundErrorRow(error_in + base, relu == nullptr ? nullptr : relu + base, row_pixels, e_shift, e16 + base);
+      total.e += row.e;
+      total.ey += row.ey;
+      total.max_abs = std::max(total.max_abs, row.max_abs);
+    }
+    channel_sums[c] = total;
   }
   const int e_exp = *error_exp + e_shift;
-  // Visits channel c's elements of every sample as their flat index. The per-channel
-  // sums below run a channel per thread; integer sums are exact, so the bits do not
-  // depend on the thread count.
-  auto for_channel = [&](int c, auto&& f) {
-    for (int i = 0; i < n; ++i) {
-      const int64_t base = i * out_count + int64_t{c} * pixels;
-      for (int p = 0; p < pixels; ++p) f(base + p);
-    }
-  };
   for (TrainedTensor& t : trained_) {
     if (t.stage != s) continue;
     if (t.role == TensorRole::kOffset) {
       t.gradient.assign(st.out_c, 0);
-#pragma omp parallel for num_threads(threads) schedule(static)
-      for (int c = 0; c < st.out_c; ++c) {
-        int64_t sum = 0;
-        for_channel(c, [&](int64_t i) { sum += e16[i]; });
-        t.gradient[c] = sum;
-      }
+      for (int c = 0; c < st.out_c; ++c) t.gradient[c] = channel_sums[c].e;
       t.gradient_exp = e_exp + st.offset_exp;
     } else if (t.role == TensorRole::kMultiplier) {
       // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md). When e_y >= e_b
       // the shift is exact, so the sum is 2^(e_y - e_b) sum E y - b_c sum E: two int64
       // sums (|E y| < 2^23) in place of an int128 product per element, the same value.
       std::vector<int128> sums(st.out_c, 0);
-      const uint8_t* outputs = outputs_[s].data();
+      const uint8_t* outputs = relu;
       const int y_shift = st.out_exp - st.offset_exp;
 #pragma omp parallel for num_threads(threads) schedule(static)
       for (int c = 0; c < st.out_c; ++c) {
         if (y_shift >= 0) {
-          int64_t sum_e = 0, sum_ey = 0;
-          for_channel(c, [&](int64_t i) {
-            sum_e += e16[i];
-            sum_ey += int32_t{e16[i]} * int32_t{outputs[i]};
-          });
-          sums[c] = (int128{sum_ey} << y_shift) - int128{st.offset[c]} * sum_e;
-        } else {
-          int128 sum = 0;
-          for_channel(c, [&](int64_t i) {
-            const int64_t a = RoundShift<int64_t>(outputs[i], -y_shift) - st.offset[c];
-            sum += int128{e16[i]} * a;
-          });
-          sums[c] = sum;
+          sums[c] = (int128{channel_sums[c].ey} << y_shift) - int128{st.offset[c]} * channel_sums[c].e;
+          continue;
         }
+        int128 sum = 0;
+        for (int i = 0; i < n; ++i) {
+          const int64_t base = i * row_count + int64_t{c} * row_pixels;
+          for (int p = 0; p < row_pixels; ++p) {
+            const int64_t a = RoundShift<int64_t>(outputs[base + p], -y_shift) - st.offset[c];
+            sum += int128{e16[base + p]} * a;
+          }
+        }
+        sums[c] = sum;
       }
       int bits = 0;
       for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
@@ -304,19 +310,24 @@ void IntTrainer::BackwardParameterStage(int s, int n, std::vector<int64_t>* erro
   // the largest |E m_c| is the largest over channels of |m_c| times the channel's
   // largest |E|, so the shift is Norm16's own.
   uint64_t max_abs = 0;
-#pragma omp parallel for num_threads(threads) schedule(static) reduction(max : max_abs)
-  for (int c = 0; c < st.out_c; ++c) {
-    uint64_t channel_max = 0;
-    for_channel(c, [&](int64_t i) { channel_max = std::max(channel_max, AbsU(e16[i])); });
-    max_abs = std::max(max_abs, channel_max * AbsU(st.multiplier[c]));
-  }
+  for (int c = 0; c < st.out_c; ++c) max_abs = std::max(max_abs, channel_sums[c].max_abs * AbsU(st.multiplier[c]));
   const int d_shift = ShiftToFit(max_abs, 15);
   d16_.resize(count);
   int16_t* d16 = d16_.data();
 #pragma omp parallel for num_threads(threads) schedule(static)
-  for (int c = 0; c < st.out_c; ++c) {
-    const int64_t m = st.multiplier[c];
-    for_channel(c, [&](int64_t i) { d16[i] = RoundToInt16(e16[i] * m, d_shift); });
+  for (int64_t r = 0; r < rows; ++r) {
+    const int64_t base = r * row_pixels;
+    ScaleErrorRow(e16 + base, st.multiplier[r % st.out_c], d_shift, row_pixels, d16 + base);
+  }
+  if (pooled) {  // D to the stage's resolution: each window's value at its argmax
+    const Stage& pool_stage = model_->stages[pool];
+    unpooled16_.resize(n * out_count);
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int i = 0; i < n; ++i) {
+      MaxPoolUnpool(pool_stage, d16 + i * row_count, argmax_[pool].data() + i * row_count,
+                    unpooled16_.data() + i * out_count);
+    }
+    d16 = unpooled16_.data();
   }
   const int d_exp = e_exp + in_exp - st.scale_shift + d_shift;
   const uint8_t* x = StageInput(s);
@@ -402,6 +413,7 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
   for (TrainedTensor& t : trained_) t.gradient.clear();
   if (first_stage_ < 0) return;
   std::vector<int64_t>& error = error_;
+  int pooled_error_of = -1;  // the max pool whose error the next stage takes, if any
   std::copy(output_grad.begin(), output_grad.end(), GrowTo(&error, output_grad.size()));
   int error_exp = exponent;
   const int n = batch_;
@@ -409,8 +421,16 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
     const Stage& st = model_->stages[s];
     switch (st.kind) {
       case StageKind::kConv:
-      case StageKind::kLinear: BackwardParameterStage(s, n, &error, &error_exp); break;
+      case StageKind::kLinear:
+        BackwardParameterStage(s, n, pooled_error_of, &error, &error_exp);
+        pooled_error_of = -1;
+        break;
       case StageKind::kMaxPool: {
+        if (s == first_stage_) break;  // nothing in front reads its input gradient
+        if (model_->stages[s - 1].kind == StageKind::kConv && PoolTilesItsInput(st)) {
+          pooled_error_of = s;  // the conv in front takes the pool's error as it is
+          break;
+        }
         int64_t* dx = GrowTo(&spare_error_, n * st.in_count());
 #pragma omp parallel for num_threads(config_.threads) schedule(static)
         for (int i = 0; i < n; ++i) {

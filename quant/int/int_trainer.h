@@ -68,7 +68,9 @@ class IntTrainer {
   };
   void PrepareStage(int s, int n, bool training);
   void ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, int32_t* acc);
-  void BackwardParameterStage(int s, int n, std::vector<int64_t>* error, int* error_exp);
+  // `error` is dL/d(stage output), or with `pool` >= 0 the error of that tiling max
+  // pool behind the stage; on return, the error at the stage's input.
+  void BackwardParameterStage(int s, int n, int pool, std::vector<int64_t>* error, int* error_exp);
   const uint8_t* StageInput(int s) const;
 
   IntModel* model_;
@@ -88,7 +90,7 @@ class IntTrainer {
   std::vector<int32_t> predictions_;
   // The backward's int16 error and dL/dacc of the stage at hand, kept across stages and
   // steps: resized, never cleared, so a step does not zero and fault in fresh pages.
-  std::vector<int16_t> e16_, d16_;
+  std::vector<int16_t> e16_, d16_, unpooled16_;
   // The int64 error at the stage at hand and the buffer its input gradient is written
   // to, swapped at each stage; they only grow (their sizes are not the error's).
   std::vector<int64_t> error_, spare_error_;

@@ -1,6 +1,7 @@
 #include "quant/int/kernels.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cstring>
 
 #include "core/util/cpu_isa.h"
@@ -120,25 +121,41 @@ void MaxPoolForwardPortable(const Stage& s, const uint8_t* x, uint8_t* y, uint8_
   MaxPoolForwardLoops(s, x, y, argmax);
 }
 
-void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {
+namespace {
+
+// dx = each window's dy at its argmax, 0 elsewhere, for windows that tile the input:
+// each input is written once, so nothing needs clearing first.
+template <typename T>
+void SpreadToArgmax(const Stage& s, const T* dy, const uint8_t* argmax, T* dx) {
   const int k = s.kernel;
-  if (s.stride == k && s.in_h == s.out_h * k && s.in_w == s.out_w * k) {
-    // The windows tile the input (Frontnet's 2x2 pool): each input is written once,
-    // with its window's error or 0, and nothing needs clearing first.
-    for (int c = 0; c < s.out_c; ++c) {
-      for (int oy = 0; oy < s.out_h; ++oy) {
-        const int64_t o_row = (int64_t{c} * s.out_h + oy) * s.out_w;
-        for (int ky = 0; ky < k; ++ky) {
-          int64_t* dx_row = dx + (int64_t{c} * s.in_h + oy * k + ky) * s.in_w;
-          for (int ox = 0; ox < s.out_w; ++ox) {
-            const int64_t o = o_row + ox;
-            for (int kx = 0; kx < k; ++kx) dx_row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : 0;
-          }
+  for (int c = 0; c < s.out_c; ++c) {
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const int64_t o_row = (int64_t{c} * s.out_h + oy) * s.out_w;
+      for (int ky = 0; ky < k; ++ky) {
+        T* dx_row = dx + (int64_t{c} * s.in_h + oy * k + ky) * s.in_w;
+        for (int ox = 0; ox < s.out_w; ++ox) {
+          const int64_t o = o_row + ox;
+          for (int kx = 0; kx < k; ++kx) dx_row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : T{0};
         }
       }
     }
-    return;
   }
+}
+
+}  // namespace
+
+bool PoolTilesItsInput(const Stage& s) {
+  return s.stride == s.kernel && s.in_h == s.out_h * s.kernel && s.in_w == s.out_w * s.kernel;
+}
+
+void MaxPoolUnpool(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  assert(PoolTilesItsInput(s));
+  SpreadToArgmax(s, dy, argmax, dx);
+}
+
+void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {
+  const int k = s.kernel;
+  if (PoolTilesItsInput(s)) return SpreadToArgmax(s, dy, argmax, dx);  // Frontnet's 2x2 pool
   std::fill(dx, dx + s.in_count(), 0);
   for (int c = 0; c < s.out_c; ++c) {
     for (int oy = 0; oy < s.out_h; ++oy) {
@@ -149,6 +166,44 @@ void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, i
       }
     }
   }
+}
+
+uint64_t MaskedMaxAbs(const int64_t* error, const uint8_t* y, int64_t length) {
+  switch (Level()) {
+    case Isa::kAvx512: return MaskedMaxAbsAvx512(error, y, length);
+    case Isa::kAvx2: return MaskedMaxAbsAvx2(error, y, length);
+    case Isa::kPortable: return MaskedMaxAbsLoops(error, y, length);
+  }
+  return 0;
+}
+
+uint64_t MaskedMaxAbsPortable(const int64_t* error, const uint8_t* y, int64_t length) {
+  return MaskedMaxAbsLoops(error, y, length);
+}
+
+ErrorRowSums RoundErrorRow(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16) {
+  switch (Level()) {
+    case Isa::kAvx512: return RoundErrorRowAvx512(error, y, length, shift, e16);
+    case Isa::kAvx2: return RoundErrorRowAvx2(error, y, length, shift, e16);
+    case Isa::kPortable: return RoundErrorRowLoops(error, y, length, shift, e16);
+  }
+  return {};
+}
+
+ErrorRowSums RoundErrorRowPortable(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16) {
+  return RoundErrorRowLoops(error, y, length, shift, e16);
+}
+
+void ScaleErrorRow(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16) {
+  switch (Level()) {
+    case Isa::kAvx512: return ScaleErrorRowAvx512(e16, m, shift, length, d16);
+    case Isa::kAvx2: return ScaleErrorRowAvx2(e16, m, shift, length, d16);
+    case Isa::kPortable: return ScaleErrorRowLoops(e16, m, shift, length, d16);
+  }
+}
+
+void ScaleErrorRowPortable(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16) {
+  ScaleErrorRowLoops(e16, m, shift, length, d16);
 }
 
 bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features) {

@@ -58,6 +58,30 @@ void MaxPoolForward(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* a
 void MaxPoolForwardPortable(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 // dx (int64, zeroed by the caller's size) gets each output's error at its argmax.
 void MaxPoolBackward(const Stage& stage, const int64_t* dy, const uint8_t* argmax, int64_t* dx);
+// Whether the pool's windows tile its input: each input in exactly one window.
+bool PoolTilesItsInput(const Stage& stage);
+// For a pool that tiles its input: dx = each window's dy at its argmax, 0 elsewhere
+// (MaxPoolBackward's value, in int16).
+void MaxPoolUnpool(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
+
+// The backward's error at a parameter stage's output, one row (a channel of one
+// sample, or a linear stage's outputs) at a time; `y` is the stage's uint8 output, whose
+// zeros are where ReLU stops the error (nullptr: a linear stage, nothing stopped).
+// MaskedMaxAbs: the largest |error| where it passes (Norm16's shift comes from it).
+uint64_t MaskedMaxAbs(const int64_t* error, const uint8_t* y, int64_t length);
+uint64_t MaskedMaxAbsPortable(const int64_t* error, const uint8_t* y, int64_t length);
+// RoundErrorRow: E = RoundToInt16(error, shift), 0 where stopped, and the row's sums
+// the batch-norm gradients need.
+struct ErrorRowSums {
+  int64_t e = 0;         // sum of E
+  int64_t ey = 0;        // sum of E y (0 for a linear stage)
+  uint64_t max_abs = 0;  // largest |E|
+};
+ErrorRowSums RoundErrorRow(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
+ErrorRowSums RoundErrorRowPortable(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
+// ScaleErrorRow: d = RoundToInt16(E m, shift), dL/dacc of a channel with multiplier m.
+void ScaleErrorRow(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
+void ScaleErrorRowPortable(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 
 // Dropout keep bit of feature f of sample n at a training step (p = 1/2).
 bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features);

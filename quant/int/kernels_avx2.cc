@@ -26,4 +26,16 @@ void MaxPoolForwardAvx2(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* a
   MaxPoolForwardLoops(s, x, y, argmax);
 }
 
+uint64_t MaskedMaxAbsAvx2(const int64_t* error, const uint8_t* y, int64_t length) {
+  return MaskedMaxAbsLoops(error, y, length);
+}
+
+ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16) {
+  return RoundErrorRowLoops(error, y, length, shift, e16);
+}
+
+void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16) {
+  ScaleErrorRowLoops(e16, m, shift, length, d16);
+}
+
 }  // namespace nanotune::quant

@@ -10,6 +10,7 @@
 #include <cstdint>
 
 #include "quant/int/int_model.h"
+#include "quant/int/kernels.h"
 
 namespace nanotune::quant {
 
@@ -23,6 +24,9 @@ void InputGradientGroupAvx2(const Stage& stage, const int16_t* d, int count, int
 void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
 void RequantizeConvAvx2(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void MaxPoolForwardAvx2(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
+uint64_t MaskedMaxAbsAvx2(const int64_t* error, const uint8_t* y, int64_t length);
+ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
+void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 
 // AVX-512 F/BW/VL + VNNI: the same for 512-bit registers, and the conv forward with
 // vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
@@ -32,6 +36,9 @@ void InputGradientGroupAvx512(const Stage& stage, const int16_t* d, int count, i
 void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
 void RequantizeConvAvx512(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void MaxPoolForwardAvx512(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
+uint64_t MaskedMaxAbsAvx512(const int64_t* error, const uint8_t* y, int64_t length);
+ErrorRowSums RoundErrorRowAvx512(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
+void ScaleErrorRowAvx512(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);

@@ -289,5 +289,64 @@ inline void MaxPoolForwardLoops(const Stage& s, const uint8_t* x, uint8_t* y, ui
   }
 }
 
+// RoundToInt16 (fixed_point.h) with a shift >= 0 fixed over a loop.
+inline int16_t RoundToInt16Loop(int64_t v, const LoopShift& shift) {
+  const int64_t r = (v + shift.half) >> shift.right;
+  return static_cast<int16_t>(r < -32767 ? -32767 : (r > 32767 ? 32767 : r));
+}
+
+inline uint64_t AbsLoop(int64_t v) { return v < 0 ? uint64_t(0) - uint64_t(v) : uint64_t(v); }
+
+inline uint64_t MaskedMaxAbsLoops(const int64_t* error, const uint8_t* y, int64_t length) {
+  uint64_t best = 0;
+  if (y == nullptr) {
+    for (int64_t i = 0; i < length; ++i) {
+      const uint64_t a = AbsLoop(error[i]);
+      best = a > best ? a : best;
+    }
+    return best;
+  }
+  for (int64_t i = 0; i < length; ++i) {
+    const uint64_t a = y[i] != 0 ? AbsLoop(error[i]) : 0;
+    best = a > best ? a : best;
+  }
+  return best;
+}
+
+inline ErrorRowSums RoundErrorRowLoops(const int64_t* error, const uint8_t* y, int64_t length, int shift,
+                                       int16_t* e16) {
+  const LoopShift rounding = MakeLoopShift(shift);
+  int64_t sum_e = 0, sum_ey = 0;
+  int32_t largest = 0;
+  if (y == nullptr) {
+    for (int64_t i = 0; i < length; ++i) {
+      const int16_t e = RoundToInt16Loop(error[i], rounding);
+      e16[i] = e;
+      sum_e += e;
+      const int32_t a = e < 0 ? -int32_t{e} : int32_t{e};
+      largest = a > largest ? a : largest;
+    }
+  } else {
+    for (int64_t i = 0; i < length; ++i) {
+      const int16_t e = y[i] != 0 ? RoundToInt16Loop(error[i], rounding) : int16_t{0};
+      e16[i] = e;
+      sum_e += e;
+      sum_ey += int32_t{e} * int32_t{y[i]};
+      const int32_t a = e < 0 ? -int32_t{e} : int32_t{e};
+      largest = a > largest ? a : largest;
+    }
+  }
+  ErrorRowSums sums;
+  sums.e = sum_e;
+  sums.ey = sum_ey;
+  sums.max_abs = static_cast<uint64_t>(largest);
+  return sums;
+}
+
+inline void ScaleErrorRowLoops(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16) {
+  const LoopShift rounding = MakeLoopShift(shift);
+  for (int64_t i = 0; i < length; ++i) d16[i] = RoundToInt16Loop(int64_t{e16[i]} * m, rounding);
+}
+
 }  // namespace
 }  // namespace nanotune::quant
