@@ -434,6 +434,70 @@ TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
   ASSERT_GE(checked_levels, 1);
 }
 
+// Each level's error-row kernels against RoundToInt16 element by element: the masked
+// norm, the rounding with its sums, and the scaling by a multiplier, on rows of every
+// tail length, with errors near the int64 range's useful ends and many ReLU zeros.
+TEST(QuantKernels, ErrorRowKernelsGiveTheDefinitionsBitsAtEveryLevel) {
+  struct Level {
+    Isa isa;
+    uint64_t (*max_abs)(const int64_t*, const uint8_t*, int64_t);
+    ErrorRowSums (*round)(const int64_t*, const uint8_t*, int64_t, int, int16_t*);
+    void (*scale)(const int16_t*, int64_t, int, int64_t, int16_t*);
+  };
+  const Level levels[] = {{Isa::kPortable, MaskedMaxAbsPortable, RoundErrorRowPortable, ScaleErrorRowPortable},
+                          {Isa::kAvx2, MaskedMaxAbsAvx2, RoundErrorRowAvx2, ScaleErrorRowAvx2},
+                          {Isa::kAvx512, MaskedMaxAbsAvx512, RoundErrorRowAvx512, ScaleErrorRowAvx512}};
+  int checked_levels = 0;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    ++checked_levels;
+    std::mt19937_64 rng(31);
+    for (int trial = 0; trial < 300; ++trial) {
+      const std::string where = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
+      const int64_t length = UniformInt(rng, 1, 200);
+      const int bits = UniformInt(rng, 1, 50);
+      std::vector<int64_t> error(length);
+      for (auto& v : error) v = static_cast<int64_t>(rng() >> (64 - bits)) * (rng() % 2 == 0 ? 1 : -1);
+      std::vector<uint8_t> y = RandomBytes(length, rng);
+      for (auto& v : y) v = (v % 3 == 0) ? 0 : v;
+      const bool linear = trial % 4 == 3;  // no ReLU mask
+      const uint8_t* mask = linear ? nullptr : y.data();
+
+      uint64_t expected_max = 0;
+      for (int64_t i = 0; i < length; ++i) {
+        if (linear || y[i] != 0) expected_max = std::max(expected_max, AbsU(error[i]));
+      }
+      ASSERT_EQ(level.max_abs(error.data(), mask, length), expected_max) << where;
+
+      // Norm16's shift, or one to two bits short of it (saturation), or none.
+      const int shift = trial % 5 == 0 ? 0 : std::max(0, ShiftToFit(expected_max, 15) - UniformInt(rng, 0, 2));
+      std::vector<int16_t> e16(length, 5);
+      const ErrorRowSums sums = level.round(error.data(), mask, length, shift, e16.data());
+      int64_t sum_e = 0, sum_ey = 0;
+      uint64_t largest = 0;
+      for (int64_t i = 0; i < length; ++i) {
+        const int16_t e = linear || y[i] != 0 ? RoundToInt16(error[i], shift) : int16_t{0};
+        ASSERT_EQ(e16[i], e) << where << ", element " << i;
+        sum_e += e;
+        sum_ey += linear ? 0 : int64_t{e} * y[i];
+        largest = std::max<uint64_t>(largest, AbsU(e));
+      }
+      EXPECT_EQ(sums.e, sum_e) << where;
+      EXPECT_EQ(sums.ey, sum_ey) << where;
+      EXPECT_EQ(sums.max_abs, largest) << where;
+
+      const int64_t m = UniformInt(rng, -(1 << 30), 1 << 30);
+      const int scale_shift = UniformInt(rng, 0, 40);
+      std::vector<int16_t> d16(length, 3);
+      level.scale(e16.data(), m, scale_shift, length, d16.data());
+      for (int64_t i = 0; i < length; ++i) {
+        ASSERT_EQ(d16[i], RoundToInt16(int64_t{e16[i]} * m, scale_shift)) << where << ", element " << i;
+      }
+    }
+  }
+  ASSERT_GE(checked_levels, 1);
+}
+
 TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
   int kept = 0;
   for (int f = 0; f < 10000; ++f) kept += DropoutKeeps(7, 3, 1, f, 10000);
