@@ -44,17 +44,17 @@ constexpr int BitLength(uint128 v) {
   return high != 0 ? 64 + BitLength(high) : BitLength(static_cast<uint64_t>(v));
 }
 
-// floor(sqrt(v)) for v < 2^64, digit by digit from v's top even bit. The selects
-// compile to conditional moves: the branches of a data-dependent loop would mispredict
-// about half the time.
+// floor(sqrt(v)) for v < 2^64, digit by digit from v's top even bit. Each digit's
+// choice is a mask, not a branch: taken about half the time at random, a branch would
+// mispredict on every other digit.
 constexpr uint64_t ISqrt64(uint64_t v) {
   if (v == 0) return 0;
   uint64_t result = 0;
   for (uint64_t bit = uint64_t{1} << ((BitLength(v) - 1) & ~1); bit != 0; bit >>= 2) {
     const uint64_t trial = result + bit;
-    const bool take = v >= trial;
-    v -= take ? trial : 0;
-    result = (result >> 1) + (take ? bit : 0);
+    const uint64_t take = uint64_t{0} - static_cast<uint64_t>(v >= trial);  // all ones or zero
+    v -= trial & take;
+    result = (result >> 1) + (bit & take);
   }
   return result;
 }
