@@ -125,17 +125,16 @@ namespace {
 
 // dx = each window's dy at its argmax, 0 elsewhere, for windows that tile the input:
 // each input is written once, so nothing needs clearing first.
-template <typename T>
-void SpreadToArgmax(const Stage& s, const T* dy, const uint8_t* argmax, T* dx) {
+void SpreadToArgmax(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {
   const int k = s.kernel;
   for (int c = 0; c < s.out_c; ++c) {
     for (int oy = 0; oy < s.out_h; ++oy) {
       const int64_t o_row = (int64_t{c} * s.out_h + oy) * s.out_w;
       for (int ky = 0; ky < k; ++ky) {
-        T* dx_row = dx + (int64_t{c} * s.in_h + oy * k + ky) * s.in_w;
+        int64_t* dx_row = dx + (int64_t{c} * s.in_h + oy * k + ky) * s.in_w;
         for (int ox = 0; ox < s.out_w; ++ox) {
           const int64_t o = o_row + ox;
-          for (int kx = 0; kx < k; ++kx) dx_row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : T{0};
+          for (int kx = 0; kx < k; ++kx) dx_row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : 0;
         }
       }
     }
@@ -150,7 +149,15 @@ bool PoolTilesItsInput(const Stage& s) {
 
 void MaxPoolUnpool(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
   assert(PoolTilesItsInput(s));
-  SpreadToArgmax(s, dy, argmax, dx);
+  switch (Level()) {
+    case Isa::kAvx512: return MaxPoolUnpoolAvx512(s, dy, argmax, dx);
+    case Isa::kAvx2: return MaxPoolUnpoolAvx2(s, dy, argmax, dx);
+    case Isa::kPortable: return MaxPoolUnpoolLoops(s, dy, argmax, dx);
+  }
+}
+
+void MaxPoolUnpoolPortable(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  MaxPoolUnpoolLoops(s, dy, argmax, dx);
 }
 
 void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {

@@ -63,6 +63,7 @@ bool PoolTilesItsInput(const Stage& stage);
 // For a pool that tiles its input: dx = each window's dy at its argmax, 0 elsewhere
 // (MaxPoolBackward's value, in int16).
 void MaxPoolUnpool(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
+void MaxPoolUnpoolPortable(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
 
 // The backward's error at a parameter stage's output, one row (a channel of one
 // sample, or a linear stage's outputs) at a time; `y` is the stage's uint8 output, whose

@@ -38,4 +38,8 @@ void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length,
   ScaleErrorRowLoops(e16, m, shift, length, d16);
 }
 
+void MaxPoolUnpoolAvx2(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  MaxPoolUnpoolLoops(s, dy, argmax, dx);
+}
+
 }  // namespace nanotune::quant

@@ -27,6 +27,7 @@ void MaxPoolForwardAvx2(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_
 uint64_t MaskedMaxAbsAvx2(const int64_t* error, const uint8_t* y, int64_t length);
 ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
 void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
+void MaxPoolUnpoolAvx2(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
 
 // AVX-512 F/BW/VL + VNNI: the same for 512-bit registers, and the conv forward with
 // vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
@@ -39,6 +40,7 @@ void MaxPoolForwardAvx512(const Stage& stage, const uint8_t* x, uint8_t* y, uint
 uint64_t MaskedMaxAbsAvx512(const int64_t* error, const uint8_t* y, int64_t length);
 ErrorRowSums RoundErrorRowAvx512(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
 void ScaleErrorRowAvx512(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
+void MaxPoolUnpoolAvx512(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);

@@ -289,6 +289,41 @@ inline void MaxPoolForwardLoops(const Stage& s, const uint8_t* x, uint8_t* y, ui
   }
 }
 
+// dx = each window's dy at its argmax, 0 elsewhere, for a max pool whose windows tile
+// its input (kernels.h, MaxPoolUnpool). 2x2 windows write both rows of an output row in
+// one pass.
+inline void MaxPoolUnpoolLoops(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  const int k = s.kernel, out_w = s.out_w, in_w = s.in_w;
+  for (int c = 0; c < s.out_c; ++c) {
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const int64_t o_row = (int64_t{c} * s.out_h + oy) * out_w;
+      const int16_t* d = dy + o_row;
+      const uint8_t* a = argmax + o_row;
+      int16_t* top = dx + (int64_t{c} * s.in_h + int64_t{oy} * k) * in_w;
+      if (k == 2) {
+        // A window's two values in each row as one little-endian 32-bit word (x86;
+        // even in_w keeps the words aligned). The AVX-512 unit has its own vector loop.
+        typedef uint32_t __attribute__((may_alias)) PairWord;
+        PairWord* top_pairs = reinterpret_cast<PairWord*>(top);
+        PairWord* bottom_pairs = reinterpret_cast<PairWord*>(top + in_w);
+        for (int ox = 0; ox < out_w; ++ox) {
+          const uint32_t v = static_cast<uint16_t>(d[ox]);
+          const uint32_t where = a[ox];
+          top_pairs[ox] = (where == 0 ? v : 0u) | (where == 1 ? v << 16 : 0u);
+          bottom_pairs[ox] = (where == 2 ? v : 0u) | (where == 3 ? v << 16 : 0u);
+        }
+        continue;
+      }
+      for (int ky = 0; ky < k; ++ky) {
+        int16_t* row = top + int64_t{ky} * in_w;
+        for (int ox = 0; ox < out_w; ++ox) {
+          for (int kx = 0; kx < k; ++kx) row[ox * k + kx] = a[ox] == ky * k + kx ? d[ox] : int16_t{0};
+        }
+      }
+    }
+  }
+}
+
 // RoundToInt16 (fixed_point.h) with a shift >= 0 fixed over a loop.
 inline int16_t RoundToInt16Loop(int64_t v, const LoopShift& shift) {
   const int64_t r = (v + shift.half) >> shift.right;

@@ -498,6 +498,46 @@ TEST(QuantKernels, ErrorRowKernelsGiveTheDefinitionsBitsAtEveryLevel) {
   ASSERT_GE(checked_levels, 1);
 }
 
+// Each level's unpooling of a tiling pool's error against MaxPoolBackward (int64), on
+// the 2x2 windows the kernels special-case and on 3x3 ones.
+TEST(QuantKernels, UnpoolGivesMaxPoolBackwardsValuesAtEveryLevel) {
+  struct Level {
+    Isa isa;
+    void (*unpool)(const Stage&, const int16_t*, const uint8_t*, int16_t*);
+  };
+  const Level levels[] = {
+      {Isa::kPortable, MaxPoolUnpoolPortable}, {Isa::kAvx2, MaxPoolUnpoolAvx2}, {Isa::kAvx512, MaxPoolUnpoolAvx512}};
+  int checked_levels = 0;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    ++checked_levels;
+    std::mt19937_64 rng(37);
+    for (int trial = 0; trial < 60; ++trial) {
+      Stage pool;
+      pool.kind = StageKind::kMaxPool;
+      pool.in_c = pool.out_c = UniformInt(rng, 1, 4);
+      pool.kernel = pool.stride = trial % 3 == 2 ? 3 : 2;
+      pool.out_h = UniformInt(rng, 1, 9);
+      pool.out_w = UniformInt(rng, 1, 45);
+      pool.in_h = pool.out_h * pool.kernel;
+      pool.in_w = pool.out_w * pool.kernel;
+      ASSERT_TRUE(PoolTilesItsInput(pool));
+      const std::vector<uint8_t> x = RandomBytes(pool.in_count(), rng);
+      std::vector<uint8_t> y(pool.out_count()), argmax(pool.out_count());
+      MaxPoolForwardPortable(pool, x.data(), y.data(), argmax.data());
+      const std::vector<int16_t> dy = RandomErrors(pool.out_count(), rng);
+      const std::vector<int64_t> dy64(dy.begin(), dy.end());
+      std::vector<int64_t> expected(pool.in_count());
+      MaxPoolBackward(pool, dy64.data(), argmax.data(), expected.data());
+      std::vector<int16_t> dx(pool.in_count(), 7);
+      level.unpool(pool, dy.data(), argmax.data(), dx.data());
+      ASSERT_EQ(std::vector<int64_t>(dx.begin(), dx.end()), expected)
+          << "trial " << trial << " level " << IsaName(level.isa);
+    }
+  }
+  ASSERT_GE(checked_levels, 1);
+}
+
 TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
   int kept = 0;
   for (int f = 0; f < 10000; ++f) kept += DropoutKeeps(7, 3, 1, f, 10000);
