@@ -3,6 +3,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <memory>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -346,10 +347,12 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
 #pragma omp parallel num_threads(threads)
   {
     const int64_t row = int64_t{group} * pixels;
-    std::vector<int16_t> d_rows(group > 1 ? st.out_c * row : 0);  // [out_c][samples x pixels]
-    std::vector<uint8_t> col(st.kind == StageKind::kConv ? int64_t{taps} * pixels : 0);
-    std::vector<uint8_t> col_rows(plan.weight && group > 1 ? taps * row : 0);  // [taps][samples x pixels]
-    std::vector<int32_t> dcol(plan.input_grad ? InputGradientScratch(st, group) : 0);
+    // Scratch, every byte written before it is read: not zeroed. d_rows is [out_c]
+    // [samples x pixels], col_rows [taps][samples x pixels].
+    auto d_rows = std::make_unique_for_overwrite<int16_t[]>(group > 1 ? st.out_c * row : 0);
+    auto col = std::make_unique_for_overwrite<uint8_t[]>(st.kind == StageKind::kConv ? int64_t{taps} * pixels : 0);
+    auto col_rows = std::make_unique_for_overwrite<uint8_t[]>(plan.weight && group > 1 ? taps * row : 0);
+    auto dcol = std::make_unique_for_overwrite<int32_t[]>(plan.input_grad ? InputGradientScratch(st, group) : 0);
 #pragma omp for schedule(static)
     for (int k = 0; k < groups; ++k) {
       const int first = k * group, count = std::min(group, n - first);
@@ -359,33 +362,33 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
         for (int c = 0; c < st.out_c; ++c) {
           for (int j = 0; j < count; ++j) {
             const int16_t* from = d + j * out_count + int64_t{c} * pixels;
-            std::copy(from, from + pixels, d_rows.data() + c * length + int64_t{j} * pixels);
+            std::copy(from, from + pixels, d_rows.get() + c * length + int64_t{j} * pixels);
           }
         }
-        d = d_rows.data();
+        d = d_rows.get();
       }
       if (plan.weight) {
         const uint8_t* rows = nullptr;
         if (count == 1) {
-          if (st.kind == StageKind::kConv) Im2Col(st, x + first * in_count, col.data());
-          rows = st.kind == StageKind::kConv ? col.data() : x + first * in_count;
+          if (st.kind == StageKind::kConv) Im2Col(st, x + first * in_count, col.get());
+          rows = st.kind == StageKind::kConv ? col.get() : x + first * in_count;
         } else {
           for (int j = 0; j < count; ++j) {
             const uint8_t* xj = x + (first + j) * in_count;
             if (st.kind == StageKind::kConv) {
-              Im2Col(st, xj, col.data());
+              Im2Col(st, xj, col.get());
               for (int t = 0; t < taps; ++t) {
-                std::copy_n(col.data() + int64_t{t} * pixels, pixels, col_rows.data() + t * length + int64_t{j} * pixels);
+                std::copy_n(col.get() + int64_t{t} * pixels, pixels, col_rows.get() + t * length + int64_t{j} * pixels);
               }
             } else {  // a linear stage's taps are its inputs, one "pixel" per sample
               for (int t = 0; t < taps; ++t) col_rows[t * length + j] = xj[t];
             }
           }
-          rows = col_rows.data();
+          rows = col_rows.get();
         }
         AccumulateWeightGradientRows(d, rows, st.out_c, taps, length, partial[omp_get_thread_num()].data());
       }
-      if (plan.input_grad) InputGradientGroup(st, d, count, dcol.data(), input_error + first * in_count);
+      if (plan.input_grad) InputGradientGroup(st, d, count, dcol.get(), input_error + first * in_count);
     }
   }
   if (plan.weight) {
