@@ -66,6 +66,22 @@ void RefreshWeights(Stage& stage) {
     stage.weight[i] = static_cast<int8_t>(
         Saturate<int32_t>(RoundShift<int32_t>(stage.weight_master[i], kWeightMasterFractionBits), -127, 127));
   }
+  stage.weight_words.clear();
+  const int64_t taps = stage.taps(), groups = (taps + 3) / 4;
+  if (stage.kind != StageKind::kConv || static_cast<int64_t>(stage.weight.size()) != stage.out_c * taps) return;
+  stage.weight_words.assign(stage.out_c * groups, 0);
+  for (int64_t oc = 0; oc < stage.out_c; ++oc) {
+    for (int64_t t = 0; t < taps; ++t) {
+      const uint32_t byte = static_cast<uint8_t>(stage.weight[oc * taps + t]);
+      uint32_t& word = reinterpret_cast<uint32_t&>(stage.weight_words[oc * groups + t / 4]);
+      word |= byte << (8 * (t % 4));
+    }
+  }
+}
+
+bool HasWeightWords(const Stage& stage) {
+  const int64_t groups = (int64_t{stage.taps()} + 3) / 4;
+  return stage.kind == StageKind::kConv && static_cast<int64_t>(stage.weight_words.size()) == stage.out_c * groups;
 }
 
 void CheckIntModel(const IntModel& model) {

@@ -34,6 +34,10 @@ struct Stage {
   int offset_exp = 0;   // e_b: offset b_c means b_c * 2^e_b
   std::vector<int32_t> weight_master;  // [out_c][in_c * kernel * kernel]
   std::vector<int8_t> weight;          // Saturate(RoundShift(master, 16), -127, 127)
+  // A conv's int8 weights four taps to a little-endian word, [out_c][(taps + 3) / 4],
+  // the last word zero-padded: what a 4-way int8 dot product (GAP8's sdotp4, x86's
+  // vpdpbusd) reads. Derived, like `weight`, by RefreshWeights; not stored in files.
+  std::vector<int32_t> weight_words;
   std::vector<int32_t> multiplier;     // [out_c]
   std::vector<int32_t> offset;         // [out_c]
   // The float weight scale sigma_c = weight_scale[c] * 2^-weight_scale_shift (one int8
@@ -72,6 +76,8 @@ IntModel StagesFromSpec(const nn::ModelSpec& spec);
 
 // Recomputes every stage's int8 weights from its master copy.
 void RefreshWeights(Stage& stage);
+// Whether weight_words is there (RefreshWeights ran on this conv stage's shape).
+bool HasWeightWords(const Stage& stage);
 
 // Throws std::invalid_argument naming the stage when shapes, vector sizes or
 // exponents are inconsistent (e.g. a corrupt file that passed its checksum).

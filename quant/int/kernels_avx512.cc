@@ -221,7 +221,7 @@ void VnniTile(const uint8_t* packed, int64_t padded, const int32_t* w4, int64_t 
 void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {
   const int taps = s.taps(), pixels = s.out_pixels();
   const int64_t groups = Groups(s), padded = PaddedPixels(s);
-  int32_t* w4 = reinterpret_cast<int32_t*>(scratch);  // [out_c][group]
+  int32_t* packing = reinterpret_cast<int32_t*>(scratch);  // [out_c][group], if the stage has no words
   uint8_t* col = scratch + int64_t{s.out_c} * groups * 4;
   uint8_t* packed = col + int64_t{taps} * pixels;  // [group][pixel, padded to 16][4 taps]
   Im2ColLoops(s, x, col);
@@ -246,13 +246,19 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
       _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 48), _mm_unpackhi_epi16(hi01, hi23));
     }
   }
-  for (int oc = 0; oc < s.out_c; ++oc) {
-    const int8_t* w = s.weight.data() + int64_t{oc} * taps;
-    for (int64_t g = 0; g < groups; ++g) {
-      uint32_t word = 0;  // taps 4g..4g+3, 0 beyond the last
-      for (int j = 0; j < 4 && 4 * g + j < taps; ++j) word |= uint32_t{static_cast<uint8_t>(w[4 * g + j])} << (8 * j);
-      w4[oc * groups + g] = static_cast<int32_t>(word);
+  const int32_t* w4 = s.weight_words.data();
+  if (!HasWeightWords(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
+    for (int oc = 0; oc < s.out_c; ++oc) {
+      const int8_t* w = s.weight.data() + int64_t{oc} * taps;
+      for (int64_t g = 0; g < groups; ++g) {
+        uint32_t word = 0;  // taps 4g..4g+3, 0 beyond the last
+        for (int j = 0; j < 4 && 4 * g + j < taps; ++j) {
+          word |= uint32_t{static_cast<uint8_t>(w[4 * g + j])} << (8 * j);
+        }
+        packing[oc * groups + g] = static_cast<int32_t>(word);
+      }
     }
+    w4 = packing;
   }
   for (int oc = 0; oc < s.out_c; oc += 8) {
     const int channels = s.out_c - oc < 8 ? s.out_c - oc : 8;

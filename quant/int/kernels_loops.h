@@ -31,16 +31,19 @@ inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
         int end = out_w;                    // one past the last ox with ix < in_w
         while (end > first && (end - 1) * stride + shift >= s.in_w) --end;
         for (int oy = 0; oy < s.out_h; ++oy) {
-          uint8_t* out = row + oy * out_w;
+          // Bytes may alias anything: without __restrict the copies stay scalar.
+          uint8_t* __restrict out = row + oy * out_w;
           const int iy = oy * stride - s.padding + ky;
           if (iy < 0 || iy >= s.in_h) {
             for (int ox = 0; ox < out_w; ++ox) out[ox] = 0;
             continue;
           }
-          const uint8_t* in = plane + int64_t{iy} * s.in_w + shift;
+          const uint8_t* __restrict in = plane + int64_t{iy} * s.in_w + shift;
           for (int ox = 0; ox < first; ++ox) out[ox] = 0;
           if (stride == 1) {
             for (int ox = first; ox < end; ++ox) out[ox] = in[ox];
+          } else if (stride == 2) {  // a constant stride the compiler vectorises
+            for (int ox = first; ox < end; ++ox) out[ox] = in[2 * ox];
           } else {
             for (int ox = first; ox < end; ++ox) out[ox] = in[ox * stride];
           }

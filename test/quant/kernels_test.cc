@@ -89,6 +89,7 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
       s.out_c = UniformInt(rng, 1, 20);  // several tiles of 8 channels, and a partial one
       testing::RandomizeParameters(s, rng);
     }
+    if (trial % 2 == 1) s.weight_words.clear();  // the kernel packs the weights itself
     const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
     std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), scratch(VnniScratchBytes(s));
     std::vector<int32_t> portable(s.out_count()), vnni(s.out_count(), -1);
