@@ -13,7 +13,25 @@ int64_t PaddedPixels(const Stage& s) { return (int64_t{s.out_pixels()} + 15) / 1
 
 }  // namespace
 
-void Im2ColAvx512(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
+namespace {
+
+// out[i] = in[2 i] for i < n, 32 at a time: the low bytes of 32 16-bit words. Masked
+// loads read nothing past in[2 n - 2].
+void CopyEvenBytes(const uint8_t* in, uint8_t* out, int n) {
+  for (int i = 0; i < n; i += 32) {
+    const int count = n - i < 32 ? n - i : 32;
+    const __mmask64 read = (__mmask64{1} << (2 * count - 1)) - 1;  // in[2 i] .. in[2 (i + count - 1)]
+    const __m512i words = _mm512_maskz_loadu_epi8(read, in + 2 * i);
+    _mm256_mask_storeu_epi8(out + i, static_cast<__mmask32>(count == 32 ? ~0u : (1u << count) - 1),
+                            _mm512_cvtepi16_epi8(words));
+  }
+}
+
+void Im2ColVector(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColRows(s, x, col, CopyEvenBytes); }
+
+}  // namespace
+
+void Im2ColAvx512(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColVector(s, x, col); }
 
 void ForwardAccumulateAvx512(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
   ForwardAccumulateLoops(s, x, col, acc);
@@ -224,7 +242,7 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
   int32_t* packing = reinterpret_cast<int32_t*>(scratch);  // [out_c][group], if the stage has no words
   uint8_t* col = scratch + int64_t{s.out_c} * groups * 4;
   uint8_t* packed = col + int64_t{taps} * pixels;  // [group][pixel, padded to 16][4 taps]
-  Im2ColLoops(s, x, col);
+  Im2ColVector(s, x, col);
   // Four tap rows interleaved into words, 16 pixels at a time; taps past the last and
   // pixels past the row are zero.
   const __m128i zero = _mm_setzero_si128();

@@ -17,8 +17,10 @@ namespace {
 
 // col [taps][out_pixels] of one sample's input x [in_c][in_h][in_w] (zero padding).
 // Each output row is split into the columns left of the input, inside it and right of
-// it, so the inner loop has no test.
-inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
+// it, so the inner loop has no test. `copy_even(in, out, n)` does out[i] = in[2 i] for
+// i < n: a level may give a vector version (the compiler leaves the loop scalar).
+template <typename CopyEven>
+inline void Im2ColRows(const Stage& s, const uint8_t* x, uint8_t* col, CopyEven&& copy_even) {
   const int k = s.kernel, stride = s.stride, out_w = s.out_w, pixels = s.out_pixels();
   for (int ic = 0; ic < s.in_c; ++ic) {
     const uint8_t* plane = x + int64_t{ic} * s.in_h * s.in_w;
@@ -42,8 +44,8 @@ inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
           for (int ox = 0; ox < first; ++ox) out[ox] = 0;
           if (stride == 1) {
             for (int ox = first; ox < end; ++ox) out[ox] = in[ox];
-          } else if (stride == 2) {  // a constant stride the compiler vectorises
-            for (int ox = first; ox < end; ++ox) out[ox] = in[2 * ox];
+          } else if (stride == 2) {
+            copy_even(in + 2 * first, out + first, end - first);
           } else {
             for (int ox = first; ox < end; ++ox) out[ox] = in[ox * stride];
           }
@@ -52,6 +54,12 @@ inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
       }
     }
   }
+}
+
+inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
+  Im2ColRows(s, x, col, [](const uint8_t* __restrict in, uint8_t* __restrict out, int n) {
+    for (int i = 0; i < n; ++i) out[i] = in[2 * i];
+  });
 }
 
 // acc [out_c][out_pixels] = W col for a conv stage (col from Im2ColLoops), or W x for
