@@ -27,13 +27,31 @@ constexpr T Saturate(T v, T lo, T hi) {
   return std::min(hi, std::max(lo, v));
 }
 
-// Rounded quotient n / d (d != 0): to nearest, ties away from zero.
+// Rounded quotient n / d (d != 0): to nearest, ties away from zero. Operands below
+// 2^62 in magnitude take 64-bit division (one instruction; a 128-bit one is a library
+// call several times slower), with the same result.
 constexpr int128 DivRound(int128 n, int128 d) {
   if (d < 0) {
     n = -n;
     d = -d;
   }
+  constexpr int128 kSmall = int128{1} << 62;
+  if (n > -kSmall && n < kSmall && d < kSmall) {
+    const int64_t n64 = static_cast<int64_t>(n), d64 = static_cast<int64_t>(d);
+    return n64 >= 0 ? (n64 + d64 / 2) / d64 : -((-n64 + d64 / 2) / d64);
+  }
   return n >= 0 ? (n + d / 2) / d : -((-n + d / 2) / d);
+}
+
+// DivRound(n 2^shift, d) for 0 < d < 2^(63 - shift), shift < 63: with n = q d + r,
+// it is q 2^shift + DivRound(r 2^shift, d), where r 2^shift fits 64 bits: two 64-bit
+// divisions for a quotient the 128-bit dividend would need a library call for.
+constexpr int128 DivRoundShifted(int64_t n, int shift, int64_t d) {
+  const uint64_t magnitude = n < 0 ? uint64_t(0) - uint64_t(n) : uint64_t(n);
+  const uint64_t q = magnitude / static_cast<uint64_t>(d), r = magnitude % static_cast<uint64_t>(d);
+  const uint64_t low = ((r << shift) + static_cast<uint64_t>(d) / 2) / static_cast<uint64_t>(d);
+  const int128 result = (static_cast<int128>(q) << shift) + static_cast<int128>(low);
+  return n < 0 ? -result : result;
 }
 
 // Number of bits of |v| (0 for 0).

@@ -49,8 +49,8 @@ void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, cons
         int128{kAdamBeta1Q30} * m_[i] + int128{kOneQ30 - kAdamBeta1Q30} * (gi << 16), 30));
     v_[i] = static_cast<int64_t>(RoundShift<int128>(
         int128{kAdamBeta2Q30} * v_[i] + int128{kOneQ30 - kAdamBeta2Q30} * (int128{gi} * gi), 30));
-    const int128 m_hat = DivRound(int128{m_[i]} << 30, correction1);  // exponent ref - 16
-    const int128 v_hat = DivRound(int128{v_[i]} << 30, correction2);  // exponent 2 ref
+    const int128 m_hat = DivRoundShifted(m_[i], 30, correction1);  // DivRound(m 2^30, c1), exponent ref - 16
+    const int128 v_hat = DivRoundShifted(v_[i], 30, correction2);  // DivRound(v 2^30, c2), exponent 2 ref
     const int128 root = ISqrt(static_cast<uint128>(v_hat < 0 ? 0 : v_hat));  // exponent ref
     const int128 ratio_q16 = DivRound(m_hat, root + 1);
     const int128 delta = RoundShift<int128>(ratio_q16 * lr.per_row_q16[i / lr.row_length], 32);

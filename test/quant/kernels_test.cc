@@ -563,6 +563,37 @@ TEST(QuantFixedPoint, RoundingRules) {
   EXPECT_EQ(DivRound(-6, 4), -2);
 }
 
+// DivRound's 64-bit path and DivRoundShifted against the rounding rule done in 128 bits
+// (n / d to nearest, ties away from zero), at magnitudes on both sides of 2^62.
+TEST(QuantFixedPoint, DivisionShortcutsRoundAsThe128BitRule) {
+  auto rule = [](int128 n, int128 d) {
+    if (d < 0) {
+      n = -n;
+      d = -d;
+    }
+    const int128 q = (n < 0 ? -n : n) / d, r = (n < 0 ? -n : n) % d;
+    const int128 rounded = 2 * r >= d ? q + 1 : q;
+    return n < 0 ? -rounded : rounded;
+  };
+  std::mt19937_64 rng(41);
+  for (int k = 0; k < 20000; ++k) {
+    const int n_bits = UniformInt(rng, 1, 64), d_bits = UniformInt(rng, 1, 63);
+    const int64_t n = static_cast<int64_t>(rng() >> (64 - n_bits)) * (rng() % 2 == 0 ? 1 : -1);
+    int64_t d = static_cast<int64_t>(rng() >> (64 - d_bits));
+    if (d == 0) d = 1;
+    if (k % 3 == 0) d = -d;
+    ASSERT_EQ(DivRound(n, d), rule(n, d)) << n << " / " << d;
+    const int128 wide = (int128{n} << 40) + static_cast<int128>(rng() % 1000);
+    ASSERT_EQ(DivRound(wide, d), rule(wide, d));
+    const int shift = UniformInt(rng, 0, 31);
+    const int64_t positive = (d < 0 ? -d : d) % (int64_t{1} << (62 - shift)) + 1;  // below 2^(63 - shift)
+    ASSERT_EQ(DivRoundShifted(n, shift, positive), rule(int128{n} << shift, positive))
+        << n << " << " << shift << " / " << positive;
+  }
+  EXPECT_EQ(DivRoundShifted(-5, 1, 4), -3);  // -10 / 4 = -2.5 -> -3
+  EXPECT_EQ(DivRoundShifted(INT64_MIN, 30, 3), rule(int128{INT64_MIN} << 30, 3));
+}
+
 TEST(QuantFixedPoint, IntegerSquareRootIsTheFloor) {
   std::mt19937_64 rng(5);
   for (uint64_t v = 0; v < 2000; ++v) {
