@@ -43,13 +43,39 @@ constexpr int128 DivRound(int128 n, int128 d) {
   return n >= 0 ? (n + d / 2) / d : -((-n + d / 2) / d);
 }
 
-// DivRound(n 2^shift, d) for 0 < d < 2^(63 - shift), shift < 63: with n = q d + r,
-// it is q 2^shift + DivRound(r 2^shift, d), where r 2^shift fits 64 bits: two 64-bit
-// divisions for a quotient the 128-bit dividend would need a library call for.
-constexpr int128 DivRoundShifted(int64_t n, int shift, int64_t d) {
+// Division by a divisor fixed over many dividends, as Adam's bias corrections are over
+// a tensor: the quotient is estimated from the high half of n floor((2^64 - 1) / d),
+// which is at most a few short and never over, and corrected exactly. A multiply
+// takes 3 cycles where x86's 64-bit divide takes 15 to 40 (GAP8 has no divider).
+class Reciprocal64 {
+ public:
+  explicit constexpr Reciprocal64(uint64_t d) : d_(d), m_(~uint64_t{0} / d) {}
+  constexpr uint64_t divisor() const { return d_; }
+  // floor(n / d), and n mod d in *remainder.
+  constexpr uint64_t Divide(uint64_t n, uint64_t* remainder) const {
+    uint64_t q = static_cast<uint64_t>((static_cast<uint128>(n) * m_) >> 64);
+    uint64_t r = n - q * d_;
+    while (r >= d_) {
+      ++q;
+      r -= d_;
+    }
+    *remainder = r;
+    return q;
+  }
+
+ private:
+  uint64_t d_, m_;
+};
+
+// DivRound(n 2^shift, d) for 0 < d < 2^(63 - shift), shift < 63: with |n| = q d + r,
+// it is q 2^shift + DivRound(r 2^shift, d) in magnitude, where r 2^shift fits 64 bits:
+// two 64-bit divisions (by reciprocal) for a quotient whose 128-bit dividend would
+// need a library call.
+constexpr int128 DivRoundShifted(int64_t n, int shift, const Reciprocal64& d) {
   const uint64_t magnitude = n < 0 ? uint64_t(0) - uint64_t(n) : uint64_t(n);
-  const uint64_t q = magnitude / static_cast<uint64_t>(d), r = magnitude % static_cast<uint64_t>(d);
-  const uint64_t low = ((r << shift) + static_cast<uint64_t>(d) / 2) / static_cast<uint64_t>(d);
+  uint64_t r = 0, unused = 0;
+  const uint64_t q = d.Divide(magnitude, &r);
+  const uint64_t low = d.Divide((r << shift) + d.divisor() / 2, &unused);
   const int128 result = (static_cast<int128>(q) << shift) + static_cast<int128>(low);
   return n < 0 ? -result : result;
 }

@@ -563,7 +563,7 @@ TEST(QuantFixedPoint, RoundingRules) {
   EXPECT_EQ(DivRound(-6, 4), -2);
 }
 
-// DivRound's 64-bit path and DivRoundShifted against the rounding rule done in 128 bits
+// DivRound's 64-bit path, Reciprocal64 and DivRoundShifted against the rounding rule done in 128 bits
 // (n / d to nearest, ties away from zero), at magnitudes on both sides of 2^62.
 TEST(QuantFixedPoint, DivisionShortcutsRoundAsThe128BitRule) {
   auto rule = [](int128 n, int128 d) {
@@ -587,11 +587,19 @@ TEST(QuantFixedPoint, DivisionShortcutsRoundAsThe128BitRule) {
     ASSERT_EQ(DivRound(wide, d), rule(wide, d));
     const int shift = UniformInt(rng, 0, 31);
     const int64_t positive = (d < 0 ? -d : d) % (int64_t{1} << (62 - shift)) + 1;  // below 2^(63 - shift)
-    ASSERT_EQ(DivRoundShifted(n, shift, positive), rule(int128{n} << shift, positive))
+    ASSERT_EQ(DivRoundShifted(n, shift, Reciprocal64(positive)), rule(int128{n} << shift, positive))
         << n << " << " << shift << " / " << positive;
+    const uint64_t u = rng() >> UniformInt(rng, 0, 63), divisor = (rng() >> UniformInt(rng, 0, 63)) | 1;
+    uint64_t remainder = 0;
+    ASSERT_EQ(Reciprocal64(divisor).Divide(u, &remainder), u / divisor) << u << " / " << divisor;
+    ASSERT_EQ(remainder, u % divisor);
   }
-  EXPECT_EQ(DivRoundShifted(-5, 1, 4), -3);  // -10 / 4 = -2.5 -> -3
-  EXPECT_EQ(DivRoundShifted(INT64_MIN, 30, 3), rule(int128{INT64_MIN} << 30, 3));
+  EXPECT_EQ(DivRoundShifted(-5, 1, Reciprocal64(4)), -3);  // -10 / 4 = -2.5 -> -3
+  EXPECT_EQ(DivRoundShifted(INT64_MIN, 30, Reciprocal64(3)), rule(int128{INT64_MIN} << 30, 3));
+  uint64_t remainder = 0;
+  EXPECT_EQ(Reciprocal64(1).Divide(UINT64_MAX, &remainder), UINT64_MAX);
+  EXPECT_EQ(Reciprocal64(UINT64_MAX).Divide(UINT64_MAX - 1, &remainder), 0u);
+  EXPECT_EQ(remainder, UINT64_MAX - 1);
 }
 
 TEST(QuantFixedPoint, IntegerSquareRootIsTheFloor) {
