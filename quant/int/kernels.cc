@@ -213,6 +213,16 @@ void ScaleErrorRowPortable(const int16_t* e16, int64_t m, int shift, int64_t len
   ScaleErrorRowLoops(e16, m, shift, length, d16);
 }
 
+void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root) {
+  switch (Level()) {
+    case Isa::kAvx512: return SquareRootsAvx512(v, n, root);
+    case Isa::kAvx2: return SquareRootsAvx2(v, n, root);
+    case Isa::kPortable: return SquareRootsLoops(v, n, root);
+  }
+}
+
+void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
+
 bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features) {
   return (Mix64(MixSeed(seed, step) + static_cast<uint64_t>(n * features + f)) & 1u) != 0;
 }

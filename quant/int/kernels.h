@@ -84,6 +84,11 @@ ErrorRowSums RoundErrorRowPortable(const int64_t* error, const uint8_t* y, int64
 void ScaleErrorRow(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 void ScaleErrorRowPortable(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 
+// root[i] = floor(sqrt(v[i])) for n values below 2^64 (ISqrt, fixed_point.h), many at
+// once: Adam's per-parameter square root.
+void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root);
+void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root);
+
 // Dropout keep bit of feature f of sample n at a training step (p = 1/2).
 bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features);
 

@@ -42,4 +42,6 @@ void MaxPoolUnpoolAvx2(const Stage& s, const int16_t* dy, const uint8_t* argmax,
   MaxPoolUnpoolLoops(s, dy, argmax, dx);
 }
 
+void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
+
 }  // namespace nanotune::quant

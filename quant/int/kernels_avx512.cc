@@ -162,6 +162,31 @@ void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_
   RequantizeConvLoops(s, acc, in_exp, y);
 }
 
+// SquareRootBits for 32 values at a time, four vectors interleaved so that the
+// multiply-compare-select chain of one hides behind the others. t < 2^32, so the
+// square is vpmuludq's 32 x 32 -> 64-bit product.
+void SquareRootsAvx512(const uint64_t* v, int64_t n, uint64_t* root) {
+  constexpr int kVectors = 4;
+  for (int64_t i = 0; i < n; i += 8 * kVectors) {
+    __m512i x[kVectors], r[kVectors];
+    __mmask8 lanes[kVectors];
+    for (int k = 0; k < kVectors; ++k) {
+      const int64_t remaining = n - i - 8 * k;
+      lanes[k] = remaining >= 8 ? __mmask8{0xff} : (remaining <= 0 ? __mmask8{0} : __mmask8((1u << remaining) - 1));
+      x[k] = _mm512_maskz_loadu_epi64(lanes[k], v + i + 8 * k);
+      r[k] = _mm512_setzero_si512();
+    }
+    for (int b = 31; b >= 0; --b) {
+      const __m512i bit = _mm512_set1_epi64(int64_t{1} << b);
+      for (int k = 0; k < kVectors; ++k) {
+        const __m512i t = _mm512_or_si512(r[k], bit);
+        r[k] = _mm512_mask_mov_epi64(r[k], _mm512_cmple_epu64_mask(_mm512_mul_epu32(t, t), x[k]), t);
+      }
+    }
+    for (int k = 0; k < kVectors; ++k) _mm512_mask_storeu_epi64(root + i + 8 * k, lanes[k], r[k]);
+  }
+}
+
 void MaxPoolForwardAvx512(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
   MaxPoolForwardLoops(s, x, y, argmax);
 }

@@ -28,6 +28,7 @@ uint64_t MaskedMaxAbsAvx2(const int64_t* error, const uint8_t* y, int64_t length
 ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
 void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 void MaxPoolUnpoolAvx2(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
+void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root);
 
 // AVX-512 F/BW/VL + VNNI: the same for 512-bit registers, and the conv forward with
 // vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
@@ -41,6 +42,7 @@ uint64_t MaskedMaxAbsAvx512(const int64_t* error, const uint8_t* y, int64_t leng
 ErrorRowSums RoundErrorRowAvx512(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
 void ScaleErrorRowAvx512(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 void MaxPoolUnpoolAvx512(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
+void SquareRootsAvx512(const uint64_t* v, int64_t n, uint64_t* root);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);

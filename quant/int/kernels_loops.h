@@ -394,5 +394,20 @@ inline void ScaleErrorRowLoops(const int16_t* e16, int64_t m, int shift, int64_t
   for (int64_t i = 0; i < length; ++i) d16[i] = RoundToInt16Loop(int64_t{e16[i]} * m, rounding);
 }
 
+// floor(sqrt(x)) bit by bit from the top: the largest r < 2^32 with r^2 <= x, its
+// bits set greedily; a fixed count of branch-free steps, the same for every value.
+inline uint64_t SquareRootBits(uint64_t x) {
+  uint64_t r = 0;
+  for (int b = 31; b >= 0; --b) {
+    const uint64_t t = r | (uint64_t{1} << b);
+    r = t * t <= x ? t : r;  // t < 2^32: the square fits
+  }
+  return r;
+}
+
+inline void SquareRootsLoops(const uint64_t* v, int64_t n, uint64_t* root) {
+  for (int64_t i = 0; i < n; ++i) root[i] = SquareRootBits(v[i]);
+}
+
 }  // namespace
 }  // namespace nanotune::quant

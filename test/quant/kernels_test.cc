@@ -632,6 +632,39 @@ TEST(QuantFixedPoint, IntegerSquareRootIsTheFloor) {
   EXPECT_EQ(ISqrt(uint128{1} << 64), uint64_t{1} << 32);
 }
 
+// Each level's batch of square roots against ISqrt, on values of every size, around
+// perfect squares, and on counts that leave every tail.
+TEST(QuantFixedPoint, SquareRootsGiveISqrtAtEveryLevel) {
+  struct Level {
+    Isa isa;
+    void (*roots)(const uint64_t*, int64_t, uint64_t*);
+  };
+  const Level levels[] = {
+      {Isa::kPortable, SquareRootsPortable}, {Isa::kAvx2, SquareRootsAvx2}, {Isa::kAvx512, SquareRootsAvx512}};
+  int checked_levels = 0;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    ++checked_levels;
+    std::mt19937_64 rng(43);
+    for (int trial = 0; trial < 100; ++trial) {
+      const int64_t n = UniformInt(rng, 0, 70);
+      std::vector<uint64_t> v(n), root(n + 1, 12345);
+      for (auto& x : v) {
+        x = rng() >> UniformInt(rng, 0, 63);
+        if (rng() % 3 == 0) {  // a perfect square, or one below it
+          const uint64_t r = x >> 32;
+          x = r * r - (rng() % 2 == 0 && r > 0 ? 1 : 0);
+        }
+      }
+      if (n > 0) v[0] = UINT64_MAX;
+      level.roots(v.data(), n, root.data());
+      for (int64_t i = 0; i < n; ++i) ASSERT_EQ(root[i], ISqrt(v[i])) << IsaName(level.isa) << ", value " << v[i];
+      ASSERT_EQ(root[n], 12345u) << "written past the end";
+    }
+  }
+  ASSERT_GE(checked_levels, 1);
+}
+
 TEST(QuantFixedPoint, NormaliseToInt16) {
   std::vector<int64_t> v = {100000, -3, 65535};
   std::vector<int16_t> out(3);
