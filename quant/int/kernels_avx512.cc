@@ -116,13 +116,41 @@ void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32
   }
 }
 
+namespace {
+
+// The 16 lane sums of 16 vectors at once, lane k holding vector k's: pairs of vectors
+// interleaved and added until each lane holds one vector's total (45 instructions where
+// 16 SumLanes64 take about 130). The sums must fit int32.
+__m512i SumLanesOf16(const __m512i (&v)[16]) {
+  __m512i pairs[8], quads[4];
+  for (int k = 0; k < 8; ++k) {  // per 128-bit lane: v2k', v2k+1', v2k'', v2k+1''
+    pairs[k] = _mm512_add_epi32(_mm512_unpacklo_epi32(v[2 * k], v[2 * k + 1]),
+                                _mm512_unpackhi_epi32(v[2 * k], v[2 * k + 1]));
+  }
+  for (int k = 0; k < 4; ++k) {  // per 128-bit lane: the lane's sums of vectors 4k..4k+3
+    quads[k] = _mm512_add_epi32(_mm512_unpacklo_epi64(pairs[2 * k], pairs[2 * k + 1]),
+                                _mm512_unpackhi_epi64(pairs[2 * k], pairs[2 * k + 1]));
+  }
+  auto fold = [](__m512i a, __m512i b) {  // [a.L0 + a.L1, a.L2 + a.L3, b.L0 + b.L1, b.L2 + b.L3]
+    return _mm512_add_epi32(_mm512_shuffle_i32x4(a, b, _MM_SHUFFLE(2, 0, 2, 0)),
+                            _mm512_shuffle_i32x4(a, b, _MM_SHUFFLE(3, 1, 3, 1)));
+  };
+  return fold(fold(quads[0], quads[1]), fold(quads[2], quads[3]));
+}
+
+}  // namespace
+
 // g [oc][t] += sum_j d[oc][j] col[t][j] in tiles of 4 channels x 4 taps: per 32 j, 4
 // loads of d, 4 of col (widened to int16) and 16 vpdpwssd. A lane adds two products
-// below 2^23 per instruction, so int32 lanes are exact over 128 instructions (4096 j);
-// each such chunk is then summed into int64.
+// below 2^23 per instruction. Rows of up to kShortRow (most of Frontnet's, in sample
+// groups of about 256) are summed across lanes all 16 at once: 8 instructions a lane
+// keep the 16-lane sum below 2^31. Longer rows go in chunks of 4096 j (128
+// instructions a lane, below 2^31), each summed lane by lane into int64.
 void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
   constexpr int kRows = 4;
-  constexpr int64_t kChunk = 128 * 32;
+  constexpr int64_t kShortChunk = 8 * 32, kShortRow = 2 * kShortChunk, kLongChunk = 128 * 32;
+  const bool short_row = length <= kShortRow;
+  const int64_t chunk = short_row ? kShortChunk : kLongChunk;
   for (int oc0 = 0; oc0 < out_c; oc0 += kRows) {
     const int channels = out_c - oc0 < kRows ? out_c - oc0 : kRows;
     const int16_t* d_row[kRows];
@@ -131,28 +159,31 @@ void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, i
       const int tile_taps = taps - t0 < kRows ? taps - t0 : kRows;
       const uint8_t* c_row[kRows];
       for (int q = 0; q < kRows; ++q) c_row[q] = col + (t0 + (q < tile_taps ? q : tile_taps - 1)) * length;
-      int64_t total[kRows][kRows] = {};
-      for (int64_t begin = 0; begin < length; begin += kChunk) {
-        const int64_t end = length - begin < kChunk ? length : begin + kChunk;
-        __m512i sum[kRows][kRows];
-        for (int r = 0; r < kRows; ++r) {
-          for (int q = 0; q < kRows; ++q) sum[r][q] = _mm512_setzero_si512();
-        }
+      alignas(64) int64_t total[kRows * kRows] = {};  // [r][q]
+      for (int64_t begin = 0; begin < length; begin += chunk) {
+        const int64_t end = length - begin < chunk ? length : begin + chunk;
+        __m512i sum[kRows * kRows];
+        for (int k = 0; k < kRows * kRows; ++k) sum[k] = _mm512_setzero_si512();
         for (int64_t j = begin; j < end; j += 32) {
           const __mmask32 mask = FirstLanes32(end - j);
           __m512i a[kRows], b[kRows];
           for (int r = 0; r < kRows; ++r) a[r] = _mm512_maskz_loadu_epi16(mask, d_row[r] + j);
           for (int q = 0; q < kRows; ++q) b[q] = _mm512_cvtepu8_epi16(_mm256_maskz_loadu_epi8(mask, c_row[q] + j));
           for (int r = 0; r < kRows; ++r) {
-            for (int q = 0; q < kRows; ++q) sum[r][q] = _mm512_dpwssd_epi32(sum[r][q], a[r], b[q]);
+            for (int q = 0; q < kRows; ++q) sum[r * kRows + q] = _mm512_dpwssd_epi32(sum[r * kRows + q], a[r], b[q]);
           }
         }
-        for (int r = 0; r < kRows; ++r) {
-          for (int q = 0; q < kRows; ++q) total[r][q] += SumLanes64(sum[r][q]);
+        if (short_row) {
+          const __m512i sums = SumLanesOf16(sum);
+          __m512i* wide = reinterpret_cast<__m512i*>(total);
+          wide[0] = _mm512_add_epi64(wide[0], _mm512_cvtepi32_epi64(_mm512_castsi512_si256(sums)));
+          wide[1] = _mm512_add_epi64(wide[1], _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(sums, 1)));
+        } else {
+          for (int k = 0; k < kRows * kRows; ++k) total[k] += SumLanes64(sum[k]);
         }
       }
       for (int r = 0; r < channels; ++r) {
-        for (int q = 0; q < tile_taps; ++q) g[(oc0 + r) * int64_t{taps} + t0 + q] += total[r][q];
+        for (int q = 0; q < tile_taps; ++q) g[(oc0 + r) * int64_t{taps} + t0 + q] += total[r * kRows + q];
       }
     }
   }

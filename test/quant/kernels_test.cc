@@ -276,6 +276,12 @@ TEST(QuantKernels, WeightGradientIsExactWhereInt32WouldOverflow) {
   std::vector<int16_t> negative(12288, -32767);
   AccumulateWeightGradientRows(negative.data(), col.data(), s.out_c, s.taps(), s.out_pixels(), g.data());
   EXPECT_EQ(g[0], 0);
+  // Rows short enough for AVX-512's all-lanes-at-once sum (up to 512), at its bound.
+  for (int64_t length : {256, 511, 512}) {
+    std::vector<int64_t> short_g(1, 0);
+    AccumulateWeightGradientRows(d.data(), col.data(), 1, 1, length, short_g.data());
+    EXPECT_EQ(short_g[0], length * 32767 * 255) << length;
+  }
 }
 
 TEST(QuantKernels, RequantizeHandComputed) {
