@@ -27,7 +27,16 @@ void CopyEvenBytes(const uint8_t* in, uint8_t* out, int n) {
   }
 }
 
-void Im2ColVector(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColRows(s, x, col, CopyEvenBytes); }
+// out[i] = in[i] for i < n, 64 at a time, masked at the end.
+void CopyBytes(const uint8_t* in, uint8_t* out, int n) {
+  for (int i = 0; i < n; i += 64) {
+    const int count = n - i < 64 ? n - i : 64;
+    const __mmask64 lanes = count == 64 ? ~__mmask64{0} : (__mmask64{1} << count) - 1;
+    _mm512_mask_storeu_epi8(out + i, lanes, _mm512_maskz_loadu_epi8(lanes, in + i));
+  }
+}
+
+void Im2ColVector(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColRows(s, x, col, CopyBytes, CopyEvenBytes); }
 
 }  // namespace
 

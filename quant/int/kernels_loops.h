@@ -17,10 +17,12 @@ namespace {
 
 // col [taps][out_pixels] of one sample's input x [in_c][in_h][in_w] (zero padding).
 // Each output row is split into the columns left of the input, inside it and right of
-// it, so the inner loop has no test. `copy_even(in, out, n)` does out[i] = in[2 i] for
-// i < n: a level may give a vector version (the compiler leaves the loop scalar).
-template <typename CopyEven>
-inline void Im2ColRows(const Stage& s, const uint8_t* x, uint8_t* col, CopyEven&& copy_even) {
+// it, so the inner loop has no test. `copy(in, out, n)` does out[i] = in[i] and
+// `copy_even(in, out, n)` out[i] = in[2 i] for i < n: a level may give vector versions
+// (the compiler leaves the strided loop scalar, and the plain one on Frontnet's rows of
+// 5 to 20 bytes).
+template <typename Copy, typename CopyEven>
+inline void Im2ColRows(const Stage& s, const uint8_t* x, uint8_t* col, Copy&& copy, CopyEven&& copy_even) {
   const int k = s.kernel, stride = s.stride, out_w = s.out_w, pixels = s.out_pixels();
   for (int ic = 0; ic < s.in_c; ++ic) {
     const uint8_t* plane = x + int64_t{ic} * s.in_h * s.in_w;
@@ -43,7 +45,7 @@ inline void Im2ColRows(const Stage& s, const uint8_t* x, uint8_t* col, CopyEven&
           const uint8_t* __restrict in = plane + int64_t{iy} * s.in_w + shift;
           for (int ox = 0; ox < first; ++ox) out[ox] = 0;
           if (stride == 1) {
-            for (int ox = first; ox < end; ++ox) out[ox] = in[ox];
+            copy(in + first, out + first, end - first);
           } else if (stride == 2) {
             copy_even(in + 2 * first, out + first, end - first);
           } else {
@@ -57,9 +59,14 @@ inline void Im2ColRows(const Stage& s, const uint8_t* x, uint8_t* col, CopyEven&
 }
 
 inline void Im2ColLoops(const Stage& s, const uint8_t* x, uint8_t* col) {
-  Im2ColRows(s, x, col, [](const uint8_t* __restrict in, uint8_t* __restrict out, int n) {
-    for (int i = 0; i < n; ++i) out[i] = in[2 * i];
-  });
+  Im2ColRows(
+      s, x, col,
+      [](const uint8_t* __restrict in, uint8_t* __restrict out, int n) {
+        for (int i = 0; i < n; ++i) out[i] = in[i];
+      },
+      [](const uint8_t* __restrict in, uint8_t* __restrict out, int n) {
+        for (int i = 0; i < n; ++i) out[i] = in[2 * i];
+      });
 }
 
 // acc [out_c][out_pixels] = W col for a conv stage (col from Im2ColLoops), or W x for
