@@ -198,8 +198,45 @@ void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, i
   }
 }
 
+// RequantizeConvLoops 16 outputs at a time, as two vectors of 8 int64: the product by
+// the multiplier with vpmuldq (both are int32), each RoundShift as a left shift by
+// max(-s, 0), the half, an arithmetic right shift by max(s, 0); ReLU and the upper
+// clamp as max and unsigned saturation to bytes.
 void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
-  RequantizeConvLoops(s, acc, in_exp, y);
+  struct VectorShift {
+    __m128i left, right;
+    __m512i half;
+  };
+  auto make = [](int shift) {
+    VectorShift v;
+    v.left = _mm_cvtsi32_si128(shift < 0 ? -shift : 0);
+    v.right = _mm_cvtsi32_si128(shift > 0 ? shift : 0);
+    v.half = _mm512_set1_epi64(shift > 0 ? int64_t{1} << (shift - 1) : 0);
+    return v;
+  };
+  auto apply = [](__m512i v, const VectorShift& shift) {
+    return _mm512_sra_epi64(_mm512_add_epi64(_mm512_sll_epi64(v, shift.left), shift.half), shift.right);
+  };
+  const VectorShift first = make(s.offset_exp - (in_exp - s.scale_shift)), second = make(s.out_exp - s.offset_exp);
+  const int pixels = s.out_pixels();
+  const __m512i zero = _mm512_setzero_si512();
+  for (int c = 0; c < s.out_c; ++c) {
+    const __m512i m = _mm512_set1_epi64(s.multiplier[c]), b = _mm512_set1_epi64(s.offset[c]);
+    const int32_t* in = acc + int64_t{c} * pixels;
+    uint8_t* out = y + int64_t{c} * pixels;
+    for (int p = 0; p < pixels; p += 16) {
+      const int count = pixels - p < 16 ? pixels - p : 16;
+      const __mmask16 lanes = static_cast<__mmask16>((1u << count) - 1);
+      const __m512i a = _mm512_maskz_loadu_epi32(lanes, in + p);
+      __m128i bytes[2];
+      for (int half = 0; half < 2; ++half) {
+        const __m512i wide = _mm512_cvtepi32_epi64(half == 0 ? _mm512_castsi512_si256(a) : _mm512_extracti64x4_epi64(a, 1));
+        const __m512i v = apply(_mm512_add_epi64(apply(_mm512_mul_epi32(wide, m), first), b), second);
+        bytes[half] = _mm512_cvtusepi64_epi8(_mm512_max_epi64(v, zero));
+      }
+      _mm_mask_storeu_epi8(out + p, lanes, _mm_unpacklo_epi64(bytes[0], bytes[1]));
+    }
+  }
 }
 
 // SquareRootBits for 32 values at a time, four vectors interleaved so that the
@@ -227,8 +264,39 @@ void SquareRootsAvx512(const uint64_t* v, int64_t n, uint64_t* root) {
   }
 }
 
+// 2x2 windows with stride 2, 32 at a time: each row's even and odd bytes taken apart
+// (the low and high bytes of its 16-bit words) and compared in window order, a later
+// tap taking the window only if strictly larger. Other pools: the loops.
 void MaxPoolForwardAvx512(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
-  MaxPoolForwardLoops(s, x, y, argmax);
+  if (s.kernel != 2 || s.stride != 2) return MaxPoolForwardLoops(s, x, y, argmax);
+  const int out_w = s.out_w;
+  for (int c = 0; c < s.out_c; ++c) {
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const uint8_t* top = x + (int64_t{c} * s.in_h + 2 * oy) * s.in_w;
+      const uint8_t* bottom = top + s.in_w;
+      const int64_t o = (int64_t{c} * s.out_h + oy) * out_w;
+      for (int ox = 0; ox < out_w; ox += 32) {
+        const int count = out_w - ox < 32 ? out_w - ox : 32;
+        const __mmask64 read = count == 32 ? ~__mmask64{0} : (__mmask64{1} << (2 * count)) - 1;
+        const __m512i words[2] = {_mm512_maskz_loadu_epi8(read, top + 2 * ox),
+                                  _mm512_maskz_loadu_epi8(read, bottom + 2 * ox)};
+        __m256i taps[4];  // window order: (0, 0), (0, 1), (1, 0), (1, 1)
+        for (int row = 0; row < 2; ++row) {
+          taps[2 * row] = _mm512_cvtepi16_epi8(words[row]);
+          taps[2 * row + 1] = _mm512_cvtepi16_epi8(_mm512_srli_epi16(words[row], 8));
+        }
+        __m256i best = taps[0], index = _mm256_setzero_si256();
+        for (int t = 1; t < 4; ++t) {
+          const __mmask32 larger = _mm256_cmpgt_epu8_mask(taps[t], best);
+          best = _mm256_mask_mov_epi8(best, larger, taps[t]);
+          index = _mm256_mask_mov_epi8(index, larger, _mm256_set1_epi8(static_cast<char>(t)));
+        }
+        const __mmask32 lanes = count == 32 ? ~__mmask32{0} : (__mmask32{1} << count) - 1;
+        _mm256_mask_storeu_epi8(y + o + ox, lanes, best);
+        if (argmax != nullptr) _mm256_mask_storeu_epi8(argmax + o + ox, lanes, index);
+      }
+    }
+  }
 }
 
 uint64_t MaskedMaxAbsAvx512(const int64_t* error, const uint8_t* y, int64_t length) {
