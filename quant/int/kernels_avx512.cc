@@ -230,7 +230,8 @@ void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_
       const __m512i a = _mm512_maskz_loadu_epi32(lanes, in + p);
       __m128i bytes[2];
       for (int half = 0; half < 2; ++half) {
-        const __m512i wide = _mm512_cvtepi32_epi64(half == 0 ? _mm512_castsi512_si256(a) : _mm512_extracti64x4_epi64(a, 1));
+        const __m256i eight = half == 0 ? _mm512_castsi512_si256(a) : _mm512_extracti64x4_epi64(a, 1);
+        const __m512i wide = _mm512_cvtepi32_epi64(eight);
         const __m512i v = apply(_mm512_add_epi64(apply(_mm512_mul_epi32(wide, m), first), b), second);
         bytes[half] = _mm512_cvtusepi64_epi8(_mm512_max_epi64(v, zero));
       }
