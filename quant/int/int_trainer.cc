@@ -39,12 +39,9 @@ int64_t* GrowTo(std::vector<int64_t>* buffer, int64_t count) {
 // Forward of one parameter stage on one sample.
 void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y8,
                           int32_t* y32) {
+  if (s.kind == StageKind::kConv) return ForwardConv(s, x, in_exp, col, acc, y8);
   ForwardAccumulate(s, x, col, acc);
-  if (s.kind == StageKind::kLinear) {
-    RequantizeLinear(s, acc, in_exp, y32);
-  } else {
-    RequantizeConv(s, acc, in_exp, y8);
-  }
+  RequantizeLinear(s, acc, in_exp, y32);
 }
 
 }  // namespace

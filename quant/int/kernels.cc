@@ -70,6 +70,12 @@ void RequantizeConvPortable(const Stage& s, const int32_t* acc, int in_exp, uint
   RequantizeConvLoops(s, acc, in_exp, y);
 }
 
+void ForwardConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y) {
+  if (Level() == Isa::kAvx512) return ForwardConvVnni(s, x, in_exp, col, y);
+  ForwardAccumulate(s, x, col, acc);
+  RequantizeConv(s, acc, in_exp, y);
+}
+
 void RequantizeLinear(const Stage& s, const int32_t* acc, int in_exp, int32_t* y) {
   for (int c = 0; c < s.out_c; ++c) {
     y[c] = static_cast<int32_t>(Saturate<int64_t>(Requantize(s, c, acc[c], in_exp), INT32_MIN, INT32_MAX));

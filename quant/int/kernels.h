@@ -34,6 +34,9 @@ int64_t Requantize(const Stage& stage, int c, int32_t acc, int in_exp);
 void RequantizeConv(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void RequantizeConvPortable(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_t* y);
+// A conv stage's uint8 output: ForwardAccumulate then RequantizeConv (`acc` their
+// int32 scratch), fused at AVX-512 where the accumulators are requantised in registers.
+void ForwardConv(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y);
 
 // dx [in_c][in_h][in_w] = sum over channels and taps of W * d for each of `count`
 // samples, d their dL/dacc (int16) side by side per channel ([out_c][count *

@@ -198,44 +198,65 @@ void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, i
   }
 }
 
+namespace {
+
 // RequantizeConvLoops 16 outputs at a time, as two vectors of 8 int64: the product by
 // the multiplier with vpmuldq (both are int32), each RoundShift as a left shift by
 // max(-s, 0), the half, an arithmetic right shift by max(s, 0); ReLU and the upper
 // clamp as max and unsigned saturation to bytes.
-void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
-  struct VectorShift {
+class Requantizer16 {
+ public:
+  Requantizer16(const Stage& s, int in_exp)
+      : first_(Make(s.offset_exp - (in_exp - s.scale_shift))), second_(Make(s.out_exp - s.offset_exp)) {}
+  void SetChannel(const Stage& s, int c) {
+    m_ = _mm512_set1_epi64(s.multiplier[c]);
+    b_ = _mm512_set1_epi64(s.offset[c]);
+  }
+  // 16 int32 accumulators of the channel -> 16 uint8 outputs.
+  __m128i operator()(__m512i acc) const {
+    __m128i bytes[2];
+    for (int half = 0; half < 2; ++half) {
+      const __m256i eight = half == 0 ? _mm512_castsi512_si256(acc) : _mm512_extracti64x4_epi64(acc, 1);
+      const __m512i v = Apply(_mm512_add_epi64(Apply(_mm512_mul_epi32(_mm512_cvtepi32_epi64(eight), m_), first_), b_),
+                              second_);
+      bytes[half] = _mm512_cvtusepi64_epi8(_mm512_max_epi64(v, _mm512_setzero_si512()));
+    }
+    return _mm_unpacklo_epi64(bytes[0], bytes[1]);
+  }
+
+ private:
+  struct Shift {
     __m128i left, right;
     __m512i half;
   };
-  auto make = [](int shift) {
-    VectorShift v;
+  static Shift Make(int shift) {
+    Shift v;
     v.left = _mm_cvtsi32_si128(shift < 0 ? -shift : 0);
     v.right = _mm_cvtsi32_si128(shift > 0 ? shift : 0);
     v.half = _mm512_set1_epi64(shift > 0 ? int64_t{1} << (shift - 1) : 0);
     return v;
-  };
-  auto apply = [](__m512i v, const VectorShift& shift) {
+  }
+  static __m512i Apply(__m512i v, const Shift& shift) {
     return _mm512_sra_epi64(_mm512_add_epi64(_mm512_sll_epi64(v, shift.left), shift.half), shift.right);
-  };
-  const VectorShift first = make(s.offset_exp - (in_exp - s.scale_shift)), second = make(s.out_exp - s.offset_exp);
+  }
+  Shift first_, second_;
+  __m512i m_ = _mm512_setzero_si512(), b_ = _mm512_setzero_si512();
+};
+
+__mmask16 FirstLanes16(int64_t n) { return n >= 16 ? __mmask16{0xffff} : static_cast<__mmask16>((1u << n) - 1); }
+
+}  // namespace
+
+void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+  Requantizer16 requantize(s, in_exp);
   const int pixels = s.out_pixels();
-  const __m512i zero = _mm512_setzero_si512();
   for (int c = 0; c < s.out_c; ++c) {
-    const __m512i m = _mm512_set1_epi64(s.multiplier[c]), b = _mm512_set1_epi64(s.offset[c]);
+    requantize.SetChannel(s, c);
     const int32_t* in = acc + int64_t{c} * pixels;
     uint8_t* out = y + int64_t{c} * pixels;
     for (int p = 0; p < pixels; p += 16) {
-      const int count = pixels - p < 16 ? pixels - p : 16;
-      const __mmask16 lanes = static_cast<__mmask16>((1u << count) - 1);
-      const __m512i a = _mm512_maskz_loadu_epi32(lanes, in + p);
-      __m128i bytes[2];
-      for (int half = 0; half < 2; ++half) {
-        const __m256i eight = half == 0 ? _mm512_castsi512_si256(a) : _mm512_extracti64x4_epi64(a, 1);
-        const __m512i wide = _mm512_cvtepi32_epi64(eight);
-        const __m512i v = apply(_mm512_add_epi64(apply(_mm512_mul_epi32(wide, m), first), b), second);
-        bytes[half] = _mm512_cvtusepi64_epi8(_mm512_max_epi64(v, zero));
-      }
-      _mm_mask_storeu_epi8(out + p, lanes, _mm_unpacklo_epi64(bytes[0], bytes[1]));
+      const __mmask16 lanes = FirstLanes16(pixels - p);
+      _mm_mask_storeu_epi8(out + p, lanes, requantize(_mm512_maskz_loadu_epi32(lanes, in + p)));
     }
   }
 }
@@ -338,12 +359,13 @@ void MaxPoolUnpoolAvx512(const Stage& s, const int16_t* dy, const uint8_t* argma
 
 namespace {
 
-// acc for `channels` (<= 8) output channels from `first` and 16 * Blocks pixels from
-// p0: one vpdpbusd per channel and pixel block for each group of 4 taps, each packed
-// load shared by every channel, each weight word broadcast from memory.
-template <int Blocks>
+// The sums for `channels` (<= 8) output channels from `first` and 16 * Blocks pixels
+// from p0: one vpdpbusd per channel and pixel block for each group of 4 taps, each
+// packed load shared by every channel, each weight word broadcast from memory. They go
+// to store(channel, p, lanes, sums) with the mask of the pixels that exist.
+template <int Blocks, typename Store>
 void VnniTile(const uint8_t* packed, int64_t padded, const int32_t* w4, int64_t groups, int first, int channels,
-              int64_t p0, int pixels, int32_t* acc) {
+              int64_t p0, int pixels, Store&& store) {
   constexpr int kChannels = 8;
   __m512i sum[kChannels][Blocks];
   for (int c = 0; c < kChannels; ++c) {
@@ -359,18 +381,17 @@ void VnniTile(const uint8_t* packed, int64_t padded, const int32_t* w4, int64_t 
     }
   }
   for (int c = 0; c < channels && c < kChannels; ++c) {
-    int32_t* out = acc + int64_t{first + c} * pixels;
     for (int b = 0; b < Blocks; ++b) {
       const int64_t p = p0 + 16 * b;
-      const int64_t remaining = pixels - p < 16 ? pixels - p : 16;
-      _mm512_mask_storeu_epi32(out + p, static_cast<__mmask16>((1u << remaining) - 1), sum[c][b]);
+      store(first + c, p, FirstLanes16(pixels - p), sum[c][b]);
     }
   }
 }
 
-}  // namespace
-
-void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {
+// The packed im2col and weight words of one sample of a conv stage, then the tiles, each
+// handing its sums to `store`.
+template <typename Store>
+void VnniConv(const Stage& s, const uint8_t* x, uint8_t* scratch, Store&& store) {
   const int taps = s.taps(), pixels = s.out_pixels();
   const int64_t groups = Groups(s), padded = PaddedPixels(s);
   int32_t* packing = reinterpret_cast<int32_t*>(scratch);  // [out_c][group], if the stage has no words
@@ -415,9 +436,33 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
   for (int oc = 0; oc < s.out_c; oc += 8) {
     const int channels = s.out_c - oc < 8 ? s.out_c - oc : 8;
     int64_t p0 = 0;
-    for (; p0 + 32 <= padded; p0 += 32) VnniTile<2>(packed, padded, w4, groups, oc, channels, p0, pixels, acc);
-    if (p0 < padded) VnniTile<1>(packed, padded, w4, groups, oc, channels, p0, pixels, acc);
+    for (; p0 + 32 <= padded; p0 += 32) VnniTile<2>(packed, padded, w4, groups, oc, channels, p0, pixels, store);
+    if (p0 < padded) VnniTile<1>(packed, padded, w4, groups, oc, channels, p0, pixels, store);
   }
+}
+
+}  // namespace
+
+void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {
+  const int pixels = s.out_pixels();
+  VnniConv(s, x, scratch, [&](int c, int64_t p, __mmask16 lanes, __m512i sums) {
+    _mm512_mask_storeu_epi32(acc + int64_t{c} * pixels + p, lanes, sums);
+  });
+}
+
+// ForwardAccumulateVnni then RequantizeConvAvx512, the accumulators requantised in
+// registers: no int32 output round trip through memory.
+void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
+  const int pixels = s.out_pixels();
+  Requantizer16 requantize(s, in_exp);
+  int channel = -1;
+  VnniConv(s, x, scratch, [&](int c, int64_t p, __mmask16 lanes, __m512i sums) {
+    if (c != channel) {
+      requantize.SetChannel(s, c);
+      channel = c;
+    }
+    _mm_mask_storeu_epi8(y + int64_t{c} * pixels + p, lanes, requantize(sums));
+  });
 }
 
 }  // namespace nanotune::quant

@@ -46,5 +46,7 @@ void SquareRootsAvx512(const uint64_t* v, int64_t n, uint64_t* root);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);
+// ForwardAccumulateVnni and RequantizeConvAvx512 fused: y [out_c][out_pixels] uint8.
+void ForwardConvVnni(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y);
 
 }  // namespace nanotune::quant

@@ -97,6 +97,15 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
     ForwardAccumulateVnni(s, x.data(), scratch.data(), vnni.data());
     ASSERT_EQ(vnni, portable) << "trial " << trial << ": " << s.in_c << "x" << s.in_h << "x" << s.in_w << " k"
                               << s.kernel << " s" << s.stride;
+    // Fused with the requantisation: the baseline requantisation of the same sums.
+    s.scale_shift = UniformInt(rng, 14, 30);
+    s.out_exp = UniformInt(rng, -6, 2);
+    s.offset_exp = s.out_exp + UniformInt(rng, -18, 3);
+    const int in_exp = UniformInt(rng, -8, 24);
+    std::vector<uint8_t> expected(s.out_count()), fused(s.out_count(), 3);
+    RequantizeConvPortable(s, portable.data(), in_exp, expected.data());
+    ForwardConvVnni(s, x.data(), in_exp, scratch.data(), fused.data());
+    ASSERT_EQ(fused, expected) << "trial " << trial;
   }
 }
 
