@@ -67,6 +67,7 @@ void RefreshWeights(Stage& stage) {
         Saturate<int32_t>(RoundShift<int32_t>(stage.weight_master[i], kWeightMasterFractionBits), -127, 127));
   }
   stage.weight_words.clear();
+  stage.channel_words.clear();
   const int64_t taps = stage.taps(), groups = (taps + 3) / 4;
   if (stage.kind != StageKind::kConv || static_cast<int64_t>(stage.weight.size()) != stage.out_c * taps) return;
   stage.weight_words.assign(stage.out_c * groups, 0);
@@ -77,6 +78,24 @@ void RefreshWeights(Stage& stage) {
       word |= byte << (8 * (t % 4));
     }
   }
+  if (stage.in_c % 4 != 0) return;
+  const int64_t area = int64_t{stage.kernel} * stage.kernel, channel_groups = stage.in_c / 4;
+  stage.channel_words.assign(stage.out_c * area * channel_groups, 0);
+  for (int64_t oc = 0; oc < stage.out_c; ++oc) {
+    for (int64_t ic = 0; ic < stage.in_c; ++ic) {
+      for (int64_t tap = 0; tap < area; ++tap) {
+        const uint32_t byte = static_cast<uint8_t>(stage.weight[oc * taps + ic * area + tap]);
+        uint32_t& word = reinterpret_cast<uint32_t&>(
+            stage.channel_words[(oc * area + tap) * channel_groups + ic / 4]);
+        word |= byte << (8 * (ic % 4));
+      }
+    }
+  }
+}
+
+bool HasChannelWords(const Stage& stage) {
+  return stage.kind == StageKind::kConv && stage.in_c % 4 == 0 &&
+         static_cast<int64_t>(stage.channel_words.size()) == int64_t{stage.out_c} * stage.taps() / 4;
 }
 
 bool HasWeightWords(const Stage& stage) {

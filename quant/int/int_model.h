@@ -38,6 +38,9 @@ struct Stage {
   // the last word zero-padded: what a 4-way int8 dot product (GAP8's sdotp4, x86's
   // vpdpbusd) reads. Derived, like `weight`, by RefreshWeights; not stored in files.
   std::vector<int32_t> weight_words;
+  // With in_c a multiple of 4: four input channels of one tap to a word, [out_c]
+  // [kernel * kernel][in_c / 4]: what the direct VNNI conv reads. Empty otherwise.
+  std::vector<int32_t> channel_words;
   std::vector<int32_t> multiplier;     // [out_c]
   std::vector<int32_t> offset;         // [out_c]
   // The float weight scale sigma_c = weight_scale[c] * 2^-weight_scale_shift (one int8
@@ -78,6 +81,8 @@ IntModel StagesFromSpec(const nn::ModelSpec& spec);
 void RefreshWeights(Stage& stage);
 // Whether weight_words is there (RefreshWeights ran on this conv stage's shape).
 bool HasWeightWords(const Stage& stage);
+// Whether channel_words is there (a conv with in_c a multiple of 4 RefreshWeights saw).
+bool HasChannelWords(const Stage& stage);
 
 // Throws std::invalid_argument naming the stage when shapes, vector sizes or
 // exponents are inconsistent (e.g. a corrupt file that passed its checksum).

@@ -32,11 +32,10 @@ void Im2Col(const Stage& s, const uint8_t* x, uint8_t* col) {
 void Im2ColPortable(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
 
 int64_t VnniScratchBytes(const Stage& s) {
-  // The weights as words ([out_c][tap group], first: the buffer's alignment), the
-  // plain im2col (taps x pixels) and the packed copy ([tap group of 4][pixel, padded
-  // to 16][4 taps]).
-  const int64_t groups = (s.taps() + 3) / 4, padded = (int64_t{s.out_pixels()} + 15) / 16 * 16;
-  return int64_t{s.taps()} * s.out_pixels() + groups * padded * 4 + int64_t{s.out_c} * groups * 4;
+  // The baseline loops need the im2col (taps x pixels); the AVX-512 kernels their packed
+  // copies and tables besides.
+  if (Level() == Isa::kAvx512) return VnniScratchBytesAvx512(s);
+  return int64_t{s.taps()} * s.out_pixels();
 }
 
 void ForwardAccumulate(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {

@@ -2,6 +2,9 @@
 // sets the flags).
 #include <immintrin.h>
 
+#include <algorithm>
+#include <cstring>
+
 #include "quant/int/kernels_isa.h"
 #include "quant/int/kernels_loops.h"
 
@@ -360,23 +363,25 @@ void MaxPoolUnpoolAvx512(const Stage& s, const int16_t* dy, const uint8_t* argma
 namespace {
 
 // The sums for `channels` (<= 8) output channels from `first` and 16 * Blocks pixels
-// from p0: one vpdpbusd per channel and pixel block for each group of 4 taps, each
-// packed load shared by every channel, each weight word broadcast from memory. They go
-// to store(channel, p, lanes, sums) with the mask of the pixels that exist.
+// from p0: for each of `steps` reduction steps (a group of 4 taps or 4 input channels),
+// 16 words of 4 input bytes per block from packed + offset[step] + p, a weight word
+// per channel broadcast from w4 [channel][step], one vpdpbusd per channel and block.
+// Each load is shared by every channel. The sums go to store(channel, p, lanes, sums)
+// with the mask of the pixels below `pixels`.
 template <int Blocks, typename Store>
-void VnniTile(const uint8_t* packed, int64_t padded, const int32_t* w4, int64_t groups, int first, int channels,
-              int64_t p0, int pixels, Store&& store) {
+void VnniTile(const int32_t* packed, const int64_t* offset, int64_t steps, const int32_t* w4, int first,
+              int channels, int64_t p0, int64_t pixels, Store&& store) {
   constexpr int kChannels = 8;
   __m512i sum[kChannels][Blocks];
   for (int c = 0; c < kChannels; ++c) {
     for (int b = 0; b < Blocks; ++b) sum[c][b] = _mm512_setzero_si512();
   }
-  for (int64_t g = 0; g < groups; ++g) {
+  for (int64_t k = 0; k < steps; ++k) {
     __m512i a[Blocks];
-    for (int b = 0; b < Blocks; ++b) a[b] = _mm512_loadu_si512(packed + (g * padded + p0 + 16 * b) * 4);
+    for (int b = 0; b < Blocks; ++b) a[b] = _mm512_loadu_si512(packed + offset[k] + p0 + 16 * b);
     for (int c = 0; c < kChannels; ++c) {
       // Channels past `channels` repeat the last one: the same work, never stored.
-      const __m512i w = _mm512_set1_epi32(w4[(first + (c < channels ? c : channels - 1)) * groups + g]);
+      const __m512i w = _mm512_set1_epi32(w4[(first + (c < channels ? c : channels - 1)) * steps + k]);
       for (int b = 0; b < Blocks; ++b) sum[c][b] = _mm512_dpbusd_epi32(sum[c][b], a[b], w);
     }
   }
@@ -388,15 +393,29 @@ void VnniTile(const uint8_t* packed, int64_t padded, const int32_t* w4, int64_t 
   }
 }
 
-// The packed im2col and weight words of one sample of a conv stage, then the tiles, each
-// handing its sums to `store`.
+// Every tile of a conv stage: channels in eights, pixels (of `padded`, a multiple of
+// 16) in pairs of blocks and a last single one.
 template <typename Store>
-void VnniConv(const Stage& s, const uint8_t* x, uint8_t* scratch, Store&& store) {
+void VnniTiles(const Stage& s, const int32_t* packed, const int64_t* offset, int64_t steps, const int32_t* w4,
+               int64_t pixels, int64_t padded, Store&& store) {
+  for (int oc = 0; oc < s.out_c; oc += 8) {
+    const int channels = s.out_c - oc < 8 ? s.out_c - oc : 8;
+    int64_t p0 = 0;
+    for (; p0 + 32 <= padded; p0 += 32) VnniTile<2>(packed, offset, steps, w4, oc, channels, p0, pixels, store);
+    if (p0 < padded) VnniTile<1>(packed, offset, steps, w4, oc, channels, p0, pixels, store);
+  }
+}
+
+// Through im2col: the packed copy [tap group of 4][pixel, padded to 16] of words, the
+// weight words [out_c][tap group], then the tiles.
+template <typename Store>
+void VnniIm2ColConv(const Stage& s, const uint8_t* x, uint8_t* scratch, Store&& store) {
   const int taps = s.taps(), pixels = s.out_pixels();
   const int64_t groups = Groups(s), padded = PaddedPixels(s);
   int32_t* packing = reinterpret_cast<int32_t*>(scratch);  // [out_c][group], if the stage has no words
-  uint8_t* col = scratch + int64_t{s.out_c} * groups * 4;
-  uint8_t* packed = col + int64_t{taps} * pixels;  // [group][pixel, padded to 16][4 taps]
+  int64_t* offset = reinterpret_cast<int64_t*>(packing + (int64_t{s.out_c} * groups + 1) / 2 * 2);  // [group]
+  uint8_t* col = reinterpret_cast<uint8_t*>(offset + groups);
+  uint8_t* packed = col + (int64_t{taps} * pixels + 63) / 64 * 64;  // [group][pixel, padded to 16][4 taps]
   Im2ColVector(s, x, col);
   // Four tap rows interleaved into words, 16 pixels at a time; taps past the last and
   // pixels past the row are zero.
@@ -433,19 +452,153 @@ void VnniConv(const Stage& s, const uint8_t* x, uint8_t* scratch, Store&& store)
     }
     w4 = packing;
   }
-  for (int oc = 0; oc < s.out_c; oc += 8) {
-    const int channels = s.out_c - oc < 8 ? s.out_c - oc : 8;
-    int64_t p0 = 0;
-    for (; p0 + 32 <= padded; p0 += 32) VnniTile<2>(packed, padded, w4, groups, oc, channels, p0, pixels, store);
-    if (p0 < padded) VnniTile<1>(packed, padded, w4, groups, oc, channels, p0, pixels, store);
+  for (int64_t g = 0; g < groups; ++g) offset[g] = g * padded;
+  VnniTiles(s, reinterpret_cast<const int32_t*>(packed), offset, groups, w4, pixels, padded, store);
+}
+
+// The direct conv's layout for a stage with in_c a multiple of 4 and stride 1 or 2: the
+// zero-padded input as words of 4 channels, split by stride into s x s phase planes per
+// channel group ([group][row phase][column phase][row][column], each plane `plane`
+// words), so that every tap reads the outputs' inputs as one run of words: output
+// (oy, ox), computed at virtual pixel oy * width + ox, reads for tap (ky, kx) word
+// (oy + ky / s) * width + ox + kx / s of plane (ky % s, kx % s). Columns ox >= out_w of
+// the virtual rows are computed and dropped.
+struct PhasePlanes {
+  int stride = 1, rows = 0, width = 0;  // per plane
+  int64_t plane = 0;                    // words, with room for the last tiles' reads
+  int64_t virtual_pixels = 0, padded = 0;
+};
+
+bool DirectVnniApplies(const Stage& s) { return s.in_c % 4 == 0 && (s.stride == 1 || s.stride == 2); }
+
+PhasePlanes MakePhasePlanes(const Stage& s) {
+  PhasePlanes p;
+  p.stride = s.stride;
+  p.rows = (s.in_h + 2 * s.padding + s.stride - 1) / s.stride;
+  p.width = (s.in_w + 2 * s.padding + s.stride - 1) / s.stride;
+  p.virtual_pixels = int64_t{s.out_h} * p.width;
+  p.padded = (p.virtual_pixels + 15) / 16 * 16;
+  const int64_t reach = int64_t{(s.kernel - 1) / s.stride} * p.width + (s.kernel - 1) / s.stride;
+  const int64_t area = int64_t{p.rows} * p.width;
+  p.plane = area > p.padded + reach ? area : p.padded + reach;
+  return p;
+}
+
+// The scratch of DirectVnniConv: the planes, the step offsets, weight words if the stage
+// has none, the virtual output rows.
+int64_t DirectVnniScratchBytes(const Stage& s) {
+  const PhasePlanes p = MakePhasePlanes(s);
+  const int64_t planes = int64_t{s.in_c / 4} * p.stride * p.stride;
+  const int64_t steps = int64_t{s.kernel} * s.kernel * (s.in_c / 4);
+  return (planes * p.plane + 1) * 4 + steps * 8 + int64_t{s.out_c} * steps * 4 + int64_t{s.out_c} * p.padded;
+}
+
+// y [out_c][out_pixels] uint8 of a stage DirectVnniApplies to, requantised in registers.
+void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
+  const PhasePlanes p = MakePhasePlanes(s);
+  const int groups = s.in_c / 4, stride = p.stride, area = s.kernel * s.kernel;
+  const int64_t steps = int64_t{area} * groups, planes = int64_t{groups} * stride * stride;
+  int32_t* words = reinterpret_cast<int32_t*>(scratch);  // the planes
+  int64_t* offset = reinterpret_cast<int64_t*>(words + (planes * p.plane + 1) / 2 * 2);  // [step]
+  int32_t* packing = reinterpret_cast<int32_t*>(offset + steps);                          // [out_c][step]
+  uint8_t* rows = reinterpret_cast<uint8_t*>(packing + int64_t{s.out_c} * steps);  // [out_c][virtual pixel]
+  std::memset(words, 0, planes * p.plane * 4);
+  // Each input row: 16 pixels of 4 channels interleaved into words, then each word to
+  // its column phase.
+  const __m512i by_parity = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 1, 3, 5, 7, 9, 11, 13, 15);
+  for (int g = 0; g < groups; ++g) {
+    for (int iy = 0; iy < s.in_h; ++iy) {
+      const int row = iy + s.padding;
+      int32_t* plane_row =  // column phase 0
+          words + (int64_t{g} * stride + row % stride) * stride * p.plane + int64_t{row / stride} * p.width;
+      for (int ix = 0; ix < s.in_w; ix += 16) {
+        const int count = s.in_w - ix < 16 ? s.in_w - ix : 16;
+        const __mmask16 lanes = FirstLanes16(count);
+        __m128i r[4];
+        for (int j = 0; j < 4; ++j) {
+          r[j] = _mm_maskz_loadu_epi8(lanes, x + (int64_t{4 * g + j} * s.in_h + iy) * s.in_w + ix);
+        }
+        const __m128i lo01 = _mm_unpacklo_epi8(r[0], r[1]), hi01 = _mm_unpackhi_epi8(r[0], r[1]);
+        const __m128i lo23 = _mm_unpacklo_epi8(r[2], r[3]), hi23 = _mm_unpackhi_epi8(r[2], r[3]);
+        const __m256i low = _mm256_set_m128i(_mm_unpackhi_epi16(lo01, lo23), _mm_unpacklo_epi16(lo01, lo23));
+        const __m256i high = _mm256_set_m128i(_mm_unpackhi_epi16(hi01, hi23), _mm_unpacklo_epi16(hi01, hi23));
+        const __m512i pixels16 = _mm512_inserti64x4(_mm512_castsi256_si512(low), high, 1);
+        const int column = ix + s.padding;  // lane 0's column in the padded row
+        if (stride == 1) {
+          _mm512_mask_storeu_epi32(plane_row + column, lanes, pixels16);
+          continue;
+        }
+        // Lanes q, q + 2, ...: padded columns column + q, column + q + 2, ..., all of
+        // one phase, at consecutive plane columns from (column + q) / 2.
+        const __m512i split = _mm512_permutexvar_epi32(by_parity, pixels16);
+        for (int q = 0; q < 2; ++q) {
+          const int n = (count - q + 1) / 2;
+          if (n <= 0) continue;
+          const __m256i half = q == 0 ? _mm512_castsi512_si256(split) : _mm512_extracti64x4_epi64(split, 1);
+          _mm256_mask_storeu_epi32(plane_row + ((column + q) % 2) * p.plane + (column + q) / 2,
+                                   static_cast<__mmask8>((1u << n) - 1), half);
+        }
+      }
+    }
+  }
+  for (int ky = 0; ky < s.kernel; ++ky) {
+    for (int kx = 0; kx < s.kernel; ++kx) {
+      for (int g = 0; g < groups; ++g) {
+        const int64_t plane_index = (int64_t{g} * stride + ky % stride) * stride + kx % stride;
+        offset[(int64_t{ky} * s.kernel + kx) * groups + g] =
+            plane_index * p.plane + int64_t{ky / stride} * p.width + kx / stride;
+      }
+    }
+  }
+  const int32_t* w4 = s.channel_words.data();
+  if (!HasChannelWords(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
+    for (int oc = 0; oc < s.out_c; ++oc) {
+      for (int tap = 0; tap < area; ++tap) {
+        for (int g = 0; g < groups; ++g) {
+          uint32_t word = 0;
+          for (int j = 0; j < 4; ++j) {
+            const int8_t w = s.weight[(int64_t{oc} * s.in_c + 4 * g + j) * area + tap];
+            word |= uint32_t{static_cast<uint8_t>(w)} << (8 * j);
+          }
+          packing[(int64_t{oc} * area + tap) * groups + g] = static_cast<int32_t>(word);
+        }
+      }
+    }
+    w4 = packing;
+  }
+  Requantizer16 requantize(s, in_exp);
+  int channel = -1;
+  VnniTiles(s, words, offset, steps, w4, p.virtual_pixels, p.padded,
+            [&](int c, int64_t v, __mmask16 lanes, __m512i sums) {
+              if (c != channel) {
+                requantize.SetChannel(s, c);
+                channel = c;
+              }
+              _mm_mask_storeu_epi8(rows + int64_t{c} * p.padded + v, lanes, requantize(sums));
+            });
+  for (int c = 0; c < s.out_c; ++c) {  // each virtual row's first out_w columns
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      std::memcpy(y + (int64_t{c} * s.out_h + oy) * s.out_w, rows + int64_t{c} * p.padded + int64_t{oy} * p.width,
+                  s.out_w);
+    }
   }
 }
 
+
 }  // namespace
+
+int64_t VnniScratchBytesAvx512(const Stage& s) {
+  const int64_t groups = Groups(s), padded = PaddedPixels(s);
+  const int64_t im2col = (int64_t{s.out_c} * groups + 1) / 2 * 8 + groups * 8 +
+                         (int64_t{s.taps()} * s.out_pixels() + 63) / 64 * 64 + groups * padded * 4;
+  if (!DirectVnniApplies(s)) return im2col;
+  const int64_t direct = DirectVnniScratchBytes(s);
+  return im2col > direct ? im2col : direct;
+}
 
 void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, int32_t* acc) {
   const int pixels = s.out_pixels();
-  VnniConv(s, x, scratch, [&](int c, int64_t p, __mmask16 lanes, __m512i sums) {
+  VnniIm2ColConv(s, x, scratch, [&](int c, int64_t p, __mmask16 lanes, __m512i sums) {
     _mm512_mask_storeu_epi32(acc + int64_t{c} * pixels + p, lanes, sums);
   });
 }
@@ -453,10 +606,11 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
 // ForwardAccumulateVnni then RequantizeConvAvx512, the accumulators requantised in
 // registers: no int32 output round trip through memory.
 void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
+  if (DirectVnniApplies(s)) return DirectVnniConv(s, x, in_exp, scratch, y);
   const int pixels = s.out_pixels();
   Requantizer16 requantize(s, in_exp);
   int channel = -1;
-  VnniConv(s, x, scratch, [&](int c, int64_t p, __mmask16 lanes, __m512i sums) {
+  VnniIm2ColConv(s, x, scratch, [&](int c, int64_t p, __mmask16 lanes, __m512i sums) {
     if (c != channel) {
       requantize.SetChannel(s, c);
       channel = c;

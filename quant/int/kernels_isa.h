@@ -43,10 +43,13 @@ ErrorRowSums RoundErrorRowAvx512(const int64_t* error, const uint8_t* y, int64_t
 void ScaleErrorRowAvx512(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 void MaxPoolUnpoolAvx512(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
 void SquareRootsAvx512(const uint64_t* v, int64_t n, uint64_t* root);
+// The scratch bytes of the two below for one sample of `stage` (VnniScratchBytes).
+int64_t VnniScratchBytesAvx512(const Stage& stage);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);
-// ForwardAccumulateVnni and RequantizeConvAvx512 fused: y [out_c][out_pixels] uint8.
+// ForwardAccumulateVnni and RequantizeConvAvx512 fused: y [out_c][out_pixels] uint8;
+// convs with in_c a multiple of 4 and stride 1 or 2 directly, without im2col.
 void ForwardConvVnni(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y);
 
 }  // namespace nanotune::quant

@@ -82,14 +82,29 @@ TEST(QuantKernels, ConvForwardMatchesDefinition) {
 TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
   if (DetectedIsa() != Isa::kAvx512) GTEST_SKIP() << "no AVX-512 VNNI on this CPU";
   std::mt19937_64 rng(6);
-  for (int trial = 0; trial < 200; ++trial) {
+  for (int trial = 0; trial < 300; ++trial) {
     Stage s = RandomConv(rng);
     if (trial % 3 == 0) {  // wider layers: several tap groups and pixel blocks, odd tails
       s.in_c = UniformInt(rng, 3, 17);
       s.out_c = UniformInt(rng, 1, 20);  // several tiles of 8 channels, and a partial one
       testing::RandomizeParameters(s, rng);
     }
-    if (trial % 2 == 1) s.weight_words.clear();  // the kernel packs the weights itself
+    if (trial % 3 == 1) {  // the direct conv's shapes: 4k channels, rows of several chunks
+      s.in_c = 4 * UniformInt(rng, 1, 4);
+      s.in_h = UniformInt(rng, 1, 14);
+      s.in_w = UniformInt(rng, 1, 45);
+      s.kernel = UniformInt(rng, 1, std::min({5, s.in_h + 2 * 2, s.in_w + 2 * 2}));
+      s.padding = UniformInt(rng, 0, s.kernel / 2);
+      s.kernel = std::min({s.kernel, s.in_h + 2 * s.padding, s.in_w + 2 * s.padding});
+      s.out_c = UniformInt(rng, 1, 20);
+      s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
+      s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+      testing::RandomizeParameters(s, rng);
+    }
+    if (trial % 2 == 1) {  // the kernels pack the weights themselves
+      s.weight_words.clear();
+      s.channel_words.clear();
+    }
     const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
     std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), scratch(VnniScratchBytes(s));
     std::vector<int32_t> portable(s.out_count()), vnni(s.out_count(), -1);
