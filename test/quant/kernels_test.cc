@@ -106,7 +106,7 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
       s.channel_words.clear();
     }
     const std::vector<uint8_t> x = RandomBytes(s.in_count(), rng);
-    std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), scratch(VnniScratchBytes(s));
+    std::vector<uint8_t> col(int64_t{s.taps()} * s.out_pixels()), scratch(VnniScratchBytesAvx512(s));
     std::vector<int32_t> portable(s.out_count()), vnni(s.out_count(), -1);
     ForwardAccumulatePortable(s, x.data(), col.data(), portable.data());
     ForwardAccumulateVnni(s, x.data(), scratch.data(), vnni.data());
