@@ -68,8 +68,20 @@ void RefreshWeights(Stage& stage) {
   }
   stage.weight_words.clear();
   stage.channel_words.clear();
+  stage.transposed_pairs.clear();
   const int64_t taps = stage.taps(), groups = (taps + 3) / 4;
   if (stage.kind != StageKind::kConv || static_cast<int64_t>(stage.weight.size()) != stage.out_c * taps) return;
+  const int64_t area = int64_t{stage.kernel} * stage.kernel, pairs = (stage.out_c + 1) / 2;
+  stage.transposed_pairs.assign(stage.in_c * area * pairs, 0);
+  for (int64_t oc = 0; oc < stage.out_c; ++oc) {
+    for (int64_t ic = 0; ic < stage.in_c; ++ic) {
+      for (int64_t tap = 0; tap < area; ++tap) {
+        const uint32_t half = static_cast<uint16_t>(int16_t{stage.weight[oc * taps + ic * area + tap]});
+        uint32_t& word = reinterpret_cast<uint32_t&>(stage.transposed_pairs[(ic * area + tap) * pairs + oc / 2]);
+        word |= half << (16 * (oc % 2));
+      }
+    }
+  }
   stage.weight_words.assign(stage.out_c * groups, 0);
   for (int64_t oc = 0; oc < stage.out_c; ++oc) {
     for (int64_t t = 0; t < taps; ++t) {
@@ -79,7 +91,7 @@ void RefreshWeights(Stage& stage) {
     }
   }
   if (stage.in_c % 4 != 0) return;
-  const int64_t area = int64_t{stage.kernel} * stage.kernel, channel_groups = stage.in_c / 4;
+  const int64_t channel_groups = stage.in_c / 4;
   stage.channel_words.assign(stage.out_c * area * channel_groups, 0);
   for (int64_t oc = 0; oc < stage.out_c; ++oc) {
     for (int64_t ic = 0; ic < stage.in_c; ++ic) {
@@ -96,6 +108,12 @@ void RefreshWeights(Stage& stage) {
 bool HasChannelWords(const Stage& stage) {
   return stage.kind == StageKind::kConv && stage.in_c % 4 == 0 &&
          static_cast<int64_t>(stage.channel_words.size()) == int64_t{stage.out_c} * stage.taps() / 4;
+}
+
+bool HasTransposedPairs(const Stage& stage) {
+  return stage.kind == StageKind::kConv &&
+         static_cast<int64_t>(stage.transposed_pairs.size()) ==
+             int64_t{stage.in_c} * stage.kernel * stage.kernel * ((stage.out_c + 1) / 2);
 }
 
 bool HasWeightWords(const Stage& stage) {

@@ -41,6 +41,10 @@ struct Stage {
   // With in_c a multiple of 4: four input channels of one tap to a word, [out_c]
   // [kernel * kernel][in_c / 4]: what the direct VNNI conv reads. Empty otherwise.
   std::vector<int32_t> channel_words;
+  // A conv's weights of output channels 2q and 2q + 1 for one input channel and tap as
+  // an int16 pair in a word, [in_c][kernel * kernel][(out_c + 1) / 2] (the last pair's
+  // second zero for odd out_c): what the direct input gradient's vpdpwssd reads.
+  std::vector<int32_t> transposed_pairs;
   std::vector<int32_t> multiplier;     // [out_c]
   std::vector<int32_t> offset;         // [out_c]
   // The float weight scale sigma_c = weight_scale[c] * 2^-weight_scale_shift (one int8
@@ -83,6 +87,8 @@ void RefreshWeights(Stage& stage);
 bool HasWeightWords(const Stage& stage);
 // Whether channel_words is there (a conv with in_c a multiple of 4 RefreshWeights saw).
 bool HasChannelWords(const Stage& stage);
+// Whether transposed_pairs is there (a conv RefreshWeights saw).
+bool HasTransposedPairs(const Stage& stage);
 
 // Throws std::invalid_argument naming the stage when shapes, vector sizes or
 // exponents are inconsistent (e.g. a corrupt file that passed its checksum).

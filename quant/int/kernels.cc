@@ -82,10 +82,9 @@ void RequantizeLinear(const Stage& s, const int32_t* acc, int in_exp, int32_t* y
 }
 
 int64_t InputGradientScratch(const Stage& s, int count) {
-  // The loops need a row of count * out_pixels. The AVX-512 kernel: kInputGradientTaps
-  // rows and d in channel pairs, each padded to 32 j, and the weights in pairs.
-  const int64_t pairs = (s.out_c + 1) / 2, padded = (int64_t{count} * s.out_pixels() + 31) / 32 * 32;
-  return (kInputGradientTaps + pairs) * padded + int64_t{s.taps()} * pairs;
+  // The loops need a row of count * out_pixels; the AVX-512 kernels their planes.
+  if (Level() == Isa::kAvx512) return InputGradientScratchAvx512(s, count);
+  return int64_t{count} * s.out_pixels();
 }
 
 void InputGradientGroup(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {

@@ -54,6 +54,7 @@ namespace {
 int64_t PairCount(const Stage& s) { return (s.out_c + 1) / 2; }
 int64_t PaddedLength(const Stage& s, int count) { return (int64_t{count} * s.out_pixels() + 31) / 32 * 32; }
 
+__mmask16 FirstLanes16(int64_t n) { return n >= 16 ? __mmask16{0xffff} : static_cast<__mmask16>((1u << n) - 1); }
 __mmask32 FirstLanes32(int64_t n) { return n >= 32 ? ~__mmask32{0} : static_cast<__mmask32>((1u << n) - 1); }
 
 // The sum of a vector's 16 int32 lanes, in int64 (exact).
@@ -65,13 +66,229 @@ int64_t SumLanes64(__m512i v) {
 
 }  // namespace
 
+namespace {
+
+// The direct input gradient of a conv with stride 1 or 2: dx = the transposed conv of
+// d, as a correlation of d with the flipped kernel, one sample at a time. With stride
+// 2 the inputs split into 4 parity classes (iy % 2, ix % 2), each a stride-1
+// correlation over the taps of its parity. d goes into zero-margined planes of channel
+// pairs (int16 pairs as words, `width` words a row), so that for class input (u, v),
+// computed at virtual pixel u * width + v, tap (ky, kx) reads word
+// (u + top + dy) * width + v + left + dx, dy = (a + pad - ky) / s, dx likewise: one run
+// of words per tap. Reads past a row's data land in zero margins (width leaves room).
+struct TransposedPlanes {
+  int top = 0, left = 0, width = 0, rows = 0;
+  int64_t plane = 0;          // words per channel-pair plane
+  int64_t class_pixels = 0;   // virtual pixels of the largest class, padded to 16
+};
+
+bool DirectInputGradientApplies(const Stage& s) {
+  return s.kind == StageKind::kConv && (s.stride == 1 || s.stride == 2);
+}
+
+TransposedPlanes MakeTransposedPlanes(const Stage& s) {
+  TransposedPlanes p;
+  const int k = s.kernel, st = s.stride;
+  p.top = p.left = k - 1;                                    // covers dy, dx >= -(k - 1)
+  const int reach = (st - 1 + s.padding) / st;               // the largest dy, dx
+  const int class_h = (s.in_h + st - 1) / st, class_w = (s.in_w + st - 1) / st;
+  p.width = std::max(p.left + s.out_w, class_w + reach + 1);
+  p.rows = std::max(p.top + s.out_h, class_h + p.top + reach + 1) + 1;
+  p.class_pixels = (int64_t{class_h} * p.width + 15) / 16 * 16;
+  p.plane = int64_t{p.rows} * p.width + 16;
+  return p;
+}
+
+// Scratch int32 of DirectInputGradient.
+int64_t DirectInputGradientScratch(const Stage& s) {
+  const TransposedPlanes p = MakeTransposedPlanes(s);
+  const int64_t pairs = PairCount(s), area = int64_t{s.kernel} * s.kernel;
+  // planes, weight pairs [in_c][tap][pair] (even count: int64 alignment after), the
+  // classes' sums [class][in_c][class pixel] int64, a class's tap offsets (int64), taps
+  return pairs * p.plane + (int64_t{s.in_c} * area * pairs + 1) / 2 * 2 +
+         2 * int64_t{s.stride} * s.stride * s.in_c * p.class_pixels + 3 * area;
+}
+
+// The sums of a class's taps for 4 input channels from ic0 and 16 * Blocks virtual
+// pixels from v0, into sums [channel][class pixel] (int64). A lane adds two products
+// below 2^22 per vpdpwssd, so int32 holds 512 products: taps go in runs of
+// 256 / pairs, each run then added in int64.
+template <int Blocks>
+void TransposedTile(const int32_t* planes, int64_t plane, int64_t pairs, const int32_t* w_pairs, int64_t tap_count,
+                    const int32_t* taps, const int64_t* offsets, int ic0, int channels, int area, int64_t v0,
+                    int64_t* sums, int64_t class_pixels) {
+  constexpr int kChannels = 4;
+  const int64_t run = pairs >= 256 ? 1 : 256 / pairs;
+  __m512i wide[kChannels][Blocks][2];
+  for (int c = 0; c < kChannels; ++c) {
+    for (int b = 0; b < Blocks; ++b) wide[c][b][0] = wide[c][b][1] = _mm512_setzero_si512();
+  }
+  for (int64_t first = 0; first < tap_count; first += run) {
+    __m512i sum[kChannels][Blocks];
+    for (int c = 0; c < kChannels; ++c) {
+      for (int b = 0; b < Blocks; ++b) sum[c][b] = _mm512_setzero_si512();
+    }
+    for (int64_t k = first; k < first + run && k < tap_count; ++k) {
+      const int32_t* row = planes + offsets[k] + v0;
+      for (int64_t q = 0; q < pairs; ++q) {
+        __m512i a[Blocks];
+        for (int b = 0; b < Blocks; ++b) a[b] = _mm512_loadu_si512(row + q * plane + 16 * b);
+        for (int c = 0; c < kChannels; ++c) {
+          const int ic = ic0 + (c < channels ? c : channels - 1);  // past the last: repeated, never stored
+          const __m512i w = _mm512_set1_epi32(w_pairs[(int64_t{ic} * area + taps[k]) * pairs + q]);
+          for (int b = 0; b < Blocks; ++b) sum[c][b] = _mm512_dpwssd_epi32(sum[c][b], a[b], w);
+        }
+      }
+    }
+    for (int c = 0; c < kChannels; ++c) {
+      for (int b = 0; b < Blocks; ++b) {
+        wide[c][b][0] = _mm512_add_epi64(wide[c][b][0], _mm512_cvtepi32_epi64(_mm512_castsi512_si256(sum[c][b])));
+        wide[c][b][1] =
+            _mm512_add_epi64(wide[c][b][1], _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(sum[c][b], 1)));
+      }
+    }
+  }
+  for (int c = 0; c < channels && c < kChannels; ++c) {
+    for (int b = 0; b < Blocks; ++b) {
+      int64_t* out = sums + int64_t{ic0 + c} * class_pixels + v0 + 16 * b;
+      _mm512_storeu_si512(out, wide[c][b][0]);
+      _mm512_storeu_si512(out + 8, wide[c][b][1]);
+    }
+  }
+}
+
+void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx) {
+  const TransposedPlanes p = MakeTransposedPlanes(s);
+  const int k = s.kernel, st = s.stride, area = k * k;
+  const int64_t pairs = PairCount(s), pixels = s.out_pixels(), length = int64_t{count} * pixels;
+  int32_t* planes = scratch;                                   // [pair][plane]
+  int32_t* packing = planes + pairs * p.plane;                 // [in_c][tap][pair], if the stage has none
+  int64_t* sums = reinterpret_cast<int64_t*>(packing + (int64_t{s.in_c} * area * pairs + 1) / 2 * 2);
+  const int64_t class_sums = int64_t{s.in_c} * p.class_pixels;
+  int64_t* offsets = sums + st * st * class_sums;                // of a class's taps
+  int32_t* taps = reinterpret_cast<int32_t*>(offsets + area);  // a class's taps
+  const int32_t* w_pairs = s.transposed_pairs.data();
+  if (!HasTransposedPairs(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
+    for (int ic = 0; ic < s.in_c; ++ic) {
+      for (int tap = 0; tap < area; ++tap) {
+        for (int64_t q = 0; q < pairs; ++q) {
+          const uint16_t even = static_cast<uint16_t>(s.weight[(2 * q * s.in_c + ic) * area + tap]);
+          const uint16_t odd =
+              2 * q + 1 < s.out_c ? static_cast<uint16_t>(s.weight[((2 * q + 1) * s.in_c + ic) * area + tap]) : 0;
+          packing[(int64_t{ic} * area + tap) * pairs + q] = static_cast<int32_t>(uint32_t{even} | (uint32_t{odd} << 16));
+        }
+      }
+    }
+    w_pairs = packing;
+  }
+  for (int j = 0; j < count; ++j) {
+    std::memset(planes, 0, pairs * p.plane * 4);
+    for (int64_t q = 0; q < pairs; ++q) {  // the sample's d rows, channel pairs interleaved
+      const int16_t* even = d + 2 * q * length + int64_t{j} * pixels;
+      const int16_t* odd = 2 * q + 1 < s.out_c ? even + length : nullptr;
+      for (int oy = 0; oy < s.out_h; ++oy) {
+        uint16_t* out = reinterpret_cast<uint16_t*>(planes + q * p.plane + int64_t{oy + p.top} * p.width + p.left);
+        for (int ox = 0; ox < s.out_w; ox += 32) {
+          const __mmask32 mask = FirstLanes32(s.out_w - ox);
+          const __m512i e = _mm512_maskz_loadu_epi16(mask, even + oy * s.out_w + ox);
+          const __m512i o =
+              odd != nullptr ? _mm512_maskz_loadu_epi16(mask, odd + oy * s.out_w + ox) : _mm512_setzero_si512();
+          const __m512i lo = _mm512_unpacklo_epi16(e, o), hi = _mm512_unpackhi_epi16(e, o);
+          const __m512i first = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(11, 10, 3, 2, 9, 8, 1, 0), hi);
+          const __m512i second = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(15, 14, 7, 6, 13, 12, 5, 4), hi);
+          const int n = s.out_w - ox < 32 ? s.out_w - ox : 32;  // words
+          _mm512_mask_storeu_epi32(out + 2 * ox, FirstLanes16(n), first);
+          if (n > 16) _mm512_mask_storeu_epi32(out + 2 * ox + 32, FirstLanes16(n - 16), second);
+        }
+      }
+    }
+    int64_t* dxj = dx + int64_t{j} * s.in_count();
+    for (int a = 0; a < st; ++a) {
+      for (int b = 0; b < st; ++b) {
+        const int class_h = (s.in_h - a + st - 1) / st, class_w = (s.in_w - b + st - 1) / st;
+        if (class_h <= 0 || class_w <= 0) continue;
+        int tap_count = 0;
+        for (int ky = 0; ky < k; ++ky) {
+          if ((a + s.padding - ky) % st != 0) continue;
+          for (int kx = 0; kx < k; ++kx) {
+            if ((b + s.padding - kx) % st != 0) continue;
+            const int dy = (a + s.padding - ky) / st, dxo = (b + s.padding - kx) / st;  // exact: divisible
+            taps[tap_count] = ky * k + kx;
+            offsets[tap_count] = int64_t{p.top + dy} * p.width + p.left + dxo;
+            ++tap_count;
+          }
+        }
+        const int64_t virtual_pixels = int64_t{class_h} * p.width;
+        const int64_t padded = (virtual_pixels + 15) / 16 * 16;
+        int64_t* class_sum = sums + (a * st + b) * class_sums;
+        if (tap_count == 0) {  // no tap reaches this class: its inputs get no error
+          std::memset(class_sum, 0, class_sums * 8);
+          continue;
+        }
+        for (int ic0 = 0; ic0 < s.in_c; ic0 += 4) {
+          const int channels = s.in_c - ic0 < 4 ? s.in_c - ic0 : 4;
+          int64_t v0 = 0;
+          for (; v0 + 32 <= padded; v0 += 32) {
+            TransposedTile<2>(planes, p.plane, pairs, w_pairs, tap_count, taps, offsets, ic0, channels, area, v0,
+                              class_sum, p.class_pixels);
+          }
+          if (v0 < padded) {
+            TransposedTile<1>(planes, p.plane, pairs, w_pairs, tap_count, taps, offsets, ic0, channels, area, v0,
+                              class_sum, p.class_pixels);
+          }
+        }
+      }
+    }
+    // The classes' inputs to their places in dx: a row of class (a, 0) interleaved with
+    // the same row of class (a, 1) at stride 2, 8 of each at a time.
+    const __m512i low_pairs = _mm512_setr_epi64(0, 8, 1, 9, 2, 10, 3, 11);
+    const __m512i high_pairs = _mm512_setr_epi64(4, 12, 5, 13, 6, 14, 7, 15);
+    for (int ic = 0; ic < s.in_c; ++ic) {
+      for (int iy = 0; iy < s.in_h; ++iy) {
+        const int a = iy % st, u = iy / st;
+        int64_t* to = dxj + (int64_t{ic} * s.in_h + iy) * s.in_w;
+        const int64_t row = int64_t{ic} * p.class_pixels + int64_t{u} * p.width;
+        const int64_t* even = sums + (a * st) * class_sums + row;
+        if (st == 1) {
+          std::memcpy(to, even, int64_t{s.in_w} * 8);
+          continue;
+        }
+        const int64_t* odd = sums + (a * st + 1) * class_sums + row;
+        for (int ix = 0; ix < s.in_w; ix += 16) {
+          const int n = s.in_w - ix < 16 ? s.in_w - ix : 16;  // outputs, (n + 1) / 2 even ones
+          const int v = ix / 2, even_count = (n + 1) / 2, odd_count = n / 2;
+          const __m512i e = _mm512_maskz_loadu_epi64(static_cast<__mmask8>((1u << even_count) - 1), even + v);
+          const __m512i o = _mm512_maskz_loadu_epi64(static_cast<__mmask8>((1u << odd_count) - 1), odd + v);
+          _mm512_mask_storeu_epi64(to + ix, static_cast<__mmask8>(n >= 8 ? 0xff : (1u << n) - 1),
+                                   _mm512_permutex2var_epi64(e, low_pairs, o));
+          if (n > 8) {
+            _mm512_mask_storeu_epi64(to + ix + 8, static_cast<__mmask8>((1u << (n - 8)) - 1),
+                                     _mm512_permutex2var_epi64(e, high_pairs, o));
+          }
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
 // dcol [t][j] = sum_oc w[oc][t] d[oc][j] as a VNNI product over channel pairs: d
 // interleaved as [pair][j][2] int16 and each weight pair broadcast as one word, so one
 // vpdpwssd adds two channels' products for 16 j. Per lane that is 2 x 127 x 32767 <
 // 2^23 per instruction, and CheckIntModel bounds out_c to 512, so int32 holds the sum;
 // then each tap's row goes to dx as the loops do. `scratch` is laid out as
 // InputGradientScratch (kernels.cc) sizes it.
+int64_t InputGradientScratchAvx512(const Stage& s, int count) {
+  const int64_t pairs = PairCount(s), padded = PaddedLength(s, count);
+  const int64_t rows = (kInputGradientTaps + pairs) * padded + int64_t{s.taps()} * pairs;
+  if (!DirectInputGradientApplies(s)) return rows;
+  const int64_t direct = DirectInputGradientScratch(s);
+  return rows > direct ? rows : direct;
+}
+
 void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx) {
+  if (DirectInputGradientApplies(s)) return DirectInputGradient(s, d, count, scratch, dx);
   constexpr int kTaps = kInputGradientTaps;
   const int taps = s.taps();
   const int64_t pairs = PairCount(s), length = int64_t{count} * s.out_pixels(), padded = PaddedLength(s, count);
@@ -245,8 +462,6 @@ class Requantizer16 {
   Shift first_, second_;
   __m512i m_ = _mm512_setzero_si512(), b_ = _mm512_setzero_si512();
 };
-
-__mmask16 FirstLanes16(int64_t n) { return n >= 16 ? __mmask16{0xffff} : static_cast<__mmask16>((1u << n) - 1); }
 
 }  // namespace
 

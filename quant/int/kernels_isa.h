@@ -34,6 +34,9 @@ void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root);
 // vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
 void Im2ColAvx512(const Stage& stage, const uint8_t* x, uint8_t* col);
 void ForwardAccumulateAvx512(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
+// Convs of stride 1 or 2 as a direct transposed conv; other stages through rows of
+// W^T d. `scratch` of InputGradientScratchAvx512(stage, count) int32.
+int64_t InputGradientScratchAvx512(const Stage& stage, int count);
 void InputGradientGroupAvx512(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx);
 void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
 void RequantizeConvAvx512(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);

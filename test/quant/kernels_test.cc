@@ -182,7 +182,11 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
       // Per sample, with the baseline loops: the expected values.
       std::vector<uint8_t> col(int64_t{taps} * pixels), col_rows(taps * length);
       std::vector<int64_t> g(int64_t{s.out_c} * taps, 5), dx(count * in_count);
-      std::vector<int32_t> dcol(InputGradientScratch(s, count));
+      // Scratch for every level's kernel, whichever level the suite runs at.
+      const int64_t scratch_count = DetectedIsa() == Isa::kAvx512
+                                        ? std::max(InputGradientScratch(s, count), InputGradientScratchAvx512(s, count))
+                                        : InputGradientScratch(s, count);
+      std::vector<int32_t> dcol(scratch_count);
       for (int j = 0; j < count; ++j) {
         const uint8_t* xj = x.data() + j * in_count;
         const int16_t* dj = d.data() + j * out_count;
@@ -306,6 +310,28 @@ TEST(QuantKernels, WeightGradientIsExactWhereInt32WouldOverflow) {
     AccumulateWeightGradientRows(d.data(), col.data(), 1, 1, length, short_g.data());
     EXPECT_EQ(short_g[0], length * 32767 * 255) << length;
   }
+}
+
+// The input gradient at the int32 bound of its kernels: 512 output channels (the most
+// CheckIntModel allows) of weight 127 and errors of 32767, whose per-tap sum is within
+// 1% of 2^31, summed over 9 taps to 35 bits.
+TEST(QuantKernels, InputGradientIsExactAtTheInt32Bound) {
+  Stage s;
+  s.kind = StageKind::kConv;
+  s.in_c = 1;
+  s.out_c = 512;
+  s.in_h = s.in_w = s.out_h = s.out_w = 4;
+  s.kernel = 3;
+  s.padding = 1;
+  s.weight_master.assign(int64_t{s.out_c} * s.taps(), 127 * 65536);
+  RefreshWeights(s);
+  const std::vector<int16_t> d(s.out_count(), 32767);
+  std::vector<int64_t> dx(s.in_count(), -1);
+  std::vector<int32_t> scratch(InputGradientScratch(s, 1));
+  InputGradientGroup(s, d.data(), 1, scratch.data(), dx.data());
+  const int64_t per_tap = int64_t{512} * 127 * 32767;
+  EXPECT_EQ(dx[0], 4 * per_tap);       // a corner: 4 taps reach it
+  EXPECT_EQ(dx[1 * 4 + 1], 9 * per_tap);  // inside: all 9
 }
 
 TEST(QuantKernels, RequantizeHandComputed) {
