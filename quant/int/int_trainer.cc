@@ -237,13 +237,20 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
   const int64_t* error_in = error->data();
   const uint8_t* relu = st.kind != StageKind::kConv ? nullptr : (pooled ? outputs_[pool] : outputs_[s]).data();
   const int64_t rows = int64_t{n} * st.out_c;  // row r: sample r / out_c, channel r % out_c
-  uint64_t error_max = 0;
+  // The error's masked norm: formed by the stage behind as it wrote the error when it
+  // could (the error of this stage's output, or of the pool behind it: same mask).
+  const int error_of = pooled ? pool : s;
+  uint64_t error_max = input_error_max_;
+  if (input_error_max_of_ != error_of) {
+    error_max = 0;
 #pragma omp parallel for num_threads(threads) schedule(static) reduction(max : error_max)
-  for (int64_t r = 0; r < rows; ++r) {
-    const int64_t base = r * row_pixels;
-    error_max =
-        std::max(error_max, MaskedMaxAbs(error_in + base, relu == nullptr ? nullptr : relu + base, row_pixels));
+    for (int64_t r = 0; r < rows; ++r) {
+      const int64_t base = r * row_pixels;
+      error_max =
+          std::max(error_max, MaskedMaxAbs(error_in + base, relu == nullptr ? nullptr : relu + base, row_pixels));
+    }
   }
+  input_error_max_of_ = -1;
   const int e_shift = ShiftToFit(error_max, 15);
   e16_.resize(count);
   int16_t* e16 = e16_.data();
@@ -339,8 +346,15 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
   const int taps = st.taps();
   const int64_t weights = int64_t{st.out_c} * taps;
   std::vector<std::vector<int64_t>> partial(plan.weight ? threads : 0, std::vector<int64_t>(weights, 0));
-  // The input gradient goes to the spare buffer, which then becomes the error.
+  // The input gradient goes to the spare buffer, which then becomes the error. Its
+  // norm, masked by the outputs of the stage in front (the ReLU mask of a conv, or a
+  // pool's outputs, which the conv in front of the pool reads as its mask), is formed as
+  // the kernels write it, for that stage to take (MaskedMaxAbs's pass, saved).
   int64_t* input_error = plan.input_grad ? GrowTo(&spare_error_, n * in_count) : nullptr;
+  const StageKind front = s > 0 ? model_->stages[s - 1].kind : StageKind::kLinear;
+  const bool front_masks = front == StageKind::kConv || front == StageKind::kMaxPool;
+  const uint8_t* front_mask = plan.input_grad && front_masks ? outputs_[s - 1].data() : nullptr;
+  std::vector<uint64_t> group_max(groups, 0);
 #pragma omp parallel num_threads(threads)
   {
     const int64_t row = int64_t{group} * pixels;
@@ -385,7 +399,10 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
         }
         AccumulateWeightGradientRows(d, rows, st.out_c, taps, length, partial[omp_get_thread_num()].data());
       }
-      if (plan.input_grad) InputGradientGroup(st, d, count, dcol.get(), input_error + first * in_count);
+      if (plan.input_grad) {
+        InputGradientGroup(st, d, count, dcol.get(), input_error + first * in_count,
+                           front_mask == nullptr ? nullptr : front_mask + first * in_count, &group_max[k]);
+      }
     }
   }
   if (plan.weight) {
@@ -401,6 +418,10 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
   if (plan.input_grad) {
     error->swap(spare_error_);
     *error_exp = d_exp - in_exp;
+    if (front_masks) {
+      input_error_max_ = *std::max_element(group_max.begin(), group_max.end());
+      input_error_max_of_ = s - 1;
+    }
   }
 }
 
@@ -414,6 +435,7 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
   if (first_stage_ < 0) return;
   std::vector<int64_t>& error = error_;
   int pooled_error_of = -1;  // the max pool whose error the next stage takes, if any
+  input_error_max_of_ = -1;
   std::copy(output_grad.begin(), output_grad.end(), GrowTo(&error, output_grad.size()));
   int error_exp = exponent;
   const int n = batch_;

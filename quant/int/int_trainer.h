@@ -94,6 +94,10 @@ class IntTrainer {
   // The int64 error at the stage at hand and the buffer its input gradient is written
   // to, swapped at each stage; they only grow (their sizes are not the error's).
   std::vector<int64_t> error_, spare_error_;
+  // MaskedMaxAbs of the error at stage input_error_max_of_'s output (masked by that
+  // output), formed by the input gradient that wrote it; -1: none.
+  uint64_t input_error_max_ = 0;
+  int input_error_max_of_ = -1;
 };
 
 }  // namespace nanotune::quant

@@ -87,16 +87,19 @@ int64_t InputGradientScratch(const Stage& s, int count) {
   return int64_t{count} * s.out_pixels();
 }
 
-void InputGradientGroup(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
+void InputGradientGroup(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx, const uint8_t* mask,
+                        uint64_t* masked_max) {
   switch (Level()) {
-    case Isa::kAvx512: return InputGradientGroupAvx512(s, d, count, dcol, dx);
-    case Isa::kAvx2: return InputGradientGroupAvx2(s, d, count, dcol, dx);
-    case Isa::kPortable: return InputGradientGroupLoops(s, d, count, dcol, dx);
+    case Isa::kAvx512: return InputGradientGroupAvx512(s, d, count, dcol, dx, mask, masked_max);
+    case Isa::kAvx2: return InputGradientGroupAvx2(s, d, count, dcol, dx, mask, masked_max);
+    case Isa::kPortable: return InputGradientGroupPortable(s, d, count, dcol, dx, mask, masked_max);
   }
 }
 
-void InputGradientGroupPortable(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
+void InputGradientGroupPortable(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx,
+                                const uint8_t* mask, uint64_t* masked_max) {
   InputGradientGroupLoops(s, d, count, dcol, dx);
+  if (masked_max != nullptr) *masked_max = MaskedMaxAbsLoops(dx, mask, count * s.in_count());
 }
 
 void AccumulateWeightGradientRows(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length,

@@ -44,8 +44,13 @@ void ForwardConv(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* col,
 // vectorise where a stage's outputs are small. dx [count][in_count], exact (int64);
 // `scratch` of InputGradientScratch(stage, count) int32.
 int64_t InputGradientScratch(const Stage& stage, int count);
-void InputGradientGroup(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx);
-void InputGradientGroupPortable(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx);
+// With `masked_max`, also *masked_max = MaskedMaxAbs(dx, mask, count * in_count): the
+// norm the stage in front takes next, formed where dx is written (mask [count]
+// [in_count], the front stage's outputs).
+void InputGradientGroup(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
+                        const uint8_t* mask = nullptr, uint64_t* masked_max = nullptr);
+void InputGradientGroupPortable(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
+                                const uint8_t* mask = nullptr, uint64_t* masked_max = nullptr);
 
 // g [out_c][taps] += sum_j d[oc][j] col[t][j] over rows of `length`: one sample's
 // pixels (col as from Im2Col, length = out_pixels), or several samples' side by side.

@@ -10,8 +10,10 @@ void ForwardAccumulateAvx2(const Stage& s, const uint8_t* x, uint8_t* col, int32
   ForwardAccumulateLoops(s, x, col, acc);
 }
 
-void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx) {
+void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx,
+                            const uint8_t* mask, uint64_t* masked_max) {
   InputGradientGroupLoops(s, d, count, dcol, dx);
+  if (masked_max != nullptr) *masked_max = MaskedMaxAbsLoops(dx, mask, count * s.in_count());
 }
 
 void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {

@@ -157,7 +157,8 @@ void TransposedTile(const int32_t* planes, int64_t plane, int64_t pairs, const i
   }
 }
 
-void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx) {
+void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
+                         const uint8_t* mask, uint64_t* masked_max) {
   const TransposedPlanes p = MakeTransposedPlanes(s);
   const int k = s.kernel, st = s.stride, area = k * k;
   const int64_t pairs = PairCount(s), pixels = s.out_pixels(), length = int64_t{count} * pixels;
@@ -167,6 +168,7 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
   const int64_t class_sums = int64_t{s.in_c} * p.class_pixels;
   int64_t* offsets = sums + st * st * class_sums;                // of a class's taps
   int32_t* taps = reinterpret_cast<int32_t*>(offsets + area);  // a class's taps
+  __m512i largest = _mm512_setzero_si512();                    // |dx| where the mask passes
   const int32_t* w_pairs = s.transposed_pairs.data();
   if (!HasTransposedPairs(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
     for (int ic = 0; ic < s.in_c; ++ic) {
@@ -240,9 +242,20 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
       }
     }
     // The classes' inputs to their places in dx: a row of class (a, 0) interleaved with
-    // the same row of class (a, 1) at stride 2, 8 of each at a time.
+    // the same row of class (a, 1) at stride 2, 8 of each at a time; with a mask, the
+    // largest |dx| where it is nonzero on the way.
     const __m512i low_pairs = _mm512_setr_epi64(0, 8, 1, 9, 2, 10, 3, 11);
     const __m512i high_pairs = _mm512_setr_epi64(4, 12, 5, 13, 6, 14, 7, 15);
+    auto put = [&](int64_t* to, int64_t i, int n, __m512i v) {  // n <= 8 values to to[i..]
+      const __mmask8 lanes = static_cast<__mmask8>(n >= 8 ? 0xff : (1u << n) - 1);
+      _mm512_mask_storeu_epi64(to + i, lanes, v);
+      if (masked_max == nullptr) return;
+      __mmask8 passes = lanes;
+      if (mask != nullptr) {  // mask is laid out as dx
+        passes &= _mm_test_epi8_mask(_mm_maskz_loadu_epi8(lanes, mask + (to + i - dx)), _mm_set1_epi8(-1));
+      }
+      largest = _mm512_mask_max_epu64(largest, passes, largest, _mm512_abs_epi64(v));
+    };
     for (int ic = 0; ic < s.in_c; ++ic) {
       for (int iy = 0; iy < s.in_h; ++iy) {
         const int a = iy % st, u = iy / st;
@@ -250,7 +263,10 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
         const int64_t row = int64_t{ic} * p.class_pixels + int64_t{u} * p.width;
         const int64_t* even = sums + (a * st) * class_sums + row;
         if (st == 1) {
-          std::memcpy(to, even, int64_t{s.in_w} * 8);
+          for (int ix = 0; ix < s.in_w; ix += 8) {
+            const int n = s.in_w - ix < 8 ? s.in_w - ix : 8;
+            put(to, ix, n, _mm512_maskz_loadu_epi64(static_cast<__mmask8>((1u << n) - 1), even + ix));
+          }
           continue;
         }
         const int64_t* odd = sums + (a * st + 1) * class_sums + row;
@@ -259,36 +275,22 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
           const int v = ix / 2, even_count = (n + 1) / 2, odd_count = n / 2;
           const __m512i e = _mm512_maskz_loadu_epi64(static_cast<__mmask8>((1u << even_count) - 1), even + v);
           const __m512i o = _mm512_maskz_loadu_epi64(static_cast<__mmask8>((1u << odd_count) - 1), odd + v);
-          _mm512_mask_storeu_epi64(to + ix, static_cast<__mmask8>(n >= 8 ? 0xff : (1u << n) - 1),
-                                   _mm512_permutex2var_epi64(e, low_pairs, o));
-          if (n > 8) {
-            _mm512_mask_storeu_epi64(to + ix + 8, static_cast<__mmask8>((1u << (n - 8)) - 1),
-                                     _mm512_permutex2var_epi64(e, high_pairs, o));
-          }
+          put(to, ix, n, _mm512_permutex2var_epi64(e, low_pairs, o));
+          if (n > 8) put(to, ix + 8, n - 8, _mm512_permutex2var_epi64(e, high_pairs, o));
         }
       }
     }
   }
+  if (masked_max != nullptr) *masked_max = _mm512_reduce_max_epu64(largest);
 }
-
-}  // namespace
 
 // dcol [t][j] = sum_oc w[oc][t] d[oc][j] as a VNNI product over channel pairs: d
 // interleaved as [pair][j][2] int16 and each weight pair broadcast as one word, so one
 // vpdpwssd adds two channels' products for 16 j. Per lane that is 2 x 127 x 32767 <
 // 2^23 per instruction, and CheckIntModel bounds out_c to 512, so int32 holds the sum;
 // then each tap's row goes to dx as the loops do. `scratch` is laid out as
-// InputGradientScratch (kernels.cc) sizes it.
-int64_t InputGradientScratchAvx512(const Stage& s, int count) {
-  const int64_t pairs = PairCount(s), padded = PaddedLength(s, count);
-  const int64_t rows = (kInputGradientTaps + pairs) * padded + int64_t{s.taps()} * pairs;
-  if (!DirectInputGradientApplies(s)) return rows;
-  const int64_t direct = DirectInputGradientScratch(s);
-  return rows > direct ? rows : direct;
-}
-
-void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx) {
-  if (DirectInputGradientApplies(s)) return DirectInputGradient(s, d, count, scratch, dx);
+// InputGradientScratchAvx512 sizes it.
+void InputGradientRows(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx) {
   constexpr int kTaps = kInputGradientTaps;
   const int taps = s.taps();
   const int64_t pairs = PairCount(s), length = int64_t{count} * s.out_pixels(), padded = PaddedLength(s, count);
@@ -344,6 +346,24 @@ void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32
     for (int tt = 0; tt < tile_taps; ++tt) ScatterTapRow(s, t0 + tt, dcol + tt * padded, count, dx);
   }
 }
+
+}  // namespace
+
+int64_t InputGradientScratchAvx512(const Stage& s, int count) {
+  const int64_t pairs = PairCount(s), padded = PaddedLength(s, count);
+  const int64_t rows = (kInputGradientTaps + pairs) * padded + int64_t{s.taps()} * pairs;
+  if (!DirectInputGradientApplies(s)) return rows;
+  const int64_t direct = DirectInputGradientScratch(s);
+  return rows > direct ? rows : direct;
+}
+
+void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
+                              const uint8_t* mask, uint64_t* masked_max) {
+  if (DirectInputGradientApplies(s)) return DirectInputGradient(s, d, count, scratch, dx, mask, masked_max);
+  InputGradientRows(s, d, count, scratch, dx);
+  if (masked_max != nullptr) *masked_max = MaskedMaxAbsLoops(dx, mask, count * s.in_count());
+}
+
 
 namespace {
 

@@ -145,7 +145,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
     Isa isa;
     void (*im2col)(const Stage&, const uint8_t*, uint8_t*);
     void (*forward)(const Stage&, const uint8_t*, uint8_t*, int32_t*);
-    void (*input_gradient)(const Stage&, const int16_t*, int, int32_t*, int64_t*);
+    void (*input_gradient)(const Stage&, const int16_t*, int, int32_t*, int64_t*, const uint8_t*, uint64_t*);
     void (*weight_gradient)(const int16_t*, const uint8_t*, int, int, int64_t, int64_t*);
   };
   const Level levels[] = {
@@ -220,8 +220,19 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
       std::vector<int64_t> level_g(g.size(), 5), level_dx(dx.size(), -3);
       level.weight_gradient(d_rows.data(), col_rows.data(), s.out_c, taps, length, level_g.data());
       ASSERT_EQ(level_g, g) << shape;
-      level.input_gradient(s, d_rows.data(), count, dcol.data(), level_dx.data());
+      level.input_gradient(s, d_rows.data(), count, dcol.data(), level_dx.data(), nullptr, nullptr);
       ASSERT_EQ(level_dx, dx) << shape;
+      // With the norm of the written error, masked by a front stage's outputs (a third
+      // zeros), or by nothing.
+      std::vector<uint8_t> mask = RandomBytes(count * in_count, rng);
+      for (auto& m : mask) m = m % 3 == 0 ? 0 : m;
+      uint64_t masked = 1, unmasked = 1;
+      std::fill(level_dx.begin(), level_dx.end(), -3);
+      level.input_gradient(s, d_rows.data(), count, dcol.data(), level_dx.data(), mask.data(), &masked);
+      ASSERT_EQ(level_dx, dx) << shape;
+      ASSERT_EQ(masked, MaskedMaxAbsPortable(dx.data(), mask.data(), count * in_count)) << shape;
+      level.input_gradient(s, d_rows.data(), count, dcol.data(), level_dx.data(), nullptr, &unmasked);
+      ASSERT_EQ(unmasked, MaskedMaxAbsPortable(dx.data(), nullptr, count * in_count)) << shape;
     }
   }
   ASSERT_GE(checked_levels, 1);
