@@ -95,7 +95,7 @@ TransposedPlanes MakeTransposedPlanes(const Stage& s) {
   p.width = std::max(p.left + s.out_w, class_w + reach + 1);
   p.rows = std::max(p.top + s.out_h, class_h + p.top + reach + 1) + 1;
   p.class_pixels = (int64_t{class_h} * p.width + 15) / 16 * 16;
-  p.plane = int64_t{p.rows} * p.width + 16;
+  p.plane = (int64_t{p.rows} * p.width + 16 + 15) / 16 * 16;  // whole vectors: what follows stays aligned
   return p;
 }
 

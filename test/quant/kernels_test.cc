@@ -40,6 +40,17 @@ std::vector<uint8_t> RandomBytes(int64_t n, std::mt19937_64& rng) {
   return v;
 }
 
+// Exponents whose two requantisation shifts (RoundShift by s1 = e_b - (e_in - S), then
+// by s2 = e_y - e_b) take either sign, within what int64 holds for accumulators below
+// 2^18 and multipliers below 2^22 (RandomizeParameters): s1 >= -6, s2 >= -4. Returns
+// the input exponent.
+int SetRandomRequantizeShifts(Stage& s, std::mt19937_64& rng) {
+  s.scale_shift = UniformInt(rng, 14, 30);
+  s.out_exp = UniformInt(rng, -6, 2);
+  s.offset_exp = s.out_exp - UniformInt(rng, -4, 18);
+  return s.offset_exp + s.scale_shift - UniformInt(rng, -6, 30);
+}
+
 std::vector<int16_t> RandomErrors(int64_t n, std::mt19937_64& rng) {
   std::vector<int16_t> v(n);
   for (auto& x : v) x = static_cast<int16_t>(UniformInt(rng, -32767, 32767));
@@ -113,10 +124,7 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
     ASSERT_EQ(vnni, portable) << "trial " << trial << ": " << s.in_c << "x" << s.in_h << "x" << s.in_w << " k"
                               << s.kernel << " s" << s.stride;
     // Fused with the requantisation: the baseline requantisation of the same sums.
-    s.scale_shift = UniformInt(rng, 14, 30);
-    s.out_exp = UniformInt(rng, -6, 2);
-    s.offset_exp = s.out_exp + UniformInt(rng, -18, 3);
-    const int in_exp = UniformInt(rng, -8, 24);
+    const int in_exp = SetRandomRequantizeShifts(s, rng);
     std::vector<uint8_t> expected(s.out_count()), fused(s.out_count(), 3);
     RequantizeConvPortable(s, portable.data(), in_exp, expected.data());
     ForwardConvVnni(s, x.data(), in_exp, scratch.data(), fused.data());
@@ -449,10 +457,7 @@ TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
     for (int trial = 0; trial < 200; ++trial) {
       const std::string where = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
       Stage conv = RandomConv(rng);
-      conv.scale_shift = UniformInt(rng, 14, 30);
-      conv.out_exp = UniformInt(rng, -6, 2);
-      conv.offset_exp = conv.out_exp + UniformInt(rng, -18, 3);  // the second shift: either sign
-      const int in_exp = UniformInt(rng, -8, 24);                // the first shift: either sign
+      const int in_exp = SetRandomRequantizeShifts(conv, rng);
       std::vector<int32_t> acc(conv.out_count());
       for (auto& a : acc) a = UniformInt(rng, -(1 << 17), 1 << 17);
       std::vector<uint8_t> y(conv.out_count(), 77);
@@ -554,7 +559,7 @@ TEST(QuantKernels, ErrorRowKernelsGiveTheDefinitionsBitsAtEveryLevel) {
       EXPECT_EQ(sums.ey, sum_ey) << where;
       EXPECT_EQ(sums.max_abs, largest) << where;
 
-      const int64_t m = UniformInt(rng, -(1 << 30), 1 << 30);
+      const int64_t m = static_cast<int64_t>(rng() >> 33) - (int64_t{1} << 30);  // [-2^30, 2^30)
       const int scale_shift = UniformInt(rng, 0, 40);
       std::vector<int16_t> d16(length, 3);
       level.scale(e16.data(), m, scale_shift, length, d16.data());
