@@ -71,7 +71,21 @@ void RefreshWeights(Stage& stage) {
   stage.transposed_pairs.clear();
   const int64_t taps = stage.taps(), groups = (taps + 3) / 4;
   if (stage.kind != StageKind::kConv || static_cast<int64_t>(stage.weight.size()) != stage.out_c * taps) return;
+  // Only the layouts the AVX-512 kernels read for this shape (they pack any other
+  // themselves): a step refreshes every trained conv.
   const int64_t area = int64_t{stage.kernel} * stage.kernel, pairs = (stage.out_c + 1) / 2;
+  const bool direct = DirectConvShape(stage);
+  if (!direct) {
+    stage.weight_words.assign(stage.out_c * groups, 0);
+    for (int64_t oc = 0; oc < stage.out_c; ++oc) {
+      for (int64_t t = 0; t < taps; ++t) {
+        const uint32_t byte = static_cast<uint8_t>(stage.weight[oc * taps + t]);
+        uint32_t& word = reinterpret_cast<uint32_t&>(stage.weight_words[oc * groups + t / 4]);
+        word |= byte << (8 * (t % 4));
+      }
+    }
+  }
+  if (!DirectTransposedShape(stage)) return;
   stage.transposed_pairs.assign(stage.in_c * area * pairs, 0);
   for (int64_t oc = 0; oc < stage.out_c; ++oc) {
     for (int64_t ic = 0; ic < stage.in_c; ++ic) {
@@ -82,15 +96,7 @@ void RefreshWeights(Stage& stage) {
       }
     }
   }
-  stage.weight_words.assign(stage.out_c * groups, 0);
-  for (int64_t oc = 0; oc < stage.out_c; ++oc) {
-    for (int64_t t = 0; t < taps; ++t) {
-      const uint32_t byte = static_cast<uint8_t>(stage.weight[oc * taps + t]);
-      uint32_t& word = reinterpret_cast<uint32_t&>(stage.weight_words[oc * groups + t / 4]);
-      word |= byte << (8 * (t % 4));
-    }
-  }
-  if (stage.in_c % 4 != 0) return;
+  if (!direct) return;
   const int64_t channel_groups = stage.in_c / 4;
   stage.channel_words.assign(stage.out_c * area * channel_groups, 0);
   for (int64_t oc = 0; oc < stage.out_c; ++oc) {
@@ -103,6 +109,14 @@ void RefreshWeights(Stage& stage) {
       }
     }
   }
+}
+
+bool DirectConvShape(const Stage& stage) {
+  return stage.kind == StageKind::kConv && stage.in_c % 4 == 0 && (stage.stride == 1 || stage.stride == 2);
+}
+
+bool DirectTransposedShape(const Stage& stage) {
+  return stage.kind == StageKind::kConv && (stage.stride == 1 || stage.stride == 2);
 }
 
 bool HasChannelWords(const Stage& stage) {

@@ -34,16 +34,19 @@ struct Stage {
   int offset_exp = 0;   // e_b: offset b_c means b_c * 2^e_b
   std::vector<int32_t> weight_master;  // [out_c][in_c * kernel * kernel]
   std::vector<int8_t> weight;          // Saturate(RoundShift(master, 16), -127, 127)
-  // A conv's int8 weights four taps to a little-endian word, [out_c][(taps + 3) / 4],
-  // the last word zero-padded: what a 4-way int8 dot product (GAP8's sdotp4, x86's
-  // vpdpbusd) reads. Derived, like `weight`, by RefreshWeights; not stored in files.
+  // The int8 weights in the layouts the conv kernels read, derived like `weight` by
+  // RefreshWeights (not stored in files), each only for the shapes that read it (a
+  // kernel packs a missing one itself):
+  // - weight_words: four taps to a little-endian word, [out_c][(taps + 3) / 4], the
+  //   last word zero-padded; what a 4-way int8 dot product (GAP8's sdotp4, x86's
+  //   vpdpbusd) reads through im2col. Convs that are not DirectConvShape.
+  // - channel_words: four input channels of one tap to a word, [out_c][kernel *
+  //   kernel][in_c / 4]; the direct VNNI conv's. DirectConvShape convs.
+  // - transposed_pairs: output channels 2q and 2q + 1 of one input channel and tap as
+  //   an int16 pair, [in_c][kernel * kernel][(out_c + 1) / 2] (an odd out_c's last
+  //   pair ends in zero); the direct input gradient's vpdpwssd. DirectTransposedShape.
   std::vector<int32_t> weight_words;
-  // With in_c a multiple of 4: four input channels of one tap to a word, [out_c]
-  // [kernel * kernel][in_c / 4]: what the direct VNNI conv reads. Empty otherwise.
   std::vector<int32_t> channel_words;
-  // A conv's weights of output channels 2q and 2q + 1 for one input channel and tap as
-  // an int16 pair in a word, [in_c][kernel * kernel][(out_c + 1) / 2] (the last pair's
-  // second zero for odd out_c): what the direct input gradient's vpdpwssd reads.
   std::vector<int32_t> transposed_pairs;
   std::vector<int32_t> multiplier;     // [out_c]
   std::vector<int32_t> offset;         // [out_c]
@@ -83,6 +86,10 @@ IntModel StagesFromSpec(const nn::ModelSpec& spec);
 
 // Recomputes every stage's int8 weights from its master copy.
 void RefreshWeights(Stage& stage);
+// The convs the AVX-512 direct kernels take: in_c a multiple of 4 and stride 1 or 2
+// for the forward, stride 1 or 2 for the input gradient (quant/int/kernels_avx512.cc).
+bool DirectConvShape(const Stage& stage);
+bool DirectTransposedShape(const Stage& stage);
 // Whether weight_words is there (RefreshWeights ran on this conv stage's shape).
 bool HasWeightWords(const Stage& stage);
 // Whether channel_words is there (a conv with in_c a multiple of 4 RefreshWeights saw).

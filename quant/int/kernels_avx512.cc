@@ -82,10 +82,6 @@ struct TransposedPlanes {
   int64_t class_pixels = 0;   // virtual pixels of the largest class, padded to 16
 };
 
-bool DirectInputGradientApplies(const Stage& s) {
-  return s.kind == StageKind::kConv && (s.stride == 1 || s.stride == 2);
-}
-
 TransposedPlanes MakeTransposedPlanes(const Stage& s) {
   TransposedPlanes p;
   const int k = s.kernel, st = s.stride;
@@ -352,14 +348,14 @@ void InputGradientRows(const Stage& s, const int16_t* d, int count, int32_t* scr
 int64_t InputGradientScratchAvx512(const Stage& s, int count) {
   const int64_t pairs = PairCount(s), padded = PaddedLength(s, count);
   const int64_t rows = (kInputGradientTaps + pairs) * padded + int64_t{s.taps()} * pairs;
-  if (!DirectInputGradientApplies(s)) return rows;
+  if (!DirectTransposedShape(s)) return rows;
   const int64_t direct = DirectInputGradientScratch(s);
   return rows > direct ? rows : direct;
 }
 
 void InputGradientGroupAvx512(const Stage& s, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
                               const uint8_t* mask, uint64_t* masked_max) {
-  if (DirectInputGradientApplies(s)) return DirectInputGradient(s, d, count, scratch, dx, mask, masked_max);
+  if (DirectTransposedShape(s)) return DirectInputGradient(s, d, count, scratch, dx, mask, masked_max);
   InputGradientRows(s, d, count, scratch, dx);
   if (masked_max != nullptr) *masked_max = MaskedMaxAbsLoops(dx, mask, count * s.in_count());
 }
@@ -704,8 +700,6 @@ struct PhasePlanes {
   int64_t virtual_pixels = 0, padded = 0;
 };
 
-bool DirectVnniApplies(const Stage& s) { return s.in_c % 4 == 0 && (s.stride == 1 || s.stride == 2); }
-
 PhasePlanes MakePhasePlanes(const Stage& s) {
   PhasePlanes p;
   p.stride = s.stride;
@@ -728,7 +722,7 @@ int64_t DirectVnniScratchBytes(const Stage& s) {
   return (planes * p.plane + 1) * 4 + steps * 8 + int64_t{s.out_c} * steps * 4 + int64_t{s.out_c} * p.padded;
 }
 
-// y [out_c][out_pixels] uint8 of a stage DirectVnniApplies to, requantised in registers.
+// y [out_c][out_pixels] uint8 of a DirectConvShape stage, requantised in registers.
 void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
   const PhasePlanes p = MakePhasePlanes(s);
   const int groups = s.in_c / 4, stride = p.stride, area = s.kernel * s.kernel;
@@ -826,7 +820,7 @@ int64_t VnniScratchBytesAvx512(const Stage& s) {
   const int64_t groups = Groups(s), padded = PaddedPixels(s);
   const int64_t im2col = (int64_t{s.out_c} * groups + 1) / 2 * 8 + groups * 8 +
                          (int64_t{s.taps()} * s.out_pixels() + 63) / 64 * 64 + groups * padded * 4;
-  if (!DirectVnniApplies(s)) return im2col;
+  if (!DirectConvShape(s)) return im2col;
   const int64_t direct = DirectVnniScratchBytes(s);
   return im2col > direct ? im2col : direct;
 }
@@ -841,7 +835,7 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
 // ForwardAccumulateVnni then RequantizeConvAvx512, the accumulators requantised in
 // registers: no int32 output round trip through memory.
 void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
-  if (DirectVnniApplies(s)) return DirectVnniConv(s, x, in_exp, scratch, y);
+  if (DirectConvShape(s)) return DirectVnniConv(s, x, in_exp, scratch, y);
   const int pixels = s.out_pixels();
   Requantizer16 requantize(s, in_exp);
   int channel = -1;
