@@ -86,26 +86,31 @@ void RefreshWeights(Stage& stage) {
     }
   }
   if (!DirectTransposedShape(stage)) return;
-  stage.transposed_pairs.assign(stage.in_c * area * pairs, 0);
-  for (int64_t oc = 0; oc < stage.out_c; ++oc) {
-    for (int64_t ic = 0; ic < stage.in_c; ++ic) {
-      for (int64_t tap = 0; tap < area; ++tap) {
-        const uint32_t half = static_cast<uint16_t>(int16_t{stage.weight[oc * taps + ic * area + tap]});
-        uint32_t& word = reinterpret_cast<uint32_t&>(stage.transposed_pairs[(ic * area + tap) * pairs + oc / 2]);
-        word |= half << (16 * (oc % 2));
+  // Each word written once, in order (a step refreshes every trained conv).
+  const int8_t* w = stage.weight.data();
+  auto half = [&](int64_t oc, int64_t ic, int64_t tap) {
+    return oc < stage.out_c ? uint32_t{static_cast<uint16_t>(int16_t{w[oc * taps + ic * area + tap]})} : 0u;
+  };
+  stage.transposed_pairs.resize(stage.in_c * area * pairs);
+  int32_t* pair = stage.transposed_pairs.data();
+  for (int64_t ic = 0; ic < stage.in_c; ++ic) {
+    for (int64_t tap = 0; tap < area; ++tap) {
+      for (int64_t q = 0; q < pairs; ++q) {
+        *pair++ = static_cast<int32_t>(half(2 * q, ic, tap) | (half(2 * q + 1, ic, tap) << 16));
       }
     }
   }
   if (!direct) return;
   const int64_t channel_groups = stage.in_c / 4;
-  stage.channel_words.assign(stage.out_c * area * channel_groups, 0);
+  stage.channel_words.resize(stage.out_c * area * channel_groups);
+  int32_t* word = stage.channel_words.data();
   for (int64_t oc = 0; oc < stage.out_c; ++oc) {
-    for (int64_t ic = 0; ic < stage.in_c; ++ic) {
-      for (int64_t tap = 0; tap < area; ++tap) {
-        const uint32_t byte = static_cast<uint8_t>(stage.weight[oc * taps + ic * area + tap]);
-        uint32_t& word = reinterpret_cast<uint32_t&>(
-            stage.channel_words[(oc * area + tap) * channel_groups + ic / 4]);
-        word |= byte << (8 * (ic % 4));
+    for (int64_t tap = 0; tap < area; ++tap) {
+      const int8_t* column = w + oc * taps + tap;  // input channel ic at column[ic * area]
+      for (int64_t g = 0; g < channel_groups; ++g) {
+        uint32_t bytes = 0;
+        for (int64_t j = 0; j < 4; ++j) bytes |= uint32_t{static_cast<uint8_t>(column[(4 * g + j) * area])} << (8 * j);
+        *word++ = static_cast<int32_t>(bytes);
       }
     }
   }

@@ -177,6 +177,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
         s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
         testing::RandomizeParameters(s, rng);
       }
+      if (trial % 2 == 1) s.transposed_pairs.clear();  // the input gradient packs its weights itself
       const int count = UniformInt(rng, 1, 4);
       const int taps = s.taps(), pixels = s.out_pixels();
       const int64_t length = int64_t{count} * pixels, in_count = s.in_count(), out_count = s.out_count();
