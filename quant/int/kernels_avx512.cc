@@ -57,6 +57,22 @@ int64_t PaddedLength(const Stage& s, int count) { return (int64_t{count} * s.out
 __mmask16 FirstLanes16(int64_t n) { return n >= 16 ? __mmask16{0xffff} : static_cast<__mmask16>((1u << n) - 1); }
 __mmask32 FirstLanes32(int64_t n) { return n >= 32 ? ~__mmask32{0} : static_cast<__mmask32>((1u << n) - 1); }
 
+// Words of int16 pairs (even[i], odd[i]) for the first `loaded` (1..32) i, as `stored`
+// (>= loaded) words at out, zeros past `loaded`; no odd row: zeros in the high halves.
+void PairWords(const int16_t* even, const int16_t* odd, int64_t loaded, int64_t stored, uint16_t* out) {
+  const __mmask32 mask = FirstLanes32(loaded);
+  const __m512i e = _mm512_maskz_loadu_epi16(mask, even);
+  const __m512i o = odd != nullptr ? _mm512_maskz_loadu_epi16(mask, odd) : _mm512_setzero_si512();
+  // unpack works within 128-bit lanes: interleave, then put the lanes back in order.
+  const __m512i lo = _mm512_unpacklo_epi16(e, o), hi = _mm512_unpackhi_epi16(e, o);
+  _mm512_mask_storeu_epi32(out, FirstLanes16(stored),
+                           _mm512_permutex2var_epi64(lo, _mm512_set_epi64(11, 10, 3, 2, 9, 8, 1, 0), hi));
+  if (stored > 16) {
+    _mm512_mask_storeu_epi32(out + 32, FirstLanes16(stored - 16),
+                             _mm512_permutex2var_epi64(lo, _mm512_set_epi64(15, 14, 7, 6, 13, 12, 5, 4), hi));
+  }
+}
+
 // The sum of a vector's 16 int32 lanes, in int64 (exact).
 int64_t SumLanes64(__m512i v) {
   const __m512i low = _mm512_cvtepi32_epi64(_mm512_castsi512_si256(v));
@@ -187,16 +203,8 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
       for (int oy = 0; oy < s.out_h; ++oy) {
         uint16_t* out = reinterpret_cast<uint16_t*>(planes + q * p.plane + int64_t{oy + p.top} * p.width + p.left);
         for (int ox = 0; ox < s.out_w; ox += 32) {
-          const __mmask32 mask = FirstLanes32(s.out_w - ox);
-          const __m512i e = _mm512_maskz_loadu_epi16(mask, even + oy * s.out_w + ox);
-          const __m512i o =
-              odd != nullptr ? _mm512_maskz_loadu_epi16(mask, odd + oy * s.out_w + ox) : _mm512_setzero_si512();
-          const __m512i lo = _mm512_unpacklo_epi16(e, o), hi = _mm512_unpackhi_epi16(e, o);
-          const __m512i first = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(11, 10, 3, 2, 9, 8, 1, 0), hi);
-          const __m512i second = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(15, 14, 7, 6, 13, 12, 5, 4), hi);
-          const int n = s.out_w - ox < 32 ? s.out_w - ox : 32;  // words
-          _mm512_mask_storeu_epi32(out + 2 * ox, FirstLanes16(n), first);
-          if (n > 16) _mm512_mask_storeu_epi32(out + 2 * ox + 32, FirstLanes16(n - 16), second);
+          const int n = s.out_w - ox < 32 ? s.out_w - ox : 32;
+          PairWords(even + oy * s.out_w + ox, odd == nullptr ? nullptr : odd + oy * s.out_w + ox, n, n, out + 2 * ox);
         }
       }
     }
@@ -299,15 +307,7 @@ void InputGradientRows(const Stage& s, const int16_t* d, int count, int32_t* scr
     const int16_t* odd = 2 * q + 1 < s.out_c ? even + length : nullptr;
     uint16_t* out = reinterpret_cast<uint16_t*>(d_pairs + q * padded);
     for (int64_t j = 0; j < padded; j += 32) {
-      const __mmask32 mask = FirstLanes32(length - j);
-      const __m512i e = _mm512_maskz_loadu_epi16(mask, even + j);
-      const __m512i o = odd != nullptr ? _mm512_maskz_loadu_epi16(mask, odd + j) : _mm512_setzero_si512();
-      // unpack works within 128-bit lanes: interleave, then put the lanes back in j order.
-      const __m512i lo = _mm512_unpacklo_epi16(e, o), hi = _mm512_unpackhi_epi16(e, o);
-      const __m512i first = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(11, 10, 3, 2, 9, 8, 1, 0), hi);
-      const __m512i second = _mm512_permutex2var_epi64(lo, _mm512_set_epi64(15, 14, 7, 6, 13, 12, 5, 4), hi);
-      _mm512_storeu_si512(out + 2 * j, first);
-      _mm512_storeu_si512(out + 2 * j + 32, second);
+      PairWords(even + j, odd == nullptr ? nullptr : odd + j, length - j < 32 ? length - j : 32, 32, out + 2 * j);
     }
   }
   const int8_t* weight = s.weight.data();
