@@ -1,8 +1,10 @@
 #pragma once
-// The integer kernels of one sample, written plainly (im2col then multiply-accumulate
-// loops the compiler vectorises for each CPU level: kernels_loops.h): forward
-// accumulation, requantisation, the input and weight gradients, max pooling and dropout. docs/quant.md defines every step;
-// test/quant/kernels_test.cc checks them against the textbook nested-loop definitions.
+// The integer kernels: forward accumulation, requantisation, the input and weight
+// gradients, the error's norm and rounding, max pooling, dropout and Adam's square
+// roots. Each is written plainly once (kernels_loops.h: loops the compiler vectorises
+// for each CPU level); the AVX-512 level hand-writes the hot ones (kernels_avx512.cc).
+// docs/quant.md defines every step; test/quant/kernels_test.cc checks each level
+// against the baseline loops and the textbook definitions.
 
 #include <cstdint>
 

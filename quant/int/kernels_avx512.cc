@@ -189,7 +189,8 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
           const uint16_t even = static_cast<uint16_t>(s.weight[(2 * q * s.in_c + ic) * area + tap]);
           const uint16_t odd =
               2 * q + 1 < s.out_c ? static_cast<uint16_t>(s.weight[((2 * q + 1) * s.in_c + ic) * area + tap]) : 0;
-          packing[(int64_t{ic} * area + tap) * pairs + q] = static_cast<int32_t>(uint32_t{even} | (uint32_t{odd} << 16));
+          const uint32_t word = uint32_t{even} | (uint32_t{odd} << 16);
+          packing[(int64_t{ic} * area + tap) * pairs + q] = static_cast<int32_t>(word);
         }
       }
     }
