@@ -1,8 +1,11 @@
-// kernels_loops.h compiled for AVX-512, and the VNNI conv forward (quant/CMakeLists.txt
-// sets the flags).
+// The integer kernels at AVX-512 (quant/CMakeLists.txt sets the flags): kernels_loops.h
+// compiled for 512-bit registers, and hand-written with VNNI and masked moves for the
+// hot ones: the conv forward (direct, or through im2col for features.0), the input
+// gradient (a direct transposed conv), the weight gradient, requantisation, max pooling
+// and unpooling, im2col's row copies, and Adam's square roots. docs/quant.md, "Host
+// kernels", describes each; every one gives the baseline loops' bits.
 #include <immintrin.h>
 
-#include <algorithm>
 #include <cstring>
 
 #include "quant/int/kernels_isa.h"
@@ -13,10 +16,6 @@ namespace {
 
 int64_t Groups(const Stage& s) { return (s.taps() + 3) / 4; }
 int64_t PaddedPixels(const Stage& s) { return (int64_t{s.out_pixels()} + 15) / 16 * 16; }
-
-}  // namespace
-
-namespace {
 
 // out[i] = in[2 i] for i < n, 32 at a time: the low bytes of 32 16-bit words. Masked
 // loads read nothing past in[2 n - 2].
@@ -80,10 +79,6 @@ int64_t SumLanes64(__m512i v) {
   return _mm512_reduce_add_epi64(_mm512_add_epi64(low, high));
 }
 
-}  // namespace
-
-namespace {
-
 // The direct input gradient of a conv with stride 1 or 2: dx = the transposed conv of
 // d, as a correlation of d with the flipped kernel, one sample at a time. With stride
 // 2 the inputs split into 4 parity classes (iy % 2, ix % 2), each a stride-1
@@ -104,8 +99,9 @@ TransposedPlanes MakeTransposedPlanes(const Stage& s) {
   p.top = p.left = k - 1;                                    // covers dy, dx >= -(k - 1)
   const int reach = (st - 1 + s.padding) / st;               // the largest dy, dx
   const int class_h = (s.in_h + st - 1) / st, class_w = (s.in_w + st - 1) / st;
-  p.width = std::max(p.left + s.out_w, class_w + reach + 1);
-  p.rows = std::max(p.top + s.out_h, class_h + p.top + reach + 1) + 1;
+  // Library templates stay out of level units (kernels_loops.h): plain selects.
+  p.width = p.left + s.out_w > class_w + reach + 1 ? p.left + s.out_w : class_w + reach + 1;
+  p.rows = (p.top + s.out_h > class_h + p.top + reach + 1 ? p.top + s.out_h : class_h + p.top + reach + 1) + 1;
   p.class_pixels = (int64_t{class_h} * p.width + 15) / 16 * 16;
   p.plane = (int64_t{p.rows} * p.width + 16 + 15) / 16 * 16;  // whole vectors: what follows stays aligned
   return p;
