@@ -1,5 +1,7 @@
 #include "quant/int/int_model.h"
 
+#include <cassert>
+
 #include <stdexcept>
 #include <string>
 
@@ -69,49 +71,61 @@ void RefreshWeights(Stage& stage) {
   stage.weight_words.clear();
   stage.channel_words.clear();
   stage.transposed_pairs.clear();
-  const int64_t taps = stage.taps(), groups = (taps + 3) / 4;
-  if (stage.kind != StageKind::kConv || static_cast<int64_t>(stage.weight.size()) != stage.out_c * taps) return;
+  const int64_t weights = int64_t{stage.out_c} * stage.taps();
+  if (stage.kind != StageKind::kConv || static_cast<int64_t>(stage.weight.size()) != weights) return;
   // Only the layouts the AVX-512 kernels read for this shape (they pack any other
   // themselves): a step refreshes every trained conv.
-  const int64_t area = int64_t{stage.kernel} * stage.kernel, pairs = (stage.out_c + 1) / 2;
-  const bool direct = DirectConvShape(stage);
-  if (!direct) {
-    stage.weight_words.assign(stage.out_c * groups, 0);
-    for (int64_t oc = 0; oc < stage.out_c; ++oc) {
-      for (int64_t t = 0; t < taps; ++t) {
-        const uint32_t byte = static_cast<uint8_t>(stage.weight[oc * taps + t]);
-        uint32_t& word = reinterpret_cast<uint32_t&>(stage.weight_words[oc * groups + t / 4]);
-        word |= byte << (8 * (t % 4));
+  if (DirectConvShape(stage)) {
+    stage.channel_words.resize(weights / 4);
+    PackChannelWords(stage, stage.channel_words.data());
+  } else {
+    stage.weight_words.resize(int64_t{stage.out_c} * ((stage.taps() + 3) / 4));
+    PackWeightWords(stage, stage.weight_words.data());
+  }
+  if (DirectTransposedShape(stage)) {
+    stage.transposed_pairs.resize(int64_t{stage.taps()} * ((stage.out_c + 1) / 2));
+    PackTransposedPairs(stage, stage.transposed_pairs.data());
+  }
+}
+
+// Each word is written once, in order.
+void PackWeightWords(const Stage& stage, int32_t* words) {
+  const int64_t taps = stage.taps(), groups = (taps + 3) / 4;
+  for (int64_t oc = 0; oc < stage.out_c; ++oc) {
+    const int8_t* w = stage.weight.data() + oc * taps;
+    for (int64_t g = 0; g < groups; ++g) {
+      uint32_t word = 0;  // taps 4g..4g+3, 0 past the last
+      for (int64_t j = 0; j < 4 && 4 * g + j < taps; ++j) {
+        word |= uint32_t{static_cast<uint8_t>(w[4 * g + j])} << (8 * j);
       }
+      *words++ = static_cast<int32_t>(word);
     }
   }
-  if (!DirectTransposedShape(stage)) return;
-  // Each word written once, in order (a step refreshes every trained conv).
-  const int8_t* w = stage.weight.data();
-  auto half = [&](int64_t oc, int64_t ic, int64_t tap) {
-    return oc < stage.out_c ? uint32_t{static_cast<uint16_t>(int16_t{w[oc * taps + ic * area + tap]})} : 0u;
-  };
-  stage.transposed_pairs.resize(stage.in_c * area * pairs);
-  int32_t* pair = stage.transposed_pairs.data();
-  for (int64_t ic = 0; ic < stage.in_c; ++ic) {
-    for (int64_t tap = 0; tap < area; ++tap) {
-      for (int64_t q = 0; q < pairs; ++q) {
-        *pair++ = static_cast<int32_t>(half(2 * q, ic, tap) | (half(2 * q + 1, ic, tap) << 16));
-      }
-    }
-  }
-  if (!direct) return;
-  const int64_t channel_groups = stage.in_c / 4;
-  stage.channel_words.resize(stage.out_c * area * channel_groups);
-  int32_t* word = stage.channel_words.data();
+}
+
+void PackChannelWords(const Stage& stage, int32_t* words) {
+  assert(stage.in_c % 4 == 0);
+  const int64_t taps = stage.taps(), area = int64_t{stage.kernel} * stage.kernel, channel_groups = stage.in_c / 4;
   for (int64_t oc = 0; oc < stage.out_c; ++oc) {
     for (int64_t tap = 0; tap < area; ++tap) {
-      const int8_t* column = w + oc * taps + tap;  // input channel ic at column[ic * area]
+      const int8_t* column = stage.weight.data() + oc * taps + tap;  // input channel ic at column[ic * area]
       for (int64_t g = 0; g < channel_groups; ++g) {
-        uint32_t bytes = 0;
-        for (int64_t j = 0; j < 4; ++j) bytes |= uint32_t{static_cast<uint8_t>(column[(4 * g + j) * area])} << (8 * j);
-        *word++ = static_cast<int32_t>(bytes);
+        uint32_t word = 0;
+        for (int64_t j = 0; j < 4; ++j) word |= uint32_t{static_cast<uint8_t>(column[(4 * g + j) * area])} << (8 * j);
+        *words++ = static_cast<int32_t>(word);
       }
+    }
+  }
+}
+
+void PackTransposedPairs(const Stage& stage, int32_t* pairs_out) {
+  const int64_t taps = stage.taps(), pairs = (stage.out_c + 1) / 2;
+  auto half = [&](int64_t oc, int64_t t) {  // an odd out_c's last pair ends in zero
+    return oc < stage.out_c ? uint32_t{static_cast<uint16_t>(int16_t{stage.weight[oc * taps + t]})} : 0u;
+  };
+  for (int64_t t = 0; t < taps; ++t) {
+    for (int64_t q = 0; q < pairs; ++q) {
+      *pairs_out++ = static_cast<int32_t>(half(2 * q, t) | (half(2 * q + 1, t) << 16));
     }
   }
 }

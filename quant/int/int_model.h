@@ -86,6 +86,13 @@ IntModel StagesFromSpec(const nn::ModelSpec& spec);
 
 // Recomputes every stage's int8 weights from its master copy.
 void RefreshWeights(Stage& stage);
+// The derived layouts above written to `out`, sized as their Stage members, from the
+// stage's int8 weights: RefreshWeights and the kernels that find one missing both
+// call these. PackChannelWords needs in_c a multiple of 4; PackTransposedPairs serves
+// a linear stage too (its taps are its inputs).
+void PackWeightWords(const Stage& stage, int32_t* out);
+void PackChannelWords(const Stage& stage, int32_t* out);
+void PackTransposedPairs(const Stage& stage, int32_t* out);
 // The convs the AVX-512 direct kernels take: in_c a multiple of 4 and stride 1 or 2
 // for the forward, stride 1 or 2 for the input gradient (quant/int/kernels_avx512.cc).
 bool DirectConvShape(const Stage& stage);

@@ -178,18 +178,8 @@ void DirectInputGradient(const Stage& s, const int16_t* d, int count, int32_t* s
   int32_t* taps = reinterpret_cast<int32_t*>(offsets + area);  // a class's taps
   __m512i largest = _mm512_setzero_si512();                    // |dx| where the mask passes
   const int32_t* w_pairs = s.transposed_pairs.data();
-  if (!HasTransposedPairs(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
-    for (int ic = 0; ic < s.in_c; ++ic) {
-      for (int tap = 0; tap < area; ++tap) {
-        for (int64_t q = 0; q < pairs; ++q) {
-          const uint16_t even = static_cast<uint16_t>(s.weight[(2 * q * s.in_c + ic) * area + tap]);
-          const uint16_t odd =
-              2 * q + 1 < s.out_c ? static_cast<uint16_t>(s.weight[((2 * q + 1) * s.in_c + ic) * area + tap]) : 0;
-          const uint32_t word = uint32_t{even} | (uint32_t{odd} << 16);
-          packing[(int64_t{ic} * area + tap) * pairs + q] = static_cast<int32_t>(word);
-        }
-      }
-    }
+  if (!HasTransposedPairs(s)) {  // a stage RefreshWeights has not seen
+    PackTransposedPairs(s, packing);
     w_pairs = packing;
   }
   for (int j = 0; j < count; ++j) {
@@ -307,14 +297,7 @@ void InputGradientRows(const Stage& s, const int16_t* d, int count, int32_t* scr
       PairWords(even + j, odd == nullptr ? nullptr : odd + j, length - j < 32 ? length - j : 32, 32, out + 2 * j);
     }
   }
-  const int8_t* weight = s.weight.data();
-  for (int t = 0; t < taps; ++t) {
-    for (int64_t q = 0; q < pairs; ++q) {
-      const uint16_t even = static_cast<uint16_t>(weight[2 * q * taps + t]);
-      const uint16_t odd = 2 * q + 1 < s.out_c ? static_cast<uint16_t>(weight[(2 * q + 1) * taps + t]) : 0;
-      w_pairs[t * pairs + q] = static_cast<int32_t>(uint32_t{even} | (uint32_t{odd} << 16));
-    }
-  }
+  PackTransposedPairs(s, w_pairs);
   for (int t0 = 0; t0 < taps; t0 += kTaps) {
     const int tile_taps = taps - t0 < kTaps ? taps - t0 : kTaps;
     for (int64_t j = 0; j < padded; j += 32) {
@@ -667,17 +650,8 @@ void VnniIm2ColConv(const Stage& s, const uint8_t* x, uint8_t* scratch, Store&& 
     }
   }
   const int32_t* w4 = s.weight_words.data();
-  if (!HasWeightWords(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
-    for (int oc = 0; oc < s.out_c; ++oc) {
-      const int8_t* w = s.weight.data() + int64_t{oc} * taps;
-      for (int64_t g = 0; g < groups; ++g) {
-        uint32_t word = 0;  // taps 4g..4g+3, 0 beyond the last
-        for (int j = 0; j < 4 && 4 * g + j < taps; ++j) {
-          word |= uint32_t{static_cast<uint8_t>(w[4 * g + j])} << (8 * j);
-        }
-        packing[oc * groups + g] = static_cast<int32_t>(word);
-      }
-    }
+  if (!HasWeightWords(s)) {  // a stage (or shape) RefreshWeights did not pack them for
+    PackWeightWords(s, packing);
     w4 = packing;
   }
   for (int64_t g = 0; g < groups; ++g) offset[g] = g * padded;
@@ -777,19 +751,8 @@ void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scrat
     }
   }
   const int32_t* w4 = s.channel_words.data();
-  if (!HasChannelWords(s)) {  // a stage RefreshWeights has not seen: pack here, as it would
-    for (int oc = 0; oc < s.out_c; ++oc) {
-      for (int tap = 0; tap < area; ++tap) {
-        for (int g = 0; g < groups; ++g) {
-          uint32_t word = 0;
-          for (int j = 0; j < 4; ++j) {
-            const int8_t w = s.weight[(int64_t{oc} * s.in_c + 4 * g + j) * area + tap];
-            word |= uint32_t{static_cast<uint8_t>(w)} << (8 * j);
-          }
-          packing[(int64_t{oc} * area + tap) * groups + g] = static_cast<int32_t>(word);
-        }
-      }
-    }
+  if (!HasChannelWords(s)) {  // a stage RefreshWeights has not seen
+    PackChannelWords(s, packing);
     w4 = packing;
   }
   Requantizer16 requantize(s, in_exp);
