@@ -128,28 +128,6 @@ void MaxPoolForwardPortable(const Stage& s, const uint8_t* x, uint8_t* y, uint8_
   MaxPoolForwardLoops(s, x, y, argmax);
 }
 
-namespace {
-
-// dx = each window's dy at its argmax, 0 elsewhere, for windows that tile the input:
-// each input is written once, so nothing needs clearing first.
-void SpreadToArgmax(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {
-  const int k = s.kernel;
-  for (int c = 0; c < s.out_c; ++c) {
-    for (int oy = 0; oy < s.out_h; ++oy) {
-      const int64_t o_row = (int64_t{c} * s.out_h + oy) * s.out_w;
-      for (int ky = 0; ky < k; ++ky) {
-        int64_t* dx_row = dx + (int64_t{c} * s.in_h + oy * k + ky) * s.in_w;
-        for (int ox = 0; ox < s.out_w; ++ox) {
-          const int64_t o = o_row + ox;
-          for (int kx = 0; kx < k; ++kx) dx_row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : 0;
-        }
-      }
-    }
-  }
-}
-
-}  // namespace
-
 bool PoolTilesItsInput(const Stage& s) {
   return s.stride == s.kernel && s.in_h == s.out_h * s.kernel && s.in_w == s.out_w * s.kernel;
 }
@@ -169,7 +147,7 @@ void MaxPoolUnpoolPortable(const Stage& s, const int16_t* dy, const uint8_t* arg
 
 void MaxPoolBackward(const Stage& s, const int64_t* dy, const uint8_t* argmax, int64_t* dx) {
   const int k = s.kernel;
-  if (PoolTilesItsInput(s)) return SpreadToArgmax(s, dy, argmax, dx);  // Frontnet's 2x2 pool
+  if (PoolTilesItsInput(s)) return SpreadToArgmaxLoops(s, dy, argmax, dx);  // Frontnet's 2x2 pool
   std::fill(dx, dx + s.in_count(), 0);
   for (int c = 0; c < s.out_c; ++c) {
     for (int oy = 0; oy < s.out_h; ++oy) {

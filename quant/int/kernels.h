@@ -66,7 +66,8 @@ void AccumulateWeightGradientRowsPortable(const int16_t* d, const uint8_t* col, 
 // maximum in row-major window order.
 void MaxPoolForward(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 void MaxPoolForwardPortable(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
-// dx (int64, zeroed by the caller's size) gets each output's error at its argmax.
+// dx (int64, in_count) = each output's error at its argmax, summed where windows
+// overlap; every element of dx is written.
 void MaxPoolBackward(const Stage& stage, const int64_t* dy, const uint8_t* argmax, int64_t* dx);
 // Whether the pool's windows tile its input: each input in exactly one window.
 bool PoolTilesItsInput(const Stage& stage);

@@ -50,6 +50,9 @@ void ForwardAccumulateAvx512(const Stage& s, const uint8_t* x, uint8_t* col, int
 
 namespace {
 
+// Taps of W^T d InputGradientRows forms at once.
+constexpr int kInputGradientTaps = 8;
+
 int64_t PairCount(const Stage& s) { return (s.out_c + 1) / 2; }
 int64_t PaddedLength(const Stage& s, int count) { return (int64_t{count} * s.out_pixels() + 31) / 32 * 32; }
 
@@ -70,6 +73,16 @@ void PairWords(const int16_t* even, const int16_t* odd, int64_t loaded, int64_t 
     _mm512_mask_storeu_epi32(out + 32, FirstLanes16(stored - 16),
                              _mm512_permutex2var_epi64(lo, _mm512_set_epi64(15, 14, 7, 6, 13, 12, 5, 4), hi));
   }
+}
+
+// 16 words of 4 bytes, word i = (r[0][i], r[1][i], r[2][i], r[3][i]): four byte rows
+// (taps or channels) interleaved as vpdpbusd reads them.
+__m512i QuadWords(const __m128i (&r)[4]) {
+  const __m128i lo01 = _mm_unpacklo_epi8(r[0], r[1]), hi01 = _mm_unpackhi_epi8(r[0], r[1]);
+  const __m128i lo23 = _mm_unpacklo_epi8(r[2], r[3]), hi23 = _mm_unpackhi_epi8(r[2], r[3]);
+  const __m256i low = _mm256_set_m128i(_mm_unpackhi_epi16(lo01, lo23), _mm_unpacklo_epi16(lo01, lo23));
+  const __m256i high = _mm256_set_m128i(_mm_unpackhi_epi16(hi01, hi23), _mm_unpacklo_epi16(hi01, hi23));
+  return _mm512_inserti64x4(_mm512_castsi256_si512(low), high, 1);
 }
 
 // The sum of a vector's 16 int32 lanes, in int64 (exact).
@@ -558,8 +571,7 @@ void MaxPoolUnpoolAvx512(const Stage& s, const int16_t* dy, const uint8_t* argma
     int16_t* top = dx + row * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
     int16_t* bottom = top + in_w;
     for (int ox = 0; ox < out_w; ox += 16) {
-      const int remaining = out_w - ox < 16 ? out_w - ox : 16;
-      const __mmask16 lanes = static_cast<__mmask16>((1u << remaining) - 1);
+      const __mmask16 lanes = FirstLanes16(out_w - ox);
       const __m512i v = _mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(lanes, d + ox));
       const __m512i where = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(lanes, a + ox));
       auto at = [&](int tap) { return _mm512_cmpeq_epi32_mask(where, _mm512_set1_epi32(tap)); };
@@ -633,20 +645,13 @@ void VnniIm2ColConv(const Stage& s, const uint8_t* x, uint8_t* scratch, Store&& 
   const __m128i zero = _mm_setzero_si128();
   for (int64_t g = 0; g < groups; ++g) {
     for (int64_t p = 0; p < padded; p += 16) {
-      const int64_t remaining = pixels - p < 16 ? pixels - p : 16;
-      const __mmask16 mask = static_cast<__mmask16>((1u << remaining) - 1);
+      const __mmask16 mask = FirstLanes16(pixels - p);
       __m128i r[4];
       for (int j = 0; j < 4; ++j) {
         const int64_t t = 4 * g + j;
         r[j] = t < taps ? _mm_maskz_loadu_epi8(mask, col + t * pixels + p) : zero;
       }
-      const __m128i lo01 = _mm_unpacklo_epi8(r[0], r[1]), hi01 = _mm_unpackhi_epi8(r[0], r[1]);
-      const __m128i lo23 = _mm_unpacklo_epi8(r[2], r[3]), hi23 = _mm_unpackhi_epi8(r[2], r[3]);
-      uint8_t* dst = packed + (g * padded + p) * 4;
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst), _mm_unpacklo_epi16(lo01, lo23));
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 16), _mm_unpackhi_epi16(lo01, lo23));
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 32), _mm_unpacklo_epi16(hi01, hi23));
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 48), _mm_unpackhi_epi16(hi01, hi23));
+      _mm512_storeu_si512(packed + (g * padded + p) * 4, QuadWords(r));
     }
   }
   const int32_t* w4 = s.weight_words.data();
@@ -718,11 +723,7 @@ void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scrat
         for (int j = 0; j < 4; ++j) {
           r[j] = _mm_maskz_loadu_epi8(lanes, x + (int64_t{4 * g + j} * s.in_h + iy) * s.in_w + ix);
         }
-        const __m128i lo01 = _mm_unpacklo_epi8(r[0], r[1]), hi01 = _mm_unpackhi_epi8(r[0], r[1]);
-        const __m128i lo23 = _mm_unpacklo_epi8(r[2], r[3]), hi23 = _mm_unpackhi_epi8(r[2], r[3]);
-        const __m256i low = _mm256_set_m128i(_mm_unpackhi_epi16(lo01, lo23), _mm_unpacklo_epi16(lo01, lo23));
-        const __m256i high = _mm256_set_m128i(_mm_unpackhi_epi16(hi01, hi23), _mm_unpacklo_epi16(hi01, hi23));
-        const __m512i pixels16 = _mm512_inserti64x4(_mm512_castsi256_si512(low), high, 1);
+        const __m512i pixels16 = QuadWords(r);
         const int column = ix + s.padding;  // lane 0's column in the padded row
         if (stride == 1) {
           _mm512_mask_storeu_epi32(plane_row + column, lanes, pixels16);

@@ -14,9 +14,6 @@
 
 namespace nanotune::quant {
 
-// Taps of W^T d the AVX-512 input gradient forms at once (InputGradientScratch).
-inline constexpr int kInputGradientTaps = 8;
-
 // AVX2 + FMA + BMI2 (x86-64-v3): the baseline loops, vectorised for 256-bit registers.
 void Im2ColAvx2(const Stage& stage, const uint8_t* x, uint8_t* col);
 void ForwardAccumulateAvx2(const Stage& stage, const uint8_t* x, uint8_t* col, int32_t* acc);
@@ -38,8 +35,8 @@ void ForwardAccumulateAvx512(const Stage& stage, const uint8_t* x, uint8_t* col,
 // Convs of stride 1 or 2 as a direct transposed conv; other stages through rows of
 // W^T d. `scratch` of InputGradientScratchAvx512(stage, count) int32.
 int64_t InputGradientScratchAvx512(const Stage& stage, int count);
-void InputGradientGroupAvx512(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx,
-                            const uint8_t* mask, uint64_t* masked_max);
+void InputGradientGroupAvx512(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
+                              const uint8_t* mask, uint64_t* masked_max);
 void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
 void RequantizeConvAvx512(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
 void MaxPoolForwardAvx512(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);

@@ -1,5 +1,5 @@
 #pragma once
-// The loops of im2col, requantisation, max pooling and the integer backward kernels, included by the baseline
+// The loops of every integer kernel (kernels.h), included by the baseline
 // (kernels.cc) and by each level's unit (kernels_avx2.cc, kernels_avx512.cc), which
 // compile them with their own target flags: the compiler vectorises the same source for
 // each level, and since every sum is exact, each level gives the same bits.
@@ -15,6 +15,21 @@
 namespace nanotune::quant {
 namespace {
 
+// The output columns of a row whose tap at kernel column kx reads inside the input:
+// ox in [first, end) has input column ix = ox * stride + shift within [0, in_w).
+struct InsideColumns {
+  int shift = 0, first = 0, end = 0;
+};
+
+inline InsideColumns InsideColumnsOf(const Stage& s, int kx) {
+  InsideColumns c;
+  c.shift = kx - s.padding;
+  while (c.first < s.out_w && c.first * s.stride + c.shift < 0) ++c.first;
+  c.end = s.out_w;
+  while (c.end > c.first && (c.end - 1) * s.stride + c.shift >= s.in_w) --c.end;
+  return c;
+}
+
 // col [taps][out_pixels] of one sample's input x [in_c][in_h][in_w] (zero padding).
 // Each output row is split into the columns left of the input, inside it and right of
 // it, so the inner loop has no test. `copy(in, out, n)` does out[i] = in[i] and
@@ -29,11 +44,7 @@ inline void Im2ColRows(const Stage& s, const uint8_t* x, uint8_t* col, Copy&& co
     for (int ky = 0; ky < k; ++ky) {
       for (int kx = 0; kx < k; ++kx) {
         uint8_t* row = col + (int64_t{ic} * k * k + ky * k + kx) * pixels;
-        const int shift = kx - s.padding;  // ix = ox * stride + shift
-        int first = 0;                      // first ox with ix >= 0
-        while (first < out_w && first * stride + shift < 0) ++first;
-        int end = out_w;                    // one past the last ox with ix < in_w
-        while (end > first && (end - 1) * stride + shift >= s.in_w) --end;
+        const auto [shift, first, end] = InsideColumnsOf(s, kx);
         for (int oy = 0; oy < s.out_h; ++oy) {
           // Bytes may alias anything: without __restrict the copies stay scalar.
           uint8_t* __restrict out = row + oy * out_w;
@@ -111,8 +122,8 @@ inline void ForwardAccumulateLoops(const Stage& s, const uint8_t* x, uint8_t* co
 
 // dx += tap t's share of the input gradient: dcol [count x out_pixels] (tap t's row
 // of W^T d for each sample) added where tap t reads its input (col2im); a linear
-// stage's tap t is input t. Each output row is split like Im2ColLoops's, so the inner
-// loop has no test.
+// stage's tap t is input t. Each output row is split as in im2col (InsideColumns), so
+// the inner loop has no test.
 inline void ScatterTapRow(const Stage& s, int t, const int32_t* dcol, int count, int64_t* dx) {
   const int64_t in_count = s.in_count(), pixels = s.out_pixels();
   if (s.kind == StageKind::kLinear) {  // one "pixel" per sample
@@ -121,11 +132,7 @@ inline void ScatterTapRow(const Stage& s, int t, const int32_t* dcol, int count,
   }
   const int k = s.kernel, stride = s.stride, out_w = s.out_w;
   const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
-  const int shift = kx - s.padding;  // ix = ox * stride + shift
-  int first = 0;                      // first ox with ix >= 0
-  while (first < out_w && first * stride + shift < 0) ++first;
-  int end = out_w;  // one past the last ox with ix < in_w
-  while (end > first && (end - 1) * stride + shift >= s.in_w) --end;
+  const auto [shift, first, end] = InsideColumnsOf(s, kx);
   for (int j = 0; j < count; ++j) {
     for (int oy = 0; oy < s.out_h; ++oy) {
       const int iy = oy * stride - s.padding + ky;
@@ -308,36 +315,44 @@ inline void MaxPoolForwardLoops(const Stage& s, const uint8_t* x, uint8_t* y, ui
 }
 
 // dx = each window's dy at its argmax, 0 elsewhere, for a max pool whose windows tile
-// its input (kernels.h, MaxPoolUnpool). 2x2 windows write both rows of an output row in
-// one pass.
-inline void MaxPoolUnpoolLoops(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
-  const int k = s.kernel, out_w = s.out_w, in_w = s.in_w;
+// its input: each input is written once, so nothing needs clearing first. The int64
+// error of MaxPoolBackward and the int16 D of MaxPoolUnpool.
+template <typename T>
+inline void SpreadToArgmaxLoops(const Stage& s, const T* dy, const uint8_t* argmax, T* dx) {
+  const int k = s.kernel;
   for (int c = 0; c < s.out_c; ++c) {
     for (int oy = 0; oy < s.out_h; ++oy) {
-      const int64_t o_row = (int64_t{c} * s.out_h + oy) * out_w;
-      const int16_t* d = dy + o_row;
-      const uint8_t* a = argmax + o_row;
-      int16_t* top = dx + (int64_t{c} * s.in_h + int64_t{oy} * k) * in_w;
-      if (k == 2) {
-        // A window's two values in each row as one little-endian 32-bit word (x86;
-        // even in_w keeps the words aligned). The AVX-512 unit has its own vector loop.
-        typedef uint32_t __attribute__((may_alias)) PairWord;
-        PairWord* top_pairs = reinterpret_cast<PairWord*>(top);
-        PairWord* bottom_pairs = reinterpret_cast<PairWord*>(top + in_w);
-        for (int ox = 0; ox < out_w; ++ox) {
-          const uint32_t v = static_cast<uint16_t>(d[ox]);
-          const uint32_t where = a[ox];
-          top_pairs[ox] = (where == 0 ? v : 0u) | (where == 1 ? v << 16 : 0u);
-          bottom_pairs[ox] = (where == 2 ? v : 0u) | (where == 3 ? v << 16 : 0u);
-        }
-        continue;
-      }
+      const int64_t o_row = (int64_t{c} * s.out_h + oy) * s.out_w;
       for (int ky = 0; ky < k; ++ky) {
-        int16_t* row = top + int64_t{ky} * in_w;
-        for (int ox = 0; ox < out_w; ++ox) {
-          for (int kx = 0; kx < k; ++kx) row[ox * k + kx] = a[ox] == ky * k + kx ? d[ox] : int16_t{0};
+        T* row = dx + (int64_t{c} * s.in_h + int64_t{oy} * k + ky) * s.in_w;
+        for (int ox = 0; ox < s.out_w; ++ox) {
+          const int64_t o = o_row + ox;
+          for (int kx = 0; kx < k; ++kx) row[ox * k + kx] = argmax[o] == ky * k + kx ? dy[o] : T{0};
         }
       }
+    }
+  }
+}
+
+// SpreadToArgmaxLoops for int16 D (kernels.h, MaxPoolUnpool); 2x2 windows write both
+// rows of an output row in one pass.
+inline void MaxPoolUnpoolLoops(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  if (s.kernel != 2) return SpreadToArgmaxLoops(s, dy, argmax, dx);
+  const int out_w = s.out_w, in_w = s.in_w;
+  for (int64_t row = 0; row < int64_t{s.out_c} * s.out_h; ++row) {  // channel-major output rows
+    const int16_t* d = dy + row * out_w;
+    const uint8_t* a = argmax + row * out_w;
+    int16_t* top = dx + row * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
+    // A window's two values in each row as one little-endian 32-bit word (x86; even
+    // in_w keeps the words aligned). The AVX-512 unit has its own vector loop.
+    typedef uint32_t __attribute__((may_alias)) PairWord;
+    PairWord* top_pairs = reinterpret_cast<PairWord*>(top);
+    PairWord* bottom_pairs = reinterpret_cast<PairWord*>(top + in_w);
+    for (int ox = 0; ox < out_w; ++ox) {
+      const uint32_t v = static_cast<uint16_t>(d[ox]);
+      const uint32_t where = a[ox];
+      top_pairs[ox] = (where == 0 ? v : 0u) | (where == 1 ? v << 16 : 0u);
+      bottom_pairs[ox] = (where == 2 ? v : 0u) | (where == 3 ? v << 16 : 0u);
     }
   }
 }
