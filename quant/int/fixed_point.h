@@ -88,28 +88,13 @@ constexpr int BitLength(uint128 v) {
   return high != 0 ? 64 + BitLength(high) : BitLength(static_cast<uint64_t>(v));
 }
 
-// floor(sqrt(v)) for v < 2^64, digit by digit from v's top even bit. Each digit's
-// choice is a mask, not a branch: taken about half the time at random, a branch would
-// mispredict on every other digit.
-constexpr uint64_t ISqrt64(uint64_t v) {
-  if (v == 0) return 0;
-  uint64_t result = 0;
-  for (uint64_t bit = uint64_t{1} << ((BitLength(v) - 1) & ~1); bit != 0; bit >>= 2) {
-    const uint64_t trial = result + bit;
-    const uint64_t take = uint64_t{0} - static_cast<uint64_t>(v >= trial);  // all ones or zero
-    v -= trial & take;
-    result = (result >> 1) + (bit & take);
-  }
-  return result;
-}
-
-// floor(sqrt(v)), exact. Above 2^64: Newton's iteration x <- (x + v / x) / 2 from
-// above, which stops at the floor, seeded with (ISqrt64 of v's top bits + 1) scaled
-// back, a bound from above good to 2^-31, so two or three divisions finish it.
+// floor(sqrt(v)), exact: Newton's iteration x <- (x + v / x) / 2 from a power of two
+// above the root, which descends to the floor and stops there. Adam takes its square
+// roots a block at a time through a level kernel (kernels.h, SquareRoots) and comes
+// here only for values of 2^64 or more; tests use it as the reference.
 constexpr uint64_t ISqrt(uint128 v) {
-  if ((v >> 64) == 0) return ISqrt64(static_cast<uint64_t>(v));
-  const int shift = (BitLength(v) - 63) & ~1;  // even; v >> shift has at most 64 bits
-  uint128 x = (uint128{ISqrt64(static_cast<uint64_t>(v >> shift))} + 1) << (shift / 2);
+  if (v == 0) return 0;
+  uint128 x = uint128{1} << ((BitLength(v) + 1) / 2);  // > sqrt(v); at most 2^64
   for (;;) {
     const uint128 next = (x + v / x) >> 1;
     if (next >= x) return static_cast<uint64_t>(x);
