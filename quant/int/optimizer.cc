@@ -12,8 +12,8 @@ namespace {
 constexpr int64_t kOneQ30 = int64_t{1} << 30;
 // The first gradient's largest |g| lands near 2^23: Adam divides each element by its
 // own scale, so an element many times smaller than the tensor's largest still needs
-// bits of its own (at 2^20, fine-tuning `all` kept 87% of the float path's MAE
-// reduction, at 2^23-2^28 89-95%: docs/quant.md). Gradients beyond 2^31 saturate:
+// bits of its own (fine-tuning `all` kept 90% of the float path's MAE reduction over
+// 81 runs at 2^20, 96% at 2^23: docs/quant.md). Gradients beyond 2^31 saturate:
 // 256x the first step's largest; Frontnet's fine-tuning runs grew by at most 8x.
 // v <= 2^62 then still fits its int64.
 constexpr int kReferenceBits = 23;
