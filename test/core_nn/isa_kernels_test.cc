@@ -44,6 +44,9 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
           << IsaName(isa);
       EXPECT_EQ(table->max_pool_2x2 != nullptr, table->pool_vector > 0);
       EXPECT_EQ(table->wgrad_blocks_for != nullptr && table->wgrad_kernel != nullptr, table->wgrad_channels > 0);
+      EXPECT_EQ(table->lane_wgrad_kernel != nullptr && table->lane_wgrad_taps >= 1 &&
+                    table->lane_wgrad_taps <= kMaxPixelLaneTaps,
+                table->lane_wgrad_channels > 0);
       EXPECT_EQ(table->max_pool_2x2_backward != nullptr, table->pool_vector > 0);
     } else {
       EXPECT_EQ(table, nullptr) << IsaName(isa);
@@ -208,6 +211,46 @@ TEST(IsaKernelsTest, WeightGradientTilesSumTheirPixelsInOrderAtEveryLevel) {
             first = head;
           } else {
             EXPECT_EQ(head, first) << "another level summed in another order";
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(IsaKernelsTest, PixelLaneWeightGradientSumsEachLaneInOrderAtEveryLevel) {
+  // Rows of 32 pixels (two vectors); tap offsets as the split rows of conv2d.cc give
+  // them, one of them in the second half of the row.
+  const int rows = 3, row_pixels = 32;
+  const std::vector<int64_t> tap_offsets = {0, 41, 1, 42, 2};
+  const std::vector<float> x = Random(3 * 90, 5), dy = Random(4 * 100 + 3 * 33, 6);
+  const std::vector<const float*> x_rows = {x.data(), x.data() + 90, x.data() + 180};
+  const int64_t dy_channel = 100;
+  const std::vector<const float*> dy_rows = {dy.data(), dy.data() + 33, dy.data() + 66};
+  for (const KernelTable* table : Tables()) {
+    if (table->lane_wgrad_channels == 0) continue;
+    SCOPED_TRACE(IsaName(table->isa));
+    for (int channels = 1; channels <= table->lane_wgrad_channels; ++channels) {
+      for (int taps = 1; taps <= table->lane_wgrad_taps; ++taps) {
+        const PixelLaneWeightGradKernel kernel = table->lane_wgrad_kernel(channels, taps);
+        ASSERT_NE(kernel, nullptr) << channels << "x" << taps;
+        std::vector<float> out(channels * taps * 16 + 16, 42.0f);
+        kernel({x_rows.data(), tap_offsets.data(), dy_rows.data(), dy_channel, rows, row_pixels, out.data()});
+        for (int i = channels * taps * 16; i < static_cast<int>(out.size()); ++i) {
+          ASSERT_EQ(out[i], 42.0f) << "wrote past the tile";
+        }
+        for (int c = 0; c < channels; ++c) {
+          for (int t = 0; t < taps; ++t) {
+            for (int lane = 0; lane < 16; ++lane) {
+              // Lane l sums pixels l and l + 16 of every row, row by row, in order.
+              float sum = 0.0f;
+              for (int r = 0; r < rows; ++r) {
+                for (int p = lane; p < row_pixels; p += 16) {
+                  sum = std::fma(x_rows[r][tap_offsets[t] + p], dy_rows[r][c * dy_channel + p], sum);
+                }
+              }
+              ASSERT_EQ(out[(c * taps + t) * 16 + lane], sum) << c << "," << t << "," << lane;
+            }
           }
         }
       }

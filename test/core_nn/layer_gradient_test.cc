@@ -118,6 +118,16 @@ std::vector<LayerCase> Cases() {
   // Maps one pixel high or wide: stride 2's input gradient has parity classes with no pixels.
   cases.push_back({"conv3x3_s2_p1_one_row", Input({2, 1, 6}).Conv2d("c", 3, 3, 2, 1, false).Build()});
   cases.push_back({"conv3x3_s2_p1_one_column", Input({2, 5, 1}).Conv2d("c", 3, 3, 2, 1, false).Build()});
+  // Strided input gradients on the direct tiles, one piece per phase pair: a kernel
+  // that fits the stride (odd maps leave the last row and column to taps past dy's
+  // edge), stride 3, and a kernel smaller than the stride (inputs no tap reaches).
+  cases.push_back({"conv2x2_s2_p0_odd", Input({3, 7, 9}).Conv2d("c", 5, 2, 2, 0, false).Build()});
+  cases.push_back({"conv3x3_s3_p1", Input({2, 8, 10}).Conv2d("c", 4, 3, 3, 1, false).Build()});
+  cases.push_back({"conv1x1_s2_p0", Input({3, 5, 7}).Conv2d("c", 2, 1, 2, 0, true).Build()});
+  // One input channel and output rows of whole vectors: the pixel-lane weight gradient
+  // (even and odd input widths, a channel count no tile size divides).
+  cases.push_back({"conv5x5_s2_p2_cin1_rows_of_32", Input({1, 7, 64}).Conv2d("c", 6, 5, 2, 2, false).Build()});
+  cases.push_back({"conv3x3_s2_p1_cin1_odd_width", Input({1, 5, 63}).Conv2d("c", 5, 3, 2, 1, true).Build()});
   cases.push_back({"conv1x1_s1_p0", Input({6, 3, 4}).Conv2d("c", 2, 1, 1, 0, true).Build()});
   cases.push_back({"bn_running", Input({3, 4, 5}).BatchNorm2d("bn").Build()});
   cases.push_back({"bn_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(), BatchNormMode::kBatchStatistics});

@@ -137,14 +137,65 @@ bool UsesDirectWeightGradient(const KernelTable& kernels, const ConvGeometry& g)
   return kernels.wgrad_channels > 0 && (int64_t{g.k} * g.cin) % 16 == 0;
 }
 
+// Whether the level's pixel-lane weight gradient runs this conv
+// (PixelLaneWeightGradient): one input channel, stride 2, output rows of whole vectors.
+bool UsesPixelLaneWeightGradient(const KernelTable& kernels, const ConvGeometry& g) {
+  return kernels.lane_wgrad_channels > 0 && g.cin == 1 && g.stride == 2 && g.wout % 16 == 0;
+}
+
 // The padding of dy that makes a stride-1 conv's input gradient a conv of dy: k - 1 - pad.
 int TransposedPadding(const ConvGeometry& g) { return g.k - 1 - g.pad; }
 
-// Whether the input gradient runs as a direct convolution (DirectInputGradient): the
-// direct kernels exist above the portable level, and a stride-1 conv's input gradient
-// is itself a stride-1 conv.
+// One dimension of a strided conv's input gradient, split by the phase p = i mod s
+// of the input index i = s * m + p. The taps kh reaching i are those with
+// i + pad - kh a multiple of s, from output o = (i + pad - kh) / s; in order of
+// falling kh they read the consecutive outputs o = m + first, m + first + 1, ...
+struct PhaseTaps {
+  int extent;  // inputs of this phase: m < extent
+  int count;   // taps reaching each of them
+  int last;    // the largest such kh
+  int first;   // output offset of tap `last`
+};
+PhaseTaps TapsOfPhase(int phase, int stride, int pad, int k, int in_size) {
+  PhaseTaps t{(in_size - phase + stride - 1) / stride, 0, -1, 0};
+  for (int kh = k - 1; kh >= 0; --kh) {
+    if ((phase + pad - kh) % stride != 0) continue;
+    if (t.count++ == 0) {
+      t.last = kh;
+      t.first = (phase + pad - kh) / stride;
+    }
+  }
+  return t;
+}
+
+// The zero border of dy that the strided input gradient's reads need (its taps may
+// reach outputs just outside the map), or -1 when some input is reached by no tap
+// (kernel smaller than the stride: left to im2col + GEMM).
+int StridedInputGradientPadding(const ConvGeometry& g) {
+  int pad = 0;
+  for (int dim = 0; dim < 2; ++dim) {
+    const int in_size = dim == 0 ? g.hin : g.win, out_size = dim == 0 ? g.hout : g.wout;
+    for (int phase = 0; phase < g.stride; ++phase) {
+      const PhaseTaps t = TapsOfPhase(phase, g.stride, g.pad, g.k, in_size);
+      if (t.extent <= 0) continue;
+      if (t.count == 0) return -1;
+      pad = std::max({pad, -t.first, t.extent - 1 + t.first + t.count - 1 - (out_size - 1)});
+    }
+  }
+  return pad;
+}
+
+// Whether the input gradient runs on the direct tiles: above the portable level, a
+// stride-1 conv's input gradient is itself a stride-1 conv (DirectInputGradient), and
+// a strided one is s * s small stride-1 convs (StridedInputGradient).
 bool UsesDirectInputGradient(const KernelTable& kernels, const ConvGeometry& g) {
-  return kernels.isa != Isa::kPortable && g.stride == 1 && TransposedPadding(g) >= 0;
+  if (kernels.isa == Isa::kPortable) return false;
+  return g.stride == 1 ? TransposedPadding(g) >= 0 : StridedInputGradientPadding(g) >= 0;
+}
+
+// The border of the pixel-major dy that DirectInputGradient or StridedInputGradient reads.
+int InputGradientPadding(const ConvGeometry& g) {
+  return g.stride == 1 ? TransposedPadding(g) : StridedInputGradientPadding(g);
 }
 
 // Offsets of the output rows' first pixels, for samples [0, batch) of `map` (hout rows
@@ -225,6 +276,110 @@ void DirectWeightGradient(const ConvGeometry& g, const Chunking& chunking, const
   });
 }
 
+// dW [cout][1][k][k] of a stride-2 conv with one input channel (features.0: 25 taps of
+// one float each, which fill no vector in DirectWeightGradient), from the
+// channel-major x and dy with 16 pixels in the lanes. Each input row is split into its
+// even and odd columns, zero-padded, so that tap kw of 16 neighbouring output pixels
+// is 16 contiguous floats: iw = 2 ow - pad + kw = 2 (ow + q) + r reads element
+// ow + q + base of phase r. Each chunk of samples sums its pixels into its own
+// 16-lane partials; the partials are added in chunk order and then lane by lane: the
+// same bits with 1 or 2 threads.
+constexpr int kMaxLaneTile = 4 * kMaxPixelLaneTaps * 16;  // floats of the largest level's tile
+void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, const BatchActivation& x,
+                             const BatchActivation& dy, int threads, float* dw) {
+  const KernelTable& kernels = Kernels();
+  const int batch = dy.batch();
+  const int base = (g.pad + 1) / 2;                           // -floor(-pad / 2)
+  // Elements per phase: at least every one a tap reads (the + 1 covers pad > k - 1,
+  // where the division rounds the wrong way).
+  const int64_t phase_size = g.wout + base + (g.k - 1 - g.pad) / 2 + 1;
+  const int64_t split_row = 2 * phase_size;
+  const int64_t lanes_per_channel = int64_t{g.k} * g.k * 16;
+  const int64_t partial_size = g.cout * lanes_per_channel;
+  thread_local Tensor::Storage partial_buffer;
+  if (static_cast<int64_t>(partial_buffer.size()) < chunking.chunks * partial_size) {
+    partial_buffer.resize(chunking.chunks * partial_size);
+  }
+  float* const partial = partial_buffer.data();  // [chunk][co][kh][kw][16]
+  // Tap kw's offset in a split row: phase r = (kw - pad) mod 2, q = floor((kw - pad) / 2).
+  std::vector<int64_t> tap_offsets(g.k);
+  for (int kw = 0; kw < g.k; ++kw) {
+    const int d = kw - g.pad;
+    const int r = ((d % 2) + 2) % 2, q = (d - r) / 2;
+    tap_offsets[kw] = r * phase_size + q + base;
+  }
+  const int64_t* const offsets = tap_offsets.data();
+  const int64_t dy_channel = dy.per_channel();
+  ParallelFor(chunking.chunks, threads, [&](int64_t chunk) {
+    const int n0 = chunking.begin(chunk), n1 = chunking.end(chunk, batch);
+    const int samples = n1 - n0;
+    // The chunk's input rows, split into phases: row (n - n0) * hin + ih.
+    float* split = ThreadScratch(0, samples * g.hin * split_row).data();
+    for (int n = n0; n < n1; ++n) {
+      for (int ih = 0; ih < g.hin; ++ih) {
+        const float* src = x.data() + n * g.in_pixels() + int64_t{ih} * g.win;
+        float* dst = split + (int64_t{n - n0} * g.hin + ih) * split_row;
+        for (int r = 0; r < 2; ++r, dst += phase_size) {
+          // Element j holds column 2 (j - base) + r: j in [base, end) inside the row.
+          const int64_t end = std::min<int64_t>(phase_size, base + (g.win - r + 1) / 2);
+          std::fill(dst, dst + base, 0.0f);
+          kernels.gather_even(src + r, static_cast<int>(end - base), dst + base);
+          std::fill(dst + end, dst + phase_size, 0.0f);
+        }
+      }
+    }
+    std::vector<const float*> x_rows, dy_rows, group_dy_rows;
+    for (int kh = 0; kh < g.k; ++kh) {
+      // The output rows whose input row ih = 2 oh - pad + kh lies inside the map
+      // (dy_rows: their channel 0).
+      x_rows.clear();
+      dy_rows.clear();
+      for (int n = n0; n < n1; ++n) {
+        for (int oh = 0; oh < g.hout; ++oh) {
+          const int ih = g.stride * oh - g.pad + kh;
+          if (ih < 0 || ih >= g.hin) continue;
+          x_rows.push_back(split + (int64_t{n - n0} * g.hin + ih) * split_row);
+          dy_rows.push_back(dy.data() + n * g.out_pixels() + int64_t{oh} * g.wout);
+        }
+      }
+      for (int co = 0; co < g.cout; co += kernels.lane_wgrad_channels) {
+        const int channels = std::min(kernels.lane_wgrad_channels, g.cout - co);
+        group_dy_rows.resize(dy_rows.size());
+        for (size_t i = 0; i < dy_rows.size(); ++i) group_dy_rows[i] = dy_rows[i] + co * dy_channel;
+        for (int kw = 0; kw < g.k; kw += kernels.lane_wgrad_taps) {
+          const int taps = std::min(kernels.lane_wgrad_taps, g.k - kw);
+          const PixelLaneWeightGradKernel kernel = kernels.lane_wgrad_kernel(channels, taps);
+          assert(kernel != nullptr);
+          // (The tile's lanes [c][t][16] go to a scratch block, then to [co][kh][kw].)
+          alignas(64) float lanes[kMaxLaneTile];
+          assert(channels * taps * 16 <= kMaxLaneTile);
+          kernel({x_rows.data(), offsets + kw, group_dy_rows.data(), dy_channel, static_cast<int>(x_rows.size()),
+                  g.wout, lanes});
+          float* out = partial + chunk * partial_size;
+          for (int c = 0; c < channels; ++c) {
+            for (int t = 0; t < taps; ++t) {
+              const float* src = lanes + (c * taps + t) * 16;
+              std::copy(src, src + 16, out + (co + c) * lanes_per_channel + (int64_t{kh} * g.k + kw + t) * 16);
+            }
+          }
+        }
+      }
+    }
+  });
+  // Per output channel and tap: the chunks' lanes added in chunk order, then the lanes.
+  ParallelFor(g.cout, threads, [&](int64_t co) {
+    float* sum = partial + co * lanes_per_channel;
+    for (int64_t c = 1; c < chunking.chunks; ++c) {
+      kernels.add(sum + c * partial_size, lanes_per_channel, sum);
+    }
+    for (int t = 0; t < g.k * g.k; ++t) {
+      float total = 0.0f;
+      for (int l = 0; l < 16; ++l) total += sum[t * 16 + l];
+      dw[co * g.k * g.k + t] = total;
+    }
+  });
+}
+
 // dx of a stride-1 conv as the direct convolution of dy (padded by k - 1 - pad) with
 // the weights flipped in space and with input and output channels swapped: the
 // forward's fast kernels, with no col2im and no zeroing of dx.
@@ -250,6 +405,113 @@ void DirectInputGradient(const LayerSpec& spec, const float* weight, const Pixel
   }
   packed.Pack(transposed, flipped.data());
   DirectConv(transposed, packed, nullptr, {}, dy, dx, threads);
+}
+
+// dx of a conv of stride s >= 2 from dy (pixel-major, padded by
+// StridedInputGradientPadding). The dx pixels (s m + ph, s m' + pw) of one phase pair
+// (ph, pw) are reached by the same taps of the kernel, a taps_h x taps_w piece of it,
+// reading dy pixels (m + first_h .., m' + first_w ..): a small stride-1 convolution of
+// dy whose output pixels lie s apart in dx. Each piece runs on the forward's tiles,
+// whose output pointers may go anywhere, into a pixel-major dx; so no GEMM, no col2im
+// and no zeroing, and the MACs are the conv's own (no zeros inserted into dy). Every
+// dx value is one dot product in a fixed order: the same bits with 1 or 2 threads.
+void StridedInputGradient(const ConvGeometry& g, const float* weight, const PixelMajorActivation& dy,
+                          BatchActivation* dx, int threads) {
+  const KernelTable& kernels = Kernels();
+  const int batch = dy.batch();
+  struct Piece {
+    int phase_h, phase_w;
+    PhaseTaps h, w;
+    PackedConvWeights weights;
+    TilePlan plan;
+    int64_t tiles_per_task;
+  };
+  thread_local std::vector<Piece> pieces;
+  thread_local std::vector<float> flipped, ones, zeros;
+  thread_local PixelMajorActivation dx_pm;
+  pieces.resize(int64_t{g.stride} * g.stride);
+  int64_t tasks = 0;
+  for (int ph = 0; ph < g.stride; ++ph) {
+    for (int pw = 0; pw < g.stride; ++pw) {
+      Piece& piece = pieces[ph * g.stride + pw];
+      piece.phase_h = ph;
+      piece.phase_w = pw;
+      piece.h = TapsOfPhase(ph, g.stride, g.pad, g.k, g.hin);
+      piece.w = TapsOfPhase(pw, g.stride, g.pad, g.k, g.win);
+      const int64_t units = int64_t{batch} * std::max(0, piece.h.extent) * std::max(0, piece.w.extent);
+      piece.plan = {1, 0};
+      piece.tiles_per_task = 1;
+      if (units == 0) continue;  // (a map one pixel high or wide)
+      // The piece's weights [ci][co][t_h][t_w]: taps kh = last - s t_h, kw likewise.
+      const int taps = piece.h.count * piece.w.count;
+      flipped.resize(int64_t{g.cin} * g.cout * taps);
+      for (int ci = 0; ci < g.cin; ++ci) {
+        for (int co = 0; co < g.cout; ++co) {
+          const float* src = weight + (int64_t{co} * g.cin + ci) * g.k * g.k;
+          float* dst = flipped.data() + (int64_t{ci} * g.cout + co) * taps;
+          for (int th = 0; th < piece.h.count; ++th) {
+            for (int tw = 0; tw < piece.w.count; ++tw) {
+              const int kh = piece.h.last - g.stride * th, kw = piece.w.last - g.stride * tw;
+              *dst++ = src[kh * g.k + kw];
+            }
+          }
+        }
+      }
+      piece.weights.Pack(g.cin, g.cout, piece.h.count, piece.w.count, flipped.data());
+      piece.plan = BalancedTiles(units, kernels.max_tile_units(piece.weights.blocks(), 1));
+      // Tasks of about 256k multiply-adds, whatever the thread count.
+      const int64_t tile_macs = int64_t{piece.plan.tile_units} * taps * g.cout * g.cin;
+      piece.tiles_per_task = std::max<int64_t>(1, (int64_t{1} << 18) / std::max<int64_t>(1, tile_macs));
+      tasks += (piece.plan.tiles + piece.tiles_per_task - 1) / piece.tiles_per_task;
+    }
+  }
+  const int group_channels = 16 * kernels.blocks_for(g.cin);  // every piece's
+  const int64_t epilogue_size = int64_t{(g.cin + group_channels - 1) / group_channels} * group_channels;
+  ones.assign(epilogue_size, 1.0f);
+  zeros.assign(epilogue_size, 0.0f);
+  dx_pm.Resize(batch, {g.cin, g.hin, g.win}, 0);
+  // (The workers see the thread_locals through these.)
+  const Piece* const piece_list = pieces.data();
+  const float* const scale = ones.data();
+  const float* const shift = zeros.data();
+  PixelMajorActivation* const out_map = &dx_pm;
+  ParallelFor(tasks, threads, [&](int64_t task) {
+    const Piece* piece = piece_list;
+    for (;; ++piece) {
+      const int64_t piece_tasks = (piece->plan.tiles + piece->tiles_per_task - 1) / piece->tiles_per_task;
+      if (task < piece_tasks) break;
+      task -= piece_tasks;
+    }
+    const PackedConvWeights& weights = piece->weights;
+    const int units_per_sample = piece->h.extent * piece->w.extent;
+    const int64_t units = int64_t{batch} * units_per_sample;
+    const int tile_units = piece->plan.tile_units;
+    const int64_t tile_end = std::min(piece->plan.tiles, (task + 1) * piece->tiles_per_task);
+    const float* in[16];
+    float* out[16];
+    assert(tile_units <= 16);
+    for (int64_t t = task * piece->tiles_per_task; t < tile_end; ++t) {
+      const int64_t first = t * tile_units;
+      const int count = static_cast<int>(std::min<int64_t>(tile_units, units - first));
+      for (int u = 0; u < count; ++u) {
+        const int64_t unit = first + u;
+        const int n = static_cast<int>(unit / units_per_sample);
+        const int m = static_cast<int>(unit % units_per_sample / piece->w.extent);
+        const int mw = static_cast<int>(unit % piece->w.extent);
+        in[u] = dy.at(n, m + piece->h.first, mw + piece->w.first);
+        out[u] = out_map->at(n, g.stride * m + piece->phase_h, g.stride * mw + piece->phase_w);
+      }
+      const TileKernel kernel = kernels.tile_kernel(weights.blocks(), 1, count);
+      assert(kernel != nullptr);
+      for (int gr = 0; gr < weights.groups(); ++gr) {
+        const int c0 = gr * weights.group_channels();
+        kernel({in, out, weights.group(gr), scale + c0, shift + c0, dy.row_stride(), piece->h.count,
+                piece->w.count * g.cout, std::min(weights.group_channels(), g.cin - c0), false});
+        for (int u = 0; u < count; ++u) out[u] += weights.group_channels();
+      }
+    }
+  });
+  ToChannelMajor(dx_pm, dx, threads);
 }
 
 }  // namespace
@@ -320,19 +582,28 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   const int64_t dy_channel = dy.per_channel();
   const KernelTable& kernels = Kernels();
   const bool direct_weight_grad = needs_.weight_grad && UsesDirectWeightGradient(kernels, g);
+  const bool lane_weight_grad = needs_.weight_grad && !direct_weight_grad && UsesPixelLaneWeightGradient(kernels, g);
   const bool direct_input_grad = needs_.input_grad && dx != nullptr && UsesDirectInputGradient(kernels, g);
   // What is left for im2col + GEMM (and col2im) below.
-  const bool weight_grad = needs_.weight_grad && !direct_weight_grad;
+  const bool weight_grad = needs_.weight_grad && !direct_weight_grad && !lane_weight_grad;
   const bool input_grad = needs_.input_grad && dx != nullptr && !direct_input_grad;
   assert((!needs_.weight_grad || x.batch() == batch) && "weight gradient needs the forward input");
   if (direct_weight_grad || direct_input_grad) {
     thread_local PixelMajorActivation dy_pm;
-    ToPixelMajor(dy, direct_input_grad ? TransposedPadding(g) : 0, &dy_pm, ctx.threads);
+    ToPixelMajor(dy, direct_input_grad ? InputGradientPadding(g) : 0, &dy_pm, ctx.threads);
     if (direct_weight_grad) {
       weight_grad_.Resize(params_->weight.shape());
       DirectWeightGradient(g, chunking, x, dy_pm, ctx.threads, weight_grad_.data());
     }
-    if (direct_input_grad) DirectInputGradient(spec_, params_->weight.data(), dy_pm, dx, ctx.threads);
+    if (direct_input_grad && g.stride == 1) {
+      DirectInputGradient(spec_, params_->weight.data(), dy_pm, dx, ctx.threads);
+    } else if (direct_input_grad) {
+      StridedInputGradient(g, params_->weight.data(), dy_pm, dx, ctx.threads);
+    }
+  }
+  if (lane_weight_grad) {
+    weight_grad_.Resize(params_->weight.shape());
+    PixelLaneWeightGradient(g, chunking, x, dy, ctx.threads, weight_grad_.data());
   }
   if (input_grad) {
     dx->Resize(batch, spec_.input);

@@ -102,12 +102,11 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
     shift[co] = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale[co] : 0.0f);
   }
 
-  // Balanced tiles: as few as the register budget allows, of (nearly) equal size.
   const int max_units = kernels.max_tile_units(blocks, window_pixels);
   assert(max_units * window_pixels <= kMaxTilePixels && blocks <= kMaxBlocks);
-  const int64_t min_tiles = (total + max_units - 1) / max_units;
-  const int tile_units = static_cast<int>((total + min_tiles - 1) / min_tiles);
-  const int64_t tiles = (total + tile_units - 1) / tile_units;
+  const TilePlan plan = BalancedTiles(total, max_units);
+  const int tile_units = plan.tile_units;
+  const int64_t tiles = plan.tiles;
   // Tasks of a fixed number of tiles (about 256k multiply-adds), whatever the thread
   // count. Channel-major output puts neighbouring tiles in the same cache lines of
   // every channel row, so there a task spans at least 128 pixels: threads then
@@ -211,28 +210,31 @@ void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out, 
   });
 }
 
-void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out) {
+void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out, int threads) {
   const FeatureShape f = x.shape();
   out->Resize(x.batch(), f);
   const KernelTable& kernels = Kernels();
-  for (int n = 0; n < x.batch(); ++n) {
+  ParallelFor(x.batch(), threads, [&](int64_t n) {
     for (int h = 0; h < f.h; ++h) {
-      kernels.transpose(x.at(n, h, 0), f.c, f.w, f.c, out->channel(0) + n * out->pixels() + int64_t{h} * f.w,
-                out->per_channel());
+      kernels.transpose(x.at(static_cast<int>(n), h, 0), f.c, f.w, f.c,
+                        out->channel(0) + n * out->pixels() + int64_t{h} * f.w, out->per_channel());
     }
-  }
+  });
 }
 
 void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight) {
   assert(spec.kind == LayerKind::kConv2d);
-  const int cout = spec.output.c, cin = spec.input.c, k = spec.kernel;
+  Pack(spec.output.c, spec.input.c, spec.kernel, spec.kernel, weight);
+}
+
+void PackedConvWeights::Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight) {
   blocks_ = Kernels().blocks_for(cout);
   const int channels = group_channels();
   groups_ = (cout + channels - 1) / channels;
-  group_size_ = int64_t{k} * k * cin * channels;
+  const int taps = kernel_h * kernel_w;
+  group_size_ = int64_t{taps} * cin * channels;
   data_.resize(groups_ * group_size_);
   // Written in storage order (the reads stride over output channels instead).
-  const int taps = k * k;
   float* dst = data_.data();
   for (int g = 0; g < groups_; ++g) {
     for (int t = 0; t < taps; ++t) {
@@ -244,6 +246,14 @@ void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight) {
       }
     }
   }
+}
+
+TilePlan BalancedTiles(int64_t units, int max_units) {
+  assert(units >= 0 && max_units > 0);
+  if (units == 0) return {1, 0};
+  const int64_t min_tiles = (units + max_units - 1) / max_units;
+  const int tile_units = static_cast<int>((units + min_tiles - 1) / min_tiles);
+  return {tile_units, (units + tile_units - 1) / tile_units};
 }
 
 bool CanFuseMaxPool(const LayerSpec& pool) {

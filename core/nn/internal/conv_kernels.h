@@ -68,14 +68,16 @@ class PixelMajorActivation {
 // NCHW images or channel-major activations -> pixel-major with a `pad` border, and back.
 void ToPixelMajor(const Tensor& nchw, int pad, PixelMajorActivation* out);
 void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out, int threads = 1);
-void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out);
+void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out, int threads = 1);
 
-// Conv weights [cout][cin][k][k] (row-major) repacked for DirectConv: output
+// Conv weights [cout][cin][kh][kw] (row-major) repacked for DirectConv: output
 // channels in groups of 16 * blocks(); per group, [kh][kw][cin][16 * blocks()],
 // zero past cout.
 class PackedConvWeights {
  public:
   void Pack(const LayerSpec& spec, const float* weight);
+  // Any kernel of kernel_h x kernel_w taps (the stride-2 input gradient's pieces).
+  void Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight);
 
   bool empty() const { return groups_ == 0; }
   int blocks() const { return blocks_; }
@@ -90,6 +92,14 @@ class PackedConvWeights {
   int64_t group_size_ = 0;
   Tensor::Storage data_;
 };
+
+// Tiles of (nearly) equal size over `units` output units, as few as tiles of at most
+// `max_units` allow.
+struct TilePlan {
+  int tile_units;
+  int64_t tiles;
+};
+TilePlan BalancedTiles(int64_t units, int max_units);
 
 // y = epilogue(conv(x) + bias) for the conv `spec` (see ConvEpilogue), with x
 // padded by at least spec.padding. The pixel-major output is resized with

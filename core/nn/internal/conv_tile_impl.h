@@ -11,6 +11,7 @@
 // none when lanes <= 0); and MaxTileUnits(blocks, window_pixels), the tile sizes the
 // level's registers hold.
 
+#include <array>
 #include <cstddef>
 #include <utility>
 
@@ -153,6 +154,65 @@ struct WeightGradTiles {
 #pragma GCC unroll 4
       for (int b = 0; b < B; ++b) Ops::Store(a.out + r * a.out_stride + 16 * b, acc[r][b], 16);
     }
+  }
+};
+
+// The one-input-channel weight gradient (PixelLaneWeightGradArgs): C x T
+// accumulators of 16 pixels each; per 16 pixels, T input loads (the kernel row's taps
+// are shifted copies of one input row) and C output-gradient loads, C * T
+// multiply-adds.
+template <typename Ops>
+struct PixelLaneWeightGradTiles {
+  using Vec = typename Ops::Vec;
+
+  template <int C, int T>
+  static void Tile(const PixelLaneWeightGradArgs& a) {
+    Vec acc[C][T];
+#pragma GCC unroll 4
+    for (int c = 0; c < C; ++c) {
+#pragma GCC unroll 8
+      for (int t = 0; t < T; ++t) acc[c][t] = Ops::Zero();
+    }
+    int64_t offset[T];
+#pragma GCC unroll 8
+    for (int t = 0; t < T; ++t) offset[t] = a.tap_offsets[t];
+    for (int row = 0; row < a.rows; ++row) {
+      const float* x = a.x_rows[row];
+      const float* dy = a.dy_rows[row];
+      for (int p = 0; p < a.row_pixels; p += 16) {
+        Vec in[T];
+#pragma GCC unroll 8
+        for (int t = 0; t < T; ++t) in[t] = Ops::Load(x + offset[t] + p);
+#pragma GCC unroll 4
+        for (int c = 0; c < C; ++c) {
+          const Vec g = Ops::Load(dy + c * a.dy_channel + p);
+#pragma GCC unroll 8
+          for (int t = 0; t < T; ++t) acc[c][t] = Ops::MulAdd(in[t], g, acc[c][t]);
+        }
+      }
+    }
+#pragma GCC unroll 4
+    for (int c = 0; c < C; ++c) {
+#pragma GCC unroll 8
+      for (int t = 0; t < T; ++t) Ops::Store(a.out + (c * T + t) * 16, acc[c][t], 16);
+    }
+  }
+
+  template <int C, size_t... T>
+  static constexpr std::array<PixelLaneWeightGradKernel, sizeof...(T)> Row(std::index_sequence<T...>) {
+    return {&Tile<C, static_cast<int>(T) + 1>...};
+  }
+  template <size_t... C>
+  static constexpr std::array<std::array<PixelLaneWeightGradKernel, kMaxPixelLaneTaps>, sizeof...(C)> Table(
+      std::index_sequence<C...>) {
+    return {Row<static_cast<int>(C) + 1>(std::make_index_sequence<kMaxPixelLaneTaps>())...};
+  }
+  // The kernel for 1 <= channels <= MaxChannels, 1 <= taps <= kMaxPixelLaneTaps.
+  template <int MaxChannels>
+  static PixelLaneWeightGradKernel For(int channels, int taps) {
+    static constexpr auto table = Table(std::make_index_sequence<MaxChannels>());
+    if (channels < 1 || channels > MaxChannels || taps < 1 || taps > kMaxPixelLaneTaps) return nullptr;
+    return table[channels - 1][taps - 1];
   }
 };
 

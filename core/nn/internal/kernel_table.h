@@ -56,6 +56,24 @@ struct WeightGradTileArgs {
 };
 using WeightGradKernel = void (*)(const WeightGradTileArgs&);
 
+// The weight gradient of a conv with one input channel, with pixels in the vector
+// lanes (conv2d.cc: the first conv, whose kernel rows of cin = 1 taps fill no
+// vector): for C output channels c and T taps t of one kernel row, lane l of
+// out[(c * T + t) * 16 + l] = the sum, over the rows r in order and the pixels
+// p = 16 i + l of each row in order, of dy_rows[r][c * dy_channel + p] *
+// x_rows[r][tap_offsets[t] + p].
+struct PixelLaneWeightGradArgs {
+  const float* const* x_rows;
+  const int64_t* tap_offsets;  // T of them
+  const float* const* dy_rows;
+  int64_t dy_channel;          // floats between the output channels' rows
+  int rows;
+  int row_pixels;              // a multiple of 16
+  float* out;
+};
+using PixelLaneWeightGradKernel = void (*)(const PixelLaneWeightGradArgs&);
+inline constexpr int kMaxPixelLaneTaps = 5;
+
 // C = op(A) op(B), all row-major: C is m x n (leading dimension ldc), op(A) m x k,
 // op(B) k x n; a transposed operand is stored as its transpose (A as k x m).
 struct GemmArgs {
@@ -98,6 +116,14 @@ struct KernelTable {
   int wgrad_channels;
   int (*wgrad_blocks_for)(int row_vectors);
   WeightGradKernel (*wgrad_kernel)(int blocks);
+
+  // The one-input-channel weight gradient: lane_wgrad_kernel(C, T) for
+  // 1 <= C <= lane_wgrad_channels, 1 <= T <= lane_wgrad_taps (the tiles the level's
+  // registers hold; at most kMaxPixelLaneTaps). lane_wgrad_channels 0: the level has
+  // none (im2col + GEMM).
+  int lane_wgrad_channels;
+  int lane_wgrad_taps;
+  PixelLaneWeightGradKernel (*lane_wgrad_kernel)(int channels, int taps);
 
   // dst[j * dst_stride + i] = src[i * src_stride + j] for i < rows, j < cols.
   void (*transpose)(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride);

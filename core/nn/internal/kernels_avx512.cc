@@ -49,6 +49,11 @@ WeightGradKernel WeightGradKernelFor(int blocks) {
   }
 }
 
+// One-input-channel weight gradient: 4 channels x 5 taps, 20 accumulators, 5 inputs
+// and one output gradient in the 32 registers.
+constexpr int kPixelLaneChannels = 4;
+constexpr int kPixelLaneTaps = 5;
+
 // 16 x 16 blocks through registers (partial blocks with masked loads and stores).
 void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
   if (rows == 1 || cols == 1) {  // a strided copy (one channel, or one pixel)
@@ -203,6 +208,9 @@ constexpr KernelTable MakeTable() {
   table.wgrad_channels = kWeightGradChannels;
   table.wgrad_blocks_for = &WeightGradBlocksFor;
   table.wgrad_kernel = &WeightGradKernelFor;
+  table.lane_wgrad_channels = kPixelLaneChannels;
+  table.lane_wgrad_taps = kPixelLaneTaps;
+  table.lane_wgrad_kernel = &PixelLaneWeightGradTiles<Avx512Ops>::For<kPixelLaneChannels>;
   table.transpose = &Transpose;
   table.gather_even = &GatherEven;
   table.scatter_add_even = &ScatterAddEven;
