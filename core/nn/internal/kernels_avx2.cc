@@ -68,10 +68,8 @@ WeightGradKernel WeightGradKernelFor(int blocks) {
   return blocks == 1 ? &WeightGradTile::Tile<1, kWeightGradChannels> : nullptr;
 }
 
-// One-input-channel weight gradient: 2 channels x 2 taps, 8 accumulator registers,
-// 4 for the inputs and 4 for the output gradients.
-constexpr int kPixelLaneChannels = 2;
-constexpr int kPixelLaneTaps = 2;
+// No one-input-channel weight gradient (lane_wgrad_channels 0): in the 16 registers
+// its tiles (2 channels x 2 taps, 4 x 1 tried) ran slower than im2col + Eigen's GEMM.
 
 // 8 x 8 blocks through registers, partial blocks with masked loads and stores (the
 // direct convolution's tiles are 6 pixels wide, and feature rows 5, 10, 20 or 40).
@@ -237,9 +235,6 @@ constexpr KernelTable MakeTable() {
   table.wgrad_channels = kWeightGradChannels;
   table.wgrad_blocks_for = &WeightGradBlocksFor;
   table.wgrad_kernel = &WeightGradKernelFor;
-  table.lane_wgrad_channels = kPixelLaneChannels;
-  table.lane_wgrad_taps = kPixelLaneTaps;
-  table.lane_wgrad_kernel = &PixelLaneWeightGradTiles<Avx2Ops>::For<kPixelLaneChannels>;
   table.transpose = &Transpose;
   table.gather_even = &GatherEven;
   table.scatter_add_even = &ScatterAddEven;
