@@ -54,6 +54,12 @@ std::vector<ConvCase> Cases() {
       }
     }
   }
+  // One input channel, stride 2 and output rows of whole vectors: the pixel-lane
+  // forward (rows of 32 and 16 pixels, an even kernel, padding past the kernel).
+  cases.push_back({{1, 7, 64}, 6, 5, 2, 2, true, 2});
+  cases.push_back({{1, 6, 31}, 5, 3, 2, 1, false, 1});
+  cases.push_back({{1, 5, 34}, 9, 4, 2, 0, true, 1});
+  cases.push_back({{1, 5, 27}, 3, 3, 2, 3, false, 2});
   return cases;
 }
 

@@ -276,24 +276,112 @@ void DirectWeightGradient(const ConvGeometry& g, const Chunking& chunking, const
   });
 }
 
+// Rows of a one-input-channel, stride-2 input split into their even and odd columns
+// for the pixel-lane kernels, zero-padded, so that tap kw of 16 neighbouring output
+// pixels is 16 contiguous floats: iw = 2 ow - pad + kw = 2 (ow + q) + r is element
+// ow + q + base of phase r.
+struct SplitRows {
+  explicit SplitRows(const ConvGeometry& g)
+      : base((g.pad + 1) / 2),  // -floor(-pad / 2)
+        // Elements per phase: at least every one a tap reads (the + 1 covers
+        // pad > k - 1, where the division rounds the wrong way).
+        phase_size(g.wout + base + (g.k - 1 - g.pad) / 2 + 1),
+        row(2 * phase_size),
+        tap_offsets(g.k) {
+    for (int kw = 0; kw < g.k; ++kw) {
+      const int d = kw - g.pad;
+      const int r = ((d % 2) + 2) % 2, q = (d - r) / 2;
+      tap_offsets[kw] = r * phase_size + q + base;
+    }
+  }
+  // The hin rows of one sample's map (hin x win floats) -> dst, `row` floats each.
+  void Split(const ConvGeometry& g, const float* map, float* dst) const {
+    const KernelTable& kernels = Kernels();
+    for (int ih = 0; ih < g.hin; ++ih, dst += row) {
+      const float* src = map + int64_t{ih} * g.win;
+      float* phase = dst;
+      for (int r = 0; r < 2; ++r, phase += phase_size) {
+        // Element j holds column 2 (j - base) + r: j in [base, end) inside the row.
+        const int64_t end = std::min<int64_t>(phase_size, base + (g.win - r + 1) / 2);
+        std::fill(phase, phase + base, 0.0f);
+        kernels.gather_even(src + r, static_cast<int>(end - base), phase + base);
+        std::fill(phase + end, phase + phase_size, 0.0f);
+      }
+    }
+  }
+  int base;
+  int64_t phase_size;
+  int64_t row;
+  std::vector<int64_t> tap_offsets;
+};
+
+// Whether the level's pixel-lane forward runs this conv (PixelLaneConvForward): one
+// input channel, stride 2, output rows of whole vectors.
+bool UsesPixelLaneConv(const KernelTable& kernels, const ConvGeometry& g) {
+  return kernels.lane_conv_channels > 0 && g.cin == 1 && g.stride == 2 && g.wout % 16 == 0;
+}
+
+// y = epilogue(conv(x) + bias), channel-major, for a stride-2 conv with one input
+// channel (features.0 in training: its 48 x 80 x 32 output goes to batch norm), with
+// pixels in the lanes: no pixel-major copy of x and no transpose of y, which the
+// direct tiles need. Each output is summed over (kh, kw) in order, as in the direct
+// tiles, whatever the thread count.
+void PixelLaneConvForward(const ConvGeometry& g, const float* weight, const float* bias,
+                          const ConvEpilogue& epilogue, const BatchActivation& x, BatchActivation* y,
+                          int threads) {
+  const KernelTable& kernels = Kernels();
+  const int batch = x.batch();
+  y->Resize(batch, {g.cout, g.hout, g.wout});
+  const SplitRows split_rows(g);
+  thread_local std::vector<float> scale_buffer, shift_buffer, zero_buffer;
+  scale_buffer.resize(g.cout);
+  shift_buffer.resize(g.cout);
+  for (int co = 0; co < g.cout; ++co) {
+    scale_buffer[co] = epilogue.scale ? epilogue.scale[co] : 1.0f;
+    shift_buffer[co] = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale_buffer[co] : 0.0f);
+  }
+  zero_buffer.assign(split_rows.row, 0.0f);  // the rows above and below the map
+  // (The workers see the thread_locals through these.)
+  const float* const scale = scale_buffer.data();
+  const float* const shift = shift_buffer.data();
+  const float* const zero_row = zero_buffer.data();
+  const int vectors = g.wout / 16;
+  ParallelFor(batch, threads, [&](int64_t n) {
+    float* split = ThreadScratch(0, g.hin * split_rows.row).data();
+    split_rows.Split(g, x.data() + n * g.in_pixels(), split);
+    const float* rows[16];
+    assert(g.k <= 16);
+    for (int oh = 0; oh < g.hout; ++oh) {
+      for (int v0 = 0; v0 < vectors; v0 += kernels.lane_conv_vectors) {
+        const int count = std::min(kernels.lane_conv_vectors, vectors - v0);
+        for (int kh = 0; kh < g.k; ++kh) {
+          const int ih = g.stride * oh - g.pad + kh;
+          rows[kh] = (ih < 0 || ih >= g.hin ? zero_row : split + ih * split_rows.row) + 16 * v0;
+        }
+        for (int co = 0; co < g.cout; co += kernels.lane_conv_channels) {
+          const int channels = std::min(kernels.lane_conv_channels, g.cout - co);
+          const PixelLaneConvKernel kernel = kernels.lane_conv_kernel(channels, count);
+          assert(kernel != nullptr);
+          kernel({rows, split_rows.tap_offsets.data(), g.k, weight + int64_t{co} * g.k * g.k, scale + co,
+                  shift + co, epilogue.relu, y->channel(co) + n * g.out_pixels() + int64_t{oh} * g.wout + 16 * v0,
+                  y->per_channel()});
+        }
+      }
+    }
+  });
+}
+
 // dW [cout][1][k][k] of a stride-2 conv with one input channel (features.0: 25 taps of
 // one float each, which fill no vector in DirectWeightGradient), from the
-// channel-major x and dy with 16 pixels in the lanes. Each input row is split into its
-// even and odd columns, zero-padded, so that tap kw of 16 neighbouring output pixels
-// is 16 contiguous floats: iw = 2 ow - pad + kw = 2 (ow + q) + r reads element
-// ow + q + base of phase r. Each chunk of samples sums its pixels into its own
-// 16-lane partials; the partials are added in chunk order and then lane by lane: the
-// same bits with 1 or 2 threads.
+// channel-major x and dy with 16 pixels in the lanes, on split rows (SplitRows). Each
+// chunk of samples sums its pixels into its own 16-lane partials; the partials are
+// added in chunk order and then lane by lane: the same bits with 1 or 2 threads.
 constexpr int kMaxLaneTile = 4 * kMaxPixelLaneTaps * 16;  // floats of the largest level's tile
 void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, const BatchActivation& x,
                              const BatchActivation& dy, int threads, float* dw) {
   const KernelTable& kernels = Kernels();
   const int batch = dy.batch();
-  const int base = (g.pad + 1) / 2;                           // -floor(-pad / 2)
-  // Elements per phase: at least every one a tap reads (the + 1 covers pad > k - 1,
-  // where the division rounds the wrong way).
-  const int64_t phase_size = g.wout + base + (g.k - 1 - g.pad) / 2 + 1;
-  const int64_t split_row = 2 * phase_size;
+  const SplitRows split_rows(g);
   const int64_t lanes_per_channel = int64_t{g.k} * g.k * 16;
   const int64_t partial_size = g.cout * lanes_per_channel;
   thread_local Tensor::Storage partial_buffer;
@@ -301,32 +389,15 @@ void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, co
     partial_buffer.resize(chunking.chunks * partial_size);
   }
   float* const partial = partial_buffer.data();  // [chunk][co][kh][kw][16]
-  // Tap kw's offset in a split row: phase r = (kw - pad) mod 2, q = floor((kw - pad) / 2).
-  std::vector<int64_t> tap_offsets(g.k);
-  for (int kw = 0; kw < g.k; ++kw) {
-    const int d = kw - g.pad;
-    const int r = ((d % 2) + 2) % 2, q = (d - r) / 2;
-    tap_offsets[kw] = r * phase_size + q + base;
-  }
-  const int64_t* const offsets = tap_offsets.data();
+  const int64_t* const offsets = split_rows.tap_offsets.data();
   const int64_t dy_channel = dy.per_channel();
   ParallelFor(chunking.chunks, threads, [&](int64_t chunk) {
     const int n0 = chunking.begin(chunk), n1 = chunking.end(chunk, batch);
     const int samples = n1 - n0;
-    // The chunk's input rows, split into phases: row (n - n0) * hin + ih.
-    float* split = ThreadScratch(0, samples * g.hin * split_row).data();
+    // The chunk's input rows, split: row (n - n0) * hin + ih.
+    float* split = ThreadScratch(0, samples * g.hin * split_rows.row).data();
     for (int n = n0; n < n1; ++n) {
-      for (int ih = 0; ih < g.hin; ++ih) {
-        const float* src = x.data() + n * g.in_pixels() + int64_t{ih} * g.win;
-        float* dst = split + (int64_t{n - n0} * g.hin + ih) * split_row;
-        for (int r = 0; r < 2; ++r, dst += phase_size) {
-          // Element j holds column 2 (j - base) + r: j in [base, end) inside the row.
-          const int64_t end = std::min<int64_t>(phase_size, base + (g.win - r + 1) / 2);
-          std::fill(dst, dst + base, 0.0f);
-          kernels.gather_even(src + r, static_cast<int>(end - base), dst + base);
-          std::fill(dst + end, dst + phase_size, 0.0f);
-        }
-      }
+      split_rows.Split(g, x.data() + n * g.in_pixels(), split + int64_t{n - n0} * g.hin * split_rows.row);
     }
     std::vector<const float*> x_rows, dy_rows, group_dy_rows;
     for (int kh = 0; kh < g.k; ++kh) {
@@ -338,7 +409,7 @@ void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, co
         for (int oh = 0; oh < g.hout; ++oh) {
           const int ih = g.stride * oh - g.pad + kh;
           if (ih < 0 || ih >= g.hin) continue;
-          x_rows.push_back(split + (int64_t{n - n0} * g.hin + ih) * split_row);
+          x_rows.push_back(split + (int64_t{n - n0} * g.hin + ih) * split_rows.row);
           dy_rows.push_back(dy.data() + n * g.out_pixels() + int64_t{oh} * g.wout);
         }
       }
@@ -520,6 +591,10 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,
                  const ConvEpilogue& epilogue) {
   const KernelTable& kernels = Kernels();
+  if (UsesPixelLaneConv(kernels, GeometryOf(spec))) {
+    PixelLaneConvForward(GeometryOf(spec), weight, bias, epilogue, x, y, threads);
+    return;
+  }
   if (kernels.isa != Isa::kPortable) {
     // The direct kernels (conv_kernels.h) beat im2col + GEMM at every Frontnet shape
     // once the tiles are SIMD; the portable level keeps im2col + Eigen's SSE2 GEMM.

@@ -216,6 +216,67 @@ struct PixelLaneWeightGradTiles {
   }
 };
 
+// The one-input-channel forward (PixelLaneConvArgs): C x V accumulators of 16 pixels;
+// per tap, V input loads and C weight broadcasts for C * V multiply-adds.
+template <typename Ops>
+struct PixelLaneConvTiles {
+  using Vec = typename Ops::Vec;
+
+  template <int C, int V>
+  static void Tile(const PixelLaneConvArgs& a) {
+    Vec acc[C][V];
+#pragma GCC unroll 8
+    for (int c = 0; c < C; ++c) {
+#pragma GCC unroll 8
+      for (int v = 0; v < V; ++v) acc[c][v] = Ops::Zero();
+    }
+    const int k = a.kernel;
+    for (int kh = 0; kh < k; ++kh) {
+      const float* x = a.x_rows[kh];
+      for (int kw = 0; kw < k; ++kw) {
+        const float* tap = x + a.tap_offsets[kw];
+        Vec in[V];
+#pragma GCC unroll 8
+        for (int v = 0; v < V; ++v) in[v] = Ops::Load(tap + 16 * v);
+        const float* w = a.weights + kh * k + kw;
+#pragma GCC unroll 8
+        for (int c = 0; c < C; ++c) {
+          const Vec weight = Ops::Broadcast(w + c * k * k);
+#pragma GCC unroll 8
+          for (int v = 0; v < V; ++v) acc[c][v] = Ops::MulAdd(in[v], weight, acc[c][v]);
+        }
+      }
+    }
+#pragma GCC unroll 8
+    for (int c = 0; c < C; ++c) {
+      const Vec scale = Ops::Broadcast(a.scale + c), shift = Ops::Broadcast(a.shift + c);
+#pragma GCC unroll 8
+      for (int v = 0; v < V; ++v) {
+        Vec y = Ops::MulAdd(acc[c][v], scale, shift);
+        if (a.relu) y = Ops::ClampAtZero(y);
+        Ops::Store(a.out + c * a.out_channel + 16 * v, y, 16);
+      }
+    }
+  }
+
+  template <int C, size_t... V>
+  static constexpr std::array<PixelLaneConvKernel, sizeof...(V)> Row(std::index_sequence<V...>) {
+    return {&Tile<C, static_cast<int>(V) + 1>...};
+  }
+  template <int MaxVectors, size_t... C>
+  static constexpr std::array<std::array<PixelLaneConvKernel, MaxVectors>, sizeof...(C)> Table(
+      std::index_sequence<C...>) {
+    return {Row<static_cast<int>(C) + 1>(std::make_index_sequence<MaxVectors>())...};
+  }
+  // The kernel for 1 <= channels <= MaxChannels, 1 <= vectors <= MaxVectors.
+  template <int MaxChannels, int MaxVectors>
+  static PixelLaneConvKernel For(int channels, int vectors) {
+    static constexpr auto table = Table<MaxVectors>(std::make_index_sequence<MaxChannels>());
+    if (channels < 1 || channels > MaxChannels || vectors < 1 || vectors > MaxVectors) return nullptr;
+    return table[channels - 1][vectors - 1];
+  }
+};
+
 namespace {
 
 // Vector blocks per output-channel group and tile sizes for levels with 32 vector

@@ -74,6 +74,25 @@ struct PixelLaneWeightGradArgs {
 using PixelLaneWeightGradKernel = void (*)(const PixelLaneWeightGradArgs&);
 inline constexpr int kMaxPixelLaneTaps = 5;
 
+// The forward of a conv with one input channel into channel-major output, with pixels
+// in the vector lanes (conv2d.cc): C output channels c x 16 * V consecutive pixels p
+// of one output row, each value summed over the taps (kh, kw) in that order, then
+// scaled, shifted and clamped:
+//   out[c * out_channel + p] = epilogue(sum of weights[c * k * k + kh * k + kw] *
+//                                       x_rows[kh][tap_offsets[kw] + p]).
+struct PixelLaneConvArgs {
+  const float* const* x_rows;  // per kernel row: the input row under the tile's first pixel
+  const int64_t* tap_offsets;  // per tap of a kernel row
+  int kernel;                  // k
+  const float* weights;        // the tile's first channel, [c][kh][kw]
+  const float* scale;          // the tile's first channel's epilogue
+  const float* shift;
+  bool relu;
+  float* out;                  // the tile's first channel and pixel
+  int64_t out_channel;         // floats between the output channels' rows
+};
+using PixelLaneConvKernel = void (*)(const PixelLaneConvArgs&);
+
 // C = op(A) op(B), all row-major: C is m x n (leading dimension ldc), op(A) m x k,
 // op(B) k x n; a transposed operand is stored as its transpose (A as k x m).
 struct GemmArgs {
@@ -124,6 +143,13 @@ struct KernelTable {
   int lane_wgrad_channels;
   int lane_wgrad_taps;
   PixelLaneWeightGradKernel (*lane_wgrad_kernel)(int channels, int taps);
+
+  // The one-input-channel forward: lane_conv_kernel(C, V) for 1 <= C <=
+  // lane_conv_channels, 1 <= V <= lane_conv_vectors. lane_conv_channels 0: none (the
+  // direct tiles and a transpose).
+  int lane_conv_channels;
+  int lane_conv_vectors;
+  PixelLaneConvKernel (*lane_conv_kernel)(int channels, int vectors);
 
   // dst[j * dst_stride + i] = src[i * src_stride + j] for i < rows, j < cols.
   void (*transpose)(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride);

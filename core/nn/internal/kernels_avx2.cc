@@ -68,6 +68,11 @@ WeightGradKernel WeightGradKernelFor(int blocks) {
   return blocks == 1 ? &WeightGradTile::Tile<1, kWeightGradChannels> : nullptr;
 }
 
+// One-input-channel forward: 2 channels x 2 vectors, 8 accumulator registers, 4 for
+// the inputs and one broadcast weight.
+constexpr int kLaneConvChannels = 2;
+constexpr int kLaneConvVectors = 2;
+
 // No one-input-channel weight gradient (lane_wgrad_channels 0): in the 16 registers
 // its tiles (2 channels x 2 taps, 4 x 1 tried) ran slower than im2col + Eigen's GEMM.
 
@@ -235,6 +240,9 @@ constexpr KernelTable MakeTable() {
   table.wgrad_channels = kWeightGradChannels;
   table.wgrad_blocks_for = &WeightGradBlocksFor;
   table.wgrad_kernel = &WeightGradKernelFor;
+  table.lane_conv_channels = kLaneConvChannels;
+  table.lane_conv_vectors = kLaneConvVectors;
+  table.lane_conv_kernel = &PixelLaneConvTiles<Avx2Ops>::For<kLaneConvChannels, kLaneConvVectors>;
   table.transpose = &Transpose;
   table.gather_even = &GatherEven;
   table.scatter_add_even = &ScatterAddEven;

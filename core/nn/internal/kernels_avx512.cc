@@ -53,6 +53,10 @@ WeightGradKernel WeightGradKernelFor(int blocks) {
 // and one output gradient in the 32 registers.
 constexpr int kPixelLaneChannels = 4;
 constexpr int kPixelLaneTaps = 5;
+// One-input-channel forward: 4 channels x 5 vectors (a row of 80 pixels), 20
+// accumulators, 5 inputs and one broadcast weight.
+constexpr int kLaneConvChannels = 4;
+constexpr int kLaneConvVectors = 5;
 
 // 16 x 16 blocks through registers (partial blocks with masked loads and stores).
 void Transpose(const float* src, int64_t src_stride, int rows, int cols, float* dst, int64_t dst_stride) {
@@ -211,6 +215,9 @@ constexpr KernelTable MakeTable() {
   table.lane_wgrad_channels = kPixelLaneChannels;
   table.lane_wgrad_taps = kPixelLaneTaps;
   table.lane_wgrad_kernel = &PixelLaneWeightGradTiles<Avx512Ops>::For<kPixelLaneChannels>;
+  table.lane_conv_channels = kLaneConvChannels;
+  table.lane_conv_vectors = kLaneConvVectors;
+  table.lane_conv_kernel = &PixelLaneConvTiles<Avx512Ops>::For<kLaneConvChannels, kLaneConvVectors>;
   table.transpose = &Transpose;
   table.gather_even = &GatherEven;
   table.scatter_add_even = &ScatterAddEven;
