@@ -232,13 +232,18 @@ void Dropout::Forward(const BatchActivation& x, BatchActivation* y, const LayerC
     for (int64_t w = task * kWordsPerTask; w < word_end; ++w) {
       uint64_t word = 0;
       const int64_t end = std::min(count, (w + 1) * 64);
+      // Feature-major layout (F, N): element (f, n) at f * batch + n. (Stepped, not
+      // divided per element: a 64-bit division cost more than the two hashes.)
+      uint64_t f = static_cast<uint64_t>(w * 64 / batch), n = static_cast<uint64_t>(w * 64 % batch);
       for (int64_t i = w * 64; i < end; ++i) {
-        // Feature-major layout (F, N): element (f, n) at f * batch + n.
-        const uint64_t f = static_cast<uint64_t>(i / batch), n = static_cast<uint64_t>(i % batch);
         const uint64_t h = Mix64(base ^ Mix64((n << 32) | f));
         const bool kept = (h >> 40) >= threshold;
         word |= uint64_t{kept} << (i - w * 64);
         out[i] = kept ? in[i] * scale : 0.0f;
+        if (++n == static_cast<uint64_t>(batch)) {
+          n = 0;
+          ++f;
+        }
       }
       mask[w] = word;
     }
@@ -253,11 +258,7 @@ void Dropout::Backward(const BatchActivation&, const BatchActivation& dy, BatchA
     std::copy(dy.data(), dy.data() + dy.size(), dx->data());
     return;
   }
-  const float scale = 1.0f / (1.0f - spec_.dropout_p);
-  const uint64_t* mask = mask_.row(0);
-  for (int64_t i = 0; i < dy.size(); ++i) {
-    dx->data()[i] = PackedBits::Get(mask, i, 1) ? dy.data()[i] * scale : 0.0f;
-  }
+  ApplyMask(mask_.row(0), dy.data(), 1.0f / (1.0f - spec_.dropout_p), dy.size(), dx->data());
 }
 
 void Flatten::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext&) {
