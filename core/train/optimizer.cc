@@ -1,5 +1,6 @@
 #include "core/train/optimizer.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace nanotune::train {
@@ -29,7 +30,11 @@ void Adam::Step(const std::vector<nn::TrainedParameter>& parameters) {
     const float* grad = p.grad->data();
     float* m = s.m.data();
     float* v = s.v.data();
-    for (int64_t i = 0; i < p.value->size(); ++i) {
+    const int64_t size = p.value->size();
+    // (A parallel region costs more than the update of a small tensor.)
+    const int threads = size >= (int64_t{1} << 14) ? std::max(1, options_.threads) : 1;
+#pragma omp parallel for schedule(static) num_threads(threads) if (threads > 1)
+    for (int64_t i = 0; i < size; ++i) {
       const float g = grad[i];
       m[i] += one_minus_beta1 * (g - m[i]);  // exp_avg.lerp_(grad, 1 - beta1)
       v[i] = v[i] * beta2 + one_minus_beta2 * g * g;  // mul_(beta2).addcmul_(g, g, 1 - beta2)

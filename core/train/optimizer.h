@@ -17,6 +17,7 @@ struct AdamOptions {
   double beta1 = 0.9;
   double beta2 = 0.999;
   double eps = 1e-8;
+  int threads = 1;  // each element's update is its own: the same bits with any count
 };
 
 struct SgdOptions {

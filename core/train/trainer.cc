@@ -28,7 +28,9 @@ namespace {
 
 std::unique_ptr<Optimizer> MakeOptimizer(const TrainerOptions& options) {
   if (options.optimizer == OptimizerKind::kSgd) return std::make_unique<Sgd>(options.sgd);
-  return std::make_unique<Adam>(options.adam);
+  AdamOptions adam = options.adam;
+  adam.threads = options.threads;
+  return std::make_unique<Adam>(adam);
 }
 
 double LearningRate(const TrainerOptions& options) {
