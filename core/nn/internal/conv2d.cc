@@ -464,17 +464,18 @@ void DirectInputGradient(const LayerSpec& spec, const float* weight, const Pixel
   transposed.kernel = k;
   transposed.padding = TransposedPadding(GeometryOf(spec));
   assert(spec.stride == 1 && dy.pad() == transposed.padding);
-  thread_local Tensor::Storage flipped;
+  thread_local Tensor::Storage flipped_buffer;
   thread_local PackedConvWeights packed;
-  flipped.resize(int64_t{cin} * cout * k * k);
-  for (int co = 0; co < cout; ++co) {
-    for (int ci = 0; ci < cin; ++ci) {
+  flipped_buffer.resize(int64_t{cin} * cout * k * k);
+  float* const flipped = flipped_buffer.data();  // (what the workers see)
+  ParallelFor(cin, threads, [&](int64_t ci) {
+    for (int co = 0; co < cout; ++co) {
       const float* src = weight + (int64_t{co} * cin + ci) * k * k;
-      float* dst = flipped.data() + (int64_t{ci} * cout + co) * k * k;
+      float* dst = flipped + (ci * cout + co) * k * k;
       for (int t = 0; t < k * k; ++t) dst[k * k - 1 - t] = src[t];
     }
-  }
-  packed.Pack(transposed, flipped.data());
+  });
+  packed.Pack(transposed, flipped, threads);
   DirectConv(transposed, packed, nullptr, {}, dy, dx, threads);
 }
 
@@ -498,7 +499,7 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
     int64_t tiles_per_task;
   };
   thread_local std::vector<Piece> pieces;
-  thread_local std::vector<float> flipped, ones, zeros;
+  thread_local std::vector<float> flipped_buffer, ones, zeros;
   thread_local PixelMajorActivation dx_pm;
   pieces.resize(int64_t{g.stride} * g.stride);
   int64_t tasks = 0;
@@ -515,20 +516,19 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
       if (units == 0) continue;  // (a map one pixel high or wide)
       // The piece's weights [ci][co][t_h][t_w]: taps kh = last - s t_h, kw likewise.
       const int taps = piece.h.count * piece.w.count;
-      flipped.resize(int64_t{g.cin} * g.cout * taps);
-      for (int ci = 0; ci < g.cin; ++ci) {
+      flipped_buffer.resize(int64_t{g.cin} * g.cout * taps);
+      float* const flipped = flipped_buffer.data();  // (what the workers see)
+      const PhaseTaps h = piece.h, w = piece.w;
+      ParallelFor(g.cin, threads, [&](int64_t ci) {
         for (int co = 0; co < g.cout; ++co) {
-          const float* src = weight + (int64_t{co} * g.cin + ci) * g.k * g.k;
-          float* dst = flipped.data() + (int64_t{ci} * g.cout + co) * taps;
-          for (int th = 0; th < piece.h.count; ++th) {
-            for (int tw = 0; tw < piece.w.count; ++tw) {
-              const int kh = piece.h.last - g.stride * th, kw = piece.w.last - g.stride * tw;
-              *dst++ = src[kh * g.k + kw];
-            }
+          const float* src = weight + (co * g.cin + ci) * g.k * g.k;
+          float* dst = flipped + (ci * g.cout + co) * taps;
+          for (int th = 0; th < h.count; ++th) {
+            for (int tw = 0; tw < w.count; ++tw) *dst++ = src[(h.last - g.stride * th) * g.k + w.last - g.stride * tw];
           }
         }
-      }
-      piece.weights.Pack(g.cin, g.cout, piece.h.count, piece.w.count, flipped.data());
+      });
+      piece.weights.Pack(g.cin, g.cout, h.count, w.count, flipped, threads);
       piece.plan = BalancedTiles(units, kernels.max_tile_units(piece.weights.blocks(), 1));
       // Tasks of about 256k multiply-adds, whatever the thread count.
       const int64_t tile_macs = int64_t{piece.plan.tile_units} * taps * g.cout * g.cin;
@@ -602,7 +602,7 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
     thread_local PackedConvWeights packed;
     // (A parallel region costs more than the copy for all but the largest inputs.)
     ToPixelMajor(x, spec.padding, &padded, x.size() >= (int64_t{1} << 18) ? threads : 1);
-    packed.Pack(spec, weight);
+    packed.Pack(spec, weight, threads);
     DirectConv(spec, packed, bias, epilogue, padded, y, threads);
     return;
   }

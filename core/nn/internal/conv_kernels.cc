@@ -159,7 +159,7 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
 // ---------------------------------------------------------------------------
 // Layouts.
 
-void PixelMajorActivation::Resize(int batch, FeatureShape shape, int pad) {
+void PixelMajorActivation::Resize(int batch, FeatureShape shape, int pad, int threads) {
   assert(batch >= 0 && pad >= 0);
   batch_ = batch;
   shape_ = shape;
@@ -168,7 +168,7 @@ void PixelMajorActivation::Resize(int batch, FeatureShape shape, int pad) {
   if (pad == 0) return;
   const int64_t row = row_stride();
   const int64_t border = pad * pixel_stride();
-  for (int n = 0; n < batch; ++n) {
+  ParallelFor(batch, threads, [&](int64_t n) {
     float* sample = data_.data() + n * sample_stride();
     std::fill(sample, sample + pad * row, 0.0f);
     for (int h = 0; h < shape.h; ++h) {
@@ -177,7 +177,7 @@ void PixelMajorActivation::Resize(int batch, FeatureShape shape, int pad) {
       std::fill(line + row - border, line + row, 0.0f);
     }
     std::fill(sample + (shape.h + pad) * row, sample + sample_stride(), 0.0f);
-  }
+  });
 }
 
 void ToPixelMajor(const Tensor& nchw, int pad, PixelMajorActivation* out) {
@@ -200,7 +200,7 @@ void ToPixelMajor(const Tensor& nchw, int pad, PixelMajorActivation* out) {
 
 void ToPixelMajor(const BatchActivation& x, int pad, PixelMajorActivation* out, int threads) {
   const FeatureShape f = x.shape();
-  out->Resize(x.batch(), f, pad);
+  out->Resize(x.batch(), f, pad, threads);
   const KernelTable& kernels = Kernels();
   ParallelFor(x.batch(), threads, [&](int64_t n) {
     for (int h = 0; h < f.h; ++h) {
@@ -222,30 +222,32 @@ void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out, int thr
   });
 }
 
-void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight) {
+void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight, int threads) {
   assert(spec.kind == LayerKind::kConv2d);
-  Pack(spec.output.c, spec.input.c, spec.kernel, spec.kernel, weight);
+  Pack(spec.output.c, spec.input.c, spec.kernel, spec.kernel, weight, threads);
 }
 
-void PackedConvWeights::Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight) {
+void PackedConvWeights::Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight, int threads) {
   blocks_ = Kernels().blocks_for(cout);
   const int channels = group_channels();
   groups_ = (cout + channels - 1) / channels;
   const int taps = kernel_h * kernel_w;
   group_size_ = int64_t{taps} * cin * channels;
   data_.resize(groups_ * group_size_);
-  // Written in storage order (the reads stride over output channels instead).
-  float* dst = data_.data();
-  for (int g = 0; g < groups_; ++g) {
-    for (int t = 0; t < taps; ++t) {
-      for (int ci = 0; ci < cin; ++ci) {
-        for (int j = 0; j < channels; ++j) {
-          const int co = g * channels + j;
-          *dst++ = co < cout ? weight[(int64_t{co} * cin + ci) * taps + t] : 0.0f;
-        }
+  // Per (group, tap), written in storage order (the reads stride over output channels
+  // instead). (A parallel region costs more than packing a small layer.)
+  float* const packed = data_.data();
+  const int64_t block = int64_t{cin} * channels;
+  ParallelFor(int64_t{groups_} * taps, groups_ * group_size_ >= (int64_t{1} << 15) ? threads : 1, [&](int64_t task) {
+    const int g = static_cast<int>(task / taps), t = static_cast<int>(task % taps);
+    float* dst = packed + task * block;
+    for (int ci = 0; ci < cin; ++ci) {
+      for (int j = 0; j < channels; ++j) {
+        const int co = g * channels + j;
+        *dst++ = co < cout ? weight[(int64_t{co} * cin + ci) * taps + t] : 0.0f;
       }
     }
-  }
+  });
 }
 
 TilePlan BalancedTiles(int64_t units, int max_units) {
@@ -264,7 +266,7 @@ void DirectConv(const LayerSpec& spec, const PackedConvWeights& weights, const f
                 const ConvEpilogue& epilogue, const PixelMajorActivation& x, int out_pad,
                 PixelMajorActivation* y, int threads, const LayerSpec* pool) {
   assert(pool == nullptr || (CanFuseMaxPool(*pool) && pool->input == spec.output));
-  y->Resize(x.batch(), pool ? pool->output : spec.output, out_pad);
+  y->Resize(x.batch(), pool ? pool->output : spec.output, out_pad, threads);
   RunDirectConv(spec, weights, bias, epilogue, x, pool ? 2 : 1, y, nullptr, threads);
 }
 
@@ -281,7 +283,7 @@ void MaxPoolPixelMajor(const LayerSpec& spec, const PixelMajorActivation& x, int
   const int k = spec.kernel, s = spec.stride;
   const FeatureShape out = spec.output;
   const int channels = out.c;
-  y->Resize(x.batch(), out, out_pad);
+  y->Resize(x.batch(), out, out_pad, threads);
   ParallelFor(int64_t{x.batch()} * out.h, threads, [&](int64_t row) {
     const int n = static_cast<int>(row / out.h), oh = static_cast<int>(row % out.h);
     for (int ow = 0; ow < out.w; ++ow) {

@@ -41,8 +41,8 @@ class PixelMajorActivation {
  public:
   static constexpr int64_t kReadSlack = 16;
 
-  // The interior's contents are unspecified afterwards.
-  void Resize(int batch, FeatureShape shape, int pad);
+  // The interior's contents are unspecified afterwards. (`threads` zero the borders.)
+  void Resize(int batch, FeatureShape shape, int pad, int threads = 1);
 
   int batch() const { return batch_; }
   const FeatureShape& shape() const { return shape_; }
@@ -75,9 +75,9 @@ void ToChannelMajor(const PixelMajorActivation& x, BatchActivation* out, int thr
 // zero past cout.
 class PackedConvWeights {
  public:
-  void Pack(const LayerSpec& spec, const float* weight);
+  void Pack(const LayerSpec& spec, const float* weight, int threads = 1);
   // Any kernel of kernel_h x kernel_w taps (the stride-2 input gradient's pieces).
-  void Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight);
+  void Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight, int threads = 1);
 
   bool empty() const { return groups_ == 0; }
   int blocks() const { return blocks_; }
