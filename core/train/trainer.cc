@@ -49,13 +49,20 @@ double LearningRate(const TrainerOptions& options) {
                            std::to_string(LearningRate(options)) + ", or check the model and labels)");
 }
 
+// Whether every value is finite. v - v is 0 for a finite value and NaN for an infinite
+// or NaN one, so one branch-free sum, which the compiler vectorises, tells: this runs
+// after every step, over every trained parameter.
+bool AllFinite(const float* v, int64_t n) {
+  float zero = 0.0f;
+#pragma omp simd reduction(+ : zero)
+  for (int64_t i = 0; i < n; ++i) zero += v[i] - v[i];
+  return zero == 0.0f;
+}
+
 // The name of the first trained parameter holding a non-finite value, or "".
 std::string FirstNonFiniteParameter(const std::vector<nn::TrainedParameter>& parameters) {
   for (const nn::TrainedParameter& p : parameters) {
-    const float* v = p.value->data();
-    for (int64_t i = 0; i < p.value->size(); ++i) {
-      if (!std::isfinite(v[i])) return p.name;
-    }
+    if (!AllFinite(p.value->data(), p.value->size())) return p.name;
   }
   return {};
 }

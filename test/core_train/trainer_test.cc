@@ -122,6 +122,37 @@ TEST(TrainerTest, StopsWhenTheParametersBlowUp) {
   }
 }
 
+// An objective whose loss stays finite while one gradient value of its second batch
+// is infinite: only the check of the parameters after the step can catch it.
+class InfiniteGradientAtSecondBatch : public RandomObjective {
+ public:
+  using RandomObjective::RandomObjective;
+  double Loss(const nn::Tensor& predictions, nn::Tensor* grad) override {
+    const double loss = RandomObjective::Loss(predictions, grad);
+    if (++calls_ == 2) (*grad)[grad->size() - 1] = std::numeric_limits<float>::infinity();
+    return loss;
+  }
+
+ private:
+  int calls_ = 0;
+};
+
+TEST(TrainerTest, StopsNamingTheParameterThatIsNoLongerFinite) {
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
+  InfiniteGradientAtSecondBatch objective(8, 5);
+  TrainerOptions options;
+  options.batch_size = 4;
+  options.progress = false;
+  try {
+    Train(network, objective, options);
+    FAIL() << "a step that makes a parameter NaN must stop the run";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("epoch 1, batch 2 of 2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("is no longer finite"), std::string::npos) << e.what();
+  }
+}
+
 TEST(TrainerTest, RejectsNonFiniteLearningRatesAndBetasBeforeAnyWork) {
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
   network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
