@@ -231,7 +231,7 @@ Tensor NetworkImpl::TrainingForward(const Tensor& images, uint64_t step) {
       x = &kept_[frozen_prefix_end_ - 1];
     }
   } else {
-    ToChannelMajor(images, &input_);
+    ToChannelMajor(images, &input_, threads_);
   }
   int scratch = 0;
   for (size_t s = frozen_prefix_end_; s < steps_.size(); ++s) {

@@ -3,18 +3,19 @@
 #include <algorithm>
 #include <cstring>
 
+#include "core/nn/internal/parallel.h"
+
 namespace nanotune::nn {
 
-void ToChannelMajor(const Tensor& nchw, BatchActivation* out) {
+void ToChannelMajor(const Tensor& nchw, BatchActivation* out, int threads) {
   const Shape s = nchw.shape();
   out->Resize(s.n, {s.c, s.h, s.w});
   const int64_t pixels = int64_t{s.h} * s.w;
-  for (int c = 0; c < s.c; ++c) {
-    for (int n = 0; n < s.n; ++n) {
-      std::memcpy(out->channel(c) + n * pixels, nchw.data() + (int64_t{n} * s.c + c) * pixels,
-                  pixels * sizeof(float));
+  ParallelFor(s.n, threads, [&](int64_t n) {
+    for (int c = 0; c < s.c; ++c) {
+      std::memcpy(out->channel(c) + n * pixels, nchw.data() + (n * s.c + c) * pixels, pixels * sizeof(float));
     }
-  }
+  });
 }
 
 Tensor FromChannelMajor(const BatchActivation& activation) {

@@ -44,7 +44,7 @@ class BatchActivation {
 };
 
 // NCHW tensor [N, C, H, W] <-> channel-major activation.
-void ToChannelMajor(const Tensor& nchw, BatchActivation* out);
+void ToChannelMajor(const Tensor& nchw, BatchActivation* out, int threads = 1);
 Tensor FromChannelMajor(const BatchActivation& activation);
 
 }  // namespace nanotune::nn

@@ -600,8 +600,8 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
     // once the tiles are SIMD; the portable level keeps im2col + Eigen's SSE2 GEMM.
     thread_local PixelMajorActivation padded;
     thread_local PackedConvWeights packed;
-    // (A parallel region costs more than the copy for all but the largest inputs.)
-    ToPixelMajor(x, spec.padding, &padded, x.size() >= (int64_t{1} << 18) ? threads : 1);
+    // (A parallel region costs more than the copy of a small input.)
+    ToPixelMajor(x, spec.padding, &padded, x.size() >= (int64_t{1} << 16) ? threads : 1);
     packed.Pack(spec, weight, threads);
     DirectConv(spec, packed, bias, epilogue, padded, y, threads);
     return;
