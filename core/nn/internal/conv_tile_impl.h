@@ -157,6 +157,24 @@ struct WeightGradTiles {
   }
 };
 
+// The kernels Tiles::Tile<i, j> for 1 <= i <= Rows, 1 <= j <= Cols, as a table looked
+// up at run time (null outside it).
+template <typename Tiles, typename Kernel, int Rows, int Cols>
+struct KernelGrid {
+  template <int I, size_t... J>
+  static constexpr std::array<Kernel, Cols> Row(std::index_sequence<J...>) {
+    return {&Tiles::template Tile<I, static_cast<int>(J) + 1>...};
+  }
+  template <size_t... I>
+  static constexpr std::array<std::array<Kernel, Cols>, Rows> Table(std::index_sequence<I...>) {
+    return {Row<static_cast<int>(I) + 1>(std::make_index_sequence<Cols>())...};
+  }
+  static Kernel At(int i, int j) {
+    static constexpr auto table = Table(std::make_index_sequence<Rows>());
+    return i >= 1 && i <= Rows && j >= 1 && j <= Cols ? table[i - 1][j - 1] : nullptr;
+  }
+};
+
 // The one-input-channel weight gradient (PixelLaneWeightGradArgs): C x T
 // accumulators of 16 pixels each; per 16 pixels, T input loads (the kernel row's taps
 // are shifted copies of one input row) and C output-gradient loads, C * T
@@ -198,21 +216,11 @@ struct PixelLaneWeightGradTiles {
     }
   }
 
-  template <int C, size_t... T>
-  static constexpr std::array<PixelLaneWeightGradKernel, sizeof...(T)> Row(std::index_sequence<T...>) {
-    return {&Tile<C, static_cast<int>(T) + 1>...};
-  }
-  template <size_t... C>
-  static constexpr std::array<std::array<PixelLaneWeightGradKernel, kMaxPixelLaneTaps>, sizeof...(C)> Table(
-      std::index_sequence<C...>) {
-    return {Row<static_cast<int>(C) + 1>(std::make_index_sequence<kMaxPixelLaneTaps>())...};
-  }
   // The kernel for 1 <= channels <= MaxChannels, 1 <= taps <= kMaxPixelLaneTaps.
   template <int MaxChannels>
   static PixelLaneWeightGradKernel For(int channels, int taps) {
-    static constexpr auto table = Table(std::make_index_sequence<MaxChannels>());
-    if (channels < 1 || channels > MaxChannels || taps < 1 || taps > kMaxPixelLaneTaps) return nullptr;
-    return table[channels - 1][taps - 1];
+    return KernelGrid<PixelLaneWeightGradTiles, PixelLaneWeightGradKernel, MaxChannels, kMaxPixelLaneTaps>::At(
+        channels, taps);
   }
 };
 
@@ -259,21 +267,10 @@ struct PixelLaneConvTiles {
     }
   }
 
-  template <int C, size_t... V>
-  static constexpr std::array<PixelLaneConvKernel, sizeof...(V)> Row(std::index_sequence<V...>) {
-    return {&Tile<C, static_cast<int>(V) + 1>...};
-  }
-  template <int MaxVectors, size_t... C>
-  static constexpr std::array<std::array<PixelLaneConvKernel, MaxVectors>, sizeof...(C)> Table(
-      std::index_sequence<C...>) {
-    return {Row<static_cast<int>(C) + 1>(std::make_index_sequence<MaxVectors>())...};
-  }
   // The kernel for 1 <= channels <= MaxChannels, 1 <= vectors <= MaxVectors.
   template <int MaxChannels, int MaxVectors>
   static PixelLaneConvKernel For(int channels, int vectors) {
-    static constexpr auto table = Table<MaxVectors>(std::make_index_sequence<MaxChannels>());
-    if (channels < 1 || channels > MaxChannels || vectors < 1 || vectors > MaxVectors) return nullptr;
-    return table[channels - 1][vectors - 1];
+    return KernelGrid<PixelLaneConvTiles, PixelLaneConvKernel, MaxChannels, MaxVectors>::At(channels, vectors);
   }
 };
 
