@@ -47,6 +47,7 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
       EXPECT_EQ(table->lane_wgrad_kernel != nullptr && table->lane_wgrad_taps >= 1 &&
                     table->lane_wgrad_taps <= kMaxPixelLaneTaps,
                 table->lane_wgrad_channels > 0);
+      EXPECT_EQ(table->lane_conv_kernel != nullptr && table->lane_conv_vectors >= 1, table->lane_conv_channels > 0);
       EXPECT_EQ(table->max_pool_2x2_backward != nullptr, table->pool_vector > 0);
     } else {
       EXPECT_EQ(table, nullptr) << IsaName(isa);
@@ -250,6 +251,48 @@ TEST(IsaKernelsTest, PixelLaneWeightGradientSumsEachLaneInOrderAtEveryLevel) {
                 }
               }
               ASSERT_EQ(out[(c * taps + t) * 16 + lane], sum) << c << "," << t << "," << lane;
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(IsaKernelsTest, PixelLaneConvSumsTheTapsInOrderThenScalesShiftsAndClamps) {
+  // A 3x3 kernel over three split rows; tile outputs channels 100 floats apart.
+  const int k = 3;
+  const std::vector<int64_t> tap_offsets = {0, 90, 1};
+  const std::vector<float> x = Random(3 * 200, 7), weights = Random(4 * k * k, 8);
+  const std::vector<float> scale = Random(4, 9), shift = Random(4, 10);
+  const std::vector<const float*> rows = {x.data(), x.data() + 200, x.data() + 400};
+  const int64_t out_channel = 100;
+  for (const KernelTable* table : Tables()) {
+    if (table->lane_conv_channels == 0) continue;
+    SCOPED_TRACE(IsaName(table->isa));
+    for (bool relu : {false, true}) {
+      for (int channels = 1; channels <= table->lane_conv_channels; ++channels) {
+        for (int vectors = 1; vectors <= table->lane_conv_vectors; ++vectors) {
+          const PixelLaneConvKernel kernel = table->lane_conv_kernel(channels, vectors);
+          ASSERT_NE(kernel, nullptr) << channels << "x" << vectors;
+          std::vector<float> out(4 * out_channel, 42.0f);
+          kernel({rows.data(), tap_offsets.data(), k, weights.data(), scale.data(), shift.data(), relu, out.data(),
+                  out_channel});
+          for (int c = 0; c < 4; ++c) {
+            for (int p = 0; p < out_channel; ++p) {
+              if (c >= channels || p >= 16 * vectors) {
+                ASSERT_EQ(out[c * out_channel + p], 42.0f) << "wrote outside the tile: " << c << "," << p;
+                continue;
+              }
+              float sum = 0.0f;
+              for (int kh = 0; kh < k; ++kh) {
+                for (int kw = 0; kw < k; ++kw) {
+                  sum = std::fma(rows[kh][tap_offsets[kw] + p], weights[(c * k + kh) * k + kw], sum);
+                }
+              }
+              float y = std::fma(sum, scale[c], shift[c]);
+              if (relu) y = std::max(0.0f, y);
+              ASSERT_EQ(out[c * out_channel + p], y) << c << "," << p;
             }
           }
         }
