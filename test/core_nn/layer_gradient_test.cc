@@ -126,7 +126,7 @@ std::vector<LayerCase> Cases() {
   cases.push_back({"conv1x1_s2_p0", Input({3, 5, 7}).Conv2d("c", 2, 1, 2, 0, true).Build()});
   // One input channel and output rows of whole vectors: the pixel-lane weight gradient
   // (even and odd input widths, a channel count no tile size divides).
-  cases.push_back({"conv5x5_s2_p2_cin1_rows_of_32", Input({1, 7, 64}).Conv2d("c", 6, 5, 2, 2, false).Build()});
+  cases.push_back({"conv5x5_s2_p2_cin1_rows_of_16", Input({1, 5, 32}).Conv2d("c", 6, 5, 2, 2, false).Build()});
   cases.push_back({"conv3x3_s2_p1_cin1_odd_width", Input({1, 5, 63}).Conv2d("c", 5, 3, 2, 1, true).Build()});
   cases.push_back({"conv1x1_s1_p0", Input({6, 3, 4}).Conv2d("c", 2, 1, 1, 0, true).Build()});
   cases.push_back({"bn_running", Input({3, 4, 5}).BatchNorm2d("bn").Build()});
