@@ -198,6 +198,24 @@ int InputGradientPadding(const ConvGeometry& g) {
   return g.stride == 1 ? TransposedPadding(g) : StridedInputGradientPadding(g);
 }
 
+// The weights [ci][co][t_h][t_w] of the stride-1 conv of dy that gives the dx pixels
+// of one phase pair, reached by the taps h x w (TapsOfPhase): weight[co][ci][kh][kw]
+// at kh = h.last - s t_h, kw = w.last - s t_w. At stride 1 every tap reaches every
+// pixel: the kernel flipped in space, with its channels swapped.
+void TransposedWeights(const ConvGeometry& g, const float* weight, const PhaseTaps& h, const PhaseTaps& w,
+                       int threads, float* out) {
+  const int taps = h.count * w.count;
+  ParallelFor(g.cin, threads, [&](int64_t ci) {
+    for (int co = 0; co < g.cout; ++co) {
+      const float* src = weight + (co * g.cin + ci) * g.k * g.k;
+      float* dst = out + (ci * g.cout + co) * taps;
+      for (int th = 0; th < h.count; ++th) {
+        for (int tw = 0; tw < w.count; ++tw) *dst++ = src[(h.last - g.stride * th) * g.k + w.last - g.stride * tw];
+      }
+    }
+  });
+}
+
 // Offsets of the output rows' first pixels, for samples [0, batch) of `map` (hout rows
 // per sample, `stride` input rows apart, starting `pad` rows and columns inside the
 // border), from its sample 0's corner at (-pad, -pad).
@@ -336,10 +354,7 @@ void PixelLaneConvForward(const ConvGeometry& g, const float* weight, const floa
   thread_local std::vector<float> scale_buffer, shift_buffer, zero_buffer;
   scale_buffer.resize(g.cout);
   shift_buffer.resize(g.cout);
-  for (int co = 0; co < g.cout; ++co) {
-    scale_buffer[co] = epilogue.scale ? epilogue.scale[co] : 1.0f;
-    shift_buffer[co] = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale_buffer[co] : 0.0f);
-  }
+  FoldEpilogue(epilogue, bias, g.cout, scale_buffer.data(), shift_buffer.data());
   zero_buffer.assign(split_rows.row, 0.0f);  // the rows above and below the map
   // (The workers see the thread_locals through these.)
   const float* const scale = scale_buffer.data();
@@ -456,26 +471,20 @@ void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, co
 // forward's fast kernels, with no col2im and no zeroing of dx.
 void DirectInputGradient(const LayerSpec& spec, const float* weight, const PixelMajorActivation& dy,
                          BatchActivation* dx, int threads) {
-  const int cin = spec.input.c, cout = spec.output.c, k = spec.kernel;
+  const ConvGeometry g = GeometryOf(spec);
   LayerSpec transposed;
   transposed.kind = LayerKind::kConv2d;
   transposed.input = spec.output;
   transposed.output = spec.input;
-  transposed.kernel = k;
-  transposed.padding = TransposedPadding(GeometryOf(spec));
-  assert(spec.stride == 1 && dy.pad() == transposed.padding);
-  thread_local Tensor::Storage flipped_buffer;
+  transposed.kernel = g.k;
+  transposed.padding = TransposedPadding(g);
+  assert(g.stride == 1 && dy.pad() == transposed.padding);
+  thread_local Tensor::Storage flipped;
   thread_local PackedConvWeights packed;
-  flipped_buffer.resize(int64_t{cin} * cout * k * k);
-  float* const flipped = flipped_buffer.data();  // (what the workers see)
-  ParallelFor(cin, threads, [&](int64_t ci) {
-    for (int co = 0; co < cout; ++co) {
-      const float* src = weight + (int64_t{co} * cin + ci) * k * k;
-      float* dst = flipped + (ci * cout + co) * k * k;
-      for (int t = 0; t < k * k; ++t) dst[k * k - 1 - t] = src[t];
-    }
-  });
-  packed.Pack(transposed, flipped, threads);
+  flipped.resize(int64_t{g.cin} * g.cout * g.k * g.k);
+  TransposedWeights(g, weight, TapsOfPhase(0, 1, g.pad, g.k, g.hin), TapsOfPhase(0, 1, g.pad, g.k, g.win), threads,
+                    flipped.data());
+  packed.Pack(transposed, flipped.data(), threads);
   DirectConv(transposed, packed, nullptr, {}, dy, dx, threads);
 }
 
@@ -499,7 +508,7 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
     int64_t tiles_per_task;
   };
   thread_local std::vector<Piece> pieces;
-  thread_local std::vector<float> flipped_buffer, ones, zeros;
+  thread_local std::vector<float> flipped, ones, zeros;
   thread_local PixelMajorActivation dx_pm;
   pieces.resize(int64_t{g.stride} * g.stride);
   int64_t tasks = 0;
@@ -514,21 +523,10 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
       piece.plan = {1, 0};
       piece.tiles_per_task = 1;
       if (units == 0) continue;  // (a map one pixel high or wide)
-      // The piece's weights [ci][co][t_h][t_w]: taps kh = last - s t_h, kw likewise.
       const int taps = piece.h.count * piece.w.count;
-      flipped_buffer.resize(int64_t{g.cin} * g.cout * taps);
-      float* const flipped = flipped_buffer.data();  // (what the workers see)
-      const PhaseTaps h = piece.h, w = piece.w;
-      ParallelFor(g.cin, threads, [&](int64_t ci) {
-        for (int co = 0; co < g.cout; ++co) {
-          const float* src = weight + (co * g.cin + ci) * g.k * g.k;
-          float* dst = flipped + (ci * g.cout + co) * taps;
-          for (int th = 0; th < h.count; ++th) {
-            for (int tw = 0; tw < w.count; ++tw) *dst++ = src[(h.last - g.stride * th) * g.k + w.last - g.stride * tw];
-          }
-        }
-      });
-      piece.weights.Pack(g.cin, g.cout, h.count, w.count, flipped, threads);
+      flipped.resize(int64_t{g.cin} * g.cout * taps);
+      TransposedWeights(g, weight, piece.h, piece.w, threads, flipped.data());
+      piece.weights.Pack(g.cin, g.cout, piece.h.count, piece.w.count, flipped.data(), threads);
       piece.plan = BalancedTiles(units, kernels.max_tile_units(piece.weights.blocks(), 1));
       // Tasks of about 256k multiply-adds, whatever the thread count.
       const int64_t tile_macs = int64_t{piece.plan.tile_units} * taps * g.cout * g.cin;
@@ -558,9 +556,9 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
     const int64_t units = int64_t{batch} * units_per_sample;
     const int tile_units = piece->plan.tile_units;
     const int64_t tile_end = std::min(piece->plan.tiles, (task + 1) * piece->tiles_per_task);
-    const float* in[16];
-    float* out[16];
-    assert(tile_units <= 16);
+    const float* in[kMaxTilePixels];
+    float* out[kMaxTilePixels];
+    assert(tile_units <= kMaxTilePixels);
     for (int64_t t = task * piece->tiles_per_task; t < tile_end; ++t) {
       const int64_t first = t * tile_units;
       const int count = static_cast<int>(std::min<int64_t>(tile_units, units - first));
@@ -587,12 +585,20 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
 
 }  // namespace
 
+void FoldEpilogue(const ConvEpilogue& epilogue, const float* bias, int channels, float* scale, float* shift) {
+  for (int c = 0; c < channels; ++c) {
+    scale[c] = epilogue.scale ? epilogue.scale[c] : 1.0f;
+    shift[c] = (epilogue.shift ? epilogue.shift[c] : 0.0f) + (bias ? bias[c] * scale[c] : 0.0f);
+  }
+}
+
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,
                  const ConvEpilogue& epilogue) {
   const KernelTable& kernels = Kernels();
-  if (UsesPixelLaneConv(kernels, GeometryOf(spec))) {
-    PixelLaneConvForward(GeometryOf(spec), weight, bias, epilogue, x, y, threads);
+  const ConvGeometry g = GeometryOf(spec);
+  if (UsesPixelLaneConv(kernels, g)) {
+    PixelLaneConvForward(g, weight, bias, epilogue, x, y, threads);
     return;
   }
   if (kernels.isa != Isa::kPortable) {
@@ -606,7 +612,6 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
     DirectConv(spec, packed, bias, epilogue, padded, y, threads);
     return;
   }
-  const ConvGeometry g = GeometryOf(spec);
   const int batch = x.batch();
   y->Resize(batch, spec.output);
   const Chunking chunking(batch, g.out_pixels());

@@ -21,6 +21,10 @@ struct ConvEpilogue {
   bool relu = false;
 };
 
+// The per-channel y = scale * conv + shift that `epilogue` and the conv bias (null:
+// none) give together, the bias folded into shift, for channels [0, channels).
+void FoldEpilogue(const ConvEpilogue& epilogue, const float* bias, int channels, float* scale, float* shift);
+
 // y = conv(x) (+ bias) with an optional epilogue. `weight` is [out, in*k*k] row-major.
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,

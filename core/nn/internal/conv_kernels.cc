@@ -13,7 +13,6 @@
 namespace nanotune::nn {
 namespace {
 
-constexpr int kMaxTilePixels = 16;
 constexpr int kMaxBlocks = 4;
 
 // Walks the output units in raster order (sample, row, column): conv output pixels,
@@ -97,10 +96,7 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
   shift_buffer.assign(scale_buffer.size(), 0.0f);
   float* const scale = scale_buffer.data();
   float* const shift = shift_buffer.data();
-  for (int co = 0; co < cout; ++co) {
-    scale[co] = epilogue.scale ? epilogue.scale[co] : 1.0f;
-    shift[co] = (epilogue.shift ? epilogue.shift[co] : 0.0f) + (bias ? bias[co] * scale[co] : 0.0f);
-  }
+  FoldEpilogue(epilogue, bias, cout, scale, shift);
 
   const int max_units = kernels.max_tile_units(blocks, window_pixels);
   assert(max_units * window_pixels <= kMaxTilePixels && blocks <= kMaxBlocks);

@@ -93,6 +93,9 @@ class PackedConvWeights {
   Tensor::Storage data_;
 };
 
+// The most pixels a level's direct-conv tile holds.
+inline constexpr int kMaxTilePixels = 16;
+
 // Tiles of (nearly) equal size over `units` output units, as few as tiles of at most
 // `max_units` allow.
 struct TilePlan {
