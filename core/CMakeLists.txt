@@ -7,7 +7,7 @@ nanotune_add_module(NAME util DIR ${CMAKE_CURRENT_SOURCE_DIR}/util
 nanotune_add_module(NAME nn DIR ${CMAKE_CURRENT_SOURCE_DIR}/nn
   SOURCES finetune_mode.cc model.cc model_spec.cc network.cc onnx_io.cc tensor.cc
           internal/activation.cc internal/batch_norm.cc internal/conv2d.cc
-          internal/conv_kernels.cc internal/linear.cc internal/simple_layers.cc
+          internal/conv_kernels.cc internal/linear.cc internal/pool_rows.cc internal/simple_layers.cc
           internal/kernel_table.cc internal/kernels_avx512.cc internal/kernels_avx2.cc
           internal/kernels_portable.cc
   PUBLIC_DEPS nanotune::util Eigen3::Eigen

@@ -44,8 +44,13 @@ NetworkImpl::NetworkImpl(Model model) : model_(std::move(model)) {
     steps_.push_back({static_cast<int>(i), false});
     if (specs[i].kind == LayerKind::kBatchNorm2d && i + 1 < specs.size() &&
         specs[i + 1].kind == LayerKind::kReLU) {
-      static_cast<BatchNorm2d*>(layers_[i].get())->set_fused_relu(true);
+      auto* bn = static_cast<BatchNorm2d*>(layers_[i].get());
+      bn->set_fused_relu(true);
       ++i;  // the ReLU runs inside the BatchNorm
+      if (i + 1 < specs.size() && bn->CanFuseMaxPool(specs[i + 1])) {
+        bn->set_fused_max_pool(specs[i + 1]);
+        ++i;  // and so does the max-pool
+      }
     }
   }
   ConfigureTraining(config_);
@@ -135,17 +140,18 @@ BatchActivation& NetworkImpl::RunInference(const Tensor& images, size_t end_step
     const LayerSpec& spec = specs[i];
     PixelMajorActivation& pm_out = predict_pixel_major_[s];
     if (spec.kind == LayerKind::kConv2d) {
-      // Fold a following running-statistics batch norm (and its fused ReLU) into the conv...
+      // Fold a following running-statistics batch norm (and its fused ReLU) into the
+      // conv, and a following 2x2 max-pool (which the batch norm may hold).
       ConvEpilogue epilogue;
+      const LayerSpec* pool = nullptr;
       if (s + 1 < end_step && specs[steps_[s + 1].layer].kind == LayerKind::kBatchNorm2d) {
         auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
         bn->RunningAffine(&predict_scale_, &predict_shift_);
         epilogue = {predict_scale_.data(), predict_shift_.data(), bn->fused_relu()};
+        pool = bn->fused_max_pool();
         ++s;
       }
-      // And a following 2x2 max-pool.
-      const LayerSpec* pool = nullptr;
-      if (s + 1 < end_step && CanFuseMaxPool(specs[steps_[s + 1].layer])) {
+      if (pool == nullptr && s + 1 < end_step && CanFuseMaxPool(specs[steps_[s + 1].layer])) {
         pool = &specs[steps_[s + 1].layer];
         ++s;
       }

@@ -43,6 +43,7 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
                   table->affine && table->batch_norm_input_grad && table->scale && table->add)
           << IsaName(isa);
       EXPECT_EQ(table->max_pool_2x2 != nullptr, table->pool_vector > 0);
+      EXPECT_EQ(table->affine_max_pool_2x2 != nullptr, table->pool_vector > 0);
       EXPECT_EQ(table->wgrad_blocks_for != nullptr && table->wgrad_kernel != nullptr, table->wgrad_channels > 0);
       EXPECT_EQ(table->lane_wgrad_kernel != nullptr && table->lane_wgrad_taps >= 1 &&
                     table->lane_wgrad_taps <= kMaxPixelLaneTaps,
@@ -138,6 +139,37 @@ TEST(IsaKernelsTest, MaxPoolRowsTakeTheFirstMaximumAndRouteGradientsBack) {
       const int best = static_cast<int>((codes[o / 16] >> (2 * (o % 16))) & 3);
       const float got[4] = {d0[2 * o], d0[2 * o + 1], d1[2 * o], d1[2 * o + 1]};
       for (int j = 0; j < 4; ++j) ASSERT_EQ(got[j], j == best ? g[o] : 0.0f) << o << " " << j;
+    }
+  }
+}
+
+TEST(IsaKernelsTest, AffineMaxPoolRowsPoolTheNormalisedValuesAndKeepTheInputAtTheMaximum) {
+  for (const KernelTable* k : Tables()) {
+    SCOPED_TRACE(IsaName(k->isa));
+    if (k->pool_vector == 0) continue;  // the portable level pools in pool_rows.cc's loop
+    const int outputs = 2 * k->pool_vector;
+    // Inputs from a small set, so that windows have ties; a negative scale makes the
+    // smallest input the maximum.
+    std::vector<float> r0(2 * outputs), r1(2 * outputs);
+    for (int i = 0; i < 2 * outputs; ++i) {
+      r0[i] = 0.37f * static_cast<float>((i * 7 + 3) % 5) - 0.9f;
+      r1[i] = 0.37f * static_cast<float>((i * 11 + 1) % 5) - 0.9f;
+    }
+    for (const float scale : {1.7f, -0.6f}) {
+      const float shift = 0.25f;
+      std::vector<float> out(outputs), x_at_max(outputs);
+      std::vector<uint32_t> codes(outputs / 16);
+      k->affine_max_pool_2x2(r0.data(), r1.data(), scale, shift, outputs, out.data(), x_at_max.data(), codes.data());
+      for (int o = 0; o < outputs; ++o) {
+        const float x[4] = {r0[2 * o], r0[2 * o + 1], r1[2 * o], r1[2 * o + 1]};
+        float v[4];
+        for (int j = 0; j < 4; ++j) v[j] = std::fma(x[j], scale, shift);
+        int best = 0;
+        for (int j = 1; j < 4; ++j) best = v[j] > v[best] ? j : best;
+        ASSERT_EQ(out[o], v[best]) << scale << " " << o;
+        ASSERT_EQ(x_at_max[o], x[best]) << scale << " " << o;
+        ASSERT_EQ((codes[o / 16] >> (2 * (o % 16))) & 3, static_cast<uint32_t>(best)) << scale << " " << o;
+      }
     }
   }
 }

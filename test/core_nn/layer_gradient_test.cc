@@ -19,6 +19,7 @@ struct LayerCase {
   BatchNormMode bn = BatchNormMode::kRunningStatistics;
   bool fused_relu = false;
   bool dropout = false;
+  bool fused_pool = false;  // batch norm only, with fused_relu: a 2x2 / stride-2 max-pool after the ReLU
 };
 
 class LayerGradientTest : public ::testing::TestWithParam<LayerCase> {};
@@ -29,9 +30,13 @@ void CheckLayer(const LayerCase& test_case) {
   Model model = test_ref::RandomModel(test_case.spec, 11);
   LayerParameters& params = model.layers.back();
   std::unique_ptr<Layer> layer = MakeLayer(spec, spec.HasParameters() || spec.kind == LayerKind::kBatchNorm2d ? &params : nullptr);
+  const LayerSpec pool = test_case.fused_pool
+                             ? ModelSpecBuilder("pool", spec.output).MaxPool2d("p", 2, 2).Build().layers.back()
+                             : LayerSpec{};
   if (spec.kind == LayerKind::kBatchNorm2d) {
     auto* bn = static_cast<BatchNorm2d*>(layer.get());
     bn->set_fused_relu(test_case.fused_relu);
+    if (test_case.fused_pool) bn->set_fused_max_pool(pool);
     bn->set_training_mode(test_case.bn);
   }
   layer->set_backward_needs({.input_grad = true, .weight_grad = spec.WeightCount() > 0,
@@ -59,6 +64,7 @@ void CheckLayer(const LayerCase& test_case) {
     if (test_case.fused_relu) {
       for (auto& v : out.v) v = std::max(0.0, v);
     }
+    if (test_case.fused_pool) out = test_ref::LayerForward(pool, test_ref::DLayer{}, out, false, nullptr);
     return out;
   };
   const DTensor y_ref = reference(dx_ref);
@@ -135,6 +141,12 @@ std::vector<LayerCase> Cases() {
                    BatchNormMode::kRunningStatistics, true});
   cases.push_back({"bn_relu_batch", Input({3, 4, 5}).BatchNorm2d("bn").Build(),
                    BatchNormMode::kBatchStatistics, true});
+  // Batch norm, ReLU and max-pool as one layer (features.1-.3), on rows of 18 windows:
+  // the 16-wide vector path plus a padded remainder.
+  cases.push_back({"bn_relu_pool_running", Input({3, 4, 36}).BatchNorm2d("bn").Build(),
+                   BatchNormMode::kRunningStatistics, true, false, true});
+  cases.push_back({"bn_relu_pool_batch", Input({3, 4, 36}).BatchNorm2d("bn").Build(),
+                   BatchNormMode::kBatchStatistics, true, false, true});
   cases.push_back({"relu", Input({3, 4, 5}).ReLU("r").Build()});
   cases.push_back({"maxpool2_s2", Input({2, 6, 8}).MaxPool2d("p", 2, 2).Build()});
   // Rows of 20 outputs: the 16-wide vector path plus a scalar remainder.

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "core/nn/network.h"
+#include "core/util/cpu_isa.h"
 #include "core/train/pose_loss.h"
 #include "core/train/trainer.h"
 #include "test/core_train/random_objective_util.h"
@@ -75,13 +76,22 @@ struct KeptBudget {
 };
 
 KeptBudget NeededBytes(nn::FineTuneMode mode) {
-  // Conv inputs (for weight gradients), in network order.
-  const double conv_inputs = 1 * 96 * 160 + 32 * 24 * 40 + 32 * 12 * 20 * 2 + 64 * 6 * 10 * 2 + 128 * 3 * 5;
-  // BN inputs = conv outputs (for gamma gradients).
-  const double bn_inputs = 32 * 48 * 80 + 32 * 12 * 20 * 2 + 64 * 6 * 10 * 2 + 128 * 3 * 5 * 2;
+  // Conv inputs (for weight gradients), in network order. Above the portable level the
+  // 3x3 convs keep theirs pixel-major with the 1-pixel zero border that their direct
+  // weight-gradient kernels read (Conv2d in core/nn/internal/conv2d.h).
+  const bool bordered = ActiveIsa() != Isa::kPortable;
+  auto map = [bordered](double c, double h, double w) { return bordered ? c * (h + 2) * (w + 2) : c * h * w; };
+  const double conv_inputs =
+      1 * 96 * 160 + map(32, 24, 40) + 2 * map(32, 12, 20) + 2 * map(64, 6, 10) + map(128, 3, 5);
+  // BN inputs = conv outputs (for gamma gradients). features.1-.3 (BN, ReLU, 2x2
+  // max-pool) pass a gradient to one value per pool window, its maximum, and none to
+  // the other three; under running statistics that is the only BN input the
+  // gradients read, so the first term counts the pool's outputs, not its inputs.
+  const double pool_outputs = 32 * 24 * 40;
+  const double bn_inputs = pool_outputs + 32 * 12 * 20 * 2 + 64 * 6 * 10 * 2 + 128 * 3 * 5 * 2;
   const double fc_input = 1920;
-  const double relu_bits = bn_inputs;             // one bit per ReLU element
-  const double pool_bits = 32 * 24 * 40 * 2;      // 2-bit argmax of each 2x2 window
+  const double relu_bits = bn_inputs;             // one bit per ReLU value the gradient passes
+  const double pool_bits = pool_outputs * 2;      // 2-bit argmax of each 2x2 window
   const double dropout_bits = 1920;
   const double crossing_bits = (relu_bits + pool_bits + dropout_bits) / 8;
   switch (mode) {

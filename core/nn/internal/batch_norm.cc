@@ -11,6 +11,7 @@
 #include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/mask_kernels.h"
 #include "core/nn/internal/parallel.h"
+#include "core/nn/internal/pool_rows.h"
 #include "core/nn/internal/reductions.h"
 
 namespace nanotune::nn {
@@ -30,6 +31,36 @@ void BatchNorm2d::RunningAffine(std::vector<float>* scale, std::vector<float>* s
   }
 }
 
+bool BatchNorm2d::CanFuseMaxPool(const LayerSpec& pool) const {
+  const FeatureShape in = pool.input, out = pool.output;
+  return pool.kind == LayerKind::kMaxPool2d && pool.kernel == 2 && pool.stride == 2 && in == spec_.output &&
+         in.h == 2 * out.h && in.w == 2 * out.w && out.w <= kMaxPoolRow;
+}
+
+void BatchNorm2d::set_fused_max_pool(const LayerSpec& pool) {
+  assert(fused_relu_ && CanFuseMaxPool(pool));
+  pool_ = pool;
+}
+
+void BatchNorm2d::ChannelStatistics(int c, const float* x, int64_t m, bool training) {
+  if (mode_ == BatchNormMode::kRunningStatistics) {
+    mean_[c] = params_->running_mean[c];
+    invstd_[c] = 1.0f / std::sqrt(params_->running_var[c] + kBatchNormEps);
+    return;
+  }
+  // Statistics in double, two passes: accurate, and the order is fixed.
+  const double mean = Sum(x, m) / m;
+  const double sq = SumSquaredDeviations(x, static_cast<float>(mean), m);
+  mean_[c] = static_cast<float>(mean);
+  invstd_[c] = static_cast<float>(1.0 / std::sqrt(sq / m + kBatchNormEps));
+  if (training) {
+    float& rm = params_->running_mean[c];
+    float& rv = params_->running_var[c];
+    rm = (1.0f - kBatchNormMomentum) * rm + kBatchNormMomentum * static_cast<float>(mean);
+    rv = (1.0f - kBatchNormMomentum) * rv + kBatchNormMomentum * static_cast<float>(sq / (m - 1));
+  }
+}
+
 void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
   const int channels = spec_.input.c;
   const int64_t m = x.per_channel();
@@ -38,9 +69,13 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
     throw std::invalid_argument(spec_.name + ": batch statistics need more than one value per channel (batch " +
                                 std::to_string(x.batch()) + ")");
   }
-  y->Resize(x.batch(), x.shape());
   mean_.resize(channels);
   invstd_.resize(channels);
+  if (pool_) {
+    PooledForward(x, y, ctx);
+    return;
+  }
+  y->Resize(x.batch(), x.shape());
   const bool keep_mask = fused_relu_ && ctx.training && needs_.any();
   if (keep_mask) {
     relu_mask_.Resize(channels, m, 1);
@@ -49,31 +84,56 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
   }
   const KernelTable& kernels = Kernels();
   ParallelFor(channels, ctx.threads, [&](int64_t c) {
-    const Eigen::Map<const Eigen::ArrayXf> in(x.channel(c), m);
-    Eigen::Map<Eigen::ArrayXf> out(y->channel(c), m);
-    if (mode_ == BatchNormMode::kBatchStatistics) {
-      // Statistics in double, two passes: accurate, and the order is fixed.
-      const double mean = Sum(in.data(), m) / m;
-      const double sq = SumSquaredDeviations(in.data(), static_cast<float>(mean), m);
-      mean_[c] = static_cast<float>(mean);
-      invstd_[c] = static_cast<float>(1.0 / std::sqrt(sq / m + kBatchNormEps));
-      if (ctx.training) {
-        float& rm = params_->running_mean[c];
-        float& rv = params_->running_var[c];
-        rm = (1.0f - kBatchNormMomentum) * rm + kBatchNormMomentum * static_cast<float>(mean);
-        rv = (1.0f - kBatchNormMomentum) * rv + kBatchNormMomentum * static_cast<float>(sq / (m - 1));
-      }
-    } else {
-      mean_[c] = params_->running_mean[c];
-      invstd_[c] = 1.0f / std::sqrt(params_->running_var[c] + kBatchNormEps);
-    }
+    ChannelStatistics(static_cast<int>(c), x.channel(c), m, ctx.training);
     const float scale = params_->weight[c] * invstd_[c];
     const float shift = params_->bias[c] - mean_[c] * scale;
     // Block by block, so that the mask reads the outputs while they are in cache.
     for (int64_t i = 0; i < m; i += kReductionBlock) {
       const int64_t len = std::min(kReductionBlock, m - i);
-      kernels.affine(in.data() + i, scale, shift, fused_relu_, len, out.data() + i);
-      if (keep_mask) PackPositive(out.data() + i, len, relu_mask_.row(c) + i / 64);
+      kernels.affine(x.channel(c) + i, scale, shift, fused_relu_, len, y->channel(c) + i);
+      if (keep_mask) PackPositive(y->channel(c) + i, len, relu_mask_.row(c) + i / 64);
+    }
+  });
+}
+
+void BatchNorm2d::PooledForward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  const int channels = spec_.input.c;
+  const FeatureShape in = spec_.input, out = pool_->output;
+  y->Resize(x.batch(), out);
+  const int64_t pooled = y->per_channel();
+  const bool keep = ctx.training && needs_.any();
+  const bool keep_x =
+      keep && (needs_.weight_grad || (needs_.input_grad && mode_ == BatchNormMode::kBatchStatistics));
+  if (keep) {
+    relu_mask_.Resize(channels, pooled, 1);
+    argmax_.Resize(channels, pooled, 2);
+  } else {
+    relu_mask_.Clear();
+    argmax_.Clear();
+  }
+  x_at_max_ = BatchActivation();
+  if (keep_x) x_at_max_.Resize(x.batch(), out);
+  const KernelTable& kernels = Kernels();
+  ParallelFor(channels, ctx.threads, [&](int64_t c) {
+    ChannelStatistics(static_cast<int>(c), x.channel(c), x.per_channel(), ctx.training);
+    const float scale = params_->weight[c] * invstd_[c];
+    const float shift = params_->bias[c] - mean_[c] * scale;
+    float* const maxima = y->channel(c);
+    PackedBits::Writer indices(keep ? argmax_.row(c) : nullptr, 2);
+    for (int n = 0; n < x.batch(); ++n) {
+      for (int oh = 0; oh < out.h; ++oh) {
+        const float* r0 = x.channel(c) + n * x.pixels() + int64_t{2 * oh} * in.w;
+        const int64_t o = n * y->pixels() + int64_t{oh} * out.w;
+        AffineMaxPool2x2Row(kernels, r0, r0 + in.w, scale, shift, out.w, maxima + o,
+                            keep_x ? x_at_max_.channel(c) + o : nullptr, keep ? &indices : nullptr);
+      }
+    }
+    if (keep) indices.Flush();
+    // The ReLU of a window's maximum is the maximum of its ReLUs.
+    for (int64_t i = 0; i < pooled; i += kReductionBlock) {
+      const int64_t len = std::min(kReductionBlock, pooled - i);
+      if (keep) PackPositive(maxima + i, len, relu_mask_.row(c) + i / 64);
+      for (int64_t j = i; j < i + len; ++j) maxima[j] = maxima[j] < 0.0f ? 0.0f : maxima[j];
     }
   });
 }
@@ -81,16 +141,22 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
 void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
                            const LayerContext& ctx) {
   const int channels = spec_.input.c;
-  const int64_t m = dy.per_channel();
+  const int64_t m = int64_t{dy.batch()} * spec_.input.h * spec_.input.w;  // values per channel
   const bool batch_stats = mode_ == BatchNormMode::kBatchStatistics;
   const bool input_grad = needs_.input_grad && dx != nullptr;
   const bool need_xhat = needs_.weight_grad || (input_grad && batch_stats);
+  // The upstream gradient g is nonzero only where x_g is x (with a fused pool: at the
+  // windows' maxima).
+  const BatchActivation& x_g = pool_ ? x_at_max_ : x;
   assert(mode_ == training_mode_ && "training forward used other statistics than configured");
-  assert((!need_xhat || x.size() == dy.size()) && "backward needs the forward input");
-  // The masked upstream gradient g goes into dx when there is one, else into scratch.
+  assert((!need_xhat || x_g.size() == dy.size()) && "backward needs the forward input");
+  assert((!input_grad || !batch_stats || x.per_channel() == m) && "backward needs the forward input");
+  // The masked g goes into dx when there is one and no pool, else into scratch.
   BatchActivation scratch;
-  BatchActivation* g_buffer = input_grad ? dx : &scratch;
+  BatchActivation* g_buffer = pool_ ? &pooled_grad_ : input_grad ? dx : &scratch;
   g_buffer->Resize(dy.batch(), dy.shape());
+  if (pool_ && input_grad) dx->Resize(dy.batch(), spec_.input);
+  const int64_t g_count = g_buffer->per_channel();
   if (needs_.weight_grad) weight_grad_.Resize(params_->weight.shape());
   if (needs_.bias_grad) bias_grad_.Resize(params_->bias.shape());
   const KernelTable& kernels = Kernels();
@@ -103,30 +169,42 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
     // sums the reductions of reductions.h would form, added in the same order) and,
     // with running statistics, dx = scale * g while the block is in cache.
     double sum_g = 0.0, sum_g_dev = 0.0;
-    for (int64_t i = 0; i < m; i += kReductionBlock) {
-      const int64_t len = std::min(kReductionBlock, m - i);
+    for (int64_t i = 0; i < g_count; i += kReductionBlock) {
+      const int64_t len = std::min(kReductionBlock, g_count - i);
       if (fused_relu_) {
         ApplyMask(relu_mask_.row(c) + i / 64, dy.channel(c) + i, 1.0f, len, g + i);
       } else {
         std::copy(dy.channel(c) + i, dy.channel(c) + i + len, g + i);
       }
       sum_g += Sum(g + i, len);
-      if (need_xhat) sum_g_dev += SumProductDeviations(g + i, x.channel(c) + i, mean, len);
+      if (need_xhat) sum_g_dev += SumProductDeviations(g + i, x_g.channel(c) + i, mean, len);
       if (input_grad && !batch_stats) kernels.scale(scale, len, g + i);
     }
     const double sum_g_xhat = sum_g_dev * invstd;
     if (needs_.bias_grad) bias_grad_[c] = static_cast<float>(sum_g);
     if (needs_.weight_grad) weight_grad_[c] = static_cast<float>(sum_g_xhat);
-    if (!input_grad || !batch_stats) return;
+    if (!input_grad) return;
+    if (pool_) {
+      const FeatureShape in = spec_.input, out = pool_->output;
+      PackedBits::Reader indices(argmax_.row(c), 2);
+      for (int n = 0; n < dy.batch(); ++n) {
+        for (int oh = 0; oh < out.h; ++oh) {
+          float* r0 = dx->channel(c) + n * dx->pixels() + int64_t{2 * oh} * in.w;
+          MaxPool2x2RowBackward(kernels, &indices, g + n * dy.pixels() + int64_t{oh} * out.w, out.w, r0, r0 + in.w);
+        }
+      }
+    }
+    if (!batch_stats) return;
     const float mean_g = static_cast<float>(sum_g / m);
     const float mean_g_xhat = static_cast<float>(sum_g_xhat / m);
-    kernels.batch_norm_input_grad({x.channel(c), m, mean, invstd, scale, mean_g, mean_g_xhat}, g);
+    kernels.batch_norm_input_grad({x.channel(c), m, mean, invstd, scale, mean_g, mean_g_xhat}, dx->channel(c));
   });
 }
 
 int64_t BatchNorm2d::kept_bytes() const {
   if (!needs_.any()) return 0;
-  return relu_mask_.bytes() + static_cast<int64_t>((mean_.size() + invstd_.size()) * sizeof(float));
+  return relu_mask_.bytes() + argmax_.bytes() + x_at_max_.bytes() +
+         static_cast<int64_t>((mean_.size() + invstd_.size()) * sizeof(float));
 }
 
 }  // namespace nanotune::nn

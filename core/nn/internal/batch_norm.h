@@ -3,8 +3,10 @@
 // with a running-statistics update (momentum 0.1, unbiased running variance,
 // eps 1e-5), or running statistics only. A following ReLU can be fused in
 // (set_fused_relu): the layer then outputs max(0, bn(x)) and keeps the ReLU mask
-// as bits, and Backward takes dL/d(relu output).
+// as bits, and Backward takes dL/d(relu output). So can a 2x2 max-pool after the
+// ReLU (set_fused_max_pool): see there.
 
+#include <optional>
 #include <vector>
 
 #include "core/nn/internal/layer.h"
@@ -23,10 +25,24 @@ class BatchNorm2d : public Layer {
   void set_training_mode(BatchNormMode mode) { training_mode_ = mode; }
   bool fused_relu() const { return fused_relu_; }
 
+  // Whether `pool`, after this layer's fused ReLU, can run inside it: 2x2 windows at
+  // stride 2 that tile this layer's output.
+  bool CanFuseMaxPool(const LayerSpec& pool) const;
+  // Fuses that max-pool (needs fused_relu() and CanFuseMaxPool(pool)): the layer then
+  // outputs the pooled map and Backward takes dL/d(pool output). The gradient of the
+  // normalised values is zero but at each window's argmax, so the layer keeps, per
+  // window, its argmax, whether its maximum is positive, and the input x there: the
+  // parameter gradients need no more, and under running statistics neither does the
+  // input gradient, so the full-size input is not kept. The 48x80 map of the first
+  // block is then written once in the forward (by the conv) and once in the backward.
+  void set_fused_max_pool(const LayerSpec& pool);
+  const LayerSpec* fused_max_pool() const { return pool_ ? &*pool_ : nullptr; }
+
   // x is needed for the gamma gradient, and for any input gradient under batch
   // statistics (the normalisation itself depends on x there).
   bool backward_reads_input() const override {
-    return needs_.weight_grad || (needs_.input_grad && training_mode_ == BatchNormMode::kBatchStatistics);
+    const bool batch_input_grad = needs_.input_grad && training_mode_ == BatchNormMode::kBatchStatistics;
+    return batch_input_grad || (needs_.weight_grad && !pool_);
   }
   void Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) override;
   void Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
@@ -37,12 +53,21 @@ class BatchNorm2d : public Layer {
   void RunningAffine(std::vector<float>* scale, std::vector<float>* shift) const;
 
  private:
+  // Sets mean_[c] and invstd_[c] for the forward's mode (and updates the running
+  // statistics when training on batch statistics).
+  void ChannelStatistics(int c, const float* x, int64_t m, bool training);
+  void PooledForward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx);
+
   bool fused_relu_ = false;
   BatchNormMode training_mode_ = BatchNormMode::kRunningStatistics;
   BatchNormMode mode_ = BatchNormMode::kRunningStatistics;  // of the last forward
   std::vector<float> mean_;    // statistics used by the last forward
   std::vector<float> invstd_;
-  PackedBits relu_mask_;
+  PackedBits relu_mask_;        // per output (pooled, with a fused pool)
+  std::optional<LayerSpec> pool_;  // the fused max-pool
+  PackedBits argmax_;           // with pool_: per window, kh * 2 + kw of its maximum
+  BatchActivation x_at_max_;    // with pool_: per window, the input at its maximum
+  BatchActivation pooled_grad_;  // with pool_: backward scratch, the masked dL/d(pool output)
 };
 
 }  // namespace nanotune::nn

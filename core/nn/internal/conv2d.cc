@@ -234,7 +234,8 @@ void RowOffsets(const PixelMajorActivation& map, int batch, int rows, int stride
 // kernel row's taps contiguously already. Each chunk of samples sums its pixels into
 // its own partial, and the partials are added in chunk order: the same bits with 1
 // or 2 threads.
-void DirectWeightGradient(const ConvGeometry& g, const Chunking& chunking, const BatchActivation& x,
+// `padded`: the pixel-major input with the conv's zero border.
+void DirectWeightGradient(const ConvGeometry& g, const Chunking& chunking, const PixelMajorActivation& padded,
                           const PixelMajorActivation& dy, int threads, float* dw) {
   const KernelTable& kernels = Kernels();
   const int batch = dy.batch();
@@ -251,10 +252,9 @@ void DirectWeightGradient(const ConvGeometry& g, const Chunking& chunking, const
 
   // (Reused across calls. The workers must see them through the pointers below, not
   // as their own thread_locals.)
-  thread_local PixelMajorActivation padded;
+  assert(padded.pad() == g.pad && padded.batch() == batch);
   thread_local std::vector<int64_t> x_row_buffer, dy_row_buffer;
   thread_local Tensor::Storage partial_buffer;
-  ToPixelMajor(x, g.pad, &padded, threads);
   RowOffsets(padded, batch, g.hout, g.stride, g.pad, &x_row_buffer);
   RowOffsets(dy, batch, g.hout, 1, 0, &dy_row_buffer);
   const float* const x_origin = padded.at(0, -g.pad, -g.pad);
@@ -585,16 +585,9 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
 
 }  // namespace
 
-void FoldEpilogue(const ConvEpilogue& epilogue, const float* bias, int channels, float* scale, float* shift) {
-  for (int c = 0; c < channels; ++c) {
-    scale[c] = epilogue.scale ? epilogue.scale[c] : 1.0f;
-    shift[c] = (epilogue.shift ? epilogue.shift[c] : 0.0f) + (bias ? bias[c] * scale[c] : 0.0f);
-  }
-}
-
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,
-                 const ConvEpilogue& epilogue) {
+                 const ConvEpilogue& epilogue, PixelMajorActivation* padded_input) {
   const KernelTable& kernels = Kernels();
   const ConvGeometry g = GeometryOf(spec);
   if (UsesPixelLaneConv(kernels, g)) {
@@ -604,8 +597,9 @@ void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
   if (kernels.isa != Isa::kPortable) {
     // The direct kernels (conv_kernels.h) beat im2col + GEMM at every Frontnet shape
     // once the tiles are SIMD; the portable level keeps im2col + Eigen's SSE2 GEMM.
-    thread_local PixelMajorActivation padded;
+    thread_local PixelMajorActivation scratch;
     thread_local PackedConvWeights packed;
+    PixelMajorActivation& padded = padded_input != nullptr ? *padded_input : scratch;
     // (A parallel region costs more than the copy of a small input.)
     ToPixelMajor(x, spec.padding, &padded, x.size() >= (int64_t{1} << 16) ? threads : 1);
     packed.Pack(spec, weight, threads);
@@ -649,9 +643,19 @@ Conv2d::Conv2d(const LayerSpec& spec, LayerParameters* params) : Layer(spec, par
   assert(spec.kind == LayerKind::kConv2d && params != nullptr);
 }
 
+bool Conv2d::KeepsPaddedInput() const {
+  const KernelTable& kernels = Kernels();
+  const ConvGeometry g = GeometryOf(spec_);
+  // The forward's direct path (ConvForward) and the direct weight gradient.
+  return needs_.weight_grad && kernels.isa != Isa::kPortable && !UsesPixelLaneConv(kernels, g) &&
+         UsesDirectWeightGradient(kernels, g);
+}
+
 void Conv2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  const bool keep = ctx.training && KeepsPaddedInput();
+  if (!keep) padded_input_ = PixelMajorActivation();
   ConvForward(spec_, params_->weight.data(), spec_.has_bias ? params_->bias.data() : nullptr, x, y,
-              ctx.threads);
+              ctx.threads, {}, keep ? &padded_input_ : nullptr);
 }
 
 void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
@@ -667,13 +671,20 @@ void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, Batch
   // What is left for im2col + GEMM (and col2im) below.
   const bool weight_grad = needs_.weight_grad && !direct_weight_grad && !lane_weight_grad;
   const bool input_grad = needs_.input_grad && dx != nullptr && !direct_input_grad;
-  assert((!needs_.weight_grad || x.batch() == batch) && "weight gradient needs the forward input");
+  assert((!needs_.weight_grad || (KeepsPaddedInput() ? padded_input_.batch() : x.batch()) == batch) &&
+         "weight gradient needs the forward input");
   if (direct_weight_grad || direct_input_grad) {
     thread_local PixelMajorActivation dy_pm;
     ToPixelMajor(dy, direct_input_grad ? InputGradientPadding(g) : 0, &dy_pm, ctx.threads);
     if (direct_weight_grad) {
       weight_grad_.Resize(params_->weight.shape());
-      DirectWeightGradient(g, chunking, x, dy_pm, ctx.threads, weight_grad_.data());
+      const PixelMajorActivation* padded = &padded_input_;
+      if (!KeepsPaddedInput()) {
+        thread_local PixelMajorActivation converted;
+        ToPixelMajor(x, g.pad, &converted, ctx.threads);
+        padded = &converted;
+      }
+      DirectWeightGradient(g, chunking, *padded, dy_pm, ctx.threads, weight_grad_.data());
     }
     if (direct_input_grad && g.stride == 1) {
       DirectInputGradient(spec_, params_->weight.data(), dy_pm, dx, ctx.threads);

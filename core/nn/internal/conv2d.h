@@ -9,35 +9,36 @@
 
 #include <vector>
 
+#include "core/nn/internal/conv_kernels.h"
 #include "core/nn/internal/layer.h"
 
 namespace nanotune::nn {
 
-// Per-output-channel affine map and ReLU applied as the GEMM result is written:
-// y = max(0, scale * conv + shift). Used by inference with batch norm folded in.
-struct ConvEpilogue {
-  const float* scale = nullptr;  // null: 1
-  const float* shift = nullptr;  // null: 0 (the conv bias is added separately)
-  bool relu = false;
-};
-
-// The per-channel y = scale * conv + shift that `epilogue` and the conv bias (null:
-// none) give together, the bias folded into shift, for channels [0, channels).
-void FoldEpilogue(const ConvEpilogue& epilogue, const float* bias, int channels, float* scale, float* shift);
-
 // y = conv(x) (+ bias) with an optional epilogue. `weight` is [out, in*k*k] row-major.
+// Where the forward runs the direct kernels on a pixel-major copy of x with the
+// conv's zero border, that copy goes to `padded_input` when it is not null (and is
+// left alone otherwise).
 void ConvForward(const LayerSpec& spec, const float* weight, const float* bias,
                  const BatchActivation& x, BatchActivation* y, int threads,
-                 const ConvEpilogue& epilogue = {});
+                 const ConvEpilogue& epilogue = {}, PixelMajorActivation* padded_input = nullptr);
 
 class Conv2d : public Layer {
  public:
   Conv2d(const LayerSpec& spec, LayerParameters* params);
 
-  bool backward_reads_input() const override { return needs_.weight_grad; }
+  bool backward_reads_input() const override { return needs_.weight_grad && !KeepsPaddedInput(); }
   void Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) override;
   void Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
                 const LayerContext& ctx) override;
+  int64_t kept_bytes() const override { return KeepsPaddedInput() ? padded_input_.bytes() : 0; }
+
+ private:
+  // Whether the training forward keeps the pixel-major, zero-bordered copy of x that
+  // its direct kernels read, for the direct weight gradient (which reads the same
+  // copy), instead of the network keeping x: one layout change of x per step, not two.
+  bool KeepsPaddedInput() const;
+
+  PixelMajorActivation padded_input_;
 };
 
 }  // namespace nanotune::nn

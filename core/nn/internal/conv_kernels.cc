@@ -155,6 +155,13 @@ void RunDirectConv(const LayerSpec& spec, const PackedConvWeights& weights, cons
 // ---------------------------------------------------------------------------
 // Layouts.
 
+void FoldEpilogue(const ConvEpilogue& epilogue, const float* bias, int channels, float* scale, float* shift) {
+  for (int c = 0; c < channels; ++c) {
+    scale[c] = epilogue.scale ? epilogue.scale[c] : 1.0f;
+    shift[c] = (epilogue.shift ? epilogue.shift[c] : 0.0f) + (bias ? bias[c] * scale[c] : 0.0f);
+  }
+}
+
 void PixelMajorActivation::Resize(int batch, FeatureShape shape, int pad, int threads) {
   assert(batch >= 0 && pad >= 0);
   batch_ = batch;

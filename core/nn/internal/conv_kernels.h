@@ -26,11 +26,22 @@
 #include <cstdint>
 
 #include "core/nn/internal/activation.h"
-#include "core/nn/internal/conv2d.h"
 #include "core/nn/model_spec.h"
 #include "core/nn/tensor.h"
 
 namespace nanotune::nn {
+
+// Per-output-channel affine map and ReLU applied as a conv's output is written:
+// y = max(0, scale * conv + shift). Used by inference with batch norm folded in.
+struct ConvEpilogue {
+  const float* scale = nullptr;  // null: 1
+  const float* shift = nullptr;  // null: 0 (the conv bias is added separately)
+  bool relu = false;
+};
+
+// The per-channel y = scale * conv + shift that `epilogue` and the conv bias (null:
+// none) give together, the bias folded into shift, for channels [0, channels).
+void FoldEpilogue(const ConvEpilogue& epilogue, const float* bias, int channels, float* scale, float* shift);
 
 // Feature maps stored pixel-major, (N, H + 2 pad, W + 2 pad, C), with a zero border
 // of `pad` pixels around each map. The border is zero after every Resize; kernels
@@ -50,6 +61,7 @@ class PixelMajorActivation {
   int64_t pixel_stride() const { return shape_.c; }
   int64_t row_stride() const { return int64_t{shape_.w + 2 * pad_} * shape_.c; }
   int64_t sample_stride() const { return row_stride() * (shape_.h + 2 * pad_); }
+  int64_t bytes() const { return static_cast<int64_t>(data_.size() * sizeof(float)); }
 
   // Channel 0 of pixel (h, w) of sample n; h and w may reach into the border (>= -pad).
   float* at(int n, int h, int w) { return data_.data() + offset(n, h, w); }

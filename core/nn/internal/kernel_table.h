@@ -168,6 +168,10 @@ struct KernelTable {
   // output k at bits 2k; the first maximum wins), and its backward. pool_vector 0: none.
   int pool_vector;
   void (*max_pool_2x2)(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes);
+  // The same pool over v = x * scale + shift (one fused multiply-add) of rows of x:
+  // out[k] = window k's largest v (not clamped), x_at_max[k] = the x it came from.
+  void (*affine_max_pool_2x2)(const float* r0, const float* r1, float scale, float shift, int outputs, float* out,
+                              float* x_at_max, uint32_t* codes);
   void (*max_pool_2x2_backward)(const uint32_t* codes, const float* g, int outputs, float* r0, float* r1);
 
   // Eigen's GEMM compiled for this level.

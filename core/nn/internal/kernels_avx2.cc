@@ -188,26 +188,64 @@ void ApplyMask(const uint64_t* mask, const float* in, float scale, int64_t count
   for (; i < count; ++i) out[i] = ((mask[i >> 6] >> (i & 63)) & 1) ? in[i] * scale : 0.0f;
 }
 
-// 8 outputs of a 2x2 / stride-2 max-pool from rows r0 and r1 (16 values each);
-// returns their argmax codes, 2 bits each (kh * 2 + kw), output k at bits 2k.
-inline uint32_t MaxPool2x2x8(const float* r0, const float* r1, float* out) {
-  const __m256 a = Evens(r0), b = Odds(r0), c = Evens(r1), d = Odds(r1);
-  // First maximum wins (PyTorch): a later value is taken only when strictly greater.
-  const __m256 take_b = _mm256_cmp_ps(b, a, _CMP_GT_OQ), take_d = _mm256_cmp_ps(d, c, _CMP_GT_OQ);
-  const __m256 top = _mm256_blendv_ps(a, b, take_b), bottom = _mm256_blendv_ps(c, d, take_d);
-  const __m256 take_bottom = _mm256_cmp_ps(bottom, top, _CMP_GT_OQ);
-  _mm256_storeu_ps(out, _mm256_blendv_ps(top, bottom, take_bottom));
-  const uint32_t bits_b = _mm256_movemask_ps(take_b), bits_d = _mm256_movemask_ps(take_d);
-  const uint32_t bits_bottom = _mm256_movemask_ps(take_bottom);
-  const uint32_t kw = (bits_bottom & bits_d) | (~bits_bottom & bits_b & 0xFF);
-  return _pdep_u32(kw, 0x5555u) | _pdep_u32(bits_bottom, 0xAAAAu);
-}
+// The four values of 8 neighbouring 2x2 / stride-2 windows of rows r0 and r1 (16
+// values each): lane k holds window k's (a b / c d).
+struct Windows8 {
+  __m256 a, b, c, d;
+};
+inline Windows8 LoadWindows8(const float* r0, const float* r1) { return {Evens(r0), Odds(r0), Evens(r1), Odds(r1)}; }
+
+// Which of a window's values is its first maximum (PyTorch: a later value is taken
+// only when strictly greater).
+struct FirstMax8 {
+  __m256 take_b, take_d, take_bottom;
+  explicit FirstMax8(const Windows8& v)
+      : take_b(_mm256_cmp_ps(v.b, v.a, _CMP_GT_OQ)), take_d(_mm256_cmp_ps(v.d, v.c, _CMP_GT_OQ)) {
+    take_bottom = _mm256_cmp_ps(_mm256_blendv_ps(v.c, v.d, take_d), _mm256_blendv_ps(v.a, v.b, take_b), _CMP_GT_OQ);
+  }
+  // The values of `w` at the maxima (w: these windows, or others of the same shape).
+  __m256 Select(const Windows8& w) const {
+    return _mm256_blendv_ps(_mm256_blendv_ps(w.a, w.b, take_b), _mm256_blendv_ps(w.c, w.d, take_d), take_bottom);
+  }
+  // 2 bits each (kh * 2 + kw), output k at bits 2k.
+  uint32_t Codes() const {
+    const uint32_t bits_b = _mm256_movemask_ps(take_b), bits_d = _mm256_movemask_ps(take_d);
+    const uint32_t bits_bottom = _mm256_movemask_ps(take_bottom);
+    const uint32_t kw = (bits_bottom & bits_d) | (~bits_bottom & bits_b & 0xFF);
+    return _pdep_u32(kw, 0x5555u) | _pdep_u32(bits_bottom, 0xAAAAu);
+  }
+};
 
 void MaxPool2x2(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes) {
-  for (int o = 0; o < outputs; o += 16) {
-    const uint32_t first = MaxPool2x2x8(r0 + 2 * o, r1 + 2 * o, out + o);
-    const uint32_t second = MaxPool2x2x8(r0 + 2 * o + 16, r1 + 2 * o + 16, out + o + 8);
-    *codes++ = first | second << 16;
+  for (int o = 0; o < outputs; o += 8) {
+    const Windows8 v = LoadWindows8(r0 + 2 * o, r1 + 2 * o);
+    const FirstMax8 max(v);
+    _mm256_storeu_ps(out + o, max.Select(v));
+    const uint32_t half = max.Codes();
+    if (o % 16 == 0) {
+      *codes = half;
+    } else {
+      *codes++ |= half << 16;
+    }
+  }
+}
+
+void AffineMaxPool2x2(const float* r0, const float* r1, float scale, float shift, int outputs, float* out,
+                      float* x_at_max, uint32_t* codes) {
+  const __m256 s = _mm256_set1_ps(scale), t = _mm256_set1_ps(shift);
+  for (int o = 0; o < outputs; o += 8) {
+    const Windows8 x = LoadWindows8(r0 + 2 * o, r1 + 2 * o);
+    const Windows8 v = {_mm256_fmadd_ps(x.a, s, t), _mm256_fmadd_ps(x.b, s, t), _mm256_fmadd_ps(x.c, s, t),
+                        _mm256_fmadd_ps(x.d, s, t)};
+    const FirstMax8 max(v);
+    _mm256_storeu_ps(out + o, max.Select(v));
+    _mm256_storeu_ps(x_at_max + o, max.Select(x));
+    const uint32_t half = max.Codes();
+    if (o % 16 == 0) {
+      *codes = half;
+    } else {
+      *codes++ |= half << 16;
+    }
   }
 }
 
@@ -250,6 +288,7 @@ constexpr KernelTable MakeTable() {
   table.apply_mask = &ApplyMask;
   table.pool_vector = 16;
   table.max_pool_2x2 = &MaxPool2x2;
+  table.affine_max_pool_2x2 = &AffineMaxPool2x2;
   table.max_pool_2x2_backward = &MaxPool2x2Backward;
   return table;
 }

@@ -161,27 +161,61 @@ void ApplyMask(const uint64_t* mask, const float* in, float scale, int64_t count
   for (; i < count; ++i) out[i] = ((mask[i >> 6] >> (i & 63)) & 1) ? in[i] * scale : 0.0f;
 }
 
-// 16 outputs of a 2x2 / stride-2 max-pool from rows r0 and r1 (32 values each);
-// returns their argmax codes, 2 bits each (kh * 2 + kw), output k at bits 2k.
-inline uint32_t MaxPool2x2x16(const float* r0, const float* r1, float* out) {
+// The four values of 16 neighbouring 2x2 / stride-2 windows of rows r0 and r1 (32
+// values each): lane k holds window k's (a b / c d).
+struct Windows16 {
+  __m512 a, b, c, d;
+};
+inline Windows16 LoadWindows16(const float* r0, const float* r1) {
   const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
   const __m512 r0_lo = _mm512_loadu_ps(r0), r0_hi = _mm512_loadu_ps(r0 + 16);
   const __m512 r1_lo = _mm512_loadu_ps(r1), r1_hi = _mm512_loadu_ps(r1 + 16);
-  const __m512 a = _mm512_permutex2var_ps(r0_lo, even, r0_hi), b = _mm512_permutex2var_ps(r0_lo, odd, r0_hi);
-  const __m512 c = _mm512_permutex2var_ps(r1_lo, even, r1_hi), d = _mm512_permutex2var_ps(r1_lo, odd, r1_hi);
-  // First maximum wins (PyTorch): a later value is taken only when strictly greater.
-  const __mmask16 take_b = _mm512_cmp_ps_mask(b, a, _CMP_GT_OQ);
-  const __mmask16 take_d = _mm512_cmp_ps_mask(d, c, _CMP_GT_OQ);
-  const __m512 top = _mm512_mask_mov_ps(a, take_b, b), bottom = _mm512_mask_mov_ps(c, take_d, d);
-  const __mmask16 take_bottom = _mm512_cmp_ps_mask(bottom, top, _CMP_GT_OQ);
-  _mm512_storeu_ps(out, _mm512_mask_mov_ps(top, take_bottom, bottom));
-  const uint32_t kw = (take_bottom & take_d) | (~take_bottom & take_b & 0xFFFF);
-  return _pdep_u32(kw, 0x55555555u) | _pdep_u32(take_bottom, 0xAAAAAAAAu);
+  return {_mm512_permutex2var_ps(r0_lo, even, r0_hi), _mm512_permutex2var_ps(r0_lo, odd, r0_hi),
+          _mm512_permutex2var_ps(r1_lo, even, r1_hi), _mm512_permutex2var_ps(r1_lo, odd, r1_hi)};
 }
 
+// Which of a window's values is its first maximum (PyTorch: a later value is taken
+// only when strictly greater).
+struct FirstMax16 {
+  __mmask16 take_b, take_d, take_bottom;
+  explicit FirstMax16(const Windows16& v)
+      : take_b(_mm512_cmp_ps_mask(v.b, v.a, _CMP_GT_OQ)), take_d(_mm512_cmp_ps_mask(v.d, v.c, _CMP_GT_OQ)) {
+    take_bottom = _mm512_cmp_ps_mask(_mm512_mask_mov_ps(v.c, take_d, v.d), _mm512_mask_mov_ps(v.a, take_b, v.b),
+                                     _CMP_GT_OQ);
+  }
+  // The values of `w` at the maxima (w: these windows, or others of the same shape).
+  __m512 Select(const Windows16& w) const {
+    return _mm512_mask_mov_ps(_mm512_mask_mov_ps(w.a, take_b, w.b), take_bottom, _mm512_mask_mov_ps(w.c, take_d, w.d));
+  }
+  // 2 bits each (kh * 2 + kw), output k at bits 2k.
+  uint32_t Codes() const {
+    const uint32_t kw = (take_bottom & take_d) | (~take_bottom & take_b & 0xFFFF);
+    return _pdep_u32(kw, 0x55555555u) | _pdep_u32(take_bottom, 0xAAAAAAAAu);
+  }
+};
+
 void MaxPool2x2(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes) {
-  for (int o = 0; o < outputs; o += 16) *codes++ = MaxPool2x2x16(r0 + 2 * o, r1 + 2 * o, out + o);
+  for (int o = 0; o < outputs; o += 16) {
+    const Windows16 v = LoadWindows16(r0 + 2 * o, r1 + 2 * o);
+    const FirstMax16 max(v);
+    _mm512_storeu_ps(out + o, max.Select(v));
+    *codes++ = max.Codes();
+  }
+}
+
+void AffineMaxPool2x2(const float* r0, const float* r1, float scale, float shift, int outputs, float* out,
+                      float* x_at_max, uint32_t* codes) {
+  const __m512 s = _mm512_set1_ps(scale), t = _mm512_set1_ps(shift);
+  for (int o = 0; o < outputs; o += 16) {
+    const Windows16 x = LoadWindows16(r0 + 2 * o, r1 + 2 * o);
+    const Windows16 v = {_mm512_fmadd_ps(x.a, s, t), _mm512_fmadd_ps(x.b, s, t), _mm512_fmadd_ps(x.c, s, t),
+                         _mm512_fmadd_ps(x.d, s, t)};
+    const FirstMax16 max(v);
+    _mm512_storeu_ps(out + o, max.Select(v));
+    _mm512_storeu_ps(x_at_max + o, max.Select(x));
+    *codes++ = max.Codes();
+  }
 }
 
 // Routes 16 gradients to their argmax positions in rows r0 and r1 (32 values each), zero elsewhere.
@@ -225,6 +259,7 @@ constexpr KernelTable MakeTable() {
   table.apply_mask = &ApplyMask;
   table.pool_vector = 16;
   table.max_pool_2x2 = &MaxPool2x2;
+  table.affine_max_pool_2x2 = &AffineMaxPool2x2;
   table.max_pool_2x2_backward = &MaxPool2x2Backward;
   return table;
 }

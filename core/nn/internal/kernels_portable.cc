@@ -85,6 +85,7 @@ constexpr KernelTable MakeTable() {
   table.apply_mask = &ApplyMask;
   table.pool_vector = 0;  // MaxPool2d's scalar loop
   table.max_pool_2x2 = nullptr;
+  table.affine_max_pool_2x2 = nullptr;
   table.max_pool_2x2_backward = nullptr;
   return table;
 }

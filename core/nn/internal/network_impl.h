@@ -51,7 +51,7 @@ class NetworkImpl {
 
   Model model_;
   std::vector<std::unique_ptr<Layer>> layers_;
-  std::vector<Step> steps_;  // execution order; a ReLU fused into its BatchNorm is absent
+  std::vector<Step> steps_;  // execution order; a ReLU and max-pool fused into a BatchNorm are absent
   int threads_ = 1;
   TrainingConfig config_;
   int first_backward_step_ = -1;  // backward runs steps_[last .. first_backward_step_]

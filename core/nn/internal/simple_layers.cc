@@ -7,6 +7,7 @@
 #include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/mask_kernels.h"
 #include "core/nn/internal/parallel.h"
+#include "core/nn/internal/pool_rows.h"
 #include "core/util/mix64.h"
 
 namespace nanotune::nn {
@@ -39,11 +40,6 @@ void ReLU::Backward(const BatchActivation&, const BatchActivation& dy, BatchActi
   });
 }
 
-namespace {
-constexpr int kMaxRow = 512;  // output row width of the 2x2 fast path's index buffer
-
-}  // namespace
-
 void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
   const int k = spec_.kernel, s = spec_.stride;
   const FeatureShape in = spec_.input, out = spec_.output;
@@ -56,56 +52,17 @@ void MaxPool2d::Forward(const BatchActivation& x, BatchActivation* y, const Laye
   } else {
     argmax_.Clear();
   }
-  const bool window2 = k == 2 && s == 2;
+  const bool window2 = k == 2 && s == 2 && out.w <= kMaxPoolRow;
   const KernelTable& kernels = Kernels();
-  // Outputs per row the level's vector kernel takes (a multiple of 16), the rest scalar.
-  const int vector_outputs = kernels.pool_vector > 0 ? out.w / kernels.pool_vector * kernels.pool_vector : 0;
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
     PackedBits::Writer indices(keep ? argmax_.row(c) : nullptr, bits);
-    uint8_t row_indices[kMaxRow];
-    uint32_t codes[kMaxRow / 16];
     for (int n = 0; n < batch; ++n) {
       const float* src = x.channel(c) + n * x.pixels();
       float* dst = y->channel(c) + n * y->pixels();
-      if (window2 && out.w <= kMaxRow) {
-        // The common 2x2 / stride 2 window, branch-free so the compiler vectorises it.
+      if (window2) {
         for (int oh = 0; oh < out.h; ++oh) {
           const float* r0 = src + int64_t{2 * oh} * in.w;
-          const float* r1 = r0 + in.w;
-          float* o = dst + int64_t{oh} * out.w;
-          int ow = vector_outputs;
-          if (vector_outputs > 0) {
-            kernels.max_pool_2x2(r0, r1, vector_outputs, o, codes);
-            if (keep) {
-              for (int q = 0; q < vector_outputs / 16; ++q) indices.PutMany(codes[q], 16);
-            }
-          }
-          const int vector_end = ow;
-          const int tail = out.w - vector_end;
-          if (tail > 0 && kernels.pool_vector == 16) {
-            // The row's last outputs through the vector kernel too, on 16-output rows
-            // padded with -inf (which never wins): the same values and codes, without
-            // the scalar loop and its one-at-a-time index writes.
-            constexpr float kLowest = -std::numeric_limits<float>::infinity();
-            alignas(64) float t0[32], t1[32], t_out[16];
-            std::fill(std::copy(r0 + 2 * vector_end, r0 + 2 * out.w, t0), t0 + 32, kLowest);
-            std::fill(std::copy(r1 + 2 * vector_end, r1 + 2 * out.w, t1), t1 + 32, kLowest);
-            uint32_t tail_codes;
-            kernels.max_pool_2x2(t0, t1, 16, t_out, &tail_codes);
-            std::copy(t_out, t_out + tail, o + vector_end);
-            if (keep) indices.PutMany(tail_codes & ((uint64_t{1} << (2 * tail)) - 1), tail);
-            continue;
-          }
-          for (; ow < out.w; ++ow) {
-            const float a = r0[2 * ow], b = r0[2 * ow + 1], cc = r1[2 * ow], d = r1[2 * ow + 1];
-            const float top = b > a ? b : a, bottom = d > cc ? d : cc;
-            const uint8_t top_index = b > a ? 1 : 0, bottom_index = d > cc ? 3 : 2;
-            o[ow] = bottom > top ? bottom : top;  // first maximum wins, as in PyTorch
-            row_indices[ow] = bottom > top ? bottom_index : top_index;
-          }
-          if (keep) {
-            for (int k = vector_end; k < out.w; ++k) indices.Put(row_indices[k]);
-          }
+          MaxPool2x2Row(kernels, r0, r0 + in.w, out.w, dst + int64_t{oh} * out.w, keep ? &indices : nullptr);
         }
         continue;
       }
@@ -143,46 +100,17 @@ void MaxPool2d::Backward(const BatchActivation&, const BatchActivation& dy, Batc
   const bool tiles = k == s && in.h == out.h * s && in.w == out.w * s;
   if (!tiles) dx->SetZero();
   const int bits = argmax_.bits();
-  const bool window2 = tiles && k == 2 && out.w <= kMaxRow;
+  const bool window2 = tiles && k == 2 && out.w <= kMaxPoolRow;
   const KernelTable& kernels = Kernels();
-  const int vector_outputs = kernels.pool_vector > 0 ? out.w / kernels.pool_vector * kernels.pool_vector : 0;
   ParallelFor(in.c, ctx.threads, [&](int64_t c) {
     PackedBits::Reader indices(argmax_.row(c), bits);
-    uint8_t row_indices[kMaxRow];
-    uint32_t codes[kMaxRow / 16];
     for (int n = 0; n < batch; ++n) {
       const float* g = dy.channel(c) + n * dy.pixels();
       float* dst = dx->channel(c) + n * dx->pixels();
       if (window2) {
         for (int oh = 0; oh < out.h; ++oh) {
-          const float* go = g + int64_t{oh} * out.w;
           float* r0 = dst + int64_t{2 * oh} * in.w;
-          float* r1 = r0 + in.w;
-          int ow = vector_outputs;
-          if (vector_outputs > 0) {
-            for (int q = 0; q < vector_outputs / 16; ++q) codes[q] = static_cast<uint32_t>(indices.NextMany(16));
-            kernels.max_pool_2x2_backward(codes, go, vector_outputs, r0, r1);
-          }
-          const int tail = out.w - ow;
-          if (tail > 0 && kernels.pool_vector == 16) {
-            // The row's last outputs through the vector kernel, on padded 16-output rows.
-            alignas(64) float t0[32], t1[32], t_g[16] = {};
-            std::copy(go + ow, go + out.w, t_g);
-            const uint32_t tail_codes = static_cast<uint32_t>(indices.NextMany(tail));
-            kernels.max_pool_2x2_backward(&tail_codes, t_g, 16, t0, t1);
-            std::copy(t0, t0 + 2 * tail, r0 + 2 * ow);
-            std::copy(t1, t1 + 2 * tail, r1 + 2 * ow);
-            continue;
-          }
-          for (int k = ow; k < out.w; ++k) row_indices[k] = static_cast<uint8_t>(indices.Next());
-          for (; ow < out.w; ++ow) {
-            const int index = row_indices[ow];
-            const float value = go[ow];
-            r0[2 * ow] = index == 0 ? value : 0.0f;
-            r0[2 * ow + 1] = index == 1 ? value : 0.0f;
-            r1[2 * ow] = index == 2 ? value : 0.0f;
-            r1[2 * ow + 1] = index == 3 ? value : 0.0f;
-          }
+          MaxPool2x2RowBackward(kernels, &indices, g + int64_t{oh} * out.w, out.w, r0, r0 + in.w);
         }
         continue;
       }
