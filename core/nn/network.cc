@@ -241,10 +241,22 @@ Tensor NetworkImpl::TrainingForward(const Tensor& images, uint64_t step) {
   }
   int scratch = 0;
   for (size_t s = frozen_prefix_end_; s < steps_.size(); ++s) {
-    BatchActivation* y = steps_[s].keep_output ? &kept_[s] : &scratch_[scratch];
-    if (!steps_[s].keep_output) scratch = 1 - scratch;
-    layers_[steps_[s].layer]->Forward(*x, y, ctx);
+    const bool by_sample = RunsBySample(s);
+    const size_t out_step = by_sample ? s + 1 : s;  // whose output this writes
+    BatchActivation* y = steps_[out_step].keep_output ? &kept_[out_step] : &scratch_[scratch];
+    if (!steps_[out_step].keep_output) scratch = 1 - scratch;
+    if (by_sample) {
+      auto* conv = static_cast<Conv2d*>(layers_[steps_[s].layer].get());
+      auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s + 1].layer].get());
+      bn->BeginForwardBySample(x->batch(), y, ctx);
+      conv->ForwardBySample(*x, ctx, [&](int n, const float* out, int64_t channel_stride) {
+        bn->ForwardSample(n, out, channel_stride, y);
+      });
+    } else {
+      layers_[steps_[s].layer]->Forward(*x, y, ctx);
+    }
     x = y;
+    s = out_step;
   }
   if (!keep_input_) input_ = BatchActivation();
   const int outputs = static_cast<int>(x->shape().count());
@@ -271,9 +283,23 @@ void NetworkImpl::Backward(const Tensor& output_grad) {
     for (int o = 0; o < out_shape.c; ++o) dy->data()[int64_t{o} * batch_ + n] = output_grad.at(n, o, 0, 0);
   }
   static const BatchActivation kNone;
+  auto input_of = [&](int s) -> const BatchActivation& {
+    return s == 0 ? input_ : (steps_[s - 1].keep_output ? kept_[s - 1] : kNone);
+  };
   for (int s = static_cast<int>(steps_.size()) - 1; s >= first_backward_step_; --s) {
+    if (s - 1 >= first_backward_step_ && RunsBySample(s - 1)) {
+      // The batch norm hands its input gradient to the conv in front sample by sample;
+      // that conv has no input gradient to pass on.
+      auto* conv = static_cast<Conv2d*>(layers_[steps_[s - 1].layer].get());
+      auto* bn = static_cast<BatchNorm2d*>(layers_[steps_[s].layer].get());
+      bn->BackwardBySample(*dy, ctx);
+      conv->BackwardBySample(input_of(s - 1), batch_, [&](int n, float* out, int64_t channel_stride) {
+        bn->InputGradientSample(n, out, channel_stride);
+      }, ctx);
+      break;
+    }
     Layer& layer = *layers_[steps_[s].layer];
-    const BatchActivation& x = s == 0 ? input_ : (steps_[s - 1].keep_output ? kept_[s - 1] : kNone);
+    const BatchActivation& x = input_of(s);
     BatchActivation* dx = layer.backward_needs().input_grad ? (dy == &grad_[0] ? &grad_[1] : &grad_[0])
                                                             : nullptr;
     layer.Backward(x, *dy, dx, ctx);
@@ -296,6 +322,15 @@ std::vector<TrainedParameter> NetworkImpl::TrainedParameters() {
     }
   }
   return result;
+}
+
+bool NetworkImpl::RunsBySample(size_t s) const {
+  if (s + 1 >= steps_.size() || steps_[s].keep_output) return false;
+  const LayerSpec& first = model_.spec.layers[steps_[s].layer];
+  const LayerSpec& second = model_.spec.layers[steps_[s + 1].layer];
+  return first.kind == LayerKind::kConv2d && second.kind == LayerKind::kBatchNorm2d &&
+         static_cast<const Conv2d&>(*layers_[steps_[s].layer]).RunsBySample() &&
+         static_cast<const BatchNorm2d&>(*layers_[steps_[s + 1].layer]).TakesSamples(config_.batch_norm);
 }
 
 double NetworkImpl::KeptBytesPerFrame() const {

@@ -96,66 +96,128 @@ void BatchNorm2d::Forward(const BatchActivation& x, BatchActivation* y, const La
   });
 }
 
-void BatchNorm2d::PooledForward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+bool BatchNorm2d::TakesSamples(BatchNormMode mode) const {
+  // Sample n's codes and ReLU bits then start on a word of their channel's rows.
+  return pool_ && mode == BatchNormMode::kRunningStatistics && pool_->output.h * pool_->output.w % 64 == 0;
+}
+
+void BatchNorm2d::PreparePooledForward(int batch, BatchActivation* y, const LayerContext& ctx) {
   const int channels = spec_.input.c;
-  const FeatureShape in = spec_.input, out = pool_->output;
-  y->Resize(x.batch(), out);
-  const int64_t pooled = y->per_channel();
-  const bool keep = ctx.training && needs_.any();
-  const bool keep_x =
-      keep && (needs_.weight_grad || (needs_.input_grad && mode_ == BatchNormMode::kBatchStatistics));
-  if (keep) {
-    relu_mask_.Resize(channels, pooled, 1);
-    argmax_.Resize(channels, pooled, 2);
+  y->Resize(batch, pool_->output);
+  keep_codes_ = ctx.training && needs_.any();
+  keep_x_ = keep_codes_ && (needs_.weight_grad || (needs_.input_grad && mode_ == BatchNormMode::kBatchStatistics));
+  if (keep_codes_) {
+    relu_mask_.Resize(channels, y->per_channel(), 1);
+    argmax_.Resize(channels, y->per_channel(), 2);
   } else {
     relu_mask_.Clear();
     argmax_.Clear();
   }
   x_at_max_ = BatchActivation();
-  if (keep_x) x_at_max_.Resize(x.batch(), out);
+  if (keep_x_) x_at_max_.Resize(batch, pool_->output);
+}
+
+void BatchNorm2d::PoolSample(int c, int n, const float* x, BatchActivation* y, PackedBits::Writer* indices) {
+  const FeatureShape in = spec_.input, out = pool_->output;
+  const float scale = params_->weight[c] * invstd_[c];
+  const float shift = params_->bias[c] - mean_[c] * scale;
   const KernelTable& kernels = Kernels();
-  ParallelFor(channels, ctx.threads, [&](int64_t c) {
+  for (int oh = 0; oh < out.h; ++oh) {
+    const float* r0 = x + int64_t{2 * oh} * in.w;
+    const int64_t o = n * y->pixels() + int64_t{oh} * out.w;
+    AffineMaxPool2x2Row(kernels, r0, r0 + in.w, scale, shift, out.w, y->channel(c) + o,
+                        keep_x_ ? x_at_max_.channel(c) + o : nullptr, keep_codes_ ? indices : nullptr);
+  }
+}
+
+void BatchNorm2d::ClampMaxima(int c, int64_t begin, int64_t count, BatchActivation* y) {
+  // The ReLU of a window's maximum is the maximum of its ReLUs.
+  float* const maxima = y->channel(c);
+  for (int64_t i = begin; i < begin + count; i += kReductionBlock) {
+    const int64_t len = std::min(kReductionBlock, begin + count - i);
+    if (keep_codes_) PackPositive(maxima + i, len, relu_mask_.row(c) + i / 64);
+    for (int64_t j = i; j < i + len; ++j) maxima[j] = maxima[j] < 0.0f ? 0.0f : maxima[j];
+  }
+}
+
+void BatchNorm2d::PooledForward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx) {
+  PreparePooledForward(x.batch(), y, ctx);
+  ParallelFor(spec_.input.c, ctx.threads, [&](int64_t c) {
     ChannelStatistics(static_cast<int>(c), x.channel(c), x.per_channel(), ctx.training);
-    const float scale = params_->weight[c] * invstd_[c];
-    const float shift = params_->bias[c] - mean_[c] * scale;
-    float* const maxima = y->channel(c);
-    PackedBits::Writer indices(keep ? argmax_.row(c) : nullptr, 2);
-    for (int n = 0; n < x.batch(); ++n) {
-      for (int oh = 0; oh < out.h; ++oh) {
-        const float* r0 = x.channel(c) + n * x.pixels() + int64_t{2 * oh} * in.w;
-        const int64_t o = n * y->pixels() + int64_t{oh} * out.w;
-        AffineMaxPool2x2Row(kernels, r0, r0 + in.w, scale, shift, out.w, maxima + o,
-                            keep_x ? x_at_max_.channel(c) + o : nullptr, keep ? &indices : nullptr);
-      }
-    }
-    if (keep) indices.Flush();
-    // The ReLU of a window's maximum is the maximum of its ReLUs.
-    for (int64_t i = 0; i < pooled; i += kReductionBlock) {
-      const int64_t len = std::min(kReductionBlock, pooled - i);
-      if (keep) PackPositive(maxima + i, len, relu_mask_.row(c) + i / 64);
-      for (int64_t j = i; j < i + len; ++j) maxima[j] = maxima[j] < 0.0f ? 0.0f : maxima[j];
-    }
+    PackedBits::Writer indices(keep_codes_ ? argmax_.row(c) : nullptr, 2);
+    for (int n = 0; n < x.batch(); ++n) PoolSample(static_cast<int>(c), n, x.channel(c) + n * x.pixels(), y, &indices);
+    if (keep_codes_) indices.Flush();
+    ClampMaxima(static_cast<int>(c), 0, y->per_channel(), y);
   });
+}
+
+void BatchNorm2d::BeginForwardBySample(int batch, BatchActivation* y, const LayerContext& ctx) {
+  assert(TakesSamples(ctx.batch_norm));
+  mode_ = ctx.batch_norm;
+  mean_.resize(spec_.input.c);
+  invstd_.resize(spec_.input.c);
+  for (int c = 0; c < spec_.input.c; ++c) ChannelStatistics(c, nullptr, 0, ctx.training);
+  PreparePooledForward(batch, y, ctx);
+}
+
+void BatchNorm2d::ForwardSample(int n, const float* x, int64_t channel_stride, BatchActivation* y) {
+  const int64_t pooled = y->pixels();
+  for (int c = 0; c < spec_.input.c; ++c) {
+    PackedBits::Writer indices(keep_codes_ ? argmax_.row(c) + n * pooled * 2 / 64 : nullptr, 2);
+    PoolSample(c, n, x + c * channel_stride, y, &indices);
+    ClampMaxima(c, n * pooled, pooled, y);
+  }
 }
 
 void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
                            const LayerContext& ctx) {
+  GradientsAndSums(x, dy, dx, ctx, false);
+}
+
+void BatchNorm2d::BackwardBySample(const BatchActivation& dy, const LayerContext& ctx) {
+  static const BatchActivation kNone;
+  GradientsAndSums(kNone, dy, nullptr, ctx, true);
+}
+
+void BatchNorm2d::InputGradientSample(int n, float* dx, int64_t channel_stride) const {
+  const FeatureShape out = pool_->output;
+  const int64_t pooled = int64_t{out.h} * out.w;
+  for (int c = 0; c < spec_.input.c; ++c) {
+    PackedBits::Reader indices(argmax_.row(c) + n * pooled * 2 / 64, 2);
+    ScatterSample(&indices, pooled_grad_.channel(c) + n * pooled, dx + c * channel_stride);
+  }
+}
+
+void BatchNorm2d::ScatterSample(PackedBits::Reader* indices, const float* g, float* dx) const {
+  const FeatureShape in = spec_.input, out = pool_->output;
+  const KernelTable& kernels = Kernels();
+  for (int oh = 0; oh < out.h; ++oh) {
+    float* r0 = dx + int64_t{2 * oh} * in.w;
+    MaxPool2x2RowBackward(kernels, indices, g + int64_t{oh} * out.w, out.w, r0, r0 + in.w);
+  }
+}
+
+void BatchNorm2d::GradientsAndSums(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
+                                   const LayerContext& ctx, bool by_sample) {
   const int channels = spec_.input.c;
   const int64_t m = int64_t{dy.batch()} * spec_.input.h * spec_.input.w;  // values per channel
   const bool batch_stats = mode_ == BatchNormMode::kBatchStatistics;
-  const bool input_grad = needs_.input_grad && dx != nullptr;
+  // by_sample: the input gradient goes out later, sample by sample (InputGradientSample).
+  const bool input_grad = needs_.input_grad && (dx != nullptr || by_sample);
   const bool need_xhat = needs_.weight_grad || (input_grad && batch_stats);
   // The upstream gradient g is nonzero only where x_g is x (with a fused pool: at the
   // windows' maxima).
   const BatchActivation& x_g = pool_ ? x_at_max_ : x;
   assert(mode_ == training_mode_ && "training forward used other statistics than configured");
+  assert((!by_sample || TakesSamples(mode_)) && "sample by sample needs a fused pool and running statistics");
   assert((!need_xhat || x_g.size() == dy.size()) && "backward needs the forward input");
   assert((!input_grad || !batch_stats || x.per_channel() == m) && "backward needs the forward input");
   // The masked g goes into dx when there is one and no pool, else into scratch.
   BatchActivation scratch;
   BatchActivation* g_buffer = pool_ ? &pooled_grad_ : input_grad ? dx : &scratch;
   g_buffer->Resize(dy.batch(), dy.shape());
-  if (pool_ && input_grad) dx->Resize(dy.batch(), spec_.input);
+  const bool write_dx = input_grad && !by_sample;
+  if (pool_ && write_dx) dx->Resize(dy.batch(), spec_.input);
   const int64_t g_count = g_buffer->per_channel();
   if (needs_.weight_grad) weight_grad_.Resize(params_->weight.shape());
   if (needs_.bias_grad) bias_grad_.Resize(params_->bias.shape());
@@ -183,15 +245,11 @@ void BatchNorm2d::Backward(const BatchActivation& x, const BatchActivation& dy, 
     const double sum_g_xhat = sum_g_dev * invstd;
     if (needs_.bias_grad) bias_grad_[c] = static_cast<float>(sum_g);
     if (needs_.weight_grad) weight_grad_[c] = static_cast<float>(sum_g_xhat);
-    if (!input_grad) return;
+    if (!write_dx) return;
     if (pool_) {
-      const FeatureShape in = spec_.input, out = pool_->output;
       PackedBits::Reader indices(argmax_.row(c), 2);
       for (int n = 0; n < dy.batch(); ++n) {
-        for (int oh = 0; oh < out.h; ++oh) {
-          float* r0 = dx->channel(c) + n * dx->pixels() + int64_t{2 * oh} * in.w;
-          MaxPool2x2RowBackward(kernels, &indices, g + n * dy.pixels() + int64_t{oh} * out.w, out.w, r0, r0 + in.w);
-        }
+        ScatterSample(&indices, g + n * dy.pixels(), dx->channel(c) + n * dx->pixels());
       }
     }
     if (!batch_stats) return;

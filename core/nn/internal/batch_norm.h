@@ -38,6 +38,21 @@ class BatchNorm2d : public Layer {
   void set_fused_max_pool(const LayerSpec& pool);
   const LayerSpec* fused_max_pool() const { return pool_ ? &*pool_ : nullptr; }
 
+  // With a fused pool under running statistics (and windows per sample that fill
+  // whole 64-bit words of the kept codes), the training forward can take its input
+  // and the backward hand out its input gradient sample by sample, so that the conv in
+  // front passes them while they are in cache (Conv2d::ForwardBySample): the network's
+  // largest map then never goes through memory. Same results as Forward and Backward.
+  bool TakesSamples(BatchNormMode mode) const;
+  // Forward: Begin once, then ForwardSample for each sample n (from any thread; x is
+  // sample n's input, channel c at x + c * channel_stride).
+  void BeginForwardBySample(int batch, BatchActivation* y, const LayerContext& ctx);
+  void ForwardSample(int n, const float* x, int64_t channel_stride, BatchActivation* y);
+  // Backward: the parameter gradients, then InputGradientSample for each sample n
+  // (from any thread).
+  void BackwardBySample(const BatchActivation& dy, const LayerContext& ctx);
+  void InputGradientSample(int n, float* dx, int64_t channel_stride) const;
+
   // x is needed for the gamma gradient, and for any input gradient under batch
   // statistics (the normalisation itself depends on x there).
   bool backward_reads_input() const override {
@@ -57,6 +72,18 @@ class BatchNorm2d : public Layer {
   // statistics when training on batch statistics).
   void ChannelStatistics(int c, const float* x, int64_t m, bool training);
   void PooledForward(const BatchActivation& x, BatchActivation* y, const LayerContext& ctx);
+  // With pool_: sizes y and what the forward keeps for `batch` samples.
+  void PreparePooledForward(int batch, BatchActivation* y, const LayerContext& ctx);
+  // Sample n of channel c (x: its map) -> the window maxima of the normalised values
+  // in y (not yet clamped), the input there and the codes.
+  void PoolSample(int c, int n, const float* x, BatchActivation* y, PackedBits::Writer* indices);
+  // The ReLU of channel c's maxima [begin, begin + count), and their positive bits.
+  void ClampMaxima(int c, int64_t begin, int64_t count, BatchActivation* y);
+  // One sample of one channel: g (pooled) to the windows' maxima of dx, zero elsewhere.
+  void ScatterSample(PackedBits::Reader* indices, const float* g, float* dx) const;
+  // Backward; by_sample: the input gradient stays in pooled_grad_ for InputGradientSample.
+  void GradientsAndSums(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
+                        const LayerContext& ctx, bool by_sample);
 
   bool fused_relu_ = false;
   BatchNormMode training_mode_ = BatchNormMode::kRunningStatistics;
@@ -65,6 +92,8 @@ class BatchNorm2d : public Layer {
   std::vector<float> invstd_;
   PackedBits relu_mask_;        // per output (pooled, with a fused pool)
   std::optional<LayerSpec> pool_;  // the fused max-pool
+  bool keep_codes_ = false;     // with pool_: the last forward kept argmax_ and relu_mask_
+  bool keep_x_ = false;         // and x_at_max_
   PackedBits argmax_;           // with pool_: per window, kh * 2 + kw of its maximum
   BatchActivation x_at_max_;    // with pool_: per window, the input at its maximum
   BatchActivation pooled_grad_;  // with pool_: backward scratch, the masked dL/d(pool output)

@@ -123,6 +123,9 @@ struct Chunking {
   }
 };
 
+// The backward's chunks of samples: GEMMs of about 512 columns, at least 4 chunks.
+Chunking BackwardChunking(const ConvGeometry& g, int batch) { return Chunking(batch, g.out_pixels(), 512, 4); }
+
 // One scratch buffer per thread, grown on demand and reused across calls.
 Tensor::Storage& ThreadScratch(int slot, int64_t size) {
   thread_local Tensor::Storage buffers[2];
@@ -344,12 +347,14 @@ bool UsesPixelLaneConv(const KernelTable& kernels, const ConvGeometry& g) {
 // pixels in the lanes: no pixel-major copy of x and no transpose of y, which the
 // direct tiles need. Each output is summed over (kh, kw) in order, as in the direct
 // tiles, whatever the thread count.
+// With `consume`, each sample's output goes to a per-thread buffer and then to
+// consume, instead of into y.
 void PixelLaneConvForward(const ConvGeometry& g, const float* weight, const float* bias,
                           const ConvEpilogue& epilogue, const BatchActivation& x, BatchActivation* y,
-                          int threads) {
+                          int threads, const SampleConsumer* consume = nullptr) {
   const KernelTable& kernels = Kernels();
   const int batch = x.batch();
-  y->Resize(batch, {g.cout, g.hout, g.wout});
+  if (consume == nullptr) y->Resize(batch, {g.cout, g.hout, g.wout});
   const SplitRows split_rows(g);
   thread_local std::vector<float> scale_buffer, shift_buffer, zero_buffer;
   scale_buffer.resize(g.cout);
@@ -364,6 +369,8 @@ void PixelLaneConvForward(const ConvGeometry& g, const float* weight, const floa
   ParallelFor(batch, threads, [&](int64_t n) {
     float* split = ThreadScratch(0, g.hin * split_rows.row).data();
     split_rows.Split(g, x.data() + n * g.in_pixels(), split);
+    float* const out = consume ? ThreadScratch(1, g.cout * g.out_pixels()).data() : y->data() + n * g.out_pixels();
+    const int64_t channel_stride = consume ? g.out_pixels() : y->per_channel();
     const float* rows[16];
     assert(g.k <= 16);
     for (int oh = 0; oh < g.hout; ++oh) {
@@ -378,11 +385,12 @@ void PixelLaneConvForward(const ConvGeometry& g, const float* weight, const floa
           const PixelLaneConvKernel kernel = kernels.lane_conv_kernel(channels, count);
           assert(kernel != nullptr);
           kernel({rows, split_rows.tap_offsets.data(), g.k, weight + int64_t{co} * g.k * g.k, scale + co,
-                  shift + co, epilogue.relu, y->channel(co) + n * g.out_pixels() + int64_t{oh} * g.wout + 16 * v0,
-                  y->per_channel()});
+                  shift + co, epilogue.relu, out + co * channel_stride + int64_t{oh} * g.wout + 16 * v0,
+                  channel_stride});
         }
       }
     }
+    if (consume) (*consume)(static_cast<int>(n), out, channel_stride);
   });
 }
 
@@ -392,10 +400,13 @@ void PixelLaneConvForward(const ConvGeometry& g, const float* weight, const floa
 // chunk of samples sums its pixels into its own 16-lane partials; the partials are
 // added in chunk order and then lane by lane: the same bits with 1 or 2 threads.
 constexpr int kMaxLaneTile = 4 * kMaxPixelLaneTaps * 16;  // floats of the largest level's tile
+// With `produce`, each chunk's dy is written by produce into a per-thread buffer
+// first (dy is then not read).
 void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, const BatchActivation& x,
-                             const BatchActivation& dy, int threads, float* dw) {
+                             const BatchActivation& dy, int threads, float* dw,
+                             const SampleProducer* produce = nullptr) {
   const KernelTable& kernels = Kernels();
-  const int batch = dy.batch();
+  const int batch = x.batch();
   const SplitRows split_rows(g);
   const int64_t lanes_per_channel = int64_t{g.k} * g.k * 16;
   const int64_t partial_size = g.cout * lanes_per_channel;
@@ -405,10 +416,18 @@ void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, co
   }
   float* const partial = partial_buffer.data();  // [chunk][co][kh][kw][16]
   const int64_t* const offsets = split_rows.tap_offsets.data();
-  const int64_t dy_channel = dy.per_channel();
   ParallelFor(chunking.chunks, threads, [&](int64_t chunk) {
     const int n0 = chunking.begin(chunk), n1 = chunking.end(chunk, batch);
     const int samples = n1 - n0;
+    // dy of the chunk's samples, channels dy_channel apart.
+    const float* dy_chunk = dy.data() + n0 * g.out_pixels();
+    int64_t dy_channel = dy.per_channel();
+    if (produce != nullptr) {
+      dy_channel = int64_t{samples} * g.out_pixels();
+      float* buffer = ThreadScratch(1, g.cout * dy_channel).data();
+      for (int n = n0; n < n1; ++n) (*produce)(n, buffer + (n - n0) * g.out_pixels(), dy_channel);
+      dy_chunk = buffer;
+    }
     // The chunk's input rows, split: row (n - n0) * hin + ih.
     float* split = ThreadScratch(0, samples * g.hin * split_rows.row).data();
     for (int n = n0; n < n1; ++n) {
@@ -425,7 +444,7 @@ void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, co
           const int ih = g.stride * oh - g.pad + kh;
           if (ih < 0 || ih >= g.hin) continue;
           x_rows.push_back(split + (int64_t{n - n0} * g.hin + ih) * split_rows.row);
-          dy_rows.push_back(dy.data() + n * g.out_pixels() + int64_t{oh} * g.wout);
+          dy_rows.push_back(dy_chunk + (n - n0) * g.out_pixels() + int64_t{oh} * g.wout);
         }
       }
       for (int co = 0; co < g.cout; co += kernels.lane_wgrad_channels) {
@@ -658,11 +677,34 @@ void Conv2d::Forward(const BatchActivation& x, BatchActivation* y, const LayerCo
               ctx.threads, {}, keep ? &padded_input_ : nullptr);
 }
 
+bool Conv2d::RunsBySample() const {
+  const KernelTable& kernels = Kernels();
+  const ConvGeometry g = GeometryOf(spec_);
+  return UsesPixelLaneConv(kernels, g) && !needs_.input_grad && !(needs_.bias_grad && spec_.has_bias) &&
+         (!needs_.weight_grad || UsesPixelLaneWeightGradient(kernels, g));
+}
+
+void Conv2d::ForwardBySample(const BatchActivation& x, const LayerContext& ctx, const SampleConsumer& consume) {
+  assert(RunsBySample());
+  PixelLaneConvForward(GeometryOf(spec_), params_->weight.data(), spec_.has_bias ? params_->bias.data() : nullptr, {},
+                       x, nullptr, ctx.threads, &consume);
+}
+
+void Conv2d::BackwardBySample(const BatchActivation& x, int batch, const SampleProducer& produce,
+                              const LayerContext& ctx) {
+  assert(RunsBySample() && x.batch() == batch);
+  if (!needs_.weight_grad) return;
+  const ConvGeometry g = GeometryOf(spec_);
+  static const BatchActivation kNone;
+  weight_grad_.Resize(params_->weight.shape());
+  PixelLaneWeightGradient(g, BackwardChunking(g, batch), x, kNone, ctx.threads, weight_grad_.data(), &produce);
+}
+
 void Conv2d::Backward(const BatchActivation& x, const BatchActivation& dy, BatchActivation* dx,
                       const LayerContext& ctx) {
   const ConvGeometry g = GeometryOf(spec_);
   const int batch = dy.batch();
-  const Chunking chunking(batch, g.out_pixels(), 512, 4);
+  const Chunking chunking = BackwardChunking(g, batch);
   const int64_t dy_channel = dy.per_channel();
   const KernelTable& kernels = Kernels();
   const bool direct_weight_grad = needs_.weight_grad && UsesDirectWeightGradient(kernels, g);

@@ -48,6 +48,10 @@ class NetworkImpl {
   // the result lives in the inference buffers until the next call.
   BatchActivation& RunInference(const Tensor& images, size_t end_step);
   LayerContext Context(bool training, uint64_t step) const;
+  // Whether step s (a conv) hands its output to step s + 1 (a batch norm with a fused
+  // pool) sample by sample in the training forward, and takes its output gradient
+  // back so in the backward: the 48x80 map of features.0 then never goes to memory.
+  bool RunsBySample(size_t s) const;
 
   Model model_;
   std::vector<std::unique_ptr<Layer>> layers_;
