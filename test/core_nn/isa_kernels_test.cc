@@ -44,6 +44,7 @@ TEST(IsaKernelsTest, EveryLevelUpToTheDetectedOneHasItsTable) {
           << IsaName(isa);
       EXPECT_EQ(table->max_pool_2x2 != nullptr, table->pool_vector > 0);
       EXPECT_EQ(table->affine_max_pool_2x2 != nullptr, table->pool_vector > 0);
+      EXPECT_EQ(table->affine_max_pool_2x2 != nullptr, table->pool_vector > 0);
       EXPECT_EQ(table->wgrad_blocks_for != nullptr && table->wgrad_kernel != nullptr, table->wgrad_channels > 0);
       EXPECT_EQ(table->lane_wgrad_kernel != nullptr && table->lane_wgrad_taps >= 1 &&
                     table->lane_wgrad_taps <= kMaxPixelLaneTaps,
@@ -111,34 +112,50 @@ TEST(IsaKernelsTest, ReluMasksMatchComparisonsBitForBit) {
   }
 }
 
+// Rows of whole code words and rows that end inside one, in buffers of exactly the
+// row's values (the sanitized run catches a read or write past them).
+constexpr int kPoolRowLengths[] = {7, 32, 40};
+
+uint32_t CodeAt(const std::vector<uint32_t>& codes, int o) { return (codes[o / 16] >> (2 * (o % 16))) & 3; }
+
+// Codes past a row's last output are zero.
+void ExpectNoCodesPastTheRow(const std::vector<uint32_t>& codes, int outputs) {
+  if (outputs % 16 != 0) {
+    EXPECT_EQ(codes.back() >> (2 * (outputs % 16)), 0u) << "codes past the row";
+  }
+}
+
 TEST(IsaKernelsTest, MaxPoolRowsTakeTheFirstMaximumAndRouteGradientsBack) {
   for (const KernelTable* k : Tables()) {
     SCOPED_TRACE(IsaName(k->isa));
-    if (k->pool_vector == 0) continue;  // the portable level pools in MaxPool2d's loop
-    const int outputs = 2 * k->pool_vector;
-    // Values from a small set, so that windows have ties (the first maximum wins).
-    std::vector<float> r0(2 * outputs), r1(2 * outputs);
-    for (int i = 0; i < 2 * outputs; ++i) {
-      r0[i] = static_cast<float>((i * 7 + 3) % 5) - 2.0f;
-      r1[i] = static_cast<float>((i * 11 + 1) % 5) - 2.0f;
-    }
-    std::vector<float> out(outputs);
-    std::vector<uint32_t> codes(outputs / 16);
-    k->max_pool_2x2(r0.data(), r1.data(), outputs, out.data(), codes.data());
-    for (int o = 0; o < outputs; ++o) {
-      const float window[4] = {r0[2 * o], r0[2 * o + 1], r1[2 * o], r1[2 * o + 1]};
-      int best = 0;
-      for (int j = 1; j < 4; ++j) best = window[j] > window[best] ? j : best;
-      ASSERT_EQ(out[o], window[best]) << o;
-      ASSERT_EQ((codes[o / 16] >> (2 * (o % 16))) & 3, static_cast<uint32_t>(best)) << o;
-    }
-    const std::vector<float> g = Random(outputs, 3);
-    std::vector<float> d0(2 * outputs, 9.0f), d1(2 * outputs, 9.0f);
-    k->max_pool_2x2_backward(codes.data(), g.data(), outputs, d0.data(), d1.data());
-    for (int o = 0; o < outputs; ++o) {
-      const int best = static_cast<int>((codes[o / 16] >> (2 * (o % 16))) & 3);
-      const float got[4] = {d0[2 * o], d0[2 * o + 1], d1[2 * o], d1[2 * o + 1]};
-      for (int j = 0; j < 4; ++j) ASSERT_EQ(got[j], j == best ? g[o] : 0.0f) << o << " " << j;
+    if (k->pool_vector == 0) continue;  // the portable level pools in pool_rows.cc's loops
+    for (const int outputs : kPoolRowLengths) {
+      SCOPED_TRACE(outputs);
+      // Values from a small set, so that windows have ties (the first maximum wins).
+      std::vector<float> r0(2 * outputs), r1(2 * outputs);
+      for (int i = 0; i < 2 * outputs; ++i) {
+        r0[i] = static_cast<float>((i * 7 + 3) % 5) - 2.0f;
+        r1[i] = static_cast<float>((i * 11 + 1) % 5) - 2.0f;
+      }
+      std::vector<float> out(outputs);
+      std::vector<uint32_t> codes((outputs + 15) / 16);
+      k->max_pool_2x2(r0.data(), r1.data(), outputs, out.data(), codes.data());
+      for (int o = 0; o < outputs; ++o) {
+        const float window[4] = {r0[2 * o], r0[2 * o + 1], r1[2 * o], r1[2 * o + 1]};
+        int best = 0;
+        for (int j = 1; j < 4; ++j) best = window[j] > window[best] ? j : best;
+        ASSERT_EQ(out[o], window[best]) << o;
+        ASSERT_EQ(CodeAt(codes, o), static_cast<uint32_t>(best)) << o;
+      }
+      ExpectNoCodesPastTheRow(codes, outputs);
+      const std::vector<float> g = Random(outputs, 3);
+      std::vector<float> d0(2 * outputs, 9.0f), d1(2 * outputs, 9.0f);
+      k->max_pool_2x2_backward(codes.data(), g.data(), outputs, d0.data(), d1.data());
+      for (int o = 0; o < outputs; ++o) {
+        const int best = static_cast<int>(CodeAt(codes, o));
+        const float got[4] = {d0[2 * o], d0[2 * o + 1], d1[2 * o], d1[2 * o + 1]};
+        for (int j = 0; j < 4; ++j) ASSERT_EQ(got[j], j == best ? g[o] : 0.0f) << o << " " << j;
+      }
     }
   }
 }
@@ -146,29 +163,33 @@ TEST(IsaKernelsTest, MaxPoolRowsTakeTheFirstMaximumAndRouteGradientsBack) {
 TEST(IsaKernelsTest, AffineMaxPoolRowsPoolTheNormalisedValuesAndKeepTheInputAtTheMaximum) {
   for (const KernelTable* k : Tables()) {
     SCOPED_TRACE(IsaName(k->isa));
-    if (k->pool_vector == 0) continue;  // the portable level pools in pool_rows.cc's loop
-    const int outputs = 2 * k->pool_vector;
-    // Inputs from a small set, so that windows have ties; a negative scale makes the
-    // smallest input the maximum.
-    std::vector<float> r0(2 * outputs), r1(2 * outputs);
-    for (int i = 0; i < 2 * outputs; ++i) {
-      r0[i] = 0.37f * static_cast<float>((i * 7 + 3) % 5) - 0.9f;
-      r1[i] = 0.37f * static_cast<float>((i * 11 + 1) % 5) - 0.9f;
-    }
-    for (const float scale : {1.7f, -0.6f}) {
-      const float shift = 0.25f;
-      std::vector<float> out(outputs), x_at_max(outputs);
-      std::vector<uint32_t> codes(outputs / 16);
-      k->affine_max_pool_2x2(r0.data(), r1.data(), scale, shift, outputs, out.data(), x_at_max.data(), codes.data());
-      for (int o = 0; o < outputs; ++o) {
-        const float x[4] = {r0[2 * o], r0[2 * o + 1], r1[2 * o], r1[2 * o + 1]};
-        float v[4];
-        for (int j = 0; j < 4; ++j) v[j] = std::fma(x[j], scale, shift);
-        int best = 0;
-        for (int j = 1; j < 4; ++j) best = v[j] > v[best] ? j : best;
-        ASSERT_EQ(out[o], v[best]) << scale << " " << o;
-        ASSERT_EQ(x_at_max[o], x[best]) << scale << " " << o;
-        ASSERT_EQ((codes[o / 16] >> (2 * (o % 16))) & 3, static_cast<uint32_t>(best)) << scale << " " << o;
+    if (k->pool_vector == 0) continue;  // the portable level pools in pool_rows.cc's loops
+    for (const int outputs : kPoolRowLengths) {
+      SCOPED_TRACE(outputs);
+      // Inputs from a small set, so that windows have ties; a negative scale makes the
+      // smallest input the maximum.
+      std::vector<float> r0(2 * outputs), r1(2 * outputs);
+      for (int i = 0; i < 2 * outputs; ++i) {
+        r0[i] = 0.37f * static_cast<float>((i * 7 + 3) % 5) - 0.9f;
+        r1[i] = 0.37f * static_cast<float>((i * 11 + 1) % 5) - 0.9f;
+      }
+      for (const float scale : {1.7f, -0.6f}) {
+        const float shift = 0.25f;
+        std::vector<float> out(outputs), x_at_max(outputs);
+        std::vector<uint32_t> codes((outputs + 15) / 16);
+        k->affine_max_pool_2x2(r0.data(), r1.data(), scale, shift, outputs, out.data(), x_at_max.data(),
+                               codes.data());
+        for (int o = 0; o < outputs; ++o) {
+          const float x[4] = {r0[2 * o], r0[2 * o + 1], r1[2 * o], r1[2 * o + 1]};
+          float v[4];
+          for (int j = 0; j < 4; ++j) v[j] = std::fma(x[j], scale, shift);
+          int best = 0;
+          for (int j = 1; j < 4; ++j) best = v[j] > v[best] ? j : best;
+          ASSERT_EQ(out[o], v[best]) << scale << " " << o;
+          ASSERT_EQ(x_at_max[o], x[best]) << scale << " " << o;
+          ASSERT_EQ(CodeAt(codes, o), static_cast<uint32_t>(best)) << scale << " " << o;
+        }
+        ExpectNoCodesPastTheRow(codes, outputs);
       }
     }
   }

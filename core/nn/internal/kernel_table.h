@@ -163,9 +163,10 @@ struct KernelTable {
   void (*pack_positive)(const float* values, int64_t count, uint64_t* mask);
   void (*apply_mask)(const uint64_t* mask, const float* in, float scale, int64_t count, float* out);
 
-  // 2x2 / stride-2 max-pool of `outputs` (a multiple of pool_vector) outputs from input
-  // rows r0 and r1, writing per 16 outputs one word of 2-bit argmax codes (kh * 2 + kw,
-  // output k at bits 2k; the first maximum wins), and its backward. pool_vector 0: none.
+  // 2x2 / stride-2 max-pool of `outputs` outputs (any count) from input rows r0 and r1,
+  // writing per 16 outputs one word of 2-bit argmax codes (kh * 2 + kw, output k at
+  // bits 2k, zero past the row's last output; the first maximum wins), and its
+  // backward. pool_vector: outputs per code word (16), or 0 where the level has none.
   int pool_vector;
   void (*max_pool_2x2)(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes);
   // The same pool over v = x * scale + shift (one fused multiply-add) of rows of x:

@@ -10,6 +10,7 @@
 #include <immintrin.h>
 
 #include <cstdint>
+#include <cstring>
 
 #include "core/nn/internal/conv_tile_impl.h"
 #include "core/nn/internal/kernel_table.h"
@@ -216,37 +217,56 @@ struct FirstMax8 {
   }
 };
 
+// 8 windows of rows r0 and r1 at a time, each group of 16 outputs giving one word of
+// codes. A row's last outputs (outputs % 16) run on zero-padded copies of their values,
+// whose extra windows are dropped.
+template <typename Group>
+void ForEachGroupOf16(const float* r0, const float* r1, int outputs, const Group& group) {
+  const int whole = outputs / 16 * 16;
+  for (int o = 0; o < whole; o += 16) group(r0 + 2 * o, r1 + 2 * o, o, 16);
+  if (whole == outputs) return;
+  alignas(32) float t0[32] = {}, t1[32] = {};
+  std::memcpy(t0, r0 + 2 * whole, sizeof(float) * 2 * (outputs - whole));
+  std::memcpy(t1, r1 + 2 * whole, sizeof(float) * 2 * (outputs - whole));
+  group(t0, t1, whole, outputs - whole);
+}
+
+inline uint32_t LowCodes(uint32_t codes, int count) { return count == 16 ? codes : codes & ((1u << (2 * count)) - 1); }
+
 void MaxPool2x2(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes) {
-  for (int o = 0; o < outputs; o += 8) {
-    const Windows8 v = LoadWindows8(r0 + 2 * o, r1 + 2 * o);
-    const FirstMax8 max(v);
-    _mm256_storeu_ps(out + o, max.Select(v));
-    const uint32_t half = max.Codes();
-    if (o % 16 == 0) {
-      *codes = half;
-    } else {
-      *codes++ |= half << 16;
+  ForEachGroupOf16(r0, r1, outputs, [&](const float* g0, const float* g1, int o, int count) {
+    alignas(32) float maxima[16];
+    uint32_t word = 0;
+    for (int half = 0; half < 2; ++half) {
+      const Windows8 v = LoadWindows8(g0 + 16 * half, g1 + 16 * half);
+      const FirstMax8 max(v);
+      _mm256_store_ps(maxima + 8 * half, max.Select(v));
+      word |= max.Codes() << (16 * half);
     }
-  }
+    std::memcpy(out + o, maxima, sizeof(float) * count);
+    codes[o / 16] = LowCodes(word, count);
+  });
 }
 
 void AffineMaxPool2x2(const float* r0, const float* r1, float scale, float shift, int outputs, float* out,
                       float* x_at_max, uint32_t* codes) {
   const __m256 s = _mm256_set1_ps(scale), t = _mm256_set1_ps(shift);
-  for (int o = 0; o < outputs; o += 8) {
-    const Windows8 x = LoadWindows8(r0 + 2 * o, r1 + 2 * o);
-    const Windows8 v = {_mm256_fmadd_ps(x.a, s, t), _mm256_fmadd_ps(x.b, s, t), _mm256_fmadd_ps(x.c, s, t),
-                        _mm256_fmadd_ps(x.d, s, t)};
-    const FirstMax8 max(v);
-    _mm256_storeu_ps(out + o, max.Select(v));
-    _mm256_storeu_ps(x_at_max + o, max.Select(x));
-    const uint32_t half = max.Codes();
-    if (o % 16 == 0) {
-      *codes = half;
-    } else {
-      *codes++ |= half << 16;
+  ForEachGroupOf16(r0, r1, outputs, [&](const float* g0, const float* g1, int o, int count) {
+    alignas(32) float maxima[16], inputs[16];
+    uint32_t word = 0;
+    for (int half = 0; half < 2; ++half) {
+      const Windows8 x = LoadWindows8(g0 + 16 * half, g1 + 16 * half);
+      const Windows8 v = {_mm256_fmadd_ps(x.a, s, t), _mm256_fmadd_ps(x.b, s, t), _mm256_fmadd_ps(x.c, s, t),
+                          _mm256_fmadd_ps(x.d, s, t)};
+      const FirstMax8 max(v);
+      _mm256_store_ps(maxima + 8 * half, max.Select(v));
+      _mm256_store_ps(inputs + 8 * half, max.Select(x));
+      word |= max.Codes() << (16 * half);
     }
-  }
+    std::memcpy(out + o, maxima, sizeof(float) * count);
+    std::memcpy(x_at_max + o, inputs, sizeof(float) * count);
+    codes[o / 16] = LowCodes(word, count);
+  });
 }
 
 // Routes 8 gradients (codes as MaxPool2x2x8's) to their argmax positions in rows
@@ -263,10 +283,20 @@ inline void MaxPool2x2x8Backward(uint32_t codes, const float* g, float* r0, floa
 }
 
 void MaxPool2x2Backward(const uint32_t* codes, const float* g, int outputs, float* r0, float* r1) {
-  for (int o = 0; o < outputs; o += 16, ++codes) {
+  const int whole = outputs / 16 * 16;
+  for (int o = 0; o < whole; o += 16, ++codes) {
     MaxPool2x2x8Backward(*codes & 0xFFFF, g + o, r0 + 2 * o, r1 + 2 * o);
     MaxPool2x2x8Backward(*codes >> 16, g + o + 8, r0 + 2 * o + 16, r1 + 2 * o + 16);
   }
+  if (whole == outputs) return;
+  // The last outputs through zero-padded copies.
+  const int count = outputs - whole;
+  alignas(32) float t_g[16] = {}, t0[32], t1[32];
+  std::memcpy(t_g, g + whole, sizeof(float) * count);
+  MaxPool2x2x8Backward(*codes & 0xFFFF, t_g, t0, t1);
+  MaxPool2x2x8Backward(*codes >> 16, t_g + 8, t0 + 16, t1 + 16);
+  std::memcpy(r0 + 2 * whole, t0, sizeof(float) * 2 * count);
+  std::memcpy(r1 + 2 * whole, t1, sizeof(float) * 2 * count);
 }
 
 constexpr KernelTable MakeTable() {

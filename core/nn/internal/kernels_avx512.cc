@@ -161,16 +161,26 @@ void ApplyMask(const uint64_t* mask, const float* in, float scale, int64_t count
   for (; i < count; ++i) out[i] = ((mask[i >> 6] >> (i & 63)) & 1) ? in[i] * scale : 0.0f;
 }
 
-// The four values of 16 neighbouring 2x2 / stride-2 windows of rows r0 and r1 (32
-// values each): lane k holds window k's (a b / c d).
+// Masks of the first `count` lanes (count <= 16), and of the values of rows r0/r1 that
+// `count` windows read, in two vectors of 16.
+inline __mmask16 FirstLanes(int count) { return static_cast<__mmask16>((1u << count) - 1); }
+struct RowMasks {
+  __mmask16 lo, hi;
+  explicit RowMasks(int windows)
+      : lo(FirstLanes(windows >= 8 ? 16 : 2 * windows)), hi(FirstLanes(windows > 8 ? 2 * windows - 16 : 0)) {}
+};
+
+// The four values of `count` (<= 16) neighbouring 2x2 / stride-2 windows of rows r0 and
+// r1: lane k holds window k's (a b / c d); lanes past count are zero.
 struct Windows16 {
   __m512 a, b, c, d;
 };
-inline Windows16 LoadWindows16(const float* r0, const float* r1) {
+inline Windows16 LoadWindows16(const float* r0, const float* r1, int count) {
   const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
-  const __m512 r0_lo = _mm512_loadu_ps(r0), r0_hi = _mm512_loadu_ps(r0 + 16);
-  const __m512 r1_lo = _mm512_loadu_ps(r1), r1_hi = _mm512_loadu_ps(r1 + 16);
+  const RowMasks m(count);
+  const __m512 r0_lo = _mm512_maskz_loadu_ps(m.lo, r0), r0_hi = _mm512_maskz_loadu_ps(m.hi, r0 + 16);
+  const __m512 r1_lo = _mm512_maskz_loadu_ps(m.lo, r1), r1_hi = _mm512_maskz_loadu_ps(m.hi, r1 + 16);
   return {_mm512_permutex2var_ps(r0_lo, even, r0_hi), _mm512_permutex2var_ps(r0_lo, odd, r0_hi),
           _mm512_permutex2var_ps(r1_lo, even, r1_hi), _mm512_permutex2var_ps(r1_lo, odd, r1_hi)};
 }
@@ -188,19 +198,21 @@ struct FirstMax16 {
   __m512 Select(const Windows16& w) const {
     return _mm512_mask_mov_ps(_mm512_mask_mov_ps(w.a, take_b, w.b), take_bottom, _mm512_mask_mov_ps(w.c, take_d, w.d));
   }
-  // 2 bits each (kh * 2 + kw), output k at bits 2k.
-  uint32_t Codes() const {
+  // 2 bits each (kh * 2 + kw), output k at bits 2k, for the first `count` outputs.
+  uint32_t Codes(int count) const {
     const uint32_t kw = (take_bottom & take_d) | (~take_bottom & take_b & 0xFFFF);
-    return _pdep_u32(kw, 0x55555555u) | _pdep_u32(take_bottom, 0xAAAAAAAAu);
+    const uint32_t codes = _pdep_u32(kw, 0x55555555u) | _pdep_u32(take_bottom, 0xAAAAAAAAu);
+    return count == 16 ? codes : codes & ((1u << (2 * count)) - 1);
   }
 };
 
 void MaxPool2x2(const float* r0, const float* r1, int outputs, float* out, uint32_t* codes) {
   for (int o = 0; o < outputs; o += 16) {
-    const Windows16 v = LoadWindows16(r0 + 2 * o, r1 + 2 * o);
+    const int count = outputs - o < 16 ? outputs - o : 16;
+    const Windows16 v = LoadWindows16(r0 + 2 * o, r1 + 2 * o, count);
     const FirstMax16 max(v);
-    _mm512_storeu_ps(out + o, max.Select(v));
-    *codes++ = max.Codes();
+    _mm512_mask_storeu_ps(out + o, FirstLanes(count), max.Select(v));
+    *codes++ = max.Codes(count);
   }
 }
 
@@ -208,33 +220,38 @@ void AffineMaxPool2x2(const float* r0, const float* r1, float scale, float shift
                       float* x_at_max, uint32_t* codes) {
   const __m512 s = _mm512_set1_ps(scale), t = _mm512_set1_ps(shift);
   for (int o = 0; o < outputs; o += 16) {
-    const Windows16 x = LoadWindows16(r0 + 2 * o, r1 + 2 * o);
+    const int count = outputs - o < 16 ? outputs - o : 16;
+    const Windows16 x = LoadWindows16(r0 + 2 * o, r1 + 2 * o, count);
     const Windows16 v = {_mm512_fmadd_ps(x.a, s, t), _mm512_fmadd_ps(x.b, s, t), _mm512_fmadd_ps(x.c, s, t),
                          _mm512_fmadd_ps(x.d, s, t)};
     const FirstMax16 max(v);
-    _mm512_storeu_ps(out + o, max.Select(v));
-    _mm512_storeu_ps(x_at_max + o, max.Select(x));
-    *codes++ = max.Codes();
+    _mm512_mask_storeu_ps(out + o, FirstLanes(count), max.Select(v));
+    _mm512_mask_storeu_ps(x_at_max + o, FirstLanes(count), max.Select(x));
+    *codes++ = max.Codes(count);
   }
 }
 
-// Routes 16 gradients to their argmax positions in rows r0 and r1 (32 values each), zero elsewhere.
-inline void MaxPool2x2x16Backward(uint32_t codes, const float* g, float* r0, float* r1) {
+// Routes `count` (<= 16) gradients to their argmax positions in rows r0 and r1, zero
+// elsewhere.
+inline void MaxPool2x2x16Backward(uint32_t codes, const float* g, int count, float* r0, float* r1) {
   const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
   const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
   const __mmask16 kw = static_cast<__mmask16>(_pext_u32(codes, 0x55555555u));
   const __mmask16 kh = static_cast<__mmask16>(_pext_u32(codes, 0xAAAAAAAAu));
-  const __m512 value = _mm512_loadu_ps(g);
+  const __m512 value = _mm512_maskz_loadu_ps(FirstLanes(count), g);
   const __m512 a = _mm512_maskz_mov_ps(~kh & ~kw, value), b = _mm512_maskz_mov_ps(~kh & kw, value);
   const __m512 c = _mm512_maskz_mov_ps(kh & ~kw, value), d = _mm512_maskz_mov_ps(kh & kw, value);
-  _mm512_storeu_ps(r0, _mm512_permutex2var_ps(a, lo, b));
-  _mm512_storeu_ps(r0 + 16, _mm512_permutex2var_ps(a, hi, b));
-  _mm512_storeu_ps(r1, _mm512_permutex2var_ps(c, lo, d));
-  _mm512_storeu_ps(r1 + 16, _mm512_permutex2var_ps(c, hi, d));
+  const RowMasks m(count);
+  _mm512_mask_storeu_ps(r0, m.lo, _mm512_permutex2var_ps(a, lo, b));
+  _mm512_mask_storeu_ps(r0 + 16, m.hi, _mm512_permutex2var_ps(a, hi, b));
+  _mm512_mask_storeu_ps(r1, m.lo, _mm512_permutex2var_ps(c, lo, d));
+  _mm512_mask_storeu_ps(r1 + 16, m.hi, _mm512_permutex2var_ps(c, hi, d));
 }
 
 void MaxPool2x2Backward(const uint32_t* codes, const float* g, int outputs, float* r0, float* r1) {
-  for (int o = 0; o < outputs; o += 16) MaxPool2x2x16Backward(*codes++, g + o, r0 + 2 * o, r1 + 2 * o);
+  for (int o = 0; o < outputs; o += 16) {
+    MaxPool2x2x16Backward(*codes++, g + o, outputs - o < 16 ? outputs - o : 16, r0 + 2 * o, r1 + 2 * o);
+  }
 }
 
 constexpr KernelTable MakeTable() {

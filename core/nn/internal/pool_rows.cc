@@ -18,7 +18,10 @@ WindowMax FirstMax(float a, float b, float c, float d) {
   return bottom > top ? WindowMax{bottom, bottom_code} : WindowMax{top, top_code};
 }
 
-uint64_t LowCodes(uint32_t codes, int count) { return codes & ((uint64_t{1} << (2 * count)) - 1); }
+// The codes of `outputs` windows, 16 to a word, to `indices`.
+void PutCodes(const uint32_t* codes, int outputs, PackedBits::Writer* indices) {
+  for (int o = 0; o < outputs; o += 16) indices->PutMany(codes[o / 16], std::min(16, outputs - o));
+}
 
 }  // namespace
 
@@ -34,21 +37,8 @@ void MaxPool2x2Row(const KernelTable& kernels, const float* r0, const float* r1,
     return;
   }
   uint32_t codes[kMaxPoolRow / 16];
-  const int vector_outputs = outputs / 16 * 16;
-  kernels.max_pool_2x2(r0, r1, vector_outputs, out, codes);
-  if (indices != nullptr) {
-    for (int q = 0; q < vector_outputs / 16; ++q) indices->PutMany(codes[q], 16);
-  }
-  const int tail = outputs - vector_outputs;
-  if (tail == 0) return;
-  // The last outputs on 16-output rows padded with windows whose results are dropped.
-  alignas(64) float t0[32] = {}, t1[32] = {}, t_out[16];
-  std::copy(r0 + 2 * vector_outputs, r0 + 2 * outputs, t0);
-  std::copy(r1 + 2 * vector_outputs, r1 + 2 * outputs, t1);
-  uint32_t tail_codes;
-  kernels.max_pool_2x2(t0, t1, 16, t_out, &tail_codes);
-  std::copy(t_out, t_out + tail, out + vector_outputs);
-  if (indices != nullptr) indices->PutMany(LowCodes(tail_codes, tail), tail);
+  kernels.max_pool_2x2(r0, r1, outputs, out, codes);
+  if (indices != nullptr) PutCodes(codes, outputs, indices);
 }
 
 void AffineMaxPool2x2Row(const KernelTable& kernels, const float* r0, const float* r1, float scale, float shift,
@@ -68,22 +58,8 @@ void AffineMaxPool2x2Row(const KernelTable& kernels, const float* r0, const floa
     return;
   }
   uint32_t codes[kMaxPoolRow / 16];
-  const int vector_outputs = outputs / 16 * 16;
-  kernels.affine_max_pool_2x2(r0, r1, scale, shift, vector_outputs, out, x_at_max, codes);
-  if (indices != nullptr) {
-    for (int q = 0; q < vector_outputs / 16; ++q) indices->PutMany(codes[q], 16);
-  }
-  const int tail = outputs - vector_outputs;
-  if (tail == 0) return;
-  // The last outputs on 16-output rows padded with windows whose results are dropped.
-  alignas(64) float t0[32] = {}, t1[32] = {}, t_out[16], t_x[16];
-  std::copy(r0 + 2 * vector_outputs, r0 + 2 * outputs, t0);
-  std::copy(r1 + 2 * vector_outputs, r1 + 2 * outputs, t1);
-  uint32_t tail_codes;
-  kernels.affine_max_pool_2x2(t0, t1, scale, shift, 16, t_out, t_x, &tail_codes);
-  std::copy(t_out, t_out + tail, out + vector_outputs);
-  std::copy(t_x, t_x + tail, x_at_max + vector_outputs);
-  if (indices != nullptr) indices->PutMany(LowCodes(tail_codes, tail), tail);
+  kernels.affine_max_pool_2x2(r0, r1, scale, shift, outputs, out, x_at_max, codes);
+  if (indices != nullptr) PutCodes(codes, outputs, indices);
 }
 
 void MaxPool2x2RowBackward(const KernelTable& kernels, PackedBits::Reader* indices, const float* g, int outputs,
@@ -100,17 +76,8 @@ void MaxPool2x2RowBackward(const KernelTable& kernels, PackedBits::Reader* indic
     return;
   }
   uint32_t codes[kMaxPoolRow / 16];
-  const int vector_outputs = outputs / 16 * 16;
-  for (int q = 0; q < vector_outputs / 16; ++q) codes[q] = static_cast<uint32_t>(indices->NextMany(16));
-  kernels.max_pool_2x2_backward(codes, g, vector_outputs, r0, r1);
-  const int tail = outputs - vector_outputs;
-  if (tail == 0) return;
-  alignas(64) float t0[32], t1[32], t_g[16] = {};
-  std::copy(g + vector_outputs, g + outputs, t_g);
-  const uint32_t tail_codes = static_cast<uint32_t>(indices->NextMany(tail));
-  kernels.max_pool_2x2_backward(&tail_codes, t_g, 16, t0, t1);
-  std::copy(t0, t0 + 2 * tail, r0 + 2 * vector_outputs);
-  std::copy(t1, t1 + 2 * tail, r1 + 2 * vector_outputs);
+  for (int o = 0; o < outputs; o += 16) codes[o / 16] = static_cast<uint32_t>(indices->NextMany(std::min(16, outputs - o)));
+  kernels.max_pool_2x2_backward(codes, g, outputs, r0, r1);
 }
 
 }  // namespace nanotune::nn

@@ -1,7 +1,6 @@
 #pragma once
 // Output rows of a 2x2 / stride-2 max-pool whose windows tile the input, on the CPU
-// level's vector kernels (kernel_table.h; a row's last outputs go through the same
-// kernels on padded copies) or on scalar loops where the level has none. MaxPool2d
+// level's vector kernels (kernel_table.h) or on scalar loops where the level has none. MaxPool2d
 // runs its 2x2 windows on these, and so does the batch norm that fuses ReLU and the
 // pool (BatchNorm2d::set_fused_max_pool). The first maximum of a window wins, as in
 // PyTorch; argmax codes are kh * 2 + kw, 2 bits each.
