@@ -201,22 +201,19 @@ int InputGradientPadding(const ConvGeometry& g) {
   return g.stride == 1 ? TransposedPadding(g) : StridedInputGradientPadding(g);
 }
 
-// The weights [ci][co][t_h][t_w] of the stride-1 conv of dy that gives the dx pixels
-// of one phase pair, reached by the taps h x w (TapsOfPhase): weight[co][ci][kh][kw]
+// Packs the weights [ci][co][t_h][t_w] of the stride-1 conv of dy that gives the dx
+// pixels of one phase pair, reached by the taps h x w (TapsOfPhase): weight[co][ci][kh][kw]
 // at kh = h.last - s t_h, kw = w.last - s t_w. At stride 1 every tap reaches every
 // pixel: the kernel flipped in space, with its channels swapped.
-void TransposedWeights(const ConvGeometry& g, const float* weight, const PhaseTaps& h, const PhaseTaps& w,
-                       int threads, float* out) {
-  const int taps = h.count * w.count;
-  ParallelFor(g.cin, threads, [&](int64_t ci) {
-    for (int co = 0; co < g.cout; ++co) {
-      const float* src = weight + (co * g.cin + ci) * g.k * g.k;
-      float* dst = out + (ci * g.cout + co) * taps;
-      for (int th = 0; th < h.count; ++th) {
-        for (int tw = 0; tw < w.count; ++tw) *dst++ = src[(h.last - g.stride * th) * g.k + w.last - g.stride * tw];
-      }
-    }
-  });
+void PackTransposedWeights(const ConvGeometry& g, const float* weight, const PhaseTaps& h, const PhaseTaps& w,
+                           int threads, PackedConvWeights* packed) {
+  std::vector<int64_t> tap_offsets;
+  for (int th = 0; th < h.count; ++th) {
+    for (int tw = 0; tw < w.count; ++tw) tap_offsets.push_back((h.last - g.stride * th) * g.k + w.last - g.stride * tw);
+  }
+  // Output channel ci of the transposed conv reads input channel co.
+  const int64_t taps = int64_t{g.k} * g.k;
+  packed->Pack(g.cin, g.cout, h.count * w.count, weight, taps, g.cin * taps, tap_offsets.data(), threads);
 }
 
 // Offsets of the output rows' first pixels, for samples [0, batch) of `map` (hout rows
@@ -498,12 +495,9 @@ void DirectInputGradient(const LayerSpec& spec, const float* weight, const Pixel
   transposed.kernel = g.k;
   transposed.padding = TransposedPadding(g);
   assert(g.stride == 1 && dy.pad() == transposed.padding);
-  thread_local Tensor::Storage flipped;
   thread_local PackedConvWeights packed;
-  flipped.resize(int64_t{g.cin} * g.cout * g.k * g.k);
-  TransposedWeights(g, weight, TapsOfPhase(0, 1, g.pad, g.k, g.hin), TapsOfPhase(0, 1, g.pad, g.k, g.win), threads,
-                    flipped.data());
-  packed.Pack(transposed, flipped.data(), threads);
+  PackTransposedWeights(g, weight, TapsOfPhase(0, 1, g.pad, g.k, g.hin), TapsOfPhase(0, 1, g.pad, g.k, g.win),
+                        threads, &packed);
   DirectConv(transposed, packed, nullptr, {}, dy, dx, threads);
 }
 
@@ -527,7 +521,7 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
     int64_t tiles_per_task;
   };
   thread_local std::vector<Piece> pieces;
-  thread_local std::vector<float> flipped, ones, zeros;
+  thread_local std::vector<float> ones, zeros;
   thread_local PixelMajorActivation dx_pm;
   pieces.resize(int64_t{g.stride} * g.stride);
   int64_t tasks = 0;
@@ -543,9 +537,7 @@ void StridedInputGradient(const ConvGeometry& g, const float* weight, const Pixe
       piece.tiles_per_task = 1;
       if (units == 0) continue;  // (a map one pixel high or wide)
       const int taps = piece.h.count * piece.w.count;
-      flipped.resize(int64_t{g.cin} * g.cout * taps);
-      TransposedWeights(g, weight, piece.h, piece.w, threads, flipped.data());
-      piece.weights.Pack(g.cin, g.cout, piece.h.count, piece.w.count, flipped.data(), threads);
+      PackTransposedWeights(g, weight, piece.h, piece.w, threads, &piece.weights);
       piece.plan = BalancedTiles(units, kernels.max_tile_units(piece.weights.blocks(), 1));
       // Tasks of about 256k multiply-adds, whatever the thread count.
       const int64_t tile_macs = int64_t{piece.plan.tile_units} * taps * g.cout * g.cin;

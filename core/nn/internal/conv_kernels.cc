@@ -231,10 +231,17 @@ void PackedConvWeights::Pack(const LayerSpec& spec, const float* weight, int thr
 }
 
 void PackedConvWeights::Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight, int threads) {
+  const int taps = kernel_h * kernel_w;
+  std::vector<int64_t> tap_offsets(taps);
+  for (int t = 0; t < taps; ++t) tap_offsets[t] = t;
+  Pack(cout, cin, taps, weight, int64_t{cin} * taps, taps, tap_offsets.data(), threads);
+}
+
+void PackedConvWeights::Pack(int cout, int cin, int taps, const float* weight, int64_t co_stride, int64_t ci_stride,
+                             const int64_t* tap_offsets, int threads) {
   blocks_ = Kernels().blocks_for(cout);
   const int channels = group_channels();
   groups_ = (cout + channels - 1) / channels;
-  const int taps = kernel_h * kernel_w;
   group_size_ = int64_t{taps} * cin * channels;
   data_.resize(groups_ * group_size_);
   // Per (group, tap), written in storage order (the reads stride over output channels
@@ -243,11 +250,12 @@ void PackedConvWeights::Pack(int cout, int cin, int kernel_h, int kernel_w, cons
   const int64_t block = int64_t{cin} * channels;
   ParallelFor(int64_t{groups_} * taps, groups_ * group_size_ >= (int64_t{1} << 15) ? threads : 1, [&](int64_t task) {
     const int g = static_cast<int>(task / taps), t = static_cast<int>(task % taps);
+    const float* const tap = weight + tap_offsets[t];
     float* dst = packed + task * block;
     for (int ci = 0; ci < cin; ++ci) {
       for (int j = 0; j < channels; ++j) {
         const int co = g * channels + j;
-        *dst++ = co < cout ? weight[(int64_t{co} * cin + ci) * taps + t] : 0.0f;
+        *dst++ = co < cout ? tap[co * co_stride + ci * ci_stride] : 0.0f;
       }
     }
   });

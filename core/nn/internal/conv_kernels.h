@@ -90,6 +90,11 @@ class PackedConvWeights {
   void Pack(const LayerSpec& spec, const float* weight, int threads = 1);
   // Any kernel of kernel_h x kernel_w taps (the stride-2 input gradient's pieces).
   void Pack(int cout, int cin, int kernel_h, int kernel_w, const float* weight, int threads = 1);
+  // The same with weight (co, ci) at tap t (row-major in the kernel) read at
+  // weight[co * co_stride + ci * ci_stride + tap_offsets[t]]: weights read flipped, in
+  // pieces or with their channels swapped (the input gradients') are packed in one pass.
+  void Pack(int cout, int cin, int taps, const float* weight, int64_t co_stride, int64_t ci_stride,
+            const int64_t* tap_offsets, int threads = 1);
 
   bool empty() const { return groups_ == 0; }
   int blocks() const { return blocks_; }
