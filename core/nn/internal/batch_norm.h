@@ -34,7 +34,8 @@ class BatchNorm2d : public Layer {
   // window, its argmax, whether its maximum is positive, and the input x there: the
   // parameter gradients need no more, and under running statistics neither does the
   // input gradient, so the full-size input is not kept. The 48x80 map of the first
-  // block is then written once in the forward (by the conv) and once in the backward.
+  // block is then read once in the forward and written once in the backward (and,
+  // sample by sample, not at all: TakesSamples).
   void set_fused_max_pool(const LayerSpec& pool);
   const LayerSpec* fused_max_pool() const { return pool_ ? &*pool_ : nullptr; }
 

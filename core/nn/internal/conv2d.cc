@@ -417,13 +417,16 @@ void PixelLaneWeightGradient(const ConvGeometry& g, const Chunking& chunking, co
     const int n0 = chunking.begin(chunk), n1 = chunking.end(chunk, batch);
     const int samples = n1 - n0;
     // dy of the chunk's samples, channels dy_channel apart.
-    const float* dy_chunk = dy.data() + n0 * g.out_pixels();
-    int64_t dy_channel = dy.per_channel();
+    const float* dy_chunk;
+    int64_t dy_channel;
     if (produce != nullptr) {
       dy_channel = int64_t{samples} * g.out_pixels();
       float* buffer = ThreadScratch(1, g.cout * dy_channel).data();
       for (int n = n0; n < n1; ++n) (*produce)(n, buffer + (n - n0) * g.out_pixels(), dy_channel);
       dy_chunk = buffer;
+    } else {
+      dy_chunk = dy.data() + n0 * g.out_pixels();
+      dy_channel = dy.per_channel();
     }
     // The chunk's input rows, split: row (n - n0) * hin + ih.
     float* split = ThreadScratch(0, samples * g.hin * split_rows.row).data();
