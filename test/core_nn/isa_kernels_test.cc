@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/nn/internal/kernel_table.h"
@@ -118,6 +119,17 @@ constexpr int kPoolRowLengths[] = {7, 32, 40};
 
 uint32_t CodeAt(const std::vector<uint32_t>& codes, int o) { return (codes[o / 16] >> (2 * (o % 16))) & 3; }
 
+// Two input rows of 2 * outputs values step * k + offset (k < 5): a small set, so that
+// windows have ties.
+std::pair<std::vector<float>, std::vector<float>> TiedRows(int outputs, float step, float offset) {
+  std::vector<float> r0(2 * outputs), r1(2 * outputs);
+  for (int i = 0; i < 2 * outputs; ++i) {
+    r0[i] = step * static_cast<float>((i * 7 + 3) % 5) + offset;
+    r1[i] = step * static_cast<float>((i * 11 + 1) % 5) + offset;
+  }
+  return {r0, r1};
+}
+
 // Codes past a row's last output are zero.
 void ExpectNoCodesPastTheRow(const std::vector<uint32_t>& codes, int outputs) {
   if (outputs % 16 != 0) {
@@ -131,12 +143,8 @@ TEST(IsaKernelsTest, MaxPoolRowsTakeTheFirstMaximumAndRouteGradientsBack) {
     if (k->pool_vector == 0) continue;  // the portable level pools in pool_rows.cc's loops
     for (const int outputs : kPoolRowLengths) {
       SCOPED_TRACE(outputs);
-      // Values from a small set, so that windows have ties (the first maximum wins).
-      std::vector<float> r0(2 * outputs), r1(2 * outputs);
-      for (int i = 0; i < 2 * outputs; ++i) {
-        r0[i] = static_cast<float>((i * 7 + 3) % 5) - 2.0f;
-        r1[i] = static_cast<float>((i * 11 + 1) % 5) - 2.0f;
-      }
+      // Ties: the first maximum wins.
+      const auto [r0, r1] = TiedRows(outputs, 1.0f, -2.0f);
       std::vector<float> out(outputs);
       std::vector<uint32_t> codes((outputs + 15) / 16);
       k->max_pool_2x2(r0.data(), r1.data(), outputs, out.data(), codes.data());
@@ -166,13 +174,8 @@ TEST(IsaKernelsTest, AffineMaxPoolRowsPoolTheNormalisedValuesAndKeepTheInputAtTh
     if (k->pool_vector == 0) continue;  // the portable level pools in pool_rows.cc's loops
     for (const int outputs : kPoolRowLengths) {
       SCOPED_TRACE(outputs);
-      // Inputs from a small set, so that windows have ties; a negative scale makes the
-      // smallest input the maximum.
-      std::vector<float> r0(2 * outputs), r1(2 * outputs);
-      for (int i = 0; i < 2 * outputs; ++i) {
-        r0[i] = 0.37f * static_cast<float>((i * 7 + 3) % 5) - 0.9f;
-        r1[i] = 0.37f * static_cast<float>((i * 11 + 1) % 5) - 0.9f;
-      }
+      // With ties; a negative scale makes the smallest input the maximum.
+      const auto [r0, r1] = TiedRows(outputs, 0.37f, -0.9f);
       for (const float scale : {1.7f, -0.6f}) {
         const float shift = 0.25f;
         std::vector<float> out(outputs), x_at_max(outputs);
