@@ -6,8 +6,7 @@
 #include <stdexcept>
 #include <string>
 
-#include <Eigen/Core>
-
+#include "core/nn/internal/conv_kernels.h"
 #include "core/nn/internal/kernel_table.h"
 #include "core/nn/internal/mask_kernels.h"
 #include "core/nn/internal/parallel.h"
@@ -33,8 +32,9 @@ void BatchNorm2d::RunningAffine(std::vector<float>* scale, std::vector<float>* s
 
 bool BatchNorm2d::CanFuseMaxPool(const LayerSpec& pool) const {
   const FeatureShape in = pool.input, out = pool.output;
-  return pool.kind == LayerKind::kMaxPool2d && pool.kernel == 2 && pool.stride == 2 && in == spec_.output &&
-         in.h == 2 * out.h && in.w == 2 * out.w && out.w <= kMaxPoolRow;
+  // The direct conv's 2x2 / stride-2 windows (CanFuseMaxPool), tiling this layer's output.
+  return nn::CanFuseMaxPool(pool) && in == spec_.output && in.h == 2 * out.h && in.w == 2 * out.w &&
+         out.w <= kMaxPoolRow;
 }
 
 void BatchNorm2d::set_fused_max_pool(const LayerSpec& pool) {
