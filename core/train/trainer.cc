@@ -1,5 +1,7 @@
 #include "core/train/trainer.h"
 
+#include <unistd.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -105,6 +107,9 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
   const int64_t items = objective.items();
   if (items < 1) throw std::invalid_argument("training set is empty");
   network.set_threads(options.threads);
+  // Progress lines are for a person at a terminal; in a pipe or a log they would be a
+  // wall of carriage returns.
+  const bool show_progress = options.progress && isatty(fileno(stderr));
   auto optimizer = MakeOptimizer(options);
   const int64_t batches = (items + options.batch_size - 1) / options.batch_size;
   using Clock = std::chrono::steady_clock;
@@ -135,7 +140,7 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
       result.frames += images.shape().n;
       result.kept_bytes_per_frame = network.KeptBytesPerFrame();
       ++step;
-      if (options.progress) {
+      if (show_progress) {
         const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
         const double fraction = static_cast<double>((epoch - 1) * batches + b + 1) /
                                 static_cast<double>(options.epochs * batches);
@@ -146,7 +151,7 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
     EpochReport report{epoch, loss_sum / static_cast<double>(items),
                        std::chrono::duration<double>(Clock::now() - epoch_start).count()};
     result.epochs.push_back(report);
-    if (options.progress) std::fprintf(stderr, "\n");
+    if (show_progress) std::fprintf(stderr, "\n");
     if (on_epoch && !on_epoch(report)) break;
   }
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
