@@ -28,6 +28,26 @@ fs::path FolderOf(const std::string& path) {
 constexpr std::string_view kTemporaryMarker = ".tmp-";
 constexpr size_t kTemporaryRandomChars = 6;  // mkostemp's XXXXXX
 
+// A device, FIFO or socket at the target must never be renamed over: as root
+// `--out /dev/null --force` would replace the machine's /dev/null with a regular file.
+// `follow_links` checks what a symbolic link points to (the constructor: a link to
+// /dev/null is as wrong a target as /dev/null), or the name itself (Commit(): the rename
+// replaces a link, never what it points to).
+void RefuseNonRegularTarget(const std::string& path, bool follow_links) {
+  struct stat info;
+  const int result = follow_links ? ::stat(path.c_str(), &info) : ::lstat(path.c_str(), &info);
+  if (result != 0) return;  // absent (or a dangling link): nothing is replaced
+  if (S_ISREG(info.st_mode) || S_ISLNK(info.st_mode)) return;
+  const char* kind = S_ISDIR(info.st_mode)    ? "a folder"
+                     : S_ISCHR(info.st_mode)  ? "a character device"
+                     : S_ISBLK(info.st_mode)  ? "a block device"
+                     : S_ISFIFO(info.st_mode) ? "a FIFO"
+                     : S_ISSOCK(info.st_mode) ? "a socket"
+                                              : "not a regular file";
+  throw std::runtime_error("cannot write " + Quoted(path) + ": it is " + kind +
+                           ", not a regular file (nanotune writes only regular files)");
+}
+
 void FsyncFolder(const fs::path& folder) {
   const int fd = ::open(folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd < 0) return;  // the rename is done; a folder we cannot open cannot be synced
@@ -49,6 +69,7 @@ AtomicFile::AtomicFile(std::string path, Overwrite overwrite)
   if (fs::is_directory(path_, error)) {
     throw std::runtime_error("cannot write " + Quoted(path_) + ": it is a folder");
   }
+  RefuseNonRegularTarget(path_, /*follow_links=*/true);
   if (overwrite_ == Overwrite::kNo && fs::exists(fs::symlink_status(path_, error))) {
     throw std::runtime_error(Quoted(path_) + " already exists (choose another name, or --force)");
   }
@@ -117,6 +138,12 @@ void AtomicFile::Commit() {
     throw std::runtime_error("writing " + Quoted(path_) + " failed: " + reason);
   }
   fd_ = -1;
+  try {
+    RefuseNonRegularTarget(path_, /*follow_links=*/false);  // one may have appeared since
+  } catch (...) {
+    Discard();
+    throw;
+  }
   int result;
   if (overwrite_ == Overwrite::kYes) {
     result = ::rename(temporary_path_.c_str(), path_.c_str());

@@ -4,7 +4,10 @@
 // collide and a user's own `X.tmp` is never touched), flushed to disk with fsync, then
 // renamed over the target in one step. Until Commit() succeeds the target is untouched;
 // a writer destroyed without a Commit() (an exception, an early return) removes its
-// temporary file, so a failed run leaves nothing behind.
+// temporary file, so a failed run leaves nothing behind. Only regular files are
+// written: a target that is a device, FIFO or socket (or a link to one) is refused, since
+// the rename would replace the node itself (as root, `--out /dev/null --force` would
+// break /dev/null for the whole machine).
 
 #include <optional>
 #include <string>
@@ -21,7 +24,8 @@ enum class Overwrite {
 class AtomicFile {
  public:
   // Creates the temporary file in the target's folder. Throws std::runtime_error naming
-  // the path when the folder does not exist or is not writable, and, with
+  // the path when the folder does not exist or is not writable, when the target exists
+  // and is not a regular file (checked again at Commit()), and, with
   // Overwrite::kNo, when the target exists already (checked again at Commit()).
   AtomicFile(std::string path, Overwrite overwrite);
   ~AtomicFile();

@@ -40,13 +40,16 @@ int CsvTable::Column(std::string_view name) const {
 
 CsvTable ParseCsv(std::string_view text) {
   std::vector<CsvRow> records;
+  std::vector<int> record_lines;  // where each record starts
   CsvRow record;
   std::string field;
   bool in_quotes = false;
   bool record_started = false;
+  int line = 1, record_line = 1;
   for (size_t k = 0; k < text.size(); ++k) {
     const char c = text[k];
     if (in_quotes) {
+      if (c == '\n') ++line;
       if (c == '"') {
         if (k + 1 < text.size() && text[k + 1] == '"') {
           field += '"';
@@ -71,10 +74,12 @@ CsvTable ParseCsv(std::string_view text) {
       if (record_started || !field.empty()) {
         record.push_back(std::move(field));
         records.push_back(std::move(record));
+        record_lines.push_back(record_line);
       }
       field.clear();
       record.clear();
       record_started = false;
+      record_line = ++line;
     } else {
       field += c;
       record_started = true;
@@ -92,8 +97,10 @@ CsvTable ParseCsv(std::string_view text) {
   for (size_t k = 1; k < records.size(); ++k) {
     if (records[k].size() == table.header.size()) {
       table.rows.push_back(std::move(records[k]));
+      table.row_lines.push_back(record_lines[k]);
     } else {
       ++table.dropped_lines;
+      table.wrong_width_lines.push_back(record_lines[k]);
     }
   }
   return table;

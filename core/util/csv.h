@@ -24,6 +24,12 @@ struct CsvTable {
   // Lines that could not be parsed (an unterminated quote at the end of the text, e.g.
   // a write cut short) or whose field count differs from the header's: dropped.
   int dropped_lines = 0;
+  // Of those, the complete lines (ended by a line break, so not a write cut short) whose
+  // field count differs from the header's: the line number of each (the header is 1).
+  // A file that must not lose rows (results.csv) refuses them instead of dropping them.
+  std::vector<int> wrong_width_lines;
+  // The line number where each of `rows` starts (a quoted field may span lines).
+  std::vector<int> row_lines;
 
   // Index of a header column; throws std::invalid_argument naming it when absent.
   int Column(std::string_view name) const;

@@ -1,5 +1,7 @@
 #include "core/util/atomic_file.h"
 
+#include <sys/stat.h>
+
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -69,6 +71,41 @@ TEST(AtomicFileTest, ATemporaryFileNamesItsTarget) {
                                  ".a.tmp_123456"}) {
     EXPECT_EQ(AtomicFile::TargetOfTemporary(dir.File(name)), std::nullopt) << name;
   }
+}
+
+// The rename would replace a device or FIFO node with a regular file. Every node here is
+// made in a scratch folder: the link to /dev/null is what a wrong writer would replace
+// (a rename replaces a link, not what it points to), so /dev/null itself is never at risk.
+TEST(AtomicFileTest, ANodeThatIsNoRegularFileIsRefusedAndLeftAsItWas) {
+  ScratchDir dir;
+  const std::string fifo = dir.File("out.fifo");
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const std::string link_to_null = dir.File("null.onnx");
+  fs::create_symlink("/dev/null", link_to_null);
+  for (const std::string& target : {fifo, link_to_null}) {
+    try {
+      WriteFileAtomically(target, "model", Overwrite::kYes);
+      ADD_FAILURE() << target << " was written";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("'" + target + "'"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("not a regular file"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_TRUE(fs::is_fifo(fs::symlink_status(fifo)));
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(link_to_null)));
+  EXPECT_TRUE(fs::is_character_file("/dev/null"));
+  EXPECT_EQ(FilesIn(dir.path()), 2u);  // no temporary file left
+}
+
+TEST(AtomicFileTest, ANodeThatAppearsBeforeCommitIsNotReplaced) {
+  ScratchDir dir;
+  const std::string target = dir.File("frame.png");
+  AtomicFile file(target, Overwrite::kYes);
+  file.Write("png");
+  ASSERT_EQ(::mkfifo(target.c_str(), 0600), 0);
+  EXPECT_THROW(file.Commit(), std::runtime_error);
+  EXPECT_TRUE(fs::is_fifo(fs::symlink_status(target)));
+  EXPECT_EQ(FilesIn(dir.path()), 1u);
 }
 
 }  // namespace

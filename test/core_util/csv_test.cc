@@ -47,7 +47,10 @@ TEST(CsvTest, AtomicWriteAndAppend) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   const std::string path = (dir / "t.csv").string();
-  WriteCsvAtomically(path, {{"k", "v"}, {{"a", "1"}}, 0});
+  CsvTable written;
+  written.header = {"k", "v"};
+  written.rows = {{"a", "1"}};
+  WriteCsvAtomically(path, written);
   AppendCsvRows(path, {{"b", "2,5"}, {"c", "3"}});
   const CsvTable table = ReadCsv(path);
   ASSERT_EQ(table.rows.size(), 3u);
@@ -55,6 +58,17 @@ TEST(CsvTest, AtomicWriteAndAppend) {
   EXPECT_FALSE(fs::exists(path + ".tmp"));
   EXPECT_THROW(ReadCsv((dir / "missing.csv").string()), std::runtime_error);
   fs::remove_all(dir);
+}
+
+// A complete line with the wrong field count is told apart from a last line cut short,
+// and every row knows the line it starts on (a quoted field may span two).
+TEST(CsvTest, WrongWidthLinesAndRowLinesAreNumberedFromTheHeader) {
+  const CsvTable table = ParseCsv("a,b\n1,2\n3\n\"x\ny\",4\n5,6");
+  ASSERT_EQ(table.rows.size(), 2u);
+  EXPECT_EQ(table.rows[1], (CsvRow{"x\ny", "4"}));
+  EXPECT_EQ(table.row_lines, (std::vector<int>{2, 4}));
+  EXPECT_EQ(table.wrong_width_lines, (std::vector<int>{3}));
+  EXPECT_EQ(table.dropped_lines, 2);  // line 3 and the unterminated "5,6"
 }
 
 }  // namespace
