@@ -219,13 +219,51 @@ std::optional<T> LatestWithin(const std::vector<Timed<T>>& series, int64_t utime
   return latest.value;
 }
 
+// LCM's generated decoders trust the one length field of each logged type: a negative
+// image `size` makes vector::resize throw "vector::_M_default_append" (and a huge one
+// allocates up to 2 GB before the bytes run out); a mocap `body` length of 0 or less makes
+// string::assign throw. So that field is checked against the event's bytes first. Where
+// it sits: after the 8-byte fingerprint, image_t's utime, seq, width, height,
+// pixel_format and stride (8 + 8 + 4 x 4 bytes); mocap_pose_t's utime (8 bytes). The
+// daemon walks the whole layout (services/message_intake.cc); a log needs only this.
+struct LengthField {
+  int offset;      // of the int32 length, from the start of the event's data
+  int32_t minimum;  // bytes: image data may be empty, a string holds at least its NUL
+};
+template <typename Message>
+constexpr std::optional<LengthField> kLengthField = std::nullopt;
+template <>
+constexpr std::optional<LengthField> kLengthField<nanotune_msgs::image_t> = LengthField{8 + 8 + 8 + 4 * 4, 0};
+template <>
+constexpr std::optional<LengthField> kLengthField<nanotune_msgs::mocap_pose_t> = LengthField{8 + 8, 1};
+
+// What is wrong with the length field of `Message` in `event`, or nullopt.
+template <typename Message>
+std::optional<std::string> LengthFieldProblem(const LogEventView& event) {
+  constexpr std::optional<LengthField> field = kLengthField<Message>;
+  if (!field) return std::nullopt;
+  if (event.size < field->offset + 4) return std::nullopt;  // the decoder finds it short
+  const uint8_t* p = event.data + field->offset;
+  const auto length = static_cast<int32_t>((uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) |
+                                           (uint32_t{p[2]} << 8) | uint32_t{p[3]});
+  const int64_t available = int64_t{event.size} - field->offset - 4;
+  if (length < field->minimum || length > available) {
+    return "its length field says " + std::to_string(length) + " bytes where " +
+           std::to_string(field->minimum) + ".." + std::to_string(available) + " can follow";
+  }
+  return std::nullopt;
+}
+
 template <typename Message>
 std::optional<Message> Decode(const LogEventView& event, std::vector<LogIssue>& issues) {
+  const std::string undecodable = "the event does not decode as nanotune_msgs." + std::string(Message::getTypeName());
+  if (auto problem = LengthFieldProblem<Message>(event)) {
+    issues.push_back({std::string(event.channel), event.timestamp, undecodable + " (" + *problem + "); skipped"});
+    return std::nullopt;
+  }
   Message message{};  // LCM types have no initialisers
   if (message.decode(event.data, 0, event.size) < 0) {
-    issues.push_back({std::string(event.channel), event.timestamp,
-                      "the event does not decode as nanotune_msgs." +
-                          std::string(Message::getTypeName()) + "; skipped"});
+    issues.push_back({std::string(event.channel), event.timestamp, undecodable + "; skipped"});
     return std::nullopt;
   }
   return message;
@@ -492,10 +530,15 @@ int WriteFramePngs(const Flight& flight, const std::string& dir, bool overwrite)
     }
   }
   fs::create_directories(folder);
+  // Encoded in memory and written through AtomicFile: on a full disk cv::imwrite left a
+  // truncated PNG behind; now a failed frame leaves nothing, and the error names it.
+  std::vector<uint8_t> png;
   for (size_t i = 0; i < files.size(); ++i) {
-    if (!cv::imwrite(files[i].string(), flight.samples[i].image)) {
-      throw std::runtime_error("cannot write " + Quoted(files[i].string()));
+    if (!cv::imencode(".png", flight.samples[i].image, png)) {
+      throw std::runtime_error("cannot encode " + Quoted(files[i].string()) + " as PNG");
     }
+    WriteFileAtomically(files[i].string(), std::string_view(reinterpret_cast<const char*>(png.data()), png.size()),
+                        overwrite ? Overwrite::kYes : Overwrite::kNo);
   }
   return static_cast<int>(files.size());
 }

@@ -433,6 +433,59 @@ TEST(FlightLogTest, UndecodableMessageIsReported) {
   EXPECT_EQ(read.issues[1].channel, kChannels.drone_mocap);
 }
 
+// The bytes of `message` with the big-endian int32 at `offset` replaced by `value`.
+template <typename Message>
+std::vector<uint8_t> EncodedWithInt32(const Message& message, int offset, int32_t value) {
+  std::vector<uint8_t> bytes(message.getEncodedSize());
+  message.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
+  const auto bits = static_cast<uint32_t>(value);
+  for (int k = 0; k < 4; ++k) bytes[offset + k] = static_cast<uint8_t>(bits >> (24 - 8 * k));
+  return bytes;
+}
+
+// LCM's decoders trust length fields: a negative frame size made the whole log
+// unreadable ("vector::_M_default_append"), a mocap body length of 0 threw from
+// string::assign. Such an event is one skipped event, like any other that does not decode.
+TEST(FlightLogTest, ANegativeOrImpossibleLengthFieldSkipsOnlyThatEvent) {
+  ScratchDir dir;
+  const std::string path = dir.File("lengths.lcmlog");
+  // The size field of image_t follows the fingerprint (8), utime (8), seq (8) and four
+  // int32 fields; the body length of mocap_pose_t the fingerprint and utime.
+  constexpr int kImageSizeOffset = 40, kBodyLengthOffset = 16;
+  {
+    RawLogWriter log(path);
+    for (int i = 0; i < 4; ++i) {
+      const int64_t utime = FrameUtime(i);
+      const nanotune_msgs::image_t frame = GrayFrame(utime, kFrameWidth, kFrameHeight);
+      if (i == 1) {
+        log.WriteBytes(kChannels.camera, utime, EncodedWithInt32(frame, kImageSizeOffset, -1));
+      } else if (i == 2) {
+        log.WriteBytes(kChannels.camera, utime, EncodedWithInt32(frame, kImageSizeOffset, 1 << 30));
+      } else {
+        log.Write(kChannels.camera, utime, frame);
+      }
+      log.Write(kChannels.odometry, utime, Odometry(utime, i));
+      const nanotune_msgs::mocap_pose_t subject = Mocap(utime, "subject", 2.0, 0.0, 0.0);
+      if (i == 3) {
+        log.WriteBytes(kChannels.subject_mocap, utime, EncodedWithInt32(subject, kBodyLengthOffset, 0));
+      } else {
+        log.Write(kChannels.subject_mocap, utime, subject);
+      }
+    }
+  }
+  const FlightLogReadResult read = ReadFlightLog(path);
+  ASSERT_EQ(read.flight.samples.size(), 2u);
+  EXPECT_EQ(read.flight.samples[0].utime, FrameUtime(0));
+  EXPECT_TRUE(read.flight.samples[0].subject_truth.has_value());
+  EXPECT_EQ(read.flight.samples[1].utime, FrameUtime(3));
+  EXPECT_EQ(read.flight.samples[1].odometry.x, 3.0);
+  EXPECT_FALSE(read.flight.samples[1].subject_truth.has_value());
+  ASSERT_EQ(read.issues.size(), 3u);
+  ExpectIssue(read.issues[0], kChannels.camera, FrameUtime(1), "says -1 bytes");
+  ExpectIssue(read.issues[1], kChannels.camera, FrameUtime(2), "image_t");
+  ExpectIssue(read.issues[2], kChannels.subject_mocap, FrameUtime(3), "mocap_pose_t");
+}
+
 TEST(FlightLogTest, PosesAreMatchedWithinFiftyMillisecondsBeforeTheFrame) {
   ScratchDir dir;
   const std::string path = dir.File("matching.lcmlog");
