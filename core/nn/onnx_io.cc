@@ -390,7 +390,7 @@ class Importer {
   void AddBatchNorm(const onnx::NodeProto& node, int index) {
     RequireSpatial(node);
     const float epsilon = FloatAttribute(node, "epsilon", kBatchNormEps);
-    if (std::abs(epsilon - kBatchNormEps) > 1e-9f) {
+    if (!(std::abs(epsilon - kBatchNormEps) <= 1e-9f)) {  // written so that NaN is refused too
       throw std::runtime_error(Describe(node) + ": unsupported epsilon " + FormatFloat(epsilon) +
                                " (nanotune's BatchNorm2d uses 1e-5)");
     }
@@ -694,6 +694,26 @@ void CheckFiniteParameters(const Model& model, const std::string& path) {
   }
 }
 
+// The integer model file (quant/int_model_file.h, kIntModelMagic) starts with these
+// bytes; nn comes before quant, so they are restated here rather than included. Given
+// where ONNX is expected it failed as "the protobuf is truncated or corrupt".
+constexpr char kIntModelMagic[4] = {'N', 'T', 'Q', 'M'};
+
+// Throws naming the file and the flag that reads it when `in` holds an integer model;
+// leaves `in` at its start either way.
+void RefuseIntegerModel(std::ifstream& in, const std::string& path) {
+  char head[sizeof kIntModelMagic] = {};
+  in.read(head, sizeof head);
+  const bool integer_model = in.gcount() == sizeof head && std::memcmp(head, kIntModelMagic, sizeof head) == 0;
+  in.clear();
+  in.seekg(0);
+  if (integer_model) {
+    throw std::runtime_error("'" + path +
+                             "' is a nanotune integer model (.ntq), not ONNX: `evaluate --precision int8 --model "
+                             "FILE` reads it; other commands take the ONNX model it was made from");
+  }
+}
+
 }  // namespace
 
 Model ImportOnnx(const std::string& path) {
@@ -703,6 +723,7 @@ Model ImportOnnx(const std::string& path) {
   }
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error("cannot open ONNX file '" + path + "' for reading");
+  RefuseIntegerModel(in, path);
   onnx::ModelProto proto;
   if (!proto.ParseFromIstream(&in)) {
     throw std::runtime_error("'" + path + "' is not a valid ONNX model: the protobuf is truncated or corrupt");

@@ -246,6 +246,49 @@ TEST(OnnxImportErrorTest, TruncatedFile) {
   EXPECT_THAT(ImportError(path), AllOf(HasSubstr(path), HasSubstr("truncated")));
 }
 
+// The integer model file's magic (quant/int_model_file.h: kIntModelMagic, docs/quant.md)
+// and a version: a .ntq given where ONNX is expected said "the protobuf is truncated".
+TEST(OnnxImportErrorTest, AnIntegerModelIsNamedAsOneWithTheFlagThatReadsIt) {
+  const std::string path = TempPath("model.ntq");
+  {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out.write("NTQM\x01\x00\x00\x00 rest of an integer model", 33);
+  }
+  const std::string error = ImportError(path);
+  EXPECT_THAT(error, AllOf(HasSubstr(path), HasSubstr("integer model"), HasSubstr("--precision int8")));
+  EXPECT_THAT(error, ::testing::Not(HasSubstr("protobuf")));
+}
+
+// NaN fails every comparison: `|eps - 1e-5| > 1e-9` let it through and the layer used
+// 1e-5, where ONNX Runtime computes NaN. It is refused like any other epsilon.
+TEST(OnnxImportErrorTest, ABatchNormEpsilonOfNanOrBelowZeroIsRefused) {
+  for (const float epsilon : {std::numeric_limits<float>::quiet_NaN(), -1e-5f}) {
+    onnx::ModelProto proto = LoadProto(test_data::SharedModelPath());
+    bool changed = false;  // the first batch norm's
+    for (auto& node : *proto.mutable_graph()->mutable_node()) {
+      if (node.op_type() != "BatchNormalization" || changed) continue;
+      changed = true;
+      bool set = false;
+      for (auto& attribute : *node.mutable_attribute()) {
+        if (attribute.name() == "epsilon") {
+          attribute.set_f(epsilon);
+          set = true;
+        }
+      }
+      if (!set) {
+        auto* attribute = node.add_attribute();
+        attribute->set_name("epsilon");
+        attribute->set_type(onnx::AttributeProto::FLOAT);
+        attribute->set_f(epsilon);
+      }
+    }
+    ASSERT_TRUE(changed) << "the shared model has a batch norm";
+    const std::string path = TempPath("bn_epsilon.onnx");
+    SaveProto(proto, path);
+    EXPECT_THAT(ImportError(path), HasSubstr("unsupported epsilon")) << epsilon;
+  }
+}
+
 // An opset-13 model whose graph has float input "image" and output "pose" of these shapes.
 onnx::ModelProto TinyModel(const std::vector<int64_t>& input_dims, const std::vector<int64_t>& output_dims) {
   onnx::ModelProto proto;
