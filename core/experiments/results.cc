@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 #include <stdexcept>
 
 #include "core/util/atomic_file.h"
@@ -62,6 +63,33 @@ int ParseInt(const std::string& text, const std::string& column) {
   const double value = ParseDouble(text, column);
   if (value != std::floor(value)) throw std::invalid_argument("results.csv column " + column + ": '" + text + "' is not an integer");
   return static_cast<int>(value);
+}
+
+// The header alone, as a table to fill.
+CsvTable EmptyResults() {
+  CsvTable table;
+  table.header = ResultColumns();
+  return table;
+}
+
+// What makes a parsed row unusable for a summary, or nullopt. An "ok" row holds a
+// finished evaluation: its MAEs are finite and >= 0 (R2 may be NaN or -inf for a test
+// part whose labels do not vary).
+std::optional<std::string> RowProblem(const RunRow& row) {
+  if (row.status != "ok" && row.status != "skipped") {
+    return "status '" + row.status + "' is neither ok nor skipped";
+  }
+  if (!row.ok()) return std::nullopt;
+  const char* names[] = {"mae_x", "mae_y", "mae_z", "mae_phi", "mae"};
+  const double values[] = {row.mae[0], row.mae[1], row.mae[2], row.mae[3], row.mean_mae};
+  for (int k = 0; k < 5; ++k) {
+    if (!(std::isfinite(values[k]) && values[k] >= 0.0)) {
+      return std::string("column ") + names[k] + " is " + FormatValue(values[k]) +
+             " in a row whose status is ok (an MAE is a finite number >= 0)";
+    }
+  }
+  if (row.test_frames < 1) return "column test_frames is " + std::to_string(row.test_frames) + " in an ok row";
+  return std::nullopt;
 }
 
 }  // namespace
@@ -160,17 +188,41 @@ RunRow FromCsv(const CsvTable& table, const CsvRow& fields) {
 }
 
 ResultStore::ResultStore(std::string path) : path_(std::move(path)) {
-  if (!std::filesystem::exists(path_)) {
-    WriteTable(path_, {ResultColumns(), {}, 0});
+  std::error_code error;
+  const auto type = std::filesystem::status(path_, error).type();
+  if (type == std::filesystem::file_type::not_found) {
+    WriteTable(path_, EmptyResults());
     return;
+  }
+  if (type != std::filesystem::file_type::regular) {
+    throw std::runtime_error(path_ + " is not a regular file (" +
+                             (type == std::filesystem::file_type::directory ? "a folder" : "a device or special file") +
+                             "); move it away or choose another --out");
   }
   const CsvTable table = ReadCsv(path_);
   if (table.header != ResultColumns()) {
     throw std::runtime_error(path_ + " does not have the columns of this nanotune's results.csv (an older "
                              "version's file?); move it away or choose another --out");
   }
-  for (const CsvRow& fields : table.rows) {
-    rows_.push_back(FromCsv(table, fields));
+  // Every row is checked before any is used or the file rewritten: a damaged row in the
+  // middle was dropped on rewrite, and an "ok" row with mae=nan was reused and failed the
+  // summary only at the end. Only a last line cut short by a crash is dropped (below).
+  const auto refuse = [&](int row, int line, const std::string& why) {
+    throw std::runtime_error(path_ + " row " + std::to_string(row) + " (line " + std::to_string(line) + "): " + why +
+                             "; fix or delete that row (its run is then repeated), or choose another --out");
+  };
+  if (!table.wrong_width_lines.empty()) {
+    const int line = table.wrong_width_lines.front();
+    refuse(line - 1, line, "it does not have the " + std::to_string(ResultColumns().size()) + " fields of the header");
+  }
+  for (size_t k = 0; k < table.rows.size(); ++k) {
+    const int row_number = table.row_lines[k] - 1;  // data rows count from 1 below the header
+    try {
+      rows_.push_back(FromCsv(table, table.rows[k]));
+    } catch (const std::exception& e) {
+      refuse(row_number, table.row_lines[k], e.what());
+    }
+    if (auto problem = RowProblem(rows_.back())) refuse(row_number, table.row_lines[k], *problem);
     test_subjects_by_key_[RunKey(rows_.back().settings, rows_.back().context)].insert(rows_.back().test_subject);
   }
   dropped_lines_ = table.dropped_lines;
@@ -193,7 +245,7 @@ void ResultStore::Append(const std::vector<RunRow>& rows) {
   AppendCsvRows(path_, lines);
   // Kept as the file has them (10 significant digits), so that summaries do not depend
   // on whether a row was computed here, read back on resume, or sent by another rank.
-  const CsvTable columns{ResultColumns(), {}, 0};
+  const CsvTable columns = EmptyResults();
   for (const CsvRow& line : lines) {
     rows_.push_back(FromCsv(columns, line));
     test_subjects_by_key_[RunKey(rows_.back().settings, rows_.back().context)].insert(rows_.back().test_subject);
@@ -217,7 +269,7 @@ void ResultStore::Canonicalize(const std::vector<std::string>& order) {
       planned[it->second].insert_or_assign(row.test_subject, row);
     }
   }
-  CsvTable table{ResultColumns(), {}, 0};
+  CsvTable table = EmptyResults();
   std::vector<RunRow> rows = std::move(others);
   for (const auto& run : planned) {
     for (const auto& [test_subject, row] : run) rows.push_back(row);

@@ -66,9 +66,12 @@ std::string RunKey(const RunSettings& settings, const RunContext& context);
 // results.csv of one experiment.
 class ResultStore {
  public:
-  // Reads `path` when it exists (dropping a line cut short by a crash, and rewriting
-  // the file without it); otherwise creates it with the header. Throws
-  // std::runtime_error when the file's header is not ResultColumns().
+  // Reads `path` when it exists (dropping a last line cut short by a crash, and
+  // rewriting the file without it); otherwise creates it with the header. Throws
+  // std::runtime_error, before rewriting anything, when `path` is not a regular file,
+  // when its header is not ResultColumns(), and naming the row and line of the first row
+  // that is unusable: a complete line with the wrong number of fields, a value that
+  // does not parse, an unknown status, an "ok" row whose MAE is not a finite number >= 0.
   explicit ResultStore(std::string path);
 
   // Whether every row of the run -- one per subject in `test_subjects` -- is present.

@@ -132,6 +132,59 @@ TEST_F(RunnerTest, SecondInvocationSkipsCompletedRunsAndRepeatsACutShortOne) {
   EXPECT_EQ(other.executed, 4);
 }
 
+// results.csv is checked row by row when it is read, before any run, rewrite or
+// summary. An "ok" row with mae=nan was reused and failed only at the summary (leaving
+// the old summary.md and figure beside a new summary.csv); a damaged row in the middle
+// was dropped when the file was rewritten; a folder in its place was "an older
+// version's file?".
+TEST_F(RunnerTest, ResumeRefusesADamagedResultsRowNamingItAndChangesNothing) {
+  const Experiment e = TinyExperiment(false);
+  RunExperiment(e, options_);
+  const fs::path out = dir_ / "out" / "methods";
+  const fs::path results = out / "results.csv";
+  const CsvTable table = ReadCsv(results.string());
+  ASSERT_EQ(table.rows.size(), 6u);
+  ASSERT_TRUE(FromCsv(table, table.rows[2]).ok());  // subject 1's trained run: data row 3, line 4
+  const std::vector<std::string> kept = {"summary.md", "summary.csv", "methods.png"};
+  std::vector<std::string> before;
+  for (const std::string& file : kept) before.push_back(ReadText(out / file));
+
+  const auto text_of = [&](const std::vector<CsvRow>& rows) {
+    std::string text = CsvLine(table.header);
+    for (const CsvRow& row : rows) text += CsvLine(row);
+    return text;
+  };
+  const auto expect_refused = [&](const std::vector<std::string>& words) {
+    const std::string results_before = fs::is_regular_file(results) ? ReadText(results) : "";
+    try {
+      RunExperiment(e, options_);
+      ADD_FAILURE() << "resumed over a damaged results.csv";
+    } catch (const std::runtime_error& error) {
+      for (const std::string& word : words) EXPECT_NE(std::string(error.what()).find(word), std::string::npos) << error.what();
+      EXPECT_EQ(std::string(error.what()).find("older version"), std::string::npos) << error.what();
+    }
+    if (fs::is_regular_file(results)) {
+      EXPECT_EQ(ReadText(results), results_before);  // not rewritten
+    }
+    for (size_t k = 0; k < kept.size(); ++k) EXPECT_EQ(ReadText(out / kept[k]), before[k]) << kept[k];
+  };
+
+  std::vector<CsvRow> rows = table.rows;
+  rows[2][table.Column("mae")] = "nan";
+  { std::ofstream(results, std::ios::binary | std::ios::trunc) << text_of(rows); }
+  expect_refused({results.string(), "row 3 (line 4)", "mae", "nan"});
+
+  rows = table.rows;
+  rows[1].pop_back();  // one field short, in the middle of the file, line complete
+  { std::ofstream(results, std::ios::binary | std::ios::trunc) << text_of(rows); }
+  expect_refused({"row 2 (line 3)", "fields"});
+
+  fs::remove(results);
+  fs::create_directory(results);
+  expect_refused({results.string(), "not a regular file"});
+  EXPECT_TRUE(fs::is_directory(results));
+}
+
 TEST_F(RunnerTest, ResumeIsKeyedOnContentsNotNames) {
   const Experiment e = TinyExperiment(false);
   ASSERT_EQ(RunExperiment(e, options_).executed, 6);
