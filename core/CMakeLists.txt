@@ -2,7 +2,18 @@
 # listed before it (scripts/check_layering.py checks the includes against these lists).
 
 nanotune_add_module(NAME util DIR ${CMAKE_CURRENT_SOURCE_DIR}/util
-  SOURCES atomic_file.cc cpu_isa.cc csv.cc)
+  SOURCES atomic_file.cc cpu_isa.cc csv.cc mpi_world.cc)
+# Only mpi_world.cc sees MPI (core/util/mpi_world.h): the rest of the project does not
+# depend on it.
+if(MPI_C_FOUND)
+  # The library files themselves rather than MPI::MPI_C, so that a consumer of the
+  # installed package links them without having to enable C and find MPI.
+  target_link_libraries(nanotune_util PRIVATE ${MPI_C_LIBRARIES})
+  target_include_directories(nanotune_util SYSTEM PRIVATE ${MPI_C_INCLUDE_DIRS})
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/util/mpi_world.cc PROPERTIES
+    # The C API only: Open MPI's deprecated C++ bindings would need libmpi_cxx.
+    COMPILE_DEFINITIONS "NANOTUNE_HAVE_MPI=1;OMPI_SKIP_MPICXX=1;MPICH_SKIP_MPICXX=1")
+endif()
 
 nanotune_add_module(NAME nn DIR ${CMAKE_CURRENT_SOURCE_DIR}/nn
   SOURCES finetune_mode.cc model.cc model_spec.cc network.cc onnx_io.cc tensor.cc
@@ -26,12 +37,12 @@ nanotune_add_module(NAME data DIR ${CMAKE_CURRENT_SOURCE_DIR}/data
 
 nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
   SOURCES camera.cc domain.cc motion.cc odometry.cc person.cc renderer.cc room.cc
-          sensor.cc simulator.cc texture.cc
+          preset_ranks.cc sensor.cc simulator.cc texture.cc
   PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::util opencv_core
   PRIVATE_DEPS opencv_imgproc OpenMP::OpenMP_CXX)
 
 nanotune_add_module(NAME train DIR ${CMAKE_CURRENT_SOURCE_DIR}/train
-  SOURCES finetune.cc optimizer.cc pose_loss.cc pretrain.cc trainer.cc
+  SOURCES checkpoint.cc finetune.cc optimizer.cc pose_loss.cc pretrain.cc shard_sum.cc trainer.cc
   PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 
@@ -44,16 +55,6 @@ nanotune_add_module(NAME experiments DIR ${CMAKE_CURRENT_SOURCE_DIR}/experiments
   SOURCES experiment.cc input_digest.cc mpi_ranks.cc ranks.cc results.cc runner.cc summary.cc
   PUBLIC_DEPS nanotune::data nanotune::nn nanotune::report nanotune::train nanotune::util
   PRIVATE_DEPS OpenSSL::Crypto)
-# Only mpi_ranks.cc sees MPI; the rest of the library does not depend on it.
-if(MPI_C_FOUND)
-  # The library files themselves rather than MPI::MPI_C, so that a consumer of the
-  # installed package links them without having to enable C and find MPI.
-  target_link_libraries(nanotune_experiments PRIVATE ${MPI_C_LIBRARIES})
-  target_include_directories(nanotune_experiments SYSTEM PRIVATE ${MPI_C_INCLUDE_DIRS})
-  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/experiments/mpi_ranks.cc PROPERTIES
-    # The C API only: Open MPI's deprecated C++ bindings would need libmpi_cxx.
-    COMPILE_DEFINITIONS "NANOTUNE_HAVE_MPI=1;OMPI_SKIP_MPICXX=1;MPICH_SKIP_MPICXX=1")
-endif()
 
 # Run-time CPU dispatch: each level's kernels in their own unit with their own target
 # flags (cmake/NanotuneIsa.cmake); everything else is baseline x86-64.

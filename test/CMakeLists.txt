@@ -78,6 +78,11 @@ if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/core_experiments/mpi_matches_serial.sh
             $<TARGET_FILE:nanotune> ${MPIEXEC_EXECUTABLE})
   set_tests_properties(experiment_mpi_matches_serial PROPERTIES TIMEOUT 600)
+  # `mpirun -n 2 nanotune pretrain|simulate` against one process, and --resume.
+  add_test(NAME pretrain_mpi_matches_shards
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/core_train/pretrain_mpi.sh
+            $<TARGET_FILE:nanotune> ${MPIEXEC_EXECUTABLE})
+  set_tests_properties(pretrain_mpi_matches_shards PROPERTIES TIMEOUT 600)
 endif()
 
 # test/quant/no_float_test.cc disassembles the integer-only library.

@@ -18,7 +18,9 @@
 #include "apps/nanotune/command.h"
 #include "core/data/flight_info.h"
 #include "core/data/flight_log.h"
+#include "core/sim/preset_ranks.h"
 #include "core/sim/simulator.h"
+#include "core/util/mpi_world.h"
 
 namespace nanotune::apps {
 namespace {
@@ -85,33 +87,50 @@ struct SimulateOptions {
   sim::OdometryNoise odometry;
 };
 
-int RunPreset(const SimulateOptions& options) {
+int RunPreset(const SimulateOptions& options, const MpiWorld* world) {
   if (options.preset != "paper" && options.preset != "pretrain") {
     throw std::invalid_argument("unknown preset '" + options.preset + "' (expected 'paper' or 'pretrain')");
   }
   const fs::path dir(options.out);
   const std::vector<sim::PresetFile> files =
       options.preset == "paper" ? sim::PaperPreset(options.seed) : sim::PretrainPreset(options.seed, options.segments);
-  for (const sim::PresetFile& file : files) RefuseExisting(dir / file.file_name);
-  fs::create_directories(dir);
+  const bool root = world == nullptr || world->rank() == 0;
+  if (root) {
+    for (const sim::PresetFile& file : files) RefuseExisting(dir / file.file_name);
+    fs::create_directories(dir);
+  }
   for (const sim::PresetFile& file : files) {
     const std::string path = (dir / file.file_name).string();
     Progress progress(file.file_name);
-    const data::Flight all = sim::WritePresetFile(
-        file, path,
+    const data::Flight all = sim::WritePresetFileOverRanks(
+        file, path, world,
         [&](sim::FlightSpec& spec) {
           spec.threads = options.threads;
           spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
         },
         [&](size_t done, size_t total) { progress.Update(done, total); });
-    PrintSummary(path, all);
+    if (root) PrintSummary(path, all);
   }
   return 0;
 }
 
+// Under mpirun the rooms are rendered over the ranks and rank 0 alone writes, the same
+// files (core/sim/preset_ranks.h); a rank that fails ends them all rather than leave
+// the others waiting for it.
+int RunPresetOnRanks(const SimulateOptions& options) {
+  const std::shared_ptr<MpiWorld> world = MpiWorld::OpenIfLaunched();
+  if (world == nullptr || world->size() == 1) return RunPreset(options, world.get());
+  try {
+    return RunPreset(options, world.get());
+  } catch (const std::exception& error) {
+    std::fprintf(stderr, "error (rank %d): %s\n", world->rank(), error.what());
+    world->Abort(1);
+  }
+}
+
 int RunSimulate(const SimulateOptions& options) {
   if (options.out.empty()) throw std::invalid_argument("--out is required");
-  if (!options.preset.empty()) return RunPreset(options);
+  if (!options.preset.empty()) return RunPresetOnRanks(options);
   RefuseExisting(options.out);
   CheckOutputPath(options.out, /*force=*/false);  // a missing folder fails now, not after rendering
   // Frames are kept in memory until the log is written: refuse what cannot fit before

@@ -43,11 +43,16 @@ class Adam : public Optimizer {
   int64_t state_bytes() const override;
   void set_lr(double lr) override { options_.lr = lr; }
 
- private:
+  // Each parameter's moments and step count, by name: what a checkpoint keeps
+  // (core/train/checkpoint.h) so that a resumed run takes the steps it would have.
   struct Moments {
     nn::Tensor m, v;
     int64_t step = 0;
   };
+  const std::map<std::string, Moments>& moments() const { return state_; }
+  void set_moments(std::map<std::string, Moments> moments) { state_ = std::move(moments); }
+
+ private:
   AdamOptions options_;
   std::map<std::string, Moments> state_;
 };

@@ -13,6 +13,7 @@
 
 #include "core/data/frame_tensor.h"
 #include "core/nn/onnx_io.h"
+#include "core/train/checkpoint.h"
 #include "core/train/finetune.h"
 #include "core/train/pose_loss.h"
 #include "core/train/trainer.h"
@@ -81,6 +82,32 @@ nlohmann::json EpochJson(const PretrainEpoch& e) {
           {"val_mae", e.val_mae}, {"val_r2", e.val_r2}, {"val_outputs", outputs}};
 }
 
+PretrainEpoch EpochFromJson(const nlohmann::json& j) {
+  PretrainEpoch e{j.at("epoch").get<int>(),       j.at("loss").get<double>(),    j.at("lr").get<double>(),
+                  j.at("seconds").get<double>(),  j.at("val_mae").get<double>(), j.at("val_r2").get<double>()};
+  for (int k = 0; k < 4; ++k) {
+    const nlohmann::json& output = j.at("val_outputs").at(data::kOutputNames[k]);
+    e.val_mae_per_output[k] = output.at("mae").get<double>();
+    e.val_r2_per_output[k] = output.at("r2").get<double>();
+  }
+  return e;
+}
+
+// What a resumed run must share with the checkpoint's (everything the bits depend on
+// but the thread and rank counts).
+nlohmann::json RunSettings(const PretrainOptions& options, size_t train_frames, size_t val_frames) {
+  return {{"epochs", options.epochs},
+          {"batch", options.batch_size},
+          {"lr", options.lr},
+          {"schedule", options.schedule == LrSchedule::kCosine ? "cosine" : "constant"},
+          {"min_lr_fraction", options.min_lr_fraction},
+          {"seed", options.seed},
+          {"augment", options.augment},
+          {"shards", options.shards},
+          {"train_frames", train_frames},
+          {"val_frames", val_frames}};
+}
+
 }  // namespace
 
 data::AugmentationOptions PretrainAugmentation() {
@@ -97,8 +124,17 @@ double PretrainLearningRate(const PretrainOptions& options, int epoch) {
   return floor + 0.5 * (options.lr - floor) * (1.0 + std::cos(M_PI * t));
 }
 
+std::string CheckpointPath(const std::string& model_path) { return model_path + ".ckpt"; }
+
 void CheckPretrainOutput(const PretrainOutput& output) {
   if (output.model_path.empty()) throw std::invalid_argument("pretraining needs an output model path");
+  const std::string checkpoint = CheckpointPath(output.model_path);
+  if (output.resume && !fs::exists(checkpoint)) {
+    throw std::invalid_argument("--resume: " + checkpoint + " does not exist (nothing to resume)");
+  }
+  if (!output.resume && !output.overwrite && fs::exists(checkpoint)) {
+    throw std::invalid_argument(checkpoint + " exists: pass --resume to continue that run, or --force to start afresh");
+  }
   if (!output.overwrite) {
     for (const std::string& path : {output.model_path, output.model_path + ".json"}) {
       if (fs::exists(path)) throw std::invalid_argument(path + " exists; pass --force to overwrite it");
@@ -125,13 +161,53 @@ void CheckFiniteModel(const nn::Model& model, const std::string& what) {
   }
 }
 
+namespace {
+
+// Where a resumed run continues: the checkpoint's network, optimizer state and
+// bookkeeping (every rank reads rank 0's bytes, so only rank 0 needs the file).
+struct ResumePoint {
+  TrainerOptions::Resume trainer;
+  std::vector<PretrainEpoch> history;
+  int best_epoch = 0;
+  double best_val_mae = std::numeric_limits<double>::infinity();
+  double train_seconds = 0.0;
+};
+
+ResumePoint LoadResumePoint(nn::Network& network, const PretrainOptions& options, const nlohmann::json& run,
+                            int64_t items, const std::string& path, bool root) {
+  std::string bytes = root ? ReadCheckpointBytes(path) : std::string();
+  if (options.world != nullptr) options.world->Broadcast(bytes);
+  TrainingCheckpoint checkpoint = DecodeCheckpoint(bytes, network.model(), path);
+  CheckSameRun(checkpoint.run, run, path);
+  if (checkpoint.epochs_done < options.epochs &&
+      checkpoint.next_order != EpochOrder(items, options.seed, checkpoint.epochs_done + 1, true)) {
+    throw std::invalid_argument("cannot resume from " + path + ": its data order for epoch " +
+                                std::to_string(checkpoint.epochs_done + 1) +
+                                " is not this training set's (another --train flight?)");
+  }
+  ResumePoint point;
+  point.trainer = {checkpoint.epochs_done, checkpoint.steps_done, std::move(checkpoint.adam)};
+  const nlohmann::json& book = checkpoint.bookkeeping;
+  for (const nlohmann::json& e : book.at("history")) point.history.push_back(EpochFromJson(e));
+  point.best_epoch = book.at("best_epoch").get<int>();
+  if (point.best_epoch > 0) point.best_val_mae = book.at("best_val_mae").get<double>();
+  point.train_seconds = book.at("train_seconds").get<double>();
+  const nn::TrainingConfig config = network.training_config();
+  network = nn::Network(std::move(checkpoint.model));
+  network.ConfigureTraining(config);
+  return point;
+}
+
+}  // namespace
+
 PretrainResult Pretrain(nn::Network& network, const data::Flight& train, std::span<const int> train_frames,
                         const data::Flight& val, std::span<const int> val_frames, const PretrainOptions& options,
                         const PretrainOutput& output) {
   if (train_frames.empty() || val_frames.empty()) throw std::invalid_argument("pretraining needs labelled flights");
   if (options.epochs < 1) throw std::invalid_argument("epochs must be >= 1, got " + std::to_string(options.epochs));
   if (!(options.lr > 0)) throw std::invalid_argument("learning rate must be positive");
-  CheckPretrainOutput(output);
+  const bool root = options.world == nullptr || options.world->rank() == 0;
+  if (root) CheckPretrainOutput(output);
   CheckFiniteModel(network.model(), "the initial model");
   network.ConfigureTraining({.mode = nn::FineTuneMode::kAll,
                              .batch_norm = nn::BatchNormMode::kBatchStatistics,
@@ -144,60 +220,95 @@ PretrainResult Pretrain(nn::Network& network, const data::Flight& train, std::sp
   trainer.threads = options.threads;
   trainer.adam.lr = options.lr;
   trainer.lr_at_epoch = [&options](int epoch) { return PretrainLearningRate(options, epoch); };
-  trainer.progress = options.progress;
+  trainer.progress = options.progress && root;
   trainer.label = "pretrain";
+  trainer.shards = options.shards;
+  trainer.world = options.world;
 
   const std::string partial = PartialPath(output.model_path);
+  const std::string checkpoint_path = CheckpointPath(output.model_path);
+  const nlohmann::json run = RunSettings(options, train_frames.size(), val_frames.size());
+  PretrainObjective objective(train, train_frames, options);
   PretrainResult result;
   result.best_val_mae = std::numeric_limits<double>::infinity();
   double train_seconds = 0.0;
+  ResumePoint resume;
+  if (output.resume) {
+    resume = LoadResumePoint(network, options, run, objective.items(), checkpoint_path, root);
+    result.history = resume.history;
+    result.best_epoch = resume.best_epoch;
+    result.best_val_mae = resume.best_val_mae;
+    train_seconds = resume.train_seconds;
+    trainer.resume = &resume.trainer;
+    if (root && result.best_epoch > 0 && !fs::exists(partial)) {
+      throw std::runtime_error("cannot resume: " + partial + ", the best epoch's model, is missing");
+    }
+  }
+  double exchange_seconds = 0.0;
+  int64_t steps = 0;
   const auto start = Clock::now();
   auto record = [&](bool complete) {
     nlohmann::json history = nlohmann::json::array();
     for (const PretrainEpoch& e : result.history) history.push_back(EpochJson(e));
     nlohmann::json r = output.record_extra;
+    r.update(run);
     r.update({{"complete", complete},
-              {"train_frames", train_frames.size()},
-              {"val_frames", val_frames.size()},
-              {"epochs", options.epochs},
               {"epochs_done", result.history.size()},
-              {"batch", options.batch_size},
-              {"lr", options.lr},
-              {"schedule", options.schedule == LrSchedule::kCosine ? "cosine" : "constant"},
-              {"min_lr_fraction", options.min_lr_fraction},
-              {"augment", options.augment},
-              {"seed", options.seed},
+              {"ranks", options.world != nullptr ? options.world->size() : 1},
+              {"resumed_after_epoch", resume.trainer.epochs_done},
               {"best_epoch", result.best_epoch},
               {"best_val_mae", result.best_val_mae},
               {"seconds", std::chrono::duration<double>(Clock::now() - start).count()},
               {"train_frames_per_second", train_seconds > 0 ? result.history.size() * train_frames.size() / train_seconds : 0.0},
+              {"exchange_seconds_per_step", steps > 0 ? exchange_seconds / steps : 0.0},
               {"history", history}});
     return r.dump(2) + "\n";
   };
-  PretrainObjective objective(train, train_frames, options);
+  bool stopped = false;
   auto on_epoch = [&](const EpochReport& report) {
     train_seconds += report.seconds;
-    const data::RegressionMetrics m = Evaluate(network, val, val_frames);
-    PretrainEpoch e{report.epoch, report.loss, PretrainLearningRate(options, report.epoch), report.seconds,
-                    m.mean_mae, m.mean_r2, m.mae, m.r2};
-    result.history.push_back(e);
-    const bool best = m.mean_mae < result.best_val_mae;
-    if (options.progress) {
-      std::fprintf(stderr, "  epoch %d: lr %.2e, train loss %.4f, validation MAE %.4f (x %.3f y %.3f z %.3f phi %.3f) R2 %.1f%%%s\n",
-                   report.epoch, e.lr, report.loss, m.mean_mae, m.mae[0], m.mae[1], m.mae[2], m.mae[3],
-                   100 * m.mean_r2, best ? "  (best)" : "");
+    if (root) {
+      const data::RegressionMetrics m = Evaluate(network, val, val_frames);
+      PretrainEpoch e{report.epoch, report.loss, PretrainLearningRate(options, report.epoch), report.seconds,
+                      m.mean_mae, m.mean_r2, m.mae, m.r2};
+      result.history.push_back(e);
+      const bool best = m.mean_mae < result.best_val_mae;
+      if (options.progress) {
+        std::fprintf(stderr, "  epoch %d: lr %.2e, train loss %.4f, validation MAE %.4f (x %.3f y %.3f z %.3f phi %.3f) R2 %.1f%%%s\n",
+                     report.epoch, e.lr, report.loss, m.mean_mae, m.mae[0], m.mae[1], m.mae[2], m.mae[3],
+                     100 * m.mean_r2, best ? "  (best)" : "");
+      }
+      if (best) {
+        result.best_val_mae = m.mean_mae;
+        result.best_epoch = report.epoch;
+        nn::ExportOnnx(network.model(), partial);  // writes beside it and renames
+      }
+      WriteFileAtomically(partial + ".json", record(false), Overwrite::kYes);
+      nlohmann::json history = nlohmann::json::array();
+      for (const PretrainEpoch& h : result.history) history.push_back(EpochJson(h));
+      TrainingCheckpoint checkpoint{run, report.epoch, report.steps_done,
+                                    report.epoch < options.epochs
+                                        ? EpochOrder(objective.items(), options.seed, report.epoch + 1, true)
+                                        : std::vector<int64_t>{},
+                                    {{"history", history},
+                                     {"best_epoch", result.best_epoch},
+                                     {"best_val_mae", result.best_val_mae},
+                                     {"train_seconds", train_seconds}},
+                                    network.model(),
+                                    dynamic_cast<const Adam&>(*report.optimizer).moments()};
+      WriteCheckpoint(checkpoint_path, checkpoint);
     }
-    if (best) {
-      result.best_val_mae = m.mean_mae;
-      result.best_epoch = report.epoch;
-      nn::ExportOnnx(network.model(), partial);  // writes beside it and renames
-    }
-    WriteFileAtomically(partial + ".json", record(false), Overwrite::kYes);
-    return true;
+    stopped = options.stop_after_epochs > 0 && report.epoch >= options.stop_after_epochs &&
+              report.epoch < options.epochs;
+    return !stopped;
   };
-  Train(network, objective, trainer, on_epoch);
+  const TrainResult trained = Train(network, objective, trainer, on_epoch);
+  exchange_seconds = trained.exchange_seconds;
+  steps = trained.steps;
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   result.train_frames_per_second = train_seconds > 0 ? result.history.size() * train_frames.size() / train_seconds : 0;
+  result.exchange_seconds_per_step = steps > 0 ? exchange_seconds / steps : 0.0;
+  if (stopped || !root) return result;
 
   // Complete: the best checkpoint becomes OUT, then the record says so.
   const nn::Model best = nn::ImportOnnx(partial);
@@ -206,6 +317,8 @@ PretrainResult Pretrain(nn::Network& network, const data::Flight& train, std::sp
   WriteFileAtomically(output.model_path + ".json", record(true), output.overwrite ? Overwrite::kYes : Overwrite::kNo);
   std::error_code ignored;
   fs::remove(partial + ".json", ignored);
+  fs::remove(checkpoint_path, ignored);
+  result.complete = true;
   return result;
 }
 

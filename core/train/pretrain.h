@@ -9,6 +9,15 @@
 // that looks finished (and a model already at OUT stays untouched). When the last
 // epoch is done, OUT.partial becomes OUT and the record OUT.json ("complete": true).
 // Every file goes through core/util/atomic_file.h or an atomic rename.
+//
+// After every epoch the run also writes OUT.ckpt (core/train/checkpoint.h: weights,
+// Adam moments, epoch and step, the next epoch's data order, the best-epoch
+// bookkeeping); `resume` continues from it to the bits of an uninterrupted run, and a
+// completed run removes it.
+//
+// Data parallel (`shards`, `world`: core/train/shard_sum.h, docs/scaling.md): every
+// rank trains its shards of each batch; validation, the best-epoch choice and every
+// file are rank 0's alone.
 
 #include <array>
 #include <cstdint>
@@ -21,6 +30,7 @@
 #include "core/data/augmentation.h"
 #include "core/data/flight.h"
 #include "core/nn/network.h"
+#include "core/util/mpi_world.h"
 
 namespace nanotune::train {
 
@@ -45,6 +55,9 @@ struct PretrainOptions {
   bool augment = true;
   data::AugmentationOptions augmentation = PretrainAugmentation();
   bool progress = true;
+  int shards = 1;                    // of each batch (batch norm per shard; 1: the plain step)
+  const MpiWorld* world = nullptr;   // spreads the shards over its ranks
+  int stop_after_epochs = 0;         // > 0: stop there, as a killed run would (tests)
 };
 
 // Where the run writes: the ONNX model (record beside it, OUT.json).
@@ -52,7 +65,11 @@ struct PretrainOutput {
   std::string model_path;
   bool overwrite = false;       // replace an existing OUT / OUT.json
   nlohmann::json record_extra;  // merged into the record (command line, data paths, ...)
+  bool resume = false;          // continue from OUT.ckpt
 };
+
+// OUT.ckpt: the checkpoint beside the model.
+std::string CheckpointPath(const std::string& model_path);
 
 struct PretrainEpoch {
   int epoch = 0;
@@ -71,14 +88,17 @@ struct PretrainResult {
   std::vector<PretrainEpoch> history;
   double seconds = 0.0;            // wall time, validation included
   double train_frames_per_second = 0.0;  // training passes only (batch preparation included)
+  double exchange_seconds_per_step = 0.0;  // summing the shards' gradients (0 unsharded)
+  bool complete = false;                 // false: stopped by stop_after_epochs (OUT.ckpt kept)
 };
 
 // The learning rate of `epoch` (1-based) of `options.epochs`.
 double PretrainLearningRate(const PretrainOptions& options, int epoch);
 
 // Throws before any work: std::invalid_argument when OUT or OUT.json exists and
-// overwrite is off; std::runtime_error naming the folder when it does not exist or
-// is not writable.
+// overwrite is off, when OUT.ckpt exists and neither resume nor overwrite is on, or
+// when resume is on and OUT.ckpt does not exist; std::runtime_error naming the folder
+// when it does not exist or is not writable.
 void CheckPretrainOutput(const PretrainOutput& output);
 
 // Throws std::invalid_argument naming `what`, the layer and the tensor when a

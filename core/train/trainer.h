@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <span>
 #include <string>
@@ -14,6 +15,7 @@
 
 #include "core/nn/network.h"
 #include "core/train/optimizer.h"
+#include "core/util/mpi_world.h"
 
 namespace nanotune::train {
 
@@ -45,19 +47,44 @@ struct TrainerOptions {
   std::function<double(int epoch)> lr_at_epoch;
   bool progress = true;  // one updating line on stderr
   std::string label = "train";
+
+  // Data parallelism (core/train/shard_sum.h). Each batch is cut into `shards`
+  // contiguous shards, each a forward and backward of its own (so batch norm
+  // normalises by the shard's statistics, as PyTorch's DistributedDataParallel does
+  // without SyncBatchNorm); their gradients, each scaled by its shard's share of the
+  // batch, are summed in shard order before one optimizer step. The running statistics
+  // are each shard's own during an epoch and are averaged in shard order at its end.
+  // With `world`, the shards are spread over its ranks (shards >= ranks) and every rank
+  // ends each step with the same parameters. The bits depend on `shards` only: not on
+  // the ranks, nor the threads. shards = 1 without a world is the plain loop.
+  int shards = 1;
+  const MpiWorld* world = nullptr;
+
+  // Continue a run (core/train/checkpoint.h): start at epoch epochs_done + 1, step
+  // steps_done, with these Adam moments (Adam only).
+  struct Resume {
+    int epochs_done = 0;
+    uint64_t steps_done = 0;
+    std::map<std::string, Adam::Moments> adam;
+  };
+  const Resume* resume = nullptr;
 };
 
 struct EpochReport {
   int epoch = 0;        // 1-based
   double loss = 0.0;    // mean of the batch losses, weighted by batch size
   double seconds = 0.0;
+  uint64_t steps_done = 0;              // training steps taken since the run began
+  const Optimizer* optimizer = nullptr;  // its state after this epoch (for a checkpoint)
 };
 
 struct TrainResult {
   std::vector<EpochReport> epochs;
   double kept_bytes_per_frame = 0.0;  // what the forward kept for backward
-  int64_t frames = 0;                 // network inputs processed
+  int64_t frames = 0;                 // network inputs processed (by this process's shards)
   double seconds = 0.0;
+  int64_t steps = 0;                  // optimizer steps taken by this call
+  double exchange_seconds = 0.0;      // summing the shards' gradients (MPI included)
 };
 
 // Runs after each epoch; return false to stop early (e.g. a checkpointing caller).
