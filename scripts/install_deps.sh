@@ -10,6 +10,7 @@ packages=(
   libcli11-dev nlohmann-json3-dev
   libssl-dev openmpi-bin libopenmpi-dev
   python3  # the layering check; the Python client's signing test
+  python3-venv  # the Crazyflie bridge tests pip-install cflib into a venv (build/crazyflie_venv)
   zlib1g-dev binutils  # quant: CRC-32 of the .ntq file; objdump for the no-float test
   clang libclang-rt-14-dev libomp-14-dev  # clang, libFuzzer, sanitizer runtimes, OpenMP: scripts/fuzz.sh
 )
