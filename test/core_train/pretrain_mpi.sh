@@ -15,6 +15,8 @@ mpiexec=$2
 work=$(mktemp -d "${TMPDIR:-/tmp}/nanotune_pretrain_mpi.XXXXXX")
 trap 'rm -rf "$work"' EXIT
 mpi=("$mpiexec" -n 2 --allow-run-as-root --oversubscribe)
+# Under a sanitized build, Open MPI's own allocations that live until exit are not ours.
+export ASAN_OPTIONS="${ASAN_OPTIONS:+$ASAN_OPTIONS:}detect_leaks=0"
 status=0
 fail() { echo "FAIL: $*"; status=1; }
 
