@@ -244,7 +244,7 @@ PretrainResult Pretrain(nn::Network& network, const data::Flight& train, std::sp
       throw std::runtime_error("cannot resume: " + partial + ", the best epoch's model, is missing");
     }
   }
-  double exchange_seconds = 0.0;
+  double exchange_seconds = 0.0, wait_seconds = 0.0;
   int64_t steps = 0;
   const auto start = Clock::now();
   auto record = [&](bool complete) {
@@ -261,6 +261,7 @@ PretrainResult Pretrain(nn::Network& network, const data::Flight& train, std::sp
               {"seconds", std::chrono::duration<double>(Clock::now() - start).count()},
               {"train_frames_per_second", train_seconds > 0 ? result.history.size() * train_frames.size() / train_seconds : 0.0},
               {"exchange_seconds_per_step", steps > 0 ? exchange_seconds / steps : 0.0},
+              {"wait_seconds_per_step", steps > 0 ? wait_seconds / steps : 0.0},
               {"history", history}});
     return r.dump(2) + "\n";
   };
@@ -304,10 +305,12 @@ PretrainResult Pretrain(nn::Network& network, const data::Flight& train, std::sp
   };
   const TrainResult trained = Train(network, objective, trainer, on_epoch);
   exchange_seconds = trained.exchange_seconds;
+  wait_seconds = trained.wait_seconds;
   steps = trained.steps;
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   result.train_frames_per_second = train_seconds > 0 ? result.history.size() * train_frames.size() / train_seconds : 0;
   result.exchange_seconds_per_step = steps > 0 ? exchange_seconds / steps : 0.0;
+  result.wait_seconds_per_step = steps > 0 ? wait_seconds / steps : 0.0;
   if (stopped || !root) return result;
 
   // Complete: the best checkpoint becomes OUT, then the record says so.

@@ -89,6 +89,7 @@ struct PretrainResult {
   double seconds = 0.0;            // wall time, validation included
   double train_frames_per_second = 0.0;  // training passes only (batch preparation included)
   double exchange_seconds_per_step = 0.0;  // summing the shards' gradients (0 unsharded)
+  double wait_seconds_per_step = 0.0;      // MPI: waiting for the slowest rank first
   bool complete = false;                 // false: stopped by stop_after_epochs (OUT.ckpt kept)
 };
 

@@ -219,10 +219,17 @@ class ShardedStep {
     }
     double loss_sum = losses.empty() ? 0.0 : losses[0];
     if (exchange_) {
-      const auto start = std::chrono::steady_clock::now();
+      using Clock = std::chrono::steady_clock;
+      if (options_.world != nullptr && options_.world->size() > 1) {
+        // Measured apart: waiting for the slowest rank is load imbalance, not transfer.
+        const auto wait_start = Clock::now();
+        options_.world->Barrier();
+        result.wait_seconds += std::chrono::duration<double>(Clock::now() - wait_start).count();
+      }
+      const auto start = Clock::now();
       const std::vector<double> all = options_.world != nullptr ? options_.world->AllGather(losses) : losses;
       const std::vector<float> sum = SumInShardOrder(gradients_, length, shards, options_.world);
-      result.exchange_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      result.exchange_seconds += std::chrono::duration<double>(Clock::now() - start).count();
       loss_sum = 0.0;
       for (double loss : all) loss_sum += loss;  // in shard order: the same on every rank
       if (!std::isfinite(loss_sum)) {

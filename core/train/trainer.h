@@ -3,7 +3,9 @@
 // restricted to a fine-tuning method, with progress (epoch, loss, ETA) on stderr.
 // What a batch contains and how its loss is computed is the Objective's business,
 // so the same loop serves supervised pretraining, ideal fine-tuning and the
-// state-consistency losses (whose items are pairs of frames).
+// state-consistency losses (whose items are pairs of frames). The same loop runs
+// data-parallel (a batch's shards, over MPI ranks or in one process) and resumes a
+// checkpointed run (TrainerOptions::shards, world, resume; docs/scaling.md).
 
 #include <cstdint>
 #include <functional>
@@ -85,6 +87,7 @@ struct TrainResult {
   double seconds = 0.0;
   int64_t steps = 0;                  // optimizer steps taken by this call
   double exchange_seconds = 0.0;      // summing the shards' gradients (MPI included)
+  double wait_seconds = 0.0;          // MPI: waiting for the other ranks before the sum
 };
 
 // Runs after each epoch; return false to stop early (e.g. a checkpointing caller).
