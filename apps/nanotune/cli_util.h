@@ -21,6 +21,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/data/flight_log.h"
+#include "core/train/learning_rate.h"
 #include "core/util/atomic_file.h"
 
 namespace nanotune::apps {
@@ -87,6 +88,9 @@ inline CLI::Validator RealIn(double lo, double hi, bool lo_excluded = false, boo
 
 // A number > 0 and at most `hi`.
 inline CLI::Validator PositiveAtMost(double hi) { return RealIn(0.0, hi, /*lo_excluded=*/true); }
+
+// --lr of every command: the one rule of core/train/learning_rate.h (1e-8..1).
+inline CLI::Validator LearningRate() { return RealIn(train::kMinLearningRate, train::kMaxLearningRate); }
 
 // A seed: an unsigned 64-bit integer, written in decimal digits only (no sign, no
 // exponent), so -1, 2^64 and 1e23 are refused instead of silently wrapping.
@@ -167,9 +171,6 @@ inline data::Flight LoadFlight(const std::string& path) {
 inline void CheckOutputPath(const std::string& path, bool force, const std::vector<std::string>& inputs = {},
                             const std::string& flag = "--out") {
   CheckOutputIsNotAnInput(path, inputs, flag);
-  if (std::filesystem::exists(path) && !force) {
-    throw std::invalid_argument(path + " exists; pass --force to overwrite it");
-  }
   std::filesystem::path folder = std::filesystem::path(path).parent_path();
   if (folder.empty()) folder = ".";
   std::error_code error;
@@ -177,11 +178,15 @@ inline void CheckOutputPath(const std::string& path, bool force, const std::vect
     throw std::invalid_argument(flag + " " + path + ": folder " + folder.string() + " does not exist");
   }
   // A temporary file beside the target, removed at once: a folder that cannot take the
-  // output fails now, not after the work.
+  // output, or a target that is no regular file (a device, a FIFO: --force never makes
+  // those writable), fails now, not after the work.
   try {
-    AtomicFile probe(path, force ? Overwrite::kYes : Overwrite::kNo);
+    AtomicFile probe(path, Overwrite::kYes);
   } catch (const std::runtime_error& e) {
     throw std::invalid_argument(flag + " " + path + ": " + e.what());
+  }
+  if (std::filesystem::exists(path) && !force) {
+    throw std::invalid_argument(path + " exists; pass --force to overwrite it");
   }
 }
 

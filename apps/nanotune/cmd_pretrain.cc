@@ -72,7 +72,7 @@ CommandRunner SetupPretrain(CLI::App& app) {
   app.add_option("--out", opt->out, "ONNX model to write (and OUT.json with the run's record)")->required();
   app.add_option("--epochs", p.epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   app.add_option("--batch", p.batch_size, "Batch size")->capture_default_str()->check(IntegerIn(1, 4096));
-  app.add_option("--lr", p.lr, "Adam learning rate (first epoch)")->capture_default_str()->check(PositiveAtMost(1));
+  app.add_option("--lr", p.lr, "Adam learning rate (first epoch)")->capture_default_str()->check(LearningRate());
   app.add_option("--schedule", opt->schedule, "Learning-rate schedule over the epochs: cosine or constant")
       ->capture_default_str()->check(CLI::IsMember({"cosine", "constant"}));
   app.add_option("--min-lr-fraction", p.min_lr_fraction, "Cosine schedule: last epoch's lr as a fraction of --lr")

@@ -36,7 +36,7 @@ inline void AddFineTuneFlags(CLI::App& app, FineTuneFlags& f) {
   app.add_option("--dt", f.dt, "State-consistency time delta in s")->capture_default_str()->check(PositiveAtMost(3600));
   app.add_option("--epochs", f.epochs, "Epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   app.add_option("--batch", f.batch, "Items per batch")->capture_default_str()->check(IntegerIn(1, 4096));
-  app.add_option("--lr", f.lr, "Learning rate")->capture_default_str()->check(PositiveAtMost(1));
+  app.add_option("--lr", f.lr, "Learning rate")->capture_default_str()->check(LearningRate());
   app.add_option("--lambda-sc", f.lambda_sc, "Weight of the state-consistency loss")->capture_default_str()
       ->check(RealIn(0, 1000));
   app.add_option("--fold", f.fold, "Which random segment (0-based) of --folds")->capture_default_str()

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "core/report/markdown.h"
+#include "core/train/learning_rate.h"
 
 #include <cstdio>
 
@@ -56,7 +57,7 @@ void CheckSweep(const SweepAxes& axes) {
   CheckAxis<int>(axes.sizes, "--sizes", "an integer from 1 to 100000", [](int v) { return v >= 1 && v <= 100000; });
   CheckAxis<double>(axes.rates_hz, "--rates", "a rate from 0.001 to 1000 Hz",
                     [](double v) { return v >= 1e-3 && v <= 1e3; });
-  CheckAxis<double>(axes.lrs, "--lr", "a learning rate from 1e-8 to 1", [](double v) { return v >= 1e-8 && v <= 1.0; });
+  CheckAxis<double>(axes.lrs, "--lr", train::kLearningRateRule, train::IsValidLearningRate);
   CheckAxis<int>(axes.epochs, "--epochs", "an integer from 1 to 10000", [](int v) { return v >= 1 && v <= 10000; });
   CheckAxis<double>(axes.lambda_scs, "--lambda-sc", "a weight from 0 to 1e6",
                     [](double v) { return v >= 0.0 && v <= 1e6; });
