@@ -2,11 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 
 #include "core/data/acquisition.h"
 #include "core/data/frame_tensor.h"
 #include "core/geometry/state_consistency.h"
+#include "core/train/learning_rate.h"
 #include "core/train/pose_loss.h"
 
 namespace nanotune::train {
@@ -115,7 +117,11 @@ void MakeFineTuneBatch(const data::Flight& flight, const FineTuneItems& items, s
 
 void CheckFineTuneOptions(const FineTuneOptions& o) {
   Require(std::isfinite(o.lambda_sc) && o.lambda_sc >= 0.0, "lambda_sc must be a finite number >= 0", o.lambda_sc);
-  Require(std::isfinite(o.lr) && o.lr > 0.0, "the learning rate must be a finite number > 0", o.lr);
+  if (!IsValidLearningRate(o.lr)) {  // %g: std::to_string prints 1e-300 as 0.000000
+    char text[64];
+    std::snprintf(text, sizeof text, "%g", o.lr);
+    throw std::invalid_argument(std::string("the learning rate must be ") + kLearningRateRule + ", got " + text);
+  }
   Require(std::isfinite(o.dt_s) && o.dt_s > 0.0, "the state-consistency dt must be a finite number > 0 s", o.dt_s);
   Require(o.beta1 >= 0.0 && o.beta1 < 1.0, "Adam's beta1 must be in [0, 1)", o.beta1);
   Require(o.beta2 >= 0.0 && o.beta2 < 1.0, "Adam's beta2 must be in [0, 1)", o.beta2);
