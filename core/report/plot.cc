@@ -6,9 +6,13 @@
 #include <limits>
 #include <set>
 #include <stdexcept>
+#include <string_view>
+#include <vector>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+
+#include "core/util/atomic_file.h"
 
 namespace nanotune::report {
 namespace {
@@ -455,13 +459,17 @@ cv::Mat DrawHeatmap(const std::vector<std::string>& row_labels, const std::vecto
 }
 
 void WritePng(const std::string& path, const cv::Mat& image) {
+  // Encoded in memory and written through AtomicFile, so a full disk never leaves a
+  // truncated figure where a previous one was.
+  std::vector<uint8_t> png;
   bool ok = false;
   try {
-    ok = cv::imwrite(path, image);
+    ok = cv::imencode(".png", image, png);
   } catch (const cv::Exception& error) {
     throw std::runtime_error("cannot write " + path + ": " + error.what());
   }
-  if (!ok) throw std::runtime_error("cannot write " + path);
+  if (!ok) throw std::runtime_error("cannot write " + path + ": PNG encoding failed");
+  WriteFileAtomically(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()), Overwrite::kYes);
 }
 
 }  // namespace nanotune::report

@@ -10,10 +10,13 @@
 #define ONNX_NAMESPACE onnx
 #endif
 
+#include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -102,8 +105,13 @@ TEST_F(RobustnessTest, NumericFlagsNameTheFlagAndTheRangeInPlainNumbers) {
   const std::vector<Case> cases = {
       {Finetune() + " --out " + Q(P("m.onnx")) + " --size 0", "--size", "1..1000000"},
       {Finetune() + " --out " + Q(P("m.onnx")) + " --epochs -1", "--epochs", "1..100000"},
-      {Finetune() + " --out " + Q(P("m.onnx")) + " --lr nan", "--lr", "greater than 0 and at most 1"},
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --lr nan", "--lr", "at least 1e-08 and at most 1"},
       {Finetune() + " --out " + Q(P("m.onnx")) + " --lr 1e6", "--lr", "at most 1"},
+      // > 0 as a double but 0 as a float: it trained nothing and exited 0.
+      {Finetune() + " --out " + Q(P("m.onnx")) + " --lr 1e-300", "--lr", "at least 1e-08 and at most 1"},
+      {"pretrain --train " + Q(Flight()) + " --val " + Q(Flight()) + " --out " + Q(P("m.onnx")) + " --lr 1e-300",
+       "--lr", "at least 1e-08"},
+      {"compare --model " + Q(kSharedModel) + " --flight " + Q(Flight()) + " --lr 1e-300", "--lr", "at least 1e-08"},
       {Finetune() + " --out " + Q(P("m.onnx")) + " --lambda-sc inf", "--lambda-sc", "at least 0 and at most 1000"},
       {Finetune() + " --out " + Q(P("m.onnx")) + " --lambda-sc -1", "--lambda-sc", "at least 0"},
       {Finetune() + " --out " + Q(P("m.onnx")) + " --rate 1e9", "--rate", "at most 1000"},
@@ -130,6 +138,22 @@ TEST_F(RobustnessTest, NumericFlagsNameTheFlagAndTheRangeInPlainNumbers) {
   }
   EXPECT_FALSE(fs::exists(P("f.lcmlog")));
   EXPECT_FALSE(fs::exists(P("m.onnx")));
+}
+
+// The same rule in the library, which the daemon's finetune arguments reach.
+TEST_F(RobustnessTest, ALearningRateThatIsZeroAsAFloatIsRefusedByTheLibraryToo) {
+  train::FineTuneOptions options;
+  options.lr = 1e-300;
+  ASSERT_EQ(static_cast<float>(options.lr), 0.0f);
+  try {
+    train::CheckFineTuneOptions(options);
+    ADD_FAILURE() << "lr 1e-300 accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("1e-300"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("from 1e-8 to 1"), std::string::npos) << e.what();
+  }
+  options.lr = 1e-8;  // the smallest rate experiment sweep already took
+  EXPECT_NO_THROW(train::CheckFineTuneOptions(options));
 }
 
 TEST_F(RobustnessTest, RequestsBeyondTheMachinesMemoryFailBeforeAllocatingSayingHowMuch) {
@@ -162,6 +186,54 @@ TEST_F(RobustnessTest, AnOutputIsNeverAnInputWhateverTheFlags) {
                 Q(P("model.onnx")) + " --force"),
             0);
   EXPECT_EQ(Read(P("model.onnx")), Read(kSharedModel));
+}
+
+// --force overwrites files, never a device or FIFO node (the rename would replace it;
+// as root, /dev/null for the whole machine). The link to /dev/null is made in the test's
+// folder: a wrong command replaces that link, never /dev/null itself.
+TEST_F(RobustnessTest, AnOutputThatIsNoRegularFileIsRefusedEvenWithForce) {
+  ASSERT_EQ(::mkfifo(P("m.fifo").c_str(), 0600), 0);
+  fs::create_symlink("/dev/null", P("null.onnx"));
+  for (const std::string& out : {P("m.fifo"), P("null.onnx")}) {
+    EXPECT_NE(Run(Finetune() + " --out " + Q(out) + " --force"), 0) << out;
+    EXPECT_NE(err_.find(out), std::string::npos) << err_;
+    EXPECT_NE(err_.find("not a regular file"), std::string::npos) << err_;
+    EXPECT_EQ(out_.find("before fine-tuning"), std::string::npos) << out_;
+  }
+  EXPECT_NE(Run("simulate --duration 2 --out " + Q(P("m.fifo"))), 0);  // it has no --force
+  EXPECT_TRUE(fs::is_fifo(fs::symlink_status(P("m.fifo"))));
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(P("null.onnx"))));
+  EXPECT_TRUE(fs::is_character_file("/dev/null"));
+}
+
+// `flight frames` on a full disk left a truncated PNG. A file size limit below one
+// frame's PNG (`ulimit -f 1`: 1 KiB) makes each write fail as a full disk does, without
+// root; SIGXFSZ is ignored so that write() returns EFBIG instead of killing the process.
+TEST_F(RobustnessTest, FramesThatCannotBeWrittenLeaveNoPartialFileAndKeepTheOldOnes) {
+  const auto run_limited = [&](const std::string& args) {
+    std::ostringstream command;
+    command << "bash -c \"trap '' XFSZ; ulimit -f 1; exec '" << testing_cli::NanotuneBinary().string() << "' "
+            << args << "\" > '" << P("stdout") << "' 2> '" << P("stderr") << "'";
+    const int status = std::system(command.str().c_str());
+    err_ = Read(P("stderr"));
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  const std::string frames = "flight frames '" + Flight() + "' --out '" + P("frames") + "'";
+  EXPECT_NE(run_limited(frames), 0);
+  const data::Flight flight = data::ReadFlightLog(Flight()).flight;
+  const std::string first = P("frames/" + data::FramePngName(flight.samples.at(0).utime));
+  EXPECT_NE(err_.find(first), std::string::npos) << err_;  // the file that failed
+  ASSERT_TRUE(fs::is_directory(P("frames")));
+  EXPECT_TRUE(fs::is_empty(P("frames")));  // neither a truncated PNG nor a temporary file
+
+  // Frames written before are not replaced by truncated ones on a failed --force.
+  ASSERT_EQ(Run(frames), 0) << err_;
+  const std::string before = Read(first);
+  ASSERT_GT(before.size(), 1024u);  // the limit is below one frame
+  EXPECT_NE(run_limited(frames + " --force"), 0);
+  EXPECT_EQ(Read(first), before);
+  EXPECT_EQ(static_cast<size_t>(std::distance(fs::directory_iterator(P("frames")), fs::directory_iterator())),
+            flight.samples.size());
 }
 
 TEST_F(RobustnessTest, ErrorsComeBeforeAnyWork) {
