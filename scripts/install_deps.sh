@@ -13,6 +13,7 @@ packages=(
   python3-venv  # the Crazyflie bridge tests pip-install cflib into a venv (build/crazyflie_venv)
   zlib1g-dev binutils  # quant: CRC-32 of the .ntq file; objdump for the no-float test
   clang libclang-rt-14-dev libomp-14-dev  # clang, libFuzzer, sanitizer runtimes, OpenMP: scripts/fuzz.sh
+  systemd openjdk-17-jdk-headless  # systemd-analyze verify of the daemon's unit; javac for lcm-spy's nanotune-msgs.jar
 )
 missing=()
 for p in "${packages[@]}"; do

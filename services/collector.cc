@@ -1,5 +1,7 @@
 #include "services/collector.h"
 
+#include <sys/statvfs.h>
+
 #include <algorithm>
 #include <filesystem>
 #include <iostream>
@@ -84,6 +86,16 @@ bool Collector::Offer(const data::Sample& sample) {
   if (!last_sync_utime_ || sample.utime - *last_sync_utime_ >= kSyncPeriodUs) {
     writer_->Sync();
     last_sync_utime_ = sample.utime;
+    if (options_.min_free_mb > 0) {
+      const double free_mb = FreeDiskMb(fs::path(path_).parent_path().string());
+      if (free_mb < options_.min_free_mb) {
+        stop_reason_ = "stopped early: " + std::to_string(static_cast<int64_t>(free_mb)) + " MB free, below " +
+                       std::to_string(static_cast<int64_t>(options_.min_free_mb)) + " MB (min_free_disk_mb)";
+        writer_->Close();
+        finished_ = true;
+        return true;
+      }
+    }
   }
   if (options_.size > 0 && writer_->samples_written() >= options_.size) {
     writer_->Close();
@@ -103,6 +115,17 @@ void Collector::Finish() {
 bool Collector::finished() const {
   std::lock_guard lock(mutex_);
   return finished_;
+}
+
+std::string Collector::stop_reason() const {
+  std::lock_guard lock(mutex_);
+  return stop_reason_;
+}
+
+double FreeDiskMb(const std::string& path) {
+  struct statvfs info {};
+  if (statvfs(path.c_str(), &info) != 0) throw std::runtime_error("cannot read the free space of " + path);
+  return static_cast<double>(info.f_bavail) * static_cast<double>(info.f_frsize) / (1024.0 * 1024.0);
 }
 
 int64_t Collector::frames() const {

@@ -28,6 +28,9 @@ struct CollectOptions {
   double rate_hz = 4.0;       // <= 0: every frame
   int size = 0;               // stop after this many frames (0: no limit)
   bool still_only = false;    // only frames where the subject is still (needs subject mocap)
+  // Set by the daemon, not an argument: the collection ends (complete, with what it
+  // has) when the disk under it has less than this free, checked at every sync.
+  double min_free_mb = 0;
 };
 // Reads {"duration_s", "rate_hz", "size", "still_only"}; throws std::invalid_argument
 // naming a bad value.
@@ -46,6 +49,8 @@ class Collector {
   void Finish();
 
   bool finished() const;
+  // Why it ended before its duration or size ("" otherwise), e.g. the disk filling.
+  std::string stop_reason() const;
   int64_t frames() const;
   double progress() const;  // 0..1
   const std::string& path() const { return path_; }
@@ -62,7 +67,12 @@ class Collector {
   int64_t still_since_ = -1;
   double elapsed_s_ = 0.0;
   bool finished_ = false;
+  std::string stop_reason_;
 };
+
+// Free space for an unprivileged writer on the file system of `path`, in MB (statvfs);
+// throws std::runtime_error naming `path` when it cannot be read.
+double FreeDiskMb(const std::string& path);
 
 // Turns the partial logs a killed collector left in `dir` into complete logs under the
 // names they were being written for (when that name is free) and returns their paths.

@@ -51,16 +51,26 @@ void ReadDaemonSettings(const std::string& path, DaemonOptions* o) {
     else if (key == "health_threshold") o->health.threshold = Get<double>(value, path, key);
     else if (key == "auto_collect") o->auto_collect = Get<bool>(value, path, key);
     else if (key == "auto_collect_args") o->auto_collect_options = ParseCollectOptions(value.dump());
+    else if (key == "max_nonces") o->max_nonces = static_cast<size_t>(std::max(0, Get<int>(value, path, key)));
+    else if (key == "max_collect_duration_s") o->max_collect_duration_s = Get<double>(value, path, key);
+    else if (key == "min_free_disk_mb") o->min_free_disk_mb = Get<double>(value, path, key);
     else {
       throw std::invalid_argument(path + ": unknown setting \"" + key +
                                   "\" (valid: inference_threads, frame_queue, command_window_s, status_period_s, "
                                   "health_dt_s, health_window_pairs, health_min_pairs, health_threshold, "
-                                  "auto_collect, auto_collect_args)");
+                                  "auto_collect, auto_collect_args, max_nonces, max_collect_duration_s, "
+                                  "min_free_disk_mb)");
     }
   }
   if (o->inference_threads < 1 || o->frame_queue < 1 || !(o->status_period_s > 0) || !(o->health.dt_s > 0) ||
-      o->health.window_pairs < 1 || o->health.min_pairs < 1 || o->command_window_us <= 0) {
+      o->health.window_pairs < 1 || o->health.min_pairs < 1 || o->command_window_us <= 0 || o->max_nonces < 1 ||
+      !(o->max_collect_duration_s > 0) || !(o->min_free_disk_mb >= 0)) {
     throw std::invalid_argument(path + ": counts, periods and windows must be positive");
+  }
+  // Bounds that keep the microsecond arithmetic on them far from overflow.
+  if (o->health.dt_s > 3600 || o->command_window_us > 86'400'000'000 || o->max_collect_duration_s > 7 * 86400) {
+    throw std::invalid_argument(path + ": health_dt_s is at most 3600, command_window_s 86400, "
+                                "max_collect_duration_s 604800");
   }
 }
 
@@ -74,6 +84,8 @@ Daemon::Daemon(DaemonOptions options, lcm::LCM* lcm)
   if (lcm_ == nullptr || !lcm_->good()) throw std::runtime_error("daemon: the LCM instance is not usable");
   VerifierOptions verifier;
   verifier.window_us = options_.command_window_us;
+  verifier.state_path = options_.state_dir + "/nonces.json";
+  verifier.max_nonces = options_.max_nonces;
   if (!options_.key_file.empty()) {
     verifier.key = LoadCommandKey(options_.key_file);
   } else if (!options_.insecure_commands) {
@@ -83,7 +95,7 @@ Daemon::Daemon(DaemonOptions options, lcm::LCM* lcm)
   if (verifier.key && options_.insecure_commands) {
     throw std::invalid_argument("daemon: --key-file and --insecure-commands exclude each other");
   }
-  verifier_ = std::make_unique<CommandVerifier>(verifier);
+  verifier_ = std::make_unique<CommandVerifier>(verifier, WallClockUs());
   if (verifier_->insecure()) {
     std::cerr << "daemon: WARNING: --insecure-commands: ANY process on the LCM network can command this daemon "
                  "(collect, fine-tune, swap models). Use --key-file in the field.\n";
@@ -125,6 +137,7 @@ void Daemon::Start() {
   handle_thread_ = std::thread([this] {
     while (running_) lcm_->handleTimeout(50);
   });
+  io_thread_ = std::thread([this] { RunIoThread(); });
   status_thread_ = std::thread([this] {
     bool alarm = false;
     while (running_) {
@@ -151,7 +164,13 @@ void Daemon::Start() {
           std::lock_guard lock(state_mutex_);
           collecting = collector_ != nullptr;
         }
-        if (options_.auto_collect && !collecting) StartCollection(options_.auto_collect_options, "");
+        if (options_.auto_collect && !collecting) {
+          try {
+            StartCollection(options_.auto_collect_options, "");
+          } catch (const std::exception& e) {
+            std::cerr << "daemon: no automatic collection: " << e.what() << "\n";
+          }
+        }
       }
       alarm = reading.alarm;
       PublishStatus(std::nullopt);
@@ -169,6 +188,9 @@ void Daemon::Stop() {
   status_wake_.notify_all();
   if (status_thread_.joinable()) status_thread_.join();
   if (handle_thread_.joinable()) handle_thread_.join();
+  io_closing_ = true;
+  io_tasks_.Close();  // what is queued still runs
+  if (io_thread_.joinable()) io_thread_.join();
   inference_->Stop();
   std::lock_guard lock(state_mutex_);
   if (collector_) {
@@ -194,9 +216,7 @@ void Daemon::OnCamera(const lcm::ReceiveBuffer* buffer, const std::string& chann
   if (!message) return rejects_.Count(cause, channel, "");
   std::string detail;
   if (auto bad = ValidateFrame(*message, &detail)) return rejects_.Count(*bad, channel, detail);
-  if (!camera_time_.Accept(message->utime)) {
-    return rejects_.Count(RejectCause::kTimeBackwards, channel, "frame utime " + std::to_string(message->utime));
-  }
+  if (!InOrder(camera_time_, message->utime, channel)) return;
   cv::Mat image = data::FrameImage(*message);
   if (!inference_->Submit({message->utime, message->seq, image, arrival})) {
     rejects_.Count(RejectCause::kQueueFull, channel, "inference busy");
@@ -212,9 +232,7 @@ void Daemon::OnOdometry(const lcm::ReceiveBuffer* buffer, const std::string& cha
   if (!message) return rejects_.Count(cause, channel, "");
   std::string detail;
   if (auto bad = ValidateOdometry(*message, &detail)) return rejects_.Count(*bad, channel, detail);
-  if (!odometry_time_.Accept(message->utime)) {
-    return rejects_.Count(RejectCause::kTimeBackwards, channel, "odometry utime " + std::to_string(message->utime));
-  }
+  if (!InOrder(odometry_time_, message->utime, channel)) return;
   assembler_.AddOdometry(message->utime, data::OdometryPose(*message));
 }
 
@@ -225,17 +243,58 @@ void Daemon::OnMocap(const lcm::ReceiveBuffer* buffer, const std::string& channe
   std::string detail;
   if (auto bad = ValidateMocap(*message, &detail)) return rejects_.Count(*bad, channel, detail);
   const bool drone = channel == options_.channels.drone_mocap;
-  if (!(drone ? drone_time_ : subject_time_).Accept(message->utime)) {
-    return rejects_.Count(RejectCause::kTimeBackwards, channel, "mocap utime " + std::to_string(message->utime));
-  }
+  if (!InOrder(drone ? drone_time_ : subject_time_, message->utime, channel)) return;
   if (drone) assembler_.AddDroneMocap(message->utime, data::MocapPose(*message));
   else assembler_.AddSubjectMocap(message->utime, data::MocapPose(*message));
 }
 
+bool Daemon::InOrder(TimeOrderGuard& guard, int64_t utime, const std::string& channel) {
+  switch (guard.Check(utime)) {
+    case TimeOrderGuard::Verdict::kAccepted:
+      return true;
+    case TimeOrderGuard::Verdict::kNewStream:
+      std::cerr << "daemon: " << channel << " restarted at utime " << utime << " (a new stream; "
+                << guard.new_streams() << " so far)\n";
+      // Pairs across two streams mean nothing: the health window starts afresh.
+      if (&guard == &camera_time_) health_.Reset();
+      return true;
+    case TimeOrderGuard::Verdict::kBackwards:
+      rejects_.Count(RejectCause::kTimeBackwards, channel, "utime " + std::to_string(utime));
+      return false;
+    case TimeOrderGuard::Verdict::kJump:
+      rejects_.Count(RejectCause::kTimeJump, channel, "utime " + std::to_string(utime));
+      return false;
+  }
+  return false;
+}
+
+void Daemon::RunIoThread() {
+  for (;;) {
+    std::optional<std::function<void()>> task = io_tasks_.Pop(std::chrono::milliseconds(100));
+    if (task) {
+      (*task)();
+    } else if (io_closing_ && io_tasks_.size() == 0) {
+      return;
+    }
+  }
+}
+
 void Daemon::OnSample(const data::Sample& sample) {
   health_.AddSample(sample);
+  int64_t generation;
+  {
+    std::lock_guard lock(state_mutex_);
+    if (!collector_) return;
+    generation = collection_generation_;
+  }
+  if (!io_tasks_.TryPush([this, sample, generation] { WriteSample(sample, generation); })) {
+    rejects_.Count(RejectCause::kQueueFull, "collection", "the disk is behind: a sample was not collected");
+  }
+}
+
+void Daemon::WriteSample(const data::Sample& sample, int64_t generation) {
   std::lock_guard lock(state_mutex_);
-  if (!collector_) return;
+  if (!collector_ || generation != collection_generation_) return;
   bool ended = false;
   try {
     ended = collector_->Offer(sample);
@@ -247,9 +306,12 @@ void Daemon::OnSample(const data::Sample& sample) {
   store_.Record("collection_done", {{"file", file}, {"frames", collector_->frames()}});
   last_collection_ = collector_->path();
   if (!collect_nonce_.empty()) {
+    const std::string stop_reason = collector_->stop_reason();
     Answer answer{collect_nonce_, "collect", "done",
-                  "collected " + std::to_string(collector_->frames()) + " frames into " + collector_->path()};
+                  "collected " + std::to_string(collector_->frames()) + " frames into " + collector_->path() +
+                      (stop_reason.empty() ? "" : " (" + stop_reason + ")")};
     answer.payload = {{"file", collector_->path()}, {"frames", collector_->frames()}};
+    if (!stop_reason.empty()) answer.payload["stop_reason"] = stop_reason;
     std::lock_guard status_lock(status_mutex_);
     pending_answers_.push_back(std::move(answer));
   }
@@ -286,9 +348,16 @@ void Daemon::OnCommand(const lcm::ReceiveBuffer* buffer, const std::string& chan
   RejectCause cause;
   auto command = DecodeChecked<nanotune_msgs::daemon_command_t>(buffer->data, static_cast<int>(buffer->data_size), &cause);
   if (!command) return rejects_.Count(cause, channel, "");
-  if (auto bad = verifier_->Verify(*command, WallClockUs())) {
-    rejects_.Count(*bad, channel, "command \"" + command->command.substr(0, 32) + "\"");
-    return Reply(*command, "rejected", RejectCauseName(*bad));
+  // A command that does not verify is not answered: its nonce may be a genuine
+  // client's (a copy with a zeroed tag, a replay), and that client waits for the
+  // answer to its own command.
+  try {
+    if (auto bad = verifier_->Verify(*command, WallClockUs())) {
+      return rejects_.Count(*bad, channel, "command \"" + command->command.substr(0, 32) + "\"");
+    }
+  } catch (const std::exception& e) {  // the nonce could not be recorded: the command must not run
+    rejects_.Count(RejectCause::kBadCommand, channel, e.what());
+    return Reply(*command, "rejected", e.what());
   }
   try {
     RunCommand(*command);
@@ -303,7 +372,15 @@ void Daemon::Reply(const nanotune_msgs::daemon_command_t& command, const std::st
   PublishStatus(Answer{command.nonce, command.command, state, message, std::move(payload)});
 }
 
-void Daemon::StartCollection(const CollectOptions& options, const std::string& nonce) {
+void Daemon::StartCollection(const CollectOptions& requested, const std::string& nonce) {
+  CollectOptions options = requested;
+  options.min_free_mb = options_.min_free_disk_mb;
+  const double free_mb = FreeDiskMb(store_.collections_dir());
+  if (free_mb < options_.min_free_disk_mb) {
+    throw std::runtime_error("collect: " + std::to_string(static_cast<int64_t>(free_mb)) + " MB free in " +
+                             store_.collections_dir() + ", below min_free_disk_mb " +
+                             std::to_string(static_cast<int64_t>(options_.min_free_disk_mb)));
+  }
   // The frame still waiting for its odometry arrived before the command: not part of it.
   assembler_.Flush();
   std::lock_guard lock(state_mutex_);
@@ -311,6 +388,7 @@ void Daemon::StartCollection(const CollectOptions& options, const std::string& n
   const std::string path = store_.collections_dir() + "/c" + std::to_string(index) + "-" +
                            std::to_string(WallClockUs()) + ".lcmlog";
   collector_ = std::make_unique<Collector>(path, options);
+  ++collection_generation_;
   collect_nonce_ = nonce;
   store_.Record("collection_start", {{"file", fs::relative(path, options_.state_dir).string()},
                                      {"duration_s", options.duration_s}, {"rate_hz", options.rate_hz},
@@ -332,6 +410,11 @@ void Daemon::RunCommand(const nanotune_msgs::daemon_command_t& command) {
   }
   if (name == "collect") {
     const CollectOptions options = ParseCollectOptions(command.args_json);
+    if (options.duration_s > options_.max_collect_duration_s) {
+      throw std::invalid_argument("collect: duration_s " + std::to_string(options.duration_s) +
+                                  " is above this daemon's max_collect_duration_s " +
+                                  std::to_string(options_.max_collect_duration_s) + " (DIR/daemon.json)");
+    }
     {
       std::lock_guard lock(state_mutex_);
       if (collector_) {
@@ -348,7 +431,18 @@ void Daemon::RunCommand(const nanotune_msgs::daemon_command_t& command) {
       std::lock_guard lock(state_mutex_);
       default_collection = last_collection_;
     }
-    FineTuneRequest request = ParseFineTuneRequest(command.args_json, default_collection, FineTuneThreads());
+    // A collection is named, and read from DIR/collections/ only.
+    nlohmann::json args = nlohmann::json::parse(command.args_json.empty() ? "{}" : command.args_json);
+    if (args.is_object() && args.contains("collection")) {
+      if (!args["collection"].is_string()) throw std::invalid_argument("finetune: \"collection\" must be a name");
+      const std::string path = ConfinedPath("collections", "collection", args["collection"].get<std::string>());
+      if (!fs::is_regular_file(fs::symlink_status(path))) {
+        throw std::invalid_argument("finetune: no collection \"" + args["collection"].get<std::string>() + "\" in " +
+                                    store_.collections_dir());
+      }
+      args["collection"] = path;
+    }
+    FineTuneRequest request = ParseFineTuneRequest(args.dump(), default_collection, FineTuneThreads());
     if (!fs::exists(request.collection)) throw std::invalid_argument("finetune: no collection " + request.collection);
     const StoredModel base = inference_->model();
     const std::string nonce = command.nonce;
@@ -390,16 +484,44 @@ void Daemon::RunCommand(const nanotune_msgs::daemon_command_t& command) {
     const nlohmann::json args = nlohmann::json::parse(command.args_json.empty() ? "{}" : command.args_json);
     const StoredModel live = inference_->model();
     if (args.is_object() && args.contains("path")) {
-      const std::string path = args["path"].get<std::string>();
-      WriteFileAtomically(path, OnnxBytes(*live.model, store_.dir() + "/models"), Overwrite::kNo);
-      store_.Record("save", {{"model_id", live.id}, {"path", path}});
-      return Reply(command, "done", "saved " + live.id + " to " + path, {{"path", path}, {"model_id", live.id}});
+      throw std::invalid_argument("save: \"path\" is not accepted; give \"name\" (the file is written under " +
+                                  store_.dir() + "/exports/)");
+    }
+    if (args.is_object() && args.contains("name")) {
+      if (!args["name"].is_string()) throw std::invalid_argument("save: \"name\" must be a file name");
+      const std::string path = ConfinedPath("exports", "name", args["name"].get<std::string>());
+      if (fs::exists(fs::symlink_status(path))) throw std::invalid_argument("save: " + path + " exists already");
+      // The export waits on the disk: it runs on the I/O thread, which answers.
+      const bool queued = io_tasks_.TryPush([this, command, path, live] {
+        try {
+          fs::create_directories(store_.dir() + "/exports");
+          WriteFileAtomically(path, OnnxBytes(*live.model, store_.dir() + "/models"), Overwrite::kNo);
+          store_.Record("save", {{"model_id", live.id}, {"path", path}});
+          Reply(command, "done", "saved " + live.id + " to " + path, {{"path", path}, {"model_id", live.id}});
+        } catch (const std::exception& e) {
+          Reply(command, "failed", std::string("save: ") + e.what());
+        }
+      });
+      if (!queued) return Reply(command, "rejected", "busy: the disk is behind; try again");
+      return Reply(command, "accepted", "exporting " + live.id + " to " + path);
     }
     return Reply(command, "done", "live model " + live.id + " is stored at " + store_.ModelPath(live.id),
                  {{"path", store_.ModelPath(live.id)}, {"model_id", live.id}});
   }
   rejects_.Count(RejectCause::kBadCommand, options_.channels.command, "unknown command " + name.substr(0, 32));
   Reply(command, "rejected", "unknown command \"" + name + "\" (valid: collect, finetune, swap, rollback, save, status)");
+}
+
+std::string Daemon::ConfinedPath(const std::string& folder, const std::string& argument,
+                                 const std::string& name) const {
+  // A plain name: no folder part, nothing hidden (the temporary files start with '.').
+  const bool plain = !name.empty() && name.size() <= 200 && name.front() != '.' &&
+                     name.find_first_of(std::string("/\\\0", 3)) == std::string::npos;
+  if (!plain) {
+    throw std::invalid_argument("\"" + argument + "\": \"" + name.substr(0, 200) + "\" is not a file name in " +
+                                store_.dir() + "/" + folder + "/ (no '/', not starting with '.')");
+  }
+  return store_.dir() + "/" + folder + "/" + name;
 }
 
 void Daemon::OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& nonce, const std::string& base_id,
@@ -510,8 +632,25 @@ void Daemon::PublishStatus(const std::optional<Answer>& answer) {
     payload = answer->payload;
   }
   status.payload_json = payload.dump();
+  {
+    std::lock_guard lock(publish_mutex_);
+    lcm_->publish(options_.channels.status, &status);
+  }
+  if (answer) PublishAnswer(*answer, status.model_id);
+}
+
+void Daemon::PublishAnswer(const Answer& answer, const std::string& model_id) {
+  nanotune_msgs::daemon_answer_t message{};
+  message.utime = WallClockUs();
+  message.nonce = answer.nonce;
+  message.command = answer.command;
+  message.state = answer.state;
+  message.message = answer.message;
+  message.model_id = model_id;
+  message.payload_json = answer.payload.dump();
+  if (verifier_->key()) SignAnswer(message, *verifier_->key());
   std::lock_guard lock(publish_mutex_);
-  lcm_->publish(options_.channels.status, &status);
+  lcm_->publish(options_.channels.answer, &message);
 }
 
 }  // namespace nanotune::services

@@ -7,13 +7,14 @@
 // fine-tune worker (finetune_worker.h), the model store (model_store.h), command
 // authentication (command_auth.h) and health (health_monitor.h).
 //
-// Threads: the LCM handle loop (intake, commands), inference, status, and the
-// fine-tune worker when a job runs. The LCM instance is the caller's (so that a
+// Threads: the LCM handle loop (intake, commands), inference, status, I/O (collection
+// writes, exports), and the fine-tune worker when a job runs. The LCM instance is the caller's (so that a
 // test can share one memq:// instance with the daemon); the daemon's handle loop is
 // the only one calling handle() on it.
 
 #include <atomic>
 #include <condition_variable>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -23,6 +24,7 @@
 #include <lcm/lcm-cpp.hpp>
 
 #include "services/collector.h"
+#include "services/bounded_queue.h"
 #include "services/command_auth.h"
 #include "services/finetune_worker.h"
 #include "services/health_monitor.h"
@@ -41,6 +43,7 @@ struct DaemonChannels {
   std::string pose = "NANOTUNE_POSE";
   std::string status = "NANOTUNE_STATUS";
   std::string command = "NANOTUNE_COMMAND";
+  std::string answer = "NANOTUNE_ANSWER";  // daemon_answer_t out, signed under the key
 };
 
 struct DaemonOptions {
@@ -57,6 +60,9 @@ struct DaemonOptions {
   int inference_threads = 1;
   int frame_queue = 2;
   int64_t command_window_us = 30'000'000;
+  size_t max_nonces = 1024;              // command nonces remembered (DIR/nonces.json)
+  double max_collect_duration_s = 3600;  // a longer `collect` is refused
+  double min_free_disk_mb = 256;         // `collect` refused below, and stopped when reached
   double status_period_s = 1.0;
   HealthOptions health;
   bool auto_collect = false;  // start a collection when the alarm rises
@@ -104,6 +110,9 @@ class Daemon {
   void OnMocap(const lcm::ReceiveBuffer* buffer, const std::string& channel);
   void OnCommand(const lcm::ReceiveBuffer* buffer, const std::string& channel);
   void OnSample(const data::Sample& sample);
+  // On the I/O thread: offers a sample to the collection it was taken for.
+  void WriteSample(const data::Sample& sample, int64_t generation);
+  void RunIoThread();
   void OnPose(const PoseResult& pose);
   void OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& nonce, const std::string& base_id,
                       bool swap);
@@ -113,6 +122,12 @@ class Daemon {
   void MakeLive(const StoredModel& model);
 
   void PublishStatus(const std::optional<Answer>& answer);
+  void PublishAnswer(const Answer& answer, const std::string& model_id);
+  // Passes a message's utime through the channel's guard; counts a refusal.
+  bool InOrder(TimeOrderGuard& guard, int64_t utime, const std::string& channel);
+  // DIR/exports/NAME or DIR/collections/NAME for a command's `name`; throws
+  // std::invalid_argument naming it when it is not a plain file name.
+  std::string ConfinedPath(const std::string& folder, const std::string& argument, const std::string& name) const;
   void Reply(const nanotune_msgs::daemon_command_t& command, const std::string& state, const std::string& message,
              nlohmann::json payload = nlohmann::json::object());
   nlohmann::json StatusJson() const;
@@ -144,6 +159,12 @@ class Daemon {
   std::condition_variable status_wake_;
   std::vector<Answer> pending_answers_;  // answers found under state_mutex_, published by the status thread
   std::thread handle_thread_, status_thread_;
+  // Work that waits on the disk (collection writes, save's export) runs on io_thread_,
+  // in order, never on the LCM handling thread; a full queue drops and counts a sample.
+  BoundedQueue<std::function<void()>> io_tasks_{512};
+  std::atomic<bool> io_closing_{false};
+  std::thread io_thread_;
+  int64_t collection_generation_ = 0;  // under state_mutex_: which collection a queued sample is for
 };
 
 // Microseconds since the epoch (the send-time clock of commands).

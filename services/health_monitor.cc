@@ -1,5 +1,6 @@
 #include "services/health_monitor.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/geometry/state_consistency.h"
@@ -25,6 +26,10 @@ void HealthMonitor::TryPairLocked(int64_t utime_j) {
   const int64_t dt_us = static_cast<int64_t>(options_.dt_s * 1e6);
   // Forget frames older than two pair spacings.
   while (!frames_.empty() && frames_.begin()->first < utime_j - 2 * dt_us - 1'000'000) frames_.erase(frames_.begin());
+  while (frames_.size() > std::max<size_t>(options_.max_frames, 2)) {
+    // The oldest, unless that is this frame (a frame older than all others): then the next.
+    frames_.erase(frames_.begin()->first == utime_j ? std::next(frames_.begin()) : frames_.begin());
+  }
   auto j = frames_.find(utime_j);
   if (j == frames_.end() || j->second.used || !j->second.prediction || !j->second.has_sample) return;
   // The frame nearest to t_j - dt, within a quarter of dt.
@@ -76,6 +81,11 @@ void HealthMonitor::Reset() {
   frames_.clear();
   residuals_.clear();
   assumed_.clear();
+}
+
+size_t HealthMonitor::remembered_frames() const {
+  std::lock_guard lock(mutex_);
+  return frames_.size();
 }
 
 HealthReading HealthMonitor::Reading() const {

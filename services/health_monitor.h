@@ -25,6 +25,9 @@ struct HealthOptions {
   int window_pairs = 64;    // residual = mean over the last this many pairs
   int min_pairs = 16;       // no alarm before this many
   double threshold = 0.3;   // mean L1 residual (per output, m or rad) that raises the alarm
+  // Frames remembered at most (the oldest go first): the time span alone does not bound
+  // them, since frames may come any number per second.
+  size_t max_frames = 2048;
 };
 
 struct HealthReading {
@@ -46,6 +49,7 @@ class HealthMonitor {
   void Reset();
 
   HealthReading Reading() const;
+  size_t remembered_frames() const;
   const HealthOptions& options() const { return options_; }
 
  private:

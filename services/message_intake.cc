@@ -124,6 +124,13 @@ bool AllFinite(std::initializer_list<double> values) {
   return true;
 }
 
+// Refuses a utime outside (0, kMaxMessageUtime], so that no later difference overflows.
+bool UtimeOutOfRange(const char* what, int64_t utime, std::string* detail) {
+  if (utime > 0 && utime <= kMaxMessageUtime) return false;
+  *detail = std::string(what) + " utime " + std::to_string(utime) + " outside (0, 2^53]";
+  return true;
+}
+
 }  // namespace
 
 const char* RejectCauseName(RejectCause cause) {
@@ -135,6 +142,7 @@ const char* RejectCauseName(RejectCause cause) {
     case RejectCause::kWrongFormat: return "wrong_format";
     case RejectCause::kNotFinite: return "not_finite";
     case RejectCause::kTimeBackwards: return "time_backwards";
+    case RejectCause::kTimeJump: return "time_jump";
     case RejectCause::kQueueFull: return "queue_full";
     case RejectCause::kNoOdometry: return "no_odometry";
     case RejectCause::kNonFinitePose: return "non_finite_pose";
@@ -191,6 +199,10 @@ std::optional<nanotune_msgs::daemon_command_t> DecodeChecked(const void* data, i
   return DecodeWithLayout<nanotune_msgs::daemon_command_t>("h8sssnB", data, size, cause);
 }
 template <>
+std::optional<nanotune_msgs::daemon_answer_t> DecodeChecked(const void* data, int size, RejectCause* cause) {
+  return DecodeWithLayout<nanotune_msgs::daemon_answer_t>("h8ssssssnB", data, size, cause);
+}
+template <>
 std::optional<nanotune_msgs::pose_estimate_t> DecodeChecked(const void* data, int size, RejectCause* cause) {
   return DecodeWithLayout<nanotune_msgs::pose_estimate_t>("h88888s88", data, size, cause);
 }
@@ -204,10 +216,7 @@ std::optional<RejectCause> ValidateFrame(const nanotune_msgs::image_t& m, std::s
     *detail = "frame " + *problem;
     return RejectCause::kWrongFormat;
   }
-  if (m.utime <= 0) {
-    *detail = "utime " + std::to_string(m.utime);
-    return RejectCause::kWrongFormat;
-  }
+  if (UtimeOutOfRange("frame", m.utime, detail)) return RejectCause::kWrongFormat;
   return std::nullopt;
 }
 
@@ -230,24 +239,56 @@ std::optional<RejectCause> ValidatePose(const char* what, const geometry::Pose4d
 }  // namespace
 
 std::optional<RejectCause> ValidateOdometry(const nanotune_msgs::odometry_t& m, std::string* detail) {
-  return ValidatePose("odometry", data::OdometryPose(m), {m.vx, m.vy, m.vz, m.yaw_rate}, detail);
+  if (auto bad = ValidatePose("odometry", data::OdometryPose(m), {m.vx, m.vy, m.vz, m.yaw_rate}, detail)) return bad;
+  if (UtimeOutOfRange("odometry", m.utime, detail)) return RejectCause::kWrongFormat;
+  return std::nullopt;
 }
 
 std::optional<RejectCause> ValidateMocap(const nanotune_msgs::mocap_pose_t& m, std::string* detail) {
-  return ValidatePose("mocap pose", data::MocapPose(m), {m.roll, m.pitch}, detail);
+  if (auto bad = ValidatePose("mocap pose", data::MocapPose(m), {m.roll, m.pitch}, detail)) return bad;
+  if (UtimeOutOfRange("mocap pose", m.utime, detail)) return RejectCause::kWrongFormat;
+  return std::nullopt;
 }
 
+bool TimeOrderGuard::Follows(int64_t previous, int64_t next) const {
+  if (next <= previous) return false;
+  int64_t step;
+  return !__builtin_sub_overflow(next, previous, &step) && step <= options_.max_forward_jump_us;
+}
 
-bool TimeOrderGuard::Accept(int64_t utime) {
+TimeOrderGuard::Verdict TimeOrderGuard::Check(int64_t utime, Clock::time_point arrival) {
   std::lock_guard lock(mutex_);
-  if (last_ && utime <= *last_) return false;
-  last_ = utime;
-  return true;
+  if (!last_ || Follows(*last_, utime)) {
+    last_ = utime;
+    candidate_.reset();
+    return Verdict::kAccepted;
+  }
+  const Verdict refusal = utime <= *last_ ? Verdict::kBackwards : Verdict::kJump;
+  if (!candidate_ || !Follows(candidate_->last, utime)) {
+    candidate_ = Candidate{utime, arrival, 1};
+    return refusal;
+  }
+  candidate_->last = utime;
+  ++candidate_->messages;
+  if (candidate_->messages >= options_.resync_messages &&
+      std::chrono::duration<double>(arrival - candidate_->since).count() >= options_.resync_s) {
+    last_ = utime;
+    candidate_.reset();
+    ++new_streams_;
+    return Verdict::kNewStream;
+  }
+  return refusal;
 }
 
 void TimeOrderGuard::Reset() {
   std::lock_guard lock(mutex_);
   last_.reset();
+  candidate_.reset();
+}
+
+int64_t TimeOrderGuard::new_streams() const {
+  std::lock_guard lock(mutex_);
+  return new_streams_;
 }
 
 }  // namespace nanotune::services

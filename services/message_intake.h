@@ -9,6 +9,7 @@
 
 #include <array>
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <mutex>
 #include <optional>
@@ -20,6 +21,7 @@
 
 #include "core/data/lcm_messages.h"
 #include "core/geometry/pose4.h"
+#include "nanotune_msgs/daemon_answer_t.hpp"
 #include "nanotune_msgs/daemon_command_t.hpp"
 #include "nanotune_msgs/daemon_status_t.hpp"
 #include "nanotune_msgs/image_t.hpp"
@@ -38,6 +40,7 @@ enum class RejectCause : int {
   kWrongFormat,       // decodable but not a 160x96 GRAY8 frame, unknown mocap body, ...
   kNotFinite,         // NaN or infinite field
   kTimeBackwards,     // utime not after the previous message on the channel
+  kTimeJump,          // utime too far after the previous message (TimeOrderGuard)
   kQueueFull,         // frame dropped: inference busy and its queue full
   kNoOdometry,        // frame without odometry within 50 ms (not collected, no health pair)
   kNonFinitePose,     // the model produced a NaN: no pose published
@@ -81,16 +84,61 @@ std::optional<RejectCause> ValidateMocap(const nanotune_msgs::mocap_pose_t& mess
 
 
 
-// Rejects a utime that does not strictly increase on a channel (thread-safe).
+// Message times are microseconds after 1970 and at most 2^53 (the year 2255): every
+// difference of two of them fits in an int64 and is exact in a double.
+inline constexpr int64_t kMaxMessageUtime = int64_t{1} << 53;
+
+struct TimeOrderOptions {
+  // A utime further than this after the last accepted one is not taken as the next
+  // message of the stream (one far-future message must not hold a channel).
+  int64_t max_forward_jump_us = 10'000'000;
+  // Messages that the stream refuses but that follow each other in order for this long
+  // (and at least `resync_messages` of them) are a new stream: a camera or bridge
+  // restart, a clock step. The guard then follows them.
+  double resync_s = 1.0;
+  int resync_messages = 3;
+};
+
+// Keeps a channel's utimes strictly increasing, and resynchronises (thread-safe): a
+// message is accepted when its utime is after the last accepted one by at most
+// max_forward_jump_us; other messages are refused, but when the refused ones form a
+// stream of their own (in order, no big jumps) for resync_s of arrival time, the guard
+// takes that stream from its latest message on. A single outlying message (2^63 - 1,
+// a clock step back) therefore costs at most about a second of the channel; a
+// refused message that is not part of the candidate stream starts a new candidate, so
+// interleaving two streams keeps the one accepted first.
 class TimeOrderGuard {
  public:
-  // True (and remembers it) when `utime` is after the last accepted one.
-  bool Accept(int64_t utime);
+  using Clock = std::chrono::steady_clock;
+  enum class Verdict {
+    kAccepted,       // the next message of the stream
+    kNewStream,      // accepted: the refused messages before it were a new stream
+    kBackwards,      // refused: not after the last accepted one
+    kJump,           // refused: too far after the last accepted one
+  };
+  explicit TimeOrderGuard(TimeOrderOptions options = {}) : options_(options) {}
+  Verdict Check(int64_t utime, Clock::time_point arrival);
+  Verdict Check(int64_t utime) { return Check(utime, Clock::now()); }
+  // True when Check accepts `utime` now (kAccepted or kNewStream).
+  bool Accept(int64_t utime) { return Accepted(Check(utime)); }
+  static bool Accepted(Verdict verdict) { return verdict == Verdict::kAccepted || verdict == Verdict::kNewStream; }
   void Reset();
+  int64_t new_streams() const;
 
  private:
-  std::mutex mutex_;
+  struct Candidate {
+    int64_t last;
+    Clock::time_point since;
+    int messages;
+  };
+  // True when `next` follows `previous` in one stream: after it, by at most the jump.
+  bool Follows(int64_t previous, int64_t next) const;
+
+  TimeOrderOptions options_;
+  mutable std::mutex mutex_;
   std::optional<int64_t> last_;
+  std::optional<Candidate> candidate_;
+  int64_t new_streams_ = 0;
 };
 
 }  // namespace nanotune::services

@@ -1,6 +1,9 @@
 // `nanotune command`: sign and send one command to `nanotune daemon`, wait for its
-// answer on the status channel. Exit 0 only when the daemon accepted the command and
-// finished it ("done"); 1 when it rejected it or the job failed; 3 on timeout.
+// answer (daemon_answer_t on the answer channel). Only an answer under this command's
+// nonce whose tag verifies under the key counts (with --insecure: an unsigned one);
+// anything else on the channel is ignored, so another process on the bus cannot answer
+// for the daemon. Exit 0 only when the daemon accepted the command and finished it
+// ("done"); 1 when it rejected it or the job failed; 3 on timeout.
 #include <chrono>
 #include <iostream>
 
@@ -17,18 +20,24 @@ namespace {
 
 struct AnswerWaiter {
   std::string nonce;
+  std::optional<std::string> key;  // none: --insecure
   std::optional<nlohmann::json> final_answer;
-  void OnStatus(const lcm::ReceiveBuffer* buffer, const std::string&) {
+  int64_t unverified = 0;
+  void OnAnswer(const lcm::ReceiveBuffer* buffer, const std::string&) {
     services::RejectCause cause;
-    auto status = services::DecodeChecked<nanotune_msgs::daemon_status_t>(buffer->data,
+    auto answer = services::DecodeChecked<nanotune_msgs::daemon_answer_t>(buffer->data,
                                                                           static_cast<int>(buffer->data_size), &cause);
-    if (!status || status->answer_nonce != nonce) return;
-    nlohmann::json payload = nlohmann::json::parse(status->payload_json, nullptr, false);
-    nlohmann::json answer = {{"command", status->answer_command}, {"state", status->answer_state},
-                             {"message", status->answer_message}, {"model_id", status->model_id},
-                             {"payload", payload.is_discarded() ? nlohmann::json(status->payload_json) : payload}};
-    std::cerr << "command: " << status->answer_state << ": " << status->answer_message << "\n";
-    if (status->answer_state != "accepted") final_answer = answer;
+    if (!answer || answer->nonce != nonce || final_answer) return;
+    if (!services::AnswerVerifies(*answer, key)) {
+      if (unverified++ == 0) std::cerr << "command: ignoring an answer under this nonce that does not verify\n";
+      return;
+    }
+    nlohmann::json payload = nlohmann::json::parse(answer->payload_json, nullptr, false);
+    nlohmann::json out = {{"command", answer->command}, {"state", answer->state},
+                          {"message", answer->message}, {"model_id", answer->model_id},
+                          {"payload", payload.is_discarded() ? nlohmann::json(answer->payload_json) : payload}};
+    std::cerr << "command: " << answer->state << ": " << answer->message << "\n";
+    if (answer->state != "accepted") final_answer = out;
   }
 };
 
@@ -41,8 +50,9 @@ CommandRunner SetupCommand(CLI::App& app) {
   auto opt = std::make_shared<Options>();
   app.description(
       "Sign (HMAC-SHA256), send one command to `nanotune daemon` and wait for its answer. COMMAND is collect "
-      "{duration_s, rate_hz, size, still_only}, finetune {method, labels, epochs, dt, precision, collection, "
-      "holdback, seed, lr, batch, swap}, swap, rollback, save {path}, or status. Prints the answer as JSON; "
+      "{duration_s, rate_hz, size, still_only}, finetune {method, labels, epochs, dt, precision, collection (a name "
+      "in DIR/collections/), holdback, seed, lr, batch, swap}, swap, rollback, save {name: written under "
+      "DIR/exports/}, or status. Only the daemon's signed answer to this command is taken. Prints the answer as JSON; "
       "exits 0 only when it was accepted and done, 1 when rejected or failed, 3 on timeout.");
   app.add_option("--lcm", opt->url, "LCM URL of the daemon's bus")->required();
   auto* key = app.add_option("--key-file", opt->key_file, "The daemon's HMAC key (mode 600)")->check(CLI::ExistingFile);
@@ -68,15 +78,18 @@ CommandRunner SetupCommand(CLI::App& app) {
     command.args_json = args.dump();
     waiter.nonce = command.nonce;
     const services::DaemonChannels channels;
-    lcm.subscribe(channels.status, &AnswerWaiter::OnStatus, &waiter);
+    if (!opt->insecure) waiter.key = services::LoadCommandKey(opt->key_file);
+    lcm.subscribe(channels.answer, &AnswerWaiter::OnAnswer, &waiter);
     command.utime = services::WallClockUs();
-    if (!opt->insecure) services::SignCommand(command, services::LoadCommandKey(opt->key_file));
+    if (waiter.key) services::SignCommand(command, *waiter.key);
     command.tag_size = static_cast<int32_t>(command.tag.size());
     lcm.publish(channels.command, &command);
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(opt->timeout_s);
     while (!waiter.final_answer && std::chrono::steady_clock::now() < deadline) lcm.handleTimeout(100);
     if (!waiter.final_answer) {
-      std::cerr << "command: no final answer to " << opt->command << " within " << opt->timeout_s << " s\n";
+      std::cerr << "command: no final answer to " << opt->command << " within " << opt->timeout_s
+                << " s (the daemon does not answer a command it cannot verify: check the key, and that this "
+                   "clock is within the daemon's command window of its own)\n";
       return 3;
     }
     std::cout << waiter.final_answer->dump(2) << std::endl;

@@ -29,6 +29,11 @@ CommandRunner SetupDaemon(CLI::App& app) {
   auto* insecure = app.add_flag("--insecure-commands", opt->insecure_commands,
                                 "Accept unsigned commands from anyone on the LCM network (logged, shown in status)");
   key->excludes(insecure);
+  auto allow_remote = std::make_shared<bool>(false);
+  app.add_flag("--insecure-beyond-this-host", *allow_remote,
+               "With --insecure-commands: accept an LCM URL that reaches other hosts (udpm ttl > 0, tcpq to a "
+               "non-loopback address); refused otherwise")
+      ->needs(insecure);
   AddThreadsOption(app, opt->threads, /*allow_default=*/true)
       ->description("Fine-tuning threads; 0: the cores inference does not use, at least 1 (inference has its own)");
   app.add_option("--camera-channel", opt->channels.camera, "image_t in")->capture_default_str();
@@ -36,9 +41,15 @@ CommandRunner SetupDaemon(CLI::App& app) {
   app.add_option("--pose-channel", opt->channels.pose, "pose_estimate_t out")->capture_default_str();
   app.add_option("--status-channel", opt->channels.status, "daemon_status_t out")->capture_default_str();
   app.add_option("--command-channel", opt->channels.command, "daemon_command_t in")->capture_default_str();
-  return [opt, url]() {
+  return [opt, url, allow_remote]() {
     if (opt->key_file.empty() && !opt->insecure_commands) {
       throw std::invalid_argument("daemon: pass --key-file FILE (mode 600) or --insecure-commands");
+    }
+    if (opt->insecure_commands && !*allow_remote && services::LcmUrlReachesBeyondHost(*url)) {
+      throw std::invalid_argument("daemon: --insecure-commands with --lcm " + *url +
+                                  ", which reaches beyond this host: anyone there could command the daemon. Use "
+                                  "--key-file, a loopback URL (udpm ttl=0, tcpq://127.0.0.1), or add "
+                                  "--insecure-beyond-this-host");
     }
     services::ReadDaemonSettings(opt->state_dir + "/daemon.json", opt.get());
     // Block the stop signals before any thread starts, so that only sigwait sees them.

@@ -8,7 +8,9 @@ generated bindings (pure Python, no `lcm` needed to sign):
 
 The signature is what services/command_auth.h checks: HMAC-SHA256, under the key
 file's bytes (trailing whitespace removed), of the command's own LCM encoding with an
-empty tag (tag_size = 0); a fresh nonce and the send time make it single-use.
+empty tag (tag_size = 0); a fresh nonce and the send time make it single-use. The
+daemon's answer (daemon_answer_t on NANOTUNE_ANSWER) is signed the same way: only an
+answer to our own nonce whose tag verifies is taken (verified_answer).
 """
 import argparse
 import hashlib
@@ -18,7 +20,7 @@ import os
 import secrets
 import time
 
-from nanotune_msgs import daemon_command_t, daemon_status_t, pose_estimate_t
+from nanotune_msgs import daemon_answer_t, daemon_command_t, pose_estimate_t
 
 
 def signed_command(name, args, key):
@@ -36,6 +38,30 @@ def signed_command(name, args, key):
         command.tag = hmac.new(key, command.encode(), hashlib.sha256).digest()
         command.tag_size = len(command.tag)
     return command
+
+
+def verified_answer(data, nonce, key):
+    """The daemon_answer_t in `data` when it answers the command with `nonce` and its tag
+    verifies under `key` (None: only an unsigned answer, from an --insecure-commands
+    daemon); else None. Tested against the daemon's signer by
+    test/services/python_client_test.cc."""
+    try:
+        answer = daemon_answer_t.decode(data)
+    except Exception:  # not an answer at all
+        return None
+    if answer.nonce != nonce:
+        return None
+    tag = bytes(answer.tag)
+    if key is None:
+        return answer if answer.tag_size == 0 else None
+    if answer.tag_size == 0:
+        return None
+    answer.tag_size = 0
+    answer.tag = b""
+    expected = hmac.new(key, answer.encode(), hashlib.sha256).digest()
+    answer.tag_size = len(tag)
+    answer.tag = tag
+    return answer if hmac.compare_digest(tag, expected) else None
 
 
 def main():
@@ -70,14 +96,15 @@ def main():
     command = signed_command(options.command, json.loads(options.args), key)
     answer = {}
 
-    def on_status(_, data):
-        status = daemon_status_t.decode(data)
-        if status.answer_nonce == command.nonce:
-            print(f"{status.answer_state}: {status.answer_message}")
-            if status.answer_state != "accepted":
-                answer["state"] = status.answer_state
+    def on_answer(_, data):
+        verified = verified_answer(data, command.nonce, key)
+        if verified is None or "state" in answer:
+            return
+        print(f"{verified.state}: {verified.message}")
+        if verified.state != "accepted":
+            answer["state"] = verified.state
 
-    bus.subscribe("NANOTUNE_STATUS", on_status)
+    bus.subscribe("NANOTUNE_ANSWER", on_answer)
     bus.publish("NANOTUNE_COMMAND", command.encode())
     deadline = time.time() + options.timeout
     while "state" not in answer and time.time() < deadline:

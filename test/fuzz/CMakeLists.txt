@@ -15,7 +15,7 @@ nanotune_add_fuzzer(flight_log_fuzz flight_log_fuzz.cc nanotune::data)
 nanotune_add_fuzzer(png_folder_fuzz png_folder_fuzz.cc nanotune::data)
 nanotune_add_fuzzer(quant_model_file_fuzz quant_model_file_fuzz.cc nanotune::quant ZLIB::ZLIB)
 foreach(decoder command_verifier cpx daemon_status_decode image_decode mocap_decode odometry_decode
-        pose_estimate_decode)
+        pose_estimate_decode intake_stream)
   nanotune_add_fuzzer(services_${decoder}_fuzz services_${decoder}_fuzz.cc nanotune::services)
 endforeach()
 get_property(fuzzers GLOBAL PROPERTY NANOTUNE_FUZZERS)

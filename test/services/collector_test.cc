@@ -118,5 +118,23 @@ TEST(CollectorTest, AFinishedCollectionIsPublishedAndLeavesNoPartialFile) {
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
 }
 
+TEST(CollectorTest, ACollectionEndsCompleteWhenTheDiskRunsLow) {
+  ScratchDir dir;
+  const std::string path = dir.File("c1.lcmlog");
+  CollectOptions options;
+  options.rate_hz = 0;
+  options.duration_s = 1e6;
+  // More free space than any disk has: the first sync finds the disk "full".
+  options.min_free_mb = 1e12;
+  Collector collector(path, options);
+  const data::Flight flight = SyntheticFlight(6);
+  EXPECT_TRUE(collector.Offer(flight.samples[0]));
+  EXPECT_TRUE(collector.finished());
+  EXPECT_NE(collector.stop_reason().find("below"), std::string::npos) << collector.stop_reason();
+  EXPECT_FALSE(collector.Offer(flight.samples[1]));
+  EXPECT_EQ(data::ReadFlightLog(path).flight.samples.size(), 1u);  // what it had, complete
+  EXPECT_GT(FreeDiskMb(dir.path().string()), 0.0);
+}
+
 }  // namespace
 }  // namespace nanotune::services

@@ -87,5 +87,101 @@ TEST(CommandAuth, KeyFileMustBeOwnerOnlyAndLongEnough) {
   std::filesystem::remove(path);
 }
 
+TEST(CommandAuth, AKeyPathThatIsNotARegularFileIsRefusedWithoutBlocking) {
+  const std::string path = ::testing::TempDir() + "/nanotune_key_fifo_" + std::to_string(::getpid());
+  std::filesystem::remove(path);
+  ASSERT_EQ(mkfifo(path.c_str(), 0600), 0);  // owner-only: only the descriptor's type gives it away
+  try {
+    LoadCommandKey(path);
+    ADD_FAILURE() << "a FIFO was taken as a key file";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("not a regular file"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove(path);
+}
+
+std::string StatePath(const std::string& name) {
+  const std::string path = ::testing::TempDir() + "/nanotune_nonces_" + name + "_" + std::to_string(::getpid());
+  std::filesystem::remove(path);
+  return path;
+}
+
+TEST(CommandAuth, ARestartedVerifierRefusesWhatItsPredecessorTook) {
+  const std::string key = "0123456789abcdef0123456789abcdef";
+  const std::string path = StatePath("restart");
+  const int64_t now = 1'700'000'000'000'000;
+  const auto taken = Command(now, key);
+  {
+    CommandVerifier first({.key = key, .state_path = path}, now);
+    EXPECT_FALSE(first.Verify(taken, now));
+  }
+  CommandVerifier second({.key = key, .state_path = path}, now + 1000);
+  EXPECT_EQ(second.Verify(taken, now + 2000), RejectCause::kReplayed);
+  EXPECT_FALSE(second.Verify(Command(now, key), now + 2000));  // a new command still passes
+
+  // A state file that cannot be parsed: what ran before is unknown, so commands sent
+  // before this start are refused, later ones taken.
+  { std::ofstream(path, std::ios::trunc) << "{ not json"; }
+  CommandVerifier third({.key = key, .state_path = path}, now + 5000);
+  EXPECT_EQ(third.Verify(Command(now + 4000, key), now + 6000), RejectCause::kStale);
+  EXPECT_FALSE(third.Verify(Command(now + 5001, key), now + 6000));
+  std::filesystem::remove(path);
+}
+
+TEST(CommandAuth, NoncesAreBoundedByCountAndForgettingLetsNoReplayIn) {
+  const std::string key = "0123456789abcdef0123456789abcdef";
+  CommandVerifier verifier({.key = key, .max_nonces = 4});
+  const int64_t now = 1'700'000'000'000'000;
+  std::vector<nanotune_msgs::daemon_command_t> taken;
+  for (int k = 0; k < 10; ++k) {
+    taken.push_back(Command(now + k, key));
+    EXPECT_FALSE(verifier.Verify(taken.back(), now + 100)) << k;
+  }
+  EXPECT_EQ(verifier.remembered(), 4u);
+  EXPECT_EQ(verifier.floor_utime(), now + 5);  // the newest of the six let go
+  for (int k = 0; k < 10; ++k) EXPECT_TRUE(verifier.Verify(taken[k], now + 100).has_value()) << k;
+  EXPECT_EQ(verifier.Verify(Command(now + 3, key), now + 100), RejectCause::kStale);  // may have been one of them
+  EXPECT_FALSE(verifier.Verify(Command(now + 11, key), now + 100));
+}
+
+TEST(CommandAuth, AnswersVerifyUnderTheKeyOnly) {
+  const std::string key = "0123456789abcdef0123456789abcdef";
+  nanotune_msgs::daemon_answer_t answer{};
+  answer.utime = 5;
+  answer.nonce = RandomNonce();
+  answer.command = "collect";
+  answer.state = "done";
+  answer.message = "collected";
+  answer.payload_json = "{}";
+  EXPECT_FALSE(AnswerVerifies(answer, key));           // unsigned, to a signed client
+  EXPECT_TRUE(AnswerVerifies(answer, std::nullopt));   // unsigned, to an --insecure client
+  SignAnswer(answer, key);
+  EXPECT_EQ(answer.tag_size, 32);
+  EXPECT_TRUE(AnswerVerifies(answer, key));
+  EXPECT_FALSE(AnswerVerifies(answer, std::nullopt));
+  EXPECT_FALSE(AnswerVerifies(answer, key + "x"));
+  auto changed = answer;
+  changed.state = "rejected";
+  EXPECT_FALSE(AnswerVerifies(changed, key));
+  // A command signed under the key is not an answer: the fingerprints differ.
+  nanotune_msgs::daemon_command_t command = Command(5, key);
+  changed = answer;
+  changed.tag = command.tag;
+  EXPECT_FALSE(AnswerVerifies(changed, key));
+}
+
+TEST(CommandAuth, UrlsThatReachBeyondThisHost) {
+  for (const char* local : {"memq://", "udpm://239.255.76.67:7667", "udpm://239.255.76.67:7667?ttl=0",
+                            "udpm://239.255.76.67:7667?recv_buf_size=100000&ttl=0", "tcpq://127.0.0.1:7700",
+                            "tcpq://localhost:7700", "file:///tmp/log?mode=w"}) {
+    EXPECT_FALSE(LcmUrlReachesBeyondHost(local)) << local;
+  }
+  for (const char* remote : {"udpm://239.255.76.67:7667?ttl=1", "udpm://239.255.76.67:7667?recv_buf_size=1&ttl=2",
+                             "tcpq://192.168.4.2:7700", "tcpq://ground.local:7700", "tcpq://1270.0.0.1:7700",
+                             "mpudpm://239.255.76.67:7667", ""}) {
+    EXPECT_TRUE(LcmUrlReachesBeyondHost(remote)) << remote;
+  }
+}
+
 }  // namespace
 }  // namespace nanotune::services

@@ -192,5 +192,69 @@ TEST(DaemonCrossProcess, CommandDrivenCycleLowersTheMaeAndSurvivesASigkill) {
   // select() when its relay disappears under it).
 }
 
+int CountEvents(const std::string& journal, const std::string& event) {
+  const nlohmann::json read = ReadJson(journal);
+  int n = 0;
+  for (const auto& e : read["events"]) n += e.value("event", std::string()) == event;
+  return n;
+}
+
+TEST(DaemonCrossProcess, ACommandReplayedAfterASigkillAndARestartIsRefused) {
+  ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
+  const std::string dir = FreshDir("restart_replay");
+  const std::string key_path = dir + "/key";
+  const std::string key = RandomNonce() + RandomNonce();
+  { std::ofstream(key_path) << key << "\n"; }
+  chmod(key_path.c_str(), 0600);
+  const int port = FreePort();
+  const std::string url = "tcpq://127.0.0.1:" + std::to_string(port);
+  ChildProcess relay({"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService", std::to_string(port)},
+                     dir + "/relay.log");
+  ASSERT_TRUE(WaitForPort(port, 30)) << "LCM TCPService did not start; see " << dir << "/relay.log";
+  BusListener bus(url);
+  lcm::LCM publisher(url);
+  ASSERT_TRUE(bus.good() && publisher.good());
+  Listener& listener = bus.listener();
+  const std::vector<std::string> daemon_argv = {
+      testing_cli::NanotuneBinary().string(), "daemon", "--model", ShippedModel(), "--lcm", url,
+      "--state-dir", dir + "/state", "--key-file", key_path, "--threads", "1"};
+  auto daemon = std::make_unique<ChildProcess>(daemon_argv, dir + "/daemon.log");
+  ASSERT_TRUE(WaitFor([&] { return listener.last_status().utime != 0; }, 30)) << "no status; see daemon.log";
+
+  // A genuine signed collect, as an attacker on the bus would capture it.
+  const auto collect = MakeCommand("collect", R"({"duration_s": 5})", key);
+  publisher.publish("NANOTUNE_COMMAND", &collect);
+  ASSERT_TRUE(WaitFor([&] { return !listener.SignedAnswers(collect.nonce).empty(); }, 30));
+  EXPECT_EQ(listener.SignedAnswers(collect.nonce)[0].state, "accepted");
+  EXPECT_EQ(daemon->Kill(SIGKILL), 128 + SIGKILL);
+
+  const int64_t restart = WallClockUs();
+  daemon = std::make_unique<ChildProcess>(daemon_argv, dir + "/daemon.log");
+  ASSERT_TRUE(WaitFor([&] { return listener.last_status().utime > restart; }, 30));
+  publisher.publish("NANOTUNE_COMMAND", &collect);  // well inside the 30 s window
+  ASSERT_EQ(testing_cli::RunNanotune("command --lcm " + url + " --key-file " + key_path + " status --timeout 30",
+                                     dir + "/status.json", dir + "/status.log"),
+            0)
+      << "see " << dir << "/status.log";
+  const nlohmann::json status = ReadJson(dir + "/status.json");
+  EXPECT_EQ(status["payload"]["rejects"].value("replayed_command", 0), 1) << status.dump();
+  EXPECT_EQ(status["payload"]["state"], "idle");
+  EXPECT_EQ(listener.SignedAnswers(collect.nonce).size(), 1u);  // the replay got no answer
+  EXPECT_EQ(daemon->Kill(SIGTERM), 0);
+  EXPECT_EQ(CountEvents(dir + "/state/journal.json", "collection_start"), 1);
+}
+
+TEST(DaemonCrossProcess, InsecureCommandsRefuseAUrlBeyondThisHostUnlessTold) {
+  ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
+  const std::string dir = FreshDir("insecure_remote");
+  const std::string args = "daemon --model " + ShippedModel() + " --state-dir " + dir +
+                           "/state --insecure-commands --lcm 'udpm://239.255.76.67:7667?ttl=1'";
+  EXPECT_EQ(testing_cli::RunNanotune(args, dir + "/out", dir + "/err"), 1);
+  std::ifstream err(dir + "/err");
+  const std::string message((std::istreambuf_iterator<char>(err)), std::istreambuf_iterator<char>());
+  EXPECT_NE(message.find("--insecure-beyond-this-host"), std::string::npos) << message;
+  EXPECT_FALSE(fs::exists(dir + "/state"));  // refused before anything was touched
+}
+
 }  // namespace
 }  // namespace nanotune::services

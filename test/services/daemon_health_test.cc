@@ -123,5 +123,17 @@ TEST(DaemonHealth, TheAlarmStartsACollectionWhenAsked) {
   EXPECT_LE(collected.duration_s(), 3.0);
 }
 
+TEST(DaemonHealth, AFloodOfFramesMicrosecondsApartIsBoundedByCount) {
+  HealthMonitor monitor(HealthOptions{});
+  data::Sample sample;
+  sample.odometry = geometry::Pose4d{};
+  for (int64_t k = 0; k < 20'000; ++k) {
+    sample.utime = 1'000'000'000 + k;  // all inside the 3 s span the window keeps
+    monitor.AddSample(sample);
+    monitor.AddPrediction(sample.utime, geometry::Pose4d{});
+  }
+  EXPECT_EQ(monitor.remembered_frames(), HealthOptions{}.max_frames);
+}
+
 }  // namespace
 }  // namespace nanotune::services

@@ -1,5 +1,6 @@
 // The daemon in-process over memq://: poses for frames, exactly the offline poses,
 // hostile input counted and never turned into a pose, commands authenticated.
+#include <chrono>
 #include <cmath>
 #include <fstream>
 
@@ -24,7 +25,16 @@ TEST(Daemon, ReplayedFlightGivesExactlyTheOfflinePosesFrameByFrame) {
   Listener listener(lcm);
   Daemon daemon(InsecureOptions(FreshDir("exact")), &lcm);
   daemon.Start();
-  Replay(lcm, listener, flight);
+  // Frame by frame, timing each from before its publication to its pose's arrival:
+  // the daemon's own latency (arrival to publication) lies inside that.
+  std::vector<int64_t> round_trip_us;
+  for (size_t k = 0; k < flight.samples.size(); ++k) {
+    const auto sent = std::chrono::steady_clock::now();
+    PublishSample(lcm, flight.samples[k], static_cast<int64_t>(k));
+    ASSERT_TRUE(listener.WaitPoses(k + 1)) << "no pose for frame " << k;
+    round_trip_us.push_back(
+        std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now() - sent).count());
+  }
   daemon.Stop();
   const auto poses = listener.poses();
   ASSERT_EQ(poses.size(), flight.samples.size());
@@ -50,7 +60,9 @@ TEST(Daemon, ReplayedFlightGivesExactlyTheOfflinePosesFrameByFrame) {
     EXPECT_NEAR(poses[k].x, batched[k].x, 1e-5) << k;
     EXPECT_NEAR(poses[k].phi, geometry::WrapAngle(batched[k].phi), 1e-5) << k;
     EXPECT_EQ(poses[k].model_id, daemon.live_model_id());
-    EXPECT_GE(poses[k].latency_us, 0);
+    // A forward pass takes more than a microsecond, and no more than the round trip.
+    EXPECT_GT(poses[k].latency_us, 0) << k;
+    EXPECT_LE(poses[k].latency_us, round_trip_us[k]) << k;
   }
 }
 

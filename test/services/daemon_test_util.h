@@ -47,6 +47,15 @@ class Listener {
   explicit Listener(lcm::LCM& lcm) {
     lcm.subscribe("NANOTUNE_POSE", &Listener::OnPose, this);
     lcm.subscribe("NANOTUNE_STATUS", &Listener::OnStatus, this);
+    lcm.subscribe("NANOTUNE_ANSWER", &Listener::OnAnswer, this);
+  }
+  void OnAnswer(const lcm::ReceiveBuffer* b, const std::string&) {
+    RejectCause cause;
+    auto answer = DecodeChecked<nanotune_msgs::daemon_answer_t>(b->data, static_cast<int>(b->data_size), &cause);
+    ASSERT_TRUE(answer);
+    std::lock_guard lock(mutex_);
+    signed_answers_[answer->nonce].push_back(*answer);
+    changed_.notify_all();
   }
   void OnPose(const lcm::ReceiveBuffer* b, const std::string&) {
     RejectCause cause;
@@ -85,6 +94,17 @@ class Listener {
     std::lock_guard lock(mutex_);
     return answers_[nonce];
   }
+  // Waits until `n` daemon_answer_t messages arrived under `nonce`.
+  bool WaitSignedAnswers(const std::string& nonce, size_t n, double timeout_s = 30.0) {
+    std::unique_lock lock(mutex_);
+    return changed_.wait_for(lock, std::chrono::duration<double>(timeout_s),
+                             [&] { return signed_answers_[nonce].size() >= n; });
+  }
+  // The daemon_answer_t messages under a nonce, in arrival order.
+  std::vector<nanotune_msgs::daemon_answer_t> SignedAnswers(const std::string& nonce) {
+    std::lock_guard lock(mutex_);
+    return signed_answers_[nonce];
+  }
   std::vector<nanotune_msgs::pose_estimate_t> poses() {
     std::lock_guard lock(mutex_);
     return poses_;
@@ -99,6 +119,7 @@ class Listener {
   std::condition_variable changed_;
   std::vector<nanotune_msgs::pose_estimate_t> poses_;
   std::map<std::string, std::vector<nanotune_msgs::daemon_status_t>> answers_;
+  std::map<std::string, std::vector<nanotune_msgs::daemon_answer_t>> signed_answers_;
   nanotune_msgs::daemon_status_t last_status_{};
 };
 

@@ -1,6 +1,7 @@
 // Message intake: every hostile shape of message is rejected with its cause.
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 #include <gtest/gtest.h>
 
@@ -111,6 +112,87 @@ TEST(Intake, TimeGoingBackwardsIsRejected) {
   EXPECT_FALSE(guard.Accept(10));
   EXPECT_FALSE(guard.Accept(9));
   EXPECT_TRUE(guard.Accept(11));
+}
+
+using Verdict = TimeOrderGuard::Verdict;
+using std::chrono::milliseconds;
+
+// The index of the first message `guard` accepts among utimes first, first + step, ...
+// arriving 20 ms apart from `t0` (48 Hz would be 21 ms), or -1.
+int FirstAccepted(TimeOrderGuard& guard, int64_t first, int64_t step, int count, TimeOrderGuard::Clock::time_point t0) {
+  int accepted = -1;
+  for (int k = 0; k < count; ++k) {
+    const bool ok = TimeOrderGuard::Accepted(guard.Check(first + k * step, t0 + milliseconds(20 * k)));
+    if (ok && accepted < 0) accepted = k;
+    if (accepted >= 0) {
+      EXPECT_TRUE(ok) << "message " << k << " refused after the stream was taken";
+    }
+  }
+  return accepted;
+}
+
+TEST(Intake, OneFarFutureMessageHoldsAChannelForAboutASecondOnly) {
+  const auto t0 = TimeOrderGuard::Clock::now();
+  TimeOrderGuard guard;
+  // The first message ever is an outlier: it is the stream until the real one has
+  // followed itself for a second (50 messages at 20 ms; 1 s / 20 ms = 50).
+  EXPECT_EQ(guard.Check(std::numeric_limits<int64_t>::max(), t0), Verdict::kAccepted);
+  const int first = FirstAccepted(guard, 1'000'000, 20'000, 80, t0 + milliseconds(20));
+  EXPECT_EQ(first, 50);
+  EXPECT_EQ(guard.new_streams(), 1);
+}
+
+TEST(Intake, AnOutlierInsideAStreamIsRefusedAndTheStreamGoesOn) {
+  const auto t0 = TimeOrderGuard::Clock::now();
+  TimeOrderGuard guard;
+  EXPECT_EQ(guard.Check(1'000'000, t0), Verdict::kAccepted);
+  EXPECT_EQ(guard.Check(std::numeric_limits<int64_t>::max(), t0 + milliseconds(1)), Verdict::kJump);
+  EXPECT_EQ(guard.Check(std::numeric_limits<int64_t>::min(), t0 + milliseconds(2)), Verdict::kBackwards);
+  EXPECT_EQ(guard.Check(1'020'000, t0 + milliseconds(20)), Verdict::kAccepted);
+  EXPECT_EQ(guard.Check(1'020'000 + 10'000'001, t0 + milliseconds(40)), Verdict::kJump);  // > 10 s ahead
+  EXPECT_EQ(guard.Check(1'040'000, t0 + milliseconds(60)), Verdict::kAccepted);
+  EXPECT_EQ(guard.new_streams(), 0);
+}
+
+TEST(Intake, ARestartedCameraOrAClockStepIsANewStreamWithinASecond) {
+  const auto t0 = TimeOrderGuard::Clock::now();
+  for (const int64_t restart_at : {int64_t{5'000}, int64_t{3'600'000'000}}) {  // clock back; an hour ahead
+    TimeOrderGuard guard;
+    EXPECT_EQ(FirstAccepted(guard, 1'000'000'000, 20'000, 10, t0), 0);
+    const int first = FirstAccepted(guard, restart_at, 20'000, 80, t0 + milliseconds(200));
+    EXPECT_EQ(first, 50) << restart_at;
+  }
+}
+
+TEST(Intake, TwoInterleavedStreamsKeepTheFirst) {
+  const auto t0 = TimeOrderGuard::Clock::now();
+  TimeOrderGuard guard;
+  int refused = 0;
+  for (int k = 0; k < 200; ++k) {
+    EXPECT_TRUE(guard.Accept(1'000'000 + k * 20'000));
+    refused += !TimeOrderGuard::Accepted(guard.Check(5'000 + k * 20'000, t0 + milliseconds(20 * k)));
+  }
+  EXPECT_EQ(refused, 200);
+}
+
+TEST(Intake, OdometryAndMocapUtimesOutsideTheirRangeAreRejected) {
+  std::string detail;
+  for (const int64_t utime : {std::numeric_limits<int64_t>::min(), int64_t{-1}, int64_t{0},
+                              kMaxMessageUtime + 1, std::numeric_limits<int64_t>::max()}) {
+    nanotune_msgs::odometry_t odometry{};
+    odometry.utime = utime;
+    EXPECT_EQ(ValidateOdometry(odometry, &detail), RejectCause::kWrongFormat) << utime;
+    EXPECT_NE(detail.find(std::to_string(utime)), std::string::npos) << detail;
+    nanotune_msgs::mocap_pose_t mocap{};
+    mocap.utime = utime;
+    mocap.body = "drone";
+    EXPECT_EQ(ValidateMocap(mocap, &detail), RejectCause::kWrongFormat) << utime;
+    cv::Mat frame(96, 160, CV_8UC1, cv::Scalar(1));
+    EXPECT_EQ(ValidateFrame(data::FrameMessage(frame, utime, 0), &detail), RejectCause::kWrongFormat) << utime;
+  }
+  nanotune_msgs::odometry_t odometry{};
+  odometry.utime = kMaxMessageUtime;
+  EXPECT_FALSE(ValidateOdometry(odometry, &detail));
 }
 
 TEST(Intake, CounterCountsByCause) {

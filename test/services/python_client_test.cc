@@ -67,5 +67,54 @@ TEST(PythonClient, WithoutAKeyItSendsAnUnsignedCommandThatASecureDaemonRefuses) 
   EXPECT_EQ(CommandVerifier({}).Verify(command, command.utime), std::nullopt);  // --insecure-commands
 }
 
+std::string Hex(const std::vector<uint8_t>& bytes) {
+  std::string out;
+  char buffer[3];
+  for (uint8_t b : bytes) {
+    std::snprintf(buffer, sizeof buffer, "%02x", b);
+    out += buffer;
+  }
+  return out;
+}
+
+// What the script's verified_answer() makes of an encoded answer: its state, or "None".
+std::string PythonVerdict(const nanotune_msgs::daemon_answer_t& answer, const std::string& nonce,
+                          const std::string& key) {
+  const std::string script =
+      "import sys; sys.path[:0] = ['" NANOTUNE_SOURCE_DIR "/services/python', '" NANOTUNE_BINARY_DIR
+      "/lcm_types/lcm_gen/python']; import nanotune_client as c; "
+      "key = sys.argv[3].encode() or None; "
+      "a = c.verified_answer(bytes.fromhex(sys.argv[1]), sys.argv[2], key); "
+      "print(a.state if a is not None else 'None')";
+  const std::string command = "python3 -c \"" + script + "\" " + Hex(data::EncodeMessage(answer)) + " '" + nonce +
+                              "' '" + key + "' 2>&1";
+  std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(command.c_str(), "r"), pclose);
+  if (!pipe) return "";
+  std::string out;
+  char buffer[4096];
+  while (size_t n = fread(buffer, 1, sizeof buffer, pipe.get())) out.append(buffer, n);
+  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
+  return out;
+}
+
+TEST(PythonClient, ItTakesOnlyTheDaemonsSignedAnswerToItsOwnCommand) {
+  nanotune_msgs::daemon_answer_t answer{};
+  answer.utime = 1;
+  answer.nonce = RandomNonce();
+  answer.command = "collect";
+  answer.state = "done";
+  answer.message = "collected 3 frames";
+  answer.payload_json = "{}";
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kKey), "None");  // unsigned
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, ""), "done");    // unsigned, to an --insecure client
+  SignAnswer(answer, kKey);
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kKey), "done");
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, ""), "None");
+  EXPECT_EQ(PythonVerdict(answer, RandomNonce(), kKey), "None");  // another command's
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, std::string(kKey) + "x"), "None");
+  answer.state = "rejected";  // changed after signing
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kKey), "None");
+}
+
 }  // namespace
 }  // namespace nanotune::services
