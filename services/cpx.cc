@@ -99,9 +99,48 @@ std::optional<CpxImage> CpxImageAssembler::Feed(const CpxPacket& packet) {
   return done;
 }
 
+std::optional<cv::Size> JpegFrameSize(const std::vector<uint8_t>& bytes) {
+  // ITU T.81, B.1: SOI, then marker segments (0xFF, a code, a big-endian length that
+  // counts itself) up to the first scan (SOS); fill bytes 0xFF may precede a code.
+  const size_t n = bytes.size();
+  if (n < 4 || bytes[0] != 0xFF || bytes[1] != 0xD8) return std::nullopt;
+  size_t pos = 2;
+  while (pos < n) {
+    if (bytes[pos] != 0xFF) return std::nullopt;
+    while (pos < n && bytes[pos] == 0xFF) ++pos;
+    if (pos >= n) return std::nullopt;
+    const uint8_t code = bytes[pos++];
+    if (code == 0x01 || (code >= 0xD0 && code <= 0xD8)) continue;  // no length field
+    if (code == 0xD9 || code == 0xDA) return std::nullopt;          // end, or a scan before any SOF
+    if (pos + 2 > n) return std::nullopt;
+    const size_t length = (size_t{bytes[pos]} << 8) | bytes[pos + 1];
+    if (length < 2 || pos + length > n) return std::nullopt;
+    // SOF0..SOF15 but DHT (C4), JPG (C8) and DAC (CC): precision, height, width.
+    if (code >= 0xC0 && code <= 0xCF && code != 0xC4 && code != 0xC8 && code != 0xCC) {
+      if (length < 7) return std::nullopt;
+      const int height = (bytes[pos + 3] << 8) | bytes[pos + 4];
+      const int width = (bytes[pos + 5] << 8) | bytes[pos + 6];
+      return cv::Size(width, height);
+    }
+    pos += length;
+  }
+  return std::nullopt;
+}
+
 std::optional<cv::Mat> FrontnetFrameFromCpx(const CpxImage& image, std::string* why) {
   cv::Mat gray;
   if (image.format == 1) {
+    const std::optional<cv::Size> stated = JpegFrameSize(image.bytes);
+    if (!stated) {
+      *why = "undecodable JPEG";
+      return std::nullopt;
+    }
+    if (stated->width != image.width || stated->height != image.height) {
+      *why = "JPEG size differs from its CPX header: " + std::to_string(stated->width) + "x" +
+             std::to_string(stated->height) + " in a " + std::to_string(image.width) + "x" +
+             std::to_string(image.height) + " header; not decoded";
+      return std::nullopt;
+    }
     gray = cv::imdecode(image.bytes, cv::IMREAD_GRAYSCALE);
     if (gray.empty()) {
       *why = "undecodable JPEG";
@@ -110,8 +149,9 @@ std::optional<cv::Mat> FrontnetFrameFromCpx(const CpxImage& image, std::string* 
   } else {
     if (image.depth != 1 ||
         image.bytes.size() != static_cast<size_t>(image.width) * image.height * image.depth) {
-      *why = "raw image of " + std::to_string(image.bytes.size()) + " bytes is not " + std::to_string(image.width) +
-             "x" + std::to_string(image.height) + " 8-bit";
+      *why = "raw image that is not its header's 8-bit size: " + std::to_string(image.bytes.size()) + " bytes, " +
+             std::to_string(image.width) + "x" + std::to_string(image.height) + "x" + std::to_string(image.depth) +
+             " in the header";
       return std::nullopt;
     }
     gray = cv::Mat(image.height, image.width, CV_8UC1, const_cast<uint8_t*>(image.bytes.data())).clone();
@@ -121,7 +161,7 @@ std::optional<cv::Mat> FrontnetFrameFromCpx(const CpxImage& image, std::string* 
   const double scale = 162.0 / gray.cols;
   const int rows = static_cast<int>(std::lround(gray.rows * scale));
   if (rows < 96) {
-    *why = "image " + std::to_string(gray.cols) + "x" + std::to_string(gray.rows) + " is too flat for 160x96";
+    *why = "image too flat for 160x96: " + std::to_string(gray.cols) + "x" + std::to_string(gray.rows);
     return std::nullopt;
   }
   cv::Mat binned;

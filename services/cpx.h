@@ -68,12 +68,21 @@ class CpxImageAssembler {
   std::map<std::string, int64_t> discarded_;
 };
 
+// The frame size a JPEG's SOF (start of frame) marker states, read from the marker
+// segments before the first scan without decoding anything; nullopt when the bytes are
+// not a JPEG or end before a SOF. A decoder allocates what the SOF says: a 354-byte
+// JPEG claiming 16000x16000 cost about 300 MB and 1 s to decode into garbage.
+std::optional<cv::Size> JpegFrameSize(const std::vector<uint8_t>& bytes);
+
 // The 160x96 gray frame of a streamed image: JPEG decoded (OpenCV), raw 8-bit taken
 // as is; the HM01B0's 324x244 (or any image at least 2x as large as 160x96 after
 // the scale) binned by INTER_AREA to 162 columns, keeping the aspect ratio, then the
 // centre 160x96 cut out; a 160x96 image passes unchanged. nullopt (and `why`) for
-// an undecodable JPEG, a raw size that is not width*height*depth, depth != 1 raw,
-// or an image too small for 160x96.
+// a JPEG whose SOF size is not the CPX header's (checked before decoding, so the
+// decode is bounded by CpxImageAssembler::kMaxSide), an undecodable JPEG, a raw size
+// that is not width*height*depth, depth != 1 raw, or an image too small for 160x96.
+// `why` is "cause" or "cause: details"; the cause alone names the kind (a hostile
+// stream cannot make a new kind with every size it invents).
 std::optional<cv::Mat> FrontnetFrameFromCpx(const CpxImage& image, std::string* why);
 
 // Encodes one image as a CPX stream (header packet then chunks of `chunk` payload
