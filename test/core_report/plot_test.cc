@@ -1,11 +1,16 @@
 #include "core/report/plot.h"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <cmath>
+#include <csignal>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
-#include <unistd.h>
 
 namespace nanotune::report {
 namespace {
@@ -88,6 +93,37 @@ TEST(PlotTest, WritesAPngOfThatSize) {
   EXPECT_EQ(back.cols, options.width);
   EXPECT_EQ(back.rows, options.height);
   EXPECT_THROW(WritePng((dir / "no_such_dir" / "x.png").string(), back), std::runtime_error);
+  fs::remove_all(dir);
+}
+
+// A figure is encoded in memory and written through AtomicFile: when the write fails (a
+// full disk, here a file size limit below the PNG's size, with SIGXFSZ ignored so that
+// write() fails with EFBIG) the previous figure is kept whole and nothing else is left.
+TEST(PlotTest, AFailedWriteKeepsThePreviousFigureWhole) {
+  const fs::path dir = fs::temp_directory_path() / ("nanotune_plot_fail_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string path = (dir / "plot.png").string();
+  LinePlotOptions options;
+  WritePng(path, DrawLinePlot(TwoSeries(), options));
+  const auto bytes_of = [](const std::string& file) {
+    std::ifstream in(file, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  };
+  const std::string before = bytes_of(path);
+  ASSERT_GT(before.size(), 4096u);
+  options.interval = IntervalStyle::kErrorBars;  // another figure
+  rlimit saved{};
+  ASSERT_EQ(::getrlimit(RLIMIT_FSIZE, &saved), 0);
+  const auto previous_handler = std::signal(SIGXFSZ, SIG_IGN);
+  rlimit small = saved;
+  small.rlim_cur = 4096;
+  ASSERT_EQ(::setrlimit(RLIMIT_FSIZE, &small), 0);
+  EXPECT_THROW(WritePng(path, DrawLinePlot(TwoSeries(), options)), std::runtime_error);
+  ::setrlimit(RLIMIT_FSIZE, &saved);
+  std::signal(SIGXFSZ, previous_handler);
+  EXPECT_EQ(bytes_of(path), before);
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), 1);
   fs::remove_all(dir);
 }
 
