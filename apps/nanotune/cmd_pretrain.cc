@@ -13,6 +13,7 @@
 #include "core/nn/onnx_io.h"
 #include "core/train/finetune.h"
 #include "core/train/pretrain.h"
+#include "core/train/shard_sum.h"
 #include "core/util/atomic_file.h"
 #include "core/util/mpi_world.h"
 
@@ -32,6 +33,7 @@ int RunPretrain(const PretrainFlags& flags, const MpiWorld* world) {
   train::PretrainOptions options = opt->pretrain;
   options.world = world;
   options.shards = opt->shards > 0 ? opt->shards : (world != nullptr ? world->size() : 1);
+  if (world != nullptr) train::ShardsOfRank(options.shards, world->size(), world->rank());  // before loading
   options.augment = !opt->no_augment;
   options.schedule = opt->schedule == "cosine" ? train::LrSchedule::kCosine : train::LrSchedule::kConstant;
   train::PretrainOutput output{opt->out, opt->force, {}, opt->resume};
