@@ -2,7 +2,8 @@
 # Data-parallel pretraining and the parallel world under `mpirun -n 2` (oversubscribed,
 # loopback), against one process:
 #   1. `mpirun -n 2 nanotune pretrain` writes the model `pretrain --shards 2` writes, byte
-#      for byte, and the same losses and validation errors;
+#      for byte, and the same losses and validation errors (and with --shards 3, two
+#      shards on one rank, the model of --shards 3);
 #   2. a run stopped after epoch 1 (under mpirun) and resumed (in one process, --shards 2)
 #      ends with the bytes of the straight run;
 #   3. `mpirun -n 2 nanotune simulate --preset pretrain` writes the files one process writes.
@@ -43,6 +44,10 @@ grep -q '"ranks": 2' "$work/mpi.onnx.json" || fail "the MPI run did not run on 2
 grep -q '"shards": 2' "$work/mpi.onnx.json" || fail "the MPI run did not default to 2 shards"
 same_run "$work/serial.onnx" "$work/mpi.onnx" "mpirun -n 2 vs --shards 2"
 [ ! -e "$work/mpi.onnx.ckpt" ] || fail "a complete run left its checkpoint"
+# Uneven: rank 0 holds shard 0, rank 1 shards 1 and 2.
+"$nanotune" "${args[@]}" --shards 3 --out "$work/serial3.onnx" 2>"$work/serial3.log"
+"${mpi[@]}" "$nanotune" "${args[@]}" --shards 3 --out "$work/mpi3.onnx" 2>"$work/mpi3.log"
+same_run "$work/serial3.onnx" "$work/mpi3.onnx" "mpirun -n 2 --shards 3 vs --shards 3"
 
 "${mpi[@]}" "$nanotune" "${args[@]}" --stop-after-epochs 1 --out "$work/resumed.onnx" >"$work/stop.out" 2>"$work/stop.log"
 [ -s "$work/resumed.onnx.ckpt" ] || fail "no checkpoint after epoch 1"
