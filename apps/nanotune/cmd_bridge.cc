@@ -20,6 +20,7 @@
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/python_parts.h"
+#include "core/data/flight_log.h"
 #include "core/data/lcm_messages.h"
 #include "services/aideck_bridge.h"
 #include "services/crazyflie_odometry.h"
@@ -252,12 +253,68 @@ CommandRunner SetupCrazyflieSim(CLI::App& app) {
   };
 }
 
+CommandRunner SetupFramesSim(CLI::App& app) {
+  struct Options {
+    std::string flight, url;
+    int64_t start_utime = 0;
+    double latency_ms = 15.0;
+  };
+  auto opt = std::make_shared<Options>();
+  app.description(
+      "Publish a flight log's camera frames (and its motion capture, as a mocap system on the host would) in real "
+      "time on the host's clock, as `bridge aideck` publishes a deck's: frame i goes out at --start-utime plus its "
+      "offset in the flight plus --latency-ms, stamped with that time. With the start utime `bridge crazyflie-sim` "
+      "prints, frames and odometry are on one clock, for running the ground station without a drone.");
+  app.add_option("--flight", opt->flight, "Flight log (.lcmlog)")->required()->check(CLI::ExistingFile);
+  app.add_option("--lcm", opt->url, "LCM URL to publish on")->required();
+  app.add_option("--start-utime", opt->start_utime, "Host utime of the flight's first frame (default: now)")
+      ->check(IntegerIn(0, int64_t{1} << 62));
+  app.add_option("--latency-ms", opt->latency_ms,
+                 "How long after its time a frame arrives (the WiFi link's delay; above the 10 ms log period, so that "
+                 "the latest odometry before the frame is the flight's sample of that frame)")
+      ->capture_default_str()->check(RealIn(0, 1000));
+  return [opt]() {
+    const data::FlightLogReadResult read = data::ReadFlightLog(opt->flight);
+    if (read.flight.samples.empty()) throw std::invalid_argument(opt->flight + ": no frames with odometry to play");
+    lcm::LCM lcm(opt->url);
+    if (!lcm.good()) throw std::runtime_error("bridge frames-sim: cannot open LCM at " + opt->url);
+    std::signal(SIGINT, OnSignal);
+    std::signal(SIGTERM, OnSignal);
+    const int64_t start = opt->start_utime > 0 ? opt->start_utime : services::WallClockUs();
+    const int64_t first = read.flight.samples.front().utime;
+    const int64_t latency_us = static_cast<int64_t>(std::llround(opt->latency_ms * 1000.0));
+    const data::FlightChannels channels;
+    int64_t seq = 0;
+    for (const data::Sample& sample : read.flight.samples) {
+      const int64_t due = start + (sample.utime - first) + latency_us;
+      for (int64_t now = services::WallClockUs(); now < due && !g_stop; now = services::WallClockUs()) {
+        std::this_thread::sleep_for(std::chrono::microseconds(std::min<int64_t>(due - now, 100'000)));
+      }
+      if (g_stop) break;
+      // Stamped with its due time, not the publish time: a late wake-up here is the
+      // player's, not the link's.
+      const nanotune_msgs::image_t frame = data::FrameMessage(sample.image, due, seq++);
+      lcm.publish(channels.camera, &frame);
+      if (sample.drone_truth && sample.subject_truth) {
+        const nanotune_msgs::mocap_pose_t drone = data::MocapMessage(due, "drone", *sample.drone_truth);
+        const nanotune_msgs::mocap_pose_t subject = data::MocapMessage(due, "subject", *sample.subject_truth);
+        lcm.publish(channels.drone_mocap, &drone);
+        lcm.publish(channels.subject_mocap, &subject);
+      }
+    }
+    std::cerr << "bridge frames-sim: published " << seq << " of " << read.flight.samples.size() << " frames\n";
+    return 0;
+  };
+}
+
 CommandRunner SetupBridge(CLI::App& bridge) {
   static const std::vector<CommandInfo> kinds = {
       {"aideck", "Bitcraze AI-deck WiFi camera stream (CPX) -> image_t", SetupAiDeck},
       {"crazyflie", "Crazyflie state estimate through cflib -> odometry_t", SetupCrazyflie},
       {"crazyflie-sim", "A fake Crazyflie on UDP playing a flight's odometry, for cflib and the tests",
-       SetupCrazyflieSim}};
+       SetupCrazyflieSim},
+      {"frames-sim", "A flight's camera frames and motion capture in real time on the host clock -> image_t",
+       SetupFramesSim}};
   return AddSubcommands(bridge, kinds);
 }
 

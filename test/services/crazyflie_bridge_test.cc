@@ -281,8 +281,9 @@ TEST_F(CrazyflieBridge, ARebootAndALinkLossLoseOnlyTheSamplesOfTheirGaps) {
   for (size_t k = 1; k < run.messages.size(); ++k) ASSERT_GT(run.messages[k].utime, run.messages[k - 1].utime) << k;
   EXPECT_EQ(run.stats.value("reboots", 0), 1) << run.stats.dump();
   EXPECT_GE(run.stats.value("link_losses", 0), 2) << run.stats.dump();
-  // A gap is the outage plus the bridge's reconnection: the watchdog (0.3 s) notices,
-  // then attempts of at most 1.5 s each with back-off from 0.1 s: kReconnectS at most.
+  // A gap is the outage plus the bridge's reconnection: the watchdog (0.5 s) notices
+  // during the outage, then attempts of at most 1 s each with back-off from 0.1 s: a
+  // dead attempt, a back-off and a connection after the outage end, kReconnectS at most.
   // Samples outside the gaps are all there; those of the outages themselves are not.
   constexpr double kReconnectS = 2.0;
   const std::vector<std::pair<double, double>> outages = {{2.0, 3.0}, {6.0, 7.0}};

@@ -338,7 +338,8 @@ class FakeCrazyflie:
 
     def send_sample(self, block_id, block, due):
         played = self.playing_for(due)
-        sample = self.flight.at(int(played * 1e6))
+        # Rounded, not truncated: a packet due exactly when a sample starts carries it.
+        sample = self.flight.at(int(round(played * 1e6)))
         tick = self.tick_ms(due) & 0xFFFFFF
         data = bytearray([block_id, tick & 0xFF, (tick >> 8) & 0xFF, (tick >> 16) & 0xFF])
         for index, fetch in block.variables:

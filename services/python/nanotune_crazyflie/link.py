@@ -39,7 +39,7 @@ def parse_args(argv):
                         help="x, y, z (m), yaw (deg), vx, vy, vz (m/s) log variables, comma-separated")
     parser.add_argument("--period-ms", type=int, default=10, help="log period, ms (multiple of 10)")
     parser.add_argument("--connect-timeout-s", type=float, default=1.0)
-    parser.add_argument("--watchdog-s", type=float, default=0.3, help="no log data this long = link lost")
+    parser.add_argument("--watchdog-s", type=float, default=0.5, help="no log data this long = link lost")
     parser.add_argument("--backoff-min-s", type=float, default=0.1)
     parser.add_argument("--backoff-max-s", type=float, default=2.0)
     options = parser.parse_args(argv)
