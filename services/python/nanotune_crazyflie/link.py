@@ -97,6 +97,9 @@ class Session:
     def run(self):
         """Returns (ever_logged, fatal)."""
         self.cf.open_link(self.options.uri)
+        if self.ended.is_set() and self.cf.link is None and "URI" in self.reason:
+            emit("X", "--uri %s: %s" % (self.options.uri, self.reason))   # no driver takes it: retrying cannot help
+            return False, True
         if not self.connected.wait(self.options.connect_timeout_s) or self.ended.is_set():
             emit("F", self.reason or "no answer in %.1f s" % self.options.connect_timeout_s)
             return False, False
