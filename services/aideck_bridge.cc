@@ -13,6 +13,7 @@
 #include <cstring>
 #include <deque>
 #include <exception>
+#include <functional>
 #include <iostream>
 #include <mutex>
 #include <stdexcept>
@@ -56,6 +57,38 @@ int ConnectWithin(const addrinfo& a, std::chrono::milliseconds timeout, const st
   }
   close(fd);
   return -1;
+}
+
+// Reads CPX from `fd` until `stop`, the end of the stream, a broken stream or
+// `read_timeout` of silence; hands each complete image to `enqueue`. Says which ended it.
+std::string ReadImages(int fd, const std::atomic<bool>& stop, std::chrono::milliseconds read_timeout,
+                       CpxImageAssembler& assembler, const std::function<void(CpxImage&&)>& enqueue) {
+  CpxStreamParser parser;
+  uint8_t buffer[16384];
+  Clock::time_point last_data = Clock::now();
+  while (!stop) {
+    pollfd p{fd, POLLIN, 0};
+    const int ready = poll(&p, 1, 100);
+    if (ready < 0 && errno != EINTR) return "poll failed";
+    if (ready <= 0) {
+      if (Clock::now() - last_data >= read_timeout) {
+        return "no data for " + std::to_string(read_timeout.count()) +
+               " ms with the connection open (the streamer went silent)";
+      }
+      continue;
+    }
+    const ssize_t n = recv(fd, buffer, sizeof buffer, 0);
+    if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) continue;
+    if (n == 0) return "closed by the streamer";
+    if (n < 0) return std::string("read failed: ") + std::strerror(errno);
+    last_data = Clock::now();
+    parser.Feed(buffer, static_cast<size_t>(n));
+    while (auto packet = parser.Next()) {
+      if (auto image = assembler.Feed(*packet)) enqueue(std::move(*image));
+    }
+    if (parser.broken()) return "CPX stream out of sync (packet length below 2)";
+  }
+  return "stopped";
 }
 
 // Short cause names for the counts: the part of `why` before ": ".
@@ -121,49 +154,21 @@ std::string AiDeckBridge::RunOnce(const std::atomic<bool>& stop) {
     }
   });
 
-  CpxStreamParser parser;
   CpxImageAssembler assembler;
-  std::string ended = "stopped";
-  uint8_t buffer[16384];
-  Clock::time_point last_data = Clock::now();
-  while (!stop) {
-    pollfd p{fd, POLLIN, 0};
-    const int ready = poll(&p, 1, 100);
-    if (ready < 0 && errno != EINTR) {
-      ended = "poll failed";
-      break;
-    }
-    if (ready <= 0) {
-      if (Clock::now() - last_data >= options_.read_timeout) {
-        ended = "no data for " + std::to_string(options_.read_timeout.count()) +
-                " ms with the connection open (the streamer went silent)";
-        break;
-      }
-      continue;
-    }
-    const ssize_t n = recv(fd, buffer, sizeof buffer, 0);
-    if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) continue;
-    if (n <= 0) {
-      ended = n == 0 ? "closed by the streamer" : std::string("read failed: ") + std::strerror(errno);
-      break;
-    }
-    last_data = Clock::now();
-    parser.Feed(buffer, static_cast<size_t>(n));
-    while (auto packet = parser.Next()) {
-      auto image = assembler.Feed(*packet);
-      if (!image) continue;
+  std::string ended;
+  std::exception_ptr read_error;  // the decoder is joined whatever happens
+  try {
+    ended = ReadImages(fd, stop, options_.read_timeout, assembler, [&](CpxImage&& image) {
       std::lock_guard<std::mutex> lock(mutex);
       if (static_cast<int>(queue.size()) >= options_.max_queued_images) {
         queue.pop_front();
         ++dropped_busy;
       }
-      queue.push_back(std::move(*image));
+      queue.push_back(std::move(image));
       wake.notify_one();
-    }
-    if (parser.broken()) {
-      ended = "CPX stream out of sync (packet length below 2)";
-      break;
-    }
+    });
+  } catch (...) {
+    read_error = std::current_exception();
   }
   close(fd);
   {
@@ -174,6 +179,7 @@ std::string AiDeckBridge::RunOnce(const std::atomic<bool>& stop) {
   decoder.join();
   for (const auto& [cause, count] : assembler.discarded()) assembly_discards_[cause] += count;
   if (dropped_busy > 0) assembly_discards_["decoder_busy"] += dropped_busy;
+  if (read_error) std::rethrow_exception(read_error);
   if (callback_error) std::rethrow_exception(callback_error);
   return ended;
 }
