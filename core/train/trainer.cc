@@ -253,6 +253,9 @@ class ShardedStep {
   }
   static void Unpack(const float* in, const std::vector<nn::TrainedParameter>& parameters) {
     for (const nn::TrainedParameter& p : parameters) {
+      // A network whose shards were all empty so far (batches smaller than the shards)
+      // has run no backward: its gradients take their shape here.
+      if (p.grad->size() != p.value->size()) p.grad->Resize(p.value->shape());
       std::copy_n(in, p.grad->size(), p.grad->data());
       in += p.grad->size();
     }

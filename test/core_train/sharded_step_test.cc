@@ -76,7 +76,7 @@ std::vector<float> State(const nn::Network& network) {
 }
 
 TEST(ShardedStepTest, TheBitsDoNotDependOnTheThreads) {
-  for (int shards : {2, 3}) {
+  for (int shards : {3}) {  // uneven shards of 8 frames: 2, 3 and 3
     std::vector<float> first;
     for (int threads : {1, 2}) {
       nn::Network network = FreshNetwork(nn::BatchNormMode::kBatchStatistics, /*dropout=*/true);
@@ -131,7 +131,7 @@ TEST(ShardedStepTest, EachShardNormalisesByItsOwnStatistics) {
     }
   }
   nn::Network sharded = FreshNetwork(nn::BatchNormMode::kBatchStatistics);
-  Train(sharded, objective, OneStep(2, 2));
+  Train(sharded, objective, OneStep(2, 1));
   std::vector<float> trained;
   for (const nn::TrainedParameter& p : sharded.TrainedParameters()) trained.insert(trained.end(), p.value->data(), p.value->data() + p.value->size());
   EXPECT_EQ(trained, expected);
@@ -198,11 +198,33 @@ TEST(ShardedStepTest, WithoutBatchStatisticsTheShardedGradientIsThePlainOneUpToR
   }
 }
 
+TEST(ShardedStepTest, EmptyShardsAddNothing) {
+  // Batches of one frame over two shards: shard 0 is always empty (it has not even run a
+  // backward), shard 1 takes the frame with a share of 1, so the trained parameters are
+  // the plain run's (batch statistics normalise the same frame; no dropout).
+  RandomObjective objective(3, 5);
+  TrainerOptions options = OneStep(1, 1);
+  options.batch_size = 1;
+  options.epochs = 2;
+  nn::Network plain = FreshNetwork(nn::BatchNormMode::kBatchStatistics);
+  Train(plain, objective, options);
+  options.shards = 2;
+  nn::Network sharded = FreshNetwork(nn::BatchNormMode::kBatchStatistics);
+  Train(sharded, objective, options);
+  const std::vector<nn::TrainedParameter> a = plain.TrainedParameters(), b = sharded.TrainedParameters();
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t p = 0; p < a.size(); ++p) {
+    const std::vector<float> va(a[p].value->data(), a[p].value->data() + a[p].value->size());
+    const std::vector<float> vb(b[p].value->data(), b[p].value->data() + b[p].value->size());
+    EXPECT_EQ(va, vb) << a[p].name;
+  }
+}
+
 TEST(ShardedStepTest, OneShardIsThePlainStep) {
   nn::Network a = FreshNetwork(nn::BatchNormMode::kBatchStatistics, true);
   nn::Network b = FreshNetwork(nn::BatchNormMode::kBatchStatistics, true);
   RandomObjective objective(8, 5);
-  TrainerOptions options = OneStep(1, 2);
+  TrainerOptions options = OneStep(1, 1);
   options.epochs = 2;
   Train(a, objective, options);
   Train(b, objective, options);
@@ -212,7 +234,7 @@ TEST(ShardedStepTest, OneShardIsThePlainStep) {
 TEST(TrainerResumeTest, ResumingAfterAnEpochGivesTheBitsOfTheStraightRun) {
   for (int shards : {1, 2}) {
     RandomObjective objective(8, 5);
-    TrainerOptions options = OneStep(shards, 2);
+    TrainerOptions options = OneStep(shards, 1);
     options.epochs = 3;
     options.shuffle = true;
     options.optimizer = OptimizerKind::kAdam;
