@@ -18,6 +18,11 @@ struct OdometryNoise {
   // to 2.5 m and tens of cm near the sensor's 4 m limit.
   double z_sigma_base = 0.005;  // m
   double z_sigma_at_4m = 0.1;   // m, added at 4 m
+  // Systematic drift (the `sim2real` domain; 0 elsewhere): the optical flow's scale
+  // error, a fraction of the x, y distance flown since the first sample, and a
+  // gyro bias that the yaw integrates, rad/s.
+  double flow_scale_error = 0.0;
+  double yaw_bias_rad_s = 0.0;
 
   // No noise: odometry equal to the drone's true pose.
   static OdometryNoise Perfect() { return OdometryNoise{0.0, 0.0, 0.0, 0.0}; }

@@ -339,4 +339,27 @@ Appearance FieldSubjectAppearance(int subject) {
   return a;
 }
 
+void ScaleClothingContrast(Appearance* appearance, double contrast) {
+  if (!(contrast >= 0.0 && contrast <= 2.0)) {
+    throw std::invalid_argument("clothing contrast must be in [0, 2], got " + std::to_string(contrast));
+  }
+  if (contrast == 1.0) return;
+  constexpr float kMidGrey = 0.35f;
+  const float c = static_cast<float>(contrast);
+  auto scale = [&](float& albedo) { albedo = std::clamp(kMidGrey + c * (albedo - kMidGrey), 0.02f, 0.95f); };
+  for (PersonMaterial material : {kShirt, kPants, kShoes}) {
+    scale(appearance->materials[material].albedo);
+    scale(appearance->materials[material].albedo2);
+  }
+  scale(appearance->shirt_front.albedo);
+}
+
+void ScaleShirtFrontContrast(Appearance* appearance, double contrast) {
+  if (!(contrast >= 0.0 && contrast <= 1.0)) {
+    throw std::invalid_argument("shirt front contrast must be in [0, 1], got " + std::to_string(contrast));
+  }
+  const float shirt = appearance->materials[kShirt].albedo;
+  appearance->shirt_front.albedo = shirt + static_cast<float>(contrast) * (appearance->shirt_front.albedo - shirt);
+}
+
 }  // namespace nanotune::sim

@@ -116,4 +116,11 @@ Appearance RandomAppearance(Domain domain, Rng& rng);
 // The three field subjects (1, 2, 3): fixed, distinct appearances.
 Appearance FieldSubjectAppearance(int subject);
 
+// Scales the clothes' (shirt, its front, trousers, shoes) albedos about a mid grey
+// (0.35) by `contrast` (1: unchanged); throws std::invalid_argument outside [0, 2].
+void ScaleClothingContrast(Appearance* appearance, double contrast);
+// Moves the top's front albedo towards the top's own by 1 - `contrast` (0: a plain
+// top); throws std::invalid_argument outside [0, 1].
+void ScaleShirtFrontContrast(Appearance* appearance, double contrast);
+
 }  // namespace nanotune::sim

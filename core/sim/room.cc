@@ -368,6 +368,43 @@ Room MakeRoom(Domain domain, uint64_t seed) {
   return room;
 }
 
+void AddClutter(Room* room, int count, uint64_t seed) {
+  Rng rng(seed);
+  const TexturedBox& shell = room->shell;
+  std::vector<FurniturePiece> pieces;
+  for (int i = 0; i < count; ++i) {
+    const int wall = rng.UniformInt(0, 3);
+    const WallSpan span = SpanOf(shell, wall);
+    const float at = static_cast<float>(rng.Uniform(span.lo + 0.3, span.hi - 0.9));
+    const float gap = static_cast<float>(rng.Uniform(0.1, 0.5));
+    const float albedo = static_cast<float>(rng.Uniform(0.03, 0.9));
+    const int kind = rng.UniformInt(0, 2);
+    if (kind == 0) {  // a tripod or light stand: a pole and a head
+      const float height = static_cast<float>(rng.Uniform(1.4, 2.6));
+      AddPiece(pieces, AgainstWall(shell, wall, at, 0.04f, gap, 0.04f, 0.0f, height), 0.3f * albedo, true, rng);
+      AddPiece(pieces, AgainstWall(shell, wall, at - 0.08f, 0.2f, gap - 0.06f, 0.16f, height, 0.15f), albedo, true, rng);
+    } else if (kind == 1) {  // a monitor on a stand
+      const float base = static_cast<float>(rng.Uniform(0.8, 1.4));
+      AddPiece(pieces, AgainstWall(shell, wall, at + 0.25f, 0.06f, gap, 0.06f, 0.0f, base), 0.5f * albedo, true, rng);
+      AddPiece(pieces, AgainstWall(shell, wall, at, 0.56f, gap, 0.06f, base, 0.34f),
+               static_cast<float>(rng.Uniform(0.02, 0.1)), true, rng);
+    } else {  // boxes stacked on the floor
+      float z = 0.0f;
+      for (int k = 0, n = rng.UniformInt(1, 4); k < n; ++k) {
+        const float size = static_cast<float>(rng.Uniform(0.25, 0.5));
+        AddPiece(pieces, AgainstWall(shell, wall, at + static_cast<float>(rng.Uniform(0.0, 0.1)), size, gap, size, z, size),
+                 static_cast<float>(rng.Uniform(0.1, 0.9)), true, rng);
+        z += size;
+      }
+    }
+  }
+  const std::array<cv::Mat, 6> no_emission;
+  for (FurniturePiece& piece : pieces) {
+    BakeLighting(piece.albedo, no_emission, room->lighting, /*inward=*/false, &piece.box);
+    room->furniture.push_back(std::move(piece.box));
+  }
+}
+
 Room MakeUniformRoom(float half_x, float half_y, float height, float albedo, const Lighting& lighting) {
   Room room;
   room.description = "uniform room";

@@ -75,6 +75,11 @@ struct Room {
 // doors, windows, clutter and a few uneven point lights.
 Room MakeRoom(Domain domain, uint64_t seed);
 
+// Adds `pieces` of lab clutter to a made room, near its walls (within 0.9 m, where
+// neither drone nor subject goes): camera tripods and light stands (a thin pole with
+// a head), monitors on stands, stacks of boxes, lit with the room's lights.
+void AddClutter(Room* room, int pieces, uint64_t seed);
+
 // A bare room of one uniform albedo (walls, floor, ceiling alike), for tests: the
 // shell spans [-half_x, half_x] x [-half_y, half_y] x [0, height].
 Room MakeUniformRoom(float half_x, float half_y, float height, float albedo,

@@ -20,6 +20,7 @@ SensorModel SensorModelFor(Domain domain) {
   model.ae_target = 0.25f;
   model.ae_adaptation = 0.7f;
   if (domain == Domain::kSim) return model;
+  if (domain == Domain::kSim2Real) return Sim2RealSensorModel(Sim2RealParams::Defaults());
   model.ae_jitter = 0.05f;
   model.lens_blur_sigma_px = 0.7f;
   model.motion_blur = true;
@@ -31,6 +32,30 @@ SensorModel SensorModelFor(Domain domain) {
   model.gamma = 1.8f;
   model.black_level = 0.05f;
   return model;
+}
+
+SensorModel Sim2RealSensorModel(const Sim2RealParams& params) {
+  SensorModel model = SensorModelFor(Domain::kField);
+  model.vignetting = static_cast<float>(1.0 - params.corner_illumination);
+  model.ae_target = static_cast<float>(params.ae_target);
+  model.ae_jitter = static_cast<float>(params.ae_jitter);
+  model.gamma = static_cast<float>(params.tone_gamma);
+  model.black_level = static_cast<float>(params.black_level);
+  model.exposure_time_per_unit_s = static_cast<float>(params.exposure_time_per_unit_s);
+  model.exposure_time_max_s = static_cast<float>(params.exposure_time_max_s);
+  model.lens_blur_sigma_px = static_cast<float>(params.lens_blur_sigma_px);
+  model.read_noise_dn = static_cast<float>(params.read_noise_dn);
+  model.row_noise_dn = static_cast<float>(params.row_noise_dn);
+  model.flicker_depth = static_cast<float>(params.flicker_depth);
+  model.flicker_hz = static_cast<float>(params.flicker_hz);
+  model.banding_period_rows = static_cast<float>(params.banding_period_rows);
+  return model;
+}
+
+float FlickerBandAmplitude(const SensorModel& model, float exposure_time_s) {
+  const double x = M_PI * model.flicker_hz * exposure_time_s;
+  const double sinc = std::abs(x) < 1e-9 ? 1.0 : std::sin(x) / x;
+  return static_cast<float>(model.flicker_depth * std::abs(sinc));
 }
 
 float MeterRadiance(const cv::Mat& radiance) {
@@ -93,8 +118,9 @@ void Sensor::Expose(const cv::Mat& radiance, float exposure, const ImageMotion& 
   const SensorModel& model = model_;
   cv::Mat linear = radiance * exposure;
   if (model.lens_blur_sigma_px > 0.0f) {
-    cv::GaussianBlur(linear, linear, cv::Size(5, 5), model.lens_blur_sigma_px, model.lens_blur_sigma_px,
-                     cv::BORDER_REFLECT);
+    // 5x5 holds a sigma up to 1 px (the field camera's 0.7); wider blurs get OpenCV's size.
+    const cv::Size kernel = model.lens_blur_sigma_px <= 1.0f ? cv::Size(5, 5) : cv::Size(0, 0);
+    cv::GaussianBlur(linear, linear, kernel, model.lens_blur_sigma_px, model.lens_blur_sigma_px, cv::BORDER_REFLECT);
   }
   const float exposure_time =
       std::min(exposure * model.exposure_time_per_unit_s, model.exposure_time_max_s);
@@ -111,6 +137,10 @@ void Sensor::Expose(const cv::Mat& radiance, float exposure, const ImageMotion& 
   }
 
   Rng rng(noise_seed);
+  // Drawn only when there are bands, so that the other cameras' noise keeps its bits.
+  const float band_amplitude = model.flicker_depth > 0.0f ? FlickerBandAmplitude(model, exposure_time) : 0.0f;
+  const float band_phase = model.flicker_depth > 0.0f ? static_cast<float>(2.0 * M_PI * rng.Uniform()) : 0.0f;
+  const float band_step = model.flicker_depth > 0.0f ? static_cast<float>(2.0 * M_PI) / model.banding_period_rows : 0.0f;
   const bool noisy = model.shot_noise > 0 || model.read_noise_dn > 0 || model.row_noise_dn > 0;
   const float cx = 0.5f * linear.cols, cy = 0.5f * linear.rows;
   const float inv_corner2 = 1.0f / (cx * cx + cy * cy);
@@ -121,12 +151,14 @@ void Sensor::Expose(const cv::Mat& radiance, float exposure, const ImageMotion& 
     uint8_t* out = image->ptr<uint8_t>(r);
     const float row_offset = model.row_noise_dn > 0 ? model.row_noise_dn * rng.FastNormal() : 0.0f;
     const float dy = r + 0.5f - cy;
+    const float band_gain = band_amplitude > 0.0f ? 1.0f + band_amplitude * std::sin(band_step * r + band_phase) : 1.0f;
     for (int c = 0; c < linear.cols; ++c) {
       float dn = 255.0f * in[c];
       if (model.vignetting > 0) {
         const float dx = c + 0.5f - cx;
         dn *= 1.0f - model.vignetting * (dx * dx + dy * dy) * inv_corner2;
       }
+      if (band_amplitude > 0.0f) dn *= band_gain;
       if (noisy) {
         // Shot and read noise are independent: one draw with the summed variance.
         const float variance = std::max(dn, 0.0f) * model.shot_noise * analog_gain + read_sigma * read_sigma;

@@ -31,11 +31,26 @@ struct SensorModel {
   float read_noise_dn = 0.0f;      // x analogue gain
   float row_noise_dn = 0.0f;       // one offset per row and frame
   float fixed_pattern_dn = 0.0f;   // one offset per pixel, fixed for the camera
+  // Rolling-shutter flicker banding: lamps flicker at flicker_hz with this modulation
+  // depth; each row integrates it over the exposure time, so rows are scaled by
+  // 1 + depth |sinc(flicker_hz T)| sin(2 pi row / banding_period_rows + phase), with a
+  // random phase per frame (FlickerBandAmplitude). 0: none.
+  float flicker_depth = 0.0f;
+  float flicker_hz = 100.0f;
+  float banding_period_rows = 50.0f;
   float gamma = 2.2f;              // output = black + (1 - black) * linear^(1 / gamma)
   float black_level = 0.0f;
 };
 
 SensorModel SensorModelFor(Domain domain);
+// The `sim2real` camera with the given causes (the field camera's model, changed by
+// the vignetting, exposure, motion blur, noise and banding parameters).
+SensorModel Sim2RealSensorModel(const Sim2RealParams& params);
+
+// The relative amplitude of the flicker bands at an exposure time (seconds):
+// depth x |sin(pi f T) / (pi f T)|, the flicker's modulation left after a row
+// integrates it for T (zero when T is a whole number of flicker periods).
+float FlickerBandAmplitude(const SensorModel& model, float exposure_time_s);
 
 // Apparent image motion during the exposure, pixels per second.
 struct ImageMotion {

@@ -21,6 +21,8 @@ namespace {
 
 // The one field camera: its fixed-pattern noise is the same in every field flight.
 constexpr uint64_t kFieldCameraSeed = 0x4d01b0;
+// The sim2real drone's camera, another HM01B0 with its own fixed pattern.
+constexpr uint64_t kSim2RealCameraSeed = 0x4d01b1;
 constexpr double kStepS = 0.01;      // motion simulation step
 constexpr double kWarmUpS = 3.0;     // the drone settles in front of the subject first
 constexpr size_t kChunkFrames = 256;  // frames rendered between auto-exposure passes
@@ -52,11 +54,20 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
                                 std::to_string(spec.camera.width) + "x" + std::to_string(spec.camera.height) + ", " +
                                 std::to_string(spec.camera.horizontal_fov_rad) + " rad");
   }
+  const bool sim2real = spec.domain == Domain::kSim2Real;
+  const Sim2RealParams& causes = spec.sim2real;
   const uint64_t room_seed = spec.room_seed ? *spec.room_seed : DeriveSeed(spec.seed, "room");
-  const Room room = MakeRoom(spec.room_domain.value_or(spec.domain), room_seed);
+  Room room = MakeRoom(WorldDomain(spec.room_domain.value_or(spec.domain)), room_seed);
+  // Drawn from the room's seed: the same room keeps the same clutter for every subject.
+  if (sim2real && causes.extra_clutter > 0) AddClutter(&room, causes.extra_clutter, DeriveSeed(room_seed, "clutter"));
   Rng subject_rng(DeriveSeed(spec.seed, "subject"));
-  const Appearance appearance =
-      spec.subject > 0 ? FieldSubjectAppearance(spec.subject) : RandomAppearance(spec.domain, subject_rng);
+  Appearance appearance =
+      spec.subject > 0 ? FieldSubjectAppearance(spec.subject) : RandomAppearance(WorldDomain(spec.domain), subject_rng);
+  if (sim2real) {
+    appearance.height_m += static_cast<float>(causes.height_offset_m);
+    ScaleClothingContrast(&appearance, causes.clothing_contrast);
+    ScaleShirtFrontContrast(&appearance, causes.shirt_front_contrast);
+  }
   const MotionStyle style = spec.subject > 0 ? FieldSubjectStyle(spec.subject) : RandomMotionStyle(subject_rng);
 
   // 1. Motion, sequentially at 100 Hz (cheap), sampled at the frame times.
@@ -80,9 +91,22 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
   }
 
   // 2. Frames: render in parallel, auto-expose sequentially, expose in parallel.
-  const Renderer renderer(spec.camera);
-  const SensorModel model = SensorModelFor(spec.sensor_domain.value_or(spec.domain));
-  const Sensor sensor(model, cv::Size(renderer.camera().width, renderer.camera().height), kFieldCameraSeed);
+  // A sim2real frame is rendered wider through a pinhole and warped by the lens.
+  std::optional<LensWarp> lens;
+  double mount_pitch = 0.0, mount_roll = 0.0;
+  if (sim2real) {
+    lens.emplace(spec.camera, LensModel{causes.focal_scale, causes.principal_dx_px, causes.principal_dy_px,
+                                        causes.k1, causes.k2});
+    Rng mount_rng(DeriveSeed(spec.seed, "mount"));
+    mount_pitch = causes.mount_pitch_rad + causes.mount_pitch_per_flight_rad * mount_rng.Normal();
+    mount_roll = causes.mount_roll_rad;
+  }
+  const Renderer renderer(lens ? lens->render_camera() : spec.camera);
+  const Domain sensor_domain = spec.sensor_domain.value_or(spec.domain);
+  const SensorModel model =
+      sensor_domain == Domain::kSim2Real ? Sim2RealSensorModel(causes) : SensorModelFor(sensor_domain);
+  const Sensor sensor(model, cv::Size(spec.camera.width, spec.camera.height),
+                      sensor_domain == Domain::kSim2Real ? kSim2RealCameraSeed : kFieldCameraSeed);
   const float focal = static_cast<float>(renderer.camera().focal_px());
   const int threads = spec.threads > 0 ? spec.threads : omp_get_max_threads();
   Rng exposure_rng(DeriveSeed(spec.seed, "exposure"));
@@ -104,11 +128,15 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
       CameraPose pose;
       pose.position = state.drone.position;
       pose.yaw = state.drone.yaw;
-      pose.pitch = state.drone.pitch;
-      pose.roll = state.drone.roll;
+      pose.pitch = state.drone.pitch + mount_pitch;
+      pose.roll = state.drone.roll + mount_roll;
       RenderBuffers buffers;
       renderer.Render(pose, room, &person, &buffers);
-      radiance[i] = buffers.radiance;
+      if (lens) {
+        lens->Apply(buffers.radiance, &radiance[i]);
+      } else {
+        radiance[i] = buffers.radiance;
+      }
       metered[i] = MeterRadiance(radiance[i]);
     }
     for (int i = 0; i < count; ++i) {
@@ -144,7 +172,12 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
     }
     if (progress) progress(chunk + count, frames);
   }
-  ApplyOdometryNoise(&flight, spec.odometry, DeriveSeed(spec.seed, "odometry"));
+  OdometryNoise odometry = spec.odometry;
+  if (sim2real) {
+    odometry.flow_scale_error += causes.flow_scale_error;
+    odometry.yaw_bias_rad_s += causes.yaw_bias_rad_s;
+  }
+  ApplyOdometryNoise(&flight, odometry, DeriveSeed(spec.seed, "odometry"));
   return flight;
 }
 
@@ -209,6 +242,19 @@ std::vector<PresetFile> PaperPreset(uint64_t seed) {
     spec.room_seed = field_room;
     spec.name = "field_subject" + std::to_string(subject);
     files.push_back({"field_subject" + std::to_string(subject) + ".lcmlog", {spec}});
+  }
+  // Seeds of their own: the field files above keep their bits.
+  const uint64_t sim2real_room = DeriveSeed(seed, "sim2real_room");
+  for (int subject = 1; subject <= 3; ++subject) {
+    FlightSpec spec;
+    spec.domain = Domain::kSim2Real;
+    spec.subject = subject;
+    spec.duration_s = 400.0;
+    spec.rate_hz = 4.0;
+    spec.seed = DeriveSeed(seed, "sim2real", subject);
+    spec.room_seed = sim2real_room;
+    spec.name = "sim2real_subject" + std::to_string(subject);
+    files.push_back({"sim2real_subject" + std::to_string(subject) + ".lcmlog", {spec}});
   }
   return files;
 }

@@ -31,6 +31,9 @@ struct FlightSpec {
   // another domain (default: the flight's own).
   std::optional<Domain> room_domain;
   std::optional<Domain> sensor_domain;
+  // The sim-to-real causes of a `sim2real` flight (unused in the other domains):
+  // the lens, the mounting tilt, the camera's faults, clutter, people, odometry drift.
+  Sim2RealParams sim2real = Sim2RealParams::Defaults();
   int threads = 0;  // OpenMP threads for rendering; 0 = OpenMP's default
   std::string name;  // default: made from domain, subject and seed
 };
@@ -57,7 +60,8 @@ struct PresetFile {
 
 // The paper-sized benchmark: sim_train (50 rooms and people, 20,000 frames),
 // sim_val (5 more, 2,000 frames), field_subject{1,2,3} (400 s at 4 Hz each, one
-// field room, as the real test set was recorded in one arena).
+// field room, as the real test set was recorded in one arena) and
+// sim2real_subject{1,2,3} (the same subjects, 400 s at 4 Hz, in one sim2real room).
 std::vector<PresetFile> PaperPreset(uint64_t seed = 2024);
 
 // A larger pretraining set: sim_train with `segments` rooms and people (40 s at 5 Hz,

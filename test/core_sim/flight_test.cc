@@ -159,7 +159,7 @@ TEST(SimFlightTest, SegmentsAreConcatenatedInTimeOrder) {
 
 TEST(SimFlightTest, PaperPresetHasThePaperShape) {
   const std::vector<PresetFile> files = PaperPreset();
-  ASSERT_EQ(files.size(), 5u);
+  ASSERT_EQ(files.size(), 8u);  // and sim2real_subject{1,2,3} (sim2real_test.cc)
   auto frames = [](const PresetFile& f) {
     double n = 0;
     for (const FlightSpec& s : f.segments) n += s.duration_s * s.rate_hz;
@@ -174,6 +174,7 @@ TEST(SimFlightTest, PaperPresetHasThePaperShape) {
     EXPECT_EQ(frames(files[2 + i]), 1600);  // 400 s at 4 Hz
     EXPECT_EQ(files[2 + i].segments[0].domain, Domain::kField);
     EXPECT_EQ(files[2 + i].segments[0].room_seed, files[2].segments[0].room_seed);
+    EXPECT_EQ(frames(files[5 + i]), 1600);
   }
 }
 
