@@ -274,8 +274,8 @@ TEST_F(CrazyflieBridge, UnderJitterAndLossItPublishesTheFlightsOdometryOnTheHost
 }
 
 TEST_F(CrazyflieBridge, ARebootAndALinkLossLoseOnlyTheSamplesOfTheirGaps) {
-  const BridgeRun run = PlayThroughTheBridge("outages", {"--reboot-at", "2", "--reboot-downtime", "1", "--link-loss-at",
-                                                   "6", "--link-loss-for", "1"});
+  const BridgeRun run = PlayThroughTheBridge("outages", {"--reboot-at", "1.5", "--reboot-downtime", "1",
+                                                         "--link-loss-at", "5", "--link-loss-for", "1"});
   const auto& samples = Flight().samples;
   ASSERT_FALSE(run.messages.empty()) << "see " << run.dir << "/bridge.log";
   for (size_t k = 1; k < run.messages.size(); ++k) ASSERT_GT(run.messages[k].utime, run.messages[k - 1].utime) << k;
@@ -283,10 +283,11 @@ TEST_F(CrazyflieBridge, ARebootAndALinkLossLoseOnlyTheSamplesOfTheirGaps) {
   EXPECT_GE(run.stats.value("link_losses", 0), 2) << run.stats.dump();
   // A gap is the outage plus the bridge's reconnection: the watchdog (0.5 s) notices
   // during the outage, then attempts of at most 1 s each with back-off from 0.1 s: a
-  // dead attempt, a back-off and a connection after the outage end, kReconnectS at most.
-  // Samples outside the gaps are all there; those of the outages themselves are not.
-  constexpr double kReconnectS = 2.0;
-  const std::vector<std::pair<double, double>> outages = {{2.0, 3.0}, {6.0, 7.0}};
+  // dead attempt, a back-off and a connection after the outage end: 1.5 s measured on a
+  // loaded machine, kReconnectS allowed (sanitizer builds are slower). Samples outside
+  // the gaps are all there; those of the outages themselves are not.
+  constexpr double kReconnectS = 2.5;
+  const std::vector<std::pair<double, double>> outages = {{1.5, 2.5}, {5.0, 6.0}};
   const int64_t t0 = samples.front().utime;
   size_t outside = 0, outside_found = 0, inside_outage_found = 0;
   for (const data::Sample& s : samples) {
@@ -302,6 +303,18 @@ TEST_F(CrazyflieBridge, ARebootAndALinkLossLoseOnlyTheSamplesOfTheirGaps) {
     if (in_gap) continue;
     ++outside;
     outside_found += found;
+  }
+  for (const auto& [begin, end] : outages) {
+    // How long after the outage the first of the flight's samples came through again.
+    for (const data::Sample& s : samples) {
+      const double t = static_cast<double>(s.utime - t0) * 1e-6;
+      bool found = false;
+      for (const auto& m : run.messages) found = found || SameAsFlight(m, s);
+      if (t >= end && found) {
+        std::cerr << "outage [" << begin << ", " << end << ") s: samples again " << t - end << " s after its end\n";
+        break;
+      }
+    }
   }
   std::cerr << outside_found << " of " << outside << " samples outside the gaps published; " << run.stats.dump() << "\n";
   EXPECT_EQ(inside_outage_found, 0u);
