@@ -54,17 +54,18 @@ void ReadDaemonSettings(const std::string& path, DaemonOptions* o) {
     else if (key == "max_nonces") o->max_nonces = static_cast<size_t>(std::max(0, Get<int>(value, path, key)));
     else if (key == "max_collect_duration_s") o->max_collect_duration_s = Get<double>(value, path, key);
     else if (key == "min_free_disk_mb") o->min_free_disk_mb = Get<double>(value, path, key);
+    else if (key == "bus_reconnect_s") o->bus_reconnect_s = Get<double>(value, path, key);
     else {
       throw std::invalid_argument(path + ": unknown setting \"" + key +
                                   "\" (valid: inference_threads, frame_queue, command_window_s, status_period_s, "
                                   "health_dt_s, health_window_pairs, health_min_pairs, health_threshold, "
                                   "auto_collect, auto_collect_args, max_nonces, max_collect_duration_s, "
-                                  "min_free_disk_mb)");
+                                  "min_free_disk_mb, bus_reconnect_s)");
     }
   }
   if (o->inference_threads < 1 || o->frame_queue < 1 || !(o->status_period_s > 0) || !(o->health.dt_s > 0) ||
       o->health.window_pairs < 1 || o->health.min_pairs < 1 || o->command_window_us <= 0 || o->max_nonces < 1 ||
-      !(o->max_collect_duration_s > 0) || !(o->min_free_disk_mb >= 0)) {
+      !(o->max_collect_duration_s > 0) || !(o->min_free_disk_mb >= 0) || !(o->bus_reconnect_s >= 0)) {
     throw std::invalid_argument(path + ": counts, periods and windows must be positive");
   }
   // Bounds that keep the microsecond arithmetic on them far from overflow.
@@ -135,7 +136,35 @@ void Daemon::Start() {
   lcm_->subscribe(c.subject_mocap, &Daemon::OnMocap, this);
   lcm_->subscribe(c.command, &Daemon::OnCommand, this);
   handle_thread_ = std::thread([this] {
-    while (running_) lcm_->handleTimeout(50);
+    // LCM 1.3.1's tcpq client closes its socket when the relay goes away, and a handle()
+    // then aborts the process (FD_SET of -1); its next publish (the status, once a
+    // second) connects again. So handling pauses while there is no socket, and goes on
+    // when the relay is back; after bus_reconnect_s without one the bus is lost: the
+    // caller stops the daemon cleanly (a collection's log completed) and exits.
+    std::optional<std::chrono::steady_clock::time_point> lost_since;
+    while (running_) {
+      if (lcm_->getFileno() < 0) {
+        const auto now = std::chrono::steady_clock::now();
+        if (!lost_since) {
+          lost_since = now;
+          std::cerr << "daemon: the LCM connection is gone (a tcpq relay closed it); reconnecting for "
+                    << options_.bus_reconnect_s << " s\n";
+        }
+        if (std::chrono::duration<double>(now - *lost_since).count() > options_.bus_reconnect_s) {
+          std::cerr << "daemon: the LCM bus is lost\n";
+          bus_lost_ = true;
+          if (options_.on_bus_lost) options_.on_bus_lost();
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        continue;
+      }
+      if (lost_since) {
+        std::cerr << "daemon: the LCM connection is back\n";
+        lost_since.reset();
+      }
+      lcm_->handleTimeout(50);
+    }
   });
   io_thread_ = std::thread([this] { RunIoThread(); });
   status_thread_ = std::thread([this] {

@@ -67,7 +67,17 @@ struct DaemonOptions {
   HealthOptions health;
   bool auto_collect = false;  // start a collection when the alarm rises
   CollectOptions auto_collect_options;
+  // A tcpq relay that went away: how long the daemon waits for it to come back
+  // (LCM connects again when the daemon publishes) before the bus counts as lost.
+  double bus_reconnect_s = 30;
+  // Called (on the LCM thread) when the bus is lost. The daemon then handles no more
+  // messages; `nanotune daemon` stops and exits with kExitBusLost.
+  std::function<void()> on_bus_lost;
 };
+
+// `nanotune daemon`'s exit status when its LCM bus went away (EX_TEMPFAIL): a service
+// manager restarts it (Restart=on-failure); nothing stored is lost.
+inline constexpr int kExitBusLost = 75;
 
 // Reads the optional settings file into `options`; throws std::invalid_argument
 // naming the file and key for an unknown key or a bad value.
@@ -95,6 +105,8 @@ class Daemon {
   std::vector<std::string> store_problems() const { return store_.Problems(); }
   int64_t poses_out() const { return poses_out_.load(); }
   int64_t frames_in() const { return frames_in_.load(); }
+  // True once the LCM bus went away (DaemonOptions::on_bus_lost).
+  bool bus_lost() const { return bus_lost_.load(); }
 
   // The fine-tune threads: options.threads, or the cores inference does not use (at
   // least 1) when it is 0.
@@ -154,6 +166,7 @@ class Daemon {
   std::mutex publish_mutex_;
   std::atomic<int64_t> frames_in_{0}, poses_out_{0};
   std::atomic<bool> running_{false};
+  std::atomic<bool> bus_lost_{false};
   std::atomic<bool> status_requested_{false};
   std::mutex status_mutex_;
   std::condition_variable status_wake_;

@@ -90,8 +90,10 @@ inline constexpr int64_t kMaxMessageUtime = int64_t{1} << 53;
 
 struct TimeOrderOptions {
   // A utime further than this after the last accepted one is not taken as the next
-  // message of the stream (one far-future message must not hold a channel).
-  int64_t max_forward_jump_us = 10'000'000;
+  // message of the stream (one far-future message must not hold a channel). Ten
+  // minutes: a stream paused for less (a battery change, a log replayed with gaps)
+  // goes on at once; after a longer gap it is taken again within resync_s.
+  int64_t max_forward_jump_us = 600'000'000;
   // Messages that the stream refuses but that follow each other in order for this long
   // (and at least `resync_messages` of them) are a new stream: a camera or bridge
   // restart, a clock step. The guard then follows them.

@@ -1,4 +1,7 @@
 // `nanotune daemon`: the LCM service on the ground laptop (docs/daemon.md).
+#include <signal.h>
+#include <unistd.h>
+
 #include <csignal>
 #include <iostream>
 
@@ -60,14 +63,21 @@ CommandRunner SetupDaemon(CLI::App& app) {
     pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
     lcm::LCM lcm(*url);
     if (!lcm.good()) throw std::runtime_error("daemon: cannot open LCM at " + *url);
+    // A lost bus wakes the sigwait below like a stop signal.
+    opt->on_bus_lost = [] { kill(getpid(), SIGTERM); };
     services::Daemon daemon(*opt, &lcm);
     daemon.Start();
     std::cerr << "daemon: serving on " << *url << " with model " << daemon.live_model_id() << " (state in "
               << opt->state_dir << ")\n";
     int signal = 0;
     sigwait(&stop_signals, &signal);
-    std::cerr << "daemon: signal " << signal << ", stopping\n";
     daemon.Stop();
+    if (daemon.bus_lost()) {
+      std::cerr << "daemon: stopped: the LCM bus is gone; exit " << services::kExitBusLost
+                << " (a service manager restarts it)\n";
+      return services::kExitBusLost;
+    }
+    std::cerr << "daemon: signal " << signal << ", stopped\n";
     return 0;
   };
 }

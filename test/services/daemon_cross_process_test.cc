@@ -244,6 +244,71 @@ TEST(DaemonCrossProcess, ACommandReplayedAfterASigkillAndARestartIsRefused) {
   EXPECT_EQ(CountEvents(dir + "/state/journal.json", "collection_start"), 1);
 }
 
+// The tcpq relay going away: the daemon waits for it (LCM connects again when the
+// daemon publishes) and serves on when it is back; when it stays away past
+// bus_reconnect_s the daemon stops cleanly, exits kExitBusLost, and the collection
+// it was writing is complete on disk. (This process only publishes: a handling
+// tcpq client of LCM 1.3.1 aborts when its relay goes.)
+TEST(DaemonCrossProcess, ALostRelayIsWaitedForAndAtLastEndsTheDaemonCleanly) {
+  ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
+  const std::string dir = FreshDir("relay_lost");
+  const std::string key = dir + "/key";
+  { std::ofstream(key) << RandomNonce() << RandomNonce() << "\n"; }
+  chmod(key.c_str(), 0600);
+  fs::create_directories(dir + "/state");
+  { std::ofstream(dir + "/state/daemon.json") << R"({"bus_reconnect_s": 3})"; }
+  const int port = FreePort();
+  const std::string url = "tcpq://127.0.0.1:" + std::to_string(port);
+  const std::vector<std::string> relay_argv = {"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService",
+                                               std::to_string(port)};
+  auto relay = std::make_unique<ChildProcess>(relay_argv, dir + "/relay.log");
+  ASSERT_TRUE(WaitForPort(port, 30)) << "LCM TCPService did not start; see " << dir << "/relay.log";
+  ChildProcess daemon({testing_cli::NanotuneBinary().string(), "daemon", "--model", ShippedModel(), "--lcm", url,
+                       "--state-dir", dir + "/state", "--key-file", key, "--threads", "1"},
+                      dir + "/daemon.log");
+  const std::string command = "command --lcm " + url + " --key-file " + key + " ";
+  ASSERT_TRUE(WaitFor([&] { return testing_cli::RunNanotune(command + "status --timeout 2", dir + "/s.json") == 0; },
+                      60));
+
+  // The relay restarts: the daemon is heard again, and starts a collection.
+  relay->Kill(SIGKILL);
+  relay = std::make_unique<ChildProcess>(relay_argv, dir + "/relay.log");
+  ASSERT_TRUE(WaitForPort(port, 30));
+  ASSERT_TRUE(WaitFor([&] { return testing_cli::RunNanotune(command + "status --timeout 2", dir + "/s.json") == 0; },
+                      30))
+      << "no answer after the relay came back; see " << dir << "/daemon.log";
+  EXPECT_EQ(testing_cli::RunNanotune(command + "collect --args '{\"duration_s\": 100, \"rate_hz\": 0}' --timeout 2",
+                                     dir + "/collect.json", dir + "/collect.log"),
+            3);  // accepted, not done within 2 s
+  const data::Flight flight = ShortFlight(sim::Domain::kSim, 3, 5, WallClockUs());
+  {
+    lcm::LCM publisher(url);
+    ASSERT_TRUE(publisher.good());
+    for (size_t k = 0; k < flight.samples.size(); ++k) {
+      PublishSample(publisher, flight.samples[k], static_cast<int64_t>(k));
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // the I/O thread writes them
+  }
+
+  // The relay goes for good: a clean stop with the documented status.
+  relay->Kill(SIGKILL);
+  EXPECT_EQ(daemon.Wait(), kExitBusLost) << "see " << dir << "/daemon.log";
+  const nlohmann::json journal = ReadJson(dir + "/state/journal.json");
+  std::string file;
+  for (const auto& e : journal["events"]) {
+    if (e.value("event", std::string()) == "collection_done") {
+      EXPECT_TRUE(e.value("stopped", false));
+      file = e.value("file", std::string());
+    }
+  }
+  ASSERT_FALSE(file.empty()) << "no collection_done in the journal";
+  const data::FlightLogReadResult read = data::ReadFlightLog(dir + "/state/" + file);
+  EXPECT_TRUE(read.issues.empty());
+  // Every frame but the last (completed only by a later frame) was collected.
+  EXPECT_EQ(read.flight.samples.size(), flight.samples.size() - 1);
+}
+
 TEST(DaemonCrossProcess, InsecureCommandsRefuseAUrlBeyondThisHostUnlessTold) {
   ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
   const std::string dir = FreshDir("insecure_remote");

@@ -62,6 +62,7 @@ TEST(DaemonUnit, TheExampleSettingsAreReadAndHoldTheDefaults) {
   EXPECT_EQ(read.max_nonces, defaults.max_nonces);
   EXPECT_EQ(read.max_collect_duration_s, defaults.max_collect_duration_s);
   EXPECT_EQ(read.min_free_disk_mb, defaults.min_free_disk_mb);
+  EXPECT_EQ(read.bus_reconnect_s, defaults.bus_reconnect_s);
   EXPECT_EQ(read.auto_collect, defaults.auto_collect);
   EXPECT_EQ(read.auto_collect_options.duration_s, defaults.auto_collect_options.duration_s);
 }

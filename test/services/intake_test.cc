@@ -149,8 +149,8 @@ TEST(Intake, AnOutlierInsideAStreamIsRefusedAndTheStreamGoesOn) {
   EXPECT_EQ(guard.Check(std::numeric_limits<int64_t>::max(), t0 + milliseconds(1)), Verdict::kJump);
   EXPECT_EQ(guard.Check(std::numeric_limits<int64_t>::min(), t0 + milliseconds(2)), Verdict::kBackwards);
   EXPECT_EQ(guard.Check(1'020'000, t0 + milliseconds(20)), Verdict::kAccepted);
-  EXPECT_EQ(guard.Check(1'020'000 + 10'000'001, t0 + milliseconds(40)), Verdict::kJump);  // > 10 s ahead
-  EXPECT_EQ(guard.Check(1'040'000, t0 + milliseconds(60)), Verdict::kAccepted);
+  EXPECT_EQ(guard.Check(1'020'000 + 600'000'001, t0 + milliseconds(40)), Verdict::kJump);  // > 10 min ahead
+  EXPECT_EQ(guard.Check(1'020'000 + 599'000'000, t0 + milliseconds(41)), Verdict::kAccepted);  // a pause
   EXPECT_EQ(guard.new_streams(), 0);
 }
 
