@@ -73,6 +73,19 @@ nlohmann::json ReadJson(const std::string& path) {
   return nlohmann::json::parse(in);
 }
 
+// LCM's Java TCPService relay on 127.0.0.1:port.
+std::vector<std::string> RelayArgv(int port) {
+  return {"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService", std::to_string(port)};
+}
+
+// A fresh owner-only key file at `path`; returns the key.
+std::string WriteKeyFile(const std::string& path) {
+  const std::string key = RandomNonce() + RandomNonce();
+  { std::ofstream(path) << key << "\n"; }
+  chmod(path.c_str(), 0600);
+  return key;
+}
+
 double MeanAbsError(const geometry::Pose4d& p, const geometry::Pose4d& label) {
   return (std::abs(p.x - label.x) + std::abs(p.y - label.y) + std::abs(p.z - label.z) +
           std::abs(geometry::WrapAngle(p.phi - label.phi))) / 4.0;
@@ -83,8 +96,7 @@ TEST(DaemonCrossProcess, CommandDrivenCycleLowersTheMaeAndSurvivesASigkill) {
       << testing_cli::NanotuneBinary() << " is missing: build the nanotune target";
   const std::string dir = FreshDir("cross");
   const std::string key = dir + "/key";
-  { std::ofstream(key) << RandomNonce() << RandomNonce() << "\n"; }
-  chmod(key.c_str(), 0600);
+  WriteKeyFile(key);
 
   // A field flight: the first 130 s are played for the collection, the rest after the swap.
   const data::Flight flight = ShortFlight(sim::Domain::kField, 200, 41, sim::FlightSpec{}.start_utime, 1);
@@ -97,8 +109,7 @@ TEST(DaemonCrossProcess, CommandDrivenCycleLowersTheMaeAndSurvivesASigkill) {
 
   const int port = FreePort();
   const std::string url = "tcpq://127.0.0.1:" + std::to_string(port);
-  ChildProcess relay({"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService", std::to_string(port)},
-                     dir + "/relay.log");
+  ChildProcess relay(RelayArgv(port), dir + "/relay.log");
   ASSERT_TRUE(WaitForPort(port, 30)) << "LCM TCPService did not start; see " << dir << "/relay.log";
   BusListener bus(url);
   ASSERT_TRUE(bus.good());
@@ -203,13 +214,10 @@ TEST(DaemonCrossProcess, ACommandReplayedAfterASigkillAndARestartIsRefused) {
   ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
   const std::string dir = FreshDir("restart_replay");
   const std::string key_path = dir + "/key";
-  const std::string key = RandomNonce() + RandomNonce();
-  { std::ofstream(key_path) << key << "\n"; }
-  chmod(key_path.c_str(), 0600);
+  const std::string key = WriteKeyFile(key_path);
   const int port = FreePort();
   const std::string url = "tcpq://127.0.0.1:" + std::to_string(port);
-  ChildProcess relay({"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService", std::to_string(port)},
-                     dir + "/relay.log");
+  ChildProcess relay(RelayArgv(port), dir + "/relay.log");
   ASSERT_TRUE(WaitForPort(port, 30)) << "LCM TCPService did not start; see " << dir << "/relay.log";
   BusListener bus(url);
   lcm::LCM publisher(url);
@@ -253,14 +261,12 @@ TEST(DaemonCrossProcess, ALostRelayIsWaitedForAndAtLastEndsTheDaemonCleanly) {
   ASSERT_TRUE(fs::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
   const std::string dir = FreshDir("relay_lost");
   const std::string key = dir + "/key";
-  { std::ofstream(key) << RandomNonce() << RandomNonce() << "\n"; }
-  chmod(key.c_str(), 0600);
+  WriteKeyFile(key);
   fs::create_directories(dir + "/state");
   { std::ofstream(dir + "/state/daemon.json") << R"({"bus_reconnect_s": 3})"; }
   const int port = FreePort();
   const std::string url = "tcpq://127.0.0.1:" + std::to_string(port);
-  const std::vector<std::string> relay_argv = {"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService",
-                                               std::to_string(port)};
+  const std::vector<std::string> relay_argv = RelayArgv(port);
   auto relay = std::make_unique<ChildProcess>(relay_argv, dir + "/relay.log");
   ASSERT_TRUE(WaitForPort(port, 30)) << "LCM TCPService did not start; see " << dir << "/relay.log";
   ChildProcess daemon({testing_cli::NanotuneBinary().string(), "daemon", "--model", ShippedModel(), "--lcm", url,

@@ -31,6 +31,14 @@ std::string WriteKey(const std::string& dir, mode_t mode) {
   return path;
 }
 
+// A daemon on DIR/state that takes only commands signed under kKey.
+DaemonOptions KeyedOptions(const std::string& dir) {
+  DaemonOptions options = InsecureOptions(dir + "/state");
+  options.insecure_commands = false;
+  options.key_file = WriteKey(dir, 0600);
+  return options;
+}
+
 int64_t Count(const nanotune_msgs::daemon_status_t& status, const std::string& cause) {
   for (int k = 0; k < status.num_rejects; ++k) {
     if (status.reject_causes[k] == cause) return status.reject_counts[k];
@@ -42,12 +50,9 @@ TEST(DaemonHostile, BadMessagesAreCountedByCauseAndNeverGivePoses) {
   const data::Flight flight = ShortFlight(sim::Domain::kSim, 1.0, 5, 1'700'000'000'000'000);
   ASSERT_GE(flight.samples.size(), 3u);
   const std::string dir = FreshDir("hostile");
-  DaemonOptions options = InsecureOptions(dir + "/state");
-  options.insecure_commands = false;
-  options.key_file = WriteKey(dir, 0600);
   lcm::LCM lcm("memq://");
   Listener listener(lcm);
-  Daemon daemon(options, &lcm);
+  Daemon daemon(KeyedOptions(dir), &lcm);
   daemon.Start();
 
   PublishSample(lcm, flight.samples[0], 0);
@@ -122,12 +127,9 @@ TEST(DaemonHostile, BadMessagesAreCountedByCauseAndNeverGivePoses) {
 
 TEST(DaemonHostile, CopiesOfACommandUnderItsNonceGetNoAnswerAndTheAnswerIsSigned) {
   const std::string dir = FreshDir("copies");
-  DaemonOptions options = InsecureOptions(dir + "/state");
-  options.insecure_commands = false;
-  options.key_file = WriteKey(dir, 0600);
   lcm::LCM lcm("memq://");
   Listener listener(lcm);
-  Daemon daemon(options, &lcm);
+  Daemon daemon(KeyedOptions(dir), &lcm);
   daemon.Start();
   // The operator's collect, then what an attacker on the bus publishes while the
   // operator waits: the same bytes, and the same command with its tag zeroed.

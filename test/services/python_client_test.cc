@@ -15,14 +15,12 @@ namespace {
 
 constexpr char kKey[] = "0123456789abcdef-python-client";
 
-// The hex of the command the script's signed_command() encodes; key "" = unsigned.
-std::string PythonCommandHex(const std::string& key) {
-  const std::string script =
-      "import sys; sys.path[:0] = ['" NANOTUNE_SOURCE_DIR "/services/python', '" NANOTUNE_BINARY_DIR
-      "/lcm_types/lcm_gen/python']; import nanotune_client as c; "
-      "key = sys.argv[1].encode() or None; "
-      "print(c.signed_command('collect', {'duration_s': 10}, key).encode().hex())";
-  const std::string command = "python3 -c \"" + script + "\" '" + key + "' 2>&1";
+// Runs `code` under python3 with the client and the lcm-gen bindings importable and
+// `args` as its sys.argv[1:] (quoted by the caller); returns what it printed.
+std::string RunPython(const std::string& code, const std::string& args) {
+  const std::string script = "import sys; sys.path[:0] = ['" NANOTUNE_SOURCE_DIR "/services/python', '" NANOTUNE_BINARY_DIR
+                             "/lcm_types/lcm_gen/python']; import nanotune_client as c; " + code;
+  const std::string command = "python3 -c \"" + script + "\" " + args + " 2>&1";
   std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(command.c_str(), "r"), pclose);
   if (!pipe) return "";
   std::string out;
@@ -30,6 +28,13 @@ std::string PythonCommandHex(const std::string& key) {
   while (size_t n = fread(buffer, 1, sizeof buffer, pipe.get())) out.append(buffer, n);
   while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
   return out;
+}
+
+// The hex of the command the script's signed_command() encodes; key "" = unsigned.
+std::string PythonCommandHex(const std::string& key) {
+  return RunPython("key = sys.argv[1].encode() or None; "
+                   "print(c.signed_command('collect', {'duration_s': 10}, key).encode().hex())",
+                   "'" + key + "'");
 }
 
 nanotune_msgs::daemon_command_t Decode(const std::string& hex) {
@@ -80,21 +85,10 @@ std::string Hex(const std::vector<uint8_t>& bytes) {
 // What the script's verified_answer() makes of an encoded answer: its state, or "None".
 std::string PythonVerdict(const nanotune_msgs::daemon_answer_t& answer, const std::string& nonce,
                           const std::string& key) {
-  const std::string script =
-      "import sys; sys.path[:0] = ['" NANOTUNE_SOURCE_DIR "/services/python', '" NANOTUNE_BINARY_DIR
-      "/lcm_types/lcm_gen/python']; import nanotune_client as c; "
-      "key = sys.argv[3].encode() or None; "
-      "a = c.verified_answer(bytes.fromhex(sys.argv[1]), sys.argv[2], key); "
-      "print(a.state if a is not None else 'None')";
-  const std::string command = "python3 -c \"" + script + "\" " + Hex(data::EncodeMessage(answer)) + " '" + nonce +
-                              "' '" + key + "' 2>&1";
-  std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(command.c_str(), "r"), pclose);
-  if (!pipe) return "";
-  std::string out;
-  char buffer[4096];
-  while (size_t n = fread(buffer, 1, sizeof buffer, pipe.get())) out.append(buffer, n);
-  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
-  return out;
+  return RunPython("key = sys.argv[3].encode() or None; "
+                   "a = c.verified_answer(bytes.fromhex(sys.argv[1]), sys.argv[2], key); "
+                   "print(a.state if a is not None else 'None')",
+                   Hex(data::EncodeMessage(answer)) + " '" + nonce + "' '" + key + "'");
 }
 
 TEST(PythonClient, ItTakesOnlyTheDaemonsSignedAnswerToItsOwnCommand) {
