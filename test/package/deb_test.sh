@@ -18,4 +18,16 @@ grep -q '"shipped_model": "/usr/share/nanotune/models/frontnet_sim.onnx"' "$work
 described=$(/usr/bin/nanotune info --model /usr/share/nanotune/models/frontnet_sim.onnx)
 grep -q "parameters: 304,356" <<<"$described" || { echo "$described"; exit 1; }
 /usr/bin/python3 -c "import nanotune_msgs; nanotune_msgs.image_t()"
+# The daemon as a service: the unit verifies, the postinst made its user, and lcm-spy's
+# jar holds every message type.
+unit=/usr/lib/systemd/system/nanotune-daemon.service
+[ -f "$unit" ] || { echo "the package installs no $unit"; exit 1; }
+if command -v systemd-analyze >/dev/null; then
+  complaints=$(systemd-analyze verify "$unit" 2>&1) || true
+  [ -z "$complaints" ] || { echo "$complaints"; exit 1; }
+fi
+getent passwd nanotune >/dev/null || { echo "the postinst made no nanotune user"; exit 1; }
+jar_listing=$(/usr/bin/python3 -m zipfile -l /usr/share/java/nanotune-msgs.jar)
+grep -q "nanotune_msgs/daemon_answer_t.class" <<<"$jar_listing" || {
+  echo "/usr/share/java/nanotune-msgs.jar lacks the message classes"; exit 1; }
 echo "deb: ok ($deb)"
