@@ -67,5 +67,27 @@ TEST(DaemonUnit, TheExampleSettingsAreReadAndHoldTheDefaults) {
   EXPECT_EQ(read.auto_collect_options.duration_s, defaults.auto_collect_options.duration_s);
 }
 
+// lcm-spy finds message types with LCM's own class discoverer: every type of
+// lcm_types/ must be in nanotune-msgs.jar for it.
+TEST(DaemonUnit, LcmSpyFindsEveryMessageTypeInTheJar) {
+  const std::string jar = std::string(NANOTUNE_BINARY_DIR) + "/lcm_types/nanotune-msgs.jar";
+  if (!std::filesystem::exists(jar)) GTEST_SKIP() << jar << " was not built (no JDK)";
+  const std::string command =
+      "CLASSPATH=/usr/share/java/lcm.jar:'" + jar + "' java lcm.util.ClassDiscoverer 2>&1";
+  std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(command.c_str(), "r"), pclose);
+  ASSERT_TRUE(pipe);
+  std::string out;
+  char buffer[4096];
+  while (size_t n = fread(buffer, 1, sizeof buffer, pipe.get())) out.append(buffer, n);
+  int types = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(std::string(NANOTUNE_SOURCE_DIR) + "/lcm_types")) {
+    if (entry.path().extension() != ".lcm") continue;
+    ++types;
+    EXPECT_NE(out.find("class nanotune_msgs." + entry.path().stem().string()), std::string::npos)
+        << entry.path().stem() << " is not found by lcm-spy's discoverer";
+  }
+  EXPECT_GE(types, 7);
+}
+
 }  // namespace
 }  // namespace nanotune::services
