@@ -220,6 +220,7 @@ CommandRunner SetupCrazyflieSim(CLI::App& app) {
            linger_s = 0.5;
     std::optional<double> reboot_at, link_loss_at;
     uint64_t seed = 1;
+    int protocol_version = 6;
   };
   auto opt = std::make_shared<Options>();
   app.description(
@@ -240,13 +241,17 @@ CommandRunner SetupCrazyflieSim(CLI::App& app) {
   app.add_option("--link-loss-for", opt->link_loss_for, "Seconds without a link")->check(RealIn(0, 600));
   app.add_option("--linger", opt->linger_s, "Seconds of the last sample after the flight ends")->check(RealIn(0, 1e6));
   AddSeedOption(app, opt->seed, "Seed of the jitter and the loss");
+  app.add_option("--protocol-version", opt->protocol_version,
+                 "CRTP protocol version it answers (below 4, cflib uses the V1 TOC and log-block commands)")
+      ->capture_default_str()->check(IntegerIn(1, 255));
   return [opt]() -> int {
     std::vector<std::string> args = {"--flight", opt->flight, "--port", std::to_string(opt->port), "--host", opt->host,
                                      "--jitter-ms", PlainNumber(opt->jitter_ms), "--loss", PlainNumber(opt->loss),
                                      "--drift-ppm", PlainNumber(opt->drift_ppm), "--uptime-s", PlainNumber(opt->uptime_s),
                                      "--reboot-downtime", PlainNumber(opt->reboot_downtime), "--link-loss-for",
                                      PlainNumber(opt->link_loss_for), "--linger-s", PlainNumber(opt->linger_s),
-                                     "--seed", std::to_string(opt->seed)};
+                                     "--seed", std::to_string(opt->seed), "--protocol-version",
+                                     std::to_string(opt->protocol_version)};
     if (opt->reboot_at) args.insert(args.end(), {"--reboot-at", PlainNumber(*opt->reboot_at)});
     if (opt->link_loss_at) args.insert(args.end(), {"--link-loss-at", PlainNumber(*opt->link_loss_at)});
     ExecPythonModule("nanotune_crazyflie.fake", args);

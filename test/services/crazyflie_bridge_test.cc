@@ -176,11 +176,14 @@ class CrazyflieBridge : public ::testing::Test {
   std::string python_;
 };
 
-TEST_F(CrazyflieBridge, CflibFindsTheStateEstimateAsFloatsAndLogsTheFlightsOdometryInDegrees) {
-  const std::string dir = FreshDir("crazyflie_cflib");
+// cflib connects to the fake announcing `protocol_version` (>= 4: the V2 commands), finds
+// the four state-estimate variables as floats and logs 3 s of them.
+void CheckCflibLogsTheFlight(const std::string& python, int protocol_version) {
+  const std::string dir = FreshDir("crazyflie_cflib_v" + std::to_string(protocol_version));
   const int port = FreePort();
   ChildProcess fake({testing_cli::NanotuneBinary().string(), "bridge", "crazyflie-sim", "--flight", Flight().path,
-                     "--port", std::to_string(port), "--linger", "0"},
+                     "--port", std::to_string(port), "--linger", "0", "--protocol-version",
+                     std::to_string(protocol_version)},
                     dir + "/fake.log");
   ASSERT_TRUE(WaitForFake(dir + "/fake.log", 30)) << "see " << dir << "/fake.log";
   // cflib's own synchronous API, as a user's script would use it.
@@ -206,7 +209,7 @@ with SyncCrazyflie(sys.argv[1], cf=Crazyflie(rw_cache=None)) as scf:
 print(json.dumps({"types": types, "rows": rows}))
 )";
   const std::string out = dir + "/cflib.json";
-  const std::string command = "'" + python_ + "' '" + script + "' udp://127.0.0.1:" + std::to_string(port) + " > '" +
+  const std::string command = "'" + python + "' '" + script + "' udp://127.0.0.1:" + std::to_string(port) + " > '" +
                               out + "' 2> '" + dir + "/cflib.log'";
   ASSERT_EQ(std::system(command.c_str()), 0) << "see " << dir << "/cflib.log";
   fake.Kill(SIGTERM);
@@ -231,6 +234,12 @@ print(json.dumps({"types": types, "rows": rows}))
   }
   EXPECT_GE(seen.size(), 28u);  // 3 s of a 10 Hz flight
 }
+
+TEST_F(CrazyflieBridge, CflibFindsTheStateEstimateAsFloatsAndLogsTheFlightsOdometryInDegrees) {
+  CheckCflibLogsTheFlight(python_, 6);
+}
+
+TEST_F(CrazyflieBridge, CflibAlsoLogsItOverTheVersion1Commands) { CheckCflibLogsTheFlight(python_, 3); }
 
 TEST_F(CrazyflieBridge, UnderJitterAndLossItPublishesTheFlightsOdometryOnTheHostClock) {
   const BridgeRun run = PlayThroughTheBridge("jitter", {"--jitter-ms", "15", "--loss", "0.05", "--seed", "3"});

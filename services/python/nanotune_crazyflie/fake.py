@@ -5,8 +5,8 @@ CRTP packet per datagram: header byte, then up to 30 bytes of payload; see cflib
 crtp/udpdriver.py) and answers what cflib asks while connecting and logging:
 
 - link control: the "Bitcraze Crazyflie" source string and echo (pings);
-- platform: the CRTP protocol version (>= 4, so cflib uses the V2 TOC commands; the V1
-  commands are answered too);
+- platform: the CRTP protocol version (6, so cflib uses the V2 TOC, log and param
+  commands; --protocol-version 3 makes it use the V1 ones, answered too);
 - log: TOC info and items with the firmware's group / variable names and types, reset,
   block create / append / delete / start / stop (V1 and V2), log data with the 24-bit
   millisecond tick since boot, each variable packed as the block fetches it;
@@ -191,7 +191,7 @@ class FakeCrazyflie:
         if channel != 1:
             return
         if payload[0] == 0:   # protocol version
-            self.send(PORT_PLATFORM, 1, bytes([0, PROTOCOL_VERSION]))
+            self.send(PORT_PLATFORM, 1, bytes([0, self.options.protocol_version]))
         elif payload[0] == 1:  # firmware version string
             self.send(PORT_PLATFORM, 1, b"\x01nanotune-fake")
 
@@ -287,15 +287,22 @@ class FakeCrazyflie:
         if channel == 0:
             self.answer_toc(PORT_PARAM, payload, PARAM_TOC, self.param_toc_crc,
                             lambda e: bytes([e[2]]) + encode_toc_name(e[0], e[1]))
-        elif channel == 1 and len(payload) >= 2:    # read (V2 ids): id, status 0, value
-            index = payload[0] | (payload[1] << 8)
-            if index < len(PARAM_TOC):
-                self.send(PORT_PARAM, 1, bytes([payload[0], payload[1], 0, self.param_values[index]]))
-        elif channel == 2 and len(payload) >= 3:    # write: the new value back
-            index = payload[0] | (payload[1] << 8)
-            if index < len(PARAM_TOC) and not PARAM_TOC[index][2] & 0x40:
-                self.param_values[index] = payload[2]
-                self.send(PORT_PARAM, 2, bytes([payload[0], payload[1], payload[2]]))
+        elif channel in (1, 2):
+            # Ids are 2 bytes from protocol 4 on, 1 byte before; a V2 read answers a status
+            # byte before the value.
+            id_size = 2 if self.options.protocol_version >= 4 else 1
+            if len(payload) < id_size:
+                return
+            ident = payload[:id_size]
+            index = int.from_bytes(ident, "little")
+            if index >= len(PARAM_TOC):
+                return
+            if channel == 1:      # read
+                status = b"\0" if id_size == 2 else b""
+                self.send(PORT_PARAM, 1, ident + status + bytes([self.param_values[index]]))
+            elif len(payload) > id_size and not PARAM_TOC[index][2] & 0x40:   # write: the new value back
+                self.param_values[index] = payload[id_size]
+                self.send(PORT_PARAM, 2, ident + bytes([payload[id_size]]))
 
     # Log data.
     def announce_start(self):
@@ -401,6 +408,8 @@ def parse_args(argv):
     parser.add_argument("--link-loss-for", type=float, default=1.0, help="s without a link")
     parser.add_argument("--linger-s", type=float, default=0.5, help="s of the last sample after the flight ends")
     parser.add_argument("--seed", type=int, default=1, help="seed of jitter and loss")
+    parser.add_argument("--protocol-version", type=int, default=PROTOCOL_VERSION,
+                        help="CRTP protocol version answered (below 4: cflib uses the V1 TOC and log commands)")
     options = parser.parse_args(argv)
     if not 0.0 <= options.loss < 1.0:
         parser.error("--loss %g: must be in [0, 1)" % options.loss)
