@@ -202,6 +202,9 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
 
     // Resident memory once the daemon and its fine-tune run: what the load adds comes after.
     const double rss_start_mb = ResidentMb();
+    // And after a warm-up (the fine-tune's first epoch allocates): growth is measured from here.
+    const double warm_t = std::min(10.0, opt->seconds / 6);
+    double rss_warm_mb = -1.0;
     // One schedule of frame, odometry and (--soak) hostile events, each published at its time.
     const auto start = Clock::now() + std::chrono::milliseconds(200);
     const double frame_dt = 1.0 / opt->frame_hz, odometry_dt = 1.0 / opt->odometry_hz;
@@ -219,6 +222,7 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
       const double next_t = std::min({frame_t, odometry_t, hostile_t, genuine_t});
       std::this_thread::sleep_until(start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(next_t)));
       const int64_t frame_utime = utime0 + static_cast<int64_t>(frame_t * 1e6);
+      if (rss_warm_mb < 0 && next_t >= warm_t) rss_warm_mb = ResidentMb();
       if (next_t == frame_t) {
         const data::Sample& s = flight.samples[next_frame % rendered];
         nanotune_msgs::image_t frame = data::FrameMessage(s.image, frame_utime, static_cast<int64_t>(next_frame));
@@ -299,7 +303,9 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
                           {"daemon_latency_median_ms", Percentile(times.daemon_latency_ms, 0.5)},
                           {"daemon_latency_p99_ms", Percentile(times.daemon_latency_ms, 0.99)},
                           {"rss_start_mb", rss_start_mb},
-                          {"rss_end_mb", rss_end_mb}};
+                          {"rss_warm_mb", rss_warm_mb},
+                          {"rss_end_mb", rss_end_mb},
+                          {"rss_growth_after_warmup", rss_warm_mb > 0 ? rss_end_mb / rss_warm_mb - 1 : 0.0}};
     if (opt->soak) {
       nlohmann::json rejected = nlohmann::json::object();
       for (const HostileKind& kind : kHostileKinds) {
