@@ -92,6 +92,7 @@ std::string SerializeIntModel(const IntModel& model) {
 #define NANOTUNE_PUT(field) w.Put<int32_t>(s.field);
     NANOTUNE_STAGE_FIELDS(NANOTUNE_PUT)
 #undef NANOTUNE_PUT
+    if (s.kind == StageKind::kDropout) w.Put<int32_t>(s.dropout_drop_q31);  // version 2
     if (!s.has_parameters()) continue;
     w.PutArray(s.weight);
     w.PutArray(s.weight_master);
@@ -114,8 +115,8 @@ IntModel ParseIntModel(const std::string& bytes, const std::string& path) {
   }
   r.Get<uint32_t>("magic");
   const uint32_t version = r.Get<uint32_t>("version");
-  if (version != kIntModelFileVersion) {
-    r.Fail("version", std::to_string(version) + " is not supported (this build reads version " +
+  if (version != kIntModelFileVersion && version != 1) {
+    r.Fail("version", std::to_string(version) + " is not supported (this build reads versions 1 to " +
                           std::to_string(kIntModelFileVersion) + ")");
   }
   IntModel model;
@@ -137,6 +138,11 @@ IntModel ParseIntModel(const std::string& bytes, const std::string& path) {
 #define NANOTUNE_GET(field) s.field = r.Get<int32_t>(prefix + #field);
     NANOTUNE_STAGE_FIELDS(NANOTUNE_GET)
 #undef NANOTUNE_GET
+    if (s.kind == StageKind::kDropout) {
+      // Version 1 had no ratio: its integer path always dropped half.
+      s.dropout_drop_q31 = version >= 2 ? r.Get<int32_t>(prefix + "dropout_drop_q31") : int32_t{1} << 30;
+      if (s.dropout_drop_q31 < 0) r.Fail(prefix + "dropout_drop_q31", "negative ratio");
+    }
     for (int v : {s.in_c, s.in_h, s.in_w, s.out_c, s.out_h, s.out_w, s.kernel}) {
       if (v < 1 || v > (1 << 20)) r.Fail(prefix + "shape", "impossible dimension " + std::to_string(v));
     }

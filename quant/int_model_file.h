@@ -10,7 +10,8 @@
 namespace nanotune::quant {
 
 inline constexpr char kIntModelMagic[4] = {'N', 'T', 'Q', 'M'};
-inline constexpr uint32_t kIntModelFileVersion = 1;
+// Version 2 added the dropout ratio; version 1 files are still read (ratio 1/2).
+inline constexpr uint32_t kIntModelFileVersion = 2;
 
 // Serialises and writes through core/util/atomic_file.h.
 std::string SerializeIntModel(const IntModel& model);

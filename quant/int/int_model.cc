@@ -1,6 +1,8 @@
 #include "quant/int/int_model.h"
 
+#include <bit>
 #include <cassert>
+#include <cstdio>
 
 #include <stdexcept>
 #include <string>
@@ -46,7 +48,10 @@ IntModel StagesFromSpec(const nn::ModelSpec& spec) {
         st.stride = l.stride;
         if (l.padding != 0) unsupported(i, "padding");
         break;
-      case nn::LayerKind::kDropout: st.kind = StageKind::kDropout; break;
+      case nn::LayerKind::kDropout:
+        st.kind = StageKind::kDropout;
+        st.dropout_drop_q31 = DropRatioQ31(std::bit_cast<uint32_t>(l.dropout_p), l.name);
+        break;
       case nn::LayerKind::kFlatten: continue;
       case nn::LayerKind::kLinear:
         if (i != layers - 1) unsupported(i, "a linear layer before the last");
@@ -60,6 +65,26 @@ IntModel StagesFromSpec(const nn::ModelSpec& spec) {
     model.stages.push_back(std::move(st));
   }
   return model;
+}
+
+int32_t DropRatioQ31(uint32_t float_bits, const std::string& layer) {
+  const int biased_exp = static_cast<int>((float_bits >> 23) & 0xffu);
+  const uint32_t mantissa = float_bits & 0x7fffffu;
+  const bool negative = (float_bits >> 31) != 0;
+  // p = significand 2^(biased_exp - 150) for normal floats, so p 2^31 = significand
+  // 2^(biased_exp - 119); p < 1 means biased_exp <= 126.
+  if ((negative && (float_bits << 1) != 0) || biased_exp >= 127) {
+    char bits[16];
+    std::snprintf(bits, sizeof bits, "0x%08x", float_bits);
+    throw std::invalid_argument("dropout " + layer + ": ratio with float bits " + bits +
+                                " is outside [0, 1) and cannot be honoured by the integer path");
+  }
+  if (biased_exp == 0) return 0;  // zero or subnormal (below 2^-126): rounds to 0
+  const int64_t significand = int64_t{mantissa | 0x800000u};
+  const int shift = biased_exp - 119;
+  if (shift >= 0) return static_cast<int32_t>(significand << shift);  // shift <= 7: below 2^31
+  if (shift < -40) return 0;
+  return static_cast<int32_t>(RoundShift<int64_t>(significand, -shift));
 }
 
 void RefreshWeights(Stage& stage) {
@@ -206,6 +231,9 @@ void CheckIntModel(const IntModel& model) {
     }
     if (st.kind == StageKind::kDropout && st.out_count() != st.in_count()) {
       fail(s, "dropout changes the shape");
+    }
+    if (st.dropout_drop_q31 < 0 || (st.kind != StageKind::kDropout && st.dropout_drop_q31 != 0)) {
+      fail(s, "dropout ratio " + std::to_string(st.dropout_drop_q31) + " * 2^-31");
     }
     if (s + 1 < model.stages.size() && model.stages[s + 1].in_exp != st.out_exp && st.kind != StageKind::kLinear) {
       fail(s, "output exponent differs from the next stage's input exponent");

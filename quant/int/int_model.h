@@ -56,6 +56,10 @@ struct Stage {
   std::vector<int32_t> weight_scale;
   int weight_scale_shift = 0;
 
+  // Dropout only: the model's drop ratio p as round(p 2^31) (0: no dropout), converted
+  // from the float ratio's bits in integer arithmetic (DropRatioQ31).
+  int32_t dropout_drop_q31 = 0;
+
   // The ModelSpec layers this stage implements (-1 where absent).
   int spec_layer = -1;  // the conv / max pool / dropout / linear
   int bn_layer = -1;    // a BatchNorm2d folded into the conv
@@ -83,6 +87,12 @@ struct IntModel {
 // std::invalid_argument naming the layer the integer path cannot run (a conv not
 // followed by ReLU, a Linear that is not the last layer, padding in a max pool).
 IntModel StagesFromSpec(const nn::ModelSpec& spec);
+
+// round(p 2^31) for the float32 p whose IEEE bits are `float_bits`, in integer
+// arithmetic (the drone reads the ratio as bits; GAP8 has no FPU). Every float in
+// [0, 1) has a value below 2^31 (the largest, 1 - 2^-24, gives 2^31 - 2^7). Throws
+// std::invalid_argument naming the layer and the bits for a ratio outside [0, 1).
+int32_t DropRatioQ31(uint32_t float_bits, const std::string& layer);
 
 // Recomputes every stage's int8 weights from its master copy.
 void RefreshWeights(Stage& stage);

@@ -158,7 +158,9 @@ const uint8_t* IntTrainer::StageInput(int s) const {
 void IntTrainer::PrepareStage(int s, int n, bool training) {
   const Stage& st = model_->stages[s];
   const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
-  output_exp_[s] = st.kind == StageKind::kDropout && training && config_.dropout ? in_exp + 1 : st.out_exp;
+  const bool dropping = st.kind == StageKind::kDropout && training && config_.dropout && st.dropout_drop_q31 > 0;
+  // Kept values are scaled by 1 / (1 - p): the power-of-two part goes to the exponent.
+  output_exp_[s] = dropping ? in_exp + DropoutScaleOf(st.dropout_drop_q31).exp_gain : st.out_exp;
   if (st.kind != StageKind::kLinear) outputs_[s].resize(n * st.out_count());
   if (st.kind == StageKind::kMaxPool) argmax_[s].resize(n * st.out_count());
   if (st.kind == StageKind::kLinear) predictions_.resize(static_cast<size_t>(n) * st.out_c);
@@ -172,8 +174,16 @@ void IntTrainer::ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, i
     case StageKind::kDropout: {
       const bool active = output_exp_[s] != (s == 0 ? st.in_exp : output_exp_[s - 1]);
       uint8_t* y = outputs_[s].data() + i * out_count;
+      if (!active) {
+        std::copy_n(xi, in_count, y);
+        break;
+      }
+      const DropoutScale scale = DropoutScaleOf(st.dropout_drop_q31);
       for (int64_t f = 0; f < in_count; ++f) {
-        y[f] = !active || DropoutKeeps(config_.dropout_seed, step, i, f, in_count) ? xi[f] : uint8_t{0};
+        const bool kept = DropoutKeeps(st.dropout_drop_q31, config_.dropout_seed, step, i, f, in_count);
+        // multiplier 2^-shift <= 1, so the scaled value stays in 0..255.
+        y[f] = kept ? static_cast<uint8_t>(RoundShift<int32_t>(int32_t{xi[f]} * scale.multiplier, scale.shift))
+                    : uint8_t{0};
       }
       break;
     }
@@ -466,12 +476,17 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
         const bool active = output_exp_[s] != (s == 0 ? st.in_exp : output_exp_[s - 1]);
         if (!active) break;
         const int64_t count = st.in_count();
+        const DropoutScale scale = DropoutScaleOf(st.dropout_drop_q31);
+        // y = x multiplier 2^(exp_gain - shift) on kept elements (the forward's rounding
+        // passes straight through). The error is a sum of int8 x int16 products over the
+        // outputs, far below 2^48, so times a 15-bit multiplier it stays inside int64.
         for (int i = 0; i < n; ++i) {
           for (int64_t f = 0; f < count; ++f) {
-            if (!DropoutKeeps(config_.dropout_seed, step_, i, f, count)) error[i * count + f] = 0;
+            int64_t& e = error[i * count + f];
+            e = DropoutKeeps(st.dropout_drop_q31, config_.dropout_seed, step_, i, f, count) ? e * scale.multiplier : 0;
           }
         }
-        error_exp += 1;  // y = 2 x on kept elements
+        error_exp += scale.exp_gain - scale.shift;
         break;
       }
     }

@@ -7,8 +7,8 @@
 #include "core/util/cpu_isa.h"
 #include "core/util/mix64.h"
 #include "quant/int/fixed_point.h"
-#include "quant/int/kernels_isa.h"
-#include "quant/int/kernels_loops.h"
+#include "quant/int/internal/kernels_isa.h"
+#include "quant/int/internal/kernels_loops.h"
 
 namespace nanotune::quant {
 
@@ -208,8 +208,29 @@ void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root) {
 
 void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
 
-bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features) {
-  return (Mix64(MixSeed(seed, step) + static_cast<uint64_t>(n * features + f)) & 1u) != 0;
+bool DropoutKeeps(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features) {
+  assert(drop_q31 >= 0);
+  if (drop_q31 == 0) return true;  // (1 - 0) 2^64 does not fit the threshold's 64 bits
+  const uint64_t keep_below = (uint64_t{1u << 31} - static_cast<uint64_t>(drop_q31)) << 33;
+  return Mix64(MixSeed(seed, step) + static_cast<uint64_t>(n * features + f)) < keep_below;
+}
+
+DropoutScale DropoutScaleOf(int32_t drop_q31) {
+  assert(drop_q31 >= 0);
+  const uint64_t keep = uint64_t{1u << 31} - static_cast<uint64_t>(drop_q31);  // (1 - p) 2^31, 1..2^31
+  DropoutScale scale;
+  while ((keep << scale.exp_gain) < (uint64_t{1} << 31)) ++scale.exp_gain;  // 2^k (1 - p) in [1, 2)
+  // 2^15 / (2^k (1 - p)) rounded to nearest: in [2^14, 2^15].
+  const int fraction_bits = 15;
+  uint64_t m = ((uint64_t{1} << (31 + fraction_bits - scale.exp_gain)) + keep / 2) / keep;
+  int shift = fraction_bits;
+  while (shift > 0 && m % 2 == 0) {  // p = 1/2, 3/4, ...: the exact power of two
+    m /= 2;
+    --shift;
+  }
+  scale.multiplier = static_cast<int32_t>(m);
+  scale.shift = shift;
+  return scale;
 }
 
 }  // namespace nanotune::quant

@@ -100,7 +100,21 @@ void ScaleErrorRowPortable(const int16_t* e16, int64_t m, int shift, int64_t len
 void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root);
 void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root);
 
-// Dropout keep bit of feature f of sample n at a training step (p = 1/2).
-bool DropoutKeeps(uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features);
+// Dropout with the model's drop ratio p = drop_q31 2^-31 (Stage::dropout_drop_q31):
+// feature f of sample n is kept at a training step when the hash of (seed, step, n, f)
+// falls below (1 - p) 2^64, i.e. (1 - p) 2^31 shifted to the hash's 64 bits; drop_q31 = 0
+// keeps everything.
+bool DropoutKeeps(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features);
+
+// The inverted-dropout scale 1 / (1 - p) in fixed point: multiplier 2^-shift 2^exp_gain,
+// multiplier 2^-shift in (1/2, 1] with 15 fraction bits (odd, or 1 with shift 0), so a
+// kept uint8 value becomes RoundShift(x * multiplier, shift) <= 255 at exponent
+// in_exp + exp_gain. p = 1/2 is exact: multiplier 1, shift 0, exp_gain 1.
+struct DropoutScale {
+  int32_t multiplier = 1;
+  int shift = 0;
+  int exp_gain = 0;
+};
+DropoutScale DropoutScaleOf(int32_t drop_q31);
 
 }  // namespace nanotune::quant

@@ -1,6 +1,6 @@
 // kernels_loops.h compiled for AVX2 (quant/CMakeLists.txt sets the flags).
-#include "quant/int/kernels_isa.h"
-#include "quant/int/kernels_loops.h"
+#include "quant/int/internal/kernels_isa.h"
+#include "quant/int/internal/kernels_loops.h"
 
 namespace nanotune::quant {
 

@@ -8,8 +8,8 @@
 
 #include <cstring>
 
-#include "quant/int/kernels_isa.h"
-#include "quant/int/kernels_loops.h"
+#include "quant/int/internal/kernels_isa.h"
+#include "quant/int/internal/kernels_loops.h"
 
 namespace nanotune::quant {
 namespace {

@@ -10,7 +10,7 @@
 #include "quant/int/fixed_point.h"
 #include "core/util/cpu_isa.h"
 #include "quant/int/kernels.h"
-#include "quant/int/kernels_isa.h"
+#include "quant/int/internal/kernels_isa.h"
 #include "test/quant/random_int_model.h"
 
 namespace nanotune::quant {
@@ -613,13 +613,14 @@ TEST(QuantKernels, UnpoolGivesMaxPoolBackwardsValuesAtEveryLevel) {
 }
 
 TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
+  constexpr int32_t kHalf = int32_t{1} << 30;  // p = 1/2 in Q31
   int kept = 0;
-  for (int f = 0; f < 10000; ++f) kept += DropoutKeeps(7, 3, 1, f, 10000);
+  for (int f = 0; f < 10000; ++f) kept += DropoutKeeps(kHalf, 7, 3, 1, f, 10000);
   EXPECT_NEAR(kept, 5000, 250);
   int same_step = 0, same_sample = 0;
   for (int f = 0; f < 1000; ++f) {
-    same_step += DropoutKeeps(7, 3, 1, f, 1000) == DropoutKeeps(7, 4, 1, f, 1000);
-    same_sample += DropoutKeeps(7, 3, 1, f, 1000) == DropoutKeeps(7, 3, 2, f, 1000);
+    same_step += DropoutKeeps(kHalf, 7, 3, 1, f, 1000) == DropoutKeeps(kHalf, 7, 4, 1, f, 1000);
+    same_sample += DropoutKeeps(kHalf, 7, 3, 1, f, 1000) == DropoutKeeps(kHalf, 7, 3, 2, f, 1000);
   }
   EXPECT_NEAR(same_step, 500, 80);
   EXPECT_NEAR(same_sample, 500, 80);

@@ -30,11 +30,11 @@ inline void RandomizeParameters(Stage& s, std::mt19937_64& rng) {
 }
 
 // A small network: conv-bn-relu, pool, conv-bn-relu, flatten, dropout, fc.
-inline nn::ModelSpec SmallSpec() {
+inline nn::ModelSpec SmallSpec(float dropout = 0.5f) {
   nn::ModelSpecBuilder b("small", {1, 12, 16});
   b.Conv2d("c0", 4, 3, 2, 1, false).BatchNorm2d("b0").ReLU("r0").MaxPool2d("p0", 2, 2);
   b.Conv2d("c1", 6, 3, 1, 1, false).BatchNorm2d("b1").ReLU("r1");
-  b.Flatten("flatten").Dropout("dropout", 0.5f).Linear("fc", 4, true);
+  b.Flatten("flatten").Dropout("dropout", dropout).Linear("fc", 4, true);
   return b.Build();
 }
 
