@@ -12,6 +12,7 @@ std::string_view ToString(MemoryLevel level) {
     case MemoryLevel::kL1: return "L1";
     case MemoryLevel::kL2: return "L2";
     case MemoryLevel::kDram: return "DRAM";
+    case MemoryLevel::kFlash: return "flash";
   }
   return "?";
 }
@@ -36,9 +37,12 @@ std::string MemoryPlan::OverflowSummary() const {
   return out;
 }
 
-MemoryPlan PlaceItems(const std::vector<MemoryItem>& items, const int64_t (&capacity)[3]) {
+MemoryPlan PlaceItems(const std::vector<MemoryItem>& items, std::span<const int64_t> capacity) {
+  if (capacity.size() < 3 || capacity.size() > kMemoryLevels) {
+    throw std::invalid_argument("memory plan: " + std::to_string(capacity.size()) + " capacities (need 3 or 4)");
+  }
   MemoryPlan plan;
-  std::copy(std::begin(capacity), std::end(capacity), plan.capacity);
+  std::copy(capacity.begin(), capacity.end(), plan.capacity);
   for (const MemoryItem& item : items) {
     if (item.bytes < 0) throw std::invalid_argument("memory item " + item.name + " has a negative size");
     if (item.allowed.empty()) throw std::invalid_argument("memory item " + item.name + " has no allowed level");
@@ -87,14 +91,60 @@ std::vector<MemoryItem> TrainingMemoryItems(const nn::ModelSpec& spec, const Ste
       {"weights", (spec.ParameterCount() + running_statistics) * param_bytes, off_l1},
       {"forward buffers", largest_forward_pair * activation_bytes, off_l1},
       {"stored activations", config.batch * step.stored.Bytes(config.activation_precision), off_l1},
-      {"fine-tune set", config.set_size * (frame_bytes + label_bytes + odometry_bytes), off_l1},
+      {"fine-tune set", config.set_size * (frame_bytes + label_bytes + odometry_bytes),
+       config.set_in_flash ? std::vector<L>{L::kFlash} : off_l1},
   };
 }
 
 MemoryPlan PlanTrainingMemory(const nn::ModelSpec& spec, const StepCost& step, const TrainingMemoryConfig& config,
                               const Chip& chip) {
-  const int64_t capacity[3] = {chip.l1_bytes, chip.l2_bytes, chip.dram_bytes};
+  const int64_t capacity[kMemoryLevels] = {chip.l1_bytes, chip.l2_bytes, chip.dram_bytes, chip.flash_bytes};
   return PlaceItems(TrainingMemoryItems(spec, step, config), capacity);
+}
+
+MemoryFit FitTrainingMemory(const nn::ModelSpec& spec, const StepCost& step, const TrainingMemoryConfig& config,
+                            const Chip& chip) {
+  MemoryFit fit;
+  fit.batch = config.batch;
+  fit.set_in_flash = config.set_in_flash;
+  fit.requested = PlanTrainingMemory(spec, step, config, chip);
+  fit.plan = fit.requested;
+  fit.requested_fits = fit.fits = fit.requested.fits();
+  if (fit.fits) return fit;
+  for (const bool flash : {false, true}) {
+    if (!flash && config.set_in_flash) continue;  // asked for flash: RAM is no better
+    TrainingMemoryConfig c = config;
+    c.set_in_flash = flash;
+    auto plan_at = [&](int64_t batch) {
+      c.batch = batch;
+      return PlanTrainingMemory(spec, step, c, chip);
+    };
+    if (!plan_at(1).fits()) continue;
+    int64_t lo = 1, hi = config.batch;  // fits at lo; the largest fitting batch is below hi or hi itself
+    while (lo < hi) {
+      const int64_t mid = lo + (hi - lo + 1) / 2;
+      if (plan_at(mid).fits()) {
+        lo = mid;
+      } else {
+        hi = mid - 1;
+      }
+    }
+    if (!fit.fits || lo > fit.batch) {
+      fit.fits = true;
+      fit.batch = lo;
+      fit.set_in_flash = flash;
+      fit.plan = plan_at(lo);
+    }
+  }
+  return fit;
+}
+
+std::string MemoryFit::Summary() const {
+  const auto where = [](bool flash) { return flash ? "set streamed from flash" : "set in DRAM"; };
+  if (requested_fits) return "fits (batch " + std::to_string(batch) + ", " + where(set_in_flash) + ")";
+  std::string out = "does not fit (" + requested.OverflowSummary() + ")";
+  if (!fits) return out + "; no batch fits";
+  return out + "; fits at batch " + std::to_string(batch) + ", " + where(set_in_flash);
 }
 
 nlohmann::json ToJson(const MemoryPlan& plan) {
@@ -110,11 +160,19 @@ nlohmann::json ToJson(const MemoryPlan& plan) {
     items.push_back(item);
   }
   nlohmann::json levels = nlohmann::json::object();
-  for (MemoryLevel level : {MemoryLevel::kL1, MemoryLevel::kL2, MemoryLevel::kDram}) {
+  for (MemoryLevel level : {MemoryLevel::kL1, MemoryLevel::kL2, MemoryLevel::kDram, MemoryLevel::kFlash}) {
     const int l = static_cast<int>(level);
     levels[std::string(ToString(level))] = {{"capacity_bytes", plan.capacity[l]}, {"used_bytes", plan.used[l]}};
   }
   return {{"fits", plan.fits()}, {"levels", levels}, {"items", items}};
+}
+
+nlohmann::json ToJson(const MemoryFit& fit) {
+  return {{"requested_fits", fit.requested_fits},
+          {"fits", fit.fits},
+          {"batch", fit.batch},
+          {"set", fit.set_in_flash ? "flash" : "DRAM"},
+          {"summary", fit.Summary()}};
 }
 
 }  // namespace nanotune::gapmodel

@@ -3,6 +3,7 @@
 // into the fastest memory level they may use and still fit (items are not split).
 
 #include <cstdint>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -14,7 +15,10 @@
 
 namespace nanotune::gapmodel {
 
-enum class MemoryLevel { kL1, kL2, kDram };
+// kFlash: the board's flash (GAP8's AI-deck: 64 MiB HyperFlash), read-only during a
+// run; only the fine-tuning set may be streamed from it.
+enum class MemoryLevel { kL1, kL2, kDram, kFlash };
+inline constexpr int kMemoryLevels = 4;
 std::string_view ToString(MemoryLevel level);
 
 struct MemoryItem {
@@ -32,8 +36,8 @@ struct Placement {
 
 struct MemoryPlan {
   std::vector<Placement> placements;
-  int64_t capacity[3] = {0, 0, 0};  // by MemoryLevel
-  int64_t used[3] = {0, 0, 0};
+  int64_t capacity[kMemoryLevels] = {0, 0, 0, 0};  // by MemoryLevel
+  int64_t used[kMemoryLevels] = {0, 0, 0, 0};
 
   bool fits() const;
   std::vector<const Placement*> Overflows() const;
@@ -41,8 +45,9 @@ struct MemoryPlan {
 };
 
 // Places `items` in order into levels with the given capacities (bytes, by
-// MemoryLevel). An item goes to the first allowed level with room for all of it.
-MemoryPlan PlaceItems(const std::vector<MemoryItem>& items, const int64_t (&capacity)[3]);
+// MemoryLevel; three entries: no flash). An item goes to the first allowed level with
+// room for all of it.
+MemoryPlan PlaceItems(const std::vector<MemoryItem>& items, std::span<const int64_t> capacity);
 
 // What a fine-tuning run keeps in memory.
 struct TrainingMemoryConfig {
@@ -53,6 +58,9 @@ struct TrainingMemoryConfig {
   int64_t frame_bytes_per_pixel = 1;  // the set's frames: 8 bit gray
   int64_t label_bytes = 0;            // per frame; 0: output size x 4 bytes (fp32 pose)
   int64_t odometry_bytes = 0;         // per frame; 0: 4-DOF pose (4 x fp32) + int64 timestamp
+  // The set streamed from flash batch by batch instead of held in RAM (its read time
+  // is not modelled: the cost model has no flash bandwidth).
+  bool set_in_flash = false;
 };
 
 // The items, in placement priority: gradients and Adam moments of the trained
@@ -65,6 +73,27 @@ std::vector<MemoryItem> TrainingMemoryItems(const nn::ModelSpec& spec, const Ste
 MemoryPlan PlanTrainingMemory(const nn::ModelSpec& spec, const StepCost& step, const TrainingMemoryConfig& config,
                               const Chip& chip);
 
+// What a run can use on a chip: the requested batch with the set where requested when
+// that fits; otherwise the largest batch up to the requested one that fits with the
+// set in DRAM or streamed from flash (the larger batch first, then DRAM). Memory grows
+// with the batch only, so the largest fitting batch is found by bisection.
+struct MemoryFit {
+  bool requested_fits = false;  // the request as given
+  bool fits = false;            // some batch >= 1 fits
+  int64_t batch = 0;            // the plan's (the requested one when nothing fits)
+  bool set_in_flash = false;
+  MemoryPlan requested;  // the request's placement
+  MemoryPlan plan;       // the chosen one
+
+  // "fits (batch 32, set in DRAM)", "does not fit at batch 32 (...); fits at batch 9,
+  // set streamed from flash", "does not fit at any batch (...)".
+  std::string Summary() const;
+};
+
+MemoryFit FitTrainingMemory(const nn::ModelSpec& spec, const StepCost& step, const TrainingMemoryConfig& config,
+                            const Chip& chip);
+
 nlohmann::json ToJson(const MemoryPlan& plan);
+nlohmann::json ToJson(const MemoryFit& fit);
 
 }  // namespace nanotune::gapmodel

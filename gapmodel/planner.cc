@@ -106,6 +106,15 @@ MaeTable ReadResultsCsv(const std::string& path, const std::string& labels) {
   return result;
 }
 
+FittedRun EstimateFittedRun(const nn::ModelSpec& spec, const StepCost& step, int64_t frames, int epochs,
+                            int64_t batch, Precision activations, const Chip& chip, const EfficiencyModel& efficiency) {
+  FittedRun out;
+  out.memory = FitTrainingMemory(spec, step, {.set_size = frames, .batch = batch, .activation_precision = activations},
+                                 chip);
+  out.run = EstimateRun(step, frames, epochs, out.memory.batch, chip, efficiency);
+  return out;
+}
+
 PlanResult Plan(const PlanRequest& request) {
   if (request.methods.empty() || request.sizes.empty() || request.batches.empty()) {
     throw std::invalid_argument("plan: need at least one method, set size and batch size");
@@ -121,16 +130,28 @@ PlanResult Plan(const PlanRequest& request) {
         c.size = size;
         c.batch = batch;
         c.run = EstimateRun(step, size, request.epochs, batch, request.chip, request.efficiency);
-        c.memory = PlanTrainingMemory(request.spec, step,
-                                      {.set_size = size, .batch = batch,
-                                       .activation_precision = request.activation_precision},
-                                      request.chip);
+        // The set in DRAM, or streamed from flash when that is what fits (FitTrainingMemory's
+        // rule at this batch, so `cost` and `plan` agree).
+        TrainingMemoryConfig memory{.set_size = size, .batch = batch,
+                                    .activation_precision = request.activation_precision};
+        c.memory = PlanTrainingMemory(request.spec, step, memory, request.chip);
+        std::string streamed_overflow;
+        if (!c.memory.fits()) {
+          memory.set_in_flash = true;
+          MemoryPlan streamed = PlanTrainingMemory(request.spec, step, memory, request.chip);
+          if (streamed.fits()) {
+            c.memory = std::move(streamed);
+            c.set_in_flash = true;
+          } else {
+            streamed_overflow = "; with the set streamed from flash: " + streamed.OverflowSummary();
+          }
+        }
         if (auto it = request.expected_mae.find({mode, size}); it != request.expected_mae.end()) {
           c.expected_mae = it->second;
         }
         char budget[128];
         if (!c.memory.fits()) {
-          c.dropped_because = "memory: " + c.memory.OverflowSummary();
+          c.dropped_because = "memory: " + c.memory.OverflowSummary() + streamed_overflow;
         } else if (request.max_seconds && c.run.seconds > *request.max_seconds) {
           std::snprintf(budget, sizeof budget, "time: %.1f s > %.1f s", c.run.seconds, *request.max_seconds);
           c.dropped_because = budget;

@@ -13,6 +13,7 @@
 #include "core/nn/finetune_mode.h"
 #include "gapmodel/chip.h"
 #include "gapmodel/memory_plan.h"
+#include "gapmodel/step_cost.h"
 #include "gapmodel/time_model.h"
 
 namespace nanotune::gapmodel {
@@ -51,6 +52,7 @@ struct PlanCandidate {
   int64_t batch = 0;
   RunEstimate run;
   MemoryPlan memory;
+  bool set_in_flash = false;  // the set streamed from flash: it does not fit DRAM beside the rest
   std::optional<double> expected_mae;
   std::string dropped_because;  // empty for a usable candidate
 };
@@ -59,6 +61,16 @@ struct PlanResult {
   std::vector<PlanCandidate> ranked;   // usable, best first
   std::vector<PlanCandidate> dropped;  // with the reason
 };
+
+// One run on a chip as it can go: where its data fit (FitTrainingMemory) and its time
+// and energy at the batch that fits (the requested one when nothing does; Adam every
+// batch). What `cost`, `compare` and `demo` print, and what `plan` ranks.
+struct FittedRun {
+  MemoryFit memory;
+  RunEstimate run;
+};
+FittedRun EstimateFittedRun(const nn::ModelSpec& spec, const StepCost& step, int64_t frames, int epochs,
+                            int64_t batch, Precision activations, const Chip& chip, const EfficiencyModel& efficiency);
 
 // Ranking: by expected MAE when the request has any (candidates without a result
 // come after those with one), then by energy, then by the memory used; without

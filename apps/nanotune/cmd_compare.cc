@@ -15,6 +15,7 @@
 #include "core/nn/onnx_io.h"
 #include "gapmodel/chip.h"
 #include "gapmodel/paper_table2.h"
+#include "gapmodel/planner.h"
 #include "gapmodel/step_cost.h"
 #include "gapmodel/time_model.h"
 #include "quant/int_finetune.h"
@@ -46,10 +47,12 @@ PathResult FromReport(const train::FineTuneReport& report, int epochs) {
   return r;
 }
 
-json EstimateJson(const gapmodel::RunEstimate& e, const gapmodel::Chip& chip, const std::string& arithmetic) {
+json EstimateJson(const gapmodel::FittedRun& fitted, const gapmodel::Chip& chip, const std::string& arithmetic) {
+  const gapmodel::RunEstimate& e = fitted.run;
   return {{"soc", chip.name},       {"arithmetic", arithmetic},       {"seconds", e.seconds},
           {"joules", e.joules},     {"flight_time_share", e.flight_time_share},
-          {"battery_share", e.battery_share}, {"optimizer_steps", e.optimizer_steps}};
+          {"battery_share", e.battery_share}, {"optimizer_steps", e.optimizer_steps},
+          {"memory", gapmodel::ToJson(fitted.memory)}};
 }
 
 CommandRunner SetupCompare(CLI::App& app) {
@@ -93,10 +96,15 @@ CommandRunner SetupCompare(CLI::App& app) {
     const gapmodel::EfficiencyModel& efficiency = gapmodel::PaperCalibration().model;
     const gapmodel::Chip gap8 = gapmodel::BuiltinChip("gap8"), gap9 = gapmodel::BuiltinChip("gap9");
     const gapmodel::Chip gap8_int = gapmodel::WithInt8Kernels(gap8);
-    auto estimate = [&](const gapmodel::Chip& chip) {
-      return gapmodel::EstimateRun(step, fp.frames_per_epoch, opt->epochs, opt->batch, chip, efficiency);
+    // At the batch and set placement that fit the chip's memory (int8 activations on the
+    // integer path, fp32 on the float ones).
+    auto estimate = [&](const gapmodel::Chip& chip, gapmodel::Precision activations) {
+      return gapmodel::EstimateFittedRun(float_model.spec, step, fp.frames_per_epoch, opt->epochs, opt->batch,
+                                         activations, chip, efficiency);
     };
-    const gapmodel::RunEstimate e_int = estimate(gap8_int), e_soft = estimate(gap8), e_gap9 = estimate(gap9);
+    const gapmodel::FittedRun e_int = estimate(gap8_int, gapmodel::Precision::kInt8),
+                              e_soft = estimate(gap8, gapmodel::Precision::kFp32),
+                              e_gap9 = estimate(gap9, gapmodel::Precision::kFp32);
     const double float_reduction = fp.before.mean_mae - fp.after.mean_mae;
     const double int_reduction = q.before.mean_mae - q.after.mean_mae;
     const double reduction_ratio = float_reduction != 0 ? int_reduction / float_reduction : 0;
@@ -104,7 +112,8 @@ CommandRunner SetupCompare(CLI::App& app) {
         "GAP8 int8 at the chip file's int8_mac_per_cycle (60% of PULP-NN's 15.5 MAC/cycle forward, half that for "
         "int16-error backward passes); soft-float and GAP9 from the Table II calibration; paper MAC counting; " +
         std::to_string(fp.frames_per_epoch) + " frames x " + std::to_string(opt->epochs) + " epochs, Adam every " +
-        std::to_string(opt->batch) + " items";
+        std::to_string(opt->batch) + " items (or the largest batch that fits the chip's memory); the set streamed "
+        "from flash is not timed";
 
     if (opt->json) {
       const json out = {
@@ -139,8 +148,8 @@ CommandRunner SetupCompare(CLI::App& app) {
                 fp.host_s_per_epoch, fp.kept_bytes_per_frame / 1024, q.host_s_per_epoch, q.kept_bytes_per_frame / 1024);
     for (const auto& [name, e] : {std::pair{"GAP8 int8 kernels", e_int}, std::pair{"GAP8 soft-float", e_soft},
                                   std::pair{"GAP9 float", e_gap9}}) {
-      std::printf("drone %-18s %8.1f s  %6.2f J  (%5.1f%% of the flight)\n", name, e.seconds, e.joules,
-                  100 * e.flight_time_share);
+      std::printf("drone %-18s %8.1f s  %6.2f J  (%5.1f%% of the flight); memory: %s\n", name, e.run.seconds,
+                  e.run.joules, 100 * e.run.flight_time_share, e.memory.Summary().c_str());
     }
     std::printf("assumptions: %s\n", assumptions.c_str());
     return 0;

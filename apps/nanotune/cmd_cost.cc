@@ -14,6 +14,7 @@
 #include "core/nn/finetune_mode.h"
 #include "gapmodel/memory_plan.h"
 #include "gapmodel/paper_table2.h"
+#include "gapmodel/planner.h"
 #include "gapmodel/run_inputs.h"
 #include "gapmodel/step_cost.h"
 #include "gapmodel/time_model.h"
@@ -137,8 +138,12 @@ int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
   const RunEstimate run = EstimateRun(step, options.size, options.epochs, options.batch, chip, model);
   const RunEstimate tight = EstimateRun(step, options.size, options.epochs, options.batch, chip, model,
                                         Counting::kTight);
-  const MemoryPlan memory = PlanTrainingMemory(
-      spec, step, {.set_size = options.size, .batch = options.batch, .activation_precision = precision}, chip);
+  // The run that fits (a smaller batch, the set streamed from flash), when the request does not.
+  const FittedRun fitted_run =
+      EstimateFittedRun(spec, step, options.size, options.epochs, options.batch, precision, chip, model);
+  const MemoryFit& fit = fitted_run.memory;
+  const RunEstimate& fitted = fitted_run.run;
+  const MemoryPlan& memory = fit.requested;
 
   if (options.json_output) {
     const json out = {
@@ -167,6 +172,9 @@ int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
         {"flight_time_share", run.flight_time_share},
         {"battery_share", run.battery_share},
         {"memory", ToJson(memory)},
+        {"memory_fit", ToJson(fit)},
+        {"fitted_seconds", fitted.seconds},
+        {"fitted_joules", fitted.joules},
         {"layers", LayersJson(step)},
     };
     std::cout << DumpJson(out) << "\n";
@@ -207,6 +215,13 @@ int RunCost(const CostOptions& options, const nn::ModelSpec& spec) {
     const int l = static_cast<int>(level);
     std::printf("    %-5s used %s of %s\n", std::string(ToString(level)).c_str(),
                 FormatBytesShort(memory.used[l]).c_str(), FormatBytesShort(memory.capacity[l]).c_str());
+  }
+  std::printf("  chip memory       %s\n", fit.Summary().c_str());
+  if (!fit.requested_fits && fit.fits) {
+    std::printf("  the plan that fits: batch %lld, %s: %.1f s (%s), %.2f J, %.1f%% of the flight%s\n",
+                static_cast<long long>(fit.batch), fit.set_in_flash ? "set streamed from flash" : "set in DRAM",
+                fitted.seconds, FormatClock(fitted.seconds).c_str(), fitted.joules, 100 * fitted.flight_time_share,
+                fit.set_in_flash ? " (flash reads not timed)" : "");
   }
   if (options.layers) PrintLayers(step);
   return memory.fits() ? 0 : 2;

@@ -48,6 +48,7 @@ json CandidateJson(const PlanCandidate& c) {
               {"seconds", c.run.seconds},
               {"joules", c.run.joules},
               {"flight_time_share", c.run.flight_time_share},
+              {"set", c.set_in_flash ? "flash" : "DRAM"},
               {"memory", ToJson(c.memory)}};
   if (c.expected_mae) out["expected_mae"] = *c.expected_mae;
   if (!c.dropped_because.empty()) out["dropped_because"] = c.dropped_because;
@@ -66,6 +67,8 @@ int RunPlan(const PlanOptions& o) {
   if (!o.time.empty()) request.max_seconds = ParseDuration(o.time);
   if (o.energy_joules > 0) request.max_joules = o.energy_joules;
   request.activation_precision = ParsePrecision(o.precision);
+  // int8 runs on the integer trainer's kernels, as `cost --precision int8` times them.
+  if (request.activation_precision == Precision::kInt8) request.chip = WithInt8Kernels(request.chip);
   if (!o.results.empty()) {
     request.expected_mae = ReadResultsCsv(o.results);
     // Every set size with a result is a candidate too.
@@ -96,17 +99,17 @@ int RunPlan(const PlanOptions& o) {
   if (request.max_joules) std::printf(", energy <= %.2f J", *request.max_joules);
   std::printf("\n%zu configurations fit, %zu dropped; ranked by %s\n", result.ranked.size(), result.dropped.size(),
               request.expected_mae.empty() ? "energy" : "expected MAE");
-  std::printf("%4s %-8s %6s %6s %10s %9s %9s %8s %12s %12s\n", "rank", "method", "size", "batch", "time", "energy",
-              "flight", "MAE", "L2 used", "DRAM used");
+  std::printf("%4s %-8s %6s %6s %10s %9s %9s %8s %12s %12s  %s\n", "rank", "method", "size", "batch", "time", "energy",
+              "flight", "MAE", "L2 used", "DRAM used", "set");
   for (std::size_t i = 0; i < result.ranked.size() && static_cast<int>(i) < o.top; ++i) {
     const PlanCandidate& c = result.ranked[i];
     char mae[16] = "-";
     if (c.expected_mae) std::snprintf(mae, sizeof mae, "%.3f", *c.expected_mae);
-    std::printf("%4zu %-8s %6lld %6lld %10s %7.2f J %8.1f%% %8s %12s %12s\n", i + 1,
+    std::printf("%4zu %-8s %6lld %6lld %10s %7.2f J %8.1f%% %8s %12s %12s  %s\n", i + 1,
                 std::string(nn::ToString(c.mode)).c_str(), static_cast<long long>(c.size),
                 static_cast<long long>(c.batch), FormatClock(c.run.seconds).c_str(), c.run.joules,
                 100 * c.run.flight_time_share, mae, FormatBytesShort(c.memory.used[1]).c_str(),
-                FormatBytesShort(c.memory.used[2]).c_str());
+                FormatBytesShort(c.memory.used[2]).c_str(), c.set_in_flash ? "flash" : "DRAM");
   }
   if (o.show_dropped) {
     for (const PlanCandidate& c : result.dropped) {

@@ -96,6 +96,79 @@ TEST(MemoryPlanTest, FullFineTuningBatch32DoesNotFitDramInFp32) {
   EXPECT_EQ(plan.Overflows()[0]->item.bytes, 32 * 222'720 * 4);
 }
 
+// The fc plan by hand above (gap9, 128 frames, fp32) with smaller memories. Each
+// stored frame is 1,920 x 4 = 7,680 bytes; the weights fill L2 to 1,221,264.
+TEST(MemoryFitTest, StreamsTheSetFromFlashWhenItDoesNotFitDram) {
+  const nn::ModelSpec spec = nn::FrontnetSpec();
+  const StepCost step = ComputeStepCost(spec, FineTuneMode::kLastLayerOnly);
+  Chip chip = BuiltinChip("gap9");
+  chip.dram_bytes = 983'040 + 1'971'200 - 1;  // the forward buffers and one byte less than the set
+  const MemoryFit fit = FitTrainingMemory(spec, step, {.set_size = 128, .batch = 32}, chip);
+  EXPECT_FALSE(fit.requested_fits);
+  ASSERT_TRUE(fit.fits);
+  EXPECT_EQ(fit.batch, 32);  // the batch is not what overflows
+  EXPECT_TRUE(fit.set_in_flash);
+  EXPECT_EQ(fit.plan.placements[5].level, L::kFlash);
+  EXPECT_EQ(fit.plan.used[static_cast<int>(L::kFlash)], 1'971'200);
+  EXPECT_NE(fit.Summary().find("fits at batch 32, set streamed from flash"), std::string::npos) << fit.Summary();
+}
+
+TEST(MemoryFitTest, LargestBatchThatFitsAndTheLargerBatchWins) {
+  const nn::ModelSpec spec = nn::FrontnetSpec();
+  const StepCost step = ComputeStepCost(spec, FineTuneMode::kLastLayerOnly);
+  Chip chip = BuiltinChip("gap9");
+  chip.l2_bytes = 1'221'264 + 10 * 7'680;  // room for the stored activations of 10 frames
+  chip.dram_bytes = 983'040;               // the forward buffers only
+  MemoryFit fit = FitTrainingMemory(spec, step, {.set_size = 128, .batch = 32}, chip);
+  ASSERT_TRUE(fit.fits);
+  EXPECT_EQ(fit.batch, 10);  // batch 11 needs 84,480 of L2's 76,800 free, and DRAM is full
+  EXPECT_TRUE(fit.set_in_flash);
+  // With the set's room in DRAM too: the set in DRAM allows batch 10 (batch 11's stored
+  // activations go to DRAM and leave the set 84,480 bytes short); the set in flash
+  // leaves DRAM to every batch up to 32: the larger batch is taken.
+  chip.dram_bytes = 983'040 + 1'971'200;
+  fit = FitTrainingMemory(spec, step, {.set_size = 128, .batch = 32}, chip);
+  ASSERT_TRUE(fit.fits);
+  EXPECT_EQ(fit.batch, 32);
+  EXPECT_TRUE(fit.set_in_flash);
+  // A request that fits as it is stays as it is.
+  fit = FitTrainingMemory(spec, step, {.set_size = 128, .batch = 10}, chip);
+  EXPECT_TRUE(fit.requested_fits);
+  EXPECT_EQ(fit.batch, 10);
+  EXPECT_FALSE(fit.set_in_flash);
+  // Nothing fits: no flash, no DRAM.
+  chip.flash_bytes = 0;
+  chip.dram_bytes = 0;
+  fit = FitTrainingMemory(spec, step, {.set_size = 128, .batch = 32}, chip);
+  EXPECT_FALSE(fit.fits);
+  EXPECT_EQ(fit.batch, 32);
+  EXPECT_NE(fit.Summary().find("no batch fits"), std::string::npos) << fit.Summary();
+}
+
+// The run: `all` at int8 on GAP8, 512 frames, batch 32: 7.1 MB of stored
+// activations (32 x 222,720 values + masks) and the 7.9 MB set cannot share 8 MiB.
+TEST(MemoryFitTest, FrontnetAllInt8OnGap8PicksAPlanThatFits) {
+  const nn::ModelSpec spec = nn::FrontnetSpec();
+  const StepCost step = ComputeStepCost(spec, FineTuneMode::kAll);
+  const Chip chip = BuiltinChip("gap8");
+  const TrainingMemoryConfig config{.set_size = 512, .batch = 32, .activation_precision = Precision::kInt8};
+  const MemoryFit fit = FitTrainingMemory(spec, step, config, chip);
+  EXPECT_FALSE(fit.requested_fits);
+  ASSERT_TRUE(fit.fits);
+  TrainingMemoryConfig chosen = config;
+  chosen.batch = fit.batch;
+  chosen.set_in_flash = fit.set_in_flash;
+  EXPECT_TRUE(PlanTrainingMemory(spec, step, chosen, chip).fits());
+  if (fit.batch < 32) {  // one more frame fits with neither placement
+    for (bool flash : {false, true}) {
+      TrainingMemoryConfig more = config;
+      more.batch = fit.batch + 1;
+      more.set_in_flash = flash;
+      EXPECT_FALSE(PlanTrainingMemory(spec, step, more, chip).fits()) << "flash " << flash;
+    }
+  }
+}
+
 TEST(MemoryPlanTest, RejectsBadConfig) {
   const nn::ModelSpec spec = nn::FrontnetSpec();
   const StepCost step = ComputeStepCost(spec, FineTuneMode::kAll);

@@ -2,6 +2,8 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -42,7 +44,9 @@ const PlanCandidate* Find(const std::vector<PlanCandidate>& list, FineTuneMode m
 }
 
 TEST(PlannerTest, DropsWhatDoesNotFitAndSaysWhy) {
-  const PlanResult result = Plan(Gap9Request());
+  PlanRequest request = Gap9Request();
+  request.chip.flash_bytes = 0;  // no flash to stream the set from
+  const PlanResult result = Plan(request);
   EXPECT_EQ(result.ranked.size() + result.dropped.size(), 8u);
   // 1,024 frames x 15,400 bytes = 15.8 MB: the set alone is over the 8 MiB DRAM.
   const PlanCandidate* big = Find(result.dropped, FineTuneMode::kLastLayerOnly, 1024, 1);
@@ -60,6 +64,43 @@ TEST(PlannerTest, DropsWhatDoesNotFitAndSaysWhy) {
   for (std::size_t i = 1; i < result.ranked.size(); ++i) {
     EXPECT_LE(result.ranked[i - 1].run.joules, result.ranked[i].run.joules);
   }
+}
+
+TEST(PlannerTest, StreamsASetTooLargeForDramFromFlash) {
+  const PlanResult result = Plan(Gap9Request());  // 64 MiB of flash
+  const PlanCandidate* big = Find(result.ranked, FineTuneMode::kLastLayerOnly, 1024, 1);
+  ASSERT_NE(big, nullptr);  // 15.8 MB fits the flash
+  EXPECT_TRUE(big->set_in_flash);
+  EXPECT_EQ(big->memory.used[static_cast<int>(MemoryLevel::kFlash)], 1024 * 15'400);
+  const PlanCandidate* small = Find(result.ranked, FineTuneMode::kLastLayerOnly, 128, 1);
+  ASSERT_NE(small, nullptr);
+  EXPECT_FALSE(small->set_in_flash);  // DRAM first when it fits
+}
+
+// `cost`, `compare` and `demo` print EstimateFittedRun; `plan` over every batch up to the
+// requested one ranks the same largest batch, with the same set placement and time.
+TEST(PlannerTest, AgreesWithTheFittedRunOnGap8Int8) {
+  PlanRequest request;
+  request.spec = nn::FrontnetSpec();
+  request.chip = WithInt8Kernels(BuiltinChip("gap8"));
+  request.efficiency = PaperCalibration().model;
+  request.activation_precision = Precision::kInt8;
+  request.methods = {FineTuneMode::kAll};
+  request.sizes = {512};
+  for (int64_t b = 1; b <= 32; ++b) request.batches.push_back(b);
+  const PlanResult result = Plan(request);
+  const StepCost step = ComputeStepCost(request.spec, FineTuneMode::kAll);
+  const FittedRun fitted =
+      EstimateFittedRun(request.spec, step, 512, request.epochs, 32, Precision::kInt8, request.chip, request.efficiency);
+  ASSERT_TRUE(fitted.memory.fits);
+  EXPECT_FALSE(fitted.memory.requested_fits);  // the 7.1 MB + 7.9 MB in 8 MiB
+  int64_t largest = 0;
+  for (const PlanCandidate& c : result.ranked) largest = std::max(largest, c.batch);
+  EXPECT_EQ(largest, fitted.memory.batch);
+  const PlanCandidate* same = Find(result.ranked, FineTuneMode::kAll, 512, fitted.memory.batch);
+  ASSERT_NE(same, nullptr);
+  EXPECT_EQ(same->set_in_flash, fitted.memory.set_in_flash);
+  EXPECT_DOUBLE_EQ(same->run.seconds, fitted.run.seconds);
 }
 
 TEST(PlannerTest, TimeAndEnergyBudgets) {
