@@ -14,6 +14,7 @@ packages=(
   zlib1g-dev binutils  # quant: CRC-32 of the .ntq file; objdump for the no-float test
   clang libclang-rt-14-dev libomp-14-dev  # clang, libFuzzer, sanitizer runtimes, OpenMP: scripts/fuzz.sh
   systemd openjdk-17-jdk-headless  # systemd-analyze verify of the daemon's unit; javac for lcm-spy's nanotune-msgs.jar
+  g++-riscv64-linux-gnu qemu-user  # scripts/riscv_check.sh: the integer trainer on rv64 (no F/D), run under qemu-riscv64
 )
 missing=()
 for p in "${packages[@]}"; do
