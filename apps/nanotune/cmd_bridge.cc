@@ -193,8 +193,20 @@ CommandRunner SetupCrazyflie(CLI::App& app) {
         last_report = now;
       }
     }
-    if (fatal) kill(child.pid, SIGTERM);
     close(child.stdout_fd);
+    if (fatal) {
+      // The link exits by itself after a fatal line; cflib's threads may hold it up.
+      bool reaped = false;
+      for (int k = 0; k < 20 && !reaped; ++k) {
+        reaped = waitpid(child.pid, nullptr, WNOHANG) == child.pid;
+        if (!reaped) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      }
+      if (!reaped) {
+        kill(child.pid, SIGTERM);
+        ExitCodeOf(child.pid);
+      }
+      return 2;
+    }
     const int link_code = ExitCodeOf(child.pid);
     // Without cflib (3) or an interpreter (127) the child's one line says it all.
     if (link_code == 3 || link_code == 127) return link_code;
@@ -207,7 +219,7 @@ CommandRunner SetupCrazyflie(CLI::App& app) {
       stats["garbled_lines"] = link.garbled_lines;
       std::ofstream(opt->stats) << stats.dump(2) << "\n";
     }
-    if (g_stop && !fatal) return 0;
+    if (g_stop) return 0;
     return link_code != 0 ? link_code : 1;
   };
 }

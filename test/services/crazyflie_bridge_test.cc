@@ -331,5 +331,24 @@ TEST_F(CrazyflieBridge, ARebootAndALinkLossLoseOnlyTheSamplesOfTheirGaps) {
   EXPECT_EQ(outside_found, outside);
 }
 
+TEST_F(CrazyflieBridge, ALogVariableTheDroneLacksIsAnErrorNamingIt) {
+  const std::string dir = FreshDir("crazyflie_variables");
+  const int port = FreePort();
+  ChildProcess fake({testing_cli::NanotuneBinary().string(), "bridge", "crazyflie-sim", "--flight", Flight().path,
+                     "--port", std::to_string(port)},
+                    dir + "/fake.log");
+  ASSERT_TRUE(WaitForFake(dir + "/fake.log", 30));
+  const std::string variables =
+      "stateEstimate.x,stateEstimate.y,stateEstimate.z,stateEstimate.yaw,kalman.statePX,stateEstimate.vy,"
+      "stateEstimate.vz";
+  const int rc = testing_cli::RunNanotune("bridge crazyflie --uri udp://127.0.0.1:" + std::to_string(port) +
+                                              " --lcm memq:// --variables " + variables,
+                                          "/dev/null", dir + "/bridge.log");
+  EXPECT_EQ(rc, 2);
+  std::ifstream in(dir + "/bridge.log");
+  const std::string log((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(log.find("kalman.statePX"), std::string::npos) << log;
+}
+
 }  // namespace
 }  // namespace nanotune::services

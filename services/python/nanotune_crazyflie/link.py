@@ -87,7 +87,7 @@ class Session:
         try:
             self.cf.log.add_config(block)
         except KeyError as error:
-            emit("X", "%s; the drone's log TOC lacks it (see --variables)" % error)
+            emit("X", "%s: the drone's log TOC lacks it (see --variables)" % (error.args[0] if error.args else error))
             return False
         block.data_received_cb.add_callback(self.on_data)
         block.error_cb.add_callback(lambda _b, message: self.end("log block refused: %s" % message))
