@@ -15,7 +15,22 @@
 namespace nanotune::services {
 namespace {
 
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kSanitized = true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
+#else
+constexpr bool kSanitized = false;
+#endif
+
 TEST(DaemonSoak, SixtySecondsOnAHostileBusDropNothingAndRejectEveryHostileKind) {
+  // No drop at 48 Hz is a property of the optimised build (scripts/sanitize.sh runs the
+  // suite with ASan, a few times slower, beside other tests).
+  if (kSanitized) GTEST_SKIP() << "not under AddressSanitizer";
   ASSERT_TRUE(std::filesystem::exists(testing_cli::NanotuneBinary())) << testing_cli::NanotuneBinary() << " is missing";
   const std::string dir = testing::FreshDir("soak");
   ASSERT_EQ(testing_cli::RunNanotune("bench daemon --soak --seconds 60 --method bn", dir + "/soak.json",
