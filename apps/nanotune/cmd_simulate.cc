@@ -10,6 +10,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 #include <omp.h>
@@ -85,15 +86,50 @@ struct SimulateOptions {
   bool perfect_odometry = false;
   int segments = 300;
   sim::OdometryNoise odometry;
+  std::string only;                       // --preset: only the files whose names start so
+  std::vector<std::string> sim2real_off;  // causes switched off
+  std::vector<std::string> sim2real_set;  // NAME=VALUE
 };
+
+// The sim2real causes after --sim2real-off and --sim2real-set (and --perfect-odometry,
+// which also takes the drift away).
+sim::Sim2RealParams Sim2RealCauses(const SimulateOptions& options) {
+  sim::Sim2RealParams causes = sim::Sim2RealParams::Defaults();
+  for (const std::string& cause : options.sim2real_off) causes = causes.Without(cause);
+  for (const std::string& assignment : options.sim2real_set) {
+    const size_t equals = assignment.find('=');
+    if (equals == std::string::npos) {
+      throw std::invalid_argument("--sim2real-set takes NAME=VALUE, got '" + assignment + "'");
+    }
+    const std::string value = assignment.substr(equals + 1);
+    size_t used = 0;
+    double number = 0.0;
+    try {
+      number = std::stod(value, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != value.size()) {
+      throw std::invalid_argument("--sim2real-set " + assignment + ": '" + value + "' is not a number");
+    }
+    causes.Set(assignment.substr(0, equals), number);
+  }
+  if (options.perfect_odometry) causes = causes.Without("drift");
+  return causes;
+}
 
 int RunPreset(const SimulateOptions& options, const MpiWorld* world) {
   if (options.preset != "paper" && options.preset != "pretrain") {
     throw std::invalid_argument("unknown preset '" + options.preset + "' (expected 'paper' or 'pretrain')");
   }
   const fs::path dir(options.out);
-  const std::vector<sim::PresetFile> files =
+  std::vector<sim::PresetFile> files =
       options.preset == "paper" ? sim::PaperPreset(options.seed) : sim::PretrainPreset(options.seed, options.segments);
+  if (!options.only.empty()) {
+    std::erase_if(files, [&](const sim::PresetFile& file) { return file.file_name.rfind(options.only, 0) != 0; });
+    if (files.empty()) throw std::invalid_argument("--only " + options.only + ": no file of the preset starts so");
+  }
+  const sim::Sim2RealParams causes = Sim2RealCauses(options);
   const bool root = world == nullptr || world->rank() == 0;
   if (root) {
     for (const sim::PresetFile& file : files) RefuseExisting(dir / file.file_name);
@@ -107,6 +143,7 @@ int RunPreset(const SimulateOptions& options, const MpiWorld* world) {
         [&](sim::FlightSpec& spec) {
           spec.threads = options.threads;
           spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
+          spec.sim2real = causes;
         },
         [&](size_t done, size_t total) { progress.Update(done, total); });
     if (root) PrintSummary(path, all);
@@ -148,6 +185,7 @@ int RunSimulate(const SimulateOptions& options) {
   spec.room_seed = options.room_seed;
   spec.threads = options.threads;
   spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
+  spec.sim2real = Sim2RealCauses(options);
   Progress progress(fs::path(options.out).filename().string());
   const data::Flight flight = sim::SimulateFlight(spec, [&](size_t done, size_t total) { progress.Update(done, total); });
   data::WriteFlightLog(flight, options.out);
@@ -157,7 +195,9 @@ int RunSimulate(const SimulateOptions& options) {
 
 CommandRunner SetupSimulate(CLI::App& app) {
   auto options = std::make_shared<SimulateOptions>();
-  app.add_option("--domain", options->domain, "sim (clean pretraining world) or field (deployment world)")
+  app.add_option("--domain", options->domain,
+                 "sim (clean pretraining world), field (deployment world) or sim2real (the field world through the "
+                 "real camera and odometry, docs/simulator.md)")
       ->capture_default_str();
   app.add_option("--subject", options->subject, "0: a random person; 1..3: the field subjects")->capture_default_str()
       ->check(IntegerIn(0, 3));
@@ -174,6 +214,16 @@ CommandRunner SetupSimulate(CLI::App& app) {
                  "sim_val");
   app.add_option("--segments", options->segments, "--preset pretrain: rooms and people in sim_train (200 frames each)")
       ->capture_default_str()->check(IntegerIn(1, 100000));
+  app.add_option("--only", options->only,
+                 "--preset: write only the files whose names start with this (e.g. sim2real, into an older preset "
+                 "folder)");
+  app.add_option("--sim2real-off", options->sim2real_off,
+                 "sim2real: switch causes off (intrinsics, tilt, distortion, vignetting, exposure, blur, noise, "
+                 "banding, clutter, people, drift), comma-separated")
+      ->delimiter(',');
+  app.add_option("--sim2real-set", options->sim2real_set,
+                 "sim2real: set parameters, NAME=VALUE (the members of sim::Sim2RealParams), comma-separated")
+      ->delimiter(',');
   app.add_option("--out", options->out, "output .lcmlog file (a directory with --preset)")->required();
   AddThreadsOption(app, options->threads, /*allow_default=*/true);
   app.add_flag("--perfect-odometry", options->perfect_odometry, "odometry equal to the drone's true pose");
