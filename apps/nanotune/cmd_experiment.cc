@@ -21,7 +21,7 @@ namespace {
 namespace fs = std::filesystem;
 
 struct ExperimentFlags {
-  std::string data, out, model, real_world_model, precision = "fp32";
+  std::string data, out, model, real_world_model, precision = "fp32", flights = "field";
   std::vector<int> subjects = {1, 2, 3};
   int folds = 3, epochs = 5, threads = 2, gap_frames = 100;
   double segment_s = 128.0;
@@ -39,6 +39,10 @@ struct ExperimentFlags {
 void AddFlags(CLI::App& app, experiments::ExperimentKind kind, ExperimentFlags& f) {
   const bool sweep = kind == experiments::ExperimentKind::kSweep;
   app.add_option("--data", f.data, "Folder of `nanotune simulate --preset paper` (field_subject<N>.lcmlog)")->required();
+  app.add_option("--flights", f.flights,
+                 "Which of the preset's flights: field (field_subject<N>) or sim2real (sim2real_subject<N>, the "
+                 "paper's regime)")
+      ->capture_default_str()->check(CLI::IsMember({"field", "sim2real"}));
   app.add_option("--out", f.out, "Output folder; the experiment writes OUT/<experiment>/ (OUT/<experiment>-int8/ with --precision int8)")->required();
   app.add_option("--model", f.model, "Sim-pretrained start model")->capture_default_str();
   f.folds_option = app.add_option("--folds", f.folds, "Folds (random segments) per subject and seed")
@@ -109,6 +113,7 @@ CommandRunner SetupOne(experiments::ExperimentKind kind, CLI::App& app) {
     const bool root = ranks == nullptr || ranks->rank() == 0;
     experiments::RunnerOptions options;
     options.data_dir = f->data;
+    options.flights = f->flights;
     options.out_dir = f->out;
     options.model_path = f->model;
     options.subjects = f->subjects;

@@ -118,8 +118,8 @@ std::string FormatDuration(double seconds) {
   return buffer;
 }
 
-std::string SubjectFlightPath(const std::string& data_dir, int subject) {
-  return (fs::path(data_dir) / ("field_subject" + std::to_string(subject) + ".lcmlog")).string();
+std::string SubjectFlightPath(const std::string& data_dir, int subject, const std::string& flights) {
+  return (fs::path(data_dir) / (flights + "_subject" + std::to_string(subject) + ".lcmlog")).string();
 }
 
 void CheckInputs(const RunnerOptions& options) {
@@ -127,12 +127,15 @@ void CheckInputs(const RunnerOptions& options) {
     throw std::invalid_argument("--data " + options.data_dir + " is not a folder (expected the output of "
                                 "`nanotune simulate --preset paper --out DIR`)");
   }
+  if (options.flights != "field" && options.flights != "sim2real") {
+    throw std::invalid_argument("unknown flights '" + options.flights + "' (expected 'field' or 'sim2real')");
+  }
   if (options.subjects.empty()) throw std::invalid_argument("no subjects given");
   std::set<int> seen;
   for (int subject : options.subjects) {
     if (subject < 1) throw std::invalid_argument("subject numbers start at 1, got " + std::to_string(subject));
     if (!seen.insert(subject).second) throw std::invalid_argument("subject " + std::to_string(subject) + " given twice");
-    const std::string path = SubjectFlightPath(options.data_dir, subject);
+    const std::string path = SubjectFlightPath(options.data_dir, subject, options.flights);
     if (!fs::is_regular_file(path)) {
       throw std::invalid_argument("missing flight " + path + " (subject " + std::to_string(subject) + ")");
     }
@@ -156,7 +159,7 @@ void LoadInputs(const Experiment& experiment, const RunnerOptions& options, bool
                 std::ostream& log, Inputs& in) {
   const std::string name(ToString(experiment.kind));
   for (int subject : options.subjects) {
-    const std::string path = SubjectFlightPath(options.data_dir, subject);
+    const std::string path = SubjectFlightPath(options.data_dir, subject, options.flights);
     data::FlightLogReadResult read = data::ReadFlightLog(path);
     if (root && !read.issues.empty()) {
       log << name << ": " << path << ": " << read.issues.size() << " event(s) skipped while reading, first: "
@@ -185,7 +188,7 @@ void LoadInputs(const Experiment& experiment, const RunnerOptions& options, bool
           if (has_label.count(frame)) test.push_back(frame);
         }
         if (test.size() < 2) {
-          throw std::invalid_argument(SubjectFlightPath(options.data_dir, subject) + ": fold " +
+          throw std::invalid_argument(SubjectFlightPath(options.data_dir, subject, options.flights) + ": fold " +
                                       std::to_string(split.fold) + " has " + std::to_string(test.size()) +
                                       " labelled test frames; at least 2 are needed");
         }

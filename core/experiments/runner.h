@@ -55,7 +55,8 @@ struct Protocol {
 };
 
 struct RunnerOptions {
-  std::string data_dir;                // holds field_subject<N>.lcmlog
+  std::string data_dir;                // holds <flights>_subject<N>.lcmlog
+  std::string flights = "field";       // the preset's "field" or "sim2real" flights
   std::string out_dir;                 // OUT; the experiment writes OUT/<experiment>/
   std::string model_path;              // the sim-pretrained start model
   std::string real_world_model_path;   // table1's real-world Frontnet ("" = none)
@@ -81,8 +82,9 @@ struct RunnerReport {
   std::string results_csv;
 };
 
-// The flight of a subject: DATA/field_subject<N>.lcmlog.
-std::string SubjectFlightPath(const std::string& data_dir, int subject);
+// The flight of a subject: DATA/<flights>_subject<N>.lcmlog (`simulate --preset paper`
+// writes "field" and "sim2real" ones).
+std::string SubjectFlightPath(const std::string& data_dir, int subject, const std::string& flights = "field");
 
 // Checks what the runner needs before any work: the data folder, every subject's
 // flight, the model files, the numbers. Throws std::invalid_argument naming the
