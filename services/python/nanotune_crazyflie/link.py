@@ -65,6 +65,7 @@ class Session:
         self.ended = threading.Event()
         self.reason = ""
         self.last_data = None
+        self.announced = False
         self.cf.connected.add_callback(lambda uri: self.connected.set())
         self.cf.connection_failed.add_callback(lambda uri, message: self.end(message))
         self.cf.connection_lost.add_callback(lambda uri, message: self.end(message))
@@ -111,7 +112,7 @@ class Session:
             if time.monotonic() - reference > self.options.watchdog_s + (0 if self.last_data else 1.0):
                 self.reason = "no log data for %.1f s" % self.options.watchdog_s
                 break
-            if self.last_data is not None and not hasattr(self, "announced"):
+            if self.last_data is not None and not self.announced:
                 self.announced = True
                 emit("C", self.options.uri)
         emit("L", self.reason)
