@@ -85,10 +85,14 @@ std::vector<MemoryItem> TrainingMemoryItems(const nn::ModelSpec& spec, const Ste
   using L = MemoryLevel;
   const std::vector<L> any = {L::kL1, L::kL2, L::kDram};
   const std::vector<L> off_l1 = {L::kL2, L::kDram};
+  const int64_t gradient_bytes = config.integer_trainer ? 8 : param_bytes;
+  const int64_t moment_bytes = config.integer_trainer ? 2 * 8 : 2 * param_bytes;
+  const int64_t weight_bytes = config.integer_trainer ? spec.ParameterCount() * (4 + 1)
+                                                      : (spec.ParameterCount() + running_statistics) * param_bytes;
   return {
-      {"gradients", step.trainable_params * param_bytes, any},
-      {"adam moments", 2 * step.trainable_params * param_bytes, any},
-      {"weights", (spec.ParameterCount() + running_statistics) * param_bytes, off_l1},
+      {"gradients", step.trainable_params * gradient_bytes, any},
+      {"adam moments", step.trainable_params * moment_bytes, any},
+      {"weights", weight_bytes, off_l1},
       {"forward buffers", largest_forward_pair * activation_bytes, off_l1},
       {"stored activations", config.batch * step.stored.Bytes(config.activation_precision), off_l1},
       {"fine-tune set", config.set_size * (frame_bytes + label_bytes + odometry_bytes),

@@ -61,6 +61,11 @@ struct TrainingMemoryConfig {
   // The set streamed from flash batch by batch instead of held in RAM (its read time
   // is not modelled: the cost model has no flash bandwidth).
   bool set_in_flash = false;
+  // quant/'s integer trainer (docs/quant.md, "Formats") in place of parameter_precision:
+  // weights as an int32 master and an int8 copy (5 B; batch-norm parameters, folded
+  // into int32 multipliers and offsets, counted the same, no running statistics),
+  // int64 gradients (8 B) and int64 Adam moments m and v (16 B) per trained parameter.
+  bool integer_trainer = false;
 };
 
 // The items, in placement priority: gradients and Adam moments of the trained

@@ -109,7 +109,10 @@ MaeTable ReadResultsCsv(const std::string& path, const std::string& labels) {
 FittedRun EstimateFittedRun(const nn::ModelSpec& spec, const StepCost& step, int64_t frames, int epochs,
                             int64_t batch, Precision activations, const Chip& chip, const EfficiencyModel& efficiency) {
   FittedRun out;
-  out.memory = FitTrainingMemory(spec, step, {.set_size = frames, .batch = batch, .activation_precision = activations},
+  // int8 is the integer trainer (its kernels' rates, its parameter formats).
+  out.memory = FitTrainingMemory(spec, step,
+                                 {.set_size = frames, .batch = batch, .activation_precision = activations,
+                                  .integer_trainer = activations == Precision::kInt8},
                                  chip);
   out.run = EstimateRun(step, frames, epochs, out.memory.batch, chip, efficiency);
   return out;
@@ -133,7 +136,8 @@ PlanResult Plan(const PlanRequest& request) {
         // The set in DRAM, or streamed from flash when that is what fits (FitTrainingMemory's
         // rule at this batch, so `cost` and `plan` agree).
         TrainingMemoryConfig memory{.set_size = size, .batch = batch,
-                                    .activation_precision = request.activation_precision};
+                                    .activation_precision = request.activation_precision,
+                                    .integer_trainer = request.activation_precision == Precision::kInt8};
         c.memory = PlanTrainingMemory(request.spec, step, memory, request.chip);
         std::string streamed_overflow;
         if (!c.memory.fits()) {

@@ -145,13 +145,33 @@ TEST(MemoryFitTest, LargestBatchThatFitsAndTheLargerBatchWins) {
   EXPECT_NE(fit.Summary().find("no batch fits"), std::string::npos) << fit.Summary();
 }
 
-// The run: `all` at int8 on GAP8, 512 frames, batch 32: 7.1 MB of stored
-// activations (32 x 222,720 values + masks) and the 7.9 MB set cannot share 8 MiB.
-TEST(MemoryFitTest, FrontnetAllInt8OnGap8PicksAPlanThatFits) {
+// The integer trainer's parameters for `all` (Frontnet's 304,356, every one trained):
+// int64 gradients 8 B, int64 Adam m and v 16 B, int32 master + int8 weights 5 B, i.e.
+// 8,826,324 B: more than GAP8's 8 MiB DRAM (8,388,608 B) before any activation, and no
+// single item fits L2. No batch fits, with the set anywhere.
+TEST(MemoryFitTest, FrontnetAllOnTheIntegerTrainerFitsNoBatchOnGap8) {
   const nn::ModelSpec spec = nn::FrontnetSpec();
   const StepCost step = ComputeStepCost(spec, FineTuneMode::kAll);
+  const TrainingMemoryConfig config{
+      .set_size = 512, .batch = 32, .activation_precision = Precision::kInt8, .integer_trainer = true};
+  const std::vector<MemoryItem> items = TrainingMemoryItems(spec, step, config);
+  EXPECT_EQ(items[0].bytes, 304'356 * 8);
+  EXPECT_EQ(items[1].bytes, 304'356 * 16);
+  EXPECT_EQ(items[2].bytes, 304'356 * 5);
+  const MemoryFit fit = FitTrainingMemory(spec, step, config, BuiltinChip("gap8"));
+  EXPECT_FALSE(fit.requested_fits);
+  EXPECT_FALSE(fit.fits);
+}
+
+// `bn` at int8 on GAP8, 512 frames, batch 32: 32 x 149,760 stored values (4.8 MB) and
+// the 7.9 MB set cannot share 8 MiB; the fit is a plan that fits, and one frame more
+// fits with neither placement.
+TEST(MemoryFitTest, FrontnetBnInt8OnGap8PicksAPlanThatFits) {
+  const nn::ModelSpec spec = nn::FrontnetSpec();
+  const StepCost step = ComputeStepCost(spec, FineTuneMode::kBatchNormOnly);
   const Chip chip = BuiltinChip("gap8");
-  const TrainingMemoryConfig config{.set_size = 512, .batch = 32, .activation_precision = Precision::kInt8};
+  const TrainingMemoryConfig config{
+      .set_size = 512, .batch = 32, .activation_precision = Precision::kInt8, .integer_trainer = true};
   const MemoryFit fit = FitTrainingMemory(spec, step, config, chip);
   EXPECT_FALSE(fit.requested_fits);
   ASSERT_TRUE(fit.fits);
@@ -159,7 +179,7 @@ TEST(MemoryFitTest, FrontnetAllInt8OnGap8PicksAPlanThatFits) {
   chosen.batch = fit.batch;
   chosen.set_in_flash = fit.set_in_flash;
   EXPECT_TRUE(PlanTrainingMemory(spec, step, chosen, chip).fits());
-  if (fit.batch < 32) {  // one more frame fits with neither placement
+  if (fit.batch < 32) {
     for (bool flash : {false, true}) {
       TrainingMemoryConfig more = config;
       more.batch = fit.batch + 1;

@@ -79,25 +79,25 @@ TEST(PlannerTest, StreamsASetTooLargeForDramFromFlash) {
 
 // `cost`, `compare` and `demo` print EstimateFittedRun; `plan` over every batch up to the
 // requested one ranks the same largest batch, with the same set placement and time.
-TEST(PlannerTest, AgreesWithTheFittedRunOnGap8Int8) {
+TEST(PlannerTest, AgreesWithTheFittedRunOnGap8Int8) {  // bn: `all` fits no batch there
   PlanRequest request;
   request.spec = nn::FrontnetSpec();
   request.chip = WithInt8Kernels(BuiltinChip("gap8"));
   request.efficiency = PaperCalibration().model;
   request.activation_precision = Precision::kInt8;
-  request.methods = {FineTuneMode::kAll};
+  request.methods = {FineTuneMode::kBatchNormOnly};
   request.sizes = {512};
   for (int64_t b = 1; b <= 32; ++b) request.batches.push_back(b);
   const PlanResult result = Plan(request);
-  const StepCost step = ComputeStepCost(request.spec, FineTuneMode::kAll);
+  const StepCost step = ComputeStepCost(request.spec, FineTuneMode::kBatchNormOnly);
   const FittedRun fitted =
       EstimateFittedRun(request.spec, step, 512, request.epochs, 32, Precision::kInt8, request.chip, request.efficiency);
   ASSERT_TRUE(fitted.memory.fits);
-  EXPECT_FALSE(fitted.memory.requested_fits);  // the 7.1 MB + 7.9 MB in 8 MiB
+  EXPECT_FALSE(fitted.memory.requested_fits);  // 4.8 MB of activations + the 7.9 MB set in 8 MiB
   int64_t largest = 0;
   for (const PlanCandidate& c : result.ranked) largest = std::max(largest, c.batch);
   EXPECT_EQ(largest, fitted.memory.batch);
-  const PlanCandidate* same = Find(result.ranked, FineTuneMode::kAll, 512, fitted.memory.batch);
+  const PlanCandidate* same = Find(result.ranked, FineTuneMode::kBatchNormOnly, 512, fitted.memory.batch);
   ASSERT_NE(same, nullptr);
   EXPECT_EQ(same->set_in_flash, fitted.memory.set_in_flash);
   EXPECT_DOUBLE_EQ(same->run.seconds, fitted.run.seconds);
