@@ -115,6 +115,7 @@ sim::Sim2RealParams Sim2RealCauses(const SimulateOptions& options) {
     causes.Set(assignment.substr(0, equals), number);
   }
   if (options.perfect_odometry) causes = causes.Without("drift");
+  causes.Validate();  // before any file of a preset is written
   return causes;
 }
 

@@ -1,5 +1,6 @@
 #include "core/sim/domain.h"
 
+#include <cmath>
 #include <stdexcept>
 
 namespace nanotune::sim {
@@ -155,6 +156,7 @@ Sim2RealParams Sim2RealParams::Without(const std::string& cause) const {
 }
 
 void Sim2RealParams::Set(const std::string& name, double value) {
+  if (!std::isfinite(value)) throw std::invalid_argument("sim2real parameter " + name + " must be finite");
   for (const Field& field : Fields()) {
     if (name != field.name) continue;
     if (field.real != nullptr) {
@@ -168,6 +170,40 @@ void Sim2RealParams::Set(const std::string& name, double value) {
     return;
   }
   throw std::invalid_argument("unknown sim2real parameter '" + name + "'");
+}
+
+void Sim2RealParams::Validate() const {
+  auto require = [](bool ok, const char* name, double value, const char* range) {
+    if (!ok || !std::isfinite(value)) {
+      throw std::invalid_argument(std::string("sim2real parameter ") + name + " = " + std::to_string(value) +
+                                  " is outside " + range);
+    }
+  };
+  require(focal_scale > 0.0, "focal_scale", focal_scale, "(0, inf)");
+  require(std::abs(mount_pitch_rad) <= 0.5, "mount_pitch_rad", mount_pitch_rad, "[-0.5, 0.5]");
+  require(std::abs(mount_roll_rad) <= 0.5, "mount_roll_rad", mount_roll_rad, "[-0.5, 0.5]");
+  require(mount_pitch_per_flight_rad >= 0.0 && mount_pitch_per_flight_rad <= 0.5, "mount_pitch_per_flight_rad",
+          mount_pitch_per_flight_rad, "[0, 0.5]");
+  require(corner_illumination >= 0.0 && corner_illumination <= 1.0, "corner_illumination", corner_illumination, "[0, 1]");
+  require(ae_target > 0.0 && ae_target < 1.0, "ae_target", ae_target, "(0, 1)");
+  require(ae_jitter >= 0.0, "ae_jitter", ae_jitter, "[0, inf)");
+  require(tone_gamma > 0.0, "tone_gamma", tone_gamma, "(0, inf)");
+  require(black_level >= 0.0 && black_level < 1.0, "black_level", black_level, "[0, 1)");
+  require(exposure_time_per_unit_s > 0.0, "exposure_time_per_unit_s", exposure_time_per_unit_s, "(0, inf)");
+  require(exposure_time_max_s > 0.0, "exposure_time_max_s", exposure_time_max_s, "(0, inf)");
+  require(lens_blur_sigma_px >= 0.0, "lens_blur_sigma_px", lens_blur_sigma_px, "[0, inf)");
+  require(read_noise_dn >= 0.0, "read_noise_dn", read_noise_dn, "[0, inf)");
+  require(row_noise_dn >= 0.0, "row_noise_dn", row_noise_dn, "[0, inf)");
+  require(flicker_depth >= 0.0 && flicker_depth <= 1.0, "flicker_depth", flicker_depth, "[0, 1]");
+  require(flicker_hz > 0.0, "flicker_hz", flicker_hz, "(0, inf)");
+  require(banding_period_rows > 0.0, "banding_period_rows", banding_period_rows, "(0, inf)");
+  require(extra_clutter >= 0 && extra_clutter <= 1000, "extra_clutter", extra_clutter, "[0, 1000]");
+  require(std::abs(height_offset_m) <= 0.5, "height_offset_m", height_offset_m, "[-0.5, 0.5]");
+  require(clothing_contrast >= 0.0 && clothing_contrast <= 2.0, "clothing_contrast", clothing_contrast, "[0, 2]");
+  require(shirt_front_contrast >= 0.0 && shirt_front_contrast <= 1.0, "shirt_front_contrast", shirt_front_contrast,
+          "[0, 1]");
+  require(std::abs(flow_scale_error) < 1.0, "flow_scale_error", flow_scale_error, "(-1, 1)");
+  require(std::abs(yaw_bias_rad_s) <= 1.0, "yaw_bias_rad_s", yaw_bias_rad_s, "[-1, 1]");
 }
 
 std::vector<std::pair<std::string, double>> Sim2RealParams::Values() const {

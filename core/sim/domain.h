@@ -90,8 +90,12 @@ struct Sim2RealParams {
   // std::invalid_argument for an unknown cause.
   Sim2RealParams Without(const std::string& cause) const;
   // Sets one parameter by its name (the member's name); throws
-  // std::invalid_argument for an unknown name.
+  // std::invalid_argument for an unknown name or a value that is not finite.
   void Set(const std::string& name, double value);
+  // Throws std::invalid_argument naming the first parameter outside its range (a
+  // positive focal scale and flicker rate and period, illumination and depths in [0, 1],
+  // noise, exposure times and clutter not negative, a tilt within +-0.5 rad).
+  void Validate() const;
   // Every parameter as "name=value" pairs, in declaration order (for logs and docs).
   std::vector<std::pair<std::string, double>> Values() const;
 };

@@ -56,6 +56,7 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
   }
   const bool sim2real = spec.domain == Domain::kSim2Real;
   const Sim2RealParams& causes = spec.sim2real;
+  if (sim2real) causes.Validate();
   const uint64_t room_seed = spec.room_seed ? *spec.room_seed : DeriveSeed(spec.seed, "room");
   Room room = MakeRoom(WorldDomain(spec.room_domain.value_or(spec.domain)), room_seed);
   // Drawn from the room's seed: the same room keeps the same clutter for every subject.

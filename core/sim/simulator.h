@@ -42,8 +42,8 @@ struct FlightSpec {
 using ProgressCallback = std::function<void(size_t done, size_t total)>;
 
 // Throws std::invalid_argument for a non-positive duration or rate, a rate above
-// 100 Hz, a subject outside 0..3, or a camera that is not 160x96 with a field of
-// view in (0, pi).
+// 100 Hz, a subject outside 0..3, a camera that is not 160x96 with a field of
+// view in (0, pi), or (sim2real) a cause's parameter outside its range.
 data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& progress = {});
 
 // Several flights one after the other in one Flight (10 s gaps between them),

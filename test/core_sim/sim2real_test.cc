@@ -57,6 +57,18 @@ TEST(Sim2RealTest, EachCauseSwitchesOffToTheFieldValue) {
   EXPECT_THROW(p.Set("extra_clutter", 2.5), std::invalid_argument);
   p.Set("k1", -0.05);
   EXPECT_EQ(p.k1, -0.05);
+  EXPECT_THROW(p.Set("k1", std::nan("")), std::invalid_argument);
+  EXPECT_NO_THROW(defaults.Validate());
+  for (const char* name : {"focal_scale", "corner_illumination", "read_noise_dn", "flicker_depth", "extra_clutter"}) {
+    Sim2RealParams bad = defaults;
+    bad.Set(name, -1.0);
+    try {
+      bad.Validate();
+      FAIL() << name << " = -1 must be refused";
+    } catch (const std::invalid_argument& error) {
+      EXPECT_NE(std::string(error.what()).find(name), std::string::npos) << error.what();
+    }
+  }
 
   // With every camera cause off, the sim2real camera is the field camera.
   Sim2RealParams all_off = defaults;
