@@ -338,5 +338,23 @@ TEST_F(RunnerTest, MissingDataFailsBeforeAnyWorkNamingTheFile) {
   EXPECT_THROW(RunExperiment(TinyExperiment(false), options_), std::invalid_argument);
 }
 
+// --flights sim2real reads DATA/sim2real_subject<N>.lcmlog, the preset's other flights.
+TEST_F(RunnerTest, TheSim2RealFlightsAreFoundByTheirNames) {
+  options_.flights = "sim2real";
+  try {
+    CheckInputs(options_);
+    FAIL() << "there are no sim2real flights yet";
+  } catch (const std::invalid_argument& error) {
+    EXPECT_NE(std::string(error.what()).find("sim2real_subject1.lcmlog"), std::string::npos) << error.what();
+  }
+  for (int subject : {1, 2}) {
+    fs::copy_file(SubjectFlightPath(options_.data_dir, subject),
+                  SubjectFlightPath(options_.data_dir, subject, "sim2real"));
+  }
+  EXPECT_NO_THROW(CheckInputs(options_));
+  options_.flights = "real";
+  EXPECT_THROW(CheckInputs(options_), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace nanotune::experiments
