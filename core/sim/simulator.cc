@@ -32,6 +32,25 @@ struct FrameState {
   DroneState drone;
 };
 
+// How the camera sits on the drone: the lens (a sim2real frame is rendered wider
+// through a pinhole and warped by it) and the mounting tilt.
+struct Mount {
+  std::optional<LensWarp> lens;
+  double pitch = 0.0;
+  double roll = 0.0;
+};
+
+Mount Sim2RealMount(const FlightSpec& spec) {
+  const Sim2RealParams& causes = spec.sim2real;
+  Mount mount;
+  mount.lens.emplace(spec.camera, LensModel{causes.focal_scale, causes.principal_dx_px, causes.principal_dy_px,
+                                            causes.k1, causes.k2});
+  Rng mount_rng(DeriveSeed(spec.seed, "mount"));
+  mount.pitch = causes.mount_pitch_rad + causes.mount_pitch_per_flight_rad * mount_rng.Normal();
+  mount.roll = causes.mount_roll_rad;
+  return mount;
+}
+
 std::string DefaultName(const FlightSpec& spec) {
   return DomainName(spec.domain) + (spec.subject > 0 ? "_subject" + std::to_string(spec.subject) : "") + "_seed" +
          std::to_string(spec.seed);
@@ -92,16 +111,9 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
   }
 
   // 2. Frames: render in parallel, auto-expose sequentially, expose in parallel.
-  // A sim2real frame is rendered wider through a pinhole and warped by the lens.
-  std::optional<LensWarp> lens;
-  double mount_pitch = 0.0, mount_roll = 0.0;
-  if (sim2real) {
-    lens.emplace(spec.camera, LensModel{causes.focal_scale, causes.principal_dx_px, causes.principal_dy_px,
-                                        causes.k1, causes.k2});
-    Rng mount_rng(DeriveSeed(spec.seed, "mount"));
-    mount_pitch = causes.mount_pitch_rad + causes.mount_pitch_per_flight_rad * mount_rng.Normal();
-    mount_roll = causes.mount_roll_rad;
-  }
+  const Mount mount = sim2real ? Sim2RealMount(spec) : Mount{};
+  const std::optional<LensWarp>& lens = mount.lens;
+  const double mount_pitch = mount.pitch, mount_roll = mount.roll;
   const Renderer renderer(lens ? lens->render_camera() : spec.camera);
   const Domain sensor_domain = spec.sensor_domain.value_or(spec.domain);
   const SensorModel model =
