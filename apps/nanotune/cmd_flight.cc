@@ -58,8 +58,9 @@ json InfoJson(const std::string& path, const data::FlightInfo& info) {
           {"label_ranges", labels},
           {"still_intervals", still},
           {"still_duration_s", info.still_duration_s},
-          {"still_criterion", {{"max_speed_mps", data::kStillMaxSpeedMps},
-                               {"min_duration_s", data::kStillMinDurationS}}},
+          {"still_criterion", {{"max_speed_mps", data::StillOptions{}.max_speed_mps},
+                               {"max_turn_rate_radps", data::StillOptions{}.max_turn_rate_radps},
+                               {"min_duration_s", data::StillOptions{}.min_duration_s}}},
           {"channels", channels},
           {"issues", issues}};
 }
@@ -82,8 +83,9 @@ void PrintInfo(const std::string& path, const data::FlightInfo& info) {
                 "phi [%.3f, %.3f] rad\n",
                 r.x.min, r.x.max, r.y.min, r.y.max, r.z.min, r.z.max, r.phi.min, r.phi.max);
   }
-  std::printf("subject still (speed <= %.2f m/s for >= %.1f s): %zu intervals, %.3f s\n",
-              data::kStillMaxSpeedMps, data::kStillMinDurationS, info.still_intervals.size(),
+  const data::StillOptions still;
+  std::printf("subject still (speed <= %.2f m/s, turning <= %.2f rad/s, for >= %.1f s): %zu intervals, %.3f s\n",
+              still.max_speed_mps, still.max_turn_rate_radps, still.min_duration_s, info.still_intervals.size(),
               info.still_duration_s);
   for (const data::StillInterval& interval : info.still_intervals) {
     std::printf("  utime %lld .. %lld  (%.3f s, %d frames)\n",

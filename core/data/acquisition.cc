@@ -260,40 +260,60 @@ std::vector<FrameIndexPair> PairsAtDelta(const Flight& flight, std::span<const i
   return pairs;
 }
 
-std::vector<double> SubjectSpeeds(const Flight& flight) {
+namespace {
+
+// |difference| / dt between the neighbours of every frame (central, one-sided at the
+// ends) of a quantity of the subject's motion capture.
+template <typename Difference>
+std::vector<double> SubjectRates(const Flight& flight, const Difference& difference) {
   const int n = static_cast<int>(flight.samples.size());
   for (int k = 0; k < n; ++k) {
     if (!flight.samples[k].subject_truth) {
-      throw std::invalid_argument("flight " + FlightName(flight) + " frame " +
-                                  std::to_string(k) +
+      throw std::invalid_argument("flight " + FlightName(flight) + " frame " + std::to_string(k) +
                                   " has no subject_truth; subject speeds need it on every frame");
     }
   }
-  std::vector<double> speeds(n, 0.0);
-  if (n < 2) return speeds;
+  std::vector<double> rates(n, 0.0);
+  if (n < 2) return rates;
   for (int k = 0; k < n; ++k) {
     const int a = std::max(0, k - 1), b = std::min(n - 1, k + 1);
-    const geometry::Pose4d& p = *flight.samples[a].subject_truth;
-    const geometry::Pose4d& q = *flight.samples[b].subject_truth;
     const double dt = (flight.samples[b].utime - flight.samples[a].utime) * 1e-6;
-    speeds[k] = std::sqrt((q.x - p.x) * (q.x - p.x) + (q.y - p.y) * (q.y - p.y) +
-                          (q.z - p.z) * (q.z - p.z)) / dt;
+    rates[k] = difference(*flight.samples[a].subject_truth, *flight.samples[b].subject_truth) / dt;
   }
-  return speeds;
+  return rates;
+}
+
+}  // namespace
+
+std::vector<double> SubjectSpeeds(const Flight& flight) {
+  return SubjectRates(flight, [](const geometry::Pose4d& p, const geometry::Pose4d& q) {
+    return std::sqrt((q.x - p.x) * (q.x - p.x) + (q.y - p.y) * (q.y - p.y) + (q.z - p.z) * (q.z - p.z));
+  });
+}
+
+std::vector<double> SubjectTurnRates(const Flight& flight) {
+  return SubjectRates(flight, [](const geometry::Pose4d& p, const geometry::Pose4d& q) {
+    return std::abs(geometry::WrapAngle(q.phi - p.phi));
+  });
 }
 
 std::vector<FrameRun> SubjectStillRuns(const Flight& flight, const StillOptions& options) {
   const std::vector<double> speeds = SubjectSpeeds(flight);
+  const std::vector<double> turn_rates = SubjectTurnRates(flight);
   const int n = static_cast<int>(speeds.size());
+  const auto still = [&](int k) {
+    return speeds[k] <= options.max_speed_mps &&
+           (options.max_turn_rate_radps < 0 || turn_rates[k] <= options.max_turn_rate_radps);
+  };
   const int64_t min_duration_us = std::llround(options.min_duration_s * 1e6);
   std::vector<FrameRun> runs;
   for (int k = 0; k < n;) {
-    if (speeds[k] > options.max_speed_mps) {
+    if (!still(k)) {
       ++k;
       continue;
     }
     int end = k;
-    while (end < n && speeds[end] <= options.max_speed_mps) ++end;
+    while (end < n && still(end)) ++end;
     if (flight.samples[end - 1].utime - flight.samples[k].utime >= min_duration_us) {
       runs.push_back({k, end});
     }
@@ -313,6 +333,43 @@ std::vector<int> SubjectStillFrames(const Flight& flight, std::span<const int> w
     if (still.at(frame)) out.push_back(frame);
   }
   return out;
+}
+
+std::optional<std::vector<FrameRun>> KnownStillRuns(const Flight& flight, const StillOptions& options) {
+  const bool have_subject = !flight.samples.empty() &&
+                            std::all_of(flight.samples.begin(), flight.samples.end(),
+                                        [](const Sample& s) { return s.subject_truth.has_value(); });
+  if (!have_subject) return std::nullopt;
+  return SubjectStillRuns(flight, options);
+}
+
+std::vector<FrameIndexPair> PairsWithinRuns(const Flight& flight, std::span<const int> firsts,
+                                            std::span<const int> pool, std::span<const FrameRun> runs,
+                                            double dt_s) {
+  if (!(dt_s > 0.0)) {
+    throw std::invalid_argument("state-consistency dt must be > 0 s, got " + Num(dt_s));
+  }
+  const auto inside = [](std::span<const int> frames, const FrameRun& run) {
+    std::vector<int> out;
+    for (const int frame : frames) {
+      if (frame >= run.begin && frame < run.end) out.push_back(frame);
+    }
+    return out;
+  };
+  const int64_t dt_us = std::llround(dt_s * 1e6);
+  std::vector<FrameIndexPair> pairs;
+  for (const FrameRun& run : runs) {
+    if (flight.samples.at(run.end - 1).utime - flight.samples.at(run.begin).utime < dt_us / 2) continue;
+    const std::vector<int> run_firsts = inside(firsts, run), run_pool = inside(pool, run);
+    if (run_firsts.empty() || run_pool.size() < 2) continue;
+    try {
+      for (const FrameIndexPair& p : PairsAtDelta(flight, run_firsts, run_pool, dt_s)) pairs.push_back(p);
+    } catch (const std::invalid_argument&) {
+      // this run is shorter than dt, or has no frame at the right time
+    }
+  }
+  std::sort(pairs.begin(), pairs.end(), [](const FrameIndexPair& a, const FrameIndexPair& b) { return a.i < b.i; });
+  return pairs;
 }
 
 std::vector<int> RandomSubset(std::span<const int> frames, int count, uint64_t seed,

@@ -15,6 +15,7 @@
 // message saying what would be possible, before doing any work.
 
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -75,9 +76,14 @@ std::vector<FrameIndexPair> PairsAtDelta(const Flight& flight, std::span<const i
 
 // ---- Subject-still frames -------------------------------------------------------------
 
-// The paper's subject-still criterion: speed <= 0.1 m/s for >= 1 s.
+// The paper's subject-still criterion, speed <= 0.1 m/s for >= 1 s, and a heading
+// rate bound of its own: a subject who turns on the spot barely moves, yet its phi
+// changes, and a pair that assumes it still drags phi. The bound is the speed's in the
+// loss's units (1 m weighs as 1 rad): 0.1 rad/s. A negative bound ignores the heading
+// (the paper's criterion alone).
 struct StillOptions {
   double max_speed_mps = 0.1;
+  double max_turn_rate_radps = 0.1;
   double min_duration_s = 1.0;
 };
 
@@ -92,14 +98,30 @@ struct FrameRun {
 // from a detector; here motion capture stands in for it. Throws when a frame lacks
 // subject_truth.
 std::vector<double> SubjectSpeeds(const Flight& flight);
+// The rate of the subject's heading |d phi / dt| at every frame, likewise (rad/s).
+std::vector<double> SubjectTurnRates(const Flight& flight);
 
-// Maximal runs of frames whose speed is <= max_speed_mps, lasting >= min_duration_s
+// Maximal runs of frames whose speed is <= max_speed_mps and turn rate <=
+// max_turn_rate_radps, lasting >= min_duration_s
 // (last frame time - first frame time).
 std::vector<FrameRun> SubjectStillRuns(const Flight& flight, const StillOptions& options = {});
 
 // The frames of `within` (increasing flight indices) that lie in a still run.
 std::vector<int> SubjectStillFrames(const Flight& flight, std::span<const int> within,
                                     const StillOptions& options = {});
+
+// The runs in which the flight knows the subject to be still: from the subject's
+// motion capture (SubjectStillRuns) when every frame has it; nullopt when the flight
+// knows nothing of the subject's motion.
+std::optional<std::vector<FrameRun>> KnownStillRuns(const Flight& flight, const StillOptions& options = {});
+
+// The pairs of PairsAtDelta(flight, firsts, pool, dt_s) whose two frames lie in the
+// same run (both in [begin, end)), so that the subject is still over the whole pair and
+// not only at its first frame. Empty (no throw) when there is none; throws like
+// PairsAtDelta for dt_s <= 0.
+std::vector<FrameIndexPair> PairsWithinRuns(const Flight& flight, std::span<const int> firsts,
+                                            std::span<const int> pool, std::span<const FrameRun> runs,
+                                            double dt_s);
 
 // `count` frames drawn without replacement from `frames` with `seed`, returned in
 // increasing order. Throws when there are fewer than `count`, naming `what`

@@ -21,15 +21,14 @@ double ChannelStats::rate_hz() const {
   return (events - 1) / ((last_utime - first_utime) * 1e-6);
 }
 
-std::vector<StillInterval> FindStillIntervals(const Flight& flight, double max_speed_mps,
-                                              double min_duration_s) {
+std::vector<StillInterval> FindStillIntervals(const Flight& flight, const StillOptions& options) {
   // One definition of "still" for the whole project: the protocol's, which needs the
   // subject's motion capture on every frame.
   for (const Sample& sample : flight.samples) {
     if (!sample.subject_truth) return {};
   }
   std::vector<StillInterval> intervals;
-  for (const FrameRun& run : SubjectStillRuns(flight, {max_speed_mps, min_duration_s})) {
+  for (const FrameRun& run : SubjectStillRuns(flight, options)) {
     intervals.push_back({flight.samples[run.begin].utime, flight.samples[run.end - 1].utime, run.end - run.begin});
   }
   return intervals;

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "core/data/acquisition.h"
 #include "core/data/flight.h"
 #include "core/data/flight_log.h"
 
@@ -43,11 +44,6 @@ struct StillInterval {
   double duration_s() const { return (end_utime - start_utime) * 1e-6; }
 };
 
-// A subject counts as still while its motion-capture speed stays at or below this...
-inline constexpr double kStillMaxSpeedMps = 0.1;
-// ...for at least this long.
-inline constexpr double kStillMinDurationS = 1.0;
-
 struct FlightInfo {
   std::string name;
   int64_t frames = 0;
@@ -65,12 +61,9 @@ struct FlightInfo {
   std::vector<LogIssue> issues;        // from reading the log
 };
 
-// Maximal runs of consecutive samples that all have subject truth and between each
-// two of which the subject's speed (distance between mocap positions / time) is
-// <= max_speed_mps, kept when they last >= min_duration_s.
-std::vector<StillInterval> FindStillIntervals(const Flight& flight,
-                                              double max_speed_mps = kStillMaxSpeedMps,
-                                              double min_duration_s = kStillMinDurationS);
+// The subject-still runs of core/data/acquisition.h (speed and turn rate bounds, a
+// minimum duration) as time intervals; none when a sample lacks subject truth.
+std::vector<StillInterval> FindStillIntervals(const Flight& flight, const StillOptions& options = {});
 
 // Everything but `channels` and `issues`, from the samples alone.
 FlightInfo SummarizeFlight(const Flight& flight);

@@ -231,5 +231,46 @@ TEST(AcquisitionTest, SpeedsNeedSubjectTruth) {
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("frame 3")));
 }
 
+TEST(AcquisitionTest, ASubjectTurningOnTheSpotIsNotStill) {
+  // The subject stands at one place for 40 s, turning at 0.5 rad/s from 10 to 20 s.
+  Flight flight = MakeFlight(160, 4.0);
+  for (int k = 0; k < 160; ++k) {
+    const double t = k / 4.0;
+    flight.samples[k].subject_truth = geometry::Pose4d{2.0, 1.0, 1.7, geometry::WrapAngle(0.5 * Overlap(0, t, 10, 20))};
+  }
+  const std::vector<double> turn = SubjectTurnRates(flight);
+  EXPECT_NEAR(turn[60], 0.5, 1e-9);
+  EXPECT_NEAR(turn[20], 0.0, 1e-12);
+  // Heading bound 0.1 rad/s: still before and after the turn, not during it
+  // (frame 40 at t = 10 s sees the turn start at frame 41; frame 80 sees frame 79).
+  EXPECT_EQ(SubjectStillRuns(flight), (std::vector<FrameRun>{{0, 40}, {81, 160}}));
+  // The paper's criterion alone (speed only) calls the whole flight still.
+  EXPECT_EQ(SubjectStillRuns(flight, {.max_turn_rate_radps = -1}), (std::vector<FrameRun>{{0, 160}}));
+}
+
+TEST(AcquisitionTest, PairsWithinRunsNeverCrossARunsEnd) {
+  const Flight flight = MakeFlight(1200, 4.0);
+  std::vector<int> all;
+  for (int k = 0; k < 1200; ++k) all.push_back(k);
+  const std::vector<FrameRun> runs = {{41, 80}, {100, 110}};
+  const std::vector<FrameIndexPair> pairs = PairsWithinRuns(flight, all, all, runs, 2.0);
+  // Run [41, 80): firsts 41..71 find a frame 8 later inside; [100, 110) firsts 100, 101.
+  ASSERT_EQ(pairs.size(), 31u + 2u);
+  for (const FrameIndexPair& p : pairs) {
+    EXPECT_EQ(p.j - p.i, 8);
+    const bool first_run = p.i >= 41 && p.j < 80, second_run = p.i >= 100 && p.j < 110;
+    EXPECT_TRUE(first_run || second_run) << p.i << ", " << p.j;
+  }
+  EXPECT_TRUE(PairsWithinRuns(flight, all, all, runs, 12.0).empty());  // the longer run lasts 9.5 s
+}
+
+TEST(AcquisitionTest, KnownStillRunsNeedTheSubjectsMotionCapture) {
+  Flight flight = MakeFlight(200, 4.0);
+  ASSERT_TRUE(KnownStillRuns(flight).has_value());
+  EXPECT_EQ(*KnownStillRuns(flight), SubjectStillRuns(flight));
+  flight.samples[7].subject_truth.reset();
+  EXPECT_FALSE(KnownStillRuns(flight).has_value());
+}
+
 }  // namespace
 }  // namespace nanotune::data

@@ -22,18 +22,19 @@ using geometry::Pose4d;
 Flight WalkWithPauses() {
   Flight flight;
   flight.name = "walk";
-  double x = 0.0;
+  double x = 0.0, phi = -1.0;
   for (int i = 0; i <= 20; ++i) {
     if (i > 0) {
       const bool creeping = (i >= 9 && i <= 14) || (i >= 17 && i <= 18);
       x += creeping ? 0.01 : 0.125;
+      phi += creeping ? 0.0 : 0.1;  // it turns while it walks, not while it creeps
     }
     Sample sample;
     sample.utime = i * 250'000;
     sample.image = testing::PatternImage(i);
     sample.odometry = Pose4d::Identity();
     sample.drone_truth = Pose4d::Identity();
-    sample.subject_truth = Pose4d{x, 1.0, 1.5, 0.1 * i - 1.0};
+    sample.subject_truth = Pose4d{x, 1.0, 1.5, phi};
     sample.label = sample.drone_truth->Between(*sample.subject_truth);
     flight.samples.push_back(sample);
   }
@@ -61,7 +62,7 @@ TEST(FlightInfoTest, SummarizesACountedFlight) {
   EXPECT_DOUBLE_EQ(info.label_ranges->z.min, 1.5);
   EXPECT_DOUBLE_EQ(info.label_ranges->z.max, 1.5);
   EXPECT_NEAR(info.label_ranges->phi.min, -1.0, 1e-12);
-  EXPECT_NEAR(info.label_ranges->phi.max, 1.0, 1e-12);
+  EXPECT_NEAR(info.label_ranges->phi.max, 0.2, 1e-12);  // -1 + 0.1 per walking frame (12 of 20)
 
   ASSERT_EQ(info.still_intervals.size(), 1u);
   EXPECT_EQ(info.still_intervals[0].start_utime, 2'250'000);
@@ -75,13 +76,13 @@ TEST(FlightInfoTest, SummarizesACountedFlight) {
 TEST(FlightInfoTest, StillCriterionIsAdjustable) {
   const Flight flight = WalkWithPauses();
   // No minimum duration: the short pause's single still frame (17, t = 4.25 s) counts.
-  const auto short_pauses = FindStillIntervals(flight, kStillMaxSpeedMps, 0.0);
+  const auto short_pauses = FindStillIntervals(flight, {.min_duration_s = 0.0});
   ASSERT_EQ(short_pauses.size(), 2u);
   EXPECT_EQ(short_pauses[1].start_utime, 4'250'000);
   EXPECT_EQ(short_pauses[1].end_utime, 4'250'000);
   EXPECT_EQ(short_pauses[1].frames, 1);
-  // Walking at 0.5 m/s is "still" under a 1 m/s threshold: the whole flight.
-  const auto everything = FindStillIntervals(flight, 1.0, 1.0);
+  // Walking at 0.5 m/s and turning at 0.4 rad/s are "still" under bounds of 1: the whole flight.
+  const auto everything = FindStillIntervals(flight, {.max_speed_mps = 1.0, .max_turn_rate_radps = 1.0});
   ASSERT_EQ(everything.size(), 1u);
   EXPECT_EQ(everything[0].frames, 21);
 }

@@ -128,7 +128,7 @@ TEST(SimFlightTest, FieldSubjectsHaveStillIntervalsAndAlsoMove) {
   for (int subject : {1, 2, 3}) {
     const data::Flight flight = SimulateFlight(ShortSpec(Domain::kField, subject, 21, 120.0));
     // The paper's criterion: speed <= 0.1 m/s for >= 1 s.
-    const std::vector<data::StillInterval> intervals = data::FindStillIntervals(flight, 0.1, 1.0);
+    const std::vector<data::StillInterval> intervals = data::FindStillIntervals(flight);
     double still_s = 0.0, max_speed = 0.0;
     for (const data::StillInterval& interval : intervals) still_s += interval.duration_s();
     for (size_t i = 1; i < flight.samples.size(); ++i) {
