@@ -31,7 +31,7 @@ nanotune_add_module(NAME geometry DIR ${CMAKE_CURRENT_SOURCE_DIR}/geometry
 
 nanotune_add_module(NAME data DIR ${CMAKE_CURRENT_SOURCE_DIR}/data
   SOURCES acquisition.cc augmentation.cc flight_info.cc flight_log.cc frame_tensor.cc
-          label_setup.cc lcm_messages.cc metrics.cc
+          label_setup.cc lcm_messages.cc metrics.cc paired_bootstrap.cc
   PUBLIC_DEPS nanotune::geometry nanotune::nn nanotune::util nanotune::lcm_types opencv_core
   PRIVATE_DEPS opencv_imgproc opencv_imgcodecs)
 
@@ -42,7 +42,7 @@ nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
   PRIVATE_DEPS opencv_imgproc OpenMP::OpenMP_CXX)
 
 nanotune_add_module(NAME train DIR ${CMAKE_CURRENT_SOURCE_DIR}/train
-  SOURCES checkpoint.cc finetune.cc optimizer.cc pose_loss.cc pretrain.cc shard_sum.cc trainer.cc
+  SOURCES candidate_check.cc checkpoint.cc finetune.cc optimizer.cc pose_loss.cc pretrain.cc shard_sum.cc trainer.cc
   PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 

@@ -40,6 +40,8 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
   train::FineTuneReport report;
   report.task_items = static_cast<int>(items.task.size());
   report.pairs = static_cast<int>(items.pairs.size());
+  report.dt_s = items.pairs.empty() ? 0.0 : items.dt_s;
+  report.notes = items.notes;
   IntTrainer trainer(&model, float_model.spec,
                      {.mode = options.method,
                       .dropout = options.dropout,

@@ -3,7 +3,7 @@
 # and the AI-deck bridge.
 nanotune_add_module(NAME services
   SOURCES aideck_bridge.cc collector.cc command_auth.cc cpx.cc crazyflie_odometry.cc daemon.cc finetune_worker.cc
-          health_monitor.cc inference.cc message_intake.cc model_check.cc model_store.cc
+          health_monitor.cc inference.cc message_intake.cc model_store.cc
           sample_assembler.cc
   PUBLIC_DEPS nanotune::train nanotune::data nanotune::geometry nanotune::nn nanotune::util
               nanotune::lcm_types nlohmann_json::nlohmann_json opencv_core

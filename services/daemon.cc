@@ -557,10 +557,9 @@ void Daemon::OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& n
                             bool swap) {
   Answer answer{nonce, "finetune", "failed", outcome.ok ? outcome.check.message : outcome.error};
   if (outcome.ok) {
-    answer.payload = {{"passed", outcome.check.passed}, {"current_residual", outcome.check.current_residual},
-                      {"candidate_residual", outcome.check.candidate_residual}, {"pairs", outcome.check.pairs},
-                      {"degenerate", outcome.check.degenerate}, {"seconds", outcome.seconds},
-                      {"task_items", outcome.report.task_items}, {"sc_pairs", outcome.report.pairs}};
+    answer.payload = {{"check", train::ToJson(outcome.check)}, {"passed", outcome.check.passed},
+                      {"seconds", outcome.seconds}, {"task_items", outcome.report.task_items},
+                      {"sc_pairs", outcome.report.pairs}, {"notes", outcome.report.notes}};
   }
   try {
     if (outcome.ok && outcome.check.passed) {

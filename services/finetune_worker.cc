@@ -28,13 +28,19 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
   o.threads = threads;
   o.progress = true;
   o.label = "daemon finetune";
+  // A user's collection, not the paper's protocol: fit the setup to what was collected.
+  o.fit_still_counts = true;
+  o.choose_dt = true;
   const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
   if (!args.is_object()) throw std::invalid_argument("finetune: --args must be a JSON object");
   for (const auto& [key, value] : args.items()) {
     if (key == "method") o.method = nn::ParseFineTuneMode(value.get<std::string>());
     else if (key == "labels") o.labels = data::ParseLabelSetup(value.get<std::string>());
     else if (key == "epochs") o.epochs = value.get<int>();
-    else if (key == "dt") o.dt_s = value.get<double>();
+    else if (key == "dt") {
+      o.dt_s = value.get<double>();
+      o.choose_dt = false;  // the user's dt is kept, or refused
+    }
     else if (key == "seed") o.seed = value.get<uint64_t>();
     else if (key == "lr") o.lr = value.get<double>();
     else if (key == "batch") o.batch_size = value.get<int>();
@@ -121,16 +127,15 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
     const auto start = std::chrono::steady_clock::now();
     try {
       const data::Flight flight = data::ReadFlightLog(request.collection).flight;
-      const int n = static_cast<int>(flight.samples.size());
-      const int held = static_cast<int>(std::lround(n * request.holdback_fraction));
-      if (n < 8 || held < 2 || n - held < 2) {
-        throw std::invalid_argument("the collection " + request.collection + " has " + std::to_string(n) +
-                                    " frames: too few to fine-tune and hold some back");
+      std::vector<int> frames(flight.samples.size());
+      std::iota(frames.begin(), frames.end(), 0);
+      if (frames.size() < 8) {
+        throw std::invalid_argument("the collection " + request.collection + " has " +
+                                    std::to_string(frames.size()) + " frames: too few to fine-tune and hold some back");
       }
-      std::vector<int> train_frames(n - held), held_back(held);
-      std::iota(train_frames.begin(), train_frames.end(), 0);
-      std::iota(held_back.begin(), held_back.end(), n - held);
-      say("finetune: " + std::to_string(n - held) + " frames, " + std::to_string(request.options.epochs) +
+      const auto [train_frames, held_back] = train::SplitHoldBack(frames, request.holdback_fraction);
+      const int held = static_cast<int>(held_back.size());
+      say("finetune: " + std::to_string(train_frames.size()) + " frames, " + std::to_string(request.options.epochs) +
           " epochs, " + std::to_string(held) + " held back");
       std::shared_ptr<nn::Model> model;
       if (request.int8) {
@@ -143,7 +148,9 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
         model = std::make_shared<nn::Model>(network.model());
       }
       say("finetune: checking on " + std::to_string(held) + " held-back frames");
-      outcome.check = CheckCandidate(*base, *model, flight, held_back, request.options.dt_s, request.options.threads);
+      outcome.check = train::CheckCandidate(
+          *base, *model, flight, held_back,
+          {.dt_s = request.options.dt_s, .seed = request.options.seed, .threads = request.options.threads});
       outcome.model = std::move(model);
       outcome.ok = true;
     } catch (const std::exception& e) {

@@ -1,7 +1,7 @@
 #pragma once
 // The fine-tune worker: one background job at a time that fine-tunes a copy of the
 // live model on a collected flight (core/train/finetune.h) and checks the result
-// on the flight's held-back frames (services/model_check.h). It runs on its own
+// on the flight's held-back frames (core/train/candidate_check.h). It runs on its own
 // thread with its own OpenMP threads at a lower scheduling priority (nice +10), so
 // that inference, which has its own thread, is not delayed by it.
 
@@ -14,7 +14,7 @@
 #include <thread>
 
 #include "core/train/finetune.h"
-#include "services/model_check.h"
+#include "core/train/candidate_check.h"
 #include "services/model_store.h"
 
 namespace nanotune::services {
@@ -38,7 +38,7 @@ struct FineTuneOutcome {
   bool ok = false;              // trained and checked (check.passed says whether it is better)
   std::string error;            // why not, when !ok
   std::shared_ptr<const nn::Model> model;
-  CandidateCheck check;
+  train::CandidateCheck check;
   train::FineTuneReport report;
   double seconds = 0.0;
 };

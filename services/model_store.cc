@@ -51,17 +51,6 @@ std::string OnnxBytes(const nn::Model& model, const std::string& scratch_dir) {
   return *bytes;
 }
 
-bool AllParametersFinite(const nn::Model& model) {
-  for (const nn::LayerParameters& layer : model.layers) {
-    for (const nn::Tensor* t : {&layer.weight, &layer.bias, &layer.running_mean, &layer.running_var}) {
-      for (int64_t k = 0; k < t->size(); ++k) {
-        if (!std::isfinite((*t)[k])) return false;
-      }
-    }
-  }
-  return true;
-}
-
 ModelStore::ModelStore(std::string dir) : dir_(std::move(dir)) {
   fs::create_directories(dir_);
   const std::string lock_path = dir_ + "/lock";

@@ -88,7 +88,5 @@ class ModelStore {
 
 // The ONNX bytes of a model (ExportOnnx through a scratch file in `scratch_dir`).
 std::string OnnxBytes(const nn::Model& model, const std::string& scratch_dir);
-// True when every weight, bias and batch-norm statistic is finite.
-bool AllParametersFinite(const nn::Model& model);
 
 }  // namespace nanotune::services

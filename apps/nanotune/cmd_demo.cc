@@ -7,17 +7,21 @@
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include <tuple>
 #include <utility>
 
+#include "apps/nanotune/candidate_report.h"
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "core/data/acquisition.h"
 #include "core/nn/onnx_io.h"
 #include "core/sim/simulator.h"
+#include "core/train/candidate_check.h"
 #include "core/train/finetune.h"
 #include "apps/nanotune/data_dir.h"
 #include "gapmodel/chip.h"
 #include "gapmodel/paper_table2.h"
+#include "gapmodel/planner.h"
 #include "gapmodel/time_model.h"
 
 namespace nanotune::apps {
@@ -25,10 +29,10 @@ namespace {
 
 std::string DefaultModel() { return ShippedModelPath().string(); }
 
-void PrintRow(const char* name, const data::RegressionMetrics& m, double baseline_mae) {
+void PrintRow(const char* name, const data::RegressionMetrics& m, double baseline_mae, const char* verdict) {
   const double change = baseline_mae > 0 ? 100.0 * (m.mean_mae / baseline_mae - 1.0) : 0.0;
-  std::printf("  %-40s %6.3f %+7.1f%%  %6.3f %6.3f %6.3f %6.3f  %7.1f%%\n", name, m.mean_mae, change, m.mae[0],
-              m.mae[1], m.mae[2], m.mae[3], 100.0 * m.mean_r2);
+  std::printf("  %-40s %6.3f %+7.1f%%  %6.3f %6.3f %6.3f %6.3f  %7.1f%%  %s\n", name, m.mean_mae, change, m.mae[0],
+              m.mae[1], m.mae[2], m.mae[3], 100.0 * m.mean_r2, verdict);
 }
 
 CommandRunner SetupDemo(CLI::App& app) {
@@ -87,12 +91,17 @@ CommandRunner SetupDemo(CLI::App& app) {
       std::string name;
       data::RegressionMetrics metrics;
       int64_t frames_per_epoch;  // network inputs, both frames of every pair
+      train::CandidateCheck check;
     };
+    // As the daemon does: the last quarter of the fine-tune set is held back, and the
+    // candidate is offered only if the check on it passes.
+    const train::HoldBackSplit holdback = train::SplitHoldBack(split.finetune, 0.25);
     std::vector<Result> results;
     int step_number = 3;
     for (const Variant& v : variants) {
-      std::printf("%d. Fine-tuning '%s', %s, %d epochs...\n", step_number++, opt->method.c_str(), v.title,
-                  opt->epochs);
+      std::printf("%d. Fine-tuning '%s', %s, %d epochs, on %zu frames (%zu held back for the check)...\n",
+                  step_number++, opt->method.c_str(), v.title, opt->epochs, holdback.train.size(),
+                  holdback.held_back.size());
       nn::Network network(pretrained);
       train::FineTuneOptions options;
       options.method = method;
@@ -100,20 +109,30 @@ CommandRunner SetupDemo(CLI::App& app) {
       options.epochs = opt->epochs;
       options.seed = opt->seed;
       options.threads = opt->threads;
+      options.fit_still_counts = true;
+      options.choose_dt = true;
       options.label = data::ToString(v.labels);
-      const train::FineTuneReport report = train::FineTune(network, flight, split.finetune, options);
+      const train::FineTuneReport report = train::FineTune(network, flight, holdback.train, options);
+      for (const std::string& note : report.notes) std::printf("   note: %s\n", note.c_str());
       std::printf("   %d task frames, %d state-consistency pairs, %.1f s on this machine\n", report.task_items,
                   report.pairs, report.training.seconds);
+      const train::CandidateCheck check = train::CheckCandidate(
+          pretrained, network.model(), flight, holdback.held_back,
+          {.dt_s = options.dt_s, .seed = opt->seed, .threads = opt->threads});
+      PrintCandidateCheck(check, "   ");
       const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
       if (after.degeneration.degenerate) std::printf("   warning: %s\n", after.degeneration.message.c_str());
       results.push_back({std::string("fine-tuned, ") + v.title, after.metrics,
-                         report.training.frames / opt->epochs});
+                         report.training.frames / opt->epochs, check});
     }
 
     std::printf("\nResults on the test part of the flight (%d frames)\n", before.frames);
-    std::printf("  %-40s %6s %8s  %6s %6s %6s %6s  %8s\n", "model", "MAE", "vs base", "x", "y", "z", "phi", "R2");
-    PrintRow("sim-pretrained, no fine-tuning", before, 0.0);
-    for (const Result& r : results) PrintRow(r.name.c_str(), r.metrics, before.mean_mae);
+    std::printf("  %-40s %6s %8s  %6s %6s %6s %6s  %8s  %s\n", "model", "MAE", "vs base", "x", "y", "z", "phi", "R2",
+                "check");
+    PrintRow("sim-pretrained, no fine-tuning", before, 0.0, "(live)");
+    for (const Result& r : results) {
+      PrintRow(r.name.c_str(), r.metrics, before.mean_mae, r.check.passed ? "offered" : "refused, not offered");
+    }
 
     const gapmodel::StepCost step = gapmodel::ComputeStepCost(pretrained.spec, method);
     const auto& model = gapmodel::PaperCalibration().model;
@@ -124,13 +143,22 @@ CommandRunner SetupDemo(CLI::App& app) {
                   opt->epochs);
       // GAP8 has no FPU: float through soft-float, or quant/'s integer trainer (docs/quant.md).
       const gapmodel::Chip gap8 = gapmodel::BuiltinChip("gap8");
-      const std::pair<const char*, gapmodel::Chip> chips[] = {{"gap9", gapmodel::BuiltinChip("gap9")},
-                                                              {"gap8 soft-float", gap8},
-                                                              {"gap8 int8", gapmodel::WithInt8Kernels(gap8)}};
-      for (const auto& [name, chip] : chips) {
+      using gapmodel::Precision;  // of the stored activations: int8 on the integer path
+      const std::tuple<const char*, gapmodel::Chip, Precision> chips[] = {
+          {"gap9", gapmodel::BuiltinChip("gap9"), Precision::kFp32},
+          {"gap8 soft-float", gap8, Precision::kFp32},
+          {"gap8 int8", gapmodel::WithInt8Kernels(gap8), Precision::kInt8}};
+      for (const auto& [name, chip, activations] : chips) {
         const gapmodel::RunEstimate run = gapmodel::EstimateRun(step, r.frames_per_epoch, opt->epochs, 0, chip, model);
         std::printf("    %-16s %7.1f s, %6.2f J, %6.1f%% of a 7-minute flight\n", (std::string(name) + ":").c_str(),
                     run.seconds, run.joules, 100.0 * run.flight_time_share);
+        // Whether the run's data fit the chip's memory at the fine-tune batch, and the plan that does.
+        const gapmodel::FittedRun fitted = gapmodel::EstimateFittedRun(
+            pretrained.spec, step, r.frames_per_epoch, opt->epochs, train::FineTuneOptions{}.batch_size, activations,
+            chip, model);
+        std::printf("      memory: %s", fitted.memory.Summary().c_str());
+        if (fitted.memory.fits) std::printf(": %.1f s with Adam every batch", fitted.run.seconds);
+        std::printf("\n");
       }
     }
     std::printf("\ndemo finished in %.0f s\n", std::chrono::duration<double>(Clock::now() - start).count());

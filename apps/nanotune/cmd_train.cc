@@ -3,15 +3,18 @@
 #include <cstdio>
 #include <iostream>
 #include <optional>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 
+#include "apps/nanotune/candidate_report.h"
 #include "apps/nanotune/cli_util.h"
 #include "apps/nanotune/command.h"
 #include "apps/nanotune/finetune_flags.h"
 #include "apps/nanotune/int8_runs.h"
 #include "core/data/acquisition.h"
 #include "core/nn/onnx_io.h"
+#include "core/train/candidate_check.h"
 #include "core/train/finetune.h"
 
 namespace nanotune::apps {
@@ -29,7 +32,11 @@ CommandRunner SetupFinetune(CLI::App& app) {
     int segment_start = -1;
     double eps = 1e-8, momentum = 0.0;
     std::vector<double> betas = {0.9, 0.999};
-    bool force = false;
+    bool force = false, no_check = false;
+    double holdback = 0.25;
+    double still_turn_rate = data::StillOptions{}.max_turn_rate_radps;
+    std::string still_pairs = "within-run";
+    bool task_whole_runs = false;
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "Pretrained ONNX model")->required()->check(CLI::ExistingFile);
@@ -52,7 +59,24 @@ CommandRunner SetupFinetune(CLI::App& app) {
   app.add_option("--precision", opt->precision, "fp32, or int8: the integer GAP8 trainer (docs/quant.md)")
       ->capture_default_str();
   app.add_flag("--force", opt->force, "Overwrite --out");
-  return [opt]() {
+  app.add_option("--holdback", opt->holdback,
+                 "The last FRACTION of the fine-tune set is held back for the check, not trained on")
+      ->capture_default_str()->check(RealIn(0, 1, /*lo_excluded=*/true, /*hi_excluded=*/true));
+  app.add_flag("--no-check", opt->no_check,
+               "Train on the whole fine-tune set and write the model without the check (for experiments); by "
+               "default a candidate the check refuses is not written (exit " +
+                   std::to_string(kCandidateRefusedExit) + ")");
+  app.add_option("--still-turn-rate", opt->still_turn_rate,
+                 "Subject-still frames turn at most this fast, rad/s (negative: the paper's speed criterion alone)")
+      ->capture_default_str()->check(RealIn(-1, 100));
+  app.add_option("--still-pairs", opt->still_pairs,
+                 "sc(s128) pairs: both frames in one still run (within-run) or only the first (first-frame, the "
+                 "paper's first reading)")
+      ->capture_default_str()->check(CLI::IsMember({"within-run", "first-frame"}));
+  app.add_flag("--task-whole-runs", opt->task_whole_runs,
+               "t(s32): the task loss on every frame of the still runs that hold the 32 drawn frames");
+  CLI::Option* dt_flag = app.get_option("--dt");
+  return [opt, dt_flag]() {
     // Everything that can be refused is refused before any work.
     CheckOutputPath(opt->out, opt->force, {opt->model, opt->flight});
     train::FineTuneOptions options = FineTuneOptionsFromFlags(*opt);
@@ -62,34 +86,64 @@ CommandRunner SetupFinetune(CLI::App& app) {
     options.eps = opt->eps;
     options.momentum = opt->momentum;
     options.batch_norm = opt->bn == "batch" ? nn::BatchNormMode::kBatchStatistics : nn::BatchNormMode::kRunningStatistics;
+    // A user's flight, not the paper's protocol: fit the label setup to what the set
+    // holds (said in the report's notes), and a dt the user did not choose to the data.
+    options.fit_still_counts = true;
+    options.choose_dt = dt_flag->count() == 0;
+    options.still.max_turn_rate_radps = opt->still_turn_rate;
+    options.still_pairs_within_runs = opt->still_pairs == "within-run";
+    options.task_whole_runs = opt->task_whole_runs;
     train::CheckFineTuneOptions(options);
     const data::AcquisitionOptions acquisition = AcquisitionFromFlags(*opt);
     const data::Flight flight = LoadFlight(opt->flight);
     const data::FineTuneSplit split = opt->segment_start >= 0
                                           ? data::AcquireFineTuneSplit(flight, acquisition, opt->segment_start)
                                           : data::AcquireFineTuneFolds(flight, acquisition).at(opt->fold);
-    train::BuildFineTuneItems(flight, split.finetune, options);  // fails here, before any work, if impossible
-    if (IsInt8Precision(opt->precision)) {
-      return FinetuneInt8(opt->model, opt->out, opt->force, flight, opt->flight, split, options);
+    std::vector<int> train_frames = split.finetune, held_back;
+    if (!opt->no_check) {
+      train::HoldBackSplit holdback = train::SplitHoldBack(split.finetune, opt->holdback);
+      train_frames = std::move(holdback.train);
+      held_back = std::move(holdback.held_back);
     }
-    nn::Network network(nn::ImportOnnx(opt->model));
+    train::BuildFineTuneItems(flight, train_frames, options);  // fails here, before any work, if impossible
+    const train::CandidateCheckOptions check_options{.dt_s = options.dt_s, .seed = options.seed,
+                                                     .threads = options.threads};
+    if (IsInt8Precision(opt->precision)) {
+      return FinetuneInt8(opt->model, opt->out, opt->force, flight, opt->flight, split, train_frames, held_back,
+                          check_options, options);
+    }
+    const nn::Model base = nn::ImportOnnx(opt->model);
+    nn::Network network(base);
     network.set_threads(opt->threads);
-    std::printf("fine-tune set: %zu frames from [%d, %d) of %s; test part: %zu frames\n", split.finetune.size(),
-                split.segment_begin, split.segment_end, opt->flight.c_str(), split.test.size());
+    std::printf("fine-tune set: %zu frames from [%d, %d) of %s (%zu trained on, %zu held back for the check); "
+                "test part: %zu frames\n",
+                split.finetune.size(), split.segment_begin, split.segment_end, opt->flight.c_str(),
+                train_frames.size(), held_back.size(), split.test.size());
     const bool test_labelled = !split.test.empty() && flight.samples[split.test.front()].label.has_value();
     if (test_labelled) PrintMetrics("before fine-tuning", train::Evaluate(network, flight, split.test));
-    const train::FineTuneReport report = train::FineTune(network, flight, split.finetune, options);
+    const train::FineTuneReport report = train::FineTune(network, flight, train_frames, options);
+    for (const std::string& note : report.notes) std::printf("note: %s\n", note.c_str());
+    std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward)\n",
+                opt->method.c_str(), report.task_items, report.pairs, report.training.seconds,
+                report.training.kept_bytes_per_frame / 1024.0);
     // Evaluated before writing: a model whose predictions are not finite is never saved.
     std::optional<train::Evaluation> after;
     if (test_labelled) after = train::EvaluateModel(network, flight, split.test);
-    nn::ExportOnnx(network.model(), opt->out, opt->force ? Overwrite::kYes : Overwrite::kNo);
-    std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward) -> %s\n",
-                opt->method.c_str(), report.task_items, report.pairs, report.training.seconds,
-                report.training.kept_bytes_per_frame / 1024.0, opt->out.c_str());
     if (after) {
       PrintMetrics("after fine-tuning", after->metrics);
       if (after->degeneration.degenerate) std::printf("warning: %s\n", after->degeneration.message.c_str());
     }
+    if (!opt->no_check) {
+      const train::CandidateCheck check =
+          train::CheckCandidate(base, network.model(), flight, held_back, check_options);
+      PrintCandidateCheck(check);
+      if (!check.passed) {
+        std::printf("not written: the check refused the candidate (--no-check writes it anyway)\n");
+        return kCandidateRefusedExit;
+      }
+    }
+    nn::ExportOnnx(network.model(), opt->out, opt->force ? Overwrite::kYes : Overwrite::kNo);
+    std::printf("-> %s\n", opt->out.c_str());
     return 0;
   };
 }

@@ -6,6 +6,7 @@
 #include <iostream>
 #include <stdexcept>
 
+#include "apps/nanotune/candidate_report.h"
 #include "core/geometry/state_consistency.h"
 #include "core/nn/network.h"
 #include "core/nn/onnx_io.h"
@@ -68,31 +69,46 @@ bool IsInt8Precision(const std::string& precision) {
 
 int FinetuneInt8(const std::string& model_path, const std::string& out, bool force, const data::Flight& flight,
                  const std::string& flight_path, const data::FineTuneSplit& split,
-                 const train::FineTuneOptions& options) {
+                 const std::vector<int>& train_frames, const std::vector<int>& held_back,
+                 const train::CandidateCheckOptions& check_options, const train::FineTuneOptions& options) {
   const nn::Model float_model = nn::ImportOnnx(model_path);
-  quant::IntModel model = quant::QuantizeOnFlight(float_model, flight, split.finetune);
-  std::printf("fine-tune set: %zu frames from [%d, %d) of %s; test part: %zu frames (int8 path)\n",
-              split.finetune.size(), split.segment_begin, split.segment_end, flight_path.c_str(), split.test.size());
+  quant::IntModel model = quant::QuantizeOnFlight(float_model, flight, train_frames);
+  std::printf("fine-tune set: %zu frames from [%d, %d) of %s (%zu trained on, %zu held back for the check); "
+              "test part: %zu frames (int8 path)\n",
+              split.finetune.size(), split.segment_begin, split.segment_end, flight_path.c_str(), train_frames.size(),
+              held_back.size(), split.test.size());
   const bool test_labelled = !split.test.empty() && flight.samples[split.test.front()].label.has_value();
   if (test_labelled) {
     PrintRegression("before (int8)", quant::EvaluateIntModel(model, flight, split.test, options.threads).metrics);
   }
-  const train::FineTuneReport report = quant::FineTuneInt(model, float_model, flight, split.finetune, options);
-  const bool ntq = out.size() > 4 && out.substr(out.size() - 4) == ".ntq";
-  if (ntq) {
-    quant::SaveIntModel(model, out, force);
-  } else {
-    nn::ExportOnnx(quant::Dequantize(model, float_model.spec), out);
-  }
-  std::printf("fine-tuned %s (int8) on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward)"
-              " -> %s\n",
+  const train::FineTuneReport report = quant::FineTuneInt(model, float_model, flight, train_frames, options);
+  for (const std::string& note : report.notes) std::printf("note: %s\n", note.c_str());
+  std::printf("fine-tuned %s (int8) on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward)\n",
               std::string(nn::ToString(options.method)).c_str(), report.task_items, report.pairs,
-              report.training.seconds, report.training.kept_bytes_per_frame / 1024.0, out.c_str());
+              report.training.seconds, report.training.kept_bytes_per_frame / 1024.0);
   if (test_labelled) {
     const train::Evaluation after = quant::EvaluateIntModel(model, flight, split.test, options.threads);
     PrintRegression("after (int8)", after.metrics);
     if (after.degeneration.degenerate) std::printf("warning: %s\n", after.degeneration.message.c_str());
   }
+  const nn::Model dequantized = quant::Dequantize(model, float_model.spec);
+  if (!held_back.empty()) {
+    // The daemon offers the dequantized weights; the check compares them, as float
+    // models, with the model the integer one was quantized from.
+    const train::CandidateCheck check = train::CheckCandidate(float_model, dequantized, flight, held_back, check_options);
+    PrintCandidateCheck(check);
+    if (!check.passed) {
+      std::printf("not written: the check refused the candidate (--no-check writes it anyway)\n");
+      return kCandidateRefusedExit;
+    }
+  }
+  const bool ntq = out.size() > 4 && out.substr(out.size() - 4) == ".ntq";
+  if (ntq) {
+    quant::SaveIntModel(model, out, force);
+  } else {
+    nn::ExportOnnx(dequantized, out, force ? Overwrite::kYes : Overwrite::kNo);
+  }
+  std::printf("-> %s\n", out.c_str());
   return 0;
 }
 

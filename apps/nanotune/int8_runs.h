@@ -11,6 +11,7 @@
 #include "core/data/flight.h"
 #include "core/data/metrics.h"
 #include "core/experiments/runner.h"
+#include "core/train/candidate_check.h"
 #include "core/train/finetune.h"
 
 namespace nanotune::apps {
@@ -22,12 +23,14 @@ void PrintRegression(const std::string& title, const data::RegressionMetrics& m)
 // Throws std::invalid_argument naming the value unless it is fp32 or int8.
 bool IsInt8Precision(const std::string& precision);
 
-// `finetune --precision int8`: quantizes `model_path` calibrated on the fine-tune
-// frames, fine-tunes on the integer path and writes `out` (.ntq: the integer model
-// file; otherwise ONNX of the dequantized model).
+// `finetune --precision int8`: quantizes `model_path` calibrated on the training
+// frames, fine-tunes on the integer path on them, checks the dequantized candidate
+// against the float model on `held_back` (none: no check) and, unless refused, writes
+// `out` (.ntq: the integer model file; otherwise ONNX of the dequantized model).
 int FinetuneInt8(const std::string& model_path, const std::string& out, bool force, const data::Flight& flight,
                  const std::string& flight_path, const data::FineTuneSplit& split,
-                 const train::FineTuneOptions& options);
+                 const std::vector<int>& train_frames, const std::vector<int>& held_back,
+                 const train::CandidateCheckOptions& check_options, const train::FineTuneOptions& options);
 
 // `evaluate --precision int8`: a .ntq file, or an ONNX model quantized on the flight.
 int EvaluateInt8(const std::string& model_path, const std::string& flight_path, const data::Flight& flight,

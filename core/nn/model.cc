@@ -102,4 +102,15 @@ void CheckModelShapes(const Model& model) {
   }
 }
 
+bool AllParametersFinite(const Model& model) {
+  for (const LayerParameters& layer : model.layers) {
+    for (const Tensor* t : {&layer.weight, &layer.bias, &layer.running_mean, &layer.running_var}) {
+      for (int64_t k = 0; k < t->size(); ++k) {
+        if (!std::isfinite((*t)[k])) return false;
+      }
+    }
+  }
+  return true;
+}
+
 }  // namespace nanotune::nn

@@ -36,4 +36,7 @@ Model InitModel(const ModelSpec& spec, uint64_t seed);
 // shapes the spec implies.
 void CheckModelShapes(const Model& model);
 
+// Whether every weight, bias and batch-norm statistic is finite.
+bool AllParametersFinite(const Model& model);
+
 }  // namespace nanotune::nn

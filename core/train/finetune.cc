@@ -131,6 +131,82 @@ void CheckFineTuneOptions(const FineTuneOptions& o) {
   Require(o.batch_size >= 1, "the batch size must be >= 1", o.batch_size);
 }
 
+namespace {
+
+std::string PlainSeconds(double seconds) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", seconds);
+  return text;
+}
+
+// `count` of `pool` (still frames, or pairs of them, as `noun` says) drawn with
+// `seed`, or all of them when there are fewer and the options allow it (with a note).
+std::vector<int> StillSubset(std::span<const int> pool, int count, uint64_t seed, const std::string& noun,
+                             const std::string& what, const FineTuneOptions& options, FineTuneItems* items) {
+  if (options.fit_still_counts && static_cast<int>(pool.size()) < count) {
+    if (pool.empty()) {
+      throw std::invalid_argument("no " + noun + " in the fine-tune set for " + what +
+                                  ": the label setup needs the subject standing still (motion capture shows when); "
+                                  "use labels 'ideal' with motion capture");
+    }
+    items->notes.push_back("used the " + std::to_string(pool.size()) + " " + noun + " there are for " + what +
+                           " (the setup asks for " + std::to_string(count) + ")");
+    return {pool.begin(), pool.end()};
+  }
+  return data::RandomSubset(pool, count, seed, noun + " in the fine-tune set (for " + what + ")");
+}
+
+// `frames`, or with `whole_runs` every frame of `pool` in a still run that holds one
+// of them: a pose known at a run's first frame is known, through the odometry, at
+// every frame of the run (eq. 2), not only at the drawn ones.
+std::vector<int> WholeRunsIf(bool whole_runs, const data::Flight& flight, const std::vector<int>& frames,
+                             std::span<const int> pool, const data::StillOptions& still) {
+  if (!whole_runs) return frames;
+  std::vector<data::FrameRun> anchored;
+  for (const data::FrameRun& run : data::SubjectStillRuns(flight, still)) {
+    if (std::any_of(frames.begin(), frames.end(), [&](int f) { return f >= run.begin && f < run.end; })) {
+      anchored.push_back(run);
+    }
+  }
+  std::vector<int> out;
+  for (const int frame : pool) {
+    if (std::any_of(anchored.begin(), anchored.end(),
+                    [&](const data::FrameRun& r) { return frame >= r.begin && frame < r.end; })) {
+      out.push_back(frame);
+    }
+  }
+  return out;
+}
+
+// Pairs made by `make(dt)` at options.dt_s, or with choose_dt at the longest of dt,
+// dt/2, ... (down to kMinAutoDt_s) that gives any: the default dt where it fits, and
+// where it does not, the closest to it (a longer dt sees more drone motion, so each
+// pair says more). `make` throws std::invalid_argument when it finds none.
+template <typename MakePairs>
+std::vector<data::FrameIndexPair> PairsForOptions(const MakePairs& make, const FineTuneOptions& options,
+                                                  FineTuneItems* items) {
+  items->dt_s = options.dt_s;
+  if (!options.choose_dt) return make(options.dt_s);
+  std::string first_error;
+  for (double dt = options.dt_s; dt >= kMinAutoDt_s - 1e-9; dt /= 2) {
+    try {
+      std::vector<data::FrameIndexPair> pairs = make(dt);
+      if (dt != options.dt_s) {
+        items->notes.push_back("state-consistency dt " + PlainSeconds(dt) + " s: none at dt " +
+                               PlainSeconds(options.dt_s) + " s in this set (" + first_error + ")");
+      }
+      items->dt_s = dt;
+      return pairs;
+    } catch (const std::invalid_argument& e) {
+      if (first_error.empty()) first_error = e.what();
+    }
+  }
+  throw std::invalid_argument("no state-consistency pair at any dt from " + PlainSeconds(options.dt_s) +
+                              " s down to " + PlainSeconds(kMinAutoDt_s) + " s: " + first_error);
+}
+
+}  // namespace
+
 FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
                                  const FineTuneOptions& options) {
   CheckFineTuneOptions(options);
@@ -143,22 +219,39 @@ FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int
   }
   std::vector<int> still;
   if (spec.task_still_count > 0 || spec.sc_still_count > 0) {
-    still = data::SubjectStillFrames(flight, finetune_frames);
+    still = data::SubjectStillFrames(flight, finetune_frames, options.still);
   }
   if (spec.task_still_count > 0) {
-    const std::vector<int> subset = data::RandomSubset(
-        still, spec.task_still_count, data::SeededRandom::DeriveSeed(options.seed, 1),
-        "subject-still frames in the fine-tune set (for t(s" + std::to_string(spec.task_still_count) + "))");
-    items.task = data::PropagatedStillTargets(flight, subset);
+    const std::vector<int> subset =
+        StillSubset(still, spec.task_still_count, data::SeededRandom::DeriveSeed(options.seed, 1),
+                    "subject-still frames", "t(s" + std::to_string(spec.task_still_count) + ")", options, &items);
+    items.task = data::PropagatedStillTargets(flight, WholeRunsIf(options.task_whole_runs, flight, subset,
+                                                                  finetune_frames, options.still),
+                                              options.still);
   }
-  if (spec.state_consistency) {
-    std::vector<int> firsts(finetune_frames.begin(), finetune_frames.end());
-    if (spec.sc_still_count > 0) {
-      firsts = data::RandomSubset(
-          still, spec.sc_still_count, data::SeededRandom::DeriveSeed(options.seed, 2),
-          "subject-still frames in the fine-tune set (for sc(s" + std::to_string(spec.sc_still_count) + "))");
-    }
-    const std::vector<data::FrameIndexPair> pairs = data::PairsAtDelta(flight, firsts, finetune_frames, options.dt_s);
+  if (spec.state_consistency && spec.sc_still_count > 0) {
+    // sc(s128): pairs from 128 random still frames whose second frame lies in the same
+    // still run as the first, so that the subject is still over the whole pair as the
+    // loss assumes (a pair that only starts still ends, 2 s later, on a subject who may
+    // have walked or turned away). A first frame with no such partner gives no pair.
+    const std::vector<int> firsts =
+        StillSubset(still, spec.sc_still_count, data::SeededRandom::DeriveSeed(options.seed, 2),
+                    "subject-still frames", "sc(s" + std::to_string(spec.sc_still_count) + ")", options, &items);
+    const std::vector<data::FrameRun> runs = data::SubjectStillRuns(flight, options.still);
+    const auto make = [&](double dt) {
+      if (!options.still_pairs_within_runs) return data::PairsAtDelta(flight, firsts, finetune_frames, dt);
+      std::vector<data::FrameIndexPair> pairs = data::PairsWithinRuns(flight, firsts, finetune_frames, runs, dt);
+      if (pairs.empty()) {
+        throw std::invalid_argument("no pair of frames " + PlainSeconds(dt) + " s apart in one still run among " +
+                                    std::to_string(firsts.size()) + " still frames");
+      }
+      return pairs;
+    };
+    items.pairs = data::PosePairsFromFlight(flight, PairsForOptions(make, options, &items), spec.drone_motion,
+                                            spec.subject_motion);
+  } else if (spec.state_consistency) {
+    const auto make = [&](double dt) { return data::PairsAtDelta(flight, finetune_frames, finetune_frames, dt); };
+    const std::vector<data::FrameIndexPair> pairs = PairsForOptions(make, options, &items);
     items.pairs = data::PosePairsFromFlight(flight, pairs, spec.drone_motion, spec.subject_motion);
   }
   return items;
@@ -170,6 +263,8 @@ FineTuneReport FineTune(nn::Network& network, const data::Flight& flight, std::s
   FineTuneReport report;
   report.task_items = static_cast<int>(items.task.size());
   report.pairs = static_cast<int>(items.pairs.size());
+  report.dt_s = items.pairs.empty() ? 0.0 : items.dt_s;
+  report.notes = items.notes;
   network.ConfigureTraining({.mode = options.method,
                              .batch_norm = options.batch_norm,
                              .dropout = options.dropout,

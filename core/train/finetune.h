@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <span>
+#include <string>
 #include <vector>
 
 #include "core/data/augmentation.h"
@@ -33,6 +34,21 @@ struct FineTuneOptions {
   bool dropout = true;
   nn::BatchNormMode batch_norm = nn::BatchNormMode::kRunningStatistics;
   uint64_t seed = 0;        // subsets, shuffling, augmentation, dropout
+  // What the daemon and `nanotune finetune` set for a user's collection, where the
+  // paper's protocol (the default, false) refuses: a setup that asks for more
+  // subject-still frames than the set has uses the ones it has, and a dt that gives no
+  // pair is halved (down to kMinAutoDt_s) until one does; each said in
+  // FineTuneReport::notes.
+  bool fit_still_counts = false;
+  bool choose_dt = false;
+  // Which frames count as subject-still (t(s32), sc(s128)).
+  data::StillOptions still;
+  // sc(s128): both frames of a pair in one still run (true), or, as the paper's
+  // first reading, only the first (the second is then wherever dt lands).
+  bool still_pairs_within_runs = true;
+  // t(s32): the task loss on every fine-tune frame of the still runs that hold the 32
+  // drawn frames (their targets are as well known), not on the 32 alone.
+  bool task_whole_runs = false;
   int threads = 2;
   bool progress = true;
   std::string label = "finetune";  // progress-line prefix
@@ -41,10 +57,15 @@ struct FineTuneOptions {
   EpochCallback on_epoch;
 };
 
+// The shortest state-consistency dt that FineTuneOptions::choose_dt goes down to.
+inline constexpr double kMinAutoDt_s = 0.25;
+
 struct FineTuneReport {
   TrainResult training;
   int task_items = 0;  // frames with a task-loss target
   int pairs = 0;       // state-consistency pairs
+  double dt_s = 0.0;   // the dt the pairs were made at (0: no state consistency)
+  std::vector<std::string> notes;  // what was adapted to the data (FineTuneOptions::fit_still_counts, choose_dt)
 };
 
 // Throws std::invalid_argument naming the option when a number is not finite or out of
@@ -59,6 +80,8 @@ void CheckFineTuneOptions(const FineTuneOptions& options);
 struct FineTuneItems {
   std::vector<geometry::TaskTarget> task;   // TaskTarget::frame = flight index
   std::vector<geometry::PosePair> pairs;    // PosePair::i/j = flight indices
+  double dt_s = 0.0;                        // the pairs' dt
+  std::vector<std::string> notes;           // see FineTuneReport::notes
 };
 FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int> finetune_frames,
                                  const FineTuneOptions& options);

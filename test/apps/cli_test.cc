@@ -129,11 +129,18 @@ TEST_F(CliTest, EvaluateAndFinetuneOnASimulatedFlight) {
   EXPECT_NE(RunNanotune(base + " --labels ideal", P("stdout"), P("stderr")), 0);
   EXPECT_NE(Read(P("stderr")).find("duration <="), std::string::npos) << Read(P("stderr"));
   EXPECT_FALSE(fs::exists(P("out.onnx")));
-  // A small request works and writes the model.
-  ASSERT_EQ(RunNanotune(base + " --labels ideal --size 40 --duration 20 --rate 2 --gap 10", P("stdout"), P("stderr")), 0)
-      << Read(P("stderr"));
+  // A small request trains, but its 10 held-back frames are too little evidence for
+  // the check: refused (exit 3), saying what is missing, and nothing is written.
+  const std::string small = base + " --labels ideal --size 40 --duration 20 --rate 2 --gap 10";
+  EXPECT_EQ(RunNanotune(small, P("stdout"), P("stderr")), 3) << Read(P("stderr"));
+  EXPECT_NE(Read(P("stdout")).find("needs 32 labelled frames"), std::string::npos) << Read(P("stdout"));
+  EXPECT_NE(Read(P("stdout")).find("has 10 and"), std::string::npos) << Read(P("stdout"));
+  EXPECT_FALSE(fs::exists(P("out.onnx")));
+  // --no-check trains on all 40 and writes the model.
+  ASSERT_EQ(RunNanotune(small + " --no-check", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
   EXPECT_TRUE(fs::exists(P("out.onnx")));
   EXPECT_NE(Read(P("stdout")).find("after fine-tuning"), std::string::npos);
+  EXPECT_NE(Read(P("stdout")).find("40 task frames"), std::string::npos) << Read(P("stdout"));
   // An unknown label setup is named, with the valid ones.
   EXPECT_NE(RunNanotune(base + " --labels sc-magic --force", P("stdout"), P("stderr")), 0);
   EXPECT_NE(Read(P("stderr")).find("sc-magic"), std::string::npos) << Read(P("stderr"));
@@ -150,6 +157,28 @@ TEST_F(CliTest, CostTable2JsonHasEveryRow) {
       EXPECT_TRUE(row.contains(key)) << key;
     }
   }
+}
+
+TEST_F(CliTest, CheckShowsTheVerdictForTwoModelsOnAFlight) {
+  sim::FlightSpec spec;
+  spec.domain = sim::Domain::kField;
+  spec.subject = 3;
+  spec.duration_s = 40.0;
+  spec.rate_hz = 4.0;
+  spec.seed = 4;
+  data::WriteFlightLog(sim::SimulateFlight(spec), P("field.lcmlog"));
+  // A model against itself: no improvement, so not offered (exit 3), with the evidence.
+  const std::string args = "check --current '" + kSharedModel + "' --candidate '" + kSharedModel + "' --flight '" +
+                           P("field.lcmlog") + "'";
+  EXPECT_EQ(RunNanotune(args + " --json", P("check.json"), P("stderr")), 3) << Read(P("stderr"));
+  const auto check = nlohmann::json::parse(Read(P("check.json")));
+  EXPECT_FALSE(check["passed"].get<bool>());
+  EXPECT_EQ(check["evidence"], "labels");
+  EXPECT_EQ(check["labelled_frames"].get<int>(), 160);
+  EXPECT_EQ(check["effect"]["mean"]["drop"].get<double>(), 0.0);
+  for (const char* output : {"x", "y", "z", "phi"}) EXPECT_TRUE(check["effect"].contains(output)) << output;
+  EXPECT_EQ(RunNanotune(args + " --holdback 0.25", P("stdout"), P("stderr")), 3);
+  EXPECT_NE(Read(P("stdout")).find("40 labelled held-back frames"), std::string::npos) << Read(P("stdout"));
 }
 
 }  // namespace

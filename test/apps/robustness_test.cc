@@ -89,7 +89,8 @@ class RobustnessTest : public ::testing::Test {
   }
   std::string Finetune() const {
     return "finetune --model " + Q(kSharedModel) + " --flight " + Q(Flight()) +
-           " --method fc --epochs 1 --labels ideal --size 20 --duration 10 --rate 2 --gap 8 --threads 1";
+           " --method fc --epochs 1 --labels ideal --size 20 --duration 10 --rate 2 --gap 8 --threads 1"
+           " --no-check";  // 5 held-back frames would be too little evidence for the check
   }
 
   static fs::path* folder_;

@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -46,8 +47,17 @@ TEST(FineTuneItemsTest, EachLabelSetupBuildsTheItemsThePaperDefines) {
   options.labels = LabelSetup::kT32Sc128;
   FineTuneItems t32 = BuildFineTuneItems(flight, frames, options);
   EXPECT_EQ(t32.task.size(), 32u);
+  // 128 still first frames; a pair needs its second frame 2 s (8 frames) later in the
+  // same 5 s still run (20 frames), which 12 of every 20 still frames have.
   EXPECT_LE(t32.pairs.size(), 128u);
-  EXPECT_GT(t32.pairs.size(), 100u);  // a few still frames have no partner 2 s later
+  EXPECT_GT(t32.pairs.size(), 128u * 12 / 20 - 20);
+  EXPECT_LT(t32.pairs.size(), 128u * 12 / 20 + 20);
+  const std::vector<data::FrameRun> runs = data::SubjectStillRuns(flight);
+  for (const auto& p : t32.pairs) {
+    EXPECT_TRUE(std::any_of(runs.begin(), runs.end(), [&](const data::FrameRun& r) {
+      return p.i >= r.begin && p.j < r.end;
+    })) << "pair (" << p.i << ", " << p.j << ") leaves its still run";
+  }
   for (const auto& p : t32.pairs) {
     EXPECT_EQ(p.subject_motion_ij.x, 0.0);  // assumed still
     EXPECT_EQ(p.subject_motion_ij.phi, 0.0);

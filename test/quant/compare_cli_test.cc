@@ -78,7 +78,8 @@ TEST_F(QuantCliTest, CompareJsonHasFloatInt8AndDroneMembers) {
 
 TEST_F(QuantCliTest, FinetuneWritesAnIntegerModelThatEvaluateReads) {
   ASSERT_EQ(RunNanotune("finetune --precision int8 --model " + Model() + " --flight " + Path("flight.lcmlog") +
-                            " --out " + Path("tuned.ntq") + " --method bias --labels ideal" + Small(),
+                            " --out " + Path("tuned.ntq") + " --method bias --labels ideal" + Small() +
+                            " --no-check",  // a 16-frame set holds back too little for the check
                         Path("finetune.out"), Path("finetune.err")),
             0);
   EXPECT_NO_THROW(LoadIntModel(Path("tuned.ntq")));

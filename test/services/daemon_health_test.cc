@@ -1,19 +1,20 @@
 // The domain-shift alarm through the daemon: the shipped model (trained in `sim`)
 // keeps its predictions consistent with the odometry on a sim flight, not on a field
-// flight, which raises the alarm; a collection and fine-tune on that field flight,
-// swapped in, bring the residual on that flight, replayed, below the threshold.
+// flight, which raises the alarm; a collection and a checked fine-tune on that field
+// flight go live, and on another flight of the subject in the same room, which no
+// model trained on, the new model is not worse than the old one.
 // (Residuals of the shipped model on 40 s flights, seeds 21-25, measured while
 // choosing the threshold: sim 0.09-0.18, field 0.13-0.35. The flights below: sim
-// seed 21 0.156, field subject 1 seed 21 0.244 in the daemon's window, 0.189 replayed after
-// the fine-tune. On another
-// flight of the subject, seed 24, the fine-tune moved it only from 0.231 to 0.230:
-// the current model is closer to the field than the first one was.)
+// seed 21 0.156; field subject 1 seed 21, 120 s, 0.233 in the daemon's window.)
+#include <cstdio>
 #include <filesystem>
+#include <map>
 #include <thread>
 
 #include <gtest/gtest.h>
 
 #include "core/data/flight_log.h"
+#include "core/sim/random.h"
 #include "test/services/daemon_test_util.h"
 
 namespace nanotune::services {
@@ -22,13 +23,36 @@ namespace {
 using namespace services::testing;
 
 constexpr double kThreshold = 0.2;
+// The share of MAE by which an offered model may be worse on a held-out flight.
+constexpr double kWorseMaeShare = 0.02;
 
-TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
+// MAE (mean over x, y, z, phi) of the poses published from `first` on against the
+// labels of the flight they were computed from.
+double PosesMae(const std::vector<nanotune_msgs::pose_estimate_t>& poses, size_t first, const data::Flight& flight) {
+  std::map<int64_t, geometry::Pose4d> label_at;
+  for (const data::Sample& s : flight.samples) label_at[s.utime] = *s.label;
+  double sum = 0.0;
+  int n = 0;
+  for (size_t k = first; k < poses.size(); ++k) {
+    const auto it = label_at.find(poses[k].utime);
+    if (it == label_at.end()) continue;
+    const geometry::Pose4d p{poses[k].x, poses[k].y, poses[k].z, poses[k].phi};
+    sum += geometry::PoseDifference(p, it->second).cwiseAbs().mean();
+    ++n;
+  }
+  EXPECT_GT(n, 100);
+  return n > 0 ? sum / n : 0.0;
+}
+
+TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndACheckedFineTuneIsNoWorseElsewhere) {
   const int64_t t0 = 1'700'000'000'000'000;
   const data::Flight sim_flight = ShortFlight(sim::Domain::kSim, 40, 21, t0);
-  const data::Flight field = ShortFlight(sim::Domain::kField, 40, 21, t0 + 100'000'000, 1);
-  // The same flight again, later: what the drone sees after the fine-tune.
-  const data::Flight field_later = ShortFlight(sim::Domain::kField, 40, 21, t0 + 200'000'000, 1);
+  // The room of the seed-21 flight (its residual was measured when the threshold was chosen).
+  const uint64_t kRoom = sim::DeriveSeed(21, "room");
+  const data::Flight field = ShortFlight(sim::Domain::kField, 120, 21, t0 + 100'000'000, 1, kRoom);
+  // Another flight of the subject in the same room, later: what the drone sees after
+  // the fine-tune, none of it trained on.
+  const data::Flight field_later = ShortFlight(sim::Domain::kField, 60, 22, t0 + 300'000'000, 1, kRoom);
 
   DaemonOptions options = InsecureOptions(FreshDir("health") + "/state");
   options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = kThreshold};
@@ -47,11 +71,12 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
 
   // Collect the field flight while it plays (every frame but the last, which the
   // assembler completes only when a later frame arrives).
-  auto collect = MakeCommand("collect", nlohmann::json({{"duration_s", 100}, {"rate_hz", 0},
+  auto collect = MakeCommand("collect", nlohmann::json({{"duration_s", 200}, {"rate_hz", 0},
                                                         {"size", field.samples.size() - 1}}).dump());
   lcm.publish("NANOTUNE_COMMAND", &collect);
   Replay(lcm, listener, field);
   health = daemon.health();
+  std::printf("health residual on the field flight: %.3f\n", health.residual);
   EXPECT_GT(health.residual, kThreshold);
   EXPECT_TRUE(health.alarm);
   const auto collected = listener.WaitAnswer(collect.nonce);
@@ -69,20 +94,24 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
     ASSERT_TRUE(read.flight.samples[k].label);
   }
 
-  auto finetune = MakeCommand("finetune", R"({"labels": "t32+sc", "epochs": 3, "dt": 1.0, "swap": true})");
+  // Ideal labels (the collection has motion capture): 40 s of self-supervision gain
+  // nothing the check can see (it refused t32+sc here: MAE 0.397 against 0.392), and
+  // what this test is about is the alarm, not the labels.
+  auto finetune = MakeCommand("finetune", R"({"labels": "ideal", "swap": true})");
   lcm.publish("NANOTUNE_COMMAND", &finetune);
   const auto tuned = listener.WaitAnswer(finetune.nonce, 600);
   ASSERT_TRUE(tuned);
+  std::printf("finetune: %s\n", tuned->answer_message.c_str());
   ASSERT_EQ(tuned->answer_state, "done") << tuned->answer_message;
   const std::string new_id = daemon.live_model_id();
   EXPECT_NE(new_id, base_id);
 
+  const size_t before_tuned = listener.poses().size();
   Replay(lcm, listener, field_later);
-  health = daemon.health();
-  EXPECT_GE(health.pairs, 10);
-  EXPECT_LT(health.residual, kThreshold);
-  EXPECT_FALSE(health.alarm);
+  const HealthReading tuned_health = daemon.health();
+  EXPECT_GE(tuned_health.pairs, 10);
   EXPECT_EQ(listener.poses().back().model_id, new_id);
+  const double tuned_mae = PosesMae(listener.poses(), before_tuned, field_later);
 
   auto rollback = MakeCommand("rollback", "{}");
   lcm.publish("NANOTUNE_COMMAND", &rollback);
@@ -90,6 +119,22 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndAFineTuneOnItBringsItDown) {
   ASSERT_TRUE(rolled);
   EXPECT_EQ(rolled->answer_state, "done");
   EXPECT_EQ(daemon.live_model_id(), base_id);
+  // The same held-out flight again (later clock) under the base model.
+  data::Flight field_again = field_later;
+  for (data::Sample& s : field_again.samples) s.utime += 200'000'000;
+  const size_t before_base = listener.poses().size();
+  Replay(lcm, listener, field_again);
+  const HealthReading base_health = daemon.health();
+  const double base_mae = PosesMae(listener.poses(), before_base, field_again);
+  std::printf("held-out flight: MAE %.3f fine-tuned, %.3f base; health residual %.3f fine-tuned, %.3f base\n",
+              tuned_mae, base_mae, tuned_health.residual, base_health.residual);
+  // What the check offered is not worse on a flight it never saw (the issue's bound:
+  // +2% MAE). Measured: 0.355 against 0.361. With a 40 s collection instead, the
+  // check passed a candidate (held-back MAE 0.392 -> 0.218) that was worse on this
+  // flight (0.408 against 0.295): the held-back quarter sits right after the frames
+  // trained on. The health residual, which assumes a still subject, says little of
+  // either: 0.348 fine-tuned against 0.280 base here.
+  EXPECT_LE(tuned_mae, base_mae * (1.0 + kWorseMaeShare));
   daemon.Stop();
 }
 

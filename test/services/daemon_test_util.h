@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,8 +31,9 @@ inline std::string FreshDir(const std::string& name) {
 }
 
 inline data::Flight ShortFlight(sim::Domain domain, double seconds, uint64_t seed, int64_t start_utime,
-                                int subject = 0) {
+                                int subject = 0, std::optional<uint64_t> room_seed = std::nullopt) {
   sim::FlightSpec spec;
+  spec.room_seed = room_seed;
   spec.domain = domain;
   spec.duration_s = seconds;
   spec.rate_hz = 4.0;
