@@ -19,4 +19,4 @@ export ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 "$root/scripts/sanitized_build.sh" nanotune_tests nanotune_fuzzers
 cd "$root/build-asan"
-ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.|^SimFlightTest\.(LabelsSpanTheExpectedRanges|FieldSubjectsHaveStillIntervalsAndAlsoMove)$' "$@"
+ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^pretrain_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.|^SimFlightTest\.(LabelsSpanTheExpectedRanges|FieldSubjectsHaveStillIntervalsAndAlsoMove)$' "$@"

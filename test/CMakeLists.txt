@@ -55,6 +55,21 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
 
+# The 60 s soak of the daemon on a hostile bus (`bench daemon --soak`): with another
+# test on the two cores it drops frames, so it runs alone, and once (it has no CPU-level
+# code of its own).
+if(TARGET test_services)
+  add_executable(test_services_soak services/daemon_soak.cc)
+  target_link_libraries(test_services_soak PRIVATE nanotune::services nanotune::sim nanotune_test_common nanotune_flags
+    GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
+  target_compile_definitions(test_services_soak PRIVATE
+    NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}" NANOTUNE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
+  add_dependencies(test_services_soak nanotune)
+  add_test(NAME daemon_soak COMMAND test_services_soak)
+  set_tests_properties(daemon_soak PROPERTIES RUN_SERIAL TRUE TIMEOUT 600)
+endif()
+
 # Every suite and what they run, in one target (scripts/sanitize.sh builds just this).
 set(NANOTUNE_TEST_SUITES)
 foreach(dir ${NANOTUNE_TEST_DIRS})
@@ -63,6 +78,9 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
     list(APPEND NANOTUNE_TEST_SUITES test_${module})
   endif()
 endforeach()
+if(TARGET test_services_soak)
+  list(APPEND NANOTUNE_TEST_SUITES test_services_soak)
+endif()
 add_custom_target(nanotune_tests DEPENDS ${NANOTUNE_TEST_SUITES} nanotune)
 
 # Suites that run the binary build it first, always (a stale binary is never tested).
@@ -100,9 +118,11 @@ if(NANOTUNE_BUILD_FUZZERS)
   add_subdirectory(fuzz)
 endif()
 
-# The whole GoogleTest suite once more per lower CPU level (NANOTUNE_ISA set; the
-# executable the apps and services suites run inherits it), and the float kernel
-# units' symbol check (cmake/NanotuneIsa.cmake).
-nanotune_isa_tests(nanotune_nn ${NANOTUNE_TEST_SUITES})
+# The suites of the modules with CPU-level code (the float kernels, the integer
+# kernels, and the trainer that runs them) once more per lower CPU level (NANOTUNE_ISA
+# set), and the float kernel units' symbol check (cmake/NanotuneIsa.cmake). The other
+# suites reach those kernels only through these modules, so their reruns tested
+# nothing new.
+nanotune_isa_tests(nanotune_nn test_core_nn test_core_train test_quant)
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)
