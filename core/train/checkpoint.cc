@@ -106,13 +106,13 @@ TrainingCheckpoint DecodeCheckpoint(std::string_view bytes, const nn::Model& lik
     if (moment) t = nn::Tensor(s);
     const size_t size = static_cast<size_t>(s.count()) * sizeof(float);
     if (bytes.size() - at < size) Corrupt(path, "truncated at '" + name + "'");
-    std::memcpy(t.data(), bytes.data() + at, size);
+    if (size > 0) std::memcpy(t.data(), bytes.data() + at, size);  // an empty tensor has no data pointer
     at += size;
   });
   if (index != manifest.size()) Corrupt(path, "the tensors do not match the model's");
   const size_t order_bytes = checkpoint.next_order.size() * sizeof(int64_t);
   if (bytes.size() - at != order_bytes) Corrupt(path, "the data order is truncated or followed by other bytes");
-  std::memcpy(checkpoint.next_order.data(), bytes.data() + at, order_bytes);
+  if (order_bytes > 0) std::memcpy(checkpoint.next_order.data(), bytes.data() + at, order_bytes);
   return checkpoint;
 }
 
