@@ -240,35 +240,34 @@ std::vector<PresetFile> PretrainPreset(uint64_t seed, int segments) {
           SimSegments("sim_val.lcmlog", seed, "pretrain_val", 10, 5.0)};
 }
 
+namespace {
+
+// The preset's three 400 s flights of `domain`, one per field subject, in one room:
+// TAG_subjectN.lcmlog, seeds derived from `seed` with the tags TAG and TAG_room.
+void AppendSubjectFlights(Domain domain, const std::string& tag, uint64_t seed, std::vector<PresetFile>* files) {
+  const uint64_t room = DeriveSeed(seed, tag + "_room");
+  for (int subject = 1; subject <= 3; ++subject) {
+    FlightSpec spec;
+    spec.domain = domain;
+    spec.subject = subject;
+    spec.duration_s = 400.0;
+    spec.rate_hz = 4.0;
+    spec.seed = DeriveSeed(seed, tag, subject);
+    spec.room_seed = room;
+    spec.name = tag + "_subject" + std::to_string(subject);
+    files->push_back({spec.name + ".lcmlog", {spec}});
+  }
+}
+
+}  // namespace
+
 std::vector<PresetFile> PaperPreset(uint64_t seed) {
   std::vector<PresetFile> files;
   files.push_back(SimSegments("sim_train.lcmlog", seed, "sim_train", 50, 10.0));
   files.push_back(SimSegments("sim_val.lcmlog", seed, "sim_val", 5, 10.0));
-  const uint64_t field_room = DeriveSeed(seed, "field_room");
-  for (int subject = 1; subject <= 3; ++subject) {
-    FlightSpec spec;
-    spec.domain = Domain::kField;
-    spec.subject = subject;
-    spec.duration_s = 400.0;
-    spec.rate_hz = 4.0;
-    spec.seed = DeriveSeed(seed, "field", subject);
-    spec.room_seed = field_room;
-    spec.name = "field_subject" + std::to_string(subject);
-    files.push_back({"field_subject" + std::to_string(subject) + ".lcmlog", {spec}});
-  }
-  // Seeds of their own: the field files above keep their bits.
-  const uint64_t sim2real_room = DeriveSeed(seed, "sim2real_room");
-  for (int subject = 1; subject <= 3; ++subject) {
-    FlightSpec spec;
-    spec.domain = Domain::kSim2Real;
-    spec.subject = subject;
-    spec.duration_s = 400.0;
-    spec.rate_hz = 4.0;
-    spec.seed = DeriveSeed(seed, "sim2real", subject);
-    spec.room_seed = sim2real_room;
-    spec.name = "sim2real_subject" + std::to_string(subject);
-    files.push_back({"sim2real_subject" + std::to_string(subject) + ".lcmlog", {spec}});
-  }
+  AppendSubjectFlights(Domain::kField, "field", seed, &files);
+  // Seeds of their own ("sim2real", "sim2real_room"): the field files keep their bits.
+  AppendSubjectFlights(Domain::kSim2Real, "sim2real", seed, &files);
   return files;
 }
 
