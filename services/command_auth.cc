@@ -33,16 +33,6 @@ int64_t SaturatedDifference(int64_t a, int64_t b) {
   return difference;
 }
 
-std::string Hex(const uint8_t* bytes, size_t size) {
-  static const char* digits = "0123456789abcdef";
-  std::string out(2 * size, '0');
-  for (size_t k = 0; k < size; ++k) {
-    out[2 * k] = digits[bytes[k] >> 4];
-    out[2 * k + 1] = digits[bytes[k] & 15];
-  }
-  return out;
-}
-
 // The encoding a tag covers: the message with an empty tag.
 template <typename Message>
 std::vector<uint8_t> UnsignedEncoding(const Message& message) {
@@ -109,6 +99,16 @@ std::vector<uint8_t> HmacSha256(const std::string& key, const std::vector<uint8_
   }
   tag.resize(length);
   return tag;
+}
+
+std::string Hex(const uint8_t* bytes, size_t size) {
+  static const char* digits = "0123456789abcdef";
+  std::string out(2 * size, '0');
+  for (size_t k = 0; k < size; ++k) {
+    out[2 * k] = digits[bytes[k] >> 4];
+    out[2 * k + 1] = digits[bytes[k] & 15];
+  }
+  return out;
 }
 
 std::string Sha256Hex(const void* bytes, size_t size) {

@@ -40,6 +40,9 @@ std::string LoadCommandKey(const std::string& path);
 
 // HMAC-SHA256 of `bytes` under `key` (32 bytes).
 std::vector<uint8_t> HmacSha256(const std::string& key, const std::vector<uint8_t>& bytes);
+// `size` bytes as 2 * size lower-case hex digits.
+std::string Hex(const uint8_t* bytes, size_t size);
+inline std::string Hex(const std::vector<uint8_t>& bytes) { return Hex(bytes.data(), bytes.size()); }
 // SHA-256 of `bytes` as 64 lower-case hex digits.
 std::string Sha256Hex(const void* bytes, size_t size);
 

@@ -13,16 +13,6 @@
 namespace nanotune::services {
 namespace {
 
-std::string Hex(const std::vector<uint8_t>& bytes) {
-  std::string out;
-  char buf[3];
-  for (uint8_t b : bytes) {
-    std::snprintf(buf, sizeof buf, "%02x", b);
-    out += buf;
-  }
-  return out;
-}
-
 TEST(CommandAuth, HmacMatchesRfc4231TestCase2) {
   const std::string data = "what do ya want for nothing?";
   EXPECT_EQ(Hex(HmacSha256("Jefe", std::vector<uint8_t>(data.begin(), data.end()))),

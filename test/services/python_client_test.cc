@@ -72,16 +72,6 @@ TEST(PythonClient, WithoutAKeyItSendsAnUnsignedCommandThatASecureDaemonRefuses) 
   EXPECT_EQ(CommandVerifier({}).Verify(command, command.utime), std::nullopt);  // --insecure-commands
 }
 
-std::string Hex(const std::vector<uint8_t>& bytes) {
-  std::string out;
-  char buffer[3];
-  for (uint8_t b : bytes) {
-    std::snprintf(buffer, sizeof buffer, "%02x", b);
-    out += buffer;
-  }
-  return out;
-}
-
 // What the script's verified_answer() makes of an encoded answer: its state, or "None".
 std::string PythonVerdict(const nanotune_msgs::daemon_answer_t& answer, const std::string& nonce,
                           const std::string& key) {
