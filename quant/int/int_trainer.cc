@@ -44,6 +44,49 @@ void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t*
   RequantizeLinear(s, acc, in_exp, y32);
 }
 
+// D of `count` samples side by side per channel ([out_c][count x pixels]) in `rows`, so
+// that the weight and input gradients see rows long enough to vectorise; one sample's
+// D, already [out_c][pixels], as it is.
+const int16_t* GroupErrorRows(const Stage& st, const int16_t* d, int count, int16_t* rows) {
+  if (count == 1) return d;
+  const int pixels = st.out_pixels();
+  const int64_t out_count = st.out_count(), length = int64_t{count} * pixels;
+  for (int c = 0; c < st.out_c; ++c) {
+    for (int j = 0; j < count; ++j) {
+      const int16_t* from = d + j * out_count + int64_t{c} * pixels;
+      std::copy(from, from + pixels, rows + c * length + int64_t{j} * pixels);
+    }
+  }
+  return rows;
+}
+
+// The weight gradient's other factor for `count` samples from x: [taps][count x pixels]
+// in `rows` (a conv's Im2Col through `col`, a linear stage's inputs, one "pixel" per
+// sample); one sample's Im2Col in `col` (or a linear stage's input as it is).
+const uint8_t* GroupInputRows(const Stage& st, const uint8_t* x, int count, uint8_t* col, uint8_t* rows) {
+  const bool conv = st.kind == StageKind::kConv;
+  const int64_t in_count = st.in_count();
+  if (count == 1) {
+    if (!conv) return x;
+    Im2Col(st, x, col);
+    return col;
+  }
+  const int pixels = st.out_pixels(), taps = st.taps();
+  const int64_t length = int64_t{count} * pixels;
+  for (int j = 0; j < count; ++j) {
+    const uint8_t* xj = x + j * in_count;
+    if (conv) {
+      Im2Col(st, xj, col);
+      for (int t = 0; t < taps; ++t) {
+        std::copy_n(col + int64_t{t} * pixels, pixels, rows + t * length + int64_t{j} * pixels);
+      }
+    } else {
+      for (int t = 0; t < taps; ++t) rows[t * length + j] = xj[t];
+    }
+  }
+  return rows;
+}
+
 }  // namespace
 
 std::vector<int32_t> PredictQ16(const IntModel& model, std::span<const uint8_t> images, int n, int threads) {
@@ -223,30 +266,40 @@ std::span<const int32_t> IntTrainer::Forward(std::span<const uint8_t> images, in
   return predictions_;
 }
 
-// error: dL/d(stage output) per sample at *error_exp (int64, n x out_count); on
-// return the error at the stage's input (if plan_[s].input_grad).
-void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int64_t>* error, int* error_exp) {
+// The error at one parameter stage's output as the stage's gradients read it: its
+// layout (at a tiling max pool's resolution when the pool behind the stage hands its
+// error on, BackwardParameterStage), E = Norm16 of it and the per-channel sums of E.
+struct IntTrainer::StageError {
+  int pool = -1;                 // the max pool whose error this is, or -1: the stage's own
+  int row_pixels = 0;            // one row: a channel of one sample
+  int64_t row_count = 0;         // per sample: out_c rows
+  int64_t rows = 0;              // n x out_c; row r is sample r / out_c, channel r % out_c
+  const uint8_t* relu = nullptr; // the uint8 outputs at the error's resolution (nullptr: linear)
+  int in_exp = 0;                // exponent of the stage's input
+  const int16_t* e16 = nullptr;  // E, n x row_count
+  int e_exp = 0;                 // exponent of E
+  std::vector<ErrorRowSums> channel_sums;  // per channel, over the batch
+};
+
+// E = Norm16(the error, zero where a conv's ReLU output is 0): the largest |value| over
+// rows (a channel of a sample each) in parallel, then per channel, one thread's each, E
+// and the sums the batch-norm gradients need, in one pass. Integer sums are exact, so
+// the bits do not depend on the thread count.
+IntTrainer::StageError IntTrainer::RoundStageError(int s, int n, int pool, const std::vector<int64_t>& error,
+                                                   int error_exp) {
   const Stage& st = model_->stages[s];
-  const StagePlan& plan = plan_[s];
-  const int pixels = st.out_pixels();
-  // With a tiling max pool behind the stage, the error is the pool's (one value per
-  // window, at its argmax, 0 elsewhere), so everything up to D is formed at the pool's
-  // resolution and D is spread to the windows at the end: the same values without the
-  // stage-sized int64 error. The pool's output is the stage's output at each argmax.
   const bool pooled = pool >= 0;
-  const int row_pixels = pooled ? model_->stages[pool].out_pixels() : pixels;
-  const int64_t row_count = int64_t{st.out_c} * row_pixels;  // per sample
-  const int64_t out_count = st.out_count(), in_count = st.in_count();
-  const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
+  StageError e;
+  e.pool = pool;
+  e.row_pixels = pooled ? model_->stages[pool].out_pixels() : st.out_pixels();
+  e.row_count = int64_t{st.out_c} * e.row_pixels;
+  e.rows = int64_t{n} * st.out_c;
+  e.relu = st.kind != StageKind::kConv ? nullptr : (pooled ? outputs_[pool] : outputs_[s]).data();
+  e.in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
   const int threads = config_.threads;
-  // E = Norm16(the error, zero where a conv's ReLU output is 0): the largest |value|
-  // over rows (a channel of a sample each) in parallel, then per channel, one thread's
-  // each, E and the sums the batch-norm gradients need, in one pass. Integer sums are
-  // exact, so the bits do not depend on the thread count.
-  const int64_t count = n * row_count;
-  const int64_t* error_in = error->data();
-  const uint8_t* relu = st.kind != StageKind::kConv ? nullptr : (pooled ? outputs_[pool] : outputs_[s]).data();
-  const int64_t rows = int64_t{n} * st.out_c;  // row r: sample r / out_c, channel r % out_c
+  const int64_t row_pixels = e.row_pixels, row_count = e.row_count, rows = e.rows;
+  const int64_t* error_in = error.data();
+  const uint8_t* relu = e.relu;
   // The error's masked norm: formed by the stage behind as it wrote the error when it
   // could (the error of this stage's output, or of the pool behind it: same mask).
   const int error_of = pooled ? pool : s;
@@ -262,9 +315,9 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
   }
   input_error_max_of_ = -1;
   const int e_shift = ShiftToFit(error_max, 15);
-  e16_.resize(count);
+  e16_.resize(n * row_count);
   int16_t* e16 = e16_.data();
-  std::vector<ErrorRowSums> channel_sums(st.out_c);
+  e.channel_sums.resize(st.out_c);
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int c = 0; c < st.out_c; ++c) {
     ErrorRowSums total;
@@ -276,75 +329,106 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
       total.ey += row.ey;
       total.max_abs = std::max(total.max_abs, row.max_abs);
     }
-    channel_sums[c] = total;
+    e.channel_sums[c] = total;
   }
-  const int e_exp = *error_exp + e_shift;
+  e.e16 = e16;
+  e.e_exp = error_exp + e_shift;
+  return e;
+}
+
+// The offset and multiplier gradients of stage s, where they train, from E.
+void IntTrainer::BatchNormGradients(int s, int n, const StageError& e) {
+  const Stage& st = model_->stages[s];
   for (TrainedTensor& t : trained_) {
     if (t.stage != s) continue;
     if (t.role == TensorRole::kOffset) {
       t.gradient.assign(st.out_c, 0);
-      for (int c = 0; c < st.out_c; ++c) t.gradient[c] = channel_sums[c].e;
-      t.gradient_exp = e_exp + st.offset_exp;
+      for (int c = 0; c < st.out_c; ++c) t.gradient[c] = e.channel_sums[c].e;
+      t.gradient_exp = e.e_exp + st.offset_exp;
     } else if (t.role == TensorRole::kMultiplier) {
-      // dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md). When e_y >= e_b
-      // the shift is exact, so the sum is 2^(e_y - e_b) sum E y - b_c sum E: two int64
-      // sums (|E y| < 2^23) in place of an int128 product per element, the same value.
-      std::vector<int128> sums(st.out_c, 0);
-      const uint8_t* outputs = relu;
-      const int y_shift = st.out_exp - st.offset_exp;
-#pragma omp parallel for num_threads(threads) schedule(static)
-      for (int c = 0; c < st.out_c; ++c) {
-        if (y_shift >= 0) {
-          sums[c] = (int128{channel_sums[c].ey} << y_shift) - int128{st.offset[c]} * channel_sums[c].e;
-          continue;
-        }
-        int128 sum = 0;
-        for (int i = 0; i < n; ++i) {
-          const int64_t base = i * row_count + int64_t{c} * row_pixels;
-          for (int p = 0; p < row_pixels; ++p) {
-            const int64_t a = RoundShift<int64_t>(outputs[base + p], -y_shift) - st.offset[c];
-            sum += int128{e16[base + p]} * a;
-          }
-        }
-        sums[c] = sum;
-      }
-      int bits = 0;
-      for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
-      const int shift = std::max(0, bits - 40);
-      t.gradient.assign(st.out_c, 0);
-      for (int c = 0; c < st.out_c; ++c) {
-        const int128 numerator = RoundShift<int128>(sums[c], shift) << 20;
-        t.gradient[c] = st.multiplier[c] == 0 ? 0 : static_cast<int64_t>(DivRound(numerator, st.multiplier[c]));
-      }
-      t.gradient_exp = e_exp + st.offset_exp + shift - 20;
+      MultiplierGradient(s, n, e, &t);
     }
   }
-  const bool need_d = plan.weight || plan.input_grad;
-  if (!need_d) return;
-  // D = Norm16(E * m_c): dL/dacc. Formed per channel without the int64 product tensor:
-  // the largest |E m_c| is the largest over channels of |m_c| times the channel's
-  // largest |E|, so the shift is Norm16's own.
+}
+
+// dL/dm_c = sum E (y 2^(e_y - e_b) - b_c) / m_c (docs/quant.md). When e_y >= e_b the
+// shift is exact, so the sum is 2^(e_y - e_b) sum E y - b_c sum E: two int64 sums
+// (|E y| < 2^23) in place of an int128 product per element, the same value.
+void IntTrainer::MultiplierGradient(int s, int n, const StageError& e, TrainedTensor* t) {
+  const Stage& st = model_->stages[s];
+  std::vector<int128> sums(st.out_c, 0);
+  const uint8_t* outputs = e.relu;
+  const int y_shift = st.out_exp - st.offset_exp;
+#pragma omp parallel for num_threads(config_.threads) schedule(static)
+  for (int c = 0; c < st.out_c; ++c) {
+    if (y_shift >= 0) {
+      sums[c] = (int128{e.channel_sums[c].ey} << y_shift) - int128{st.offset[c]} * e.channel_sums[c].e;
+      continue;
+    }
+    int128 sum = 0;
+    for (int i = 0; i < n; ++i) {
+      const int64_t base = i * e.row_count + int64_t{c} * e.row_pixels;
+      for (int p = 0; p < e.row_pixels; ++p) {
+        const int64_t a = RoundShift<int64_t>(outputs[base + p], -y_shift) - st.offset[c];
+        sum += int128{e.e16[base + p]} * a;
+      }
+    }
+    sums[c] = sum;
+  }
+  int bits = 0;
+  for (int128 v : sums) bits = std::max(bits, BitLength(static_cast<uint128>(v < 0 ? -v : v)));
+  const int shift = std::max(0, bits - 40);
+  t->gradient.assign(st.out_c, 0);
+  for (int c = 0; c < st.out_c; ++c) {
+    const int128 numerator = RoundShift<int128>(sums[c], shift) << 20;
+    t->gradient[c] = st.multiplier[c] == 0 ? 0 : static_cast<int64_t>(DivRound(numerator, st.multiplier[c]));
+  }
+  t->gradient_exp = e.e_exp + st.offset_exp + shift - 20;
+}
+
+// D = Norm16(E m_c), dL/dacc at the stage's own resolution (spread to the pool's
+// windows when E is the pool's); returns D and sets *d_exp to its exponent.
+const int16_t* IntTrainer::AccumulatorError(int s, int n, const StageError& e, int* d_exp) {
+  const Stage& st = model_->stages[s];
+  const int threads = config_.threads;
+  // Formed per channel without the int64 product tensor: the largest |E m_c| is the
+  // largest over channels of |m_c| times the channel's largest |E|, so the shift is
+  // Norm16's own.
   uint64_t max_abs = 0;
-  for (int c = 0; c < st.out_c; ++c) max_abs = std::max(max_abs, channel_sums[c].max_abs * AbsU(st.multiplier[c]));
+  for (int c = 0; c < st.out_c; ++c) max_abs = std::max(max_abs, e.channel_sums[c].max_abs * AbsU(st.multiplier[c]));
   const int d_shift = ShiftToFit(max_abs, 15);
-  d16_.resize(count);
+  d16_.resize(n * e.row_count);
   int16_t* d16 = d16_.data();
 #pragma omp parallel for num_threads(threads) schedule(static)
-  for (int64_t r = 0; r < rows; ++r) {
-    const int64_t base = r * row_pixels;
-    ScaleErrorRow(e16 + base, st.multiplier[r % st.out_c], d_shift, row_pixels, d16 + base);
+  for (int64_t r = 0; r < e.rows; ++r) {
+    const int64_t base = r * e.row_pixels;
+    ScaleErrorRow(e.e16 + base, st.multiplier[r % st.out_c], d_shift, e.row_pixels, d16 + base);
   }
-  if (pooled) {  // D to the stage's resolution: each window's value at its argmax
-    const Stage& pool_stage = model_->stages[pool];
+  if (e.pool >= 0) {  // D to the stage's resolution: each window's value at its argmax
+    const Stage& pool_stage = model_->stages[e.pool];
+    const int64_t out_count = st.out_count();
     unpooled16_.resize(n * out_count);
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (int i = 0; i < n; ++i) {
-      MaxPoolUnpool(pool_stage, d16 + i * row_count, argmax_[pool].data() + i * row_count,
+      MaxPoolUnpool(pool_stage, d16 + i * e.row_count, argmax_[e.pool].data() + i * e.row_count,
                     unpooled16_.data() + i * out_count);
     }
     d16 = unpooled16_.data();
   }
-  const int d_exp = e_exp + in_exp - st.scale_shift + d_shift;
+  *d_exp = e.e_exp + e.in_exp - st.scale_shift + d_shift;
+  return d16;
+}
+
+// dL/dW = sum D x and dL/dx = W^T D of stage s from D at exponent d_exp; the input
+// gradient replaces *error (exponent *error_exp) when the error goes on.
+void IntTrainer::WeightAndInputGradients(int s, int n, const int16_t* d16, int d_exp, std::vector<int64_t>* error,
+                                         int* error_exp) {
+  const Stage& st = model_->stages[s];
+  const StagePlan& plan = plan_[s];
+  const int threads = config_.threads;
+  const int pixels = st.out_pixels();
+  const int64_t out_count = st.out_count(), in_count = st.in_count();
+  const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
   const uint8_t* x = StageInput(s);
   // Samples go in groups whose rows (pixels x samples) are at least kGroupRow long, so
   // that stages with small outputs (3x5 pixels at the end of Frontnet) still vectorise;
@@ -377,37 +461,11 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
 #pragma omp for schedule(static)
     for (int k = 0; k < groups; ++k) {
       const int first = k * group, count = std::min(group, n - first);
-      const int64_t length = int64_t{count} * pixels;
-      const int16_t* d = d16 + first * out_count;  // one sample: already [out_c][pixels]
-      if (count > 1) {
-        for (int c = 0; c < st.out_c; ++c) {
-          for (int j = 0; j < count; ++j) {
-            const int16_t* from = d + j * out_count + int64_t{c} * pixels;
-            std::copy(from, from + pixels, d_rows.get() + c * length + int64_t{j} * pixels);
-          }
-        }
-        d = d_rows.get();
-      }
+      const int16_t* d = GroupErrorRows(st, d16 + first * out_count, count, d_rows.get());
       if (plan.weight) {
-        const uint8_t* rows = nullptr;
-        if (count == 1) {
-          if (st.kind == StageKind::kConv) Im2Col(st, x + first * in_count, col.get());
-          rows = st.kind == StageKind::kConv ? col.get() : x + first * in_count;
-        } else {
-          for (int j = 0; j < count; ++j) {
-            const uint8_t* xj = x + (first + j) * in_count;
-            if (st.kind == StageKind::kConv) {
-              Im2Col(st, xj, col.get());
-              for (int t = 0; t < taps; ++t) {
-                std::copy_n(col.get() + int64_t{t} * pixels, pixels, col_rows.get() + t * length + int64_t{j} * pixels);
-              }
-            } else {  // a linear stage's taps are its inputs, one "pixel" per sample
-              for (int t = 0; t < taps; ++t) col_rows[t * length + j] = xj[t];
-            }
-          }
-          rows = col_rows.get();
-        }
-        AccumulateWeightGradientRows(d, rows, st.out_c, taps, length, partial[omp_get_thread_num()].data());
+        const uint8_t* rows = GroupInputRows(st, x + first * in_count, count, col.get(), col_rows.get());
+        AccumulateWeightGradientRows(d, rows, st.out_c, taps, int64_t{count} * pixels,
+                                     partial[omp_get_thread_num()].data());
       }
       if (plan.input_grad) {
         InputGradientGroup(st, d, count, dcol.get(), input_error + first * in_count,
@@ -433,6 +491,22 @@ void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int6
       input_error_max_of_ = s - 1;
     }
   }
+}
+
+// error: dL/d(stage output) per sample at *error_exp (int64, n x out_count); on
+// return the error at the stage's input (if plan_[s].input_grad). With a tiling max
+// pool behind the stage, the error is the pool's (one value per window, at its argmax,
+// 0 elsewhere), so everything up to D is formed at the pool's resolution and D is
+// spread to the windows at the end: the same values without the stage-sized int64
+// error. The pool's output is the stage's output at each argmax.
+void IntTrainer::BackwardParameterStage(int s, int n, int pool, std::vector<int64_t>* error, int* error_exp) {
+  const StageError e = RoundStageError(s, n, pool, *error, *error_exp);
+  BatchNormGradients(s, n, e);
+  const StagePlan& plan = plan_[s];
+  if (!plan.weight && !plan.input_grad) return;
+  int d_exp = 0;
+  const int16_t* d16 = AccumulatorError(s, n, e, &d_exp);
+  WeightAndInputGradients(s, n, d16, d_exp, error, error_exp);
 }
 
 void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {

@@ -69,8 +69,16 @@ class IntTrainer {
   void PrepareStage(int s, int n, bool training);
   void ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, int32_t* acc);
   // `error` is dL/d(stage output), or with `pool` >= 0 the error of that tiling max
-  // pool behind the stage; on return, the error at the stage's input.
+  // pool behind the stage; on return, the error at the stage's input. It runs the steps
+  // below in order (docs/quant.md, "Backward"):
   void BackwardParameterStage(int s, int n, int pool, std::vector<int64_t>* error, int* error_exp);
+  struct StageError;  // E = Norm16(error) and its per-channel sums (int_trainer.cc)
+  StageError RoundStageError(int s, int n, int pool, const std::vector<int64_t>& error, int error_exp);
+  void BatchNormGradients(int s, int n, const StageError& e);  // offsets' and multipliers'
+  void MultiplierGradient(int s, int n, const StageError& e, TrainedTensor* t);
+  const int16_t* AccumulatorError(int s, int n, const StageError& e, int* d_exp);  // D, dL/dacc
+  void WeightAndInputGradients(int s, int n, const int16_t* d16, int d_exp, std::vector<int64_t>* error,
+                               int* error_exp);
   const uint8_t* StageInput(int s) const;
 
   IntModel* model_;
