@@ -23,8 +23,9 @@ struct QuantizeOptions {
   // and hurts training: the saturated activations pass no gradient. Measured on the
   // shipped sim model and the real Frontnet (mean |int8 - fp32| on a field and a sim
   // flight; the worst cosine of an integer gradient against the float one,
-  // test/quant/gradient_test.cc): 0.6 gives 0.011-0.015 and 0.91; 0.8 gives
-  // 0.007-0.020 and 0.974; 1 gives 0.008-0.020 and 0.970.
+  // test/quant/gradient_test.cc, bn and all): 0.6 gives 0.011-0.015 and 0.950; 0.8
+  // gives 0.007-0.020 and 0.9947; 1 gives 0.008-0.020 and 0.9944 (the cosines since the
+  // backward's ReLU mask is the value before rounding; before, 0.91, 0.974, 0.970).
   double clip_fraction = 0.8;
 };
 

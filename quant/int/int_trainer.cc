@@ -36,12 +36,42 @@ int64_t* GrowTo(std::vector<int64_t>* buffer, int64_t count) {
   return buffer->data();
 }
 
-// Forward of one parameter stage on one sample.
+// Forward of one parameter stage on one sample (relu_pass: RequantizeConv's, or null).
 void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y8,
-                          int32_t* y32) {
-  if (s.kind == StageKind::kConv) return ForwardConv(s, x, in_exp, col, acc, y8);
+                          int32_t* y32, uint8_t* relu_pass = nullptr) {
+  if (s.kind == StageKind::kConv) return ForwardConv(s, x, in_exp, col, acc, y8, relu_pass);
   ForwardAccumulate(s, x, col, acc);
   RequantizeLinear(s, acc, in_exp, y32);
+}
+
+// A max pool's relu_pass from the conv's in front (`pass_in`) for one sample: the
+// window maximum, nonzero where the pool's error reaches a positive conv output. Where
+// the pool's output y is 0 but a value in the window was positive (and rounded to 0),
+// the error goes to the first such value: argmax moves there (it is read by the
+// backward only; y, the forward's, does not change).
+void PoolReluPass(const Stage& pool, const uint8_t* pass_in, const uint8_t* y, uint8_t* pass, uint8_t* argmax) {
+  MaxPoolForward(pool, pass_in, pass, nullptr);
+  for (int c = 0; c < pool.out_c; ++c) {
+    for (int oy = 0; oy < pool.out_h; ++oy) {
+      for (int ox = 0; ox < pool.out_w; ++ox) {
+        const int64_t o = (int64_t{c} * pool.out_h + oy) * pool.out_w + ox;
+        if (y[o] != 0 || pass[o] == 0) continue;
+        const uint8_t* window = pass_in + (int64_t{c} * pool.in_h + oy * pool.stride) * pool.in_w + ox * pool.stride;
+        int first = 0;
+        while (window[(first / pool.kernel) * pool.in_w + first % pool.kernel] == 0) ++first;
+        argmax[o] = static_cast<uint8_t>(first);
+      }
+    }
+  }
+}
+
+// sum E (mask - y) over a row: RoundErrorRow's sum of E y read from the mask, less this,
+// is the sum of E y. They differ only where y is 0 and the mask 1 (a positive value
+// rounded to 0).
+int64_t ErrorTimesMaskExcess(const int16_t* e16, const uint8_t* mask, const uint8_t* y, int64_t length) {
+  int64_t sum = 0;
+  for (int64_t p = 0; p < length; ++p) sum += int64_t{e16[p]} * (mask[p] - y[p]);
+  return sum;
 }
 
 // D of `count` samples side by side per channel ([out_c][count x pixels]) in `rows`, so
@@ -156,8 +186,12 @@ IntTrainer::IntTrainer(IntModel* model, const nn::ModelSpec& spec, const IntTrai
   for (int s = std::max(first_stage_, 0); first_stage_ >= 0 && s < stages; ++s) {
     const Stage& st = model->stages[s];
     plan_[s].input_grad = s > first_stage_;
+    plan_[s].relu_pass = st.kind == StageKind::kConv ||
+                         (st.kind == StageKind::kMaxPool && s > first_stage_ && plan_[s - 1].relu_pass);
     if (plan_[s].weight) kept_outputs.insert(s - 1);
+    // A conv's output and one bit per output: positive before rounding (relu_pass).
     if (st.kind == StageKind::kConv) kept_outputs.insert(s);
+    if (st.kind == StageKind::kConv) kept_bytes_per_frame_ += (st.out_count() + 7) / 8;
     if (st.kind == StageKind::kMaxPool && plan_[s].input_grad) kept_bytes_per_frame_ += st.out_count();
   }
   for (int k : kept_outputs) {
@@ -175,6 +209,7 @@ IntTrainer::IntTrainer(IntModel* model, const nn::ModelSpec& spec, const IntTrai
   adam_.resize(trained_.size());
   outputs_.resize(stages);
   argmax_.resize(stages);
+  relu_pass_.resize(stages);
   output_exp_.resize(stages);
 }
 
@@ -198,6 +233,10 @@ const uint8_t* IntTrainer::StageInput(int s) const {
   return s == 0 ? images_.data() : outputs_[s - 1].data();
 }
 
+const uint8_t* IntTrainer::ReluMask(int s) const {
+  return plan_[s].relu_pass ? relu_pass_[s].data() : outputs_[s].data();
+}
+
 void IntTrainer::PrepareStage(int s, int n, bool training) {
   const Stage& st = model_->stages[s];
   const int in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
@@ -206,6 +245,7 @@ void IntTrainer::PrepareStage(int s, int n, bool training) {
   output_exp_[s] = dropping ? in_exp + DropoutScaleOf(st.dropout_drop_q31).exp_gain : st.out_exp;
   if (st.kind != StageKind::kLinear) outputs_[s].resize(n * st.out_count());
   if (st.kind == StageKind::kMaxPool) argmax_[s].resize(n * st.out_count());
+  if (training && plan_[s].relu_pass) relu_pass_[s].resize(n * st.out_count());
   if (st.kind == StageKind::kLinear) predictions_.resize(static_cast<size_t>(n) * st.out_c);
 }
 
@@ -232,12 +272,17 @@ void IntTrainer::ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, i
     }
     case StageKind::kMaxPool:
       MaxPoolForward(st, xi, outputs_[s].data() + i * out_count, argmax_[s].data() + i * out_count);
+      if (plan_[s].relu_pass) {
+        PoolReluPass(st, relu_pass_[s - 1].data() + i * in_count, outputs_[s].data() + i * out_count,
+                     relu_pass_[s].data() + i * out_count, argmax_[s].data() + i * out_count);
+      }
       break;
     case StageKind::kConv:
     case StageKind::kLinear:
       ParameterStageSample(st, xi, s == 0 ? st.in_exp : output_exp_[s - 1], col, acc,
                            st.kind == StageKind::kConv ? outputs_[s].data() + i * out_count : nullptr,
-                           predictions_.data() + int64_t{i} * st.out_c);
+                           predictions_.data() + int64_t{i} * st.out_c,
+                           plan_[s].relu_pass ? relu_pass_[s].data() + i * out_count : nullptr);
       break;
   }
 }
@@ -274,7 +319,8 @@ struct IntTrainer::StageError {
   int row_pixels = 0;            // one row: a channel of one sample
   int64_t row_count = 0;         // per sample: out_c rows
   int64_t rows = 0;              // n x out_c; row r is sample r / out_c, channel r % out_c
-  const uint8_t* relu = nullptr; // the uint8 outputs at the error's resolution (nullptr: linear)
+  const uint8_t* relu = nullptr; // where the error passes, at its resolution (nullptr: linear)
+  const uint8_t* outputs = nullptr;  // the uint8 outputs there (nullptr: linear)
   int in_exp = 0;                // exponent of the stage's input
   const int16_t* e16 = nullptr;  // E, n x row_count
   int e_exp = 0;                 // exponent of E
@@ -294,12 +340,16 @@ IntTrainer::StageError IntTrainer::RoundStageError(int s, int n, int pool, const
   e.row_pixels = pooled ? model_->stages[pool].out_pixels() : st.out_pixels();
   e.row_count = int64_t{st.out_c} * e.row_pixels;
   e.rows = int64_t{n} * st.out_c;
-  e.relu = st.kind != StageKind::kConv ? nullptr : (pooled ? outputs_[pool] : outputs_[s]).data();
+  if (st.kind == StageKind::kConv) {
+    e.relu = ReluMask(pooled ? pool : s);
+    e.outputs = (pooled ? outputs_[pool] : outputs_[s]).data();
+  }
   e.in_exp = s == 0 ? st.in_exp : output_exp_[s - 1];
   const int threads = config_.threads;
   const int64_t row_pixels = e.row_pixels, row_count = e.row_count, rows = e.rows;
   const int64_t* error_in = error.data();
   const uint8_t* relu = e.relu;
+  const bool mask_is_output = relu == e.outputs;
   // The error's masked norm: formed by the stage behind as it wrote the error when it
   // could (the error of this stage's output, or of the pool behind it: same mask).
   const int error_of = pooled ? pool : s;
@@ -327,6 +377,7 @@ IntTrainer::StageError IntTrainer::RoundStageError(int s, int n, int pool, const
           RoundErrorRow(error_in + base, relu == nullptr ? nullptr : relu + base, row_pixels, e_shift, e16 + base);
       total.e += row.e;
       total.ey += row.ey;
+      if (!mask_is_output) total.ey -= ErrorTimesMaskExcess(e16 + base, relu + base, e.outputs + base, row_pixels);
       total.max_abs = std::max(total.max_abs, row.max_abs);
     }
     e.channel_sums[c] = total;
@@ -357,7 +408,7 @@ void IntTrainer::BatchNormGradients(int s, int n, const StageError& e) {
 void IntTrainer::MultiplierGradient(int s, int n, const StageError& e, TrainedTensor* t) {
   const Stage& st = model_->stages[s];
   std::vector<int128> sums(st.out_c, 0);
-  const uint8_t* outputs = e.relu;
+  const uint8_t* outputs = e.outputs;
   const int y_shift = st.out_exp - st.offset_exp;
 #pragma omp parallel for num_threads(config_.threads) schedule(static)
   for (int c = 0; c < st.out_c; ++c) {
@@ -447,7 +498,7 @@ void IntTrainer::WeightAndInputGradients(int s, int n, const int16_t* d16, int d
   int64_t* input_error = plan.input_grad ? GrowTo(&spare_error_, n * in_count) : nullptr;
   const StageKind front = s > 0 ? model_->stages[s - 1].kind : StageKind::kLinear;
   const bool front_masks = front == StageKind::kConv || front == StageKind::kMaxPool;
-  const uint8_t* front_mask = plan.input_grad && front_masks ? outputs_[s - 1].data() : nullptr;
+  const uint8_t* front_mask = plan.input_grad && front_masks ? ReluMask(s - 1) : nullptr;
   std::vector<uint64_t> group_max(groups, 0);
 #pragma omp parallel num_threads(threads)
   {

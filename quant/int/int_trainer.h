@@ -65,6 +65,9 @@ class IntTrainer {
   struct StagePlan {
     bool weight = false, multiplier = false, offset = false;
     bool input_grad = false;  // the error continues to the stage in front
+    // The backward masks the error with relu_pass_ (a conv the backward crosses, or a
+    // max pool behind one), not with the stored output (kernels.h, RequantizeConv).
+    bool relu_pass = false;
   };
   void PrepareStage(int s, int n, bool training);
   void ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, int32_t* acc);
@@ -80,6 +83,8 @@ class IntTrainer {
   void WeightAndInputGradients(int s, int n, const int16_t* d16, int d_exp, std::vector<int64_t>* error,
                                int* error_exp);
   const uint8_t* StageInput(int s) const;
+  // Where the error passes at stage s's output: relu_pass_[s], or the output itself.
+  const uint8_t* ReluMask(int s) const;
 
   IntModel* model_;
   IntTrainingConfig config_;
@@ -94,6 +99,7 @@ class IntTrainer {
   std::vector<uint8_t> images_;  // a copy of the last Forward's input
   std::vector<std::vector<uint8_t>> outputs_;   // per stage, uint8 activations (not the linear)
   std::vector<std::vector<uint8_t>> argmax_;    // per max-pool stage
+  std::vector<std::vector<uint8_t>> relu_pass_; // per stage with plan_[s].relu_pass
   std::vector<int> output_exp_;                 // actual exponent of each stage's output
   std::vector<int32_t> predictions_;
   // The backward's int16 error and dL/dacc of the stage at hand, kept across stages and

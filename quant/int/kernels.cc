@@ -57,22 +57,23 @@ int64_t Requantize(const Stage& s, int c, int32_t acc, int in_exp) {
   return RoundShift<int64_t>(at_offset + s.offset[c], s.out_exp - s.offset_exp);
 }
 
-void RequantizeConv(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+void RequantizeConv(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass) {
   switch (Level()) {
-    case Isa::kAvx512: return RequantizeConvAvx512(s, acc, in_exp, y);
-    case Isa::kAvx2: return RequantizeConvAvx2(s, acc, in_exp, y);
-    case Isa::kPortable: return RequantizeConvLoops(s, acc, in_exp, y);
+    case Isa::kAvx512: return RequantizeConvAvx512(s, acc, in_exp, y, relu_pass);
+    case Isa::kAvx2: return RequantizeConvAvx2(s, acc, in_exp, y, relu_pass);
+    case Isa::kPortable: return RequantizeConvLoops(s, acc, in_exp, y, relu_pass);
   }
 }
 
-void RequantizeConvPortable(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
-  RequantizeConvLoops(s, acc, in_exp, y);
+void RequantizeConvPortable(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass) {
+  RequantizeConvLoops(s, acc, in_exp, y, relu_pass);
 }
 
-void ForwardConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y) {
-  if (Level() == Isa::kAvx512) return ForwardConvVnni(s, x, in_exp, col, y);
+void ForwardConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y,
+                 uint8_t* relu_pass) {
+  if (Level() == Isa::kAvx512) return ForwardConvVnni(s, x, in_exp, col, y, relu_pass);
   ForwardAccumulate(s, x, col, acc);
-  RequantizeConv(s, acc, in_exp, y);
+  RequantizeConv(s, acc, in_exp, y, relu_pass);
 }
 
 void RequantizeLinear(const Stage& s, const int32_t* acc, int in_exp, int32_t* y) {

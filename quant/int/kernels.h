@@ -33,12 +33,18 @@ void ForwardAccumulatePortable(const Stage& stage, const uint8_t* x, uint8_t* co
 // with the input at exponent `in_exp` (the stage's own, or one more after dropout).
 int64_t Requantize(const Stage& stage, int c, int32_t acc, int in_exp);
 // Conv: ReLU and saturation to uint8. Linear: saturation to int32 (the Q16 pose).
-void RequantizeConv(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
-void RequantizeConvPortable(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+// With `relu_pass` (the training forward), also relu_pass = max(y, 1 where the value
+// before rounding to 2^out_exp, RoundShift(acc m_c, s1) + b_c, is positive): nonzero
+// exactly where the ReLU passes the error, which y alone does not tell where a positive
+// value rounds to 0; y where y > 0 (docs/quant.md, "Backward").
+void RequantizeConv(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass = nullptr);
+void RequantizeConvPortable(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y,
+                            uint8_t* relu_pass = nullptr);
 void RequantizeLinear(const Stage& stage, const int32_t* acc, int in_exp, int32_t* y);
 // A conv stage's uint8 output: ForwardAccumulate then RequantizeConv (`acc` their
 // int32 scratch), fused at AVX-512 where the accumulators are requantised in registers.
-void ForwardConv(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y);
+void ForwardConv(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* col, int32_t* acc, uint8_t* y,
+                 uint8_t* relu_pass = nullptr);
 
 // dx [in_c][in_h][in_w] = sum over channels and taps of W * d for each of `count`
 // samples, d their dL/dacc (int16) side by side per channel ([out_c][count *

@@ -20,8 +20,8 @@ void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int
   WeightGradientRowsLoops(d, col, out_c, taps, length, g);
 }
 
-void RequantizeConvAvx2(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
-  RequantizeConvLoops(s, acc, in_exp, y);
+void RequantizeConvAvx2(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass) {
+  RequantizeConvLoops(s, acc, in_exp, y, relu_pass);
 }
 
 void MaxPoolForwardAvx2(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {

@@ -432,7 +432,8 @@ namespace {
 // RequantizeConvLoops 16 outputs at a time, as two vectors of 8 int64: the product by
 // the multiplier with vpmuldq (both are int32), each RoundShift as a left shift by
 // max(-s, 0), the half, an arithmetic right shift by max(s, 0); ReLU and the upper
-// clamp as max and unsigned saturation to bytes.
+// clamp as max and unsigned saturation to bytes. With `positive`, also the lanes whose
+// value before the second rounding is above 0 (RequantizeConv's relu_pass).
 class Requantizer16 {
  public:
   Requantizer16(const Stage& s, int in_exp)
@@ -442,15 +443,22 @@ class Requantizer16 {
     b_ = _mm512_set1_epi64(s.offset[c]);
   }
   // 16 int32 accumulators of the channel -> 16 uint8 outputs.
-  __m128i operator()(__m512i acc) const {
+  __m128i operator()(__m512i acc, __mmask16* positive = nullptr) const {
     __m128i bytes[2];
+    __mmask8 above[2];
     for (int half = 0; half < 2; ++half) {
       const __m256i eight = half == 0 ? _mm512_castsi512_si256(acc) : _mm512_extracti64x4_epi64(acc, 1);
-      const __m512i v = Apply(_mm512_add_epi64(Apply(_mm512_mul_epi32(_mm512_cvtepi32_epi64(eight), m_), first_), b_),
-                              second_);
+      const __m512i at_offset = _mm512_add_epi64(Apply(_mm512_mul_epi32(_mm512_cvtepi32_epi64(eight), m_), first_), b_);
+      above[half] = _mm512_cmpgt_epi64_mask(at_offset, _mm512_setzero_si512());
+      const __m512i v = Apply(at_offset, second_);
       bytes[half] = _mm512_cvtusepi64_epi8(_mm512_max_epi64(v, _mm512_setzero_si512()));
     }
+    if (positive != nullptr) *positive = static_cast<__mmask16>(above[0] | (unsigned{above[1]} << 8));
     return _mm_unpacklo_epi64(bytes[0], bytes[1]);
+  }
+  // RequantizeConv's relu_pass of 16 outputs: max(y, 1 where positive).
+  static __m128i ReluPass(__m128i y, __mmask16 positive) {
+    return _mm_max_epu8(y, _mm_maskz_mov_epi8(positive, _mm_set1_epi8(1)));
   }
 
  private:
@@ -474,7 +482,7 @@ class Requantizer16 {
 
 }  // namespace
 
-void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass) {
   Requantizer16 requantize(s, in_exp);
   const int pixels = s.out_pixels();
   for (int c = 0; c < s.out_c; ++c) {
@@ -483,7 +491,12 @@ void RequantizeConvAvx512(const Stage& s, const int32_t* acc, int in_exp, uint8_
     uint8_t* out = y + int64_t{c} * pixels;
     for (int p = 0; p < pixels; p += 16) {
       const __mmask16 lanes = FirstLanes16(pixels - p);
-      _mm_mask_storeu_epi8(out + p, lanes, requantize(_mm512_maskz_loadu_epi32(lanes, in + p)));
+      __mmask16 positive;
+      const __m128i bytes = requantize(_mm512_maskz_loadu_epi32(lanes, in + p), &positive);
+      _mm_mask_storeu_epi8(out + p, lanes, bytes);
+      if (relu_pass != nullptr) {
+        _mm_mask_storeu_epi8(relu_pass + int64_t{c} * pixels + p, lanes, Requantizer16::ReluPass(bytes, positive));
+      }
     }
   }
 }
@@ -695,11 +708,12 @@ int64_t DirectVnniScratchBytes(const Stage& s) {
   const PhasePlanes p = MakePhasePlanes(s);
   const int64_t planes = int64_t{s.in_c / 4} * p.stride * p.stride;
   const int64_t steps = int64_t{s.kernel} * s.kernel * (s.in_c / 4);
-  return (planes * p.plane + 1) * 4 + steps * 8 + int64_t{s.out_c} * steps * 4 + int64_t{s.out_c} * p.padded;
+  return (planes * p.plane + 1) * 4 + steps * 8 + int64_t{s.out_c} * steps * 4 + 2 * int64_t{s.out_c} * p.padded;
 }
 
-// y [out_c][out_pixels] uint8 of a DirectConvShape stage, requantised in registers.
-void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
+// y [out_c][out_pixels] uint8 of a DirectConvShape stage, requantised in registers
+// (and relu_pass, when not null).
+void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y, uint8_t* relu_pass) {
   const PhasePlanes p = MakePhasePlanes(s);
   const int groups = s.in_c / 4, stride = p.stride, area = s.kernel * s.kernel;
   const int64_t steps = int64_t{area} * groups, planes = int64_t{groups} * stride * stride;
@@ -707,6 +721,7 @@ void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scrat
   int64_t* offset = reinterpret_cast<int64_t*>(words + (planes * p.plane + 1) / 2 * 2);  // [step]
   int32_t* packing = reinterpret_cast<int32_t*>(offset + steps);                          // [out_c][step]
   uint8_t* rows = reinterpret_cast<uint8_t*>(packing + int64_t{s.out_c} * steps);  // [out_c][virtual pixel]
+  uint8_t* pass_rows = rows + int64_t{s.out_c} * p.padded;                           // relu_pass, the same
   std::memset(words, 0, planes * p.plane * 4);
   // Each input row: 16 pixels of 4 channels interleaved into words, then each word to
   // its column phase.
@@ -764,12 +779,19 @@ void DirectVnniConv(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scrat
                 requantize.SetChannel(s, c);
                 channel = c;
               }
-              _mm_mask_storeu_epi8(rows + int64_t{c} * p.padded + v, lanes, requantize(sums));
+              __mmask16 positive;
+              const __m128i bytes = requantize(sums, &positive);
+              _mm_mask_storeu_epi8(rows + int64_t{c} * p.padded + v, lanes, bytes);
+              if (relu_pass != nullptr) {
+                _mm_mask_storeu_epi8(pass_rows + int64_t{c} * p.padded + v, lanes,
+                                     Requantizer16::ReluPass(bytes, positive));
+              }
             });
   for (int c = 0; c < s.out_c; ++c) {  // each virtual row's first out_w columns
     for (int oy = 0; oy < s.out_h; ++oy) {
-      std::memcpy(y + (int64_t{c} * s.out_h + oy) * s.out_w, rows + int64_t{c} * p.padded + int64_t{oy} * p.width,
-                  s.out_w);
+      const int64_t to = (int64_t{c} * s.out_h + oy) * s.out_w, from = int64_t{c} * p.padded + int64_t{oy} * p.width;
+      std::memcpy(y + to, rows + from, s.out_w);
+      if (relu_pass != nullptr) std::memcpy(relu_pass + to, pass_rows + from, s.out_w);
     }
   }
 }
@@ -795,8 +817,8 @@ void ForwardAccumulateVnni(const Stage& s, const uint8_t* x, uint8_t* scratch, i
 
 // ForwardAccumulateVnni then RequantizeConvAvx512, the accumulators requantised in
 // registers: no int32 output round trip through memory.
-void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y) {
-  if (DirectConvShape(s)) return DirectVnniConv(s, x, in_exp, scratch, y);
+void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y, uint8_t* relu_pass) {
+  if (DirectConvShape(s)) return DirectVnniConv(s, x, in_exp, scratch, y, relu_pass);
   const int pixels = s.out_pixels();
   Requantizer16 requantize(s, in_exp);
   int channel = -1;
@@ -805,7 +827,12 @@ void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scra
       requantize.SetChannel(s, c);
       channel = c;
     }
-    _mm_mask_storeu_epi8(y + int64_t{c} * pixels + p, lanes, requantize(sums));
+    __mmask16 positive;
+    const __m128i bytes = requantize(sums, &positive);
+    _mm_mask_storeu_epi8(y + int64_t{c} * pixels + p, lanes, bytes);
+    if (relu_pass != nullptr) {
+      _mm_mask_storeu_epi8(relu_pass + int64_t{c} * pixels + p, lanes, Requantizer16::ReluPass(bytes, positive));
+    }
   });
 }
 

@@ -26,7 +26,7 @@ void InputGradientGroupAvx512(const Stage&, const int16_t*, int, int32_t*, int64
   Unreachable();
 }
 void WeightGradientRowsAvx512(const int16_t*, const uint8_t*, int, int, int64_t, int64_t*) { Unreachable(); }
-void RequantizeConvAvx512(const Stage&, const int32_t*, int, uint8_t*) { Unreachable(); }
+void RequantizeConvAvx512(const Stage&, const int32_t*, int, uint8_t*, uint8_t*) { Unreachable(); }
 void MaxPoolForwardAvx512(const Stage&, const uint8_t*, uint8_t*, uint8_t*) { Unreachable(); }
 uint64_t MaskedMaxAbsAvx512(const int64_t*, const uint8_t*, int64_t) { Unreachable(); }
 ErrorRowSums RoundErrorRowAvx512(const int64_t*, const uint8_t*, int64_t, int, int16_t*) { Unreachable(); }
@@ -35,6 +35,6 @@ void MaxPoolUnpoolAvx512(const Stage&, const int16_t*, const uint8_t*, int16_t*)
 void SquareRootsAvx512(const uint64_t*, int64_t, uint64_t*) { Unreachable(); }
 int64_t VnniScratchBytesAvx512(const Stage&) { Unreachable(); }
 void ForwardAccumulateVnni(const Stage&, const uint8_t*, uint8_t*, int32_t*) { Unreachable(); }
-void ForwardConvVnni(const Stage&, const uint8_t*, int, uint8_t*, uint8_t*) { Unreachable(); }
+void ForwardConvVnni(const Stage&, const uint8_t*, int, uint8_t*, uint8_t*, uint8_t*) { Unreachable(); }
 
 }  // namespace nanotune::quant

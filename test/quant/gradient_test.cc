@@ -121,12 +121,17 @@ IntModel GradientTest::int_model_;
 
 TEST_F(GradientTest, BatchNormScalesAndOffsets) {
   Run(nn::FineTuneMode::kBatchNormOnly);
-  // measured on the first sim model: cosine >= 0.990, ratio 0.97..1.01; on the current
-  // one (calibration clip 0.8, quant/quantizer.h) the worst is features.1 (whose
-  // gradient crosses every requantization): cosine 0.9737, norm ratio 1.1198 at avx512
-  // and avx2, 0.9732 and 1.1212 at portable (the float calibration differs in its last
-  // bits per level, so the integer model does). The ratio bound 0.15 leaves that 3%.
-  ExpectAgreement(0.97, 0.15);
+  // The bounds are the agreement measured on the first sim model (cosine >= 0.990,
+  // ratio within a few percent); what is left is the int16 error and uint8 activation
+  // rounding. Measured on the current one (calibration clip 0.8, quant/quantizer.h):
+  // worst cosine 0.9955 (features.1, the first block's scale, whose gradient crosses
+  // every requantization), norm ratios 0.988-1.050 (1.050: features.1.bias); portable
+  // within 0.001 of that (the float calibration differs in its last bits per level, so
+  // the integer model does). Before the backward masked the error with relu_pass
+  // (kernels.h, RequantizeConv) it stopped where a positive value rounds to 0, and
+  // features.1 measured 0.9737 and 1.12: its channel 3, whose offset (27 steps) is
+  // above its largest output (22), weighs each such value by that offset.
+  ExpectAgreement(0.99, 0.07);
 }
 
 TEST_F(GradientTest, LastLayer) {
@@ -136,11 +141,11 @@ TEST_F(GradientTest, LastLayer) {
 
 TEST_F(GradientTest, AllWeights) {
   Run(nn::FineTuneMode::kAll);
-  // measured: cosine >= 0.990, norm ratio 0.97..1.012 on the first sim model; cosine >=
-  // 0.974 on the current one (features.0/1 and features.4; see BatchNormScalesAndOffsets).
-  // features.0 reads the images the trainer must keep: this test caught it reading the
-  // caller's freed buffer.
-  ExpectAgreement(0.97, 0.15);
+  // The bounds of BatchNormScalesAndOffsets, for the same reason. Measured: worst cosine
+  // 0.9947 (features.4.weight), norm ratios 0.998-1.052 (1.052: features.0.weight); 0.974
+  // and 1.12 before relu_pass. features.0 reads the images the trainer must keep: this
+  // test caught it reading the caller's freed buffer.
+  ExpectAgreement(0.99, 0.07);
 }
 
 }  // namespace

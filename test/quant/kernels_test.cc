@@ -125,10 +125,14 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
                               << s.kernel << " s" << s.stride;
     // Fused with the requantisation: the baseline requantisation of the same sums.
     const int in_exp = SetRandomRequantizeShifts(s, rng);
-    std::vector<uint8_t> expected(s.out_count()), fused(s.out_count(), 3);
-    RequantizeConvPortable(s, portable.data(), in_exp, expected.data());
-    ForwardConvVnni(s, x.data(), in_exp, scratch.data(), fused.data());
+    std::vector<uint8_t> expected(s.out_count()), fused(s.out_count(), 3), alone(s.out_count(), 4);
+    std::vector<uint8_t> expected_pass(s.out_count()), fused_pass(s.out_count(), 5);
+    RequantizeConvPortable(s, portable.data(), in_exp, expected.data(), expected_pass.data());
+    ForwardConvVnni(s, x.data(), in_exp, scratch.data(), fused.data(), fused_pass.data());
+    ForwardConvVnni(s, x.data(), in_exp, scratch.data(), alone.data(), nullptr);
     ASSERT_EQ(fused, expected) << "trial " << trial;
+    ASSERT_EQ(alone, expected) << "trial " << trial;
+    ASSERT_EQ(fused_pass, expected_pass) << "trial " << trial;
   }
 }
 
@@ -377,6 +381,16 @@ TEST(QuantKernels, RequantizeHandComputed) {
   EXPECT_EQ(y[0], 0);    // ReLU
   EXPECT_EQ(y[1], 5);
   EXPECT_EQ(y[2], 255);  // saturation (1250.5 -> 255)
+
+  // relu_pass: with b = -4 quarter-units and y in units (second shift 2), acc 1 gives
+  // 5 - 4 = 1 quarter-unit: positive, rounds to y = 0, but the ReLU passes it.
+  s.offset = {-4};
+  s.offset_exp = -2;
+  acc = {0, 1, 2};
+  std::vector<uint8_t> pass(3);
+  RequantizeConv(s, acc.data(), 0, y.data(), pass.data());
+  EXPECT_EQ(y, (std::vector<uint8_t>{0, 0, 2}));     // -4 -> 0; 1 -> 0; 6 quarters -> 2 (tie up)
+  EXPECT_EQ(pass, (std::vector<uint8_t>{0, 1, 2}));  // 1 where only the rounding made it 0
 }
 
 TEST(QuantKernels, RequantizeWithinHalfAStepOfTheRealValue) {
@@ -444,13 +458,14 @@ TEST(QuantKernels, MaxPoolForwardAndBackward) {
 TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
   struct Level {
     Isa isa;
-    void (*requantize)(const Stage&, const int32_t*, int, uint8_t*);
+    void (*requantize)(const Stage&, const int32_t*, int, uint8_t*, uint8_t*);
     void (*max_pool)(const Stage&, const uint8_t*, uint8_t*, uint8_t*);
   };
   const Level levels[] = {{Isa::kPortable, RequantizeConvPortable, MaxPoolForwardPortable},
                           {Isa::kAvx2, RequantizeConvAvx2, MaxPoolForwardAvx2},
                           {Isa::kAvx512, RequantizeConvAvx512, MaxPoolForwardAvx512}};
   int checked_levels = 0;
+  int64_t total_rounded_to_zero = 0;
   for (const Level& level : levels) {
     if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
     ++checked_levels;
@@ -461,12 +476,22 @@ TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
       const int in_exp = SetRandomRequantizeShifts(conv, rng);
       std::vector<int32_t> acc(conv.out_count());
       for (auto& a : acc) a = UniformInt(rng, -(1 << 17), 1 << 17);
-      std::vector<uint8_t> y(conv.out_count(), 77);
-      level.requantize(conv, acc.data(), in_exp, y.data());
+      std::vector<uint8_t> y(conv.out_count(), 77), pass(conv.out_count(), 78), y_alone(conv.out_count(), 79);
+      level.requantize(conv, acc.data(), in_exp, y.data(), pass.data());
+      level.requantize(conv, acc.data(), in_exp, y_alone.data(), nullptr);
+      ASSERT_EQ(y_alone, y) << where;
+      int64_t rounded_to_zero = 0;
       for (int64_t i = 0; i < conv.out_count(); ++i) {
-        const int64_t v = Requantize(conv, static_cast<int>(i / conv.out_pixels()), acc[i], in_exp);
+        const int c = static_cast<int>(i / conv.out_pixels());
+        const int64_t v = Requantize(conv, c, acc[i], in_exp);
         ASSERT_EQ(y[i], std::clamp<int64_t>(v, 0, 255)) << where << ", output " << i;
+        // The value before the rounding to 2^out_exp (docs/quant.md, "Forward").
+        const int64_t before = RoundShift<int64_t>(int64_t{acc[i]} * conv.multiplier[c],
+                                                   conv.offset_exp - (in_exp - conv.scale_shift)) + conv.offset[c];
+        ASSERT_EQ(pass[i], y[i] > 0 ? y[i] : (before > 0 ? 1 : 0)) << where << ", output " << i;
+        rounded_to_zero += y[i] == 0 && before > 0;
       }
+      total_rounded_to_zero += rounded_to_zero;
 
       Stage pool;
       pool.kind = StageKind::kMaxPool;
@@ -506,6 +531,7 @@ TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
     }
   }
   ASSERT_GE(checked_levels, 1);
+  EXPECT_GT(total_rounded_to_zero, 0);  // the shifts do make positive values round to 0
 }
 
 // Each level's error-row kernels against RoundToInt16 element by element: the masked

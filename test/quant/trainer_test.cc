@@ -17,6 +17,7 @@
 #include "core/util/cpu_isa.h"
 #include "core/util/mix64.h"
 #include "quant/int/int_trainer.h"
+#include "quant/int/kernels.h"
 #include "test/quant/random_int_model.h"
 #include "test/quant/step_digests.h"
 
@@ -117,6 +118,48 @@ TEST(IntTrainer, InferenceMatchesTrainingForwardWithoutDropout) {
   EXPECT_EQ(std::vector<int32_t>(trained.begin(), trained.end()), predicted);
 }
 
+// The ReLU passes the error where the value before the rounding to the output's step is
+// positive, also where that rounding gives 0 (docs/quant.md, "Backward"): a channel whose
+// outputs are all 2^-16 of a step gets the offset gradient of one whose outputs are all a
+// whole step (the error into them does not depend on the outputs), a channel just below
+// 0 none.
+TEST(IntTrainer, APositiveValueThatRoundsToZeroPassesTheError) {
+  const nn::ModelSpec spec = testing::SmallSpec();
+  struct Gradient {
+    std::vector<int64_t> values;
+    int exp = 0;
+  };
+  auto conv1_offset_gradient = [&](int32_t offset0) {
+    IntModel model = testing::RandomIntModel(spec, 35);
+    Stage& conv = model.stages[2];
+    std::fill(conv.weight_master.begin(), conv.weight_master.end(), 0);
+    RefreshWeights(conv);  // acc = 0: the value before rounding is the offset
+    conv.offset[0] = offset0;
+    conv.offset[1] = -1;
+    EXPECT_EQ(conv.out_exp - conv.offset_exp, 16);
+    EXPECT_EQ(Requantize(conv, 0, 0, conv.in_exp), offset0 >= (1 << 15) ? 1 : 0);
+    IntTrainer trainer(&model, spec, {.mode = nn::FineTuneMode::kBiasOnly, .dropout = false});
+    const std::span<const int32_t> out = trainer.Forward(RandomImages(model, 3, 7), 3, 0);
+    std::vector<int64_t> grad(out.size());
+    for (size_t k = 0; k < grad.size(); ++k) grad[k] = (k % 3 == 0 ? 1 : -1) * (int64_t{1} << 30);
+    trainer.Backward(grad, -40);
+    for (const TrainedTensor& t : trainer.trained()) {
+      if (t.stage == 2 && t.role == TensorRole::kOffset) return Gradient{t.gradient, t.gradient_exp};
+    }
+    ADD_FAILURE() << "conv1's offset does not train";
+    return Gradient{};
+  };
+  const Gradient tiny = conv1_offset_gradient(1);             // rounds to y = 0
+  const Gradient step = conv1_offset_gradient(int32_t{1} << 16);  // y = 1
+  ASSERT_EQ(tiny.values.size(), 6u);
+  ASSERT_EQ(step.values.size(), 6u);
+  EXPECT_NE(tiny.values[0], 0);
+  EXPECT_EQ(tiny.values[0], step.values[0]);
+  EXPECT_EQ(tiny.exp, step.exp);
+  EXPECT_EQ(tiny.values[1], 0);
+  EXPECT_EQ(step.values[1], 0);
+}
+
 TEST(IntTrainer, KeptBytesFollowTheMethod) {
   const nn::ModelSpec spec = testing::SmallSpec();
   IntModel model = testing::RandomIntModel(spec, 33);
@@ -125,8 +168,11 @@ TEST(IntTrainer, KeptBytesFollowTheMethod) {
   const Stage& dropout = model.stages[3];
   // fc: only the fc input (the dropout output).
   EXPECT_EQ(kept(nn::FineTuneMode::kLastLayerOnly), dropout.out_count());
-  // bias: conv outputs (masks), pool argmax, no layer inputs (no weight trains) except none.
-  const int64_t bias = model.stages[0].out_count() + model.stages[1].out_count() + conv1.out_count();
+  // bias: conv outputs (masks) and a bit per conv output (positive before rounding:
+  // RequantizeConv's relu_pass), pool argmax, no layer inputs (no weight trains).
+  auto bits = [](const Stage& conv) { return (conv.out_count() + 7) / 8; };
+  const int64_t bias = model.stages[0].out_count() + bits(model.stages[0]) + model.stages[1].out_count() +
+                       conv1.out_count() + bits(conv1);
   EXPECT_EQ(kept(nn::FineTuneMode::kBiasOnly), bias);
   // all: + the image, the pool output (conv1's input) and the fc input.
   EXPECT_EQ(kept(nn::FineTuneMode::kAll), bias + model.input_count() + model.stages[1].out_count() + dropout.out_count());

@@ -20,7 +20,7 @@ void ForwardAccumulateAvx2(const Stage& stage, const uint8_t* x, uint8_t* col, i
 void InputGradientGroupAvx2(const Stage& stage, const int16_t* d, int count, int32_t* dcol, int64_t* dx,
                             const uint8_t* mask, uint64_t* masked_max);
 void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
-void RequantizeConvAvx2(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+void RequantizeConvAvx2(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass);
 void MaxPoolForwardAvx2(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 uint64_t MaskedMaxAbsAvx2(const int64_t* error, const uint8_t* y, int64_t length);
 ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
@@ -38,7 +38,7 @@ int64_t InputGradientScratchAvx512(const Stage& stage, int count);
 void InputGradientGroupAvx512(const Stage& stage, const int16_t* d, int count, int32_t* scratch, int64_t* dx,
                               const uint8_t* mask, uint64_t* masked_max);
 void WeightGradientRowsAvx512(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g);
-void RequantizeConvAvx512(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y);
+void RequantizeConvAvx512(const Stage& stage, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass);
 void MaxPoolForwardAvx512(const Stage& stage, const uint8_t* x, uint8_t* y, uint8_t* argmax);
 uint64_t MaskedMaxAbsAvx512(const int64_t* error, const uint8_t* y, int64_t length);
 ErrorRowSums RoundErrorRowAvx512(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16);
@@ -50,8 +50,10 @@ int64_t VnniScratchBytesAvx512(const Stage& stage);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes
 // (kernels.h).
 void ForwardAccumulateVnni(const Stage& stage, const uint8_t* x, uint8_t* scratch, int32_t* acc);
-// ForwardAccumulateVnni and RequantizeConvAvx512 fused: y [out_c][out_pixels] uint8;
-// convs with in_c a multiple of 4 and stride 1 or 2 directly, without im2col.
-void ForwardConvVnni(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y);
+// ForwardAccumulateVnni and RequantizeConvAvx512 fused: y [out_c][out_pixels] uint8
+// (and relu_pass, when not null); convs with in_c a multiple of 4 and stride 1 or 2
+// directly, without im2col.
+void ForwardConvVnni(const Stage& stage, const uint8_t* x, int in_exp, uint8_t* scratch, uint8_t* y,
+                     uint8_t* relu_pass);
 
 }  // namespace nanotune::quant

@@ -258,8 +258,10 @@ inline LoopShift MakeLoopShift(int shift) {
 }
 
 // Requantize (kernels.cc) of every output of a conv stage, ReLU and saturation to
-// uint8: y = clamp(RoundShift(RoundShift(acc m_c, s1) + b_c, s2), 0, 255).
-inline void RequantizeConvLoops(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y) {
+// uint8: y = clamp(RoundShift(RoundShift(acc m_c, s1) + b_c, s2), 0, 255); with
+// relu_pass, also relu_pass = max(y, [RoundShift(acc m_c, s1) + b_c > 0]) (kernels.h).
+inline void RequantizeConvLoops(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y,
+                                uint8_t* relu_pass = nullptr) {
   const LoopShift first = MakeLoopShift(s.offset_exp - (in_exp - s.scale_shift));
   const LoopShift second = MakeLoopShift(s.out_exp - s.offset_exp);
   const int pixels = s.out_pixels();
@@ -271,6 +273,12 @@ inline void RequantizeConvLoops(const Stage& s, const int32_t* acc, int in_exp, 
       const int64_t at_offset = (int64_t{in[p]} * m * first.scale + first.half) >> first.right;
       const int64_t v = ((at_offset + b) * second.scale + second.half) >> second.right;
       out[p] = static_cast<uint8_t>(v < 0 ? 0 : (v > 255 ? 255 : v));
+    }
+    if (relu_pass == nullptr) continue;
+    uint8_t* pass = relu_pass + int64_t{c} * pixels;
+    for (int p = 0; p < pixels; ++p) {
+      const bool positive = ((int64_t{in[p]} * m * first.scale + first.half) >> first.right) + b > 0;
+      pass[p] = out[p] > 0 ? out[p] : static_cast<uint8_t>(positive);
     }
   }
 }
