@@ -3,12 +3,14 @@
 #include <sys/statvfs.h>
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
 
+#include "core/data/lcm_messages.h"
 #include "core/util/atomic_file.h"
 
 namespace nanotune::services {
@@ -22,19 +24,72 @@ constexpr double kStillDuration = 1.0;
 constexpr int64_t kSyncPeriodUs = 1'000'000;
 }  // namespace
 
+namespace {
+
+double NumberArgument(const nlohmann::json& value, const std::string& name) {
+  if (!value.is_number()) throw std::invalid_argument("collect: " + name + " must be a number, got " + value.dump());
+  return value.get<double>();
+}
+
+HoldStatement ParseHold(const nlohmann::json& args, double collect_duration_s) {
+  if (!args.is_object()) {
+    throw std::invalid_argument("collect: hold must be an object {\"duration_s\", \"start_s\", \"x\", \"y\", \"z\", "
+                                "\"phi\"}, got " + args.dump());
+  }
+  HoldStatement hold;
+  bool have_duration = false;
+  for (const auto& [key, value] : args.items()) {
+    const std::string name = "hold." + key;
+    if (key == "duration_s") {
+      hold.duration_s = NumberArgument(value, name);
+      have_duration = true;
+    } else if (key == "start_s") hold.start_s = NumberArgument(value, name);
+    else if (key == "x") hold.pose.x = NumberArgument(value, name);
+    else if (key == "y") hold.pose.y = NumberArgument(value, name);
+    else if (key == "z") hold.pose.z = NumberArgument(value, name);
+    else if (key == "phi") hold.pose.phi = NumberArgument(value, name);
+    else throw std::invalid_argument("collect: unknown hold argument \"" + key + "\" (valid: duration_s, start_s, x, y, z, phi)");
+  }
+  if (!have_duration) throw std::invalid_argument("collect: hold needs duration_s, how long the subject holds the pose");
+  if (!(hold.duration_s > 0) || !(hold.start_s >= 0) || !(hold.start_s + hold.duration_s <= collect_duration_s)) {
+    throw std::invalid_argument("collect: the hold (start_s " + std::to_string(hold.start_s) + ", duration_s " +
+                                std::to_string(hold.duration_s) + ") must lie inside the collection's " +
+                                std::to_string(collect_duration_s) + " s, with duration_s > 0");
+  }
+  if (auto problem = data::HoldProblem({0, 0, hold.pose})) throw std::invalid_argument("collect: hold: " + *problem);
+  return hold;
+}
+
+}  // namespace
+
 CollectOptions ParseCollectOptions(const std::string& args_json) {
   CollectOptions options;
   const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
   if (!args.is_object()) throw std::invalid_argument("collect: --args must be a JSON object");
+  const nlohmann::json* hold = nullptr;
   for (const auto& [key, value] : args.items()) {
     if (key == "duration_s") options.duration_s = value.get<double>();
     else if (key == "rate_hz") options.rate_hz = value.get<double>();
     else if (key == "size") options.size = value.get<int>();
     else if (key == "still_only") options.still_only = value.get<bool>();
-    else throw std::invalid_argument("collect: unknown argument \"" + key + "\" (valid: duration_s, rate_hz, size, still_only)");
+    else if (key == "hold") hold = &value;
+    else throw std::invalid_argument("collect: unknown argument \"" + key + "\" (valid: duration_s, rate_hz, size, still_only, hold)");
   }
   if (!(options.duration_s > 0)) throw std::invalid_argument("collect: duration_s must be > 0");
   if (options.size < 0) throw std::invalid_argument("collect: size must be >= 0");
+  if (hold != nullptr) {
+    for (const nlohmann::json& one : hold->is_array() ? *hold : nlohmann::json::array({*hold})) {
+      options.holds.push_back(ParseHold(one, options.duration_s));
+      if (options.holds.size() > 1) {
+        const HoldStatement& before = options.holds[options.holds.size() - 2];
+        if (!(options.holds.back().start_s > before.start_s + before.duration_s)) {
+          throw std::invalid_argument("collect: hold " + std::to_string(options.holds.size() - 1) + " (start_s " +
+                                      std::to_string(options.holds.back().start_s) +
+                                      ") must start after the one before it ends");
+        }
+      }
+    }
+  }
   return options;
 }
 
@@ -69,6 +124,13 @@ bool Collector::Offer(const data::Sample& sample) {
   const bool still = StillNow(sample);
   if (!first_utime_) first_utime_ = sample.utime;
   elapsed_s_ = (sample.utime - *first_utime_) * 1e-6;
+  // Each hold is logged at the frame where it begins, so that the log's events stay in
+  // time order.
+  for (; holds_logged_ < options_.holds.size() && elapsed_s_ >= options_.holds[holds_logged_].start_s; ++holds_logged_) {
+    const HoldStatement& hold = options_.holds[holds_logged_];
+    const int64_t begin = *first_utime_ + std::llround(hold.start_s * 1e6);
+    writer_->AppendHold({begin, begin + std::llround(hold.duration_s * 1e6), hold.pose});
+  }
   if (elapsed_s_ > options_.duration_s) {
     writer_->Close();
     finished_ = true;

@@ -23,17 +23,28 @@
 
 namespace nanotune::services {
 
+// The operator's statement that the subject holds a pose for a stretch of the
+// collection (the paper's cooperative scenario), logged as data::SubjectHold.
+struct HoldStatement {
+  double start_s = 0.0;     // from the collection's first frame
+  double duration_s = 0.0;  // > 0
+  geometry::Pose4d pose{1.5, 0.0, 0.0, 0.0};  // H in D: facing the drone, 1.5 m ahead
+};
+
 struct CollectOptions {
   double duration_s = 128.0;  // flight time from the first collected frame
   double rate_hz = 4.0;       // <= 0: every frame
   int size = 0;               // stop after this many frames (0: no limit)
   bool still_only = false;    // only frames where the subject is still (needs subject mocap)
+  std::vector<HoldStatement> holds;  // in time order, not overlapping
   // Set by the daemon, not an argument: the collection ends (complete, with what it
   // has) when the disk under it has less than this free, checked at every sync.
   double min_free_mb = 0;
 };
-// Reads {"duration_s", "rate_hz", "size", "still_only"}; throws std::invalid_argument
-// naming a bad value.
+// Reads {"duration_s", "rate_hz", "size", "still_only", "hold": {"duration_s", "start_s",
+// "x", "y", "z", "phi"}} (a hold's pose defaults to facing the drone 1.5 m ahead; "hold"
+// may be a list of them, for several poses); throws std::invalid_argument naming a bad
+// value.
 CollectOptions ParseCollectOptions(const std::string& args_json);
 
 class Collector {
@@ -63,6 +74,7 @@ class Collector {
   mutable std::mutex mutex_;
   std::unique_ptr<data::FlightLogWriter> writer_;
   std::optional<int64_t> first_utime_, last_utime_, last_sync_utime_;
+  size_t holds_logged_ = 0;
   std::optional<data::Sample> previous_subject_;  // for the subject's speed
   int64_t still_since_ = -1;
   double elapsed_s_ = 0.0;

@@ -142,7 +142,8 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
     std::cerr << "bench daemon: rendering " << static_cast<int>(spec.duration_s * opt->frame_hz) << " frames\n";
     const data::Flight flight = sim::SimulateFlight(spec);
     // The background fine-tune's collection: the same flight at 4 Hz.
-    data::Flight training{"bench", {}};
+    data::Flight training;
+    training.name = "bench";
     for (size_t k = 0; k < flight.samples.size(); k += std::max<size_t>(1, static_cast<size_t>(opt->frame_hz / 4))) {
       training.samples.push_back(flight.samples[k]);
     }

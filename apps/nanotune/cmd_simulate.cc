@@ -84,6 +84,7 @@ struct SimulateOptions {
   std::string out;
   int threads = 0;
   bool perfect_odometry = false;
+  double hold_s = 0.0;
   int segments = 300;
   sim::OdometryNoise odometry;
   std::string only;                       // --preset: only the files whose names start so
@@ -145,6 +146,7 @@ int RunPreset(const SimulateOptions& options, const MpiWorld* world) {
           spec.threads = options.threads;
           spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
           spec.sim2real = causes;
+          spec.hold_s = options.hold_s;
         },
         [&](size_t done, size_t total) { progress.Update(done, total); });
     if (root) PrintSummary(path, all);
@@ -187,6 +189,7 @@ int RunSimulate(const SimulateOptions& options) {
   spec.threads = options.threads;
   spec.odometry = options.perfect_odometry ? sim::OdometryNoise::Perfect() : options.odometry;
   spec.sim2real = Sim2RealCauses(options);
+  spec.hold_s = options.hold_s;
   Progress progress(fs::path(options.out).filename().string());
   const data::Flight flight = sim::SimulateFlight(spec, [&](size_t done, size_t total) { progress.Update(done, total); });
   data::WriteFlightLog(flight, options.out);
@@ -228,6 +231,11 @@ CommandRunner SetupSimulate(CLI::App& app) {
   app.add_option("--out", options->out, "output .lcmlog file (a directory with --preset)")->required();
   AddThreadsOption(app, options->threads, /*allow_default=*/true);
   app.add_flag("--perfect-odometry", options->perfect_odometry, "odometry equal to the drone's true pose");
+  app.add_option("--hold", options->hold_s,
+                 "the paper's cooperative scenario: for the first SECONDS the subject stands facing the drone, 1.5 m "
+                 "ahead at camera height, and the log states that pose (NANOTUNE_HOLD) as the operator would; the "
+                 "t32 label setups then take their labels from it (0: no hold)")
+      ->capture_default_str()->check(RealIn(0, 1e9));
   app.add_option("--odometry-xy-walk", options->odometry.xy_random_walk, "x, y random walk, m/sqrt(s)")
       ->capture_default_str()->check(RealIn(0, 10));
   app.add_option("--odometry-yaw-walk", options->odometry.yaw_random_walk, "yaw random walk, rad/sqrt(s)")

@@ -33,9 +33,21 @@ struct Sample {
   std::optional<geometry::Pose4d> label;
 };
 
+// The operator's statement that the subject holds still at `pose` (H in D, D at the
+// drone's hover point: its mean odometry pose over the hold) from utime_begin to
+// utime_end, both inclusive: the paper's
+// cooperative scenario, labels where there is no motion capture
+// (lcm_types/subject_hold_t.lcm; core/data/label_setup.h's HoldTargets).
+struct SubjectHold {
+  int64_t utime_begin = 0;
+  int64_t utime_end = 0;
+  geometry::Pose4d pose;
+};
+
 struct Flight {
   std::string name;
   std::vector<Sample> samples;  // strictly increasing utime
+  std::vector<SubjectHold> holds;  // in order of utime_begin, not overlapping
 
   double duration_s() const {
     return samples.size() < 2 ? 0.0 : (samples.back().utime - samples.front().utime) * 1e-6;

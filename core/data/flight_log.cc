@@ -22,6 +22,7 @@
 #include <nanotune_msgs/image_t.hpp>
 #include <nanotune_msgs/mocap_pose_t.hpp>
 #include <nanotune_msgs/odometry_t.hpp>
+#include <nanotune_msgs/subject_hold_t.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/data/lcm_messages.h"
@@ -191,10 +192,24 @@ void CheckSample(const Sample& sample, int64_t index, std::optional<int64_t> pre
   }
 }
 
+// Throws std::invalid_argument when the holds could not be read back as they are.
+void CheckHolds(const std::vector<SubjectHold>& holds) {
+  for (size_t i = 0; i < holds.size(); ++i) {
+    if (auto problem = HoldProblem(holds[i])) {
+      throw std::invalid_argument("hold " + std::to_string(i) + ": " + *problem);
+    }
+    if (i > 0 && holds[i].utime_begin <= holds[i - 1].utime_end) {
+      throw std::invalid_argument("hold " + std::to_string(i) + " (from utime " + std::to_string(holds[i].utime_begin) +
+                                  ") begins before hold " + std::to_string(i - 1) + " ends (utime " +
+                                  std::to_string(holds[i - 1].utime_end) + ")");
+    }
+  }
+}
+
 // The reader tells streams apart by channel only, and LCM stores names of 1 to 999 bytes.
 void CheckChannels(const FlightChannels& channels) {
-  const std::array<const std::string*, 4> names = {&channels.camera, &channels.odometry,
-                                                   &channels.drone_mocap, &channels.subject_mocap};
+  const std::array<const std::string*, 5> names = {&channels.camera, &channels.odometry, &channels.drone_mocap,
+                                                   &channels.subject_mocap, &channels.hold};
   for (size_t i = 0; i < names.size(); ++i) {
     if (names[i]->empty() || names[i]->size() >= static_cast<size_t>(kMaxChannelBytes)) {
       throw std::invalid_argument("flight log channel name '" + *names[i] +
@@ -415,6 +430,13 @@ void FlightLogWriter::Append(const Sample& sample) {
   state_->Flush();
 }
 
+void FlightLogWriter::AppendHold(const SubjectHold& hold) {
+  if (!state_->log) throw std::logic_error("FlightLogWriter::AppendHold after Close");
+  if (auto problem = HoldProblem(hold)) throw std::invalid_argument("hold not logged: " + *problem);
+  state_->Write(state_->channels.hold, hold.utime_begin, EncodeMessage(HoldMessage(hold.utime_begin, hold)));
+  state_->Flush();
+}
+
 void FlightLogWriter::Sync() {
   if (!state_->log) throw std::logic_error("FlightLogWriter::Sync after Close");
   state_->Flush();
@@ -438,8 +460,16 @@ void WriteFlightLog(const Flight& flight, const std::string& path, const FlightC
     CheckSample(flight.samples[i], static_cast<int64_t>(i),
                 i > 0 ? std::optional(flight.samples[i - 1].utime) : std::nullopt);
   }
+  CheckHolds(flight.holds);
   FlightLogWriter writer(path, channels);
-  for (const Sample& sample : flight.samples) writer.Append(sample);
+  size_t next_hold = 0;
+  for (const Sample& sample : flight.samples) {
+    for (; next_hold < flight.holds.size() && flight.holds[next_hold].utime_begin <= sample.utime; ++next_hold) {
+      writer.AppendHold(flight.holds[next_hold]);
+    }
+    writer.Append(sample);
+  }
+  for (; next_hold < flight.holds.size(); ++next_hold) writer.AppendHold(flight.holds[next_hold]);
   writer.Close();
 }
 
@@ -448,6 +478,7 @@ FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels&
   std::vector<LogIssue>& issues = result.issues;
   std::vector<Timed<cv::Mat>> frames;
   std::vector<Timed<Pose4d>> odometry, drone, subject;
+  std::vector<SubjectHold> holds;
 
   ForEachLogEvent(
       path,
@@ -471,6 +502,16 @@ FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels&
               (channel == channels.drone_mocap ? drone : subject).push_back(*pose);
             }
           }
+        } else if (channel == channels.hold) {
+          if (auto message = Decode<nanotune_msgs::subject_hold_t>(event, issues)) {
+            const SubjectHold hold = HoldFromMessage(*message);
+            if (auto problem = HoldProblem(hold)) {
+              issues.push_back({channel, message->utime, "hold skipped: " + *problem});
+            } else {
+              holds.push_back({hold.utime_begin, hold.utime_end,
+                               {hold.pose.x, hold.pose.y, hold.pose.z, CanonicalAngle(hold.pose.phi)}});
+            }
+          }
         }
       },
       issues);
@@ -482,6 +523,17 @@ FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels&
   std::stable_sort(subject.begin(), subject.end(), by_time);
 
   result.flight.name = fs::path(path).stem().string();
+  std::stable_sort(holds.begin(), holds.end(),
+                   [](const SubjectHold& a, const SubjectHold& b) { return a.utime_begin < b.utime_begin; });
+  for (const SubjectHold& hold : holds) {
+    if (!result.flight.holds.empty() && hold.utime_begin <= result.flight.holds.back().utime_end) {
+      issues.push_back({channels.hold, hold.utime_begin,
+                        "hold skipped: it begins before the previous hold ends (utime " +
+                            std::to_string(result.flight.holds.back().utime_end) + ")"});
+      continue;
+    }
+    result.flight.holds.push_back(hold);
+  }
   for (size_t i = 0; i < frames.size(); ++i) {
     const int64_t utime = frames[i].utime;
     if (i > 0 && utime == frames[i - 1].utime) {

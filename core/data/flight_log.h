@@ -18,6 +18,7 @@ struct FlightChannels {
   std::string odometry = "NANOTUNE_ODOMETRY";            // nanotune_msgs.odometry_t
   std::string drone_mocap = "NANOTUNE_MOCAP_DRONE";      // nanotune_msgs.mocap_pose_t
   std::string subject_mocap = "NANOTUNE_MOCAP_SUBJECT";  // nanotune_msgs.mocap_pose_t
+  std::string hold = "NANOTUNE_HOLD";                    // nanotune_msgs.subject_hold_t
 };
 
 // A problem found while reading a log: which event, and what was wrong with it.
@@ -32,14 +33,16 @@ struct FlightLogReadResult {
   std::vector<LogIssue> issues;  // events skipped, with the reason
 };
 
-// Writes every sample's frame, odometry and (when present) motion-capture poses.
+// Writes every sample's frame, odometry and (when present) motion-capture poses, and
+// each of the flight's holds before the first sample it covers.
 // All events of a sample carry its utime as message utime and event timestamp;
 // odometry velocities are finite differences (docs/flight_logs.md). Throws
 // std::runtime_error naming `path` when it already exists; writes to a temporary
 // name beside it and renames, so a failed write leaves no file at `path`. Throws
 // std::invalid_argument for a sample that could not be read back as it is: a frame
 // that is not CV_8UC1 kFrameHeight x kFrameWidth, a non-finite pose, or utimes that
-// do not strictly increase; and for empty or repeated channel names.
+// do not strictly increase; a hold with a HoldProblem, or holds out of order or
+// overlapping; and for empty or repeated channel names.
 void WriteFlightLog(const Flight& flight, const std::string& path,
                     const FlightChannels& channels = {});
 
@@ -61,6 +64,9 @@ class FlightLogWriter {
   // Throws std::invalid_argument for a sample WriteFlightLog would refuse (its utime
   // must be after the previous sample's); nothing of it is written then.
   void Append(const Sample& sample);
+  // Logs the operator's hold statement now (event time: its utime_begin). Throws
+  // std::invalid_argument for a hold with a HoldProblem (core/data/lcm_messages.h).
+  void AppendHold(const SubjectHold& hold);
   // Waits until what was appended is on disk (fdatasync).
   void Sync();
   // Flushes and moves the log to `path`.
@@ -76,8 +82,9 @@ class FlightLogWriter {
 // std::runtime_error when the file cannot be read as an LCM log at all.
 // Odometry and motion capture are matched to a frame at its exact utime, else the
 // latest event at most 50 ms before it; a frame without odometry is skipped and
-// reported. The label is recomputed as drone_truth.Between(subject_truth). The
-// flight's name is the file name without its extension.
+// reported. The label is recomputed as drone_truth.Between(subject_truth). Holds are
+// kept in order of utime_begin; one with a HoldProblem, or overlapping an earlier one,
+// is skipped and reported. The flight's name is the file name without its extension.
 FlightLogReadResult ReadFlightLog(const std::string& path, const FlightChannels& channels = {});
 
 // One event of an LCM log, as stored in the file. `channel` and `data` point into

@@ -1,5 +1,8 @@
 #include "core/data/label_setup.h"
 
+#include "core/data/metrics.h"
+
+#include <algorithm>
 #include <array>
 #include <stdexcept>
 
@@ -73,13 +76,17 @@ void CheckFlightSupports(const Flight& flight, std::span<const int> frames, Labe
                                 " (" + use + ") but frame " + std::to_string(frame) +
                                 " of flight '" + flight.name + "' has none");
   };
+  // The holds give the t32 setups their still frames and labels; labels on every frame
+  // or the subject's motion they do not give.
+  const bool held = spec.task_still_count > 0 && !spec.task_all && !HeldFrames(flight, frames).empty() &&
+                    !(spec.state_consistency && spec.subject_motion == SubjectMotionSource::kTruth);
   for (const int frame : frames) {
     const Sample& s = flight.samples.at(frame);
-    if (spec.NeedsLabels() && !s.label) fail(frame, "labels", "task-loss targets");
+    if (spec.NeedsLabels() && !held && !s.label) fail(frame, "labels", "task-loss targets");
     if (spec.NeedsDroneTruth() && !s.drone_truth) {
       fail(frame, "drone motion capture", "perfect drone odometry");
     }
-    if (spec.NeedsSubjectTruth() && !s.subject_truth) {
+    if (spec.NeedsSubjectTruth() && !held && !s.subject_truth) {
       fail(frame, "subject motion capture", "subject motion or subject-still frames");
     }
   }
@@ -138,6 +145,56 @@ std::vector<geometry::TaskTarget> PropagatedStillTargets(const Flight& flight,
     const geometry::Pose4d odometry =
         geometry::RelativeMotion(anchor.odometry, flight.samples[frame].odometry);
     targets.push_back({frame, geometry::PropagateStillTarget(*anchor.label, odometry)});
+  }
+  return targets;
+}
+
+std::vector<HeldRun> HeldRuns(const Flight& flight) {
+  std::vector<HeldRun> runs;
+  const auto by_utime = [](const Sample& sample, int64_t utime) { return sample.utime < utime; };
+  for (const SubjectHold& hold : flight.holds) {
+    const auto begin = std::lower_bound(flight.samples.begin(), flight.samples.end(), hold.utime_begin, by_utime);
+    const auto end = std::upper_bound(flight.samples.begin(), flight.samples.end(), hold.utime_end,
+                                      [](int64_t utime, const Sample& sample) { return utime < sample.utime; });
+    if (begin == end) continue;
+    geometry::Pose4d hover{0.0, 0.0, 0.0, 0.0};
+    std::vector<double> yaws;
+    for (auto sample = begin; sample != end; ++sample) {
+      hover.x += sample->odometry.x;
+      hover.y += sample->odometry.y;
+      hover.z += sample->odometry.z;
+      yaws.push_back(sample->odometry.phi);
+    }
+    const double n = static_cast<double>(end - begin);
+    hover = {hover.x / n, hover.y / n, hover.z / n, CircularMean(yaws)};
+    runs.push_back({{static_cast<int>(begin - flight.samples.begin()), static_cast<int>(end - flight.samples.begin())},
+                    hold.pose, hover});
+  }
+  return runs;
+}
+
+std::vector<int> HeldFrames(const Flight& flight, std::span<const int> within) {
+  const std::vector<HeldRun> runs = HeldRuns(flight);
+  std::vector<int> out;
+  for (const int frame : within) {
+    if (std::any_of(runs.begin(), runs.end(), [&](const HeldRun& r) { return frame >= r.run.begin && frame < r.run.end; })) {
+      out.push_back(frame);
+    }
+  }
+  return out;
+}
+
+std::vector<geometry::TaskTarget> HoldTargets(const Flight& flight, std::span<const int> frames) {
+  const std::vector<HeldRun> runs = HeldRuns(flight);
+  std::vector<geometry::TaskTarget> targets;
+  for (const int frame : frames) {
+    const auto run = std::find_if(runs.begin(), runs.end(),
+                                  [&](const HeldRun& r) { return frame >= r.run.begin && frame < r.run.end; });
+    if (run == runs.end()) {
+      throw std::invalid_argument("frame " + std::to_string(frame) + " is not in a hold; its target needs one");
+    }
+    const geometry::Pose4d odometry = geometry::RelativeMotion(run->hover, flight.samples[frame].odometry);
+    targets.push_back({frame, geometry::PropagateStillTarget(run->pose, odometry)});
   }
   return targets;
 }

@@ -75,7 +75,9 @@ std::string ValidLabelSetupNames();
 LabelSetup ParseLabelSetup(std::string_view name);
 
 // Throws std::invalid_argument when a frame of `frames` lacks a channel the setup needs
-// (labels, drone or subject truth), naming the setup, the frame and the channel.
+// (labels, drone or subject truth), naming the setup, the frame and the channel. The
+// t32 setups need no subject truth when the operator's holds cover some of `frames`:
+// their labels and still frames then come from the holds.
 void CheckFlightSupports(const Flight& flight, std::span<const int> frames, LabelSetup setup);
 
 // Eq. 3 pairs over flight frames (PosePair::i/j are flight indices; remap them to
@@ -91,5 +93,24 @@ std::vector<geometry::PosePair> PosePairsFromFlight(const Flight& flight,
 std::vector<geometry::TaskTarget> PropagatedStillTargets(const Flight& flight,
                                                          std::span<const int> frames,
                                                          const StillOptions& options = {});
+
+// ---- The operator's holds (the paper's cooperative scenario) ---------------------------
+
+// A hold's frames: those whose utime lies in [utime_begin, utime_end], the stated pose,
+// and the hover point it is stated from (the frames' mean odometry pose, yaw the
+// circular mean).
+struct HeldRun {
+  FrameRun run;
+  geometry::Pose4d pose;
+  geometry::Pose4d hover;
+};
+// One per hold that covers at least one frame, in order.
+std::vector<HeldRun> HeldRuns(const Flight& flight);
+// The frames of `within` (increasing flight indices) that a hold covers.
+std::vector<int> HeldFrames(const Flight& flight, std::span<const int> within);
+// Eq. 2 targets of held frames: the stated pose carried from the hover point to each
+// frame by the onboard odometry (the subject holds still while the drone wobbles).
+// Throws when a frame is not held.
+std::vector<geometry::TaskTarget> HoldTargets(const Flight& flight, std::span<const int> frames);
 
 }  // namespace nanotune::data

@@ -96,6 +96,36 @@ nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const std::string& body,
   return message;
 }
 
+nanotune_msgs::subject_hold_t HoldMessage(int64_t utime, const SubjectHold& hold) {
+  nanotune_msgs::subject_hold_t message{};
+  message.utime = utime;
+  message.utime_begin = hold.utime_begin;
+  message.utime_end = hold.utime_end;
+  message.x = hold.pose.x;
+  message.y = hold.pose.y;
+  message.z = hold.pose.z;
+  message.phi = hold.pose.phi;
+  return message;
+}
+
+std::optional<std::string> HoldProblem(const SubjectHold& hold) {
+  if (hold.utime_end < hold.utime_begin) {
+    return "it ends (utime " + std::to_string(hold.utime_end) + ") before it begins (utime " +
+           std::to_string(hold.utime_begin) + ")";
+  }
+  if (auto problem = PoseProblem(hold.pose)) return problem;
+  const double distance = std::sqrt(hold.pose.x * hold.pose.x + hold.pose.y * hold.pose.y + hold.pose.z * hold.pose.z);
+  if (distance > kMaxHoldDistance) {
+    return "the subject is stated " + std::to_string(distance) + " m from the drone, beyond " +
+           std::to_string(kMaxHoldDistance) + " m";
+  }
+  return std::nullopt;
+}
+
+SubjectHold HoldFromMessage(const nanotune_msgs::subject_hold_t& message) {
+  return {message.utime_begin, message.utime_end, {message.x, message.y, message.z, message.phi}};
+}
+
 geometry::Pose4d OdometryPose(const nanotune_msgs::odometry_t& message) {
   return {message.x, message.y, message.z, message.yaw};
 }

@@ -13,8 +13,10 @@
 #include <nanotune_msgs/image_t.hpp>
 #include <nanotune_msgs/mocap_pose_t.hpp>
 #include <nanotune_msgs/odometry_t.hpp>
+#include <nanotune_msgs/subject_hold_t.hpp>
 #include <opencv2/core.hpp>
 
+#include "core/data/flight.h"
 #include "core/geometry/pose4.h"
 
 namespace nanotune::data {
@@ -44,6 +46,15 @@ nanotune_msgs::odometry_t OdometryMessage(int64_t utime, const geometry::Pose4d&
                                           const geometry::Pose4d& rate = {});
 // A motion-capture body's pose (roll and pitch zero: poses are 4-DOF).
 nanotune_msgs::mocap_pose_t MocapMessage(int64_t utime, const std::string& body, const geometry::Pose4d& pose);
+
+// The operator's hold statement, logged at `utime`.
+nanotune_msgs::subject_hold_t HoldMessage(int64_t utime, const SubjectHold& hold);
+// Why `hold` cannot be a statement (an end before its begin, a non-finite pose or one
+// beyond the bounds above, a subject more than kMaxHoldDistance from the drone), or
+// nullopt when it can.
+std::optional<std::string> HoldProblem(const SubjectHold& hold);
+inline constexpr double kMaxHoldDistance = 10.0;  // m: the drone sees a person no farther
+SubjectHold HoldFromMessage(const nanotune_msgs::subject_hold_t& message);
 
 // The 4-DOF poses the messages carry, yaw as sent (not wrapped).
 geometry::Pose4d OdometryPose(const nanotune_msgs::odometry_t& message);

@@ -110,6 +110,13 @@ SubjectMotion::SubjectMotion(const MotionStyle& style, const Eigen::Vector2d& ar
   time_left_ = rng_.Uniform(style.stand_min_s, style.stand_max_s);
 }
 
+void SubjectMotion::HoldFacing(double seconds, const Eigen::Vector2d& look_at) {
+  behaviour_ = Behaviour::kStand;
+  time_left_ = seconds;
+  const Eigen::Vector2d to = look_at - pose_.position;
+  pose_.facing = std::atan2(to.y(), to.x());
+}
+
 void SubjectMotion::StartNextBehaviour() {
   const double weights[] = {style_.stand_weight, style_.turn_weight, style_.walk_weight, style_.gesture_weight};
   double total = 0.0;
@@ -213,7 +220,17 @@ DroneFollower::DroneFollower(const Eigen::Vector2d& area_min, const Eigen::Vecto
   StartNextMode(head);
 }
 
+void DroneFollower::HoldInFront(double seconds, double distance, double altitude, const Eigen::Vector3d& head) {
+  mode_ = Mode::kFront;
+  holding_ = true;
+  time_left_ = seconds;
+  distance_ = distance;
+  altitude_ = altitude;
+  bearing_ = std::atan2(state_.position.y() - head.y(), state_.position.x() - head.x());
+}
+
 void DroneFollower::StartNextMode(const Eigen::Vector3d& head) {
+  holding_ = false;
   const double u = rng_.Uniform();
   // Frontnet's follower keeps in front of the face, so real flights see the
   // subject mostly from the front; back views come from the subject turning
@@ -279,6 +296,7 @@ void DroneFollower::Step(double dt, const Eigen::Vector3d& head, double facing) 
   // Yaw: point at the head, with a slowly wandering error (the person is not
   // always centred) and a little jitter.
   yaw_offset_ = OrnsteinUhlenbeck(yaw_offset_, 0.3, 2.5, dt, rng_);
+  if (holding_) yaw_offset_ *= std::exp(-dt / 0.5);
   const double bearing_to_head = std::atan2(head.y() - state_.position.y(), head.x() - state_.position.x());
   const double yaw_error = geometry::WrapAngle(bearing_to_head + yaw_offset_ - state_.yaw);
   state_.yaw_rate = std::clamp(3.0 * yaw_error, -2.5, 2.5);

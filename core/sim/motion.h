@@ -41,6 +41,8 @@ class SubjectMotion {
                 uint64_t seed);
 
   void Step(double dt);
+  // The operator's hold: stand for `seconds`, turned to face `look_at` (ground x, y).
+  void HoldFacing(double seconds, const Eigen::Vector2d& look_at);
   const BodyPose& pose() const { return pose_; }
   const Eigen::Vector2d& velocity() const { return velocity_; }
 
@@ -81,6 +83,10 @@ class DroneFollower {
                 double facing, uint64_t seed);
 
   void Step(double dt, const Eigen::Vector3d& head, double facing);
+  // The operator's hold: for `seconds`, hover `distance` in front of the subject's face
+  // at `altitude` and point straight at it (the follower's yaw error decays), so the
+  // subject's pose in the drone frame is the one the operator states.
+  void HoldInFront(double seconds, double distance, double altitude, const Eigen::Vector3d& head);
   const DroneState& state() const { return state_; }
 
  private:
@@ -91,6 +97,7 @@ class DroneFollower {
   Rng rng_;
   DroneState state_;
   Mode mode_ = Mode::kFront;
+  bool holding_ = false;  // HoldInFront's stretch (mode kFront)
   double time_left_ = 0.0;
   double bearing_ = 0.0;  // world angle from the subject to the drone's set point
   double sweep_amplitude_ = 0.0;  // rad either side of the subject's face

@@ -121,6 +121,12 @@ data::Flight WritePresetFileOverRanks(const PresetFile& file, const std::string&
   for (size_t i = 0; i < file.segments.size(); ++i) {
     const int owner = static_cast<int>(i % static_cast<size_t>(ranks));
     data::Flight flight = owner == 0 ? render(i) : DecodeSamples(world->Receive(owner, kSegmentTag), file.file_name);
+    // The holds are the spec's, not sent: every rank knows the specs.
+    FlightSpec spec = file.segments[i];
+    if (adjust) adjust(spec);
+    flight.holds = StatedHolds(spec);
+    for (const data::SubjectHold& hold : flight.holds) writer.AppendHold(hold);
+    all.holds.insert(all.holds.end(), flight.holds.begin(), flight.holds.end());
     for (data::Sample& sample : flight.samples) {
       writer.Append(sample);
       sample.image.release();

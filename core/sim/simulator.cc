@@ -25,6 +25,7 @@ constexpr uint64_t kFieldCameraSeed = 0x4d01b0;
 constexpr uint64_t kSim2RealCameraSeed = 0x4d01b1;
 constexpr double kStepS = 0.01;      // motion simulation step
 constexpr double kWarmUpS = 3.0;     // the drone settles in front of the subject first
+constexpr double kHoldSettleS = 3.0;  // more of it before a hold
 constexpr size_t kChunkFrames = 256;  // frames rendered between auto-exposure passes
 
 struct FrameState {
@@ -58,10 +59,19 @@ std::string DefaultName(const FlightSpec& spec) {
 
 }  // namespace
 
+std::vector<data::SubjectHold> StatedHolds(const FlightSpec& spec) {
+  if (!(spec.hold_s > 0)) return {};
+  return {{spec.start_utime, spec.start_utime + std::llround(spec.hold_s * 1e6), kStatedHoldPose}};
+}
+
 data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& progress) {
   if (!(spec.duration_s > 0.0)) throw std::invalid_argument("duration must be positive, got " + std::to_string(spec.duration_s));
   if (!(spec.rate_hz > 0.0) || spec.rate_hz > 100.0) {
     throw std::invalid_argument("rate must be in (0, 100] Hz, got " + std::to_string(spec.rate_hz));
+  }
+  if (!(spec.hold_s >= 0.0 && spec.hold_s <= spec.duration_s)) {
+    throw std::invalid_argument("the hold must be 0 to the flight's " + std::to_string(spec.duration_s) +
+                                " s, got " + std::to_string(spec.hold_s) + " s");
   }
   if (spec.subject < 0 || spec.subject > 3) {
     throw std::invalid_argument("subject must be 0 (random) or 1..3, got " + std::to_string(spec.subject));
@@ -103,7 +113,16 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
     subject.Step(dt);
     drone.Step(dt, HeadCenter(appearance, subject.pose()), subject.pose().facing);
   };
-  for (int i = 0, n = static_cast<int>(std::ceil(kWarmUpS / dt)); i < n; ++i) step();
+  // A hold starts before the warm-up, which it lengthens so that the drone has
+  // climbed or sunk to the head's height when frames start (the position controller
+  // settles in about 4 s).
+  const double warm_up_s = spec.hold_s > 0 ? kWarmUpS + kHoldSettleS : kWarmUpS;
+  if (spec.hold_s > 0) {
+    subject.HoldFacing(warm_up_s + spec.hold_s, drone.state().position.head<2>());
+    const Eigen::Vector3d head = HeadCenter(appearance, subject.pose());
+    drone.HoldInFront(warm_up_s + spec.hold_s, kHoldDistance, head.z(), head);
+  }
+  for (int i = 0, n = static_cast<int>(std::ceil(warm_up_s / dt)); i < n; ++i) step();
   std::vector<FrameState> states(frames);
   for (size_t k = 0; k < frames; ++k) {
     states[k] = {subject.pose(), drone.state()};
@@ -191,6 +210,7 @@ data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& prog
     odometry.yaw_bias_rad_s += causes.yaw_bias_rad_s;
   }
   ApplyOdometryNoise(&flight, odometry, DeriveSeed(spec.seed, "odometry"));
+  flight.holds = StatedHolds(spec);
   return flight;
 }
 
@@ -210,6 +230,7 @@ data::Flight SimulateSegments(const std::vector<FlightSpec>& segments, const std
       throw std::invalid_argument("segment '" + part.name + "' starts before the previous one ends");
     }
     for (data::Sample& sample : part.samples) flight.samples.push_back(std::move(sample));
+    flight.holds.insert(flight.holds.end(), part.holds.begin(), part.holds.end());
   }
   return flight;
 }
@@ -284,6 +305,8 @@ data::Flight WritePresetFile(const PresetFile& file, const std::string& path,
     data::Flight flight = SimulateFlight(spec, [&](size_t done, size_t) {
       if (progress) progress(before + done, total);
     });
+    for (const data::SubjectHold& hold : flight.holds) writer.AppendHold(hold);
+    all.holds.insert(all.holds.end(), flight.holds.begin(), flight.holds.end());
     for (data::Sample& sample : flight.samples) {
       writer.Append(sample);
       sample.image.release();

@@ -34,15 +34,29 @@ struct FlightSpec {
   // The sim-to-real causes of a `sim2real` flight (unused in the other domains):
   // the lens, the mounting tilt, the camera's faults, clutter, people, odometry drift.
   Sim2RealParams sim2real = Sim2RealParams::Defaults();
+  // The paper's cooperative scenario: for the first hold_s of the flight the subject
+  // stands facing the drone, which hovers kHoldDistance ahead at head height, and the
+  // flight carries the operator's statement of that pose, kStatedHoldPose
+  // (data::SubjectHold). The statement is as good as the drone's controller: what the
+  // subject really holds differs by its position and yaw errors. 0: no hold.
+  double hold_s = 0.0;
   int threads = 0;  // OpenMP threads for rendering; 0 = OpenMP's default
   std::string name;  // default: made from domain, subject and seed
 };
 
+inline constexpr double kHoldDistance = 1.5;  // m, Frontnet's following distance
+// "Facing the drone, 1.5 m ahead, at the camera's height".
+inline constexpr geometry::Pose4d kStatedHoldPose{kHoldDistance, 0.0, 0.0, 0.0};
+
 // Called now and then with the frames rendered so far and the total.
 using ProgressCallback = std::function<void(size_t done, size_t total)>;
 
+// The holds a flight of `spec` states (none when hold_s is 0): its frames start at
+// spec.start_utime.
+std::vector<data::SubjectHold> StatedHolds(const FlightSpec& spec);
+
 // Throws std::invalid_argument for a non-positive duration or rate, a rate above
-// 100 Hz, a subject outside 0..3, a camera that is not 160x96 with a field of
+// 100 Hz, a subject outside 0..3, a hold outside [0, duration], a camera that is not 160x96 with a field of
 // view in (0, pi), or (sim2real) a cause's parameter outside its range.
 data::Flight SimulateFlight(const FlightSpec& spec, const ProgressCallback& progress = {});
 

@@ -217,17 +217,39 @@ FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int
   if (spec.task_all) {
     for (int frame : finetune_frames) items.task.push_back({frame, *flight.samples[frame].label});
   }
+  // The operator's holds are where the t32 labels come from when the set has any (the
+  // paper's cooperative scenario); else motion capture's still runs stand in for them.
+  const std::vector<int> held =
+      spec.task_still_count > 0 ? data::HeldFrames(flight, finetune_frames) : std::vector<int>{};
+  const bool subject_known = std::all_of(finetune_frames.begin(), finetune_frames.end(),
+                                         [&](int f) { return flight.samples[f].subject_truth.has_value(); });
   std::vector<int> still;
+  std::vector<data::FrameRun> still_runs;
   if (spec.task_still_count > 0 || spec.sc_still_count > 0) {
-    still = data::SubjectStillFrames(flight, finetune_frames, options.still);
+    if (subject_known) {
+      still = data::SubjectStillFrames(flight, finetune_frames, options.still);
+      still_runs = data::SubjectStillRuns(flight, options.still);
+    } else {  // CheckFlightSupports let it through: the holds are the known still frames
+      still = held;
+      for (const data::HeldRun& run : data::HeldRuns(flight)) still_runs.push_back(run.run);
+    }
   }
   if (spec.task_still_count > 0) {
-    const std::vector<int> subset =
-        StillSubset(still, spec.task_still_count, data::SeededRandom::DeriveSeed(options.seed, 1),
-                    "subject-still frames", "t(s" + std::to_string(spec.task_still_count) + ")", options, &items);
-    items.task = data::PropagatedStillTargets(flight, WholeRunsIf(options.task_whole_runs, flight, subset,
-                                                                  finetune_frames, options.still),
-                                              options.still);
+    const std::string what = "t(s" + std::to_string(spec.task_still_count) + ")";
+    if (!held.empty()) {
+      const std::vector<int> subset = StillSubset(held, spec.task_still_count, data::SeededRandom::DeriveSeed(options.seed, 1),
+                                                  "held frames", what, options, &items);
+      items.task = data::HoldTargets(flight, options.task_whole_runs ? held : subset);
+      items.notes.push_back(what + ": labels from the operator's hold (" + std::to_string(items.task.size()) +
+                            " of " + std::to_string(held.size()) + " held frames)");
+    } else {
+      const std::vector<int> subset = StillSubset(still, spec.task_still_count,
+                                                  data::SeededRandom::DeriveSeed(options.seed, 1),
+                                                  "subject-still frames", what, options, &items);
+      items.task = data::PropagatedStillTargets(flight, WholeRunsIf(options.task_whole_runs, flight, subset,
+                                                                    finetune_frames, options.still),
+                                                options.still);
+    }
   }
   if (spec.state_consistency && spec.sc_still_count > 0) {
     // sc(s128): pairs from 128 random still frames whose second frame lies in the same
@@ -237,10 +259,9 @@ FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int
     const std::vector<int> firsts =
         StillSubset(still, spec.sc_still_count, data::SeededRandom::DeriveSeed(options.seed, 2),
                     "subject-still frames", "sc(s" + std::to_string(spec.sc_still_count) + ")", options, &items);
-    const std::vector<data::FrameRun> runs = data::SubjectStillRuns(flight, options.still);
     const auto make = [&](double dt) {
       if (!options.still_pairs_within_runs) return data::PairsAtDelta(flight, firsts, finetune_frames, dt);
-      std::vector<data::FrameIndexPair> pairs = data::PairsWithinRuns(flight, firsts, finetune_frames, runs, dt);
+      std::vector<data::FrameIndexPair> pairs = data::PairsWithinRuns(flight, firsts, finetune_frames, still_runs, dt);
       if (pairs.empty()) {
         throw std::invalid_argument("no pair of frames " + PlainSeconds(dt) + " s apart in one still run among " +
                                     std::to_string(firsts.size()) + " still frames");

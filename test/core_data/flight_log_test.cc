@@ -17,6 +17,7 @@
 #include <nanotune_msgs/odometry_t.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/data/lcm_messages.h"
 #include "test/common/flight_test_util.h"
 
 namespace nanotune::data {
@@ -146,6 +147,63 @@ TEST(FlightLogTest, RoundTripIsBitIdentical) {
   ExpectKeptSamples(flight, {0, 1, 2, 3, 4, 5}, read.flight);
   // Nothing but the log is left in the folder (the temporary name was renamed).
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
+}
+
+// The operator's holds come back as written, in order, from the event before the
+// first frame they cover; a hold that is not a statement (ends before it begins, NaN,
+// a subject 20 m away) or overlaps an earlier one is reported and skipped, and the
+// writer refuses such holds before writing anything.
+TEST(FlightLogTest, HoldsRoundTripAndBadOnesAreReported) {
+  ScratchDir dir;
+  Flight flight = SyntheticFlight(6);
+  flight.holds = {{FrameUtime(0), FrameUtime(2), Pose4d{1.5, 0.0, 0.0, 0.0}},
+                  {FrameUtime(3) + 1, FrameUtime(5), Pose4d{1.2, -0.1, 0.05, 3.0}}};
+  const std::string path = dir.File("holds.lcmlog");
+  WriteFlightLog(flight, path);
+  const FlightLogReadResult read = ReadFlightLog(path);
+  EXPECT_TRUE(read.issues.empty());
+  ASSERT_EQ(read.flight.holds.size(), 2u);
+  for (size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ(read.flight.holds[k].utime_begin, flight.holds[k].utime_begin);
+    EXPECT_EQ(read.flight.holds[k].utime_end, flight.holds[k].utime_end);
+    ExpectSamePose(flight.holds[k].pose, read.flight.holds[k].pose);
+  }
+  std::vector<std::string> order;
+  for (const auto& place : EventPlaces(path)) order.push_back(place.channel);
+  EXPECT_EQ(order.front(), kChannels.hold);
+  EXPECT_EQ(std::count(order.begin(), order.end(), kChannels.hold), 2);
+
+  Flight bad = flight;
+  bad.holds[1].utime_begin = FrameUtime(2);  // overlaps the first
+  EXPECT_THAT([&] { WriteFlightLog(bad, dir.File("overlap.lcmlog")); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("begins before hold 0 ends")));
+  EXPECT_FALSE(fs::exists(dir.File("overlap.lcmlog")));
+
+  const std::string raw = dir.File("raw.lcmlog");
+  {
+    RawLogWriter log(raw);
+    const auto hold = [](int64_t begin, int64_t end, double x, double phi) {
+      return HoldMessage(begin, {begin, end, Pose4d{x, 0.0, 0.0, phi}});
+    };
+    log.Write(kChannels.hold, FrameUtime(0), hold(FrameUtime(0), FrameUtime(1), 1.5, 0.0));
+    log.Write(kChannels.hold, FrameUtime(1), hold(FrameUtime(1), FrameUtime(2), 1.5, 0.0));  // overlaps
+    log.Write(kChannels.hold, FrameUtime(2), hold(FrameUtime(3), FrameUtime(2), 1.5, 0.0));  // ends first
+    log.Write(kChannels.hold, FrameUtime(2), hold(FrameUtime(3), FrameUtime(4), std::nan(""), 0.0));
+    log.Write(kChannels.hold, FrameUtime(2), hold(FrameUtime(3), FrameUtime(4), 20.0, 0.0));
+    for (int k = 0; k < 3; ++k) {
+      log.Write(kChannels.camera, FrameUtime(k), FrameMessage(testing::PatternImage(k), FrameUtime(k), k));
+      log.Write(kChannels.odometry, FrameUtime(k), OdometryMessage(FrameUtime(k), Pose4d{0.0, 0.0, 1.0, 0.0}));
+    }
+  }
+  const FlightLogReadResult mixed = ReadFlightLog(raw);
+  ASSERT_EQ(mixed.flight.holds.size(), 1u);
+  EXPECT_EQ(mixed.flight.holds[0].utime_end, FrameUtime(1));
+  ASSERT_EQ(mixed.issues.size(), 4u);
+  EXPECT_THAT(mixed.issues[0].message, HasSubstr("before it begins"));
+  EXPECT_THAT(mixed.issues[1].message, HasSubstr("NaN"));
+  EXPECT_THAT(mixed.issues[2].message, HasSubstr("20.000000 m from the drone"));
+  EXPECT_THAT(mixed.issues[3].message, HasSubstr("begins before the previous hold ends"));
+  EXPECT_EQ(mixed.flight.samples.size(), 3u);
 }
 
 TEST(FlightLogTest, AcceptsFramesThatAreNotContinuous) {

@@ -104,5 +104,62 @@ TEST(LabelSetupTest, PropagatedTargetsMatchTheLabelsWithPerfectOdometry) {
   }
 }
 
+// A subject standing at one world pose while the drone wobbles about a hover point:
+// the operator states the subject's pose from that point (the mean of the drone's
+// poses), so each frame's eq. 2 target is the frame's label exactly (odometry = truth).
+TEST(LabelSetupTest, HoldTargetsCarryTheStatedPoseFromTheHoverPointToEachFrame) {
+  Flight flight;
+  const Pose4d subject{2.0, 0.5, 1.7, -2.0};
+  const double wobble[] = {0.1, -0.1, 0.05, -0.05, 0.0};  // sums to 0: the hover point is (0, 0, 1.4, 0.3)
+  for (int k = 0; k < 8; ++k) {
+    Sample s;
+    s.utime = 1'000'000 + k * 250'000;
+    const double w = k < 5 ? wobble[k] : 0.3 * k;
+    s.drone_truth = Pose4d{w, -w, 1.4 + 0.5 * w, 0.3 + w};
+    s.odometry = *s.drone_truth;
+    s.subject_truth = subject;
+    s.label = s.drone_truth->Between(subject);
+    flight.samples.push_back(s);
+  }
+  const Pose4d hover{0.0, 0.0, 1.4, 0.3};
+  // Frames 0..4 held (utimes 1.0 .. 2.0 s, both ends inclusive).
+  flight.holds.push_back({1'000'000, 2'000'000, hover.Between(subject)});
+  const std::vector<int> all = {0, 1, 2, 3, 4, 5, 6, 7};
+  EXPECT_EQ(HeldFrames(flight, all), (std::vector<int>{0, 1, 2, 3, 4}));
+  const std::vector<HeldRun> runs = HeldRuns(flight);
+  ASSERT_EQ(runs.size(), 1u);
+  EXPECT_EQ(runs[0].run, (FrameRun{0, 5}));
+  EXPECT_LT(geometry::PoseDifference(runs[0].hover, hover).norm(), 1e-12);
+  const auto targets = HoldTargets(flight, HeldFrames(flight, all));
+  ASSERT_EQ(targets.size(), 5u);
+  for (const auto& t : targets) {
+    EXPECT_LT(geometry::PoseDifference(t.target, *flight.samples[t.frame].label).norm(), 1e-12) << t.frame;
+  }
+  EXPECT_THAT([&] { HoldTargets(flight, std::vector<int>{5}); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("frame 5 is not in a hold")));
+  // A hold between frames covers none, and gives no run.
+  flight.holds = {{2'100'000, 2'200'000, hover}};
+  EXPECT_TRUE(HeldRuns(flight).empty());
+}
+
+// The t32 setups take still frames and labels from holds: without motion capture a
+// held flight supports them; one without holds does not.
+TEST(LabelSetupTest, HoldsStandInForSubjectMotionCaptureForTheT32Setups) {
+  Flight flight;
+  for (int k = 0; k < 8; ++k) {
+    Sample s;
+    s.utime = 1'000'000 + k * 250'000;
+    s.odometry = Pose4d{0.1 * k, 0.0, 1.4, 0.0};
+    flight.samples.push_back(s);
+  }
+  const std::vector<int> all = {0, 1, 2, 3, 4, 5, 6, 7};
+  EXPECT_THROW(CheckFlightSupports(flight, all, LabelSetup::kT32Sc128), std::invalid_argument);
+  flight.holds.push_back({1'000'000, 2'000'000, Pose4d{1.5, 0.0, 0.0, 0.0}});
+  EXPECT_NO_THROW(CheckFlightSupports(flight, all, LabelSetup::kT32Sc128));
+  EXPECT_NO_THROW(CheckFlightSupports(flight, all, LabelSetup::kT32Sc));
+  EXPECT_THROW(CheckFlightSupports(flight, all, LabelSetup::kIdeal), std::invalid_argument);
+  EXPECT_THROW(CheckFlightSupports(flight, all, LabelSetup::kScNoisy), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace nanotune::data

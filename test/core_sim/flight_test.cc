@@ -4,12 +4,14 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <numeric>
 #include <vector>
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
 #include "core/data/flight_info.h"
+#include "core/data/label_setup.h"
 #include "core/sim/simulator.h"
 
 namespace nanotune::sim {
@@ -82,6 +84,49 @@ TEST(SimFlightTest, BadSpecsAreRejected) {
   spec.camera.width = 320;
   EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
   EXPECT_THROW(ParseDomain("real"), std::invalid_argument);
+  spec = ShortSpec(Domain::kField, 1, 1);
+  spec.hold_s = spec.duration_s + 1.0;
+  EXPECT_THROW(SimulateFlight(spec), std::invalid_argument);
+}
+
+// The cooperative scenario: the flight states kStatedHoldPose over its first hold_s,
+// and that is what the subject holds: it stands still (its head sways 1 cm) while the
+// hovering drone wobbles by tens of cm, and the stated pose, carried from the hover
+// point to each frame by the drone's true motion (data::HoldTargets with perfect
+// odometry), is each frame's label within what an operator's "1.5 m ahead, facing it,
+// at camera height" could promise: 0.15 m, 0.15 rad.
+TEST(SimFlightTest, AHoldStatesThePoseTheSubjectHolds) {
+  for (int subject = 1; subject <= 3; ++subject) {
+    FlightSpec spec = ShortSpec(Domain::kField, subject, 60 + subject, 30.0);
+    spec.hold_s = 10.0;
+    spec.odometry = OdometryNoise::Perfect();
+    const data::Flight flight = SimulateFlight(spec);
+    ASSERT_EQ(flight.holds.size(), 1u);
+    const data::SubjectHold& hold = flight.holds[0];
+    EXPECT_EQ(hold.utime_begin, flight.samples.front().utime);
+    EXPECT_EQ(hold.utime_end, hold.utime_begin + 10'000'000);
+    EXPECT_EQ(hold.pose.Vector(), kStatedHoldPose.Vector());
+    const std::vector<int> all = [&] {
+      std::vector<int> frames(flight.samples.size());
+      std::iota(frames.begin(), frames.end(), 0);
+      return frames;
+    }();
+    const std::vector<int> held = data::HeldFrames(flight, all);
+    ASSERT_EQ(held.size(), 41u) << "4 Hz over 10 s, both ends";
+    EXPECT_EQ(held.front(), 0);
+    const geometry::Pose4d start = *flight.samples.front().subject_truth;
+    for (const geometry::TaskTarget& target : data::HoldTargets(flight, held)) {
+      const data::Sample& sample = flight.samples[target.frame];
+      EXPECT_LT((sample.subject_truth->Vector().head<3>() - start.Vector().head<3>()).norm(), 0.03);
+      EXPECT_LT(std::abs(geometry::WrapAngle(sample.subject_truth->phi - start.phi)), 0.01);
+      EXPECT_LT((target.target.Vector().head<3>() - sample.label->Vector().head<3>()).cwiseAbs().maxCoeff(), 0.15)
+          << "subject " << subject << " frame " << target.frame;
+      EXPECT_LT(std::abs(geometry::WrapAngle(target.target.phi - sample.label->phi)), 0.15)
+          << "subject " << subject << " frame " << target.frame;
+    }
+  }
+  FlightSpec plain = ShortSpec(Domain::kField, 1, 61, 30.0);
+  EXPECT_TRUE(SimulateFlight(plain).holds.empty());
 }
 
 // Labels over a long flight of each domain: the spans of the real data set

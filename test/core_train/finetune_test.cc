@@ -64,6 +64,44 @@ TEST(FineTuneItemsTest, EachLabelSetupBuildsTheItemsThePaperDefines) {
   }
 }
 
+// The cooperative scenario without motion capture: the operator's hold gives the t32
+// setups their labels (the stated pose carried by odometry, data::HoldTargets) and
+// their still frames, and the answer says so. With motion capture as well, the labels
+// are still the operator's: that is what a room without it would have.
+TEST(FineTuneItemsTest, AHoldGivesTheT32LabelsWithoutMotionCapture) {
+  data::Flight flight = SyntheticFlight(600);
+  const int64_t begin = flight.samples[40].utime, end = flight.samples[79].utime;  // 40 frames, 10 s
+  flight.holds.push_back({begin, end, geometry::Pose4d{1.5, 0.1, -0.05, 0.2}});
+  const std::vector<int> frames = Range(0, 512);
+  const std::vector<int> held = Range(40, 80);
+  FineTuneOptions options;
+  options.labels = LabelSetup::kT32Sc128;
+  options.fit_still_counts = true;  // 40 held frames, not 128 (the CLI's and daemon's default)
+  for (const bool mocap : {true, false}) {
+    data::Flight f = flight;
+    if (!mocap) {
+      for (data::Sample& s : f.samples) s.drone_truth.reset(), s.subject_truth.reset(), s.label.reset();
+    }
+    const FineTuneItems items = BuildFineTuneItems(f, frames, options);
+    ASSERT_EQ(items.task.size(), 32u) << "mocap " << mocap;
+    for (const geometry::TaskTarget& t : items.task) {
+      EXPECT_TRUE(t.frame >= 40 && t.frame < 80) << t.frame;
+      const geometry::TaskTarget expected = data::HoldTargets(f, std::vector<int>{t.frame})[0];
+      EXPECT_EQ(t.target.Vector(), expected.target.Vector());
+    }
+    EXPECT_TRUE(std::any_of(items.notes.begin(), items.notes.end(),
+                            [](const std::string& n) { return n.find("operator's hold") != std::string::npos; }));
+    if (!mocap) {  // the hold is the only stretch known still: every pair lies in it
+      ASSERT_FALSE(items.pairs.empty());
+      for (const auto& p : items.pairs) EXPECT_TRUE(p.i >= 40 && p.j < 80) << p.i << ", " << p.j;
+    }
+  }
+  // Without the hold, a flight without motion capture has no t32 labels.
+  for (data::Sample& s : flight.samples) s.drone_truth.reset(), s.subject_truth.reset(), s.label.reset();
+  flight.holds.clear();
+  EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument);
+}
+
 TEST(FineTuneItemsTest, ImpossibleRequestsFailBeforeAnyWork) {
   const data::Flight flight = SyntheticFlight(100);
   FineTuneOptions options;

@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -116,6 +117,57 @@ TEST(CollectorTest, AFinishedCollectionIsPublishedAndLeavesNoPartialFile) {
   EXPECT_EQ(data::ReadFlightLog(path).flight.samples.size(), 4u);
   EXPECT_TRUE(RecoverPartialCollections(dir.path().string()).empty());
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
+}
+
+// `collect {"hold": ...}`: the operator's statement is logged at the frame where the
+// hold begins (start_s after the first frame), with the pose as stated (default:
+// facing the drone 1.5 m ahead), so that `finetune` finds it in the collection.
+TEST(CollectorTest, AHoldArgumentIsLoggedAsTheOperatorsStatement) {
+  ScratchDir dir;
+  const std::string path = dir.File("held.lcmlog");
+  CollectOptions options = ParseCollectOptions(R"({"rate_hz": 0, "duration_s": 10, "hold": {"start_s": 0.5, "duration_s": 1, "phi": 0.25}})");
+  ASSERT_EQ(options.holds.size(), 1u);
+  Collector collector(path, options);
+  const data::Flight flight = SyntheticFlight(8);  // 4 Hz
+  for (const data::Sample& sample : flight.samples) collector.Offer(sample);
+  collector.Finish();
+  const data::FlightLogReadResult read = data::ReadFlightLog(path);
+  EXPECT_TRUE(read.issues.empty());
+  ASSERT_EQ(read.flight.holds.size(), 1u);
+  const data::SubjectHold& hold = read.flight.holds[0];
+  EXPECT_EQ(hold.utime_begin, flight.samples[0].utime + 500'000);
+  EXPECT_EQ(hold.utime_end, flight.samples[0].utime + 1'500'000);
+  EXPECT_EQ(hold.pose.Vector(), (geometry::Pose4d{1.5, 0.0, 0.0, 0.25}.Vector()));
+  // The hold event sits right before the frame it begins at (frame 2, 0.5 s in).
+  std::vector<std::string> channels;
+  for (const auto& place : data::testing::EventPlaces(path)) channels.push_back(place.channel);
+  const data::FlightChannels names;
+  const auto at = std::find(channels.begin(), channels.end(), names.hold);
+  ASSERT_NE(at, channels.end());
+  EXPECT_EQ(std::count(channels.begin(), at, names.camera), 2);
+}
+
+TEST(CollectorTest, BadHoldArgumentsAreRefusedNamingThem) {
+  const auto message = [](const std::string& args) {
+    try {
+      ParseCollectOptions(args);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_NE(message(R"({"hold": {"x": 1.5}})").find("needs duration_s"), std::string::npos);
+  EXPECT_NE(message(R"({"duration_s": 20, "hold": {"duration_s": 30}})").find("inside the collection's 20"),
+            std::string::npos);
+  EXPECT_NE(message(R"({"hold": {"duration_s": 5, "x": "far"}})").find("hold.x must be a number"), std::string::npos);
+  EXPECT_NE(message(R"({"hold": {"duration_s": 5, "x": 50}})").find("from the drone"), std::string::npos);
+  EXPECT_NE(message(R"({"hold": {"duration_s": 5, "yaw": 1}})").find("unknown hold argument \"yaw\""),
+            std::string::npos);
+  EXPECT_NE(message(R"({"hold": 5})").find("hold must be an object"), std::string::npos);
+  EXPECT_EQ(message(R"({"hold": {"duration_s": 5}})"), "accepted");
+  EXPECT_EQ(message(R"({"hold": [{"duration_s": 5}, {"start_s": 6, "duration_s": 5, "phi": 1.5}]})"), "accepted");
+  EXPECT_NE(message(R"({"hold": [{"duration_s": 5}, {"start_s": 4, "duration_s": 5}]})").find("must start after"),
+            std::string::npos);
 }
 
 TEST(CollectorTest, ACollectionEndsCompleteWhenTheDiskRunsLow) {

@@ -100,7 +100,9 @@ TEST(DaemonCrossProcess, CommandDrivenCycleLowersTheMaeAndSurvivesASigkill) {
 
   // A field flight: the first 130 s are played for the collection, the rest after the swap.
   const data::Flight flight = ShortFlight(sim::Domain::kField, 200, 41, sim::FlightSpec{}.start_utime, 1);
-  data::Flight first{"first", {}}, rest{"rest", {}};
+  data::Flight first, rest;
+  first.name = "first";
+  rest.name = "rest";
   for (const data::Sample& s : flight.samples) {
     ((s.utime - flight.samples.front().utime) < 130'000'000 ? first : rest).samples.push_back(s);
   }
