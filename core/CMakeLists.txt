@@ -42,7 +42,7 @@ nanotune_add_module(NAME sim DIR ${CMAKE_CURRENT_SOURCE_DIR}/sim
   PRIVATE_DEPS opencv_imgproc OpenMP::OpenMP_CXX)
 
 nanotune_add_module(NAME train DIR ${CMAKE_CURRENT_SOURCE_DIR}/train
-  SOURCES candidate_check.cc checkpoint.cc finetune.cc optimizer.cc pose_loss.cc pretrain.cc shard_sum.cc trainer.cc
+  SOURCES candidate_check.cc checkpoint.cc finetune.cc method_choice.cc optimizer.cc pose_loss.cc pretrain.cc shard_sum.cc trainer.cc
   PUBLIC_DEPS nanotune::data nanotune::geometry nanotune::nn nanotune::util
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 

@@ -478,7 +478,8 @@ void Daemon::RunCommand(const nanotune_msgs::daemon_command_t& command) {
     const bool swap = request.swap;
     const std::string collection = request.collection;
     store_.Record("finetune_start", {{"collection", request.collection}, {"base", base.id},
-                                     {"method", std::string(nn::ToString(request.options.method))},
+                                     {"method", request.auto_method ? std::string("auto")
+                                                                    : std::string(nn::ToString(request.options.method))},
                                      {"labels", data::ToString(request.options.labels)},
                                      {"epochs", request.options.epochs}, {"dt", request.options.dt_s}});
     const bool started = finetune_.Start(std::move(request), base.model, [this, nonce, id = base.id, swap](const FineTuneOutcome& outcome) {
@@ -559,7 +560,16 @@ void Daemon::OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& n
   if (outcome.ok) {
     answer.payload = {{"check", train::ToJson(outcome.check)}, {"passed", outcome.check.passed},
                       {"seconds", outcome.seconds}, {"task_items", outcome.report.task_items},
-                      {"sc_pairs", outcome.report.pairs}, {"notes", outcome.report.notes}};
+                      {"sc_pairs", outcome.report.pairs}, {"notes", outcome.report.notes},
+                      {"method", std::string(nn::ToString(outcome.method))}};
+    if (!outcome.trials.empty()) {  // method auto: what each method's candidate did
+      nlohmann::json trials = nlohmann::json::array();
+      for (const train::MethodTrial& trial : outcome.trials) {
+        trials.push_back({{"method", std::string(nn::ToString(trial.method))}, {"passed", trial.check.passed},
+                          {"message", trial.check.message}, {"check", train::ToJson(trial.check)}});
+      }
+      answer.payload["methods"] = std::move(trials);
+    }
   }
   try {
     if (outcome.ok && outcome.check.passed) {

@@ -34,7 +34,11 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
   const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
   if (!args.is_object()) throw std::invalid_argument("finetune: --args must be a JSON object");
   for (const auto& [key, value] : args.items()) {
-    if (key == "method") o.method = nn::ParseFineTuneMode(value.get<std::string>());
+    if (key == "method") {
+      const std::string method = value.get<std::string>();
+      request.auto_method = method == "auto";
+      if (!request.auto_method) o.method = nn::ParseFineTuneMode(method);
+    }
     else if (key == "labels") o.labels = data::ParseLabelSetup(value.get<std::string>());
     else if (key == "epochs") o.epochs = value.get<int>();
     else if (key == "dt") {
@@ -108,10 +112,12 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
     state->text = std::move(text);
   };
   state->epochs_done = 0;
-  state->epochs_total = std::max(1, request.options.epochs);
+  state->epoch_offset = 0;
+  state->epochs_total =
+      std::max(1, request.options.epochs) * (request.auto_method ? static_cast<int>(train::kAutoMethods.size()) : 1);
   request.options.on_epoch = [state, say](const train::EpochReport& epoch) {
-    state->epochs_done = epoch.epoch;
-    say("finetune: epoch " + std::to_string(epoch.epoch) + "/" + std::to_string(state->epochs_total.load()) +
+    state->epochs_done = state->epoch_offset + epoch.epoch;
+    say("finetune: epoch " + std::to_string(state->epochs_done.load()) + "/" + std::to_string(state->epochs_total.load()) +
         ", loss " + std::to_string(epoch.loss));
     std::lock_guard lock(state->done_mutex);
     return !state->abandoned;  // an abandoned job stops at the end of its epoch
@@ -137,20 +143,39 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
       const int held = static_cast<int>(held_back.size());
       say("finetune: " + std::to_string(train_frames.size()) + " frames, " + std::to_string(request.options.epochs) +
           " epochs, " + std::to_string(held) + " held back");
-      std::shared_ptr<nn::Model> model;
-      if (request.int8) {
-        quant::IntModel int_model = quant::QuantizeOnFlight(*base, flight, train_frames);
-        outcome.report = quant::FineTuneInt(int_model, *base, flight, train_frames, request.options);
-        model = std::make_shared<nn::Model>(quant::Dequantize(int_model, base->spec));
-      } else {
+      const auto train_with = [&](nn::FineTuneMode method) {
+        train::FineTuneOptions options = request.options;
+        options.method = method;
+        if (request.int8) {
+          quant::IntModel int_model = quant::QuantizeOnFlight(*base, flight, train_frames);
+          train::FineTuneReport report = quant::FineTuneInt(int_model, *base, flight, train_frames, options);
+          state->epoch_offset += options.epochs;
+          return std::pair(quant::Dequantize(int_model, base->spec), std::move(report));
+        }
         nn::Network network(*base);
-        outcome.report = train::FineTune(network, flight, train_frames, request.options);
-        model = std::make_shared<nn::Model>(network.model());
+        train::FineTuneReport report = train::FineTune(network, flight, train_frames, options);
+        state->epoch_offset += options.epochs;
+        return std::pair(network.model(), std::move(report));
+      };
+      const train::CandidateCheckOptions check_options{
+          .dt_s = request.options.dt_s, .seed = request.options.seed, .threads = request.options.threads};
+      std::shared_ptr<nn::Model> model;
+      if (request.auto_method) {
+        train::MethodChoice choice =
+            train::ChooseMethod(*base, flight, held_back, train::kAutoMethods, train_with, check_options);
+        outcome.report = choice.best().report;
+        outcome.check = choice.best().check;
+        outcome.method = choice.best().method;
+        outcome.trials = std::move(choice.trials);
+        model = std::make_shared<nn::Model>(std::move(choice.model));
+      } else {
+        outcome.method = request.options.method;
+        auto [trained, report] = train_with(request.options.method);
+        outcome.report = std::move(report);
+        model = std::make_shared<nn::Model>(std::move(trained));
+        say("finetune: checking on " + std::to_string(held) + " held-back frames");
+        outcome.check = train::CheckCandidate(*base, *model, flight, held_back, check_options);
       }
-      say("finetune: checking on " + std::to_string(held) + " held-back frames");
-      outcome.check = train::CheckCandidate(
-          *base, *model, flight, held_back,
-          {.dt_s = request.options.dt_s, .seed = request.options.seed, .threads = request.options.threads});
       outcome.model = std::move(model);
       outcome.ok = true;
     } catch (const std::exception& e) {

@@ -12,9 +12,11 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "core/train/finetune.h"
 #include "core/train/candidate_check.h"
+#include "core/train/method_choice.h"
 #include "services/model_store.h"
 
 namespace nanotune::services {
@@ -27,8 +29,10 @@ struct FineTuneRequest {
   // The GAP8 integer trainer (quant/): the live model is quantized on the collection,
   // fine-tuned in integers, and its dequantized weights are the candidate.
   bool int8 = false;
+  // "method": "auto": each of train::kAutoMethods, the check chooses (core/train/method_choice.h).
+  bool auto_method = false;
 };
-// Reads {"method", "labels", "epochs", "dt", "precision" (fp32 or int8), "collection",
+// Reads {"method" (a method's name or auto), "labels", "epochs", "dt", "precision" (fp32 or int8), "collection",
 // "holdback", "seed", "lr", "batch", "swap"}; throws std::invalid_argument naming a bad value.
 // `default_collection` is used when "collection" is absent; `threads` for training.
 FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::string& default_collection,
@@ -40,6 +44,8 @@ struct FineTuneOutcome {
   std::shared_ptr<const nn::Model> model;
   train::CandidateCheck check;
   train::FineTuneReport report;
+  nn::FineTuneMode method = nn::FineTuneMode::kAll;  // the candidate's (method auto: the chosen one)
+  std::vector<train::MethodTrial> trials;  // method auto: every method tried, with its check
   double seconds = 0.0;
 };
 
@@ -68,6 +74,7 @@ class FineTuneWorker {
     std::atomic<bool> running{false};
     std::atomic<bool> finished{false};
     std::atomic<int> epochs_done{0}, epochs_total{1};
+    std::atomic<int> epoch_offset{0};  // epochs of the methods before this one (method auto)
     std::mutex mutex;
     std::string text;
     std::chrono::steady_clock::time_point start;

@@ -16,6 +16,7 @@
 #include "core/nn/onnx_io.h"
 #include "core/train/candidate_check.h"
 #include "core/train/finetune.h"
+#include "core/train/method_choice.h"
 
 namespace nanotune::apps {
 namespace {
@@ -66,6 +67,9 @@ CommandRunner SetupFinetune(CLI::App& app) {
                "Train on the whole fine-tune set and write the model without the check (for experiments); by "
                "default a candidate the check refuses is not written (exit " +
                    std::to_string(kCandidateRefusedExit) + ")");
+  app.get_option("--method")->description(
+      "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each checked on the held-back "
+      "frames at a Bonferroni level; the best that passes is kept)");
   app.add_option("--still-turn-rate", opt->still_turn_rate,
                  "Subject-still frames turn at most this fast, rad/s (negative: the paper's speed criterion alone)")
       ->capture_default_str()->check(RealIn(-1, 100));
@@ -79,7 +83,17 @@ CommandRunner SetupFinetune(CLI::App& app) {
   return [opt, dt_flag]() {
     // Everything that can be refused is refused before any work.
     CheckOutputPath(opt->out, opt->force, {opt->model, opt->flight});
-    train::FineTuneOptions options = FineTuneOptionsFromFlags(*opt);
+    // auto: every method of train::kAutoMethods, the check chooses (core/train/method_choice.h).
+    const bool auto_method = opt->method == "auto";
+    if (auto_method && opt->no_check) {
+      throw std::invalid_argument("--method auto lets the check choose the method, so it cannot run with --no-check");
+    }
+    if (auto_method && IsInt8Precision(opt->precision)) {
+      throw std::invalid_argument("--method auto runs the float trainer; give int8 one method (all, bn, fc, bias, bias_fc)");
+    }
+    FineTuneFlags flags = *opt;
+    if (auto_method) flags.method = "all";
+    train::FineTuneOptions options = FineTuneOptionsFromFlags(flags);
     options.optimizer = opt->optimizer == "sgd" ? train::OptimizerKind::kSgd : train::OptimizerKind::kAdam;
     options.beta1 = opt->betas.at(0);
     options.beta2 = opt->betas.at(1);
@@ -121,11 +135,31 @@ CommandRunner SetupFinetune(CLI::App& app) {
                 train_frames.size(), held_back.size(), split.test.size());
     const bool test_labelled = !split.test.empty() && flight.samples[split.test.front()].label.has_value();
     if (test_labelled) PrintMetrics("before fine-tuning", train::Evaluate(network, flight, split.test));
-    const train::FineTuneReport report = train::FineTune(network, flight, train_frames, options);
-    for (const std::string& note : report.notes) std::printf("note: %s\n", note.c_str());
-    std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward)\n",
-                opt->method.c_str(), report.task_items, report.pairs, report.training.seconds,
-                report.training.kept_bytes_per_frame / 1024.0);
+    const auto train_with = [&](nn::FineTuneMode method) {
+      nn::Network trained(base);
+      trained.set_threads(opt->threads);
+      train::FineTuneOptions o = options;
+      o.method = method;
+      train::FineTuneReport report = train::FineTune(trained, flight, train_frames, o);
+      for (const std::string& note : report.notes) std::printf("note: %s\n", note.c_str());
+      std::printf("fine-tuned %s on %d task frames + %d pairs in %.1f s (kept %.1f kB per frame for backward)\n",
+                  std::string(nn::ToString(method)).c_str(), report.task_items, report.pairs,
+                  report.training.seconds, report.training.kept_bytes_per_frame / 1024.0);
+      return std::pair<nn::Model, train::FineTuneReport>(trained.model(), std::move(report));
+    };
+    std::optional<train::CandidateCheck> check;
+    if (auto_method) {
+      const train::MethodChoice choice =
+          train::ChooseMethod(base, flight, held_back, train::kAutoMethods, train_with, check_options);
+      for (const train::MethodTrial& trial : choice.trials) std::printf("check %s\n", trial.check.message.c_str());
+      std::printf("method auto: %s\n", std::string(nn::ToString(choice.best().method)).c_str());
+      network = nn::Network(choice.model);
+      check = choice.best().check;
+    } else {
+      network = nn::Network(train_with(options.method).first);
+      if (!opt->no_check) check = train::CheckCandidate(base, network.model(), flight, held_back, check_options);
+    }
+    network.set_threads(opt->threads);
     // Evaluated before writing: a model whose predictions are not finite is never saved.
     std::optional<train::Evaluation> after;
     if (test_labelled) after = train::EvaluateModel(network, flight, split.test);
@@ -133,11 +167,9 @@ CommandRunner SetupFinetune(CLI::App& app) {
       PrintMetrics("after fine-tuning", after->metrics);
       if (after->degeneration.degenerate) std::printf("warning: %s\n", after->degeneration.message.c_str());
     }
-    if (!opt->no_check) {
-      const train::CandidateCheck check =
-          train::CheckCandidate(base, network.model(), flight, held_back, check_options);
-      PrintCandidateCheck(check);
-      if (!check.passed) {
+    if (check) {
+      PrintCandidateCheck(*check);
+      if (!check->passed) {
         std::printf("not written: the check refused the candidate (--no-check writes it anyway)\n");
         return kCandidateRefusedExit;
       }

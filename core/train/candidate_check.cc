@@ -49,11 +49,17 @@ void FillEffects(const Eigen::MatrixXd& current, const Eigen::MatrixXd& candidat
   for (int k = 0; k < 4; ++k) check->outputs[k] = effect(k + 1, output_bounds);
 }
 
-// The held-back frames' pose labels as task targets (flight indices).
+// The held-back frames' pose labels as task targets (flight indices): motion capture's,
+// else the operator's stated hold carried by the odometry.
 std::vector<geometry::TaskTarget> HeldBackTargets(const data::Flight& flight, std::span<const int> held_back) {
+  const std::vector<int> held = data::HeldFrames(flight, held_back);
   std::vector<geometry::TaskTarget> targets;
   for (int k : held_back) {
-    if (flight.samples[k].label) targets.push_back({k, *flight.samples[k].label});
+    if (flight.samples[k].label) {
+      targets.push_back({k, *flight.samples[k].label});
+    } else if (std::binary_search(held.begin(), held.end(), k)) {
+      targets.push_back(data::HoldTargets(flight, std::vector<int>{k})[0]);
+    }
   }
   return targets;
 }

@@ -16,6 +16,7 @@
 #include "core/nn/network.h"
 #include "core/train/finetune.h"
 #include "test/common/synthetic_flight_util.h"
+#include "test/core_train/candidate_models_util.h"
 
 namespace nanotune::train {
 namespace {
@@ -26,32 +27,6 @@ std::vector<int> Range(int begin, int end) {
   std::vector<int> v(end - begin);
   std::iota(v.begin(), v.end(), begin);
   return v;
-}
-
-// The last layer with a bias of 4 values: the pose head.
-nn::Tensor& HeadBias(nn::Model& model) {
-  for (auto it = model.layers.rbegin(); it != model.layers.rend(); ++it) {
-    if (it->bias.size() == 4) return it->bias;
-  }
-  throw std::logic_error("no 4-output head");
-}
-nn::Tensor& HeadWeight(nn::Model& model) {
-  for (auto it = model.layers.rbegin(); it != model.layers.rend(); ++it) {
-    if (it->bias.size() == 4) return it->weight;
-  }
-  throw std::logic_error("no 4-output head");
-}
-
-// The median over `frames` of label - prediction for `output` (x = 0, ... phi = 3).
-double MedianError(const nn::Model& model, const data::Flight& flight, const std::vector<int>& frames, int output) {
-  nn::Network network(model);
-  const std::vector<geometry::Pose4d> poses = PredictFrames(network, flight, frames);
-  std::vector<double> errors;
-  for (size_t k = 0; k < frames.size(); ++k) {
-    errors.push_back(geometry::PoseDifference(*flight.samples[frames[k]].label, poses[k])[output]);
-  }
-  std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
-  return errors[errors.size() / 2];
 }
 
 class CandidateCheckTest : public ::testing::Test {

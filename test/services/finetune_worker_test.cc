@@ -8,6 +8,7 @@
 #include <condition_variable>
 #include <mutex>
 #include <optional>
+#include <algorithm>
 #include <atomic>
 #include <thread>
 
@@ -107,6 +108,42 @@ TEST_F(FineTuneWorkerTest, ProgressRisesByEpochAndTheInt8CandidateIsTheIntegerTr
     const nn::Tensor& old = base_->layers.back().weight;
     EXPECT_NE(std::vector<float>(fc.data(), fc.data() + fc.size()), std::vector<float>(old.data(), old.data() + old.size()));
   }
+}
+
+// "method": "auto": every method of train::kAutoMethods is trained and checked, the
+// progress runs over all their epochs, and the candidate is the best that passed.
+TEST_F(FineTuneWorkerTest, MethodAutoTrainsEachMethodAndKeepsTheBestThatPasses) {
+  EXPECT_TRUE(Request(R"({"method": "auto"})").auto_method);
+  EXPECT_FALSE(Request(R"({"method": "bn"})").auto_method);
+  FineTuneWorker worker;
+  Job job;
+  FineTuneRequest request = Request(R"({"labels": "ideal", "method": "auto", "epochs": 1, "holdback": 0.5})");
+  request.options.progress = false;
+  ASSERT_TRUE(worker.Start(request, base_, [&](const FineTuneOutcome& o) {
+    std::lock_guard lock(job.mutex);
+    job.outcome = o;
+    job.cv.notify_all();
+  }));
+  {
+    std::unique_lock lock(job.mutex);
+    job.cv.wait(lock, [&] { return job.outcome.has_value(); });
+  }
+  const FineTuneOutcome& outcome = *job.outcome;
+  ASSERT_TRUE(outcome.ok) << outcome.error;
+  ASSERT_EQ(outcome.trials.size(), train::kAutoMethods.size());
+  for (size_t k = 0; k < outcome.trials.size(); ++k) EXPECT_EQ(outcome.trials[k].method, train::kAutoMethods[k]);
+  const auto chosen = std::find_if(outcome.trials.begin(), outcome.trials.end(),
+                                   [&](const train::MethodTrial& t) { return t.method == outcome.method; });
+  ASSERT_NE(chosen, outcome.trials.end());
+  EXPECT_EQ(chosen->check.message, outcome.check.message);
+  for (const train::MethodTrial& trial : outcome.trials) {
+    if (trial.check.passed) {
+      EXPECT_TRUE(outcome.check.passed);
+      EXPECT_GE(outcome.check.mean.drop.mean, trial.check.mean.drop.mean);
+    }
+  }
+  while (worker.running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  EXPECT_EQ(worker.progress(), 1.0);
 }
 
 TEST_F(FineTuneWorkerTest, AnAbandonedJobStopsAtTheEndOfItsEpoch) {
