@@ -2,14 +2,18 @@
 // loopback: Bitcraze's cflib (pip, in a venv this test makes once under the build tree)
 // connects to the fake Crazyflie over udp://, and the bridge publishes odometry_t on a
 // tcpq:// bus (LCM's Java TCPService) that the test reads. The fake plays a simulated
-// flight in real time, so each test takes the flight's 10 s.
+// flight in real time, so each test takes the flight's 10 s (the collection's, 30 s).
 #include <sys/file.h>
+#include <sys/stat.h>
 
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <iomanip>
 #include <iterator>
+#include <map>
 #include <mutex>
 #include <numbers>
 #include <optional>
@@ -21,6 +25,9 @@
 #include <nlohmann/json.hpp>
 
 #include "core/data/flight_log.h"
+#include "core/data/frame_tensor.h"
+#include "core/nn/network.h"
+#include "core/nn/onnx_io.h"
 #include "nanotune_msgs/odometry_t.hpp"
 #include "test/common/cli_runner.h"
 #include "test/services/daemon_test_util.h"
@@ -33,6 +40,7 @@ namespace fs = std::filesystem;
 using testing::ChildProcess;
 using testing::FreePort;
 using testing::FreshDir;
+using testing::ShippedModel;
 using testing::WaitForPort;
 
 constexpr double kFlightSeconds = 10.0;
@@ -348,6 +356,224 @@ TEST_F(CrazyflieBridge, ALogVariableTheDroneLacksIsAnErrorNamingIt) {
   std::ifstream in(dir + "/bridge.log");
   const std::string log((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   EXPECT_NE(log.find("kalman.statePX"), std::string::npos) << log;
+}
+
+// Fine-tunes `flight` into `out` with small fixed arguments (seconds, not minutes) and
+// the check off: the daemon's check may refuse a candidate from a 30 s flight, and a
+// refused candidate is still a model to compare.
+int FineTuneSmall(const std::string& flight, const std::string& out, const std::string& log) {
+  return testing_cli::RunNanotune("finetune --model " + ShippedModel() + " --flight " + flight + " --out " + out +
+                                      " --force --method bn --labels t32+sc128 --epochs 5 --dt 2 --seed 0 "
+                                      "--duration 20 --size 80 --gap 8 --threads 2 --no-check",
+                                  log, log + ".err");
+}
+
+// A model's four outputs on each of a flight's frames.
+std::vector<std::array<float, 4>> Predictions(const std::string& model, const data::Flight& flight) {
+  nn::Network network(nn::ImportOnnx(model));
+  network.set_threads(2);
+  nn::Tensor image(nn::Shape{1, 1, 96, 160});
+  std::vector<std::array<float, 4>> out;
+  for (const data::Sample& s : flight.samples) {
+    data::FrameToSample(s.image, 0, &image);
+    const nn::Tensor prediction = network.Predict(image);
+    const float* p = prediction.sample(0);
+    out.push_back({p[0], p[1], p[2], p[3]});
+  }
+  return out;
+}
+
+// `evaluate`'s MAE (the mean of the four outputs' mean absolute errors) on the labelled frames.
+double MeanAbsoluteError(const std::vector<std::array<float, 4>>& predictions, const data::Flight& flight) {
+  double sum = 0.0;
+  int frames = 0;
+  for (size_t i = 0; i < flight.samples.size(); ++i) {
+    const std::optional<geometry::Pose4d>& label = flight.samples[i].label;
+    if (!label) continue;
+    const auto& p = predictions[i];
+    sum += (std::abs(p[0] - label->x) + std::abs(p[1] - label->y) + std::abs(p[2] - label->z) +
+            std::abs(geometry::WrapAngle(p[3] - label->phi))) / 4.0;
+    ++frames;
+  }
+  return frames > 0 ? sum / frames : std::nan("");
+}
+
+double LargestDifference(const std::vector<std::array<float, 4>>& a, const std::vector<std::array<float, 4>>& b) {
+  double largest = 0.0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    for (int k = 0; k < 4; ++k) largest = std::max(largest, static_cast<double>(std::abs(a[i][k] - b[i][k])));
+  }
+  return largest;
+}
+
+// The whole ground station of scripts/ground_station_sim.sh as processes (relay, daemon,
+// `bridge crazyflie` on the fake, the flight's frames by `bridge frames-sim`, a signed
+// collect), then the collection and the same frames from the flight log itself, each
+// fine-tuned by `nanotune finetune` with the same arguments. 30 s of flight in real
+// time; about 50 s in all.
+TEST_F(CrazyflieBridge, ACollectionThroughTheBridgeFineTunesToTheModelOfTheFlightLogItself) {
+  const std::string dir = FreshDir("crazyflie_collection");
+  // A field flight at the 4 Hz the daemon collects at: 120 frames, 2 still intervals
+  // (14 s) for the t32 and sc(s128) labels.
+  constexpr int kSeconds = 30;
+  constexpr int kCollectSeconds = kSeconds - 1;  // the collection ends on a frame before the flight does
+  constexpr int64_t kFramePeriodUs = 250'000;
+  constexpr int kFrameLatencyMs = 15;  // frames-sim's default, said explicitly: the test maps frames by it
+  const std::string flight_path = dir + "/flight.lcmlog";
+  ASSERT_EQ(testing_cli::RunNanotune("simulate --domain field --duration " + std::to_string(kSeconds) +
+                                         " --rate 4 --seed 17 --out " + flight_path,
+                                     "/dev/null"),
+            0);
+  const data::Flight flight = data::ReadFlightLog(flight_path).flight;
+  ASSERT_EQ(flight.samples.size(), 120u);
+  const std::string key = dir + "/key";
+  { std::ofstream(key) << RandomNonce() << RandomNonce() << "\n"; }
+  chmod(key.c_str(), 0600);
+
+  const int tcp_port = FreePort(), udp_port = FreePort();
+  const std::string url = "tcpq://127.0.0.1:" + std::to_string(tcp_port);
+  ChildProcess relay({"java", "-cp", "/usr/share/java/lcm.jar", "lcm.lcm.TCPService", std::to_string(tcp_port)},
+                     dir + "/relay.log");
+  ASSERT_TRUE(WaitForPort(tcp_port, 30)) << "LCM TCPService did not start; see " << dir << "/relay.log";
+  ChildProcess daemon({testing_cli::NanotuneBinary().string(), "daemon", "--model", ShippedModel(), "--lcm", url,
+                       "--state-dir", dir + "/state", "--key-file", key, "--threads", "2"},
+                      dir + "/daemon.log");
+  const std::string command = "command --lcm " + url + " --key-file " + key + " ";
+  bool daemon_up = false;
+  for (int k = 0; k < 30 && !daemon_up; ++k) {
+    daemon_up = testing_cli::RunNanotune(command + "status --timeout 2", "/dev/null") == 0;
+  }
+  ASSERT_TRUE(daemon_up) << "see " << dir << "/daemon.log";
+  ChildProcess fake({testing_cli::NanotuneBinary().string(), "bridge", "crazyflie-sim", "--flight", flight_path,
+                     "--port", std::to_string(udp_port)},
+                    dir + "/fake.log");
+  ASSERT_TRUE(WaitForFake(dir + "/fake.log", 30)) << "see " << dir << "/fake.log";
+  int collect_rc = -1;
+  std::thread collect([&] {
+    collect_rc = testing_cli::RunNanotune(
+        command + "collect --args '{\"duration_s\": " + std::to_string(kCollectSeconds) + "}' --timeout 120",
+        dir + "/collect.json", dir + "/collect.log");
+  });
+  // The bridge's log block starts the fake's flight, so it starts once the daemon has
+  // answered that it is collecting.
+  const auto accepted = [&] {
+    std::ifstream in(dir + "/collect.log");
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    return text.find("command: accepted") != std::string::npos;
+  };
+  for (int k = 0; k < 300 && !accepted(); ++k) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  EXPECT_TRUE(accepted()) << "see " << dir << "/collect.log";
+  ChildProcess bridge({testing_cli::NanotuneBinary().string(), "bridge", "crazyflie", "--uri",
+                       "udp://127.0.0.1:" + std::to_string(udp_port), "--lcm", url, "--stats", dir + "/stats.json"},
+                      dir + "/bridge.log");
+  int64_t start_utime = 0;
+  for (int k = 0; k < 300 && start_utime == 0; ++k) {
+    for (const auto& event : FakeEvents(dir + "/fake.log")) {
+      if (event["event"] == "playing") start_utime = event["start_utime"];
+    }
+    if (start_utime == 0) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_GT(start_utime, 0) << "the bridge never logged; see " << dir << "/bridge.log";
+  EXPECT_EQ(testing_cli::RunNanotune("bridge frames-sim --flight " + flight_path + " --lcm " + url +
+                                         " --latency-ms " + std::to_string(kFrameLatencyMs) + " --start-utime " +
+                                         std::to_string(start_utime),
+                                     "/dev/null", dir + "/frames.log"),
+            0);
+  collect.join();
+  EXPECT_EQ(fake.Wait(), 0) << "see " << dir << "/fake.log";
+  EXPECT_EQ(bridge.Kill(SIGTERM), 0) << "see " << dir << "/bridge.log";
+  EXPECT_EQ(daemon.Kill(SIGTERM), 0) << "see " << dir << "/daemon.log";
+  ASSERT_EQ(collect_rc, 0) << "see " << dir << "/collect.log";
+  std::ifstream collect_json(dir + "/collect.json");
+  const std::string collected_path = nlohmann::json::parse(collect_json)["payload"]["file"];
+  const data::FlightLogReadResult collected_read = data::ReadFlightLog(collected_path);
+  EXPECT_TRUE(collected_read.issues.empty());
+  const data::Flight& collected = collected_read.flight;
+  // Every frame of the collection's 29 s, from whichever frame it started at.
+  ASSERT_EQ(collected.samples.size(), static_cast<size_t>(kCollectSeconds * 1'000'000 / kFramePeriodUs + 1));
+
+  // Frame i went out stamped start_utime + its offset in the flight + the latency: so
+  // each collected frame is one of the flight's, with the same image and motion capture
+  // (labels); only its odometry came another way, through cflib and the tick clock.
+  // The drone logs x, y, z as float32: they must arrive as the flight's values rounded
+  // to float32, exactly (half an ulp: <= 2.4e-7 m below 4 m). Yaw is logged in degrees
+  // as float32: half an ulp at |yaw| <= 180 deg is 2^-17 deg = 1.33e-7 rad; 1.4e-7 rad
+  // allows the double arithmetic back to radians. The field flight's odometry moves
+  // about 0.2 m and 0.12 rad per 250 ms frame, so the odometry of the next or the
+  // previous frame (a clock a frame off), or a yaw in degrees, is 1e5 times outside.
+  // (The fake holds each 4 Hz sample for its 250 ms and a frame arrives 15 ms after its
+  // sample starts, so odometry stamped up to 15 ms late or 235 ms early still pairs the
+  // right sample here; the clock's own 5 ms bound is UnderJitterAndLoss...'s.)
+  constexpr double kYawBoundRad = 1.4e-7;
+  std::map<int64_t, size_t> flight_index;  // offset from the first frame -> index
+  for (size_t i = 0; i < flight.samples.size(); ++i) {
+    flight_index[flight.samples[i].utime - flight.samples.front().utime] = i;
+  }
+  data::Flight same_frames;  // the flight log's own samples of the collected frames
+  same_frames.name = "flight";
+  double worst_position_m = 0.0, worst_yaw_rad = 0.0;
+  int odometry_mismatches = 0;
+  std::string first_mismatch;
+  for (const data::Sample& c : collected.samples) {
+    const auto it = flight_index.find(c.utime - start_utime - kFrameLatencyMs * 1000);
+    ASSERT_NE(it, flight_index.end()) << "collected frame at " << c.utime << " is at no frame's time";
+    const data::Sample& f = flight.samples[it->second];
+    ASSERT_EQ(cv::norm(c.image, f.image, cv::NORM_INF), 0.0) << "frame " << it->second;
+    ASSERT_TRUE(c.label && f.label) << "frame " << it->second;
+    ASSERT_TRUE(c.label->x == f.label->x && c.label->y == f.label->y && c.label->z == f.label->z &&
+                c.label->phi == f.label->phi)
+        << "frame " << it->second;
+    const geometry::Pose4d& got = c.odometry;
+    const geometry::Pose4d& want = f.odometry;
+    const double yaw_error = std::abs(geometry::WrapAngle(got.phi - want.phi));
+    worst_position_m = std::max({worst_position_m, std::abs(got.x - want.x), std::abs(got.y - want.y),
+                                 std::abs(got.z - want.z)});
+    worst_yaw_rad = std::max(worst_yaw_rad, yaw_error);
+    const auto f32 = [](double v) { return static_cast<double>(static_cast<float>(v)); };
+    if (got.x != f32(want.x) || got.y != f32(want.y) || got.z != f32(want.z) || yaw_error > kYawBoundRad) {
+      if (odometry_mismatches++ == 0) {
+        first_mismatch = "frame " + std::to_string(it->second) + ": collected (" + std::to_string(got.x) + ", " +
+                         std::to_string(got.y) + ", " + std::to_string(got.z) + ", " + std::to_string(got.phi) +
+                         "), flight (" + std::to_string(want.x) + ", " + std::to_string(want.y) + ", " +
+                         std::to_string(want.z) + ", " + std::to_string(want.phi) + ")";
+      }
+    }
+    same_frames.samples.push_back(f);
+  }
+  EXPECT_EQ(odometry_mismatches, 0) << "of " << collected.samples.size() << " frames; the first: " << first_mismatch;
+  const std::string same_frames_path = dir + "/flight_same_frames.lcmlog";
+  data::WriteFlightLog(same_frames, same_frames_path);
+
+  const std::string tuned_collected = dir + "/collected.onnx", tuned_flight = dir + "/flight.onnx";
+  ASSERT_EQ(FineTuneSmall(collected_path, tuned_collected, dir + "/finetune_collected.log"), 0)
+      << "see " << dir << "/finetune_collected.log.err";
+  ASSERT_EQ(FineTuneSmall(same_frames_path, tuned_flight, dir + "/finetune_flight.log"), 0)
+      << "see " << dir << "/finetune_flight.log.err";
+  const auto from_collection = Predictions(tuned_collected, flight);
+  const auto from_flight = Predictions(tuned_flight, flight);
+  const auto base = Predictions(ShippedModel(), flight);
+  const double output_difference = LargestDifference(from_collection, from_flight);
+  const double mae_collected = MeanAbsoluteError(from_collection, flight);
+  const double mae_flight = MeanAbsoluteError(from_flight, flight);
+  std::cerr << std::setprecision(9) << collected.samples.size() << " frames collected from "
+            << (collected.samples.front().utime - start_utime) * 1e-6 << " s; odometry off by at most "
+            << worst_position_m << " m and " << worst_yaw_rad << " rad; MAE on the flight " << mae_collected
+            << " fine-tuned on the collection, " << mae_flight << " on the flight log (difference "
+            << std::abs(mae_collected - mae_flight) << "), base "
+            << MeanAbsoluteError(base, flight) << "; outputs differ by at most " << output_difference
+            << " (the fine-tune moved them by up to " << LargestDifference(base, from_flight) << ")\n";
+  // Same frames, labels, times, seed and threads (so the same segment, batches and
+  // augmentation): the one difference in the fine-tunes' inputs is the odometry's
+  // float32 rounding above, which moves the state-consistency targets (relative poses
+  // over 2 s) by <= 5e-7 m / 3e-7 rad, 1e-6 of their size. 5 epochs of batch-norm
+  // fine-tuning carry that into the outputs with a gain of order 1-10 (measured:
+  // 8.3e-7 and 1.7e-6 in two runs for 2.3e-7 m, 3.6 and 7.3); 1e-5 allows a gain of
+  // 40 and is the bound on any output, and so on the MAE, 1-Lipschitz in them. The smallest wrong mapping, a clock a frame
+  // off, moved the outputs by 0.058 and the MAE by 1.5e-3; a yaw in degrees, by 1.1
+  // and 0.12 (both tried).
+  constexpr double kOutputBound = 1e-5;
+  EXPECT_LE(output_difference, kOutputBound);
+  EXPECT_LE(std::abs(mae_collected - mae_flight), kOutputBound);
 }
 
 }  // namespace
