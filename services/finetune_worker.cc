@@ -22,6 +22,7 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
                                      int threads) {
   FineTuneRequest request;
   request.collection = default_collection;
+  request.auto_method = true;  // the check chooses the method unless "method" names one
   train::FineTuneOptions& o = request.options;
   o.method = nn::FineTuneMode::kAll;
   o.labels = data::LabelSetup::kT32Sc128;

@@ -29,7 +29,8 @@ struct FineTuneRequest {
   // The GAP8 integer trainer (quant/): the live model is quantized on the collection,
   // fine-tuned in integers, and its dequantized weights are the candidate.
   bool int8 = false;
-  // "method": "auto": each of train::kAutoMethods, the check chooses (core/train/method_choice.h).
+  // "method": "auto" (the daemon's default): each of train::kAutoMethods, the check chooses
+  // (core/train/method_choice.h).
   bool auto_method = false;
 };
 // Reads {"method" (a method's name or auto), "labels", "epochs", "dt", "precision" (fp32 or int8), "collection",

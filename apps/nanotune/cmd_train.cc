@@ -44,6 +44,8 @@ CommandRunner SetupFinetune(CLI::App& app) {
   app.add_option("--flight", opt->flight, "Flight log of the deployment (fine-tune and test parts)")
       ->required()->check(CLI::ExistingFile);
   app.add_option("--out", opt->out, "Fine-tuned ONNX model to write")->required();
+  // A user's fine-tune lets the check choose the method (measured in docs/results/self-supervision.md).
+  opt->method = "auto";
   AddFineTuneFlags(app, *opt);
   app.add_option("--optimizer", opt->optimizer, "adam or sgd (PyTorch's torch.optim semantics)")
       ->capture_default_str()->check(CLI::IsMember({"adam", "sgd"}));
@@ -67,9 +69,11 @@ CommandRunner SetupFinetune(CLI::App& app) {
                "Train on the whole fine-tune set and write the model without the check (for experiments); by "
                "default a candidate the check refuses is not written (exit " +
                    std::to_string(kCandidateRefusedExit) + ")");
-  app.get_option("--method")->description(
+  CLI::Option* method_flag = app.get_option("--method");
+  method_flag->description(
       "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each checked on the held-back "
-      "frames at a Bonferroni level; the best that passes is kept)");
+      "frames at a Bonferroni level; the best that passes is kept; by default, all with --no-check or --precision "
+      "int8)");
   app.add_option("--still-turn-rate", opt->still_turn_rate,
                  "Subject-still frames turn at most this fast, rad/s (negative: the paper's speed criterion alone)")
       ->capture_default_str()->check(RealIn(-1, 100));
@@ -80,10 +84,12 @@ CommandRunner SetupFinetune(CLI::App& app) {
   app.add_flag("--task-whole-runs", opt->task_whole_runs,
                "t(s32): the task loss on every frame of the still runs that hold the 32 drawn frames");
   CLI::Option* dt_flag = app.get_option("--dt");
-  return [opt, dt_flag]() {
+  return [opt, dt_flag, method_flag]() {
     // Everything that can be refused is refused before any work.
     CheckOutputPath(opt->out, opt->force, {opt->model, opt->flight});
     // auto: every method of train::kAutoMethods, the check chooses (core/train/method_choice.h).
+    // It needs the float check; without it the default is the paper's all.
+    if (method_flag->count() == 0 && (opt->no_check || IsInt8Precision(opt->precision))) opt->method = "all";
     const bool auto_method = opt->method == "auto";
     if (auto_method && opt->no_check) {
       throw std::invalid_argument("--method auto lets the check choose the method, so it cannot run with --no-check");

@@ -141,6 +141,22 @@ TEST_F(CliTest, EvaluateAndFinetuneOnASimulatedFlight) {
   EXPECT_TRUE(fs::exists(P("out.onnx")));
   EXPECT_NE(Read(P("stdout")).find("after fine-tuning"), std::string::npos);
   EXPECT_NE(Read(P("stdout")).find("40 task frames"), std::string::npos) << Read(P("stdout"));
+  // Without --method the check chooses among bn, bias_fc and all (refused here, as
+  // above); with --no-check there is no check to choose, so the default is all.
+  const std::string unnamed = "finetune --model '" + kSharedModel + "' --flight '" + P("field.lcmlog") +
+                              "' --out '" + P("auto.onnx") + "' --epochs 1 --labels ideal --size 40 --duration 20 "
+                              "--rate 2 --gap 10";
+  EXPECT_EQ(RunNanotune(unnamed, P("stdout"), P("stderr")), 3) << Read(P("stderr"));
+  for (const char* method : {"bn", "bias_fc", "all"}) {
+    EXPECT_NE(Read(P("stdout")).find(std::string("fine-tuned ") + method + " on 30 task frames"), std::string::npos)
+        << method << ": " << Read(P("stdout"));
+  }
+  EXPECT_NE(Read(P("stdout")).find("method auto:"), std::string::npos) << Read(P("stdout"));
+  ASSERT_EQ(RunNanotune(unnamed + " --no-check", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
+  EXPECT_NE(Read(P("stdout")).find("fine-tuned all on 40 task frames"), std::string::npos) << Read(P("stdout"));
+  EXPECT_EQ(Read(P("stdout")).find("method auto"), std::string::npos) << Read(P("stdout"));
+  EXPECT_NE(RunNanotune(unnamed + " --no-check --method auto --force", P("stdout"), P("stderr")), 0);
+  EXPECT_NE(Read(P("stderr")).find("cannot run with --no-check"), std::string::npos) << Read(P("stderr"));
   // An unknown label setup is named, with the valid ones.
   EXPECT_NE(RunNanotune(base + " --labels sc-magic --force", P("stdout"), P("stderr")), 0);
   EXPECT_NE(Read(P("stderr")).find("sc-magic"), std::string::npos) << Read(P("stderr"));

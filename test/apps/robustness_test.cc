@@ -298,7 +298,7 @@ TEST_F(RobustnessTest, JsonOfANonUtf8FileNameIsPrintedNotThrown) {
   const std::string name = P("flight-\xff\xfe.lcmlog");
   fs::copy_file(Flight(), name);
   ASSERT_EQ(Run("flight info --json " + Q(name)), 0) << err_;
-  EXPECT_NO_THROW((void)nlohmann::json::parse(out_)) << out_;
+  EXPECT_TRUE(nlohmann::json::accept(out_)) << out_;
   ASSERT_EQ(Run("evaluate --json --threads 1 --model " + Q(kSharedModel) + " --flight " + Q(name)), 0) << err_;
   const auto eval = nlohmann::json::parse(out_);
   EXPECT_NE(eval["flight"].get<std::string>().find("\xEF\xBF\xBD"), std::string::npos);  // U+FFFD

@@ -145,7 +145,8 @@ TEST(DaemonHealth, TheAlarmStartsACollectionWhenAsked) {
   options.health = {.dt_s = 1.0, .window_pairs = 40, .min_pairs = 10, .threshold = kThreshold};
   options.status_period_s = 0.1;
   options.auto_collect = true;
-  options.auto_collect_options = {.duration_s = 3.0, .rate_hz = 0.0, .size = 0, .still_only = false};
+  options.auto_collect_options.duration_s = 3.0;
+  options.auto_collect_options.rate_hz = 0.0;  // every frame
   lcm::LCM lcm("memq://");
   Listener listener(lcm);
   {

@@ -37,6 +37,20 @@ TEST(FineTuneRequestTest, PrecisionIsFp32OrInt8AndNothingElse) {
   }
 }
 
+// The daemon lets the check choose the method unless the request names one: over 9
+// field rooms `auto` kept 45% of the ideal labels' gain where `all` kept 25%, and it was
+// never worse (docs/results/self-supervision.md).
+TEST(FineTuneRequestTest, TheMethodIsAutoUnlessOneIsNamed) {
+  EXPECT_TRUE(ParseFineTuneRequest("{}", "c.lcmlog", 1).auto_method);
+  EXPECT_TRUE(ParseFineTuneRequest(R"({"method": "auto"})", "c.lcmlog", 1).auto_method);
+  const FineTuneRequest all = ParseFineTuneRequest(R"({"method": "all"})", "c.lcmlog", 1);
+  EXPECT_FALSE(all.auto_method);
+  EXPECT_EQ(all.options.method, nn::FineTuneMode::kAll);
+  const FineTuneRequest bn = ParseFineTuneRequest(R"({"method": "bn"})", "c.lcmlog", 1);
+  EXPECT_FALSE(bn.auto_method);
+  EXPECT_EQ(bn.options.method, nn::FineTuneMode::kBatchNormOnly);
+}
+
 // Where a job's done callback leaves its outcome for the test thread.
 struct Job {
   std::mutex mutex;
