@@ -1,24 +1,96 @@
 #include "quant/int_finetune.h"
 
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
 
+#include "core/data/frame_tensor.h"
 #include "core/data/metrics.h"
 #include "core/nn/onnx_io.h"
+#include "core/util/mix64.h"
+#include "quant/int/batch.h"
 #include "quant/int/fixed_point.h"
+#include "quant/int/ieee.h"
 #include "quant/int/int_trainer.h"
 #include "quant/int/losses.h"
+#include "quant/int/trig.h"
 #include "quant/int_model_file.h"
 
 namespace nanotune::quant {
 namespace {
 
-int32_t ToQ16(double v) { return static_cast<int32_t>(std::llround(v * 65536.0)); }
-PoseQ16 ToQ16(const geometry::Pose4d& p) { return {ToQ16(p.x), ToQ16(p.y), ToQ16(p.z), ToQ16(p.phi)}; }
+// The host's side of the boundary to the integer library: the values it read (the
+// log's poses and odometry as doubles, the options) handed over as IEEE bits, which
+// the integer library turns into fixed point (quant/int/ieee.h: round to nearest,
+// ties away from zero, the same Q16 as std::llround(v * 2^16)). No arithmetic here.
+PoseQ16 PoseBits(const geometry::Pose4d& p, const std::string& what) {
+  const auto q16 = [&](double v, const char* axis) {
+    return Fixed32FromDoubleBits(std::bit_cast<uint64_t>(v), kPoseFractionBits, what + " " + axis);
+  };
+  return {q16(p.x, "x"), q16(p.y, "y"), q16(p.z, "z"), q16(p.phi, "phi")};
+}
 
 }  // namespace
+
+FineTuneItemsQ ToItemsQ(const train::FineTuneItems& items) {
+  FineTuneItemsQ q;
+  for (const geometry::TaskTarget& t : items.task) {
+    q.task.push_back({t.frame, PoseBits(t.target, "the target of frame " + std::to_string(t.frame))});
+  }
+  for (const geometry::PosePair& p : items.pairs) {
+    const std::string pair = "pair " + std::to_string(p.i) + "-" + std::to_string(p.j);
+    q.pairs.push_back({p.i, p.j, PoseBits(p.odometry_ij, "the odometry of " + pair),
+                       PoseBits(p.subject_motion_ij, "the subject motion of " + pair)});
+  }
+  return q;
+}
+
+AugmentationOptionsQ ToAugmentationOptionsQ(const data::AugmentationOptions& o) {
+  const auto q16 = [](double v, const char* what) {
+    return Fixed32FromDoubleBits(std::bit_cast<uint64_t>(v), 16, std::string("augmentation ") + what);
+  };
+  const auto threshold = [](double p, const char* what) {
+    return BernoulliThreshold53(std::bit_cast<uint64_t>(p), std::string("augmentation ") + what);
+  };
+  const data::PhotometricOptions& p = o.photometric_options;
+  return {.photometric = o.photometric,
+          .photometric_options = {.exposure_gain_min_q16 = q16(p.exposure_gain_min, "exposure_gain_min"),
+                                  .exposure_gain_max_q16 = q16(p.exposure_gain_max, "exposure_gain_max"),
+                                  .contrast_min_q16 = q16(p.contrast_min, "contrast_min"),
+                                  .contrast_max_q16 = q16(p.contrast_max, "contrast_max"),
+                                  .noise_sigma_min_q16 = q16(p.noise_sigma_min, "noise_sigma_min"),
+                                  .noise_sigma_max_q16 = q16(p.noise_sigma_max, "noise_sigma_max"),
+                                  .blur_threshold53 = threshold(p.blur_probability, "blur_probability"),
+                                  .blur_kernel = p.blur_kernel,
+                                  .vignetting_threshold53 = threshold(p.vignetting_probability, "vignetting_probability"),
+                                  .vignetting_strength_max_q16 = q16(p.vignetting_strength_max, "vignetting_strength_max")},
+          .flip_threshold53 = threshold(o.flip_probability, "flip_probability"),
+          .reverse_threshold53 = threshold(o.reverse_probability, "reverse_probability")};
+}
+
+FrameSet FlightFrameSet(const data::Flight& flight, const FineTuneItemsQ& items, std::vector<cv::Mat>* copies) {
+  FrameSet set{std::vector<const uint8_t*>(flight.samples.size(), nullptr), data::kFrameHeight, data::kFrameWidth};
+  copies->reserve(flight.samples.size());
+  const auto add = [&](int index) {
+    if (set.frames.at(index) != nullptr) return;
+    const cv::Mat& image = flight.samples[index].image;
+    data::CheckFrame(image, "frame " + std::to_string(index) + " of " + flight.name);
+    if (image.isContinuous()) {
+      set.frames[index] = image.data;
+    } else {
+      copies->push_back(image.clone());
+      set.frames[index] = copies->back().data;
+    }
+  };
+  for (const TaskTargetQ& t : items.task) add(t.row);
+  for (const PairQ& p : items.pairs) {
+    add(p.i);
+    add(p.j);
+  }
+  return set;
+}
 
 IntModel QuantizeOnFlight(const nn::Model& model, const data::Flight& flight, std::span<const int> frames,
                           int max_frames) {
@@ -45,51 +117,38 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
   IntTrainer trainer(&model, float_model.spec,
                      {.mode = options.method,
                       .dropout = options.dropout,
-                      .dropout_seed = data::SeededRandom::DeriveSeed(options.seed, 3),
+                      .dropout_seed = MixSeed(options.seed, 3),  // data::SeededRandom::DeriveSeed
                       .threads = options.threads});
   const std::vector<LearningRates> rates = AdamLearningRates(trainer, model, float_model, options.lr);
-  const int64_t n_items = static_cast<int64_t>(items.task.size() + items.pairs.size());
+  const FineTuneItemsQ items_q = ToItemsQ(items);
+  std::vector<cv::Mat> frame_copies;
+  const FrameSet frames = FlightFrameSet(flight, items_q, &frame_copies);
+  const AugmentationOptionsQ augmentation = ToAugmentationOptionsQ(options.augmentation);
+  const int64_t lambda_q16 = FixedFromDoubleBits(std::bit_cast<uint64_t>(options.lambda_sc), 16, "lambda_sc");
+  const int64_t n_items = items_q.size();
   const int64_t batches = (n_items + options.batch_size - 1) / options.batch_size;
-  const int64_t lambda_q16 = std::llround(options.lambda_sc * 65536.0);
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
-  train::FineTuneBatch batch;
-  std::vector<TaskTargetQ> task;
-  std::vector<PairQ> pairs;
+  BatchQ batch;
   uint64_t step = 0;
   for (int epoch = 1; epoch <= options.epochs; ++epoch) {
     const auto epoch_start = Clock::now();
-    const std::vector<int64_t> order = train::EpochOrder(n_items, options.seed, epoch, options.shuffle);
+    const std::vector<int64_t> order = EpochOrderQ(n_items, options.seed, epoch, options.shuffle);
     double loss_sum = 0;
     for (int64_t b = 0; b < batches; ++b) {
       const int64_t begin = b * options.batch_size, end = std::min(n_items, begin + options.batch_size);
       const std::span<const int64_t> ids(order.data() + begin, end - begin);
-      train::MakeFineTuneBatch(flight, items, ids, train::BatchSeed(options.seed, step), options.augment,
-                               options.augmentation, &batch);
-      const std::vector<uint8_t> images = FramesToBytes(batch.frames);
-      const int n = static_cast<int>(batch.frames.size());
-      const std::span<const int32_t> predictions = trainer.Forward(images, n, step);
-      // Loss weights as the float objective's (core/train/finetune.cc), in Q30:
-      // task: items / (batch_items * 4 * task_items), sc: lambda x the same with pairs.
+      MakeBatchQ(frames, items_q, ids, BatchSeedQ(options.seed, step), options.augment, augmentation,
+                 options.threads, &batch);
+      const int n = batch.frames;
+      const std::span<const int32_t> predictions = trainer.Forward(batch.images, n, step);
       const int64_t batch_items = static_cast<int64_t>(ids.size());
       std::vector<int64_t> grad(predictions.size(), 0);
       LossAccumulator loss;
-      task.clear();
-      pairs.clear();
-      for (const geometry::TaskTarget& t : batch.task) task.push_back({t.frame, ToQ16(t.target)});
-      for (const geometry::PosePair& p : batch.pairs) {
-        pairs.push_back({p.i, p.j, ToQ16(p.odometry_ij), ToQ16(p.subject_motion_ij)});
-      }
-      int64_t w_task = 0, w_sc = 0;
-      if (!task.empty()) {
-        w_task = static_cast<int64_t>(DivRound(int128{n_items} << 30, int128{batch_items} * 4 * items.task.size()));
-        AddTaskLoss(predictions, task, w_task, grad, &loss);
-      }
-      if (!pairs.empty()) {
-        w_sc = static_cast<int64_t>(
-            DivRound((int128{n_items} * lambda_q16) << 14, int128{batch_items} * 4 * items.pairs.size()));
-        AddStateConsistencyLoss(predictions, pairs, w_sc, grad, &loss);
-      }
+      const LossWeightsQ30 weights = BatchLossWeights(items_q, batch, batch_items, lambda_q16);
+      const int64_t w_task = weights.task, w_sc = weights.state_consistency;
+      if (!batch.task.empty()) AddTaskLoss(predictions, batch.task, w_task, grad, &loss);
+      if (!batch.pairs.empty()) AddStateConsistencyLoss(predictions, batch.pairs, w_sc, grad, &loss);
       trainer.Backward(grad, kLossGradientExponent);
       trainer.AdamStep(rates);
       // Reporting only (float is fine on this side): the same weighted loss as the float path.

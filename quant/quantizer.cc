@@ -1,11 +1,13 @@
 #include "quant/quantizer.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <stdexcept>
 
 #include "core/data/frame_tensor.h"
 #include "core/nn/network.h"
+#include "quant/int/learning_rates.h"
 
 namespace nanotune::quant {
 namespace {
@@ -148,28 +150,13 @@ nn::Model Dequantize(const IntModel& q, const nn::ModelSpec& spec) {
 
 std::vector<LearningRates> AdamLearningRates(const IntTrainer& trainer, const IntModel& model,
                                              const nn::Model& float_model, double lr) {
-  std::vector<LearningRates> rates;
-  for (const TrainedTensor& t : trainer.trained()) {
-    const Stage& s = model.stages[t.stage];
-    LearningRates r;
-    r.row_length = t.role == TensorRole::kWeight ? s.taps() : 1;
-    for (int c = 0; c < s.out_c; ++c) {
-      const double sigma = std::ldexp(static_cast<double>(s.weight_scale[c]), -s.weight_scale_shift);
-      double units = 0;  // lr in master units
-      switch (t.role) {
-        case TensorRole::kWeight: units = lr / (sigma * std::ldexp(1.0, -kWeightMasterFractionBits)); break;
-        case TensorRole::kMultiplier: {
-          const nn::LayerParameters& bn = float_model.layers.at(s.bn_layer);
-          units = lr * sigma / std::sqrt(double{bn.running_var[c]} + nn::kBatchNormEps) * std::ldexp(1.0, s.scale_shift);
-          break;
-        }
-        case TensorRole::kOffset: units = lr * std::ldexp(1.0, -s.offset_exp); break;
-      }
-      r.per_row_q16.push_back(std::llround(units * 65536.0));
-    }
-    rates.push_back(std::move(r));
+  // The host reads the variances and the rate; the integer library does the arithmetic.
+  RunningVarianceBits variances(float_model.layers.size());
+  for (size_t l = 0; l < float_model.layers.size(); ++l) {
+    const nn::Tensor& var = float_model.layers[l].running_var;
+    for (int64_t c = 0; c < var.size(); ++c) variances[l].push_back(std::bit_cast<uint32_t>(var[c]));
   }
-  return rates;
+  return AdamLearningRatesQ(trainer, model, variances, std::bit_cast<uint64_t>(lr));
 }
 
 }  // namespace nanotune::quant

@@ -44,7 +44,9 @@ std::vector<uint8_t> FramesToBytes(std::span<const cv::Mat> frames);
 // Adam learning rates in master units for each trained tensor, so that the integer
 // Adam steps parameters by `lr` in the float model's units (weights as unfolded
 // conv weights, multipliers as batch-norm gamma, offsets as beta / bias). `float_model`
-// is the model `model` was quantized from (for the batch-norm variances).
+// is the model `model` was quantized from (for the batch-norm variances). The host part
+// only: it hands the IEEE bits of `lr` and of the variances to the integer
+// AdamLearningRatesQ (quant/int/learning_rates.h), which does the arithmetic.
 std::vector<LearningRates> AdamLearningRates(const IntTrainer& trainer, const IntModel& model,
                                              const nn::Model& float_model, double lr);
 
