@@ -1,12 +1,14 @@
 // `nanotune demo`: the project's main job on built-in defaults. Simulates a flight
 // in a new room with a new person, loads the shipped sim-pretrained Frontnet, and
-// fine-tunes it as the drone would: self-supervised (t32+sc128: 32 subject-still
-// frames with odometry-propagated targets plus state consistency from noisy
-// odometry) and, for comparison, with ideal motion-capture labels.
+// fine-tunes it as a user's `finetune` would: self-supervised (t32+sc128: 32
+// subject-still frames with odometry-propagated targets plus state consistency from
+// noisy odometry) and, for comparison, with ideal motion-capture labels; by default
+// the check chooses among bn, bias_fc and all (core/train/method_choice.h).
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include <span>
 #include <tuple>
 #include <utility>
 
@@ -18,6 +20,7 @@
 #include "core/sim/simulator.h"
 #include "core/train/candidate_check.h"
 #include "core/train/finetune.h"
+#include "core/train/method_choice.h"
 #include "apps/nanotune/data_dir.h"
 #include "gapmodel/chip.h"
 #include "gapmodel/paper_table2.h"
@@ -35,24 +38,83 @@ void PrintRow(const char* name, const data::RegressionMetrics& m, double baselin
               m.mae[1], m.mae[2], m.mae[3], 100.0 * m.mean_r2, verdict);
 }
 
-CommandRunner SetupDemo(CLI::App& app) {
-  struct Options {
-    std::string model = DefaultModel();
-    int subject = 1, epochs = 5, threads = 2;
-    std::string method = "all";
-    uint64_t seed = 7;
+struct DemoOptions {
+  std::string model = DefaultModel();
+  int subject = 1, epochs = 5, threads = 2;
+  std::string method = "auto";
+  uint64_t seed = 7;
+};
+
+struct LabelVariant {
+  const char* title;
+  data::LabelSetup labels;
+};
+
+struct VariantResult {
+  std::string name;
+  nn::FineTuneMode method = nn::FineTuneMode::kAll;  // the one trained, or the check's choice
+  data::RegressionMetrics metrics;
+  int64_t frames_per_epoch = 0;  // network inputs, both frames of every pair
+  train::CandidateCheck check;
+};
+
+// One label setup fine-tuned as the daemon does it: trained on the held-back split's
+// first three quarters with each of `methods`, each candidate checked on the last
+// quarter, and the check's choice (the only one, for one method) evaluated on `test`.
+VariantResult FineTuneVariant(const LabelVariant& variant, std::span<const nn::FineTuneMode> methods,
+                              const nn::Model& pretrained, const data::Flight& flight,
+                              const train::HoldBackSplit& holdback, const std::vector<int>& test,
+                              const DemoOptions& opt) {
+  train::FineTuneOptions options;
+  options.labels = variant.labels;
+  options.epochs = opt.epochs;
+  options.seed = opt.seed;
+  options.threads = opt.threads;
+  options.fit_still_counts = true;
+  options.choose_dt = true;
+  options.label = data::ToString(variant.labels);
+  const auto train_with = [&](nn::FineTuneMode method) {
+    nn::Network network(pretrained);
+    train::FineTuneOptions o = options;
+    o.method = method;
+    train::FineTuneReport report = train::FineTune(network, flight, holdback.train, o);
+    for (const std::string& note : report.notes) std::printf("   note: %s\n", note.c_str());
+    std::printf("   %s: %d task frames, %d state-consistency pairs, %.1f s on this machine\n",
+                std::string(nn::ToString(method)).c_str(), report.task_items, report.pairs, report.training.seconds);
+    return std::pair(network.model(), std::move(report));
   };
-  auto opt = std::make_shared<Options>();
+  const train::MethodChoice choice =
+      train::ChooseMethod(pretrained, flight, holdback.held_back, methods, train_with,
+                          {.dt_s = options.dt_s, .seed = opt.seed, .threads = opt.threads});
+  if (methods.size() > 1) {
+    for (const train::MethodTrial& trial : choice.trials) std::printf("   check %s\n", trial.check.message.c_str());
+    std::printf("   method auto: %s\n", std::string(nn::ToString(choice.best().method)).c_str());
+  }
+  PrintCandidateCheck(choice.best().check, "   ");
+  nn::Network network(choice.model);
+  network.set_threads(opt.threads);
+  const train::Evaluation after = train::EvaluateModel(network, flight, test);
+  if (after.degeneration.degenerate) std::printf("   warning: %s\n", after.degeneration.message.c_str());
+  return {std::string("fine-tuned, ") + variant.title, choice.best().method, after.metrics,
+          choice.best().report.training.frames / opt.epochs, choice.best().check};
+}
+
+CommandRunner SetupDemo(CLI::App& app) {
+  auto opt = std::make_shared<DemoOptions>();
   app.add_option("--model", opt->model, "Sim-pretrained ONNX model")->capture_default_str();
   app.add_option("--subject", opt->subject, "Field subject 1..3")->capture_default_str()->check(IntegerIn(1, 3));
-  app.add_option("--method", opt->method, "Fine-tuning method: all, bn, fc, bias, bias_fc")->capture_default_str();
+  app.add_option("--method", opt->method,
+                 "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each checked; the "
+                 "best that passes is kept, as `finetune` does)")
+      ->capture_default_str();
   app.add_option("--epochs", opt->epochs, "Fine-tuning epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   AddSeedOption(app, opt->seed, "Seed of the flight, the fine-tune segment and training");
   AddThreadsOption(app, opt->threads);
   return [opt]() {
     using Clock = std::chrono::steady_clock;
     const auto start = Clock::now();
-    const nn::FineTuneMode method = nn::ParseFineTuneMode(opt->method);
+    std::vector<nn::FineTuneMode> methods(train::kAutoMethods.begin(), train::kAutoMethods.end());
+    if (opt->method != "auto") methods = {nn::ParseFineTuneMode(opt->method)};
     if (!std::filesystem::exists(opt->model)) {
       throw std::runtime_error("no model at " + opt->model +
                                " (make one with `nanotune simulate --preset paper` and `nanotune pretrain`, "
@@ -81,66 +143,36 @@ CommandRunner SetupDemo(CLI::App& app) {
     baseline.set_threads(opt->threads);
     const data::RegressionMetrics before = train::Evaluate(baseline, flight, split.test);
 
-    struct Variant {
-      const char* title;
-      data::LabelSetup labels;
-    };
-    const Variant variants[] = {{"self-supervised (t32+sc128)", data::LabelSetup::kT32Sc128},
-                                {"ideal labels (mocap, t(a))", data::LabelSetup::kIdeal}};
-    struct Result {
-      std::string name;
-      data::RegressionMetrics metrics;
-      int64_t frames_per_epoch;  // network inputs, both frames of every pair
-      train::CandidateCheck check;
-    };
+    const LabelVariant variants[] = {{"self-supervised (t32+sc128)", data::LabelSetup::kT32Sc128},
+                                     {"ideal labels (mocap, t(a))", data::LabelSetup::kIdeal}};
     // As the daemon does: the last quarter of the fine-tune set is held back, and the
     // candidate is offered only if the check on it passes.
     const train::HoldBackSplit holdback = train::SplitHoldBack(split.finetune, 0.25);
-    std::vector<Result> results;
+    std::vector<VariantResult> results;
     int step_number = 3;
-    for (const Variant& v : variants) {
+    for (const LabelVariant& v : variants) {
       std::printf("%d. Fine-tuning '%s', %s, %d epochs, on %zu frames (%zu held back for the check)...\n",
                   step_number++, opt->method.c_str(), v.title, opt->epochs, holdback.train.size(),
                   holdback.held_back.size());
-      nn::Network network(pretrained);
-      train::FineTuneOptions options;
-      options.method = method;
-      options.labels = v.labels;
-      options.epochs = opt->epochs;
-      options.seed = opt->seed;
-      options.threads = opt->threads;
-      options.fit_still_counts = true;
-      options.choose_dt = true;
-      options.label = data::ToString(v.labels);
-      const train::FineTuneReport report = train::FineTune(network, flight, holdback.train, options);
-      for (const std::string& note : report.notes) std::printf("   note: %s\n", note.c_str());
-      std::printf("   %d task frames, %d state-consistency pairs, %.1f s on this machine\n", report.task_items,
-                  report.pairs, report.training.seconds);
-      const train::CandidateCheck check = train::CheckCandidate(
-          pretrained, network.model(), flight, holdback.held_back,
-          {.dt_s = options.dt_s, .seed = opt->seed, .threads = opt->threads});
-      PrintCandidateCheck(check, "   ");
-      const train::Evaluation after = train::EvaluateModel(network, flight, split.test);
-      if (after.degeneration.degenerate) std::printf("   warning: %s\n", after.degeneration.message.c_str());
-      results.push_back({std::string("fine-tuned, ") + v.title, after.metrics,
-                         report.training.frames / opt->epochs, check});
+      results.push_back(FineTuneVariant(v, methods, pretrained, flight, holdback, split.test, *opt));
     }
 
     std::printf("\nResults on the test part of the flight (%d frames)\n", before.frames);
     std::printf("  %-40s %6s %8s  %6s %6s %6s %6s  %8s  %s\n", "model", "MAE", "vs base", "x", "y", "z", "phi", "R2",
                 "check");
     PrintRow("sim-pretrained, no fine-tuning", before, 0.0, "(live)");
-    for (const Result& r : results) {
-      PrintRow(r.name.c_str(), r.metrics, before.mean_mae, r.check.passed ? "offered" : "refused, not offered");
+    for (const VariantResult& r : results) {
+      const std::string verdict = std::string(nn::ToString(r.method)) + ", " +
+                                  (r.check.passed ? "offered" : "refused, not offered");
+      PrintRow(r.name.c_str(), r.metrics, before.mean_mae, verdict.c_str());
     }
 
-    const gapmodel::StepCost step = gapmodel::ComputeStepCost(pretrained.spec, method);
     const auto& model = gapmodel::PaperCalibration().model;
-    std::printf("\nThe same '%s' fine-tuning runs on the drone (cost model calibrated on Table II):\n",
-                opt->method.c_str());
-    for (const Result& r : results) {
-      std::printf("  %s, %lld frames x %d epochs:\n", r.name.c_str(), static_cast<long long>(r.frames_per_epoch),
-                  opt->epochs);
+    std::printf("\nThe same fine-tuning runs on the drone (cost model calibrated on Table II):\n");
+    for (const VariantResult& r : results) {
+      const gapmodel::StepCost step = gapmodel::ComputeStepCost(pretrained.spec, r.method);
+      std::printf("  %s, '%s', %lld frames x %d epochs:\n", r.name.c_str(), std::string(nn::ToString(r.method)).c_str(),
+                  static_cast<long long>(r.frames_per_epoch), opt->epochs);
       // GAP8 has no FPU: float through soft-float, or quant/'s integer trainer (docs/quant.md).
       const gapmodel::Chip gap8 = gapmodel::BuiltinChip("gap8");
       using gapmodel::Precision;  // of the stored activations: int8 on the integer path
