@@ -10,6 +10,7 @@
 #include "core/data/metrics.h"
 #include "core/nn/onnx_io.h"
 #include "core/util/mix64.h"
+#include "core/util/training_order.h"
 #include "quant/int/batch.h"
 #include "quant/int/fixed_point.h"
 #include "quant/int/ieee.h"
@@ -133,12 +134,12 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
   uint64_t step = 0;
   for (int epoch = 1; epoch <= options.epochs; ++epoch) {
     const auto epoch_start = Clock::now();
-    const std::vector<int64_t> order = EpochOrderQ(n_items, options.seed, epoch, options.shuffle);
+    const std::vector<int64_t> order = EpochOrder(n_items, options.seed, epoch, options.shuffle);
     double loss_sum = 0;
     for (int64_t b = 0; b < batches; ++b) {
       const int64_t begin = b * options.batch_size, end = std::min(n_items, begin + options.batch_size);
       const std::span<const int64_t> ids(order.data() + begin, end - begin);
-      MakeBatchQ(frames, items_q, ids, BatchSeedQ(options.seed, step), options.augment, augmentation,
+      MakeBatchQ(frames, items_q, ids, BatchSeed(options.seed, step), options.augment, augmentation,
                  options.threads, &batch);
       const int n = batch.frames;
       const std::span<const int32_t> predictions = trainer.Forward(batch.images, n, step);

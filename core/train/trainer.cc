@@ -14,20 +14,6 @@
 
 namespace nanotune::train {
 
-std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool shuffle) {
-  std::vector<int64_t> order(items);
-  for (int64_t i = 0; i < items; ++i) order[i] = i;
-  if (!shuffle) return order;
-  // Fisher-Yates with our own index draw: std::shuffle's use of the engine is
-  // library-specific, this is the same everywhere.
-  std::mt19937_64 rng(MixSeed(seed, static_cast<uint64_t>(epoch)));
-  for (int64_t i = items - 1; i > 0; --i) {
-    const int64_t j = static_cast<int64_t>(rng() % static_cast<uint64_t>(i + 1));
-    std::swap(order[i], order[j]);
-  }
-  return order;
-}
-
 namespace {
 
 std::unique_ptr<Optimizer> MakeOptimizer(const TrainerOptions& options) {

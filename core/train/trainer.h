@@ -18,6 +18,7 @@
 #include "core/nn/network.h"
 #include "core/train/optimizer.h"
 #include "core/util/mpi_world.h"
+#include "core/util/training_order.h"
 
 namespace nanotune::train {
 
@@ -101,11 +102,9 @@ using EpochCallback = std::function<bool(const EpochReport&)>;
 TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptions& options,
                   const EpochCallback& on_epoch = {});
 
-// The seed Train gives Objective::MakeBatch at training step `step` (for trainers that
-// build the same batches outside Train, such as the integer one in quant/).
-inline uint64_t BatchSeed(uint64_t seed, uint64_t step) { return seed ^ (step * 0xD1B54A32D192ED03ull + 1); }
-
-// The item order of one epoch: 0..items-1, shuffled by (seed, epoch) when asked.
-std::vector<int64_t> EpochOrder(int64_t items, uint64_t seed, int epoch, bool shuffle);
+// The seed Train gives Objective::MakeBatch at training step `step`, and the item
+// order of each epoch (shared with the integer trainer in quant/).
+using ::nanotune::BatchSeed;
+using ::nanotune::EpochOrder;
 
 }  // namespace nanotune::train

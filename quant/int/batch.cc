@@ -122,18 +122,6 @@ void MakeBatchQ(const FrameSet& frames, const FineTuneItemsQ& items, std::span<c
   }
 }
 
-std::vector<int64_t> EpochOrderQ(int64_t items, uint64_t seed, int epoch, bool shuffle) {
-  std::vector<int64_t> order(items);
-  for (int64_t i = 0; i < items; ++i) order[i] = i;
-  if (!shuffle) return order;
-  std::mt19937_64 rng(MixSeed(seed, static_cast<uint64_t>(epoch)));
-  for (int64_t i = items - 1; i > 0; --i) {
-    const int64_t j = static_cast<int64_t>(rng() % static_cast<uint64_t>(i + 1));
-    std::swap(order[i], order[j]);
-  }
-  return order;
-}
-
 LossWeightsQ30 BatchLossWeights(const FineTuneItemsQ& items, const BatchQ& batch, int64_t batch_items,
                                 int64_t lambda_sc_q16) {
   LossWeightsQ30 w;

@@ -48,9 +48,6 @@ struct BatchQ {
 void MakeBatchQ(const FrameSet& frames, const FineTuneItemsQ& items, std::span<const int64_t> batch, uint64_t seed,
                 bool augment, const AugmentationOptionsQ& options, int threads, BatchQ* out);
 
-// train::BatchSeed and train::EpochOrder, in the integer library (the same values).
-inline uint64_t BatchSeedQ(uint64_t seed, uint64_t step) { return seed ^ (step * 0xD1B54A32D192ED03ull + 1); }
-std::vector<int64_t> EpochOrderQ(int64_t items, uint64_t seed, int epoch, bool shuffle);
 
 // The Q30 loss weights of the float objective (core/train/finetune.cc): task
 // items / (batch_items 4 task_items), state consistency lambda times the same with

@@ -149,12 +149,9 @@ TEST(IntAugment, DrawsTheFloatPathsWords) {
   }
 }
 
-TEST(IntAugment, OrderAndSeedsAreTheFloatPaths) {
-  for (uint64_t step : {0ull, 1ull, 99ull}) EXPECT_EQ(BatchSeedQ(17, step), train::BatchSeed(17, step));
-  EXPECT_EQ(EpochOrderQ(300, 5, 2, true), train::EpochOrder(300, 5, 2, true));
-  EXPECT_EQ(EpochOrderQ(300, 5, 2, false), train::EpochOrder(300, 5, 2, false));
-  EXPECT_EQ(MixSeed(11, 40), data::SeededRandom::DeriveSeed(11, 40));
-}
+// The epoch order and batch seeds are core/util/training_order.h's for both paths; the
+// per-item seeds are data::SeededRandom's.
+TEST(IntAugment, ItemSeedsAreTheFloatPaths) { EXPECT_EQ(MixSeed(11, 40), data::SeededRandom::DeriveSeed(11, 40)); }
 
 TEST_F(IntBatchTest, FlipsAndReversalsAreTheFloatPathsExactly) {
   // Without photometric changes the frames are the float path's bytes, the targets
