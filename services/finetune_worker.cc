@@ -140,7 +140,11 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
         throw std::invalid_argument("the collection " + request.collection + " has " +
                                     std::to_string(frames.size()) + " frames: too few to fine-tune and hold some back");
       }
-      const auto [train_frames, held_back] = train::SplitHoldBack(frames, request.holdback_fraction);
+      // Named, not a structured binding: the training lambda below captures them (C++20
+      // allows capturing bindings, clang before 16 does not).
+      const train::HoldBackSplit split = train::SplitHoldBack(frames, request.holdback_fraction);
+      const std::vector<int>& train_frames = split.train;
+      const std::vector<int>& held_back = split.held_back;
       const int held = static_cast<int>(held_back.size());
       say("finetune: " + std::to_string(train_frames.size()) + " frames, " + std::to_string(request.options.epochs) +
           " epochs, " + std::to_string(held) + " held back");
