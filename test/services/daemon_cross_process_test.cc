@@ -155,7 +155,10 @@ TEST(DaemonCrossProcess, CommandDrivenCycleLowersTheMaeAndSurvivesASigkill) {
   EXPECT_NE(tuned_id, base_id);
 
   // The rest of the flight with the swapped model, against the base model on the same frames.
-  ChildProcess rest_player({"lcm-logplayer", "-s", "8", "-l", url, dir + "/rest.lcmlog"}, dir + "/player.log");
+  // Played at 8 frames/s, a rate the AI-deck streams at: the daemon answers frames in order and
+  // drops what arrives while its queue is full, and under ASan on a shared CI core 32 frames/s
+  // left a sixth of them unanswered.
+  ChildProcess rest_player({"lcm-logplayer", "-s", "2", "-l", url, dir + "/rest.lcmlog"}, dir + "/player.log");
   EXPECT_EQ(rest_player.Wait(), 0);
   const int64_t last_utime = rest.samples.back().utime;
   WaitFor([&] { return !listener.poses().empty() && listener.poses().back().utime >= last_utime; }, 30);
