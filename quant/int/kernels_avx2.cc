@@ -1,27 +1,458 @@
-// kernels_loops.h compiled for AVX2 (quant/CMakeLists.txt sets the flags).
+// The integer kernels at AVX2 (quant/CMakeLists.txt sets the flags): kernels_loops.h
+// compiled for 256-bit registers, and hand-written for the hot ones: the conv and
+// linear forward, the input gradient and the weight gradient, and im2col's row copies.
+// AVX2 has no VNNI and no byte masks: the dot products are vpmaddwd on operands
+// widened to int16 (vpmaddubsw would saturate its int16 pair sums and change the
+// bits), and tails are loaded through zeroed copies or stored with vpmaskmovd, so that
+// nothing past a buffer is read or written. Every kernel gives the baseline loops'
+// bits: the sums are exact integers, only their order differs.
+#include <immintrin.h>
+
+#include <cstring>
+
 #include "quant/int/internal/kernels_isa.h"
 #include "quant/int/internal/kernels_loops.h"
 
 namespace nanotune::quant {
+namespace {
 
-void Im2ColAvx2(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColLoops(s, x, col); }
-
-void ForwardAccumulateAvx2(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
-  ForwardAccumulateLoops(s, x, col, acc);
+// 16 bytes from p, of which `available` (> 0) lie inside its buffer: one load when all
+// do, else those copied into zeros (the lanes past them are never used as data).
+__m128i LoadBytes16(const uint8_t* p, int64_t available) {
+  if (available >= 16) return _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+  alignas(16) uint8_t tail[16] = {};
+  std::memcpy(tail, p, available);
+  return _mm_load_si128(reinterpret_cast<const __m128i*>(tail));
 }
 
+// 16 int16 from p, as LoadBytes16.
+__m256i LoadWords16(const int16_t* p, int64_t available) {
+  if (available >= 16) return _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
+  alignas(32) int16_t tail[16] = {};
+  std::memcpy(tail, p, available * 2);
+  return _mm256_load_si256(reinterpret_cast<const __m256i*>(tail));
+}
+
+// The int32 lanes below n (n may be anything): a vpmaskmovd mask.
+__m256i FirstLanes32(int64_t n) {
+  const int32_t count = n > 8 ? 8 : (n < 0 ? 0 : static_cast<int32_t>(n));
+  return _mm256_cmpgt_epi32(_mm256_set1_epi32(count), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+}
+
+// out[i] = in[i] for i < n: whole vectors, the last one overlapping the one before
+// (the same bytes again) rather than a scalar tail; Frontnet's rows are 5 to 80 bytes.
+void CopyBytes(const uint8_t* in, uint8_t* out, int n) {
+  if (n < 16) {
+    if (n < 8) {
+      for (int i = 0; i < n; ++i) out[i] = in[i];
+      return;
+    }
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(out), _mm_loadl_epi64(reinterpret_cast<const __m128i*>(in)));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(out + n - 8),
+                     _mm_loadl_epi64(reinterpret_cast<const __m128i*>(in + n - 8)));
+    return;
+  }
+  for (int i = 0; i + 16 < n; i += 16) {
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm_loadu_si128(reinterpret_cast<const __m128i*>(in + i)));
+  }
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(out + n - 16),
+                   _mm_loadu_si128(reinterpret_cast<const __m128i*>(in + n - 16)));
+}
+
+// out[i] = in[2 i] for i < n, 16 at a time: the low bytes of 16 16-bit words, packed.
+// A vector reads in[2 i .. 2 i + 31], and may read no further than in[2 n - 2]: the
+// last outputs go one by one.
+void CopyEvenBytes(const uint8_t* in, uint8_t* out, int n) {
+  const __m256i low_bytes = _mm256_set1_epi16(0x00ff);
+  int i = 0;
+  for (; i + 17 <= n; i += 16) {
+    const __m256i words = _mm256_and_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(in + 2 * i)), low_bytes);
+    // packus works per 128-bit lane: qwords 0 and 2 hold the 16 bytes in order.
+    const __m256i packed = _mm256_permute4x64_epi64(_mm256_packus_epi16(words, words), 0x08);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm256_castsi256_si128(packed));
+  }
+  for (; i < n; ++i) out[i] = in[2 * i];
+}
+
+void Im2ColVector(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColRows(s, x, col, CopyBytes, CopyEvenBytes); }
+
+// int16 pair (low, high) as one int32, the operand vpmaddwd multiplies a pair by.
+int32_t PairWord(int32_t low, int32_t high) {
+  return static_cast<int32_t>((static_cast<uint32_t>(high) << 16) | static_cast<uint16_t>(low));
+}
+
+// Output channels of a conv forward tile, and tap pairs of one pass over the
+// accumulators (the tile's weight words live on the stack: 6 x 512 x 4 bytes).
+constexpr int kForwardChannels = 6;
+constexpr int kForwardPairs = 512;
+
+// acc rows of kForwardChannels channels (`channels` of them stored) over every pixel,
+// from tap pairs [pair0, pair0 + pair_count): per 16 pixels two col rows interleaved
+// into (tap 2k, tap 2k + 1) int16 pairs, one vpmaddwd per channel and 8 pixels, with
+// the channel's weight pair broadcast. The first pass starts from 0, later ones from
+// acc. int32 is exact: the loops' bound (65536 taps x 127 x 255 < 2^31) holds for the
+// sum, and a vpmaddwd lane is at most 2 x 127 x 255.
+void ForwardTile(const uint8_t* col, int taps, int pixels, int64_t pair0, int64_t pair_count, const int32_t* words,
+                 int channels, int32_t* acc) {
+  const uint8_t* col_end = col + int64_t{taps} * pixels;
+  for (int p = 0; p < pixels; p += 16) {
+    const __m256i low_lanes = FirstLanes32(pixels - p), high_lanes = FirstLanes32(pixels - p - 8);
+    __m256i sum[kForwardChannels][2];
+    for (int c = 0; c < kForwardChannels; ++c) {
+      int32_t* out = acc + int64_t{c < channels ? c : channels - 1} * pixels + p;
+      sum[c][0] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out, low_lanes);
+      sum[c][1] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out + 8, high_lanes);
+    }
+    for (int64_t k = 0; k < pair_count; ++k) {
+      const int64_t t = 2 * (pair0 + k);
+      const uint8_t* r0 = col + t * pixels + p;
+      const uint8_t* r1 = t + 1 < taps ? r0 + pixels : r0;  // an odd last tap: its pair's high weight is 0
+      const __m128i a = LoadBytes16(r0, col_end - r0), b = LoadBytes16(r1, col_end - r1);
+      const __m256i low = _mm256_cvtepu8_epi16(_mm_unpacklo_epi8(a, b));  // pixels p .. p + 7
+      const __m256i high = _mm256_cvtepu8_epi16(_mm_unpackhi_epi8(a, b));
+      for (int c = 0; c < kForwardChannels; ++c) {
+        const __m256i w = _mm256_set1_epi32(words[c * pair_count + k]);
+        sum[c][0] = _mm256_add_epi32(sum[c][0], _mm256_madd_epi16(low, w));
+        sum[c][1] = _mm256_add_epi32(sum[c][1], _mm256_madd_epi16(high, w));
+      }
+    }
+    for (int c = 0; c < channels; ++c) {
+      int32_t* out = acc + int64_t{c} * pixels + p;
+      _mm256_maskstore_epi32(out, low_lanes, sum[c][0]);
+      _mm256_maskstore_epi32(out + 8, high_lanes, sum[c][1]);
+    }
+  }
+}
+
+// A linear stage: acc[oc] = w[oc] . x, 16 products a vpmaddwd pair of lanes at a time,
+// the rest one by one; the int32 lanes wrap only where the exact sum (the loops' int32)
+// would not fit, which CheckIntModel rules out.
+void LinearForward(const Stage& s, const uint8_t* x, int32_t* acc) {
+  const int taps = s.taps();
+  for (int oc = 0; oc < s.out_c; ++oc) {
+    const int8_t* w = s.weight.data() + int64_t{oc} * taps;
+    __m256i sum = _mm256_setzero_si256();
+    int t = 0;
+    for (; t + 16 <= taps; t += 16) {
+      const __m256i w16 = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(w + t)));
+      const __m256i x16 = _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(x + t)));
+      sum = _mm256_add_epi32(sum, _mm256_madd_epi16(w16, x16));
+    }
+    __m128i half = _mm_add_epi32(_mm256_castsi256_si128(sum), _mm256_extracti128_si256(sum, 1));
+    half = _mm_add_epi32(half, _mm_shuffle_epi32(half, _MM_SHUFFLE(1, 0, 3, 2)));
+    half = _mm_add_epi32(half, _mm_shuffle_epi32(half, _MM_SHUFFLE(2, 3, 0, 1)));
+    uint32_t total = static_cast<uint32_t>(_mm_cvtsi128_si32(half));  // unsigned: wraps as the lanes do
+    for (; t < taps; ++t) total += static_cast<uint32_t>(int32_t{w[t]} * int32_t{x[t]});
+    acc[oc] = static_cast<int32_t>(total);
+  }
+}
+
+}  // namespace
+
+void Im2ColAvx2(const Stage& s, const uint8_t* x, uint8_t* col) { Im2ColVector(s, x, col); }
+
+// Conv stages: im2col, then tiles of 6 channels with their weight pairs packed on the
+// stack, in passes of up to 1024 taps. `col` is the loops' scratch (taps x pixels).
+void ForwardAccumulateAvx2(const Stage& s, const uint8_t* x, uint8_t* col, int32_t* acc) {
+  if (s.kind == StageKind::kLinear) return LinearForward(s, x, acc);
+  const int taps = s.taps(), pixels = s.out_pixels();
+  const int64_t pairs = (taps + 1) / 2;
+  Im2ColVector(s, x, col);
+  int32_t words[kForwardChannels * kForwardPairs];
+  for (int oc0 = 0; oc0 < s.out_c; oc0 += kForwardChannels) {
+    const int channels = s.out_c - oc0 < kForwardChannels ? s.out_c - oc0 : kForwardChannels;
+    for (int64_t pair0 = 0; pair0 < pairs; pair0 += kForwardPairs) {
+      const int64_t count = pairs - pair0 < kForwardPairs ? pairs - pair0 : kForwardPairs;
+      for (int c = 0; c < kForwardChannels; ++c) {  // channels past the last repeat it, never stored
+        const int8_t* w = s.weight.data() + int64_t{oc0 + (c < channels ? c : channels - 1)} * taps;
+        for (int64_t k = 0; k < count; ++k) {
+          const int64_t t = 2 * (pair0 + k);
+          words[c * count + k] = PairWord(w[t], t + 1 < taps ? w[t + 1] : 0);
+        }
+      }
+      ForwardTile(col, taps, pixels, pair0, count, words, channels, acc + int64_t{oc0} * pixels);
+    }
+  }
+}
+
+namespace {
+
+// Taps of W^T d one pass forms (their d loads and unpacks shared), the samples' pixels
+// it holds at a time (on the stack, then scattered), and the most channel pairs its
+// weight words hold (CheckIntModel bounds out_c to 512).
+constexpr int kGradientTaps = 4;
+constexpr int64_t kGradientChunk = 256;
+constexpr int64_t kMaxPairs = 256;
+
+// rows[tt][j .. j + 15] = sum_oc w[oc][tap tt] d[oc][j ..] for 16 j from `d` (row
+// `length` apart): channel pairs interleaved into int16 pairs, one vpmaddwd per tap and
+// 8 j with the pair's weights (`words` [tap][pair]). int32 is exact: a lane adds
+// products below 127 x 32768, at most 512 of them (< 2^31).
+void TransposedBlock(const int16_t* d, const int16_t* d_end, int64_t length, int out_c,
+                     const int32_t (&words)[kGradientTaps][kMaxPairs], int32_t (&rows)[kGradientTaps][kGradientChunk],
+                     int64_t j) {
+  __m256i sum[kGradientTaps][2];
+  for (int tt = 0; tt < kGradientTaps; ++tt) sum[tt][0] = sum[tt][1] = _mm256_setzero_si256();
+  for (int q = 0; 2 * q < out_c; ++q) {
+    const int16_t* even = d + 2 * q * length;
+    const int16_t* odd = even + length;
+    const __m256i a = LoadWords16(even, d_end - even);
+    const __m256i b = 2 * q + 1 < out_c ? LoadWords16(odd, d_end - odd) : _mm256_setzero_si256();
+    // Per 128-bit lane: j 0-3 (8-11) and 4-7 (12-15) as (channel 2q, 2q + 1) pairs.
+    const __m256i low = _mm256_unpacklo_epi16(a, b), high = _mm256_unpackhi_epi16(a, b);
+    for (int tt = 0; tt < kGradientTaps; ++tt) {
+      const __m256i w = _mm256_set1_epi32(words[tt][q]);
+      sum[tt][0] = _mm256_add_epi32(sum[tt][0], _mm256_madd_epi16(low, w));
+      sum[tt][1] = _mm256_add_epi32(sum[tt][1], _mm256_madd_epi16(high, w));
+    }
+  }
+  for (int tt = 0; tt < kGradientTaps; ++tt) {  // the lanes back in j order
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(&rows[tt][j]),
+                        _mm256_permute2x128_si256(sum[tt][0], sum[tt][1], 0x20));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(&rows[tt][j + 8]),
+                        _mm256_permute2x128_si256(sum[tt][0], sum[tt][1], 0x31));
+  }
+}
+
+// to[i] += from[i] for i < n, 4 at a time widened to int64.
+void AddRow(int64_t* to, const int32_t* from, int n) {
+  int i = 0;
+  for (; i + 4 <= n; i += 4) {
+    __m256i* out = reinterpret_cast<__m256i*>(to + i);
+    const __m256i wide = _mm256_cvtepi32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(from + i)));
+    _mm256_storeu_si256(out, _mm256_add_epi64(_mm256_loadu_si256(out), wide));
+  }
+  for (; i < n; ++i) to[i] += from[i];
+}
+
+// to[2 i] += from[i] for i < n, 2 at a time (the odd places get 0 added); a vector
+// writes to[2 i .. 2 i + 3], so only while those lie in the row's `room` values.
+void AddRowEven(int64_t* to, const int32_t* from, int n, int room) {
+  int i = 0;
+  for (; i + 2 <= n && 2 * i + 4 <= room; i += 2) {
+    __m256i* out = reinterpret_cast<__m256i*>(to + 2 * i);
+    const __m128i two = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(from + i));
+    const __m256i wide = _mm256_cvtepi32_epi64(_mm_unpacklo_epi32(two, _mm_setzero_si128()));
+    _mm256_storeu_si256(out, _mm256_add_epi64(_mm256_loadu_si256(out), wide));
+  }
+  for (; i < n; ++i) to[2 * i] += from[i];
+}
+
+// ScatterTapRow (kernels_loops.h) for the part [j0, j1) of tap t's row, held from v.
+void ScatterTapRange(const Stage& s, int t, const int32_t* v, int64_t j0, int64_t j1, int64_t* dx) {
+  const int64_t in_count = s.in_count();
+  if (s.kind == StageKind::kLinear) {  // one "pixel" per sample
+    for (int64_t j = j0; j < j1; ++j) dx[j * in_count + t] += v[j - j0];
+    return;
+  }
+  const int k = s.kernel, stride = s.stride, out_w = s.out_w;
+  const int ic = t / (k * k), ky = (t / k) % k, kx = t % k;
+  const auto [shift, first, end] = InsideColumnsOf(s, kx);
+  for (int64_t r = j0 / out_w; r * out_w < j1; ++r) {  // output rows of all samples
+    const int64_t sample = r / s.out_h, row_j = r * out_w;
+    const int iy = static_cast<int>(r % s.out_h) * stride - s.padding + ky;
+    if (iy < 0 || iy >= s.in_h) continue;
+    const int lo = j0 - row_j > first ? static_cast<int>(j0 - row_j) : first;
+    const int hi = j1 - row_j < end ? static_cast<int>(j1 - row_j) : end;
+    if (lo >= hi) continue;
+    int64_t* dx_row = dx + sample * in_count + (int64_t{ic} * s.in_h + iy) * s.in_w + shift;
+    const int32_t* from = v + (row_j + lo - j0);
+    if (stride == 1) {
+      AddRow(dx_row + lo, from, hi - lo);
+    } else if (stride == 2) {
+      AddRowEven(dx_row + 2 * lo, from, hi - lo, s.in_w - (2 * lo + shift));
+    } else {
+      for (int ox = lo; ox < hi; ++ox) dx_row[ox * stride] += from[ox - lo];
+    }
+  }
+}
+
+}  // namespace
+
+// InputGradientGroupLoops in tiles of 4 taps x 256 j: TransposedBlock's sums, then each
+// tap's part of the row scattered into dx (int64; the order of exact sums is free).
+// Needs no scratch beyond the stack (`dcol` is unused).
 void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx,
                             const uint8_t* mask, uint64_t* masked_max) {
-  InputGradientGroupLoops(s, d, count, dcol, dx);
+  const int taps = s.taps(), out_c = s.out_c;
+  if ((out_c + 1) / 2 > kMaxPairs) {
+    InputGradientGroupLoops(s, d, count, dcol, dx);
+  } else {
+    const int64_t length = int64_t{count} * s.out_pixels();
+    const int16_t* d_end = d + out_c * length;
+    std::memset(dx, 0, count * s.in_count() * sizeof(int64_t));
+    int32_t words[kGradientTaps][kMaxPairs];
+    alignas(32) int32_t rows[kGradientTaps][kGradientChunk];
+    for (int t0 = 0; t0 < taps; t0 += kGradientTaps) {
+      const int tile = taps - t0 < kGradientTaps ? taps - t0 : kGradientTaps;
+      for (int tt = 0; tt < kGradientTaps; ++tt) {  // taps past the last repeat it, never scattered
+        const int8_t* w = s.weight.data() + t0 + (tt < tile ? tt : tile - 1);
+        for (int q = 0; 2 * q < out_c; ++q) {
+          words[tt][q] = PairWord(w[int64_t{2 * q} * taps], 2 * q + 1 < out_c ? w[int64_t{2 * q + 1} * taps] : 0);
+        }
+      }
+      for (int64_t j0 = 0; j0 < length; j0 += kGradientChunk) {
+        const int64_t j1 = length - j0 < kGradientChunk ? length : j0 + kGradientChunk;
+        for (int64_t j = 0; j0 + j < j1; j += 16) TransposedBlock(d + j0 + j, d_end, length, out_c, words, rows, j);
+        for (int tt = 0; tt < tile; ++tt) ScatterTapRange(s, t0 + tt, rows[tt], j0, j1, dx);
+      }
+    }
+  }
   if (masked_max != nullptr) *masked_max = MaskedMaxAbsLoops(dx, mask, count * s.in_count());
 }
 
-void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
-  WeightGradientRowsLoops(d, col, out_c, taps, length, g);
+namespace {
+
+// Weight gradient tiles: 4 channels x 2 taps (8 accumulators, 4 d rows and a col row
+// in registers), in chunks of 256 j. A vpmaddwd lane adds two products |d c| <= 32768
+// x 255; over a chunk a lane takes 16 of them, so the 8 lanes of an accumulator sum
+// to at most 8 x 16 x 2 x 32768 x 255 = 2139095040 < 2^31: each chunk's total is one
+// exact int32, added into int64 as the loops add their partial sums.
+constexpr int kGradientChannels = 4;
+constexpr int64_t kWeightChunk = 256;
+
+// The 8 lane sums of 8 vectors, lane k holding v[k]'s (the sums must fit int32).
+__m256i SumLanesOf8(const __m256i (&v)[8]) {
+  const __m256i a = _mm256_hadd_epi32(_mm256_hadd_epi32(v[0], v[1]), _mm256_hadd_epi32(v[2], v[3]));
+  const __m256i b = _mm256_hadd_epi32(_mm256_hadd_epi32(v[4], v[5]), _mm256_hadd_epi32(v[6], v[7]));
+  // a: per 128-bit lane the sums of that lane's elements of v[0..3]; b of v[4..7].
+  return _mm256_add_epi32(_mm256_permute2x128_si256(a, b, 0x20), _mm256_permute2x128_si256(a, b, 0x31));
 }
 
+// total[r * 2 + q] = sum_j d_row[r][j] c_row[q][j] over j < length; rows end by `d_end`
+// and `col_end` (their buffers), so the tail's loads stay inside them.
+void WeightGradientTile(const int16_t* const (&d_row)[kGradientChannels], const uint8_t* const (&c_row)[2],
+                        int64_t length, const int16_t* d_end, const uint8_t* col_end, int64_t (&total)[8]) {
+  __m256i wide[2] = {_mm256_setzero_si256(), _mm256_setzero_si256()};
+  const __m256i lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  for (int64_t begin = 0; begin < length; begin += kWeightChunk) {
+    const int64_t end = length - begin < kWeightChunk ? length : begin + kWeightChunk;
+    __m256i sum[8];
+    for (int k = 0; k < 8; ++k) sum[k] = _mm256_setzero_si256();
+    for (int64_t j = begin; j < end; j += 16) {
+      // The lanes of d past the row's end are 0 (then their products are), whatever was read.
+      const int16_t left = static_cast<int16_t>(end - j < 16 ? end - j : 16);
+      const __m256i keep = _mm256_cmpgt_epi16(_mm256_set1_epi16(left), lane);
+      __m256i a[kGradientChannels];
+      for (int r = 0; r < kGradientChannels; ++r) {
+        a[r] = _mm256_and_si256(LoadWords16(d_row[r] + j, d_end - (d_row[r] + j)), keep);
+      }
+      for (int q = 0; q < 2; ++q) {
+        const __m256i b = _mm256_cvtepu8_epi16(LoadBytes16(c_row[q] + j, col_end - (c_row[q] + j)));
+        for (int r = 0; r < kGradientChannels; ++r) {
+          sum[r * 2 + q] = _mm256_add_epi32(sum[r * 2 + q], _mm256_madd_epi16(a[r], b));
+        }
+      }
+    }
+    const __m256i sums = SumLanesOf8(sum);
+    wide[0] = _mm256_add_epi64(wide[0], _mm256_cvtepi32_epi64(_mm256_castsi256_si128(sums)));
+    wide[1] = _mm256_add_epi64(wide[1], _mm256_cvtepi32_epi64(_mm256_extracti128_si256(sums, 1)));
+  }
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(total), wide[0]);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(total + 4), wide[1]);
+}
+
+}  // namespace
+
+// g [oc][t] += the tiles' totals; channels and taps past the last repeat it (the same
+// work, never added).
+void WeightGradientRowsAvx2(const int16_t* d, const uint8_t* col, int out_c, int taps, int64_t length, int64_t* g) {
+  if (length <= 0) return;
+  const int16_t* d_end = d + out_c * length;
+  const uint8_t* col_end = col + taps * length;
+  for (int oc0 = 0; oc0 < out_c; oc0 += kGradientChannels) {
+    const int channels = out_c - oc0 < kGradientChannels ? out_c - oc0 : kGradientChannels;
+    const int16_t* d_row[kGradientChannels];
+    for (int r = 0; r < kGradientChannels; ++r) d_row[r] = d + (oc0 + (r < channels ? r : channels - 1)) * length;
+    for (int t0 = 0; t0 < taps; t0 += 2) {
+      const int tile_taps = taps - t0 < 2 ? taps - t0 : 2;
+      const uint8_t* c_row[2] = {col + t0 * length, col + (t0 + tile_taps - 1) * length};
+      int64_t total[8];
+      WeightGradientTile(d_row, c_row, length, d_end, col_end, total);
+      for (int r = 0; r < channels; ++r) {
+        for (int q = 0; q < tile_taps; ++q) g[(oc0 + r) * int64_t{taps} + t0 + q] += total[r * 2 + q];
+      }
+    }
+  }
+}
+
+namespace {
+
+// RoundShift by a shift fixed over a loop (LoopShift) on 4 int64: a left shift by
+// max(-s, 0), the half, an arithmetic right shift by max(s, 0). AVX2 has no 64-bit
+// arithmetic shift: for x < 0, x >> r is ~(~x >>> r), so both signs go through the
+// logical shift of x ^ sign.
+struct Shift4 {
+  __m128i left, right;
+  __m256i half;
+};
+
+Shift4 MakeShift4(int shift) {
+  Shift4 v;
+  v.left = _mm_cvtsi32_si128(shift < 0 ? -shift : 0);
+  v.right = _mm_cvtsi32_si128(shift > 0 ? shift : 0);
+  v.half = _mm256_set1_epi64x(shift > 0 ? int64_t{1} << (shift - 1) : 0);
+  return v;
+}
+
+__m256i ApplyShift4(__m256i v, const Shift4& shift) {
+  const __m256i x = _mm256_add_epi64(_mm256_sll_epi64(v, shift.left), shift.half);
+  const __m256i sign = _mm256_cmpgt_epi64(_mm256_setzero_si256(), x);
+  return _mm256_xor_si256(_mm256_srl_epi64(_mm256_xor_si256(x, sign), shift.right), sign);
+}
+
+// 4 int64 lanes (each in [0, 255], or 0 / 1) to 4 int32 in the low 128 bits.
+__m128i LowWords(__m256i v) {
+  return _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(v, _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6)));
+}
+
+// RequantizeConvLoops of 8 accumulators of one channel (m, b broadcast as int64): y as
+// 8 bytes in the low half, and in *pass the relu_pass bytes. acc m is vpmuldq's 32 x 32
+// -> 64-bit product (both are int32); the clamp to [0, 255] is done in int64 before
+// narrowing, so no lane can wrap.
+__m128i Requantize8(const int32_t* in, int64_t n, __m256i m, __m256i b, const Shift4& first, const Shift4& second,
+                    __m128i* pass) {
+  const __m256i acc = _mm256_maskload_epi32(in, FirstLanes32(n));
+  __m256i v[2], positive[2];
+  for (int half = 0; half < 2; ++half) {
+    const __m128i four = half == 0 ? _mm256_castsi256_si128(acc) : _mm256_extracti128_si256(acc, 1);
+    const __m256i at_offset = _mm256_add_epi64(ApplyShift4(_mm256_mul_epi32(_mm256_cvtepi32_epi64(four), m), first), b);
+    positive[half] = _mm256_and_si256(_mm256_cmpgt_epi64(at_offset, _mm256_setzero_si256()), _mm256_set1_epi64x(1));
+    const __m256i r = ApplyShift4(at_offset, second);
+    const __m256i above = _mm256_cmpgt_epi64(r, _mm256_set1_epi64x(255));
+    v[half] = _mm256_blendv_epi8(_mm256_andnot_si256(_mm256_cmpgt_epi64(_mm256_setzero_si256(), r), r),
+                                 _mm256_set1_epi64x(255), above);
+  }
+  const __m128i words = _mm_packus_epi32(LowWords(v[0]), LowWords(v[1]));
+  const __m128i bytes = _mm_packus_epi16(words, words);
+  const __m128i flags = _mm_packus_epi32(LowWords(positive[0]), LowWords(positive[1]));
+  *pass = _mm_max_epu8(bytes, _mm_packus_epi16(flags, flags));
+  return bytes;
+}
+
+// The first n (<= 8) bytes of the low half of v to out.
+void StoreBytes8(uint8_t* out, __m128i v, int64_t n) {
+  if (n >= 8) return _mm_storel_epi64(reinterpret_cast<__m128i*>(out), v);
+  alignas(16) uint8_t bytes[16];
+  _mm_store_si128(reinterpret_cast<__m128i*>(bytes), v);
+  std::memcpy(out, bytes, n);
+}
+
+}  // namespace
+
 void RequantizeConvAvx2(const Stage& s, const int32_t* acc, int in_exp, uint8_t* y, uint8_t* relu_pass) {
-  RequantizeConvLoops(s, acc, in_exp, y, relu_pass);
+  const Shift4 first = MakeShift4(s.offset_exp - (in_exp - s.scale_shift));
+  const Shift4 second = MakeShift4(s.out_exp - s.offset_exp);
+  const int pixels = s.out_pixels();
+  for (int c = 0; c < s.out_c; ++c) {
+    const __m256i m = _mm256_set1_epi64x(s.multiplier[c]), b = _mm256_set1_epi64x(s.offset[c]);
+    const int64_t row = int64_t{c} * pixels;
+    for (int p = 0; p < pixels; p += 8) {
+      __m128i pass;
+      StoreBytes8(y + row + p, Requantize8(acc + row + p, pixels - p, m, b, first, second, &pass), pixels - p);
+      if (relu_pass != nullptr) StoreBytes8(relu_pass + row + p, pass, pixels - p);
+    }
+  }
 }
 
 void MaxPoolForwardAvx2(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
