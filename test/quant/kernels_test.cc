@@ -251,6 +251,66 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
   ASSERT_GE(checked_levels, 1);
 }
 
+// Stages wider than the random ones above, where the level kernels change tiles and
+// passes: over 1024 taps (the AVX2 forward's second pass over its accumulators), output
+// channel counts across its 6-channel and the gradients' 4-channel tiles, strides 1 to
+// 3 with odd widths, and sample groups whose rows end inside a 256-long chunk. The
+// forward, input gradient and weight gradient of each level against the baseline
+// loops, on exact-size buffers.
+TEST(QuantKernels, EveryLevelGivesTheBaselineBitsOnWideStages) {
+  struct Level {
+    Isa isa;
+    void (*forward)(const Stage&, const uint8_t*, uint8_t*, int32_t*);
+    void (*input_gradient)(const Stage&, const int16_t*, int, int32_t*, int64_t*, const uint8_t*, uint64_t*);
+    void (*weight_gradient)(const int16_t*, const uint8_t*, int, int, int64_t, int64_t*);
+  };
+  const Level levels[] = {{Isa::kAvx2, ForwardAccumulateAvx2, InputGradientGroupAvx2, WeightGradientRowsAvx2},
+                          {Isa::kAvx512, ForwardAccumulateAvx512, InputGradientGroupAvx512, WeightGradientRowsAvx512}};
+  std::mt19937_64 rng(13);
+  for (int trial = 0; trial < 12; ++trial) {
+    Stage s;
+    s.kind = StageKind::kConv;
+    s.in_c = trial % 2 == 0 ? UniformInt(rng, 114, 140) : UniformInt(rng, 3, 21);  // 9 taps each
+    s.kernel = 3;
+    s.stride = 1 + trial % 3;
+    s.padding = UniformInt(rng, 0, 1);
+    s.in_h = UniformInt(rng, 5, 13);
+    s.in_w = UniformInt(rng, 5, 31);
+    s.out_c = UniformInt(rng, 5, 19);
+    s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
+    s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+    testing::RandomizeParameters(s, rng);
+    const int count = UniformInt(rng, 1, 5);
+    const int taps = s.taps(), pixels = s.out_pixels();
+    const int64_t length = int64_t{count} * pixels, in_count = s.in_count();
+    const std::vector<uint8_t> x = RandomBytes(in_count, rng), col_rows = RandomBytes(taps * length, rng);
+    const std::vector<int16_t> d = RandomErrors(s.out_c * length, rng);  // [out_c][samples x pixels]
+    std::vector<uint8_t> col(int64_t{taps} * pixels);
+    std::vector<int32_t> acc(s.out_count());
+    ForwardAccumulatePortable(s, x.data(), col.data(), acc.data());
+    std::vector<int64_t> g(int64_t{s.out_c} * taps, 5), dx(count * in_count);
+    std::vector<int32_t> dcol(InputGradientScratch(s, count));
+    AccumulateWeightGradientRowsPortable(d.data(), col_rows.data(), s.out_c, taps, length, g.data());
+    InputGradientGroupPortable(s, d.data(), count, dcol.data(), dx.data());
+    for (const Level& level : levels) {
+      if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+      const std::string shape = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa)) +
+                                ", " + std::to_string(taps) + " taps, " + std::to_string(s.out_c) + " channels";
+      std::vector<int32_t> level_acc(acc.size(), 9);
+      level.forward(s, x.data(), col.data(), level_acc.data());
+      ASSERT_EQ(level_acc, acc) << shape;
+      std::vector<int64_t> level_g(g.size(), 5), level_dx(dx.size(), -3);
+      level.weight_gradient(d.data(), col_rows.data(), s.out_c, taps, length, level_g.data());
+      ASSERT_EQ(level_g, g) << shape;
+      const int64_t scratch_count = level.isa == Isa::kAvx512 ? InputGradientScratchAvx512(s, count)
+                                                             : InputGradientScratch(s, count);
+      std::vector<int32_t> level_scratch(std::max<int64_t>(scratch_count, InputGradientScratch(s, count)));
+      level.input_gradient(s, d.data(), count, level_scratch.data(), level_dx.data(), nullptr, nullptr);
+      ASSERT_EQ(level_dx, dx) << shape;
+    }
+  }
+}
+
 TEST(QuantKernels, ConvInputGradientIsTheTransposeOfTheForward) {
   // <d, conv(x)> = <dx, x> for every x: check with x = each unit vector.
   std::mt19937_64 rng(2);
