@@ -8,6 +8,7 @@
 // bits: the sums are exact integers, only their order differs.
 #include <immintrin.h>
 
+#include <cstdint>
 #include <cstring>
 
 #include "quant/int/internal/kernels_isa.h"
@@ -455,24 +456,201 @@ void RequantizeConvAvx2(const Stage& s, const int32_t* acc, int in_exp, uint8_t*
   }
 }
 
+namespace {
+
+// One 2x2 window of MaxPoolForwardRows: the first maximum in window order (a later
+// tap takes it only if larger).
+void PoolWindow(const uint8_t* top, const uint8_t* bottom, uint8_t* best, uint8_t* index) {
+  const uint8_t taps[4] = {top[0], top[1], bottom[0], bottom[1]};
+  uint8_t b = taps[0], i = 0;
+  for (uint8_t t = 1; t < 4; ++t) {
+    if (taps[t] > b) {
+      b = taps[t];
+      i = t;
+    }
+  }
+  *best = b;
+  if (index != nullptr) *index = i;
+}
+
+// 16 bytes of v's 16-bit lanes (each below 256) in order, in the low half.
+__m128i PackWords(__m256i v) {
+  return _mm256_castsi256_si128(_mm256_permute4x64_epi64(_mm256_packus_epi16(v, v), 0x08));
+}
+
+// An output row of a 2x2 pool of stride 2, 16 windows at a time: each input row's even
+// and odd bytes taken apart as 16-bit lanes and compared in window order. A vector
+// reads the 32 input bytes of its 16 windows, all inside the row; the last windows go
+// one by one.
+void PoolRow2x2(const uint8_t* top, const uint8_t* bottom, int out_w, uint8_t* y, uint8_t* argmax) {
+  const __m256i low_bytes = _mm256_set1_epi16(0x00ff);
+  int ox = 0;
+  for (; ox + 16 <= out_w; ox += 16) {
+    const __m256i rows[2] = {_mm256_loadu_si256(reinterpret_cast<const __m256i*>(top + 2 * ox)),
+                             _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bottom + 2 * ox))};
+    __m256i best = _mm256_and_si256(rows[0], low_bytes), index = _mm256_setzero_si256();
+    for (int t = 1; t < 4; ++t) {
+      const __m256i row = rows[t / 2];
+      const __m256i tap = t % 2 == 0 ? _mm256_and_si256(row, low_bytes) : _mm256_srli_epi16(row, 8);
+      const __m256i larger = _mm256_cmpgt_epi16(tap, best);
+      best = _mm256_max_epi16(best, tap);
+      index = _mm256_blendv_epi8(index, _mm256_set1_epi16(static_cast<int16_t>(t)), larger);
+    }
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(y + ox), PackWords(best));
+    if (argmax != nullptr) _mm_storeu_si128(reinterpret_cast<__m128i*>(argmax + ox), PackWords(index));
+  }
+  for (; ox < out_w; ++ox) {
+    PoolWindow(top + 2 * ox, bottom + 2 * ox, y + ox, argmax == nullptr ? nullptr : argmax + ox);
+  }
+}
+
+}  // namespace
+
+// 2x2 windows of stride 2 by PoolRow2x2; other pools: the loops.
 void MaxPoolForwardAvx2(const Stage& s, const uint8_t* x, uint8_t* y, uint8_t* argmax) {
-  MaxPoolForwardLoops(s, x, y, argmax);
+  if (s.kernel != 2 || s.stride != 2) return MaxPoolForwardLoops(s, x, y, argmax);
+  for (int c = 0; c < s.out_c; ++c) {
+    for (int oy = 0; oy < s.out_h; ++oy) {
+      const uint8_t* top = x + (int64_t{c} * s.in_h + 2 * oy) * s.in_w;
+      const int64_t o = (int64_t{c} * s.out_h + oy) * s.out_w;
+      PoolRow2x2(top, top + s.in_w, s.out_w, y + o, argmax == nullptr ? nullptr : argmax + o);
+    }
+  }
 }
 
+namespace {
+
+// 4 bytes of y widened to int64 lanes.
+__m256i Bytes4(const uint8_t* y) {
+  int32_t word;
+  std::memcpy(&word, y, 4);
+  return _mm256_cvtepu8_epi64(_mm_cvtsi32_si128(word));
+}
+
+// The lanes whose y byte is nonzero (all ones), or every lane without y.
+__m256i Passes4(const uint8_t* y) {
+  if (y == nullptr) return _mm256_set1_epi64x(-1);
+  return _mm256_xor_si256(_mm256_cmpeq_epi64(Bytes4(y), _mm256_setzero_si256()), _mm256_set1_epi64x(-1));
+}
+
+// RoundToInt16Loop on 4 int64: the rounding shift (LoopShift's half and right only, as
+// the loops use), then the clamp to [-32767, 32767] in int64.
+__m256i RoundToInt16x4(__m256i v, const Shift4& rounding) {
+  const __m256i r = ApplyShift4(v, rounding);
+  const __m256i top = _mm256_set1_epi64x(32767), bottom = _mm256_set1_epi64x(-32767);
+  const __m256i upper = _mm256_blendv_epi8(r, top, _mm256_cmpgt_epi64(r, top));
+  return _mm256_blendv_epi8(upper, bottom, _mm256_cmpgt_epi64(bottom, upper));
+}
+
+// 4 int64 lanes within int16 to 4 int16 at out.
+void StoreInt16x4(int16_t* out, __m256i v) {
+  const __m128i words = LowWords(v);
+  _mm_storel_epi64(reinterpret_cast<__m128i*>(out), _mm_packs_epi32(words, words));
+}
+
+// The rounding of RoundToInt16Loop for `shift`: no left shift, whatever its sign.
+Shift4 RoundingShift4(int shift) { return MakeShift4(shift > 0 ? shift : 0); }
+
+}  // namespace
+
+// 4 values at a time: |e| as uint64 (x ^ sign - sign, 2^63 for INT64_MIN), compared
+// unsigned through the sign bit flipped (AVX2 has no unsigned 64-bit compare).
 uint64_t MaskedMaxAbsAvx2(const int64_t* error, const uint8_t* y, int64_t length) {
-  return MaskedMaxAbsLoops(error, y, length);
+  const __m256i flip = _mm256_set1_epi64x(INT64_MIN);
+  __m256i best = _mm256_setzero_si256();
+  int64_t i = 0;
+  for (; i + 4 <= length; i += 4) {
+    const __m256i x = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(error + i));
+    const __m256i sign = _mm256_cmpgt_epi64(_mm256_setzero_si256(), x);
+    const __m256i a = _mm256_and_si256(_mm256_sub_epi64(_mm256_xor_si256(x, sign), sign),
+                                       Passes4(y == nullptr ? nullptr : y + i));
+    const __m256i larger = _mm256_cmpgt_epi64(_mm256_xor_si256(a, flip), _mm256_xor_si256(best, flip));
+    best = _mm256_blendv_epi8(best, a, larger);
+  }
+  alignas(32) uint64_t lanes[4];
+  _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), best);
+  uint64_t result = MaskedMaxAbsLoops(error + i, y == nullptr ? nullptr : y + i, length - i);
+  for (uint64_t lane : lanes) result = lane > result ? lane : result;
+  return result;
 }
 
+// 4 values at a time: E rounded and clamped in int64, masked by y, stored as int16;
+// sum E and sum E y in int64 lanes (E y by vpmuldq: both fit int32), max |E| in the
+// low int32 of each lane (|E| <= 32767). The tail: the loops, their sums added.
 ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t length, int shift, int16_t* e16) {
-  return RoundErrorRowLoops(error, y, length, shift, e16);
+  const Shift4 rounding = RoundingShift4(shift);
+  __m256i sum_e = _mm256_setzero_si256(), sum_ey = _mm256_setzero_si256(), largest = _mm256_setzero_si256();
+  int64_t i = 0;
+  for (; i + 4 <= length; i += 4) {
+    __m256i e = RoundToInt16x4(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(error + i)), rounding);
+    if (y != nullptr) {
+      const __m256i yv = Bytes4(y + i);
+      e = _mm256_andnot_si256(_mm256_cmpeq_epi64(yv, _mm256_setzero_si256()), e);
+      sum_ey = _mm256_add_epi64(sum_ey, _mm256_mul_epi32(e, yv));
+    }
+    StoreInt16x4(e16 + i, e);
+    sum_e = _mm256_add_epi64(sum_e, e);
+    largest = _mm256_max_epi32(largest, _mm256_abs_epi32(e));  // odd int32: 0 or 1, below any even one that counts
+  }
+  ErrorRowSums sums = RoundErrorRowLoops(error + i, y == nullptr ? nullptr : y + i, length - i, shift, e16 + i);
+  alignas(32) int64_t e_lanes[4], ey_lanes[4];
+  alignas(32) int32_t abs_lanes[8];
+  _mm256_store_si256(reinterpret_cast<__m256i*>(e_lanes), sum_e);
+  _mm256_store_si256(reinterpret_cast<__m256i*>(ey_lanes), sum_ey);
+  _mm256_store_si256(reinterpret_cast<__m256i*>(abs_lanes), largest);
+  for (int k = 0; k < 4; ++k) {
+    sums.e += e_lanes[k];
+    sums.ey += ey_lanes[k];
+    const uint64_t a = static_cast<uint64_t>(abs_lanes[2 * k]);
+    sums.max_abs = a > sums.max_abs ? a : sums.max_abs;
+  }
+  return sums;
 }
 
+// 4 values at a time: E m by vpmuldq (E int16, m an int32 multiplier: the trainer
+// passes Stage::multiplier), then RoundToInt16x4.
 void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16) {
-  ScaleErrorRowLoops(e16, m, shift, length, d16);
+  if (m < INT32_MIN || m > INT32_MAX) return ScaleErrorRowLoops(e16, m, shift, length, d16);
+  const Shift4 rounding = RoundingShift4(shift);
+  const __m256i mv = _mm256_set1_epi64x(m);
+  int64_t i = 0;
+  for (; i + 4 <= length; i += 4) {
+    const __m256i e = _mm256_cvtepi16_epi64(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(e16 + i)));
+    StoreInt16x4(d16 + i, RoundToInt16x4(_mm256_mul_epi32(e, mv), rounding));
+  }
+  ScaleErrorRowLoops(e16 + i, m, shift, length - i, d16 + i);
 }
 
+// 2x2 windows 8 at a time: each window's value goes to one of the 4 halves of its two
+// 32-bit words (top row, bottom row) by its argmax, as in the loops; the last windows
+// and other pools: the loops' code.
 void MaxPoolUnpoolAvx2(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
-  MaxPoolUnpoolLoops(s, dy, argmax, dx);
+  if (s.kernel != 2) return MaxPoolUnpoolLoops(s, dy, argmax, dx);
+  const int out_w = s.out_w, in_w = s.in_w;
+  for (int64_t row = 0; row < int64_t{s.out_c} * s.out_h; ++row) {  // channel-major output rows
+    const int16_t* d = dy + row * out_w;
+    const uint8_t* a = argmax + row * out_w;
+    int16_t* top = dx + row * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
+    int16_t* bottom = top + in_w;
+    int ox = 0;
+    for (; ox + 8 <= out_w; ox += 8) {
+      const __m256i v = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(d + ox)));
+      const __m256i where = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(a + ox)));
+      auto at = [&](int tap) { return _mm256_cmpeq_epi32(where, _mm256_set1_epi32(tap)); };
+      const __m256i high = _mm256_slli_epi32(v, 16);
+      const __m256i up = _mm256_or_si256(_mm256_and_si256(at(0), v), _mm256_and_si256(at(1), high));
+      const __m256i down = _mm256_or_si256(_mm256_and_si256(at(2), v), _mm256_and_si256(at(3), high));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(top + 2 * ox), up);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(bottom + 2 * ox), down);
+    }
+    for (; ox < out_w; ++ox) {
+      const int16_t v = d[ox];
+      top[2 * ox] = a[ox] == 0 ? v : 0;
+      top[2 * ox + 1] = a[ox] == 1 ? v : 0;
+      bottom[2 * ox] = a[ox] == 2 ? v : 0;
+      bottom[2 * ox + 1] = a[ox] == 3 ? v : 0;
+    }
+  }
 }
 
 void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
