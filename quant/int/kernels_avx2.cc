@@ -34,6 +34,18 @@ __m256i LoadWords16(const int16_t* p, int64_t available) {
   return _mm256_load_si256(reinterpret_cast<const __m256i*>(tail));
 }
 
+// A block's loads: plain inside its row; kTail for a row's last block, whose reads may
+// run past the end of the buffer (`end`), through the checked loads above.
+template <bool kTail>
+__m128i Bytes16(const uint8_t* p, const uint8_t* end) {
+  return kTail ? LoadBytes16(p, end - p) : _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+}
+
+template <bool kTail>
+__m256i Words16(const int16_t* p, const int16_t* end) {
+  return kTail ? LoadWords16(p, end - p) : _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
+}
+
 // The int32 lanes below n (n may be anything): a vpmaskmovd mask.
 __m256i FirstLanes32(int64_t n) {
   const int32_t count = n > 8 ? 8 : (n < 0 ? 0 : static_cast<int32_t>(n));
@@ -87,42 +99,48 @@ int32_t PairWord(int32_t low, int32_t high) {
 constexpr int kForwardChannels = 6;
 constexpr int kForwardPairs = 512;
 
-// acc rows of kForwardChannels channels (`channels` of them stored) over every pixel,
-// from tap pairs [pair0, pair0 + pair_count): per 16 pixels two col rows interleaved
-// into (tap 2k, tap 2k + 1) int16 pairs, one vpmaddwd per channel and 8 pixels, with
-// the channel's weight pair broadcast. The first pass starts from 0, later ones from
-// acc. int32 is exact: the loops' bound (65536 taps x 127 x 255 < 2^31) holds for the
-// sum, and a vpmaddwd lane is at most 2 x 127 x 255.
-void ForwardTile(const uint8_t* col, int taps, int pixels, int64_t pair0, int64_t pair_count, const int32_t* words,
-                 int channels, int32_t* acc) {
+// acc rows of kForwardChannels channels (`channels` of them stored) for 16 pixels from
+// p (kTail: fewer), from tap pairs [pair0, pair0 + pair_count): two col rows
+// interleaved into (tap 2k, tap 2k + 1) int16 pairs, one vpmaddwd per channel and 8
+// pixels, with the channel's weight pair broadcast. The first pass starts from 0,
+// later ones from acc. int32 is exact: the loops' bound (65536 taps x 127 x 255 <
+// 2^31) holds for the sum, and a vpmaddwd lane is at most 2 x 127 x 255.
+template <bool kTail>
+void ForwardBlock(const uint8_t* col, int taps, int pixels, int p, int64_t pair0, int64_t pair_count,
+                  const int32_t* words, int channels, int32_t* acc) {
   const uint8_t* col_end = col + int64_t{taps} * pixels;
-  for (int p = 0; p < pixels; p += 16) {
-    const __m256i low_lanes = FirstLanes32(pixels - p), high_lanes = FirstLanes32(pixels - p - 8);
-    __m256i sum[kForwardChannels][2];
+  const __m256i low_lanes = FirstLanes32(pixels - p), high_lanes = FirstLanes32(pixels - p - 8);
+  __m256i sum[kForwardChannels][2];
+  for (int c = 0; c < kForwardChannels; ++c) {
+    const int32_t* out = acc + int64_t{c < channels ? c : channels - 1} * pixels + p;
+    sum[c][0] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out, low_lanes);
+    sum[c][1] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out + 8, high_lanes);
+  }
+  for (int64_t k = 0; k < pair_count; ++k) {
+    const int64_t t = 2 * (pair0 + k);
+    const uint8_t* r0 = col + t * pixels + p;
+    const uint8_t* r1 = t + 1 < taps ? r0 + pixels : r0;  // an odd last tap: its pair's high weight is 0
+    const __m128i a = Bytes16<kTail>(r0, col_end), b = Bytes16<kTail>(r1, col_end);
+    const __m256i low = _mm256_cvtepu8_epi16(_mm_unpacklo_epi8(a, b));  // pixels p .. p + 7
+    const __m256i high = _mm256_cvtepu8_epi16(_mm_unpackhi_epi8(a, b));
     for (int c = 0; c < kForwardChannels; ++c) {
-      int32_t* out = acc + int64_t{c < channels ? c : channels - 1} * pixels + p;
-      sum[c][0] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out, low_lanes);
-      sum[c][1] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out + 8, high_lanes);
-    }
-    for (int64_t k = 0; k < pair_count; ++k) {
-      const int64_t t = 2 * (pair0 + k);
-      const uint8_t* r0 = col + t * pixels + p;
-      const uint8_t* r1 = t + 1 < taps ? r0 + pixels : r0;  // an odd last tap: its pair's high weight is 0
-      const __m128i a = LoadBytes16(r0, col_end - r0), b = LoadBytes16(r1, col_end - r1);
-      const __m256i low = _mm256_cvtepu8_epi16(_mm_unpacklo_epi8(a, b));  // pixels p .. p + 7
-      const __m256i high = _mm256_cvtepu8_epi16(_mm_unpackhi_epi8(a, b));
-      for (int c = 0; c < kForwardChannels; ++c) {
-        const __m256i w = _mm256_set1_epi32(words[c * pair_count + k]);
-        sum[c][0] = _mm256_add_epi32(sum[c][0], _mm256_madd_epi16(low, w));
-        sum[c][1] = _mm256_add_epi32(sum[c][1], _mm256_madd_epi16(high, w));
-      }
-    }
-    for (int c = 0; c < channels; ++c) {
-      int32_t* out = acc + int64_t{c} * pixels + p;
-      _mm256_maskstore_epi32(out, low_lanes, sum[c][0]);
-      _mm256_maskstore_epi32(out + 8, high_lanes, sum[c][1]);
+      const __m256i w = _mm256_set1_epi32(words[c * pair_count + k]);
+      sum[c][0] = _mm256_add_epi32(sum[c][0], _mm256_madd_epi16(low, w));
+      sum[c][1] = _mm256_add_epi32(sum[c][1], _mm256_madd_epi16(high, w));
     }
   }
+  for (int c = 0; c < channels; ++c) {
+    int32_t* out = acc + int64_t{c} * pixels + p;
+    _mm256_maskstore_epi32(out, low_lanes, sum[c][0]);
+    _mm256_maskstore_epi32(out + 8, high_lanes, sum[c][1]);
+  }
+}
+
+void ForwardTile(const uint8_t* col, int taps, int pixels, int64_t pair0, int64_t pair_count, const int32_t* words,
+                 int channels, int32_t* acc) {
+  int p = 0;
+  for (; p + 16 <= pixels; p += 16) ForwardBlock<false>(col, taps, pixels, p, pair0, pair_count, words, channels, acc);
+  if (p < pixels) ForwardBlock<true>(col, taps, pixels, p, pair0, pair_count, words, channels, acc);
 }
 
 // A linear stage: acc[oc] = w[oc] . x, 16 products a vpmaddwd pair of lanes at a time,
@@ -189,6 +207,7 @@ constexpr int64_t kMaxPairs = 256;
 // `length` apart): channel pairs interleaved into int16 pairs, one vpmaddwd per tap and
 // 8 j with the pair's weights (`words` [tap][pair]). int32 is exact: a lane adds
 // products below 127 x 32768, at most 512 of them (< 2^31).
+template <bool kTail>
 void TransposedBlock(const int16_t* d, const int16_t* d_end, int64_t length, int out_c,
                      const int32_t (&words)[kGradientTaps][kMaxPairs], int32_t (&rows)[kGradientTaps][kGradientChunk],
                      int64_t j) {
@@ -197,8 +216,8 @@ void TransposedBlock(const int16_t* d, const int16_t* d_end, int64_t length, int
   for (int q = 0; 2 * q < out_c; ++q) {
     const int16_t* even = d + 2 * q * length;
     const int16_t* odd = even + length;
-    const __m256i a = LoadWords16(even, d_end - even);
-    const __m256i b = 2 * q + 1 < out_c ? LoadWords16(odd, d_end - odd) : _mm256_setzero_si256();
+    const __m256i a = Words16<kTail>(even, d_end);
+    const __m256i b = 2 * q + 1 < out_c ? Words16<kTail>(odd, d_end) : _mm256_setzero_si256();
     // Per 128-bit lane: j 0-3 (8-11) and 4-7 (12-15) as (channel 2q, 2q + 1) pairs.
     const __m256i low = _mm256_unpacklo_epi16(a, b), high = _mm256_unpackhi_epi16(a, b);
     for (int tt = 0; tt < kGradientTaps; ++tt) {
@@ -294,7 +313,9 @@ void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t
       }
       for (int64_t j0 = 0; j0 < length; j0 += kGradientChunk) {
         const int64_t j1 = length - j0 < kGradientChunk ? length : j0 + kGradientChunk;
-        for (int64_t j = 0; j0 + j < j1; j += 16) TransposedBlock(d + j0 + j, d_end, length, out_c, words, rows, j);
+        int64_t j = 0;
+        for (; j0 + j + 16 <= j1; j += 16) TransposedBlock<false>(d + j0 + j, d_end, length, out_c, words, rows, j);
+        if (j0 + j < j1) TransposedBlock<true>(d + j0 + j, d_end, length, out_c, words, rows, j);
         for (int tt = 0; tt < tile; ++tt) ScatterTapRange(s, t0 + tt, rows[tt], j0, j1, dx);
       }
     }
@@ -320,31 +341,38 @@ __m256i SumLanesOf8(const __m256i (&v)[8]) {
   return _mm256_add_epi32(_mm256_permute2x128_si256(a, b, 0x20), _mm256_permute2x128_si256(a, b, 0x31));
 }
 
+// sum[r * 2 + q] += d_row[r][j ..] x c_row[q][j ..] for the 16 j from j (kTail: the
+// row's last, fewer: d's lanes past the row's end are zeroed, and so their products).
+template <bool kTail>
+void WeightGradientBlock(const int16_t* const (&d_row)[kGradientChannels], const uint8_t* const (&c_row)[2],
+                         int64_t j, __m256i keep, const int16_t* d_end, const uint8_t* col_end, __m256i (&sum)[8]) {
+  __m256i a[kGradientChannels];
+  for (int r = 0; r < kGradientChannels; ++r) {
+    a[r] = Words16<kTail>(d_row[r] + j, d_end);
+    if (kTail) a[r] = _mm256_and_si256(a[r], keep);
+  }
+  for (int q = 0; q < 2; ++q) {
+    const __m256i b = _mm256_cvtepu8_epi16(Bytes16<kTail>(c_row[q] + j, col_end));
+    for (int r = 0; r < kGradientChannels; ++r) {
+      sum[r * 2 + q] = _mm256_add_epi32(sum[r * 2 + q], _mm256_madd_epi16(a[r], b));
+    }
+  }
+}
+
 // total[r * 2 + q] = sum_j d_row[r][j] c_row[q][j] over j < length; rows end by `d_end`
 // and `col_end` (their buffers), so the tail's loads stay inside them.
 void WeightGradientTile(const int16_t* const (&d_row)[kGradientChannels], const uint8_t* const (&c_row)[2],
                         int64_t length, const int16_t* d_end, const uint8_t* col_end, int64_t (&total)[8]) {
   __m256i wide[2] = {_mm256_setzero_si256(), _mm256_setzero_si256()};
-  const __m256i lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m256i keep = _mm256_cmpgt_epi16(_mm256_set1_epi16(static_cast<int16_t>(length % 16)),
+                                          _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
   for (int64_t begin = 0; begin < length; begin += kWeightChunk) {
     const int64_t end = length - begin < kWeightChunk ? length : begin + kWeightChunk;
     __m256i sum[8];
     for (int k = 0; k < 8; ++k) sum[k] = _mm256_setzero_si256();
-    for (int64_t j = begin; j < end; j += 16) {
-      // The lanes of d past the row's end are 0 (then their products are), whatever was read.
-      const int16_t left = static_cast<int16_t>(end - j < 16 ? end - j : 16);
-      const __m256i keep = _mm256_cmpgt_epi16(_mm256_set1_epi16(left), lane);
-      __m256i a[kGradientChannels];
-      for (int r = 0; r < kGradientChannels; ++r) {
-        a[r] = _mm256_and_si256(LoadWords16(d_row[r] + j, d_end - (d_row[r] + j)), keep);
-      }
-      for (int q = 0; q < 2; ++q) {
-        const __m256i b = _mm256_cvtepu8_epi16(LoadBytes16(c_row[q] + j, col_end - (c_row[q] + j)));
-        for (int r = 0; r < kGradientChannels; ++r) {
-          sum[r * 2 + q] = _mm256_add_epi32(sum[r * 2 + q], _mm256_madd_epi16(a[r], b));
-        }
-      }
-    }
+    int64_t j = begin;
+    for (; j + 16 <= end; j += 16) WeightGradientBlock<false>(d_row, c_row, j, keep, d_end, col_end, sum);
+    if (j < end) WeightGradientBlock<true>(d_row, c_row, j, keep, d_end, col_end, sum);  // the row's end
     const __m256i sums = SumLanesOf8(sum);
     wide[0] = _mm256_add_epi64(wide[0], _mm256_cvtepi32_epi64(_mm256_castsi256_si128(sums)));
     wide[1] = _mm256_add_epi64(wide[1], _mm256_cvtepi32_epi64(_mm256_extracti128_si256(sums, 1)));
