@@ -681,6 +681,31 @@ void MaxPoolUnpoolAvx2(const Stage& s, const int16_t* dy, const uint8_t* argmax,
   }
 }
 
-void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
+// SquareRootBits for 16 values at a time, four vectors interleaved so that the
+// multiply-compare-select chain of one hides behind the others. t < 2^32, so the
+// square is vpmuludq's 32 x 32 -> 64-bit product, compared unsigned through the sign
+// bit flipped. The last values: the loops.
+void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root) {
+  constexpr int kVectors = 4;
+  const __m256i flip = _mm256_set1_epi64x(INT64_MIN);
+  int64_t i = 0;
+  for (; i + 4 * kVectors <= n; i += 4 * kVectors) {
+    __m256i x[kVectors], r[kVectors];
+    for (int k = 0; k < kVectors; ++k) {
+      x[k] = _mm256_xor_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(v + i + 4 * k)), flip);
+      r[k] = _mm256_setzero_si256();
+    }
+    for (int b = 31; b >= 0; --b) {
+      const __m256i bit = _mm256_set1_epi64x(int64_t{1} << b);
+      for (int k = 0; k < kVectors; ++k) {
+        const __m256i t = _mm256_or_si256(r[k], bit);
+        const __m256i above = _mm256_cmpgt_epi64(_mm256_xor_si256(_mm256_mul_epu32(t, t), flip), x[k]);
+        r[k] = _mm256_blendv_epi8(t, r[k], above);  // t * t <= x: keep the bit
+      }
+    }
+    for (int k = 0; k < kVectors; ++k) _mm256_storeu_si256(reinterpret_cast<__m256i*>(root + i + 4 * k), r[k]);
+  }
+  SquareRootsLoops(v + i, n - i, root + i);
+}
 
 }  // namespace nanotune::quant
