@@ -1,11 +1,13 @@
-// The integer kernels at AVX2 (quant/CMakeLists.txt sets the flags): kernels_loops.h
-// compiled for 256-bit registers, and hand-written for the hot ones: the conv and
-// linear forward, the input gradient and the weight gradient, and im2col's row copies.
-// AVX2 has no VNNI and no byte masks: the dot products are vpmaddwd on operands
-// widened to int16 (vpmaddubsw would saturate its int16 pair sums and change the
-// bits), and tails are loaded through zeroed copies or stored with vpmaskmovd, so that
-// nothing past a buffer is read or written. Every kernel gives the baseline loops'
-// bits: the sums are exact integers, only their order differs.
+// The integer kernels at AVX2 (quant/CMakeLists.txt sets the flags), hand-written for
+// 256-bit registers: the conv and linear forward, the input and weight gradients,
+// im2col's row copies, requantisation, 2x2 max pooling and unpooling, the error-row
+// kernels and Adam's square roots; other shapes fall back to kernels_loops.h. AVX2 has
+// no VNNI and no byte masks: the dot products are vpmaddwd on operands widened to
+// int16 (vpmaddubsw would saturate its int16 pair sums and change the bits), and a
+// row's last block is loaded through a zeroed copy where it would read past its buffer,
+// and stored with vpmaskmovd or by bytes, so nothing outside a buffer is touched.
+// Every kernel gives the baseline loops' bits: the sums are exact integers, only their
+// order differs.
 #include <immintrin.h>
 
 #include <cstdint>
@@ -52,24 +54,18 @@ __m256i FirstLanes32(int64_t n) {
   return _mm256_cmpgt_epi32(_mm256_set1_epi32(count), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
 }
 
-// out[i] = in[i] for i < n: whole vectors, the last one overlapping the one before
-// (the same bytes again) rather than a scalar tail; Frontnet's rows are 5 to 80 bytes.
+// out[i] = in[i] for i < n: 16 or 8 bytes at a time, the last copy overlapping the one
+// before (the same bytes again) rather than a scalar tail, for rows as short as 8.
 void CopyBytes(const uint8_t* in, uint8_t* out, int n) {
-  if (n < 16) {
-    if (n < 8) {
-      for (int i = 0; i < n; ++i) out[i] = in[i];
-      return;
-    }
-    _mm_storel_epi64(reinterpret_cast<__m128i*>(out), _mm_loadl_epi64(reinterpret_cast<const __m128i*>(in)));
-    _mm_storel_epi64(reinterpret_cast<__m128i*>(out + n - 8),
-                     _mm_loadl_epi64(reinterpret_cast<const __m128i*>(in + n - 8)));
-    return;
+  if (n < 8) {
+    for (int i = 0; i < n; ++i) out[i] = in[i];
+  } else if (n < 16) {
+    std::memcpy(out, in, 8);
+    std::memcpy(out + n - 8, in + n - 8, 8);
+  } else {
+    for (int i = 0; i + 16 < n; i += 16) std::memcpy(out + i, in + i, 16);
+    std::memcpy(out + n - 16, in + n - 16, 16);
   }
-  for (int i = 0; i + 16 < n; i += 16) {
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm_loadu_si128(reinterpret_cast<const __m128i*>(in + i)));
-  }
-  _mm_storeu_si128(reinterpret_cast<__m128i*>(out + n - 16),
-                   _mm_loadu_si128(reinterpret_cast<const __m128i*>(in + n - 16)));
 }
 
 // out[i] = in[2 i] for i < n, 16 at a time: the low bytes of 16 16-bit words, packed.
@@ -291,7 +287,7 @@ void ScatterTapRange(const Stage& s, int t, const int32_t* v, int64_t j0, int64_
 
 // InputGradientGroupLoops in tiles of 4 taps x 256 j: TransposedBlock's sums, then each
 // tap's part of the row scattered into dx (int64; the order of exact sums is free).
-// Needs no scratch beyond the stack (`dcol` is unused).
+// Its scratch is on the stack; `dcol` serves only the loops, for over 512 channels.
 void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t* dcol, int64_t* dx,
                             const uint8_t* mask, uint64_t* masked_max) {
   const int taps = s.taps(), out_c = s.out_c;
@@ -320,7 +316,7 @@ void InputGradientGroupAvx2(const Stage& s, const int16_t* d, int count, int32_t
       }
     }
   }
-  if (masked_max != nullptr) *masked_max = MaskedMaxAbsLoops(dx, mask, count * s.in_count());
+  if (masked_max != nullptr) *masked_max = MaskedMaxAbsAvx2(dx, mask, count * s.in_count());
 }
 
 namespace {
