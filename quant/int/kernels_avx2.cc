@@ -19,33 +19,23 @@
 namespace nanotune::quant {
 namespace {
 
-// 16 bytes from p, of which `available` (> 0) lie inside its buffer: one load when all
-// do, else those copied into zeros (the lanes past them are never used as data).
-__m128i LoadBytes16(const uint8_t* p, int64_t available) {
-  if (available >= 16) return _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
-  alignas(16) uint8_t tail[16] = {};
-  std::memcpy(tail, p, available);
-  return _mm_load_si128(reinterpret_cast<const __m128i*>(tail));
-}
-
-// 16 int16 from p, as LoadBytes16.
-__m256i LoadWords16(const int16_t* p, int64_t available) {
-  if (available >= 16) return _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
-  alignas(32) int16_t tail[16] = {};
-  std::memcpy(tail, p, available * 2);
-  return _mm256_load_si256(reinterpret_cast<const __m256i*>(tail));
-}
-
-// A block's loads: plain inside its row; kTail for a row's last block, whose reads may
-// run past the end of the buffer (`end`), through the checked loads above.
+// 16 bytes from p (16 int16 for Words16): plain inside a row; kTail for a row's last
+// block, whose reads may run past its buffer's `end`: then the bytes before `end` are
+// copied into zeros (the lanes past them are never used as data).
 template <bool kTail>
 __m128i Bytes16(const uint8_t* p, const uint8_t* end) {
-  return kTail ? LoadBytes16(p, end - p) : _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+  if (!kTail || end - p >= 16) return _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+  alignas(16) uint8_t tail[16] = {};
+  std::memcpy(tail, p, end - p);
+  return _mm_load_si128(reinterpret_cast<const __m128i*>(tail));
 }
 
 template <bool kTail>
 __m256i Words16(const int16_t* p, const int16_t* end) {
-  return kTail ? LoadWords16(p, end - p) : _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
+  if (!kTail || end - p >= 16) return _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
+  alignas(32) int16_t tail[16] = {};
+  std::memcpy(tail, p, (end - p) * 2);
+  return _mm256_load_si256(reinterpret_cast<const __m256i*>(tail));
 }
 
 // The int32 lanes below n (n may be anything): a vpmaskmovd mask.
@@ -105,12 +95,16 @@ template <bool kTail>
 void ForwardBlock(const uint8_t* col, int taps, int pixels, int p, int64_t pair0, int64_t pair_count,
                   const int32_t* words, int channels, int32_t* acc) {
   const uint8_t* col_end = col + int64_t{taps} * pixels;
+  // Masked moves only for the tail: vpmaskmovd stores are slow on some cores (AMD's).
   const __m256i low_lanes = FirstLanes32(pixels - p), high_lanes = FirstLanes32(pixels - p - 8);
+  auto load = [&](const int32_t* from, __m256i lanes) {
+    return kTail ? _mm256_maskload_epi32(from, lanes) : _mm256_loadu_si256(reinterpret_cast<const __m256i*>(from));
+  };
   __m256i sum[kForwardChannels][2];
   for (int c = 0; c < kForwardChannels; ++c) {
     const int32_t* out = acc + int64_t{c < channels ? c : channels - 1} * pixels + p;
-    sum[c][0] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out, low_lanes);
-    sum[c][1] = pair0 == 0 ? _mm256_setzero_si256() : _mm256_maskload_epi32(out + 8, high_lanes);
+    sum[c][0] = pair0 == 0 ? _mm256_setzero_si256() : load(out, low_lanes);
+    sum[c][1] = pair0 == 0 ? _mm256_setzero_si256() : load(out + 8, high_lanes);
   }
   for (int64_t k = 0; k < pair_count; ++k) {
     const int64_t t = 2 * (pair0 + k);
@@ -127,8 +121,13 @@ void ForwardBlock(const uint8_t* col, int taps, int pixels, int p, int64_t pair0
   }
   for (int c = 0; c < channels; ++c) {
     int32_t* out = acc + int64_t{c} * pixels + p;
-    _mm256_maskstore_epi32(out, low_lanes, sum[c][0]);
-    _mm256_maskstore_epi32(out + 8, high_lanes, sum[c][1]);
+    if (kTail) {
+      _mm256_maskstore_epi32(out, low_lanes, sum[c][0]);
+      _mm256_maskstore_epi32(out + 8, high_lanes, sum[c][1]);
+    } else {
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), sum[c][0]);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + 8), sum[c][1]);
+    }
   }
 }
 
@@ -437,7 +436,8 @@ __m128i LowWords(__m256i v) {
 // narrowing, so no lane can wrap.
 __m128i Requantize8(const int32_t* in, int64_t n, __m256i m, __m256i b, const Shift4& first, const Shift4& second,
                     __m128i* pass) {
-  const __m256i acc = _mm256_maskload_epi32(in, FirstLanes32(n));
+  const __m256i acc = n >= 8 ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(in))
+                             : _mm256_maskload_epi32(in, FirstLanes32(n));
   __m256i v[2], positive[2];
   for (int half = 0; half < 2; ++half) {
     const __m128i four = half == 0 ? _mm256_castsi256_si128(acc) : _mm256_extracti128_si256(acc, 1);
@@ -486,14 +486,9 @@ namespace {
 // tap takes it only if larger).
 void PoolWindow(const uint8_t* top, const uint8_t* bottom, uint8_t* best, uint8_t* index) {
   const uint8_t taps[4] = {top[0], top[1], bottom[0], bottom[1]};
-  uint8_t b = taps[0], i = 0;
-  for (uint8_t t = 1; t < 4; ++t) {
-    if (taps[t] > b) {
-      b = taps[t];
-      i = t;
-    }
-  }
-  *best = b;
+  uint8_t i = 0;
+  for (uint8_t t = 1; t < 4; ++t) i = taps[t] > taps[i] ? t : i;
+  *best = taps[i];
   if (index != nullptr) *index = i;
 }
 
