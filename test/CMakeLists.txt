@@ -27,6 +27,7 @@ set(NANOTUNE_TEST_HELPERS_quant nanotune::sim opencv_dnn)  # flights to calibrat
 # what else a suite needs to make its inputs or check its outputs: independent oracles
 # (OpenCV's dnn runs our ONNX export), or higher modules that write a real input file
 set(NANOTUNE_TEST_HELPERS_core_nn opencv_dnn opencv_imgcodecs)
+set(NANOTUNE_TEST_HELPERS_core_data opencv_imgcodecs)  # encodes the frames the PNG reader is given
 set(NANOTUNE_TEST_HELPERS_gapmodel nanotune::experiments)  # a real results.csv for plan --results
 # runs the executable; makes its input flights with the simulator, checks what it wrote
 set(NANOTUNE_TESTED_apps nanotune::sim nanotune::train)

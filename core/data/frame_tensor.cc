@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -16,6 +17,36 @@
 
 namespace nanotune::data {
 
+namespace {
+
+void CheckFrameSize(uint64_t cols, uint64_t rows, const std::string& what) {
+  if (cols != kFrameWidth || rows != kFrameHeight) {
+    throw std::invalid_argument(what + ": expected " + std::to_string(kFrameWidth) + "x" +
+                                std::to_string(kFrameHeight) + " pixels, got " + std::to_string(cols) + "x" +
+                                std::to_string(rows) + " (frames are never resized)");
+  }
+}
+
+// The PNG signature and the size in its IHDR chunk, checked before OpenCV sees the
+// bytes: imdecode picks a decoder by content, not by name, and some allocate whatever
+// their header declares (a fuzzed input made one ask for 3.9 GB), so only a PNG of a
+// frame's size is decoded.
+void CheckPngHeader(std::span<const unsigned char> bytes, const std::string& what) {
+  static constexpr unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  static constexpr unsigned char kHeaderChunk[4] = {'I', 'H', 'D', 'R'};
+  // signature, then the first chunk: length (4 bytes), type (4), width (4), height (4)
+  if (bytes.size() < 24 || !std::equal(std::begin(kSignature), std::end(kSignature), bytes.begin()) ||
+      !std::equal(std::begin(kHeaderChunk), std::end(kHeaderChunk), bytes.begin() + 12)) {
+    throw std::invalid_argument(what + ": not a PNG file (no PNG signature and IHDR chunk at its start)");
+  }
+  const auto big_endian = [&](size_t at) {
+    return uint64_t{bytes[at]} << 24 | uint64_t{bytes[at + 1]} << 16 | uint64_t{bytes[at + 2]} << 8 | bytes[at + 3];
+  };
+  CheckFrameSize(big_endian(16), big_endian(20), what);
+}
+
+}  // namespace
+
 void CheckFrame(const cv::Mat& frame, const std::string& what) {
   if (frame.empty()) throw std::invalid_argument(what + ": empty image");
   if (frame.type() != CV_8UC1) {
@@ -23,11 +54,7 @@ void CheckFrame(const cv::Mat& frame, const std::string& what) {
                                 std::to_string(frame.channels()) + " channel(s) of depth " +
                                 std::to_string(frame.depth()) + " (OpenCV code)");
   }
-  if (frame.cols != kFrameWidth || frame.rows != kFrameHeight) {
-    throw std::invalid_argument(what + ": expected " + std::to_string(kFrameWidth) + "x" +
-                                std::to_string(kFrameHeight) + " pixels, got " + std::to_string(frame.cols) +
-                                "x" + std::to_string(frame.rows) + " (frames are never resized)");
-  }
+  CheckFrameSize(frame.cols, frame.rows, what);
 }
 
 void FrameToSample(const cv::Mat& frame, int n, nn::Tensor* images) {
@@ -44,14 +71,13 @@ void FramesToTensor(std::span<const cv::Mat> frames, nn::Tensor* images) {
 }
 
 cv::Mat DecodeFramePng(std::span<const unsigned char> bytes, const std::string& what) {
+  CheckPngHeader(bytes, what);
+  const cv::Mat buffer(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<unsigned char*>(bytes.data()));
   cv::Mat image;
-  if (!bytes.empty()) {
-    const cv::Mat buffer(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<unsigned char*>(bytes.data()));
-    try {
-      image = cv::imdecode(buffer, cv::IMREAD_UNCHANGED);
-    } catch (const cv::Exception& e) {
-      throw std::invalid_argument(what + ": not a readable image (" + e.what() + ")");
-    }
+  try {
+    image = cv::imdecode(buffer, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception& e) {
+    throw std::invalid_argument(what + ": not a readable image (" + e.what() + ")");
   }
   if (image.empty()) throw std::invalid_argument(what + ": not a readable image");
   CheckFrame(image, what);
