@@ -640,36 +640,30 @@ void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length,
   ScaleErrorRowLoops(e16 + i, m, shift, length - i, d16 + i);
 }
 
-// 2x2 windows 8 at a time: each window's value goes to one of the 4 halves of its two
-// 32-bit words (top row, bottom row) by its argmax, as in the loops; the last windows
-// and other pools: the loops' code.
-void MaxPoolUnpoolAvx2(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
-  if (s.kernel != 2) return MaxPoolUnpoolLoops(s, dy, argmax, dx);
-  const int out_w = s.out_w, in_w = s.in_w;
-  for (int64_t row = 0; row < int64_t{s.out_c} * s.out_h; ++row) {  // channel-major output rows
-    const int16_t* d = dy + row * out_w;
-    const uint8_t* a = argmax + row * out_w;
-    int16_t* top = dx + row * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
-    int16_t* bottom = top + in_w;
-    int ox = 0;
-    for (; ox + 8 <= out_w; ox += 8) {
-      const __m256i v = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(d + ox)));
-      const __m256i where = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(a + ox)));
-      auto at = [&](int tap) { return _mm256_cmpeq_epi32(where, _mm256_set1_epi32(tap)); };
-      const __m256i high = _mm256_slli_epi32(v, 16);
-      const __m256i up = _mm256_or_si256(_mm256_and_si256(at(0), v), _mm256_and_si256(at(1), high));
-      const __m256i down = _mm256_or_si256(_mm256_and_si256(at(2), v), _mm256_and_si256(at(3), high));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(top + 2 * ox), up);
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(bottom + 2 * ox), down);
-    }
-    for (; ox < out_w; ++ox) {
-      const int16_t v = d[ox];
-      top[2 * ox] = a[ox] == 0 ? v : 0;
-      top[2 * ox + 1] = a[ox] == 1 ? v : 0;
-      bottom[2 * ox] = a[ox] == 2 ? v : 0;
-      bottom[2 * ox + 1] = a[ox] == 3 ? v : 0;
-    }
+namespace {
+
+// UnpoolRow2x2Loops 8 windows at a time: each window's value goes to one of the 4
+// halves of its two 32-bit words (top row, bottom row) by its argmax; the last
+// windows: the loops.
+void UnpoolRow2x2(const int16_t* d, const uint8_t* a, int16_t* top, int16_t* bottom, int n) {
+  int ox = 0;
+  for (; ox + 8 <= n; ox += 8) {
+    const __m256i v = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(d + ox)));
+    const __m256i where = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(a + ox)));
+    auto at = [&](int tap) { return _mm256_cmpeq_epi32(where, _mm256_set1_epi32(tap)); };
+    const __m256i high = _mm256_slli_epi32(v, 16);
+    const __m256i up = _mm256_or_si256(_mm256_and_si256(at(0), v), _mm256_and_si256(at(1), high));
+    const __m256i down = _mm256_or_si256(_mm256_and_si256(at(2), v), _mm256_and_si256(at(3), high));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(top + 2 * ox), up);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(bottom + 2 * ox), down);
   }
+  UnpoolRow2x2Loops(d + ox, a + ox, top + 2 * ox, bottom + 2 * ox, n - ox);
+}
+
+}  // namespace
+
+void MaxPoolUnpoolAvx2(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  MaxPoolUnpoolRows(s, dy, argmax, dx, UnpoolRow2x2);
 }
 
 // SquareRootBits for 16 values at a time, four vectors interleaved so that the

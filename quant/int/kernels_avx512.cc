@@ -573,27 +573,27 @@ void ScaleErrorRowAvx512(const int16_t* e16, int64_t m, int shift, int64_t lengt
   ScaleErrorRowLoops(e16, m, shift, length, d16);
 }
 
-// 2x2 windows 16 at a time: each window's value goes to one of the 4 halves of its two
-// 32-bit words (top row, bottom row) by the argmax's mask. Other windows: the loops.
-void MaxPoolUnpoolAvx512(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
-  if (s.kernel != 2) return MaxPoolUnpoolLoops(s, dy, argmax, dx);
-  const int out_w = s.out_w, in_w = s.in_w;
-  for (int64_t row = 0; row < int64_t{s.out_c} * s.out_h; ++row) {  // channel-major output rows
-    const int16_t* d = dy + row * out_w;
-    const uint8_t* a = argmax + row * out_w;
-    int16_t* top = dx + row * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
-    int16_t* bottom = top + in_w;
-    for (int ox = 0; ox < out_w; ox += 16) {
-      const __mmask16 lanes = FirstLanes16(out_w - ox);
-      const __m512i v = _mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(lanes, d + ox));
-      const __m512i where = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(lanes, a + ox));
-      auto at = [&](int tap) { return _mm512_cmpeq_epi32_mask(where, _mm512_set1_epi32(tap)); };
-      const __m512i up = _mm512_or_si512(_mm512_maskz_mov_epi32(at(0), v), _mm512_maskz_slli_epi32(at(1), v, 16));
-      const __m512i down = _mm512_or_si512(_mm512_maskz_mov_epi32(at(2), v), _mm512_maskz_slli_epi32(at(3), v, 16));
-      _mm512_mask_storeu_epi32(top + 2 * ox, lanes, up);
-      _mm512_mask_storeu_epi32(bottom + 2 * ox, lanes, down);
-    }
+namespace {
+
+// UnpoolRow2x2Loops 16 windows at a time: each window's value goes to one of the 4
+// halves of its two 32-bit words (top row, bottom row) by the argmax's mask.
+void UnpoolRow2x2(const int16_t* d, const uint8_t* a, int16_t* top, int16_t* bottom, int n) {
+  for (int ox = 0; ox < n; ox += 16) {
+    const __mmask16 lanes = FirstLanes16(n - ox);
+    const __m512i v = _mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(lanes, d + ox));
+    const __m512i where = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(lanes, a + ox));
+    auto at = [&](int tap) { return _mm512_cmpeq_epi32_mask(where, _mm512_set1_epi32(tap)); };
+    const __m512i up = _mm512_or_si512(_mm512_maskz_mov_epi32(at(0), v), _mm512_maskz_slli_epi32(at(1), v, 16));
+    const __m512i down = _mm512_or_si512(_mm512_maskz_mov_epi32(at(2), v), _mm512_maskz_slli_epi32(at(3), v, 16));
+    _mm512_mask_storeu_epi32(top + 2 * ox, lanes, up);
+    _mm512_mask_storeu_epi32(bottom + 2 * ox, lanes, down);
   }
+}
+
+}  // namespace
+
+void MaxPoolUnpoolAvx512(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  MaxPoolUnpoolRows(s, dy, argmax, dx, UnpoolRow2x2);
 }
 
 namespace {

@@ -342,27 +342,37 @@ inline void SpreadToArgmaxLoops(const Stage& s, const T* dy, const uint8_t* argm
   }
 }
 
-// SpreadToArgmaxLoops for int16 D (kernels.h, MaxPoolUnpool); 2x2 windows write both
-// rows of an output row in one pass.
-inline void MaxPoolUnpoolLoops(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+// Windows [0, n) of one output row of a 2x2 unpool: d and a are the row's D and
+// argmax, top and bottom the two input rows its windows spread into. A window's two
+// values in each row go as one little-endian 32-bit word (x86; top and bottom start at
+// even offsets, which keeps the words aligned).
+inline void UnpoolRow2x2Loops(const int16_t* d, const uint8_t* a, int16_t* top, int16_t* bottom, int n) {
+  typedef uint32_t __attribute__((may_alias)) PairWord;
+  PairWord* top_pairs = reinterpret_cast<PairWord*>(top);
+  PairWord* bottom_pairs = reinterpret_cast<PairWord*>(bottom);
+  for (int ox = 0; ox < n; ++ox) {
+    const uint32_t v = static_cast<uint16_t>(d[ox]);
+    const uint32_t where = a[ox];
+    top_pairs[ox] = (where == 0 ? v : 0u) | (where == 1 ? v << 16 : 0u);
+    bottom_pairs[ox] = (where == 2 ? v : 0u) | (where == 3 ? v << 16 : 0u);
+  }
+}
+
+// SpreadToArgmaxLoops for int16 D (kernels.h, MaxPoolUnpool); 2x2 windows an output row
+// at a time by `row(d, a, top, bottom, out_w)` (UnpoolRow2x2Loops' arguments): a level
+// may give a vector version.
+template <typename Row>
+inline void MaxPoolUnpoolRows(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx, Row&& row) {
   if (s.kernel != 2) return SpreadToArgmaxLoops(s, dy, argmax, dx);
   const int out_w = s.out_w, in_w = s.in_w;
-  for (int64_t row = 0; row < int64_t{s.out_c} * s.out_h; ++row) {  // channel-major output rows
-    const int16_t* d = dy + row * out_w;
-    const uint8_t* a = argmax + row * out_w;
-    int16_t* top = dx + row * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
-    // A window's two values in each row as one little-endian 32-bit word (x86; even
-    // in_w keeps the words aligned). The AVX-512 unit has its own vector loop.
-    typedef uint32_t __attribute__((may_alias)) PairWord;
-    PairWord* top_pairs = reinterpret_cast<PairWord*>(top);
-    PairWord* bottom_pairs = reinterpret_cast<PairWord*>(top + in_w);
-    for (int ox = 0; ox < out_w; ++ox) {
-      const uint32_t v = static_cast<uint16_t>(d[ox]);
-      const uint32_t where = a[ox];
-      top_pairs[ox] = (where == 0 ? v : 0u) | (where == 1 ? v << 16 : 0u);
-      bottom_pairs[ox] = (where == 2 ? v : 0u) | (where == 3 ? v << 16 : 0u);
-    }
+  for (int64_t r = 0; r < int64_t{s.out_c} * s.out_h; ++r) {  // channel-major output rows
+    int16_t* top = dx + r * 2 * in_w;  // input rows 2 oy and 2 oy + 1 of the channel
+    row(dy + r * out_w, argmax + r * out_w, top, top + in_w, out_w);
   }
+}
+
+inline void MaxPoolUnpoolLoops(const Stage& s, const int16_t* dy, const uint8_t* argmax, int16_t* dx) {
+  MaxPoolUnpoolRows(s, dy, argmax, dx, UnpoolRow2x2Loops);
 }
 
 // RoundToInt16 (fixed_point.h) with a shift >= 0 fixed over a loop.
