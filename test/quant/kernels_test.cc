@@ -18,6 +18,12 @@ namespace {
 
 using testing::UniformInt;
 
+// out_h and out_w of a conv stage from its input, kernel, stride and padding.
+void SetConvOutputSize(Stage* s) {
+  s->out_h = (s->in_h + 2 * s->padding - s->kernel) / s->stride + 1;
+  s->out_w = (s->in_w + 2 * s->padding - s->kernel) / s->stride + 1;
+}
+
 Stage RandomConv(std::mt19937_64& rng) {
   Stage s;
   s.kind = StageKind::kConv;
@@ -28,8 +34,7 @@ Stage RandomConv(std::mt19937_64& rng) {
   s.stride = UniformInt(rng, 1, 2);
   s.padding = UniformInt(rng, 0, s.kernel / 2);
   s.out_c = UniformInt(rng, 1, 6);
-  s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
-  s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+  SetConvOutputSize(&s);
   testing::RandomizeParameters(s, rng);
   return s;
 }
@@ -108,8 +113,7 @@ TEST(QuantKernels, VnniForwardIsBitIdenticalToThePortableLoops) {
       s.padding = UniformInt(rng, 0, s.kernel / 2);
       s.kernel = std::min({s.kernel, s.in_h + 2 * s.padding, s.in_w + 2 * s.padding});
       s.out_c = UniformInt(rng, 1, 20);
-      s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
-      s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+      SetConvOutputSize(&s);
       testing::RandomizeParameters(s, rng);
     }
     if (trial % 2 == 1) {  // the kernels pack the weights themselves
@@ -177,8 +181,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
         s.in_h = UniformInt(rng, 12, 40);
         s.in_w = UniformInt(rng, 12, 70);
         s.out_c = UniformInt(rng, 1, 9);
-        s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
-        s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+        SetConvOutputSize(&s);
         testing::RandomizeParameters(s, rng);
       }
       if (trial % 2 == 1) s.transposed_pairs.clear();  // the input gradient packs its weights itself
@@ -277,8 +280,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBitsOnWideStages) {
     s.in_h = UniformInt(rng, 5, 13);
     s.in_w = UniformInt(rng, 5, 31);
     s.out_c = UniformInt(rng, 5, 19);
-    s.out_h = (s.in_h + 2 * s.padding - s.kernel) / s.stride + 1;
-    s.out_w = (s.in_w + 2 * s.padding - s.kernel) / s.stride + 1;
+    SetConvOutputSize(&s);
     testing::RandomizeParameters(s, rng);
     const int count = UniformInt(rng, 1, 5);
     const int taps = s.taps(), pixels = s.out_pixels();
