@@ -19,9 +19,18 @@ done
 
 launcher=()
 command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
-CCACHE_BASEDIR="$root" cmake -S "$root/test/quant/riscv" -B "$rv_build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_TOOLCHAIN_FILE="$root/cmake/riscv64-linux-gnu.cmake" "${launcher[@]}" >/dev/null
-CCACHE_BASEDIR="$root" cmake --build "$rv_build" -j "${JOBS:-2}" >/dev/null
+# Quiet when it works; the whole log, and a line saying which step, when it does not.
+quietly() {  # quietly WHAT COMMAND...
+  local what=$1 log
+  shift
+  log=$("$@" 2>&1) && return 0
+  printf '%s\n' "$log" >&2
+  echo "riscv_check: the rv64 $what failed (above)" >&2
+  exit 1
+}
+quietly configuration env CCACHE_BASEDIR="$root" cmake -S "$root/test/quant/riscv" -B "$rv_build" -G Ninja \
+  -DCMAKE_BUILD_TYPE=Release -DCMAKE_TOOLCHAIN_FILE="$root/cmake/riscv64-linux-gnu.cmake" "${launcher[@]}"
+quietly build env CCACHE_BASEDIR="$root" cmake --build "$rv_build" -j "${JOBS:-2}"
 
 # 1. No F or D instruction in any integer object (on RISC-V every such mnemonic starts
 # with f, compressed ones with c.f; fence is the base ISA's).

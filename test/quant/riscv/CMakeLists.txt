@@ -10,13 +10,12 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 get_filename_component(ROOT ${CMAKE_CURRENT_SOURCE_DIR}/../../.. ABSOLUTE)
 find_package(OpenMP REQUIRED)
 
-# What the integer path runs: quant/int (kernels_avx2.cc is plain loops without its x86
-# flags; kernels_levels_other_cpu.cc stands in for the AVX-512 unit) and the method
-# rules and ISA choice it calls.
+# What the integer path runs: quant/int (kernels_levels_other_cpu.cc stands in for the
+# AVX2 and AVX-512 units, x86 intrinsics) and the method rules and ISA choice it calls.
 add_library(nanotune_quant_int_rv STATIC
   ${ROOT}/quant/int/augment.cc ${ROOT}/quant/int/batch.cc ${ROOT}/quant/int/ieee.cc
   ${ROOT}/quant/int/int_model.cc ${ROOT}/quant/int/int_trainer.cc ${ROOT}/quant/int/kernels.cc
-  ${ROOT}/quant/int/kernels_avx2.cc ${ROOT}/quant/int/kernels_levels_other_cpu.cc
+  ${ROOT}/quant/int/kernels_levels_other_cpu.cc
   ${ROOT}/quant/int/learning_rates.cc ${ROOT}/quant/int/losses.cc ${ROOT}/quant/int/optimizer.cc
   ${ROOT}/quant/int/trig.cc
   ${ROOT}/core/nn/finetune_mode.cc ${ROOT}/core/util/cpu_isa.cc)
