@@ -32,6 +32,7 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
   // A user's collection, not the paper's protocol: fit the setup to what was collected.
   o.fit_still_counts = true;
   o.choose_dt = true;
+  o.task_whole_runs = true;
   const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
   if (!args.is_object()) throw std::invalid_argument("finetune: --args must be a JSON object");
   for (const auto& [key, value] : args.items()) {

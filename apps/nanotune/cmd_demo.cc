@@ -72,6 +72,7 @@ VariantResult FineTuneVariant(const LabelVariant& variant, std::span<const nn::F
   options.threads = opt.threads;
   options.fit_still_counts = true;
   options.choose_dt = true;
+  options.task_whole_runs = true;
   options.label = data::ToString(variant.labels);
   const auto train_with = [&](nn::FineTuneMode method) {
     nn::Network network(pretrained);

@@ -37,7 +37,7 @@ CommandRunner SetupFinetune(CLI::App& app) {
     double holdback = 0.25;
     double still_turn_rate = data::StillOptions{}.max_turn_rate_radps;
     std::string still_pairs = "within-run";
-    bool task_whole_runs = false;
+    bool task_whole_runs = true;
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "Pretrained ONNX model")->required()->check(CLI::ExistingFile);
@@ -81,8 +81,9 @@ CommandRunner SetupFinetune(CLI::App& app) {
                  "sc(s128) pairs: both frames in one still run (within-run) or only the first (first-frame, the "
                  "paper's first reading)")
       ->capture_default_str()->check(CLI::IsMember({"within-run", "first-frame"}));
-  app.add_flag("--task-whole-runs", opt->task_whole_runs,
-               "t(s32): the task loss on every frame of the still runs that hold the 32 drawn frames");
+  app.add_flag("--task-whole-runs,!--no-task-whole-runs", opt->task_whole_runs,
+               "t(s32): the task loss on every frame of the still runs (or holds) that hold the 32 drawn frames "
+               "(the default); --no-task-whole-runs: on the 32 alone, as the paper");
   CLI::Option* dt_flag = app.get_option("--dt");
   return [opt, dt_flag, method_flag]() {
     // Everything that can be refused is refused before any work.

@@ -47,7 +47,10 @@ struct FineTuneOptions {
   // first reading, only the first (the second is then wherever dt lands).
   bool still_pairs_within_runs = true;
   // t(s32): the task loss on every fine-tune frame of the still runs that hold the 32
-  // drawn frames (their targets are as well known), not on the 32 alone.
+  // drawn frames (their targets are as well known), not on the 32 alone; with the
+  // operator's holds, on every held frame. False is the paper's protocol (the
+  // experiments); the daemon, `nanotune finetune` and the demo set it
+  // (docs/results/self-supervision/, "Whole still runs").
   bool task_whole_runs = false;
   int threads = 2;
   bool progress = true;

@@ -64,6 +64,38 @@ TEST(FineTuneItemsTest, EachLabelSetupBuildsTheItemsThePaperDefines) {
   }
 }
 
+// With task_whole_runs (the CLI's and daemon's default) the task loss covers every
+// fine-tune frame of each still run that one of the 32 drawn frames falls in, each
+// target the run's first label carried by the odometry, and nothing outside those runs.
+TEST(FineTuneItemsTest, WholeStillRunsTakeEveryFrameOfTheRunsTheDrawnFramesFallIn) {
+  const data::Flight flight = SyntheticFlight(600);  // 5 s still runs (20 frames)
+  const std::vector<int> frames = Range(0, 512);
+  FineTuneOptions options;
+  options.labels = LabelSetup::kT32Sc128;
+  const FineTuneItems drawn = BuildFineTuneItems(flight, frames, options);
+  ASSERT_EQ(drawn.task.size(), 32u);
+  options.task_whole_runs = true;
+  const FineTuneItems whole = BuildFineTuneItems(flight, frames, options);
+
+  std::vector<int> expected;  // the runs the 32 drawn frames fall in, clipped to the set
+  for (const data::FrameRun& run : data::SubjectStillRuns(flight)) {
+    const bool anchored = std::any_of(drawn.task.begin(), drawn.task.end(), [&](const geometry::TaskTarget& t) {
+      return t.frame >= run.begin && t.frame < run.end;
+    });
+    for (int f = run.begin; anchored && f < run.end && f < 512; ++f) expected.push_back(f);
+  }
+  std::vector<int> got;
+  for (const geometry::TaskTarget& t : whole.task) got.push_back(t.frame);
+  std::sort(got.begin(), got.end());
+  EXPECT_EQ(got, expected);
+  EXPECT_GT(got.size(), 32u * 2);  // 32 draws from 20-frame runs hit far more than 32 frames
+  for (const geometry::TaskTarget& t : whole.task) {
+    const geometry::TaskTarget propagated = data::PropagatedStillTargets(flight, std::vector<int>{t.frame})[0];
+    EXPECT_EQ(t.target.Vector(), propagated.target.Vector()) << "frame " << t.frame;
+  }
+  EXPECT_EQ(whole.pairs.size(), drawn.pairs.size());  // the pairs do not change
+}
+
 // The cooperative scenario without motion capture: the operator's hold gives the t32
 // setups their labels (the stated pose carried by odometry, data::HoldTargets) and
 // their still frames, and the answer says so. With motion capture as well, the labels

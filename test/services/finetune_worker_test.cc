@@ -51,6 +51,18 @@ TEST(FineTuneRequestTest, TheMethodIsAutoUnlessOneIsNamed) {
   EXPECT_EQ(bn.options.method, nn::FineTuneMode::kBatchNormOnly);
 }
 
+// A user's collection is not the paper's protocol: the t32 task loss takes whole still
+// runs (docs/results/self-supervision, "Whole still runs"), still counts and dt fit the
+// collection.
+TEST(FineTuneRequestTest, TheDefaultsFitAUsersCollection) {
+  const FineTuneRequest request = ParseFineTuneRequest("{}", "c.lcmlog", 1);
+  EXPECT_EQ(request.options.labels, data::LabelSetup::kT32Sc128);
+  EXPECT_TRUE(request.options.task_whole_runs);
+  EXPECT_TRUE(request.options.fit_still_counts);
+  EXPECT_TRUE(request.options.choose_dt);
+  EXPECT_FALSE(train::FineTuneOptions{}.task_whole_runs);  // the experiments keep the paper's
+}
+
 // Where a job's done callback leaves its outcome for the test thread.
 struct Job {
   std::mutex mutex;
