@@ -58,7 +58,10 @@ struct DaemonOptions {
   DaemonChannels channels;
   // From DIR/daemon.json when present (docs/daemon.md), else these defaults.
   int inference_threads = 1;
-  int frame_queue = 2;
+  // Frames waiting for inference: 4 (83 ms at 48 Hz) absorbs a burst that a scheduler
+  // or network hiccup delivers at once (the soak on a quiet 2-core VM met an 82 ms one
+  // with 2 and dropped a frame); in steady state a frame takes 0.4 ms and none waits.
+  int frame_queue = 4;
   int64_t command_window_us = 30'000'000;
   size_t max_nonces = 1024;              // command nonces remembered (DIR/nonces.json)
   double max_collect_duration_s = 3600;  // a longer `collect` is refused
