@@ -12,7 +12,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 x86_build=$(realpath "${1:-$root/build}")
 rv_build="$x86_build/riscv"
 sysroot=/usr/riscv64-linux-gnu
-for tool in riscv64-linux-gnu-g++ riscv64-linux-gnu-objdump qemu-riscv64; do
+for tool in riscv64-linux-gnu-g++ riscv64-linux-gnu-objdump riscv64-linux-gnu-ar qemu-riscv64; do
   command -v "$tool" >/dev/null || { echo "riscv_check: $tool missing (scripts/install_deps.sh)" >&2; exit 1; }
 done
 [[ -x "$x86_build/test/test_quant" ]] || { echo "riscv_check: no $x86_build/test/test_quant (build it first)" >&2; exit 1; }
@@ -33,8 +33,18 @@ quietly configuration env CCACHE_BASEDIR="$root" cmake -S "$root/test/quant/risc
 quietly build env CCACHE_BASEDIR="$root" cmake --build "$rv_build" -j "${JOBS:-2}"
 
 # 1. No F or D instruction in any integer object (on RISC-V every such mnemonic starts
-# with f, compressed ones with c.f; fence is the base ISA's).
-objects=$(find "$rv_build/CMakeFiles/nanotune_quant_int_rv.dir" -name '*.o' | sort)
+# with f, compressed ones with c.f; fence is the base ISA's). The objects are the
+# library's members, what the driver links, not the build folder's .o files (a source
+# dropped from the library leaves its old object there).
+members="$rv_build/members"
+rm -rf "$members" && mkdir -p "$members"
+(cd "$members" && riscv64-linux-gnu-ar x "$rv_build/libnanotune_quant_int_rv.a")
+objects=$(find "$members" -name '*.o' | sort)
+listed=$(riscv64-linux-gnu-ar t "$rv_build/libnanotune_quant_int_rv.a" | wc -l)
+[[ $(wc -w <<<"$objects") == "$listed" ]] || {
+  echo "riscv_check: the library lists $listed members but $(wc -w <<<"$objects") were extracted (two of one name?)" >&2
+  exit 1
+}
 total=0
 failed=0
 for o in $objects; do
