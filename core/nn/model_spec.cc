@@ -79,12 +79,6 @@ ModelSpecBuilder::ModelSpecBuilder(std::string name, FeatureShape input) {
   spec_.input = input;
 }
 
-namespace {
-int ConvOutputSize(int in, int kernel, int stride, int padding) {
-  return (in + 2 * padding - kernel) / stride + 1;
-}
-}  // namespace
-
 ModelSpecBuilder& ModelSpecBuilder::Conv2d(std::string name, int out_channels, int kernel,
                                            int stride, int padding, bool bias) {
   const FeatureShape in = current();

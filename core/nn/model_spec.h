@@ -17,6 +17,12 @@ enum class LayerKind { kConv2d, kBatchNorm2d, kReLU, kMaxPool2d, kDropout, kFlat
 
 std::string_view ToString(LayerKind kind);
 
+// Output rows (or columns) of a conv or pool window over `in` of them: floor division,
+// as PyTorch (a pool is a conv with no padding).
+inline int ConvOutputSize(int in, int kernel, int stride, int padding) {
+  return (in + 2 * padding - kernel) / stride + 1;
+}
+
 // Per-sample feature shape (channels x height x width); a vector is c x 1 x 1.
 struct FeatureShape {
   int c = 0;

@@ -221,12 +221,13 @@ void CheckIntModel(const IntModel& model) {
       if (rescale < -30 || rescale > 62) fail(s, "multiplier exponents out of range");
     }
     if (st.kind == StageKind::kConv &&
-        (st.out_h != (h + 2 * st.padding - st.kernel) / st.stride + 1 ||
-         st.out_w != (w + 2 * st.padding - st.kernel) / st.stride + 1)) {
+        (st.out_h != nn::ConvOutputSize(h, st.kernel, st.stride, st.padding) ||
+         st.out_w != nn::ConvOutputSize(w, st.kernel, st.stride, st.padding))) {
       fail(s, "output shape does not follow from kernel, stride and padding");
     }
     if (st.kind == StageKind::kMaxPool &&
-        (st.out_c != c || st.out_h != (h - st.kernel) / st.stride + 1 || st.out_w != (w - st.kernel) / st.stride + 1)) {
+        (st.out_c != c || st.out_h != nn::ConvOutputSize(h, st.kernel, st.stride, 0) ||
+         st.out_w != nn::ConvOutputSize(w, st.kernel, st.stride, 0))) {
       fail(s, "max-pool output shape");
     }
     if (st.kind == StageKind::kDropout && st.out_count() != st.in_count()) {

@@ -20,8 +20,8 @@ using testing::UniformInt;
 
 // out_h and out_w of a conv stage from its input, kernel, stride and padding.
 void SetConvOutputSize(Stage* s) {
-  s->out_h = (s->in_h + 2 * s->padding - s->kernel) / s->stride + 1;
-  s->out_w = (s->in_w + 2 * s->padding - s->kernel) / s->stride + 1;
+  s->out_h = nn::ConvOutputSize(s->in_h, s->kernel, s->stride, s->padding);
+  s->out_w = nn::ConvOutputSize(s->in_w, s->kernel, s->stride, s->padding);
 }
 
 Stage RandomConv(std::mt19937_64& rng) {
