@@ -3,12 +3,12 @@
 #include <bit>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <stdexcept>
 
 #include "core/data/frame_tensor.h"
 #include "core/data/metrics.h"
 #include "core/nn/onnx_io.h"
+#include "core/train/trainer.h"
 #include "core/util/mix64.h"
 #include "core/util/training_order.h"
 #include "quant/int/batch.h"
@@ -130,6 +130,7 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
   const int64_t batches = (n_items + options.batch_size - 1) / options.batch_size;
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
+  train::EpochProgress progress(options.progress, options.label + " [int8]", options.epochs);
   BatchQ batch;
   uint64_t step = 0;
   for (int epoch = 1; epoch <= options.epochs; ++epoch) {
@@ -158,19 +159,13 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
       loss_sum += batch_loss * static_cast<double>(batch_items);
       report.training.frames += n;
       ++step;
-      if (options.progress) {
-        const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
-        const double done = static_cast<double>((epoch - 1) * batches + b + 1) / (options.epochs * batches);
-        std::fprintf(stderr, "\r%s [int8]: epoch %d/%d  batch %lld/%lld  loss %.4f  elapsed %.1fs  ETA %.1fs   ",
-                     options.label.c_str(), epoch, options.epochs, static_cast<long long>(b + 1),
-                     static_cast<long long>(batches), loss_sum / static_cast<double>(end), elapsed,
-                     elapsed * (1.0 / done - 1.0));
-      }
+      progress.Batch(epoch, b + 1, batches, loss_sum / static_cast<double>(end),
+                     static_cast<double>((epoch - 1) * batches + b + 1) / (options.epochs * batches));
     }
     report.training.epochs.push_back(
         {epoch, loss_sum / static_cast<double>(n_items),
          std::chrono::duration<double>(Clock::now() - epoch_start).count()});
-    if (options.progress) std::fprintf(stderr, "\n");
+    progress.EndEpoch();
     if (options.on_epoch && !options.on_epoch(report.training.epochs.back())) break;
   }
   report.training.kept_bytes_per_frame = static_cast<double>(trainer.KeptBytesPerFrame());

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <random>
 #include <stdexcept>
+#include <utility>
 
 #include "core/train/shard_sum.h"
 #include "core/util/mix64.h"
@@ -72,15 +73,6 @@ void CheckOptions(const TrainerOptions& options) {
   if (options.optimizer == OptimizerKind::kSgd && !(options.sgd.momentum >= 0.0 && options.sgd.momentum < 1.0)) {
     throw std::invalid_argument("SGD momentum must be in [0, 1), got " + std::to_string(options.sgd.momentum));
   }
-}
-
-void PrintProgress(const TrainerOptions& options, int epoch, int64_t done, int64_t total,
-                   double loss, double elapsed, double total_work_done_fraction) {
-  const double eta = total_work_done_fraction > 0 ? elapsed * (1.0 / total_work_done_fraction - 1.0) : 0.0;
-  std::fprintf(stderr, "\r%s: epoch %d/%d  batch %lld/%lld  loss %.4f  elapsed %.1fs  ETA %.1fs   ",
-               options.label.c_str(), epoch, options.epochs, static_cast<long long>(done),
-               static_cast<long long>(total), loss, elapsed, eta);
-  std::fflush(stderr);
 }
 
 // The networks of this process's shards: the caller's for the first, copies for the
@@ -274,6 +266,25 @@ std::unique_ptr<Optimizer> MakeResumedOptimizer(const TrainerOptions& options) {
 
 }  // namespace
 
+EpochProgress::EpochProgress(bool wanted, std::string label, int epochs)
+    : show_(wanted && isatty(fileno(stderr))),
+      label_(std::move(label)),
+      epochs_(epochs),
+      start_(std::chrono::steady_clock::now()) {}
+
+void EpochProgress::Batch(int epoch, int64_t batch, int64_t batches, double loss, double fraction_done) {
+  if (!show_) return;
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  const double eta = fraction_done > 0 ? elapsed * (1.0 / fraction_done - 1.0) : 0.0;
+  std::fprintf(stderr, "\r%s: epoch %d/%d  batch %lld/%lld  loss %.4f  elapsed %.1fs  ETA %.1fs   ", label_.c_str(),
+               epoch, epochs_, static_cast<long long>(batch), static_cast<long long>(batches), loss, elapsed, eta);
+  std::fflush(stderr);
+}
+
+void EpochProgress::EndEpoch() {
+  if (show_) std::fprintf(stderr, "\n");
+}
+
 TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptions& options,
                   const EpochCallback& on_epoch) {
   if (options.epochs < 0) throw std::invalid_argument("epochs must be >= 0, got " + std::to_string(options.epochs));
@@ -285,9 +296,7 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
   const int64_t items = objective.items();
   if (items < 1) throw std::invalid_argument("training set is empty");
   network.set_threads(options.threads);
-  // Progress lines are for a person at a terminal; in a pipe or a log they would be a
-  // wall of carriage returns.
-  const bool show_progress = options.progress && isatty(fileno(stderr));
+  EpochProgress progress(options.progress, options.label, options.epochs);
   ShardNetworks networks(network, local.count(), options.threads);
   ShardedStep sharded_step(networks, objective, options, local);
   const bool sharded = options.shards > 1 || options.world != nullptr;
@@ -310,19 +319,15 @@ TrainResult Train(nn::Network& network, Objective& objective, const TrainerOptio
       loss_sum += sharded_step.Run(batch, step, *optimizer, epoch, b, batches, result);
       ++step;
       ++result.steps;
-      if (show_progress) {
-        const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
-        const double fraction = static_cast<double>((epoch - first_epoch) * batches + b + 1) /
-                                static_cast<double>((options.epochs - first_epoch + 1) * batches);
-        PrintProgress(options, epoch, b + 1, batches, loss_sum / static_cast<double>(end), elapsed,
-                      fraction);
-      }
+      progress.Batch(epoch, b + 1, batches, loss_sum / static_cast<double>(end),
+                     static_cast<double>((epoch - first_epoch) * batches + b + 1) /
+                         static_cast<double>((options.epochs - first_epoch + 1) * batches));
     }
     if (sharded) CombineRunningStatistics(networks, options.shards, options.world);
     EpochReport report{epoch, loss_sum / static_cast<double>(items),
                        std::chrono::duration<double>(Clock::now() - epoch_start).count(), step, optimizer.get()};
     result.epochs.push_back(report);
-    if (show_progress) std::fprintf(stderr, "\n");
+    progress.EndEpoch();
     if (on_epoch && !on_epoch(report)) break;
   }
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();

@@ -7,6 +7,7 @@
 // data-parallel (a batch's shards, over MPI ranks or in one process) and resumes a
 // checkpointed run (TrainerOptions::shards, world, resume; docs/scaling.md).
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -89,6 +90,25 @@ struct TrainResult {
   int64_t steps = 0;                  // optimizer steps taken by this call
   double exchange_seconds = 0.0;      // summing the shards' gradients (MPI included)
   double wait_seconds = 0.0;          // MPI: waiting for the other ranks before the sum
+};
+
+// The training line a person watches: epoch, batch, running loss, elapsed and ETA,
+// rewritten in place. Only on a terminal: in a pipe or a log, carriage returns would
+// pile up into one unreadable line, and the epochs' losses are in the result anyway.
+// Shared by this loop and the integer trainer's (quant/int_finetune.cc).
+class EpochProgress {
+ public:
+  EpochProgress(bool wanted, std::string label, int epochs);
+  // After batch `batch` (1-based) of `batches` in `epoch`; `fraction_done` of the whole
+  // run's work is behind.
+  void Batch(int epoch, int64_t batch, int64_t batches, double loss, double fraction_done);
+  void EndEpoch();
+
+ private:
+  bool show_;
+  std::string label_;
+  int epochs_;
+  std::chrono::steady_clock::time_point start_;
 };
 
 // Runs after each epoch; return false to stop early (e.g. a checkpointing caller).

@@ -67,6 +67,22 @@ TEST(TrainerTest, FitsASmallSetAndReportsEveryEpoch) {
   for (size_t i = 0; i < result.epochs.size(); ++i) EXPECT_EQ(result.epochs[i].epoch, static_cast<int>(i) + 1);
 }
 
+TEST(TrainerTest, ShowsProgressOnATerminalOnly) {
+  // gtest captures stderr into a file, as a pipe or a log would: asked for progress,
+  // the trainer must leave it empty there (carriage-return lines belong on a terminal).
+  nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
+  network.ConfigureTraining({.mode = nn::FineTuneMode::kLastLayerOnly, .dropout = false});
+  RandomObjective objective(16, 5);
+  TrainerOptions options;
+  options.epochs = 2;
+  options.batch_size = 8;
+  options.progress = true;
+  testing::internal::CaptureStderr();
+  const TrainResult result = Train(network, objective, options);
+  EXPECT_EQ(testing::internal::GetCapturedStderr(), "");
+  EXPECT_EQ(result.epochs.size(), 2u);
+}
+
 TEST(TrainerTest, RejectsImpossibleOptions) {
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 9));
   RandomObjective objective(4, 5);

@@ -461,6 +461,28 @@ std::string DigestLines(const std::map<std::string, uint64_t>& digests) {
   return lines;
 }
 
+TEST(IntFineTune, ShowsProgressOnATerminalOnly) {
+  // stderr captured into a file (as in a pipe or a log): no carriage-return lines there.
+  sim::FlightSpec spec;
+  spec.duration_s = 6.0;
+  spec.seed = 3;
+  const data::Flight flight = sim::SimulateFlight(spec);
+  const nn::Model float_model = nn::ImportOnnx(std::string(NANOTUNE_SOURCE_DIR) + "/models/frontnet_sim.onnx");
+  std::vector<int> frames(flight.samples.size());
+  for (size_t k = 0; k < frames.size(); ++k) frames[k] = static_cast<int>(k);
+  IntModel model = QuantizeOnFlight(float_model, flight, frames, 16);
+  train::FineTuneOptions options;
+  options.method = nn::FineTuneMode::kBiasOnly;
+  options.labels = data::LabelSetup::kIdeal;
+  options.epochs = 1;
+  options.batch_size = 16;
+  options.progress = true;
+  ::testing::internal::CaptureStderr();
+  const train::FineTuneReport report = FineTuneInt(model, float_model, flight, frames, options);
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
+  EXPECT_EQ(report.training.epochs.size(), 1u);
+}
+
 // Run by the test below in a child process at one level. Skipped when not asked for.
 TEST(IntFineTune, DigestsAtTheLevelInUse) {
   if (std::getenv("NANOTUNE_PRINT_FINETUNE_DIGESTS") == nullptr) GTEST_SKIP() << "run by EveryLevelFineTunesToTheSameBits";
