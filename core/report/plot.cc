@@ -114,6 +114,345 @@ void Marker(cv::Mat& image, cv::Point2d p, const cv::Scalar& color, int radius =
   cv::circle(image, Fixed(p), radius << kShift, kWhite, 1, cv::LINE_AA, kShift);
 }
 
+// Solid or dashed at the width of a series line, so that a legend sample looks like its line.
+void SeriesStroke(cv::Mat& image, cv::Point2d a, cv::Point2d b, const cv::Scalar& color, bool dashed,
+                  double dash = 10.0, double gap = 6.0) {
+  if (dashed) {
+    DashedLine(image, a, b, color, 2, dash, gap);
+  } else {
+    Line(image, a, b, color, 2);
+  }
+}
+
+void HorizontalLine(cv::Mat& image, const cv::Rect& plot, double y, const cv::Scalar& color, int thickness) {
+  Line(image, {double(plot.x), y}, {double(plot.x + plot.width), y}, color, thickness);
+}
+
+// Every figure type puts its title at the same place and size.
+void PutTitle(cv::Mat& image, const std::string& title) {
+  if (!title.empty()) PutText(image, title, image.cols / 2, 28, 0.7, kBlack, HAlign::kCenter);
+}
+
+// ---- Line plot.
+
+// Extent of the finite points and of their finite intervals, in data units.
+struct DataExtent {
+  double x_min = std::numeric_limits<double>::infinity();
+  double x_max = -std::numeric_limits<double>::infinity();
+  double y_min = std::numeric_limits<double>::infinity();
+  double y_max = -std::numeric_limits<double>::infinity();
+  std::set<double> distinct_x;
+};
+
+// Validates while measuring, as both walk the same points; throws as DrawLinePlot documents.
+DataExtent MeasureSeries(std::span<const PlotSeries> series, const LinePlotOptions& options) {
+  DataExtent extent;
+  for (const PlotSeries& s : series) {
+    if (s.y.size() != s.x.size() || (!s.lower.empty() && s.lower.size() != s.x.size()) ||
+        (!s.upper.empty() && s.upper.size() != s.x.size()) || s.lower.size() != s.upper.size()) {
+      throw std::invalid_argument("plot series '" + s.name + "' has x, y and interval vectors of different lengths");
+    }
+    for (size_t k = 0; k < s.x.size(); ++k) {
+      if (!std::isfinite(s.x[k]) || !std::isfinite(s.y[k])) continue;
+      if (options.log2_x && !(s.x[k] > 0.0)) {
+        throw std::invalid_argument("plot series '" + s.name + "' has x <= 0 on a log axis");
+      }
+      extent.x_min = std::min(extent.x_min, s.x[k]);
+      extent.x_max = std::max(extent.x_max, s.x[k]);
+      extent.distinct_x.insert(s.x[k]);
+      extent.y_min = std::min(extent.y_min, s.y[k]);
+      extent.y_max = std::max(extent.y_max, s.y[k]);
+      if (!s.lower.empty() && std::isfinite(s.lower[k]) && std::isfinite(s.upper[k])) {
+        extent.y_min = std::min(extent.y_min, s.lower[k]);
+        extent.y_max = std::max(extent.y_max, s.upper[k]);
+      }
+    }
+  }
+  if (!std::isfinite(extent.x_min)) throw std::invalid_argument("plot '" + options.title + "' has no finite point");
+  if (options.baseline) {
+    extent.y_min = std::min(extent.y_min, *options.baseline);
+    extent.y_max = std::max(extent.y_max, *options.baseline);
+  }
+  return extent;
+}
+
+// The plot rectangle and the mapping of data onto its pixels. x is mapped through u, its
+// value on the axis scale (log2 x on a log axis).
+struct Frame {
+  cv::Rect plot;
+  bool log2_x = false;
+  double u_min = 0.0, u_max = 1.0;
+  double y_min = 0.0, y_max = 1.0;
+
+  double U(double x) const { return log2_x ? std::log2(x) : x; }
+  double Column(double x) const { return plot.x + (U(x) - u_min) / (u_max - u_min) * plot.width; }
+  double Row(double y) const { return plot.y + plot.height - (y - y_min) / (y_max - y_min) * plot.height; }
+};
+
+// Margins for the tick and axis labels, the title and the note when present, and the legend
+// when it stands beside the plot (`legend_beside_width` > 0).
+cv::Rect PlotArea(const LinePlotOptions& options, int legend_beside_width) {
+  const int left = 92, right = legend_beside_width > 0 ? legend_beside_width + 36 : 28;
+  const int top = options.title.empty() ? 24 : 58;
+  const int bottom = options.note.empty() ? 74 : 96;
+  return cv::Rect(left, top, options.width - left - right, options.height - top - bottom);
+}
+
+// Padded so that no mark sits on the frame; an empty range is widened first, so that a single
+// x or a constant y still gets a scale.
+Frame FitFrame(const DataExtent& extent, bool log2_x, const cv::Rect& plot) {
+  Frame frame{plot, log2_x};
+  frame.u_min = frame.U(extent.x_min);
+  frame.u_max = frame.U(extent.x_max);
+  if (frame.u_max - frame.u_min < 1e-12) {
+    frame.u_min -= 0.5;
+    frame.u_max += 0.5;
+  }
+  const double u_pad = 0.05 * (frame.u_max - frame.u_min);
+  frame.u_min -= u_pad;
+  frame.u_max += u_pad;
+  frame.y_min = extent.y_min;
+  frame.y_max = extent.y_max;
+  if (frame.y_max - frame.y_min < 1e-12) {
+    frame.y_min -= 0.5 * std::max(1e-3, std::abs(frame.y_min));
+    frame.y_max += 0.5 * std::max(1e-3, std::abs(frame.y_max));
+  }
+  const double y_pad = 0.08 * (frame.y_max - frame.y_min);
+  frame.y_min -= y_pad;
+  frame.y_max += y_pad;
+  return frame;
+}
+
+// A few distinct x (set sizes, rates) are labelled as they are; many get nice ticks, at
+// powers of two on a log axis.
+std::vector<double> XTicks(const LinePlotOptions& options, const std::set<double>& distinct_x, const Frame& frame) {
+  if (!options.x_ticks.empty()) return options.x_ticks;
+  if (distinct_x.size() <= 12) return std::vector<double>(distinct_x.begin(), distinct_x.end());
+  if (!options.log2_x) return NiceTicks(frame.u_min, frame.u_max, 8);
+  std::vector<double> ticks;
+  for (double e = std::ceil(frame.u_min); e <= frame.u_max; e += 1.0) ticks.push_back(std::exp2(e));
+  return ticks;
+}
+
+// Ticks beyond the frame (explicit x ticks need not lie within the data) are left out.
+void DrawGridAndTicks(cv::Mat& image, const Frame& frame, const std::vector<double>& x_ticks) {
+  const cv::Rect& plot = frame.plot;
+  const std::vector<double> y_ticks = NiceTicks(frame.y_min, frame.y_max, 8);
+  const double y_step = y_ticks.size() > 1 ? y_ticks[1] - y_ticks[0] : 1.0;
+  for (double t : y_ticks) {
+    const double y = frame.Row(t);
+    if (y < plot.y - 0.5 || y > plot.y + plot.height + 0.5) continue;
+    HorizontalLine(image, plot, y, kGridGray, 1);
+    Line(image, {double(plot.x - 5), y}, {double(plot.x), y}, kAxisGray, 1);
+    PutText(image, TickLabel(t, y_step), plot.x - 10, static_cast<int>(std::lround(y)), 0.5, kBlack, HAlign::kRight);
+  }
+  for (double t : x_ticks) {
+    if (frame.log2_x && !(t > 0.0)) continue;
+    const double x = frame.Column(t);
+    if (x < plot.x - 0.5 || x > plot.x + plot.width + 0.5) continue;
+    Line(image, {x, double(plot.y)}, {x, double(plot.y + plot.height)}, kGridGray, 1);
+    Line(image, {x, double(plot.y + plot.height)}, {x, double(plot.y + plot.height + 5)}, kAxisGray, 1);
+    PutText(image, XTickLabel(t), static_cast<int>(std::lround(x)), plot.y + plot.height + 18, 0.5, kBlack,
+            HAlign::kCenter);
+  }
+  cv::rectangle(image, plot, kAxisGray, 1, cv::LINE_AA);
+}
+
+// Pixels by which series `position` of `count` is shifted along x: error bars of series
+// sharing an x would otherwise hide each other.
+double DodgeOffset(size_t position, size_t count, const LinePlotOptions& options) {
+  const bool dodge = options.interval == IntervalStyle::kErrorBars && options.dodge_px > 0.0;
+  return dodge ? (position - 0.5 * (count - 1.0)) * options.dodge_px : 0.0;
+}
+
+// An interval needs no y: a point without a mean still has its spread shown.
+std::vector<size_t> PointsWithInterval(const PlotSeries& line) {
+  std::vector<size_t> points;
+  for (size_t k = 0; k < line.x.size(); ++k) {
+    if (std::isfinite(line.x[k]) && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) points.push_back(k);
+  }
+  return points;
+}
+
+// Translucent, so that overlapping bands and the grid under them stay visible.
+void DrawBand(cv::Mat& image, const Frame& frame, const PlotSeries& line, const std::vector<size_t>& points,
+              const cv::Scalar& color) {
+  cv::Mat clip = image(frame.plot);
+  const cv::Point2d origin(frame.plot.x, frame.plot.y);
+  std::vector<cv::Point> polygon;
+  for (size_t k : points) {
+    polygon.push_back(Fixed(cv::Point2d(frame.Column(line.x[k]), frame.Row(line.upper[k])) - origin));
+  }
+  for (auto it = points.rbegin(); it != points.rend(); ++it) {
+    polygon.push_back(Fixed(cv::Point2d(frame.Column(line.x[*it]), frame.Row(line.lower[*it])) - origin));
+  }
+  cv::Mat overlay = clip.clone();
+  cv::fillPoly(overlay, std::vector<std::vector<cv::Point>>{polygon}, color, cv::LINE_AA, kShift);
+  cv::addWeighted(overlay, 0.18, clip, 0.82, 0.0, clip);
+}
+
+void DrawErrorBars(cv::Mat& image, const Frame& frame, const PlotSeries& line, const std::vector<size_t>& points,
+                   const cv::Scalar& color, double offset) {
+  for (size_t k : points) {
+    const double x = frame.Column(line.x[k]) + offset;
+    const double lower = frame.Row(line.lower[k]), upper = frame.Row(line.upper[k]);
+    Line(image, {x, lower}, {x, upper}, color, 2);
+    Line(image, {x - 5, lower}, {x + 5, lower}, color, 2);
+    Line(image, {x - 5, upper}, {x + 5, upper}, color, 2);
+  }
+}
+
+// All intervals go under every line, so that no interval hides a line.
+void DrawIntervals(cv::Mat& image, const Frame& frame, std::span<const PlotSeries> series,
+                   const LinePlotOptions& options) {
+  for (size_t s = 0; s < series.size(); ++s) {
+    const PlotSeries& line = series[s];
+    if (line.lower.empty()) continue;
+    const std::vector<size_t> points = PointsWithInterval(line);
+    const cv::Scalar color = SeriesColor(line, s);
+    // A band needs two points; a lone interval is shown as a bar.
+    if (options.interval == IntervalStyle::kBand && points.size() >= 2) {
+      DrawBand(image, frame, line, points, color);
+    } else {
+      DrawErrorBars(image, frame, line, points, color, DodgeOffset(s, series.size(), options));
+    }
+  }
+}
+
+// A missing point breaks the line: bridging it would draw a value nobody measured.
+void DrawSeriesLine(cv::Mat& image, const Frame& frame, const PlotSeries& line, const cv::Scalar& color,
+                    double offset) {
+  std::optional<cv::Point2d> previous;
+  for (size_t k = 0; k < line.x.size(); ++k) {
+    if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) {
+      previous.reset();
+      continue;
+    }
+    const cv::Point2d p(frame.Column(line.x[k]) + offset, frame.Row(line.y[k]));
+    if (previous) SeriesStroke(image, *previous, p, color, line.dashed);
+    previous = p;
+  }
+}
+
+// Appends the pixel boxes of the points and of their intervals to `occupied`, for the legend
+// to avoid (a point counts even when it has no marker drawn).
+void DrawMarkers(cv::Mat& image, const Frame& frame, const PlotSeries& line, const cv::Scalar& color, double offset,
+                 bool labels_above, std::vector<cv::Rect>* occupied) {
+  for (size_t k = 0; k < line.x.size(); ++k) {
+    if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) continue;
+    const cv::Point2d p(frame.Column(line.x[k]) + offset, frame.Row(line.y[k]));
+    if (line.markers) Marker(image, p, color);
+    occupied->emplace_back(static_cast<int>(p.x) - 6, static_cast<int>(p.y) - 6, 12, 12);
+    if (k < line.point_labels.size() && !line.point_labels[k].empty()) {
+      const int dy = labels_above ? -13 : 14;
+      PutText(image, line.point_labels[k], static_cast<int>(p.x) + 7, static_cast<int>(p.y) + dy, 0.4, color);
+    }
+    if (!line.lower.empty() && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) {
+      const int y0 = static_cast<int>(frame.Row(line.upper[k])), y1 = static_cast<int>(frame.Row(line.lower[k]));
+      occupied->emplace_back(static_cast<int>(p.x) - 4, y0, 8, std::max(1, y1 - y0));
+    }
+  }
+}
+
+// Each series' markers go over its own line only: a later line may cross an earlier marker.
+// Returns the boxes the marks occupy, for placing the legend.
+std::vector<cv::Rect> DrawSeries(cv::Mat& image, const Frame& frame, std::span<const PlotSeries> series,
+                                 const LinePlotOptions& options) {
+  std::vector<cv::Rect> occupied;
+  for (size_t s = 0; s < series.size(); ++s) {
+    const cv::Scalar color = SeriesColor(series[s], s);
+    const double offset = DodgeOffset(s, series.size(), options);
+    DrawSeriesLine(image, frame, series[s], color, offset);
+    // Alternate series label above and below their markers, so that labels of
+    // lines meeting at a point do not overprint each other.
+    DrawMarkers(image, frame, series[s], color, offset, s % 2 == 0, &occupied);
+  }
+  return occupied;
+}
+
+constexpr double kLegendTextScale = 0.5;
+constexpr int kLegendRow = 24;  // pixels per entry
+
+struct LegendEntry {
+  std::string name;
+  cv::Scalar color;
+  bool dashed;
+  bool marker;
+};
+
+std::vector<LegendEntry> LegendEntries(std::span<const PlotSeries> series, const LinePlotOptions& options) {
+  std::vector<LegendEntry> entries;
+  for (size_t s = 0; s < series.size(); ++s) {
+    entries.push_back({series[s].name, SeriesColor(series[s], s), series[s].dashed, series[s].markers});
+  }
+  if (options.baseline) entries.push_back({options.baseline_label, kBaselineGray, false, false});
+  return entries;
+}
+
+cv::Size LegendSize(const std::vector<LegendEntry>& entries) {
+  int text_width = 0;
+  for (const LegendEntry& e : entries) text_width = std::max(text_width, TextSize(e.name, kLegendTextScale).width);
+  return cv::Size(text_width + 62, static_cast<int>(entries.size()) * kLegendRow + 12);
+}
+
+// Beside the plot when asked, else the plot corner that covers the fewest marks. Touching a
+// mark at all costs extra, so that a corner clear of marks wins over one that grazes a few;
+// crossing the baseline costs a little.
+cv::Rect PlaceLegend(const Frame& frame, cv::Size box, const std::vector<cv::Rect>& occupied,
+                     const LinePlotOptions& options) {
+  const cv::Rect& plot = frame.plot;
+  const cv::Rect beside(plot.x + plot.width + 16, plot.y, box.width, box.height);
+  if (options.legend_outside) return beside;
+  const int margin = 10;
+  const cv::Point corners[] = {
+      {plot.x + plot.width - box.width - margin, plot.y + margin},
+      {plot.x + margin, plot.y + margin},
+      {plot.x + plot.width - box.width - margin, plot.y + plot.height - box.height - margin},
+      {plot.x + margin, plot.y + plot.height - box.height - margin},
+  };
+  cv::Rect best = beside;
+  long best_overlap = std::numeric_limits<long>::max();
+  for (const cv::Point& corner : corners) {
+    const cv::Rect candidate(corner, box);
+    long overlap = 0;
+    for (const cv::Rect& r : occupied) overlap += (candidate & r).area() + 40 * ((candidate & r).area() > 0);
+    if (options.baseline) {
+      const int y = static_cast<int>(frame.Row(*options.baseline));
+      if (y >= candidate.y && y <= candidate.y + candidate.height) overlap += 20;
+    }
+    if (overlap < best_overlap) {
+      best_overlap = overlap;
+      best = candidate;
+    }
+  }
+  return best;
+}
+
+// Nearly opaque: what lies under an inside legend stays faintly visible.
+void DrawLegend(cv::Mat& image, const std::vector<LegendEntry>& entries, const cv::Rect& box) {
+  cv::Mat legend = image(box);
+  cv::Mat white(legend.size(), legend.type(), kWhite);
+  cv::addWeighted(white, 0.88, legend, 0.12, 0.0, legend);
+  cv::rectangle(image, box, cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
+  for (size_t k = 0; k < entries.size(); ++k) {
+    const int y = box.y + 6 + kLegendRow / 2 + static_cast<int>(k) * kLegendRow;
+    const cv::Point2d a(box.x + 10, y), b(box.x + 44, y);
+    // Shorter dashes than on the plot, so that the short sample still shows several.
+    SeriesStroke(image, a, b, entries[k].color, entries[k].dashed, 8.0, 5.0);
+    if (entries[k].marker) Marker(image, (a + b) * 0.5, entries[k].color);
+    PutText(image, entries[k].name, box.x + 52, y, kLegendTextScale, kBlack);
+  }
+}
+
+void DrawLabels(cv::Mat& image, const cv::Rect& plot, const LinePlotOptions& options) {
+  PutTitle(image, options.title);
+  if (!options.x_label.empty()) {
+    PutText(image, options.x_label, plot.x + plot.width / 2, plot.y + plot.height + 46, 0.6, kBlack, HAlign::kCenter);
+  }
+  if (!options.y_label.empty()) PutVerticalText(image, options.y_label, 22, plot.y + plot.height / 2, 0.6, kBlack);
+  if (!options.note.empty()) PutText(image, options.note, plot.x, options.height - 16, 0.42, kAxisGray);
+}
+
 }  // namespace
 
 std::vector<double> NiceTicks(double low, double high, int target) {
@@ -133,240 +472,20 @@ std::vector<double> NiceTicks(double low, double high, int target) {
 }
 
 cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& options) {
-  // ---- Data ranges.
-  double x_min = std::numeric_limits<double>::infinity(), x_max = -x_min;
-  double y_min = x_min, y_max = -x_min;
-  std::set<double> distinct_x;
-  for (const PlotSeries& s : series) {
-    if (s.y.size() != s.x.size() || (!s.lower.empty() && s.lower.size() != s.x.size()) ||
-        (!s.upper.empty() && s.upper.size() != s.x.size()) || s.lower.size() != s.upper.size()) {
-      throw std::invalid_argument("plot series '" + s.name + "' has x, y and interval vectors of different lengths");
-    }
-    for (size_t k = 0; k < s.x.size(); ++k) {
-      if (!std::isfinite(s.x[k]) || !std::isfinite(s.y[k])) continue;
-      if (options.log2_x && !(s.x[k] > 0.0)) {
-        throw std::invalid_argument("plot series '" + s.name + "' has x <= 0 on a log axis");
-      }
-      x_min = std::min(x_min, s.x[k]);
-      x_max = std::max(x_max, s.x[k]);
-      distinct_x.insert(s.x[k]);
-      y_min = std::min(y_min, s.y[k]);
-      y_max = std::max(y_max, s.y[k]);
-      if (!s.lower.empty() && std::isfinite(s.lower[k]) && std::isfinite(s.upper[k])) {
-        y_min = std::min(y_min, s.lower[k]);
-        y_max = std::max(y_max, s.upper[k]);
-      }
-    }
-  }
-  if (!std::isfinite(x_min)) throw std::invalid_argument("plot '" + options.title + "' has no finite point");
-  if (options.baseline) {
-    y_min = std::min(y_min, *options.baseline);
-    y_max = std::max(y_max, *options.baseline);
-  }
-  auto fx = [&](double x) { return options.log2_x ? std::log2(x) : x; };
-  double u_min = fx(x_min), u_max = fx(x_max);
-  if (u_max - u_min < 1e-12) {
-    u_min -= 0.5;
-    u_max += 0.5;
-  }
-  const double u_pad = 0.05 * (u_max - u_min);
-  u_min -= u_pad;
-  u_max += u_pad;
-  if (y_max - y_min < 1e-12) {
-    y_min -= 0.5 * std::max(1e-3, std::abs(y_min));
-    y_max += 0.5 * std::max(1e-3, std::abs(y_max));
-  }
-  const double y_pad = 0.08 * (y_max - y_min);
-  y_min -= y_pad;
-  y_max += y_pad;
-  const std::vector<double> y_ticks = NiceTicks(y_min, y_max, 8);
-  const double y_step = y_ticks.size() > 1 ? y_ticks[1] - y_ticks[0] : 1.0;
+  const DataExtent extent = MeasureSeries(series, options);
+  // The legend is sized before the layout: beside the plot, its width sets the right margin.
+  const std::vector<LegendEntry> legend = LegendEntries(series, options);
+  const cv::Size legend_size = LegendSize(legend);
+  const bool legend_beside = options.legend_outside && !legend.empty();
+  const Frame frame = FitFrame(extent, options.log2_x, PlotArea(options, legend_beside ? legend_size.width : 0));
 
-  std::vector<double> x_ticks = options.x_ticks;
-  if (x_ticks.empty()) {
-    if (distinct_x.size() <= 12) {
-      x_ticks.assign(distinct_x.begin(), distinct_x.end());
-    } else if (!options.log2_x) {
-      x_ticks = NiceTicks(u_min, u_max, 8);
-    } else {
-      for (double e = std::ceil(u_min); e <= u_max; e += 1.0) x_ticks.push_back(std::exp2(e));
-    }
-  }
-
-  // ---- Legend entries (their size decides the right margin when the legend is outside).
-  struct Entry {
-    std::string name;
-    cv::Scalar color;
-    bool dashed;
-    bool marker;
-  };
-  std::vector<Entry> entries;
-  for (size_t s = 0; s < series.size(); ++s) {
-    entries.push_back({series[s].name, SeriesColor(series[s], s), series[s].dashed, series[s].markers});
-  }
-  if (options.baseline) entries.push_back({options.baseline_label, kBaselineGray, false, false});
-  const double scale = 0.5;
-  int text_width = 0;
-  for (const Entry& e : entries) text_width = std::max(text_width, TextSize(e.name, scale).width);
-  const int row = 24;
-  const cv::Size box(text_width + 62, static_cast<int>(entries.size()) * row + 12);
-
-  // ---- Layout.
   cv::Mat image(options.height, options.width, CV_8UC3, kWhite);
-  const int left = 92, right = options.legend_outside && !entries.empty() ? box.width + 36 : 28;
-  const int top = options.title.empty() ? 24 : 58;
-  const int bottom = options.note.empty() ? 74 : 96;
-  const cv::Rect plot(left, top, options.width - left - right, options.height - top - bottom);
-  auto px = [&](double x) { return plot.x + (fx(x) - u_min) / (u_max - u_min) * plot.width; };
-  auto py = [&](double y) { return plot.y + plot.height - (y - y_min) / (y_max - y_min) * plot.height; };
-  const bool dodge = options.interval == IntervalStyle::kErrorBars && options.dodge_px > 0.0;
-  auto sx = [&](size_t s, double x) {
-    return px(x) + (dodge ? (s - 0.5 * (series.size() - 1.0)) * options.dodge_px : 0.0);
-  };
-
-  // Grid and ticks.
-  for (double t : y_ticks) {
-    const double y = py(t);
-    if (y < plot.y - 0.5 || y > plot.y + plot.height + 0.5) continue;
-    Line(image, {double(plot.x), y}, {double(plot.x + plot.width), y}, kGridGray, 1);
-    Line(image, {double(plot.x - 5), y}, {double(plot.x), y}, kAxisGray, 1);
-    PutText(image, TickLabel(t, y_step), plot.x - 10, static_cast<int>(std::lround(y)), 0.5, kBlack, HAlign::kRight);
-  }
-  for (double t : x_ticks) {
-    if (options.log2_x && !(t > 0.0)) continue;
-    const double x = px(t);
-    if (x < plot.x - 0.5 || x > plot.x + plot.width + 0.5) continue;
-    Line(image, {x, double(plot.y)}, {x, double(plot.y + plot.height)}, kGridGray, 1);
-    Line(image, {x, double(plot.y + plot.height)}, {x, double(plot.y + plot.height + 5)}, kAxisGray, 1);
-    PutText(image, XTickLabel(t), static_cast<int>(std::lround(x)), plot.y + plot.height + 18, 0.5, kBlack,
-            HAlign::kCenter);
-  }
-  cv::rectangle(image, plot, kAxisGray, 1, cv::LINE_AA);
-
-  // Baseline.
-  if (options.baseline) {
-    const double y = py(*options.baseline);
-    Line(image, {double(plot.x), y}, {double(plot.x + plot.width), y}, kBaselineGray, 2);
-  }
-
-  // Intervals first (under every line), then lines and markers.
-  cv::Mat clip = image(plot);
-  const cv::Point2d origin(plot.x, plot.y);
-  for (size_t s = 0; s < series.size(); ++s) {
-    const PlotSeries& line = series[s];
-    if (line.lower.empty()) continue;
-    const cv::Scalar color = SeriesColor(series[s], s);
-    std::vector<size_t> points;
-    for (size_t k = 0; k < line.x.size(); ++k) {
-      if (std::isfinite(line.x[k]) && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) points.push_back(k);
-    }
-    if (options.interval == IntervalStyle::kBand && points.size() >= 2) {
-      std::vector<cv::Point> polygon;
-      for (size_t k : points) polygon.push_back(Fixed(cv::Point2d(px(line.x[k]), py(line.upper[k])) - origin));
-      for (auto it = points.rbegin(); it != points.rend(); ++it) {
-        polygon.push_back(Fixed(cv::Point2d(px(line.x[*it]), py(line.lower[*it])) - origin));
-      }
-      cv::Mat overlay = clip.clone();
-      cv::fillPoly(overlay, std::vector<std::vector<cv::Point>>{polygon}, color, cv::LINE_AA, kShift);
-      cv::addWeighted(overlay, 0.18, clip, 0.82, 0.0, clip);
-    } else {
-      for (size_t k : points) {
-        const double x = sx(s, line.x[k]);
-        Line(image, {x, py(line.lower[k])}, {x, py(line.upper[k])}, color, 2);
-        Line(image, {x - 5, py(line.lower[k])}, {x + 5, py(line.lower[k])}, color, 2);
-        Line(image, {x - 5, py(line.upper[k])}, {x + 5, py(line.upper[k])}, color, 2);
-      }
-    }
-  }
-  std::vector<cv::Rect> occupied;  // marker boxes, for placing the legend
-  for (size_t s = 0; s < series.size(); ++s) {
-    const PlotSeries& line = series[s];
-    const cv::Scalar color = SeriesColor(series[s], s);
-    std::optional<cv::Point2d> previous;
-    for (size_t k = 0; k < line.x.size(); ++k) {
-      if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) {
-        previous.reset();
-        continue;
-      }
-      const cv::Point2d p(sx(s, line.x[k]), py(line.y[k]));
-      if (previous) {
-        if (line.dashed) {
-          DashedLine(image, *previous, p, color, 2);
-        } else {
-          Line(image, *previous, p, color, 2);
-        }
-      }
-      previous = p;
-    }
-    for (size_t k = 0; k < line.x.size(); ++k) {
-      if (!std::isfinite(line.x[k]) || !std::isfinite(line.y[k])) continue;
-      const cv::Point2d p(sx(s, line.x[k]), py(line.y[k]));
-      if (line.markers) Marker(image, p, color);
-      occupied.emplace_back(static_cast<int>(p.x) - 6, static_cast<int>(p.y) - 6, 12, 12);
-      if (k < line.point_labels.size() && !line.point_labels[k].empty()) {
-        // Alternate series label above and below their markers, so that labels of
-        // lines meeting at a point do not overprint each other.
-        const int dy = s % 2 == 0 ? -13 : 14;
-        PutText(image, line.point_labels[k], static_cast<int>(p.x) + 7, static_cast<int>(p.y) + dy, 0.4, color);
-      }
-      if (!line.lower.empty() && std::isfinite(line.lower[k]) && std::isfinite(line.upper[k])) {
-        const int y0 = static_cast<int>(py(line.upper[k])), y1 = static_cast<int>(py(line.lower[k]));
-        occupied.emplace_back(static_cast<int>(p.x) - 4, y0, 8, std::max(1, y1 - y0));
-      }
-    }
-  }
-
-  // Legend: beside the plot when asked, else the plot corner that covers the fewest marks.
-  if (!entries.empty()) {
-    const int margin = 10;
-    const cv::Point corners[] = {
-        {plot.x + plot.width - box.width - margin, plot.y + margin},
-        {plot.x + margin, plot.y + margin},
-        {plot.x + plot.width - box.width - margin, plot.y + plot.height - box.height - margin},
-        {plot.x + margin, plot.y + plot.height - box.height - margin},
-    };
-    cv::Rect best(plot.x + plot.width + 16, plot.y, box.width, box.height);
-    long best_overlap = std::numeric_limits<long>::max();
-    for (const cv::Point& corner : corners) {
-      if (options.legend_outside) break;
-      const cv::Rect candidate(corner, box);
-      long overlap = 0;
-      for (const cv::Rect& r : occupied) overlap += (candidate & r).area() + 40 * ((candidate & r).area() > 0);
-      if (options.baseline) {
-        const int y = static_cast<int>(py(*options.baseline));
-        if (y >= candidate.y && y <= candidate.y + candidate.height) overlap += 20;
-      }
-      if (overlap < best_overlap) {
-        best_overlap = overlap;
-        best = candidate;
-      }
-    }
-    cv::Mat legend = image(best);
-    cv::Mat white(legend.size(), legend.type(), kWhite);
-    cv::addWeighted(white, 0.88, legend, 0.12, 0.0, legend);
-    cv::rectangle(image, best, cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
-    for (size_t k = 0; k < entries.size(); ++k) {
-      const int y = best.y + 6 + row / 2 + static_cast<int>(k) * row;
-      const cv::Point2d a(best.x + 10, y), b(best.x + 44, y);
-      if (entries[k].dashed) {
-        DashedLine(image, a, b, entries[k].color, 2, 8.0, 5.0);
-      } else {
-        Line(image, a, b, entries[k].color, 2);
-      }
-      if (entries[k].marker) Marker(image, (a + b) * 0.5, entries[k].color);
-      PutText(image, entries[k].name, best.x + 52, y, scale, kBlack);
-    }
-  }
-
-  // Titles.
-  if (!options.title.empty()) PutText(image, options.title, options.width / 2, 28, 0.7, kBlack, HAlign::kCenter, 1);
-  if (!options.x_label.empty()) {
-    PutText(image, options.x_label, plot.x + plot.width / 2, plot.y + plot.height + 46, 0.6, kBlack, HAlign::kCenter);
-  }
-  if (!options.y_label.empty()) PutVerticalText(image, options.y_label, 22, plot.y + plot.height / 2, 0.6, kBlack);
-  if (!options.note.empty()) {
-    PutText(image, options.note, plot.x, options.height - 16, 0.42, kAxisGray);
-  }
+  DrawGridAndTicks(image, frame, XTicks(options, extent.distinct_x, frame));
+  if (options.baseline) HorizontalLine(image, frame.plot, frame.Row(*options.baseline), kBaselineGray, 2);
+  DrawIntervals(image, frame, series, options);
+  const std::vector<cv::Rect> occupied = DrawSeries(image, frame, series, options);
+  if (!legend.empty()) DrawLegend(image, legend, PlaceLegend(frame, legend_size, occupied, options));
+  DrawLabels(image, frame.plot, options);
   return image;
 }
 
@@ -436,7 +555,7 @@ cv::Mat DrawHeatmap(const std::vector<std::string>& row_labels, const std::vecto
   if (!options.row_title.empty()) {
     PutVerticalText(image, options.row_title, 22, top + rows * options.cell_height / 2, 0.6, kBlack);
   }
-  if (!options.title.empty()) PutText(image, options.title, width / 2, 28, 0.7, kBlack, HAlign::kCenter);
+  PutTitle(image, options.title);
 
   // Colour bar with ticks.
   const int bar_x = left + columns * options.cell_width + bar_gap;
