@@ -561,11 +561,12 @@ void Daemon::OnFineTuneDone(const FineTuneOutcome& outcome, const std::string& n
     answer.payload = {{"check", train::ToJson(outcome.check)}, {"passed", outcome.check.passed},
                       {"seconds", outcome.seconds}, {"task_items", outcome.report.task_items},
                       {"sc_pairs", outcome.report.pairs}, {"notes", outcome.report.notes},
-                      {"method", std::string(nn::ToString(outcome.method))}};
+                      {"method", std::string(nn::ToString(outcome.method))}, {"blend", outcome.blend}};
     if (!outcome.trials.empty()) {  // method auto: what each method's candidate did
       nlohmann::json trials = nlohmann::json::array();
       for (const train::MethodTrial& trial : outcome.trials) {
-        trials.push_back({{"method", std::string(nn::ToString(trial.method))}, {"passed", trial.check.passed},
+        trials.push_back({{"method", std::string(nn::ToString(trial.method))}, {"blend", trial.blend},
+                          {"passed", trial.check.passed},
                           {"message", trial.check.message}, {"check", train::ToJson(trial.check)}});
       }
       answer.payload["methods"] = std::move(trials);

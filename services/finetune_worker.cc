@@ -172,6 +172,7 @@ bool FineTuneWorker::Start(FineTuneRequest request, std::shared_ptr<const nn::Mo
         outcome.report = choice.best().report;
         outcome.check = choice.best().check;
         outcome.method = choice.best().method;
+        outcome.blend = choice.best().blend;
         outcome.trials = std::move(choice.trials);
         model = std::make_shared<nn::Model>(std::move(choice.model));
       } else {

@@ -29,7 +29,8 @@ struct FineTuneRequest {
   // The GAP8 integer trainer (quant/): the live model is quantized on the collection,
   // fine-tuned in integers, and its dequantized weights are the candidate.
   bool int8 = false;
-  // "method": "auto" (the daemon's default): each of train::kAutoMethods, the check chooses
+  // "method": "auto" (the daemon's default): each of train::kAutoMethods and its blends
+  // with the live model (train::kAutoBlends), the check chooses
   // (core/train/method_choice.h).
   bool auto_method = false;
 };
@@ -46,6 +47,7 @@ struct FineTuneOutcome {
   train::CandidateCheck check;
   train::FineTuneReport report;
   nn::FineTuneMode method = nn::FineTuneMode::kAll;  // the candidate's (method auto: the chosen one)
+  double blend = 1.0;  // the share of the trained change kept (train::kAutoBlends)
   std::vector<train::MethodTrial> trials;  // method auto: every method tried, with its check
   double seconds = 0.0;
 };

@@ -89,7 +89,7 @@ VariantResult FineTuneVariant(const LabelVariant& variant, std::span<const nn::F
                           {.dt_s = options.dt_s, .seed = opt.seed, .threads = opt.threads});
   if (methods.size() > 1) {
     for (const train::MethodTrial& trial : choice.trials) std::printf("   check %s\n", trial.check.message.c_str());
-    std::printf("   method auto: %s\n", std::string(nn::ToString(choice.best().method)).c_str());
+    std::printf("   method auto: %s\n", choice.best().Name().c_str());
   }
   PrintCandidateCheck(choice.best().check, "   ");
   nn::Network network(choice.model);

@@ -71,8 +71,9 @@ CommandRunner SetupFinetune(CLI::App& app) {
                    std::to_string(kCandidateRefusedExit) + ")");
   CLI::Option* method_flag = app.get_option("--method");
   method_flag->description(
-      "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each checked on the held-back "
-      "frames at a Bonferroni level; the best that passes is kept; by default, all with --no-check or --precision "
+      "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each trained model and its "
+      "blend halfway back to the start checked on the held-back frames at a Bonferroni level; the best that passes is "
+      "kept; by default, all with --no-check or --precision "
       "int8)");
   app.add_option("--still-turn-rate", opt->still_turn_rate,
                  "Subject-still frames turn at most this fast, rad/s (negative: the paper's speed criterion alone)")
@@ -159,7 +160,7 @@ CommandRunner SetupFinetune(CLI::App& app) {
       const train::MethodChoice choice =
           train::ChooseMethod(base, flight, held_back, train::kAutoMethods, train_with, check_options);
       for (const train::MethodTrial& trial : choice.trials) std::printf("check %s\n", trial.check.message.c_str());
-      std::printf("method auto: %s\n", std::string(nn::ToString(choice.best().method)).c_str());
+      std::printf("method auto: %s\n", choice.best().Name().c_str());
       network = nn::Network(choice.model);
       check = choice.best().check;
     } else {

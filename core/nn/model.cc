@@ -4,6 +4,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 namespace nanotune::nn {
 namespace {
@@ -100,6 +101,31 @@ void CheckModelShapes(const Model& model) {
     CheckTensor(layer, "running_mean", p.running_mean, want.running_mean);
     CheckTensor(layer, "running_var", p.running_var, want.running_var);
   }
+}
+
+Model BlendModels(const Model& from, const Model& to, double t) {
+  if (!std::isfinite(t)) throw std::invalid_argument("BlendModels: t must be finite, got " + std::to_string(t));
+  if (from.layers.size() != to.layers.size() || from.spec.layers.size() != to.spec.layers.size()) {
+    throw std::invalid_argument("BlendModels: models of " + std::to_string(from.layers.size()) + " and " +
+                                std::to_string(to.layers.size()) + " layers");
+  }
+  Model out = from;
+  for (size_t i = 0; i < out.layers.size(); ++i) {
+    LayerParameters& o = out.layers[i];
+    const LayerParameters& b = to.layers[i];
+    for (auto [mine, theirs] : {std::pair{&o.weight, &b.weight}, std::pair{&o.bias, &b.bias},
+                                std::pair{&o.running_mean, &b.running_mean}, std::pair{&o.running_var, &b.running_var}}) {
+      if (mine->shape() != theirs->shape()) {
+        throw std::invalid_argument("BlendModels: layer " + std::to_string(i) + " tensors " + mine->shape().ToString() +
+                                    " and " + theirs->shape().ToString() + " differ");
+      }
+      for (int64_t k = 0; k < mine->size(); ++k) {
+        const double a = (*mine)[k];
+        (*mine)[k] = static_cast<float>(a + t * (static_cast<double>((*theirs)[k]) - a));
+      }
+    }
+  }
+  return out;
 }
 
 bool AllParametersFinite(const Model& model) {

@@ -36,6 +36,12 @@ Model InitModel(const ModelSpec& spec, uint64_t seed);
 // shapes the spec implies.
 void CheckModelShapes(const Model& model);
 
+// from + t (to - from) for every weight, bias and batch-norm statistic: a point on the
+// straight line between two models of one network in weight space (t = 0 is `from`,
+// t = 1 is `to`). Throws std::invalid_argument when their specs' layers or tensor shapes
+// differ, or t is not finite.
+Model BlendModels(const Model& from, const Model& to, double t);
+
 // Whether every weight, bias and batch-norm statistic is finite.
 bool AllParametersFinite(const Model& model);
 

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
+#include <tuple>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -109,6 +110,38 @@ TEST(CheckModelShapesTest, NamesTheFirstBadLayer) {
   Model extra_bias = InitModel(FrontnetSpec(), 5);
   extra_bias.layers[0].bias = Tensor({32, 1, 1, 1});
   EXPECT_THROW(CheckModelShapes(extra_bias), std::invalid_argument);
+}
+
+TEST(BlendModelsTest, IsTheStraightLineBetweenTwoModels) {
+  const Model from = InitModel(FrontnetSpec(), 5), to = InitModel(FrontnetSpec(), 6);
+  const Model half = BlendModels(from, to, 0.5);
+  int compared = 0;
+  for (size_t l = 0; l < half.layers.size(); ++l) {
+    const LayerParameters &h = half.layers[l], &a = from.layers[l], &b = to.layers[l];
+    for (auto [mid, x, y] : {std::tuple{&h.weight, &a.weight, &b.weight}, std::tuple{&h.bias, &a.bias, &b.bias},
+                             std::tuple{&h.running_var, &a.running_var, &b.running_var}}) {
+      ASSERT_EQ(mid->shape(), x->shape());
+      for (int64_t k = 0; k < mid->size(); ++k, ++compared) {
+        ASSERT_NEAR((*mid)[k], 0.5 * ((*x)[k] + (*y)[k]), 1e-7) << "layer " << l << " element " << k;
+      }
+    }
+  }
+  EXPECT_GT(compared, 100000);
+  // The ends are the models themselves.
+  EXPECT_EQ(BlendModels(from, to, 0.0).layers[0].weight[7], from.layers[0].weight[7]);
+  EXPECT_EQ(BlendModels(from, to, 1.0).layers[0].weight[7], to.layers[0].weight[7]);
+}
+
+TEST(BlendModelsTest, RefusesModelsOfOtherShapesAndANonFiniteShare) {
+  const Model a = InitModel(FrontnetSpec(), 5);
+  Model other = a;
+  other.layers[0].weight = Tensor({1, 1, 1, 1});
+  EXPECT_THAT([&] { BlendModels(a, other, 0.5); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("layer 0")));
+  Model shorter = a;
+  shorter.layers.pop_back();
+  EXPECT_THROW(BlendModels(a, shorter, 0.5), std::invalid_argument);
+  EXPECT_THROW(BlendModels(a, a, std::nan("")), std::invalid_argument);
 }
 
 }  // namespace

@@ -6,15 +6,18 @@
 // (Residuals of the shipped model on 40 s flights, seeds 21-25, measured while
 // choosing the threshold: sim 0.09-0.18, field 0.13-0.35. The flights below: sim
 // seed 21 0.156; field subject 1 seed 21, 120 s, 0.233 in the daemon's window.)
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <map>
 #include <thread>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "core/data/flight_log.h"
 #include "core/sim/random.h"
+#include "core/train/method_choice.h"
 #include "test/services/daemon_test_util.h"
 
 namespace nanotune::services {
@@ -103,6 +106,13 @@ TEST(DaemonHealth, FieldFlightRaisesTheAlarmAndACheckedFineTuneIsNoWorseElsewher
   ASSERT_TRUE(tuned);
   std::printf("finetune: %s\n", tuned->answer_message.c_str());
   ASSERT_EQ(tuned->answer_state, "done") << tuned->answer_message;
+  // method auto (the default): the answer names the chosen candidate and every one tried,
+  // each trained method with each of its blends with the live model.
+  const nlohmann::json payload = nlohmann::json::parse(tuned->payload_json);
+  ASSERT_EQ(payload.at("methods").size(), train::kAutoMethods.size() * train::kAutoBlends.size()) << payload.dump();
+  EXPECT_TRUE(std::ranges::find(train::kAutoBlends, payload.at("blend").get<double>()) != train::kAutoBlends.end())
+      << payload.dump();
+  for (const nlohmann::json& trial : payload.at("methods")) EXPECT_TRUE(trial.contains("blend")) << trial.dump();
   const std::string new_id = daemon.live_model_id();
   EXPECT_NE(new_id, base_id);
 

@@ -156,10 +156,15 @@ TEST_F(FineTuneWorkerTest, MethodAutoTrainsEachMethodAndKeepsTheBestThatPasses) 
   }
   const FineTuneOutcome& outcome = *job.outcome;
   ASSERT_TRUE(outcome.ok) << outcome.error;
-  ASSERT_EQ(outcome.trials.size(), train::kAutoMethods.size());
-  for (size_t k = 0; k < outcome.trials.size(); ++k) EXPECT_EQ(outcome.trials[k].method, train::kAutoMethods[k]);
-  const auto chosen = std::find_if(outcome.trials.begin(), outcome.trials.end(),
-                                   [&](const train::MethodTrial& t) { return t.method == outcome.method; });
+  // Each method trained once, then each of its blends checked: method-major order.
+  ASSERT_EQ(outcome.trials.size(), train::kAutoMethods.size() * train::kAutoBlends.size());
+  for (size_t k = 0; k < outcome.trials.size(); ++k) {
+    EXPECT_EQ(outcome.trials[k].method, train::kAutoMethods[k / train::kAutoBlends.size()]);
+    EXPECT_EQ(outcome.trials[k].blend, train::kAutoBlends[k % train::kAutoBlends.size()]);
+  }
+  const auto chosen = std::find_if(outcome.trials.begin(), outcome.trials.end(), [&](const train::MethodTrial& t) {
+    return t.method == outcome.method && t.blend == outcome.blend;
+  });
   ASSERT_NE(chosen, outcome.trials.end());
   EXPECT_EQ(chosen->check.message, outcome.check.message);
   for (const train::MethodTrial& trial : outcome.trials) {
