@@ -26,6 +26,9 @@ add_custom_target(nanotune_fuzzers DEPENDS ${fuzzers})
 # the shipped model) into a fresh work folder. A crash fails the test and leaves its
 # input in <build>/test/fuzz/crashes/<target>/. scripts/fuzz.sh runs them for longer.
 set(NANOTUNE_FUZZ_SMOKE_SECONDS 8 CACHE STRING "Seconds of each fuzz target's ctest smoke run")
+# libFuzzer draws its mutations from the clock unless given a seed: with one, every smoke
+# run tries the same inputs in the same order, so a crash that fails CI fails it again.
+set(NANOTUNE_FUZZ_SMOKE_SEED 1 CACHE STRING "libFuzzer -seed of the ctest smoke runs (0: from the clock)")
 foreach(fuzzer ${fuzzers})
   set(work ${CMAKE_CURRENT_BINARY_DIR}/work/${fuzzer})
   set(crashes ${CMAKE_CURRENT_BINARY_DIR}/crashes/${fuzzer})
@@ -42,7 +45,7 @@ foreach(fuzzer ${fuzzers})
   endif()
   add_test(NAME fuzz.${fuzzer}
     COMMAND ${fuzzer} -max_total_time=${NANOTUNE_FUZZ_SMOKE_SECONDS} -rss_limit_mb=2048 -max_len=${max_len}
-            -timeout=10 -print_final_stats=1 -artifact_prefix=${crashes}/ ${corpora})
+            -seed=${NANOTUNE_FUZZ_SMOKE_SEED} -timeout=10 -print_final_stats=1 -artifact_prefix=${crashes}/ ${corpora})
   set_tests_properties(fuzz.${fuzzer} PROPERTIES LABELS fuzz TIMEOUT 300
     ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1:allocator_may_return_null=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
 endforeach()
