@@ -53,6 +53,7 @@ struct LabelVariant {
 struct VariantResult {
   std::string name;
   nn::FineTuneMode method = nn::FineTuneMode::kAll;  // the one trained, or the check's choice
+  std::string candidate;                             // its name with its blend ("all, blend 0.5")
   data::RegressionMetrics metrics;
   int64_t frames_per_epoch = 0;  // network inputs, both frames of every pair
   train::CandidateCheck check;
@@ -84,9 +85,12 @@ VariantResult FineTuneVariant(const LabelVariant& variant, std::span<const nn::F
                 std::string(nn::ToString(method)).c_str(), report.task_items, report.pairs, report.training.seconds);
     return std::pair(network.model(), std::move(report));
   };
+  // One named method is its trained model, checked alone, as `finetune --method` does.
+  const std::span<const double> blends = methods.size() > 1 ? std::span<const double>(train::kAutoBlends)
+                                                            : std::span<const double>(train::kTrainedOnly);
   const train::MethodChoice choice =
       train::ChooseMethod(pretrained, flight, holdback.held_back, methods, train_with,
-                          {.dt_s = options.dt_s, .seed = opt.seed, .threads = opt.threads});
+                          {.dt_s = options.dt_s, .seed = opt.seed, .threads = opt.threads}, blends);
   if (methods.size() > 1) {
     for (const train::MethodTrial& trial : choice.trials) std::printf("   check %s\n", trial.check.message.c_str());
     std::printf("   method auto: %s\n", choice.best().Name().c_str());
@@ -96,7 +100,7 @@ VariantResult FineTuneVariant(const LabelVariant& variant, std::span<const nn::F
   network.set_threads(opt.threads);
   const train::Evaluation after = train::EvaluateModel(network, flight, test);
   if (after.degeneration.degenerate) std::printf("   warning: %s\n", after.degeneration.message.c_str());
-  return {std::string("fine-tuned, ") + variant.title, choice.best().method, after.metrics,
+  return {std::string("fine-tuned, ") + variant.title, choice.best().method, choice.best().Name(), after.metrics,
           choice.best().report.training.frames / opt.epochs, choice.best().check};
 }
 
@@ -163,8 +167,7 @@ CommandRunner SetupDemo(CLI::App& app) {
                 "check");
     PrintRow("sim-pretrained, no fine-tuning", before, 0.0, "(live)");
     for (const VariantResult& r : results) {
-      const std::string verdict = std::string(nn::ToString(r.method)) + ", " +
-                                  (r.check.passed ? "offered" : "refused, not offered");
+      const std::string verdict = r.candidate + ": " + (r.check.passed ? "offered" : "refused, not offered");
       PrintRow(r.name.c_str(), r.metrics, before.mean_mae, verdict.c_str());
     }
 

@@ -38,6 +38,8 @@ inline constexpr std::array<nn::FineTuneMode, 3> kAutoMethods = {
 // where it fits its few labels too closely, as a collection's still runs often make it
 // do; the held-back frames say which (docs/results/self-supervision/README.md).
 inline constexpr std::array<double, 2> kAutoBlends = {1.0, 0.5};
+// The trained model alone, no blend: one named method checked as it was trained.
+inline constexpr std::array<double, 1> kTrainedOnly = {1.0};
 
 struct MethodTrial {
   nn::FineTuneMode method = nn::FineTuneMode::kAll;

@@ -3,6 +3,8 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -161,6 +163,43 @@ TEST_F(CliTest, EvaluateAndFinetuneOnASimulatedFlight) {
   EXPECT_NE(RunNanotune(base + " --labels sc-magic --force", P("stdout"), P("stderr")), 0);
   EXPECT_NE(Read(P("stderr")).find("sc-magic"), std::string::npos) << Read(P("stderr"));
   EXPECT_NE(Read(P("stderr")).find("t32+sc128"), std::string::npos) << Read(P("stderr"));
+}
+
+// The demo as a user first runs it: each fine-tuned row of its table carries the
+// check's verdict on the candidate `method auto` chose (every trained model and its
+// blend checked), and one named method is that method's trained model, checked alone.
+TEST_F(CliTest, DemoPrintsTheChecksVerdictBesideEachModel) {
+  // The lines that start with `start` and hold `part`.
+  const auto lines_with = [&](const std::string& text, const std::string& start, const std::string& part = "") {
+    std::vector<std::string> found;
+    std::istringstream in(text);
+    for (std::string line; std::getline(in, line);) {
+      if (line.starts_with(start) && line.find(part) != std::string::npos) found.push_back(line);
+    }
+    return found;
+  };
+  ASSERT_EQ(RunNanotune("demo --epochs 1", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
+  const std::string out = Read(P("stdout"));
+  // Two label setups, three methods, two candidates each.
+  EXPECT_EQ(lines_with(out, "   check ").size(), 12u) << out;
+  EXPECT_EQ(lines_with(out, "   check ", ", blend 0.5: ").size(), 6u) << out;
+  const std::vector<std::string> chosen = lines_with(out, "   method auto: ");
+  const std::vector<std::string> rows = lines_with(out, "  fine-tuned, ", "offered");
+  ASSERT_EQ(chosen.size(), 2u) << out;
+  ASSERT_EQ(rows.size(), 2u) << out;
+  for (size_t k = 0; k < rows.size(); ++k) {
+    const std::string candidate = chosen[k].substr(chosen[k].find(": ") + 2);
+    EXPECT_TRUE(rows[k].ends_with(candidate + ": offered") || rows[k].ends_with(candidate + ": refused, not offered"))
+        << rows[k] << " (chosen: " << candidate << ")";
+  }
+  ASSERT_EQ(RunNanotune("demo --epochs 1 --method all", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
+  const std::string named = Read(P("stdout"));
+  EXPECT_EQ(named.find("blend"), std::string::npos) << named;
+  EXPECT_TRUE(lines_with(named, "   method auto").empty()) << named;
+  EXPECT_EQ(lines_with(named, "  fine-tuned, ", "offered").size(), 2u) << named;
+  for (const std::string& row : lines_with(named, "  fine-tuned, ", "offered")) {
+    EXPECT_TRUE(row.ends_with("all: offered") || row.ends_with("all: refused, not offered")) << row;
+  }
 }
 
 TEST_F(CliTest, CostTable2JsonHasEveryRow) {

@@ -45,8 +45,6 @@ class MethodChoiceTest : public ::testing::Test {
   double median_x_ = 0.0;
 };
 
-constexpr std::array<double, 1> kTrainedOnly = {1.0};
-
 TEST_F(MethodChoiceTest, TheLargestPassingDropIsChosenAndEveryMethodIsCheckedAtTheBonferroniLevel) {
   const MethodChoice choice =
       ChooseMethod(base_, flight_, held_back_, kAutoMethods,
