@@ -109,8 +109,8 @@ CommandRunner SetupDemo(CLI::App& app) {
   app.add_option("--model", opt->model, "Sim-pretrained ONNX model")->capture_default_str();
   app.add_option("--subject", opt->subject, "Field subject 1..3")->capture_default_str()->check(IntegerIn(1, 3));
   app.add_option("--method", opt->method,
-                 "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each checked; the "
-                 "best that passes is kept, as `finetune` does)")
+                 "Fine-tuning method: all, bn, fc, bias, bias_fc, or auto (bn, bias_fc and all, each and its blend "
+                 "halfway back to the start checked; the best that passes is kept, as `finetune` does)")
       ->capture_default_str();
   app.add_option("--epochs", opt->epochs, "Fine-tuning epochs")->capture_default_str()->check(IntegerIn(1, 100000));
   AddSeedOption(app, opt->seed, "Seed of the flight, the fine-tune segment and training");
