@@ -15,8 +15,10 @@
 # layer against its double reference at every level (the smaller layer cases and
 # FrontnetGradientTest's real 32-128 channel shapes run the same kernels), and the
 # integer fine-tune's bits at every level and thread count (QuantKernels runs every
-# level's kernels in-process, the other IntFineTune tests the loop). Extra arguments go
-# to ctest, e.g. scripts/sanitize.sh -R core_train.
+# level's kernels in-process, the other IntFineTune tests the loop). And the demo's
+# verdicts (215 s under ASan, 12 s in the main run): two whole demos, whose fine-tune,
+# check and choice the finetune CLI, worker and method-choice tests run here on smaller
+# sets. Extra arguments go to ctest, e.g. scripts/sanitize.sh -R core_train.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 # OpenMP's thread pool and LCM's globals are not leaks of ours (the fuzz tests turn
@@ -25,4 +27,4 @@ export ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 "$root/scripts/sanitized_build.sh" nanotune_tests nanotune_fuzzers
 cd "$root/build-asan"
-ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^pretrain_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.|^SimFlightTest\.(LabelsSpanTheExpectedRanges|FieldSubjectsHaveStillIntervalsAndAlsoMove)$|^AllLayers/LayerGradientTest\.ForwardAndGradientsMatchDoubleReference/conv3x3_s2_p1_cin32_bias( |$)|^IntFineTune\.EveryLevelAndThreadCountFineTunesToTheSameBits$' "$@"
+ctest --output-on-failure -j "$(nproc)" --timeout 1800 -LE '^isa_' -E '^package\.|^experiment_mpi|^pretrain_mpi|^NoFloat\.|^isa_symbols$|^GradientTest\.|^DaemonHealth\.|^SimFlightTest\.(LabelsSpanTheExpectedRanges|FieldSubjectsHaveStillIntervalsAndAlsoMove)$|^AllLayers/LayerGradientTest\.ForwardAndGradientsMatchDoubleReference/conv3x3_s2_p1_cin32_bias( |$)|^IntFineTune\.EveryLevelAndThreadCountFineTunesToTheSameBits$|^CliTest\.DemoPrintsTheChecksVerdictBesideEachModel$' "$@"
