@@ -180,9 +180,12 @@ CommandRunner SetupBenchDaemon(CLI::App& app) {
     daemon.Start();
 
     if (!opt->no_finetune) {
-      // Enough epochs to outlast the load; the result is never swapped in.
+      // Enough epochs to outlast the load on any machine; the result is never swapped in,
+      // and Stop() abandons the job at the end of its epoch. (A fixed 1000 epochs of `bn`
+      // on these 90 frames took about 64 s on one EPYC core: a quiet 60 s soak saw it end.)
+      const int epochs = std::max(1000, static_cast<int>(opt->seconds * 1000));  // --seconds is at most 3600
       nanotune_msgs::daemon_command_t command = make_command(
-          "finetune", nlohmann::json({{"method", opt->method}, {"labels", "ideal"}, {"epochs", 1000},
+          "finetune", nlohmann::json({{"method", opt->method}, {"labels", "ideal"}, {"epochs", epochs},
                                       {"collection", fs::path(collection).filename().string()}})
                           .dump());
       {
