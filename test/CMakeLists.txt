@@ -53,6 +53,7 @@ foreach(dir ${NANOTUNE_TEST_DIRS})
   target_compile_definitions(test_${module} PRIVATE
     NANOTUNE_BINARY_DIR="${CMAKE_BINARY_DIR}" NANOTUNE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     NANOTUNE_SHARED_DIR="${NANOTUNE_SHARED_DIR}")
+  set_target_properties(test_${module} PROPERTIES UNITY_BUILD ${NANOTUNE_UNITY_BUILD} UNITY_BUILD_BATCH_SIZE 0)
   gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endforeach()
 
@@ -119,11 +120,11 @@ if(NANOTUNE_BUILD_FUZZERS)
   add_subdirectory(fuzz)
 endif()
 
-# The suites of the modules with CPU-level code (the float kernels, the integer
-# kernels, and the trainer that runs them) once more per lower CPU level (NANOTUNE_ISA
-# set), and the float kernel units' symbol check (cmake/NanotuneIsa.cmake). The other
-# suites reach those kernels only through these modules, so their reruns tested
-# nothing new.
-nanotune_isa_tests(nanotune_nn test_core_nn test_core_train test_quant)
+# The suites of the modules with CPU-level code (the float kernels of core/nn, the
+# integer kernels and trainer of quant) once more per lower CPU level (NANOTUNE_ISA set),
+# and the float kernel units' symbol check (cmake/NanotuneIsa.cmake). The other suites,
+# core/train's among them, reach those kernels only through core/nn, whose suite checks
+# every level's kernels against one reference, so their reruns tested nothing new.
+nanotune_isa_tests(nanotune_nn test_core_nn test_quant)
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/package/tests.cmake)

@@ -100,7 +100,7 @@ void PrintInfo(const std::string& path, const data::FlightInfo& info) {
   }
 }
 
-CommandRunner SetupInfo(CLI::App& command) {
+CommandRunner SetupFlightInfo(CLI::App& command) {
   auto path = std::make_shared<std::string>();
   auto as_json = std::make_shared<bool>(false);
   command.add_option("file", *path, "Flight log (.lcmlog)")->required();
@@ -137,7 +137,7 @@ CommandRunner SetupFrames(CLI::App& command) {
 
 CommandRunner SetupFlight(CLI::App& flight) {
   return AddSubcommands(
-      flight, {{"info", "Frames, duration, channels and rates, label ranges, subject-still intervals", SetupInfo},
+      flight, {{"info", "Frames, duration, channels and rates, label ranges, subject-still intervals", SetupFlightInfo},
                {"frames", "Write every frame as a PNG named by utime", SetupFrames}});
 }
 

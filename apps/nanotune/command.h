@@ -43,8 +43,8 @@ struct CommandRegistrar {
 #define NANOTUNE_CONCAT_INNER(a, b) a##b
 #define NANOTUNE_CONCAT(a, b) NANOTUNE_CONCAT_INNER(a, b)
 #define NANOTUNE_REGISTER_COMMAND(name, description, setup)                              \
-  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_command_, __LINE__)( \
+  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_command_, __COUNTER__)( \
       ::nanotune::apps::CommandRegistry(), name, description, setup)
 #define NANOTUNE_REGISTER_BENCH(name, description, setup)                              \
-  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_bench_, __LINE__)( \
+  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_bench_, __COUNTER__)( \
       ::nanotune::apps::BenchRegistry(), name, description, setup)

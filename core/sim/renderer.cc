@@ -191,7 +191,7 @@ void Renderer::Render(const CameraPose& pose, const Room& room, const PersonGeom
         const float albedo = torso ? TorsoAlbedoAt(*person, unit, p) : material.AlbedoAt(unit, p);
         out->radiance.at<float>(r, c) = albedo * room.lighting.Irradiance(p, normal);
         depth = t;
-        out->surface.at<uint8_t>(r, c) = static_cast<uint8_t>(kSurfacePersonBase + static_cast<uint8_t>(part.part));
+        out->surface.at<uint8_t>(r, c) = SurfaceOf(part.part);
       }
     }
   }

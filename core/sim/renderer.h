@@ -23,6 +23,11 @@ inline constexpr uint8_t kSurfaceShell = 0;
 inline constexpr uint8_t kSurfaceFurniture = 1;
 inline constexpr uint8_t kSurfacePersonBase = 2;  // + static_cast<uint8_t>(BodyPart)
 
+// The surface code of a pixel that sees `part` of the person.
+inline constexpr uint8_t SurfaceOf(BodyPart part) {
+  return static_cast<uint8_t>(kSurfacePersonBase + static_cast<uint8_t>(part));
+}
+
 struct RenderBuffers {
   cv::Mat radiance;  // CV_32F, linear scene radiance
   cv::Mat depth;     // CV_32F, distance along the optical axis (camera x), metres

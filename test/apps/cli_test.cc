@@ -20,14 +20,8 @@ namespace {
 namespace fs = std::filesystem;
 using testing_cli::RunNanotune;
 
-std::string Read(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-const std::string kSharedModel = std::string(NANOTUNE_SHARED_DIR) + "/models/frontnet160x32.onnx";
+using testing_cli::kSharedModel;
+using testing_cli::ReadFile;
 
 class CliTest : public ::testing::Test {
  protected:
@@ -94,7 +88,7 @@ TEST_F(CliTest, PredictRejectsAFrameOfTheWrongSizeByName) {
                             P("poses.csv") + "'",
                         P("stdout"), P("stderr")),
             0);
-  const std::string err = Read(P("stderr"));
+  const std::string err = ReadFile(P("stderr"));
   EXPECT_NE(err.find("big.png"), std::string::npos) << err;
   EXPECT_NE(err.find("160x120"), std::string::npos) << err;
   EXPECT_FALSE(fs::exists(P("poses.csv")));
@@ -102,7 +96,7 @@ TEST_F(CliTest, PredictRejectsAFrameOfTheWrongSizeByName) {
 
 TEST_F(CliTest, InfoJsonCountsFrontnet) {
   ASSERT_EQ(RunNanotune("info --model '" + kSharedModel + "' --json", P("info.json")), 0);
-  const auto info = nlohmann::json::parse(Read(P("info.json")));
+  const auto info = nlohmann::json::parse(ReadFile(P("info.json")));
   // DESIGN.md's table: conv 295,712 + BN 960 + FC 7,684.
   EXPECT_EQ(info["parameters"].get<int64_t>(), 295712 + 960 + 7684);
   EXPECT_EQ(info["forward_macs"].get<int64_t>(), 14138880);
@@ -119,7 +113,7 @@ TEST_F(CliTest, EvaluateAndFinetuneOnASimulatedFlight) {
   ASSERT_EQ(RunNanotune("evaluate --model '" + kSharedModel + "' --flight '" + P("field.lcmlog") + "' --json",
                         P("eval.json")),
             0);
-  const auto eval = nlohmann::json::parse(Read(P("eval.json")));
+  const auto eval = nlohmann::json::parse(ReadFile(P("eval.json")));
   EXPECT_EQ(eval["frames"].get<int>(), 240);
   EXPECT_GT(eval["mae"].get<double>(), 0.0);
   EXPECT_TRUE(eval.contains("r2"));
@@ -129,40 +123,40 @@ TEST_F(CliTest, EvaluateAndFinetuneOnASimulatedFlight) {
   const std::string base = "finetune --model '" + kSharedModel + "' --flight '" + P("field.lcmlog") + "' --out '" +
                            P("out.onnx") + "' --method fc --epochs 1";
   EXPECT_NE(RunNanotune(base + " --labels ideal", P("stdout"), P("stderr")), 0);
-  EXPECT_NE(Read(P("stderr")).find("duration <="), std::string::npos) << Read(P("stderr"));
+  EXPECT_NE(ReadFile(P("stderr")).find("duration <="), std::string::npos) << ReadFile(P("stderr"));
   EXPECT_FALSE(fs::exists(P("out.onnx")));
   // A small request trains, but its 10 held-back frames are too little evidence for
   // the check: refused (exit 3), saying what is missing, and nothing is written.
   const std::string small = base + " --labels ideal --size 40 --duration 20 --rate 2 --gap 10";
-  EXPECT_EQ(RunNanotune(small, P("stdout"), P("stderr")), 3) << Read(P("stderr"));
-  EXPECT_NE(Read(P("stdout")).find("needs 32 labelled frames"), std::string::npos) << Read(P("stdout"));
-  EXPECT_NE(Read(P("stdout")).find("has 10 and"), std::string::npos) << Read(P("stdout"));
+  EXPECT_EQ(RunNanotune(small, P("stdout"), P("stderr")), 3) << ReadFile(P("stderr"));
+  EXPECT_NE(ReadFile(P("stdout")).find("needs 32 labelled frames"), std::string::npos) << ReadFile(P("stdout"));
+  EXPECT_NE(ReadFile(P("stdout")).find("has 10 and"), std::string::npos) << ReadFile(P("stdout"));
   EXPECT_FALSE(fs::exists(P("out.onnx")));
   // --no-check trains on all 40 and writes the model.
-  ASSERT_EQ(RunNanotune(small + " --no-check", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
+  ASSERT_EQ(RunNanotune(small + " --no-check", P("stdout"), P("stderr")), 0) << ReadFile(P("stderr"));
   EXPECT_TRUE(fs::exists(P("out.onnx")));
-  EXPECT_NE(Read(P("stdout")).find("after fine-tuning"), std::string::npos);
-  EXPECT_NE(Read(P("stdout")).find("40 task frames"), std::string::npos) << Read(P("stdout"));
+  EXPECT_NE(ReadFile(P("stdout")).find("after fine-tuning"), std::string::npos);
+  EXPECT_NE(ReadFile(P("stdout")).find("40 task frames"), std::string::npos) << ReadFile(P("stdout"));
   // Without --method the check chooses among bn, bias_fc and all (refused here, as
   // above); with --no-check there is no check to choose, so the default is all.
   const std::string unnamed = "finetune --model '" + kSharedModel + "' --flight '" + P("field.lcmlog") +
                               "' --out '" + P("auto.onnx") + "' --epochs 1 --labels ideal --size 40 --duration 20 "
                               "--rate 2 --gap 10";
-  EXPECT_EQ(RunNanotune(unnamed, P("stdout"), P("stderr")), 3) << Read(P("stderr"));
+  EXPECT_EQ(RunNanotune(unnamed, P("stdout"), P("stderr")), 3) << ReadFile(P("stderr"));
   for (const char* method : {"bn", "bias_fc", "all"}) {
-    EXPECT_NE(Read(P("stdout")).find(std::string("fine-tuned ") + method + " on 30 task frames"), std::string::npos)
-        << method << ": " << Read(P("stdout"));
+    EXPECT_NE(ReadFile(P("stdout")).find(std::string("fine-tuned ") + method + " on 30 task frames"), std::string::npos)
+        << method << ": " << ReadFile(P("stdout"));
   }
-  EXPECT_NE(Read(P("stdout")).find("method auto:"), std::string::npos) << Read(P("stdout"));
-  ASSERT_EQ(RunNanotune(unnamed + " --no-check", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
-  EXPECT_NE(Read(P("stdout")).find("fine-tuned all on 40 task frames"), std::string::npos) << Read(P("stdout"));
-  EXPECT_EQ(Read(P("stdout")).find("method auto"), std::string::npos) << Read(P("stdout"));
+  EXPECT_NE(ReadFile(P("stdout")).find("method auto:"), std::string::npos) << ReadFile(P("stdout"));
+  ASSERT_EQ(RunNanotune(unnamed + " --no-check", P("stdout"), P("stderr")), 0) << ReadFile(P("stderr"));
+  EXPECT_NE(ReadFile(P("stdout")).find("fine-tuned all on 40 task frames"), std::string::npos) << ReadFile(P("stdout"));
+  EXPECT_EQ(ReadFile(P("stdout")).find("method auto"), std::string::npos) << ReadFile(P("stdout"));
   EXPECT_NE(RunNanotune(unnamed + " --no-check --method auto --force", P("stdout"), P("stderr")), 0);
-  EXPECT_NE(Read(P("stderr")).find("cannot run with --no-check"), std::string::npos) << Read(P("stderr"));
+  EXPECT_NE(ReadFile(P("stderr")).find("cannot run with --no-check"), std::string::npos) << ReadFile(P("stderr"));
   // An unknown label setup is named, with the valid ones.
   EXPECT_NE(RunNanotune(base + " --labels sc-magic --force", P("stdout"), P("stderr")), 0);
-  EXPECT_NE(Read(P("stderr")).find("sc-magic"), std::string::npos) << Read(P("stderr"));
-  EXPECT_NE(Read(P("stderr")).find("t32+sc128"), std::string::npos) << Read(P("stderr"));
+  EXPECT_NE(ReadFile(P("stderr")).find("sc-magic"), std::string::npos) << ReadFile(P("stderr"));
+  EXPECT_NE(ReadFile(P("stderr")).find("t32+sc128"), std::string::npos) << ReadFile(P("stderr"));
 }
 
 // The demo as a user first runs it: each fine-tuned row of its table carries the
@@ -178,8 +172,8 @@ TEST_F(CliTest, DemoPrintsTheChecksVerdictBesideEachModel) {
     }
     return found;
   };
-  ASSERT_EQ(RunNanotune("demo --epochs 1", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
-  const std::string out = Read(P("stdout"));
+  ASSERT_EQ(RunNanotune("demo --epochs 1", P("stdout"), P("stderr")), 0) << ReadFile(P("stderr"));
+  const std::string out = ReadFile(P("stdout"));
   // Two label setups, three methods, two candidates each.
   EXPECT_EQ(lines_with(out, "   check ").size(), 12u) << out;
   EXPECT_EQ(lines_with(out, "   check ", ", blend 0.5: ").size(), 6u) << out;
@@ -192,8 +186,8 @@ TEST_F(CliTest, DemoPrintsTheChecksVerdictBesideEachModel) {
     EXPECT_TRUE(rows[k].ends_with(candidate + ": offered") || rows[k].ends_with(candidate + ": refused, not offered"))
         << rows[k] << " (chosen: " << candidate << ")";
   }
-  ASSERT_EQ(RunNanotune("demo --epochs 1 --method all", P("stdout"), P("stderr")), 0) << Read(P("stderr"));
-  const std::string named = Read(P("stdout"));
+  ASSERT_EQ(RunNanotune("demo --epochs 1 --method all", P("stdout"), P("stderr")), 0) << ReadFile(P("stderr"));
+  const std::string named = ReadFile(P("stdout"));
   EXPECT_EQ(named.find("blend"), std::string::npos) << named;
   EXPECT_TRUE(lines_with(named, "   method auto").empty()) << named;
   EXPECT_EQ(lines_with(named, "  fine-tuned, ", "offered").size(), 2u) << named;
@@ -204,7 +198,7 @@ TEST_F(CliTest, DemoPrintsTheChecksVerdictBesideEachModel) {
 
 TEST_F(CliTest, CostTable2JsonHasEveryRow) {
   ASSERT_EQ(RunNanotune("cost --table2 --json", P("t2.json")), 0);
-  const auto rows = nlohmann::json::parse(Read(P("t2.json")));
+  const auto rows = nlohmann::json::parse(ReadFile(P("t2.json")));
   ASSERT_EQ(rows.size(), 8u);  // 4 methods x sizes 512 and 128
   for (const auto& row : rows) {
     for (const char* key : {"method", "size", "params", "activations_kb", "mmac_per_frame", "gap9_seconds",
@@ -225,15 +219,15 @@ TEST_F(CliTest, CheckShowsTheVerdictForTwoModelsOnAFlight) {
   // A model against itself: no improvement, so not offered (exit 3), with the evidence.
   const std::string args = "check --current '" + kSharedModel + "' --candidate '" + kSharedModel + "' --flight '" +
                            P("field.lcmlog") + "'";
-  EXPECT_EQ(RunNanotune(args + " --json", P("check.json"), P("stderr")), 3) << Read(P("stderr"));
-  const auto check = nlohmann::json::parse(Read(P("check.json")));
+  EXPECT_EQ(RunNanotune(args + " --json", P("check.json"), P("stderr")), 3) << ReadFile(P("stderr"));
+  const auto check = nlohmann::json::parse(ReadFile(P("check.json")));
   EXPECT_FALSE(check["passed"].get<bool>());
   EXPECT_EQ(check["evidence"], "labels");
   EXPECT_EQ(check["labelled_frames"].get<int>(), 160);
   EXPECT_EQ(check["effect"]["mean"]["drop"].get<double>(), 0.0);
   for (const char* output : {"x", "y", "z", "phi"}) EXPECT_TRUE(check["effect"].contains(output)) << output;
   EXPECT_EQ(RunNanotune(args + " --holdback 0.25", P("stdout"), P("stderr")), 3);
-  EXPECT_NE(Read(P("stdout")).find("40 labelled held-back frames"), std::string::npos) << Read(P("stdout"));
+  EXPECT_NE(ReadFile(P("stdout")).find("40 labelled held-back frames"), std::string::npos) << ReadFile(P("stdout"));
 }
 
 }  // namespace

@@ -43,14 +43,8 @@ namespace {
 namespace fs = std::filesystem;
 using testing_cli::RunNanotune;
 
-std::string Read(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-const std::string kSharedModel = std::string(NANOTUNE_SHARED_DIR) + "/models/frontnet160x32.onnx";
+using testing_cli::kSharedModel;
+using testing_cli::ReadFile;
 
 std::string Q(const std::string& path) { return "'" + path + "'"; }
 
@@ -83,8 +77,8 @@ class RobustnessTest : public ::testing::Test {
   // Runs nanotune; returns its exit status, stdout and stderr in out_ / err_.
   int Run(const std::string& args) {
     const int status = RunNanotune(args, P("stdout"), P("stderr"));
-    out_ = Read(P("stdout"));
-    err_ = Read(P("stderr"));
+    out_ = ReadFile(P("stdout"));
+    err_ = ReadFile(P("stderr"));
     return status;
   }
   std::string Finetune() const {
@@ -167,26 +161,26 @@ TEST_F(RobustnessTest, RequestsBeyondTheMachinesMemoryFailBeforeAllocatingSaying
 }
 
 TEST_F(RobustnessTest, AnOutputIsNeverAnInputWhateverTheFlags) {
-  const std::string flight_before = Read(Flight());
+  const std::string flight_before = ReadFile(Flight());
   fs::copy_file(kSharedModel, P("model.onnx"));
   EXPECT_NE(Run(Finetune() + " --out " + Q(Flight()) + " --force"), 0);
   EXPECT_NE(err_.find("is also an input"), std::string::npos) << err_;
-  EXPECT_EQ(Read(Flight()), flight_before);
+  EXPECT_EQ(ReadFile(Flight()), flight_before);
   // Through another spelling of the same path.
   EXPECT_NE(Run(Finetune() + " --out " + Q(Flight() + "/../flight.lcmlog") + " --force"), 0);
 
   fs::create_directories(dir_ / "frames");
   cv::imwrite(P("frames/a.png"), cv::Mat(96, 160, CV_8UC1, cv::Scalar(90)));
-  const std::string image_before = Read(P("frames/a.png"));
+  const std::string image_before = ReadFile(P("frames/a.png"));
   EXPECT_NE(Run("predict --model " + Q(P("model.onnx")) + " --images " + Q(P("frames")) + " --out " +
                 Q(P("frames/a.png")) + " --force"),
             0);
   EXPECT_NE(err_.find("is also an input"), std::string::npos) << err_;
-  EXPECT_EQ(Read(P("frames/a.png")), image_before);
+  EXPECT_EQ(ReadFile(P("frames/a.png")), image_before);
   EXPECT_NE(Run("predict --model " + Q(P("model.onnx")) + " --images " + Q(P("frames")) + " --out " +
                 Q(P("model.onnx")) + " --force"),
             0);
-  EXPECT_EQ(Read(P("model.onnx")), Read(kSharedModel));
+  EXPECT_EQ(ReadFile(P("model.onnx")), ReadFile(kSharedModel));
 }
 
 // --force overwrites files, never a device or FIFO node (the rename would replace it;
@@ -216,7 +210,7 @@ TEST_F(RobustnessTest, FramesThatCannotBeWrittenLeaveNoPartialFileAndKeepTheOldO
     command << "bash -c \"trap '' XFSZ; ulimit -f 1; exec '" << testing_cli::NanotuneBinary().string() << "' "
             << args << "\" > '" << P("stdout") << "' 2> '" << P("stderr") << "'";
     const int status = std::system(command.str().c_str());
-    err_ = Read(P("stderr"));
+    err_ = ReadFile(P("stderr"));
     return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   };
   const std::string frames = "flight frames '" + Flight() + "' --out '" + P("frames") + "'";
@@ -229,10 +223,10 @@ TEST_F(RobustnessTest, FramesThatCannotBeWrittenLeaveNoPartialFileAndKeepTheOldO
 
   // Frames written before are not replaced by truncated ones on a failed --force.
   ASSERT_EQ(Run(frames), 0) << err_;
-  const std::string before = Read(first);
+  const std::string before = ReadFile(first);
   ASSERT_GT(before.size(), 1024u);  // the limit is below one frame
   EXPECT_NE(run_limited(frames + " --force"), 0);
-  EXPECT_EQ(Read(first), before);
+  EXPECT_EQ(ReadFile(first), before);
   EXPECT_EQ(static_cast<size_t>(std::distance(fs::directory_iterator(P("frames")), fs::directory_iterator())),
             flight.samples.size());
 }
@@ -333,7 +327,7 @@ TEST_F(RobustnessTest, FinetuneTakesThePyTorchOptimizerOptionsAndAFixedSegment) 
                 Q(P("sgd.onnx"))),
             0)
       << err_;
-  EXPECT_NE(Read(P("adam.onnx")), Read(P("sgd.onnx")));  // the optimizer was used
+  EXPECT_NE(ReadFile(P("adam.onnx")), ReadFile(P("sgd.onnx")));  // the optimizer was used
   EXPECT_NE(Run(Finetune() + " --betas 0.9 --out " + Q(P("x.onnx"))), 0);  // two values needed
   EXPECT_NE(Run(Finetune() + " --optimizer rmsprop --out " + Q(P("x.onnx"))), 0);
   EXPECT_NE(err_.find("rmsprop"), std::string::npos) << err_;

@@ -3,6 +3,7 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 #include <string>
 
@@ -25,5 +26,16 @@ inline int RunNanotune(const std::string& args, const std::string& stdout_file,
   const int status = std::system(command.str().c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
+
+// The whole of a file the executable wrote ("" when it is missing).
+inline std::string ReadFile(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream contents;
+  contents << in.rdbuf();
+  return contents.str();
+}
+
+// The real-world Frontnet of ../shared, for the commands that take any model file.
+inline const std::string kSharedModel = std::string(NANOTUNE_SHARED_DIR) + "/models/frontnet160x32.onnx";
 
 }  // namespace nanotune::testing_cli

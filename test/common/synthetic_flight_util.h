@@ -5,12 +5,20 @@
 // enough structure for items, pairs and still runs to be checked.
 
 #include <cmath>
+#include <vector>
 
 #include <opencv2/imgproc.hpp>
 
 #include "core/data/flight.h"
 
 namespace nanotune::train {
+
+// The frame indices begin, begin + 1, ..., end - 1: a segment or a held-back set.
+inline std::vector<int> FrameRange(int begin, int end) {
+  std::vector<int> indices;
+  for (int i = begin; i < end; ++i) indices.push_back(i);
+  return indices;
+}
 
 inline data::Flight SyntheticFlight(int frames, double rate_hz = 4.0) {
   data::Flight flight;

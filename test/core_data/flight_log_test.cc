@@ -610,14 +610,18 @@ TEST(FlightLogTest, UnreadableFileIsReportedAsUnreadable) {
   ASSERT_EQ(::chmod(dir.path().c_str(), 0755), 0);  // the folder is searchable, the file is not readable
   // Tests often run as root, for whom permissions do not apply: read as "nobody" then.
   const bool root = ::geteuid() == 0;
-  if (root) ASSERT_EQ(::seteuid(65534), 0);
+  if (root) {
+    ASSERT_EQ(::seteuid(65534), 0);
+  }
   std::string message;
   try {
     ReadFlightLog(path);
   } catch (const std::runtime_error& e) {
     message = e.what();
   }
-  if (root) ASSERT_EQ(::seteuid(0), 0);
+  if (root) {
+    ASSERT_EQ(::seteuid(0), 0);
+  }
   EXPECT_THAT(message, HasSubstr("cannot be read"));
   EXPECT_THAT(message, HasSubstr(path));
   EXPECT_THAT(message, ::testing::Not(HasSubstr("not an LCM log")));

@@ -37,7 +37,7 @@ struct ConvCase {
 
 // Kernel sizes 1..5 x strides 1..3 x paddings 0..2, cycling through channel
 // counts (group widths 16, 32 and 64, with partial groups) and batch sizes.
-std::vector<ConvCase> Cases() {
+std::vector<ConvCase> ConvCases() {
   struct Channels {
     int cin, cout;
   };
@@ -130,7 +130,7 @@ Tensor RunConvForward(const Inputs& in, int threads, const ConvEpilogue& epilogu
 TEST(ConvKernelsTest, ConvForwardMatchesDoubleReference) {
   test_ref::ForEachIsa([&] {
     uint64_t seed = 100;
-    for (const ConvCase& c : Cases()) {
+    for (const ConvCase& c : ConvCases()) {
       SCOPED_TRACE(c.Label());
       const Inputs in = MakeInputs(c, seed += 10);
       const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
@@ -146,7 +146,7 @@ TEST(ConvKernelsTest, ConvForwardMatchesDoubleReference) {
 TEST(ConvKernelsTest, EpilogueScalesShiftsAndClamps) {
   test_ref::ForEachIsa([&] {
     uint64_t seed = 500;
-    for (const ConvCase& c : Cases()) {
+    for (const ConvCase& c : ConvCases()) {
       SCOPED_TRACE(c.Label());
       const Inputs in = MakeInputs(c, seed += 10);
       const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);
@@ -166,7 +166,7 @@ TEST(ConvKernelsTest, EpilogueScalesShiftsAndClamps) {
 TEST(ConvKernelsTest, PixelMajorOutputKeepsTheConsumersZeroBorder) {
   test_ref::ForEachIsa([&] {
     uint64_t seed = 900;
-    for (const ConvCase& c : Cases()) {
+    for (const ConvCase& c : ConvCases()) {
       SCOPED_TRACE(c.Label());
       const Inputs in = MakeInputs(c, seed += 10);
       const Reference ref = ReferenceConv(in.spec, in.weight, in.bias, in.x);

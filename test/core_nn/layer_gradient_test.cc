@@ -109,7 +109,7 @@ TEST_P(LayerGradientTest, ForwardAndGradientsMatchDoubleReference) {
 
 ModelSpecBuilder Input(FeatureShape shape) { return ModelSpecBuilder("layer", shape); }
 
-std::vector<LayerCase> Cases() {
+std::vector<LayerCase> LayerCases() {
   std::vector<LayerCase> cases;
   cases.push_back({"conv3x3_s2_p1_bias", Input({3, 7, 9}).Conv2d("c", 4, 3, 2, 1, true).Build()});
   cases.push_back({"conv3x3_s1_p1", Input({4, 5, 6}).Conv2d("c", 3, 3, 1, 1, false).Build()});
@@ -160,7 +160,7 @@ std::vector<LayerCase> Cases() {
   return cases;
 }
 
-INSTANTIATE_TEST_SUITE_P(AllLayers, LayerGradientTest, ::testing::ValuesIn(Cases()),
+INSTANTIATE_TEST_SUITE_P(AllLayers, LayerGradientTest, ::testing::ValuesIn(LayerCases()),
                          [](const auto& info) { return info.param.label; });
 
 }  // namespace

@@ -95,7 +95,7 @@ TEST_P(NetworkGradientTest, TrainedGradientsMatchFiniteDifferences) {
   EXPECT_EQ(trained, ExpectedTrained(mode));
 }
 
-std::vector<NetworkCase> Cases() {
+std::vector<NetworkCase> NetworkCases() {
   std::vector<NetworkCase> cases;
   for (FineTuneMode mode : nn::AllFineTuneModes()) {
     for (BatchNormMode bn : {BatchNormMode::kRunningStatistics, BatchNormMode::kBatchStatistics}) {
@@ -105,7 +105,7 @@ std::vector<NetworkCase> Cases() {
   return cases;
 }
 
-INSTANTIATE_TEST_SUITE_P(AllMethods, NetworkGradientTest, ::testing::ValuesIn(Cases()), [](const auto& info) {
+INSTANTIATE_TEST_SUITE_P(AllMethods, NetworkGradientTest, ::testing::ValuesIn(NetworkCases()), [](const auto& info) {
   return std::string(nn::ToString(info.param.mode)) +
          (info.param.bn == BatchNormMode::kBatchStatistics ? "_batch_stats" : "_running_stats");
 });

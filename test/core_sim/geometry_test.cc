@@ -18,10 +18,8 @@
 namespace nanotune::sim {
 namespace {
 
-constexpr uint8_t kHeadSurface = kSurfacePersonBase + static_cast<uint8_t>(BodyPart::kHead);
-constexpr uint8_t kNoseSurface = kSurfacePersonBase + static_cast<uint8_t>(BodyPart::kNose);
 // The head's centre, seen from the front, is where the nose sticks out.
-bool IsHead(uint8_t surface) { return surface == kHeadSurface || surface == kNoseSurface; }
+bool IsHead(uint8_t surface) { return surface == SurfaceOf(BodyPart::kHead) || surface == SurfaceOf(BodyPart::kNose); }
 
 Appearance PlainPerson() {
   Appearance a;

@@ -13,8 +13,6 @@
 namespace nanotune::sim {
 namespace {
 
-constexpr uint8_t kNoseSurface = kSurfacePersonBase + static_cast<uint8_t>(BodyPart::kNose);
-constexpr uint8_t kTorsoSurface = kSurfacePersonBase + static_cast<uint8_t>(BodyPart::kTorso);
 
 // A person standing at the origin facing `facing`, seen from 1.5 m along +x at
 // head height (phi = 0 when facing = 0: the person faces the camera).
@@ -48,9 +46,9 @@ TEST(SimHeadingTest, RandomShirtFrontsStandOutFromTheShirt) {
 
 TEST(SimHeadingTest, TheNoseShowsInProfileAndNotFromBehind) {
   const Appearance a = FieldSubjectAppearance(1);
-  EXPECT_GT(cv::countNonZero(RenderFacing(a, M_PI / 2).surface == kNoseSurface), 0);
-  EXPECT_GT(cv::countNonZero(RenderFacing(a, 0.0).surface == kNoseSurface), 0);
-  EXPECT_EQ(cv::countNonZero(RenderFacing(a, M_PI).surface == kNoseSurface), 0);
+  EXPECT_GT(cv::countNonZero(RenderFacing(a, M_PI / 2).surface == SurfaceOf(BodyPart::kNose)), 0);
+  EXPECT_GT(cv::countNonZero(RenderFacing(a, 0.0).surface == SurfaceOf(BodyPart::kNose)), 0);
+  EXPECT_EQ(cv::countNonZero(RenderFacing(a, M_PI).surface == SurfaceOf(BodyPart::kNose)), 0);
 }
 
 class SimHeadingSubjectTest : public ::testing::TestWithParam<int> {};
@@ -69,7 +67,7 @@ TEST_P(SimHeadingSubjectTest, FrontAndBackOfTheTorsoDiffer) {
   }
   const RenderBuffers front = RenderFacing(a, 0.0);
   const RenderBuffers back = RenderFacing(a, M_PI);
-  const cv::Mat front_torso = front.surface == kTorsoSurface, back_torso = back.surface == kTorsoSurface;
+  const cv::Mat front_torso = front.surface == SurfaceOf(BodyPart::kTorso), back_torso = back.surface == SurfaceOf(BodyPart::kTorso);
   ASSERT_GT(cv::countNonZero(front_torso), 100);
   ASSERT_GT(cv::countNonZero(back_torso), 100);
   const Material& shirt = a.materials[kShirt];

@@ -33,8 +33,12 @@ TEST(PresetRanksTest, SamplesSurviveTheSegmentMessage) {
     EXPECT_EQ(a.drone_truth.has_value(), b.drone_truth.has_value());
     EXPECT_EQ(a.label.has_value(), b.label.has_value());
     ASSERT_EQ(a.subject_truth.has_value(), b.subject_truth.has_value());
-    if (a.subject_truth) EXPECT_EQ(a.subject_truth->z, b.subject_truth->z);
-    if (a.label) EXPECT_EQ(a.label->y, b.label->y);
+    if (a.subject_truth) {
+      EXPECT_EQ(a.subject_truth->z, b.subject_truth->z);
+    }
+    if (a.label) {
+      EXPECT_EQ(a.label->y, b.label->y);
+    }
   }
   const std::string bytes = EncodeSamples(flight);
   EXPECT_THROW(DecodeSamples(bytes.substr(0, bytes.size() - 3), "x"), std::runtime_error);

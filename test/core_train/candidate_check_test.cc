@@ -8,7 +8,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <numeric>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -23,17 +22,11 @@ namespace {
 
 using ::testing::HasSubstr;
 
-std::vector<int> Range(int begin, int end) {
-  std::vector<int> v(end - begin);
-  std::iota(v.begin(), v.end(), begin);
-  return v;
-}
-
 class CandidateCheckTest : public ::testing::Test {
  protected:
   void SetUp() override {
     flight_ = SyntheticFlight(400);  // 100 s at 4 Hz
-    held_back_ = Range(300, 400);
+    held_back_ = FrameRange(300, 400);
     base_ = nn::InitModel(nn::FrontnetSpec(), 5);
     // A candidate closer to the labels in x by construction.
     better_ = base_;
@@ -114,7 +107,7 @@ TEST_F(CandidateCheckTest, TooLittleEvidenceIsARefusalThatSaysWhatIsMissing) {
   for (data::Sample& s : unlabelled.samples) s.label.reset();
   // 6 held-back frames (1.25 s): no labels, and with the subject's motion capture the
   // still pairs among them are few.
-  const CandidateCheck check = CheckCandidate(base_, better_, unlabelled, Range(394, 400));
+  const CandidateCheck check = CheckCandidate(base_, better_, unlabelled, FrameRange(394, 400));
   EXPECT_EQ(check.evidence, CheckEvidence::kNone);
   EXPECT_FALSE(check.passed);
   EXPECT_THAT(check.message, HasSubstr("needs 32 labelled frames or 32 still pairs"));
@@ -129,11 +122,11 @@ TEST_F(CandidateCheckTest, TheVerdictIsDeterministic) {
 }
 
 TEST(HoldBackSplitTest, TheLastFractionIsHeldBack) {
-  const HoldBackSplit split = SplitHoldBack(Range(10, 30), 0.25);
-  EXPECT_EQ(split.train, Range(10, 25));
-  EXPECT_EQ(split.held_back, Range(25, 30));
-  EXPECT_THROW(SplitHoldBack(Range(0, 3), 0.25), std::invalid_argument);
-  EXPECT_THROW(SplitHoldBack(Range(0, 30), 1.0), std::invalid_argument);
+  const HoldBackSplit split = SplitHoldBack(FrameRange(10, 30), 0.25);
+  EXPECT_EQ(split.train, FrameRange(10, 25));
+  EXPECT_EQ(split.held_back, FrameRange(25, 30));
+  EXPECT_THROW(SplitHoldBack(FrameRange(0, 3), 0.25), std::invalid_argument);
+  EXPECT_THROW(SplitHoldBack(FrameRange(0, 30), 1.0), std::invalid_argument);
 }
 
 }  // namespace

@@ -16,15 +16,9 @@ namespace {
 
 using data::LabelSetup;
 
-std::vector<int> Range(int begin, int end) {
-  std::vector<int> v;
-  for (int i = begin; i < end; ++i) v.push_back(i);
-  return v;
-}
-
 TEST(FineTuneItemsTest, EachLabelSetupBuildsTheItemsThePaperDefines) {
   const data::Flight flight = SyntheticFlight(600);  // 150 s at 4 Hz, half of it still
-  const std::vector<int> frames = Range(0, 512);
+  const std::vector<int> frames = FrameRange(0, 512);
   FineTuneOptions options;
   options.dt_s = 2.0;
   options.labels = LabelSetup::kIdeal;
@@ -69,7 +63,7 @@ TEST(FineTuneItemsTest, EachLabelSetupBuildsTheItemsThePaperDefines) {
 // target the run's first label carried by the odometry, and nothing outside those runs.
 TEST(FineTuneItemsTest, WholeStillRunsTakeEveryFrameOfTheRunsTheDrawnFramesFallIn) {
   const data::Flight flight = SyntheticFlight(600);  // 5 s still runs (20 frames)
-  const std::vector<int> frames = Range(0, 512);
+  const std::vector<int> frames = FrameRange(0, 512);
   FineTuneOptions options;
   options.labels = LabelSetup::kT32Sc128;
   const FineTuneItems drawn = BuildFineTuneItems(flight, frames, options);
@@ -104,8 +98,8 @@ TEST(FineTuneItemsTest, AHoldGivesTheT32LabelsWithoutMotionCapture) {
   data::Flight flight = SyntheticFlight(600);
   const int64_t begin = flight.samples[40].utime, end = flight.samples[79].utime;  // 40 frames, 10 s
   flight.holds.push_back({begin, end, geometry::Pose4d{1.5, 0.1, -0.05, 0.2}});
-  const std::vector<int> frames = Range(0, 512);
-  const std::vector<int> held = Range(40, 80);
+  const std::vector<int> frames = FrameRange(0, 512);
+  const std::vector<int> held = FrameRange(40, 80);
   FineTuneOptions options;
   options.labels = LabelSetup::kT32Sc128;
   options.fit_still_counts = true;  // 40 held frames, not 128 (the CLI's and daemon's default)
@@ -139,17 +133,17 @@ TEST(FineTuneItemsTest, ImpossibleRequestsFailBeforeAnyWork) {
   FineTuneOptions options;
   options.labels = LabelSetup::kScNoisy;
   options.dt_s = 60.0;  // longer than the 25 s set
-  EXPECT_THROW(BuildFineTuneItems(flight, Range(0, 100), options), std::invalid_argument);
+  EXPECT_THROW(BuildFineTuneItems(flight, FrameRange(0, 100), options), std::invalid_argument);
   options.labels = LabelSetup::kT32Sc128;  // 128 still frames do not exist in 12 s
   options.dt_s = 1.0;
-  EXPECT_THROW(BuildFineTuneItems(flight, Range(0, 48), options), std::invalid_argument);
+  EXPECT_THROW(BuildFineTuneItems(flight, FrameRange(0, 48), options), std::invalid_argument);
   options.labels = LabelSetup::kIdeal;
   EXPECT_THROW(BuildFineTuneItems(flight, {}, options), std::invalid_argument);
 }
 
 TEST(FineTuneTest, IdealFineTuningReducesTheErrorOnTheFineTuneSet) {
   const data::Flight flight = SyntheticFlight(128);
-  const std::vector<int> frames = Range(0, 128);
+  const std::vector<int> frames = FrameRange(0, 128);
   nn::Network network(nn::InitModel(nn::FrontnetSpec(), 1));
   const double before = Evaluate(network, flight, frames).mean_mae;
   FineTuneOptions options;
@@ -165,7 +159,7 @@ TEST(FineTuneTest, IdealFineTuningReducesTheErrorOnTheFineTuneSet) {
 
 TEST(FineTuneTest, StateConsistencyRunsOnPairsAndIsDeterministic) {
   const data::Flight flight = SyntheticFlight(200);
-  const std::vector<int> frames = Range(0, 160);
+  const std::vector<int> frames = FrameRange(0, 160);
   FineTuneOptions options;
   options.method = nn::FineTuneMode::kBatchNormOnly;
   options.labels = LabelSetup::kScPerfect;
@@ -210,7 +204,7 @@ FineTuneOptions DeterministicOptions() {
 
 TEST(FineTuneTest, StateConsistencyFineTuningLowersTheStateConsistencyLoss) {
   const data::Flight flight = SyntheticFlight(160);
-  const std::vector<int> frames = Range(0, 160);
+  const std::vector<int> frames = FrameRange(0, 160);
   FineTuneOptions options = DeterministicOptions();
   options.method = nn::FineTuneMode::kLastLayerOnly;
   options.labels = LabelSetup::kScPerfect;  // true drone and subject motion: only SC pairs
@@ -234,7 +228,7 @@ TEST(FineTuneTest, StateConsistencyFineTuningLowersTheStateConsistencyLoss) {
 // twice the state-consistency part that lambda 1 adds.
 TEST(FineTuneTest, LambdaScWeighsTheStateConsistencyGradient) {
   const data::Flight flight = SyntheticFlight(600);
-  const std::vector<int> frames = Range(0, 512);
+  const std::vector<int> frames = FrameRange(0, 512);
   FineTuneOptions options = DeterministicOptions();
   options.method = nn::FineTuneMode::kLastLayerOnly;
   options.labels = LabelSetup::kT32Sc128;
@@ -269,7 +263,7 @@ TEST(FineTuneTest, LambdaScWeighsTheStateConsistencyGradient) {
 
 TEST(FineTuneTest, NonFiniteOptionsAreRefusedBeforeAnyWork) {
   const data::Flight flight = SyntheticFlight(100);
-  const std::vector<int> frames = Range(0, 100);
+  const std::vector<int> frames = FrameRange(0, 100);
   for (double bad : {std::nan(""), std::numeric_limits<double>::infinity(), -1.0}) {
     FineTuneOptions options = DeterministicOptions();
     options.lambda_sc = bad;

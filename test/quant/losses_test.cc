@@ -13,12 +13,12 @@
 namespace nanotune::quant {
 namespace {
 
-constexpr double kQ16 = 65536.0, kQ30 = 1073741824.0;
+constexpr double kOneQ16 = 65536.0, kOneQ30 = 1073741824.0;
 
-int32_t ToQ16(double v) { return static_cast<int32_t>(std::lround(v * kQ16)); }
+int32_t ToQ16(double v) { return static_cast<int32_t>(std::lround(v * kOneQ16)); }
 PoseQ16 ToQ16(const geometry::Pose4d& p) { return {ToQ16(p.x), ToQ16(p.y), ToQ16(p.z), ToQ16(p.phi)}; }
 // The pose the integer path actually sees (Q16-rounded), for a like-for-like reference.
-geometry::Pose4d FromQ16(const PoseQ16& q) { return {q[0] / kQ16, q[1] / kQ16, q[2] / kQ16, q[3] / kQ16}; }
+geometry::Pose4d FromQ16(const PoseQ16& q) { return {q[0] / kOneQ16, q[1] / kOneQ16, q[2] / kOneQ16, q[3] / kOneQ16}; }
 
 TEST(QuantTrig, CordicMatchesLibm) {
   std::mt19937_64 rng(11);
@@ -27,8 +27,8 @@ TEST(QuantTrig, CordicMatchesLibm) {
   for (int k = 0; k < 20000; ++k) {
     const int32_t a = ToQ16(angle(rng));
     const SinCos sc = SinCosQ16(a);
-    const double exact = a / kQ16;
-    worst = std::max({worst, std::abs(sc.sin / kQ30 - std::sin(exact)), std::abs(sc.cos / kQ30 - std::cos(exact))});
+    const double exact = a / kOneQ16;
+    worst = std::max({worst, std::abs(sc.sin / kOneQ30 - std::sin(exact)), std::abs(sc.cos / kOneQ30 - std::cos(exact))});
   }
   EXPECT_LT(worst, 3e-8);  // 2^-25: 31 CORDIC steps truncate each shift (measured 1.25e-8)
 }
@@ -56,10 +56,10 @@ TEST(QuantLosses, StateConsistencyMatchesCeresAutodiff) {
     for (int r = 0; r < 4; ++r) {
       // Skip a wrapped angle residual right at +-pi, where the two sides may wrap apart.
       if (r == 3 && std::abs(std::abs(ref.residual[3]) - M_PI) < 1e-3) continue;
-      worst_residual = std::max(worst_residual, std::abs(q.residual[r] / kQ16 - ref.residual[r]));
+      worst_residual = std::max(worst_residual, std::abs(q.residual[r] / kOneQ16 - ref.residual[r]));
       for (int c = 0; c < 4; ++c) {
-        worst_jacobian = std::max(worst_jacobian, std::abs(q.jacobian_i[r * 4 + c] / kQ30 - ref.jacobian_i(r, c)));
-        worst_jacobian = std::max(worst_jacobian, std::abs(q.jacobian_j[r * 4 + c] / kQ30 - ref.jacobian_j(r, c)));
+        worst_jacobian = std::max(worst_jacobian, std::abs(q.jacobian_i[r * 4 + c] / kOneQ30 - ref.jacobian_i(r, c)));
+        worst_jacobian = std::max(worst_jacobian, std::abs(q.jacobian_j[r * 4 + c] / kOneQ30 - ref.jacobian_j(r, c)));
       }
     }
   }
@@ -81,7 +81,7 @@ TEST(QuantLosses, TaskLossHandComputed) {
   const int64_t weight = int64_t{1} << 28;  // 1/4
   AddTaskLoss(predictions, targets, weight, grad, &loss);
   const double wrapped = 6.0 - 2 * M_PI;
-  EXPECT_NEAR(loss.task_l1_sum_q16 / kQ16, 0.5 + 0.25 + 0 + std::abs(wrapped), 1e-4);
+  EXPECT_NEAR(loss.task_l1_sum_q16 / kOneQ16, 0.5 + 0.25 + 0 + std::abs(wrapped), 1e-4);
   const double unit = std::ldexp(1.0, kLossGradientExponent);
   EXPECT_DOUBLE_EQ(grad[0] * unit, 0.25);
   EXPECT_DOUBLE_EQ(grad[1] * unit, -0.25);
@@ -110,7 +110,7 @@ TEST(QuantLosses, StateConsistencyGradientIsJacobianTransposeSign) {
       EXPECT_NEAR(grad[c] * unit, ref.gradient_i[c], 2e-4);
       EXPECT_NEAR(grad[4 + c] * unit, ref.gradient_j[c], 2e-4);
     }
-    EXPECT_NEAR(loss.sc_l1_sum_q16 / kQ16, ref.l1, 2e-4);
+    EXPECT_NEAR(loss.sc_l1_sum_q16 / kOneQ16, ref.l1, 2e-4);
   }
 }
 

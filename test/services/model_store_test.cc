@@ -14,7 +14,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string FreshDir(const std::string& name) {
+std::string FreshStorePath(const std::string& name) {
   const std::string dir = ::testing::TempDir() + "/nanotune_store_" + name + "_" + std::to_string(::getpid());
   fs::remove_all(dir);
   return dir;
@@ -23,7 +23,7 @@ std::string FreshDir(const std::string& name) {
 float FirstWeight(const nn::Model& model) { return model.layers[0].weight[0]; }
 
 TEST(ModelStore, LastGoodModelSurvivesARestartAndACorruptFileIsSkipped) {
-  const std::string dir = FreshDir("corrupt");
+  const std::string dir = FreshStorePath("corrupt");
   const nn::Model a = nn::InitModel(nn::FrontnetSpec(), 1);
   const nn::Model b = nn::InitModel(nn::FrontnetSpec(), 2);
   ASSERT_NE(FirstWeight(a), FirstWeight(b));
@@ -72,7 +72,7 @@ TEST(ModelStore, LastGoodModelSurvivesARestartAndACorruptFileIsSkipped) {
 }
 
 TEST(ModelStore, RollbackReturnsToThePreviousLiveModel) {
-  const std::string dir = FreshDir("rollback");
+  const std::string dir = FreshStorePath("rollback");
   std::string a;
   {
     ModelStore store(dir);
@@ -90,7 +90,7 @@ TEST(ModelStore, RollbackReturnsToThePreviousLiveModel) {
 }
 
 TEST(ModelStore, OneStoreHoldsItsDirectoryAtATime) {
-  const std::string dir = FreshDir("lock");
+  const std::string dir = FreshStorePath("lock");
   {
     ModelStore first(dir);
     try {

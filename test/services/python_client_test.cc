@@ -13,7 +13,7 @@
 namespace nanotune::services {
 namespace {
 
-constexpr char kKey[] = "0123456789abcdef-python-client";
+constexpr char kClientKey[] = "0123456789abcdef-python-client";
 
 // Runs `code` under python3 with the client and the lcm-gen bindings importable and
 // `args` as its sys.argv[1:] (quoted by the caller); returns what it printed.
@@ -48,19 +48,19 @@ nanotune_msgs::daemon_command_t Decode(const std::string& hex) {
 }
 
 TEST(PythonClient, ItsSignedCommandPassesTheDaemonsVerifier) {
-  const std::string hex = PythonCommandHex(kKey);
+  const std::string hex = PythonCommandHex(kClientKey);
   ASSERT_EQ(hex.find_first_not_of("0123456789abcdef"), std::string::npos) << "python3 said: " << hex;
   nanotune_msgs::daemon_command_t command = Decode(hex);
   EXPECT_EQ(command.command, "collect");
   EXPECT_EQ(command.tag_size, 32);
-  CommandVerifier verifier({.key = kKey});
+  CommandVerifier verifier({.key = kClientKey});
   EXPECT_EQ(verifier.Verify(command, command.utime), std::nullopt);
   // The same bytes again are a replay; another key, or one changed argument, a bad tag.
   EXPECT_EQ(verifier.Verify(command, command.utime), RejectCause::kReplayed);
-  CommandVerifier other({.key = std::string(kKey) + "x"});
+  CommandVerifier other({.key = std::string(kClientKey) + "x"});
   EXPECT_EQ(other.Verify(command, command.utime), RejectCause::kBadTag);
   command.args_json = R"({"duration_s": 99})";
-  EXPECT_EQ(CommandVerifier({.key = kKey}).Verify(command, command.utime), RejectCause::kBadTag);
+  EXPECT_EQ(CommandVerifier({.key = kClientKey}).Verify(command, command.utime), RejectCause::kBadTag);
 }
 
 TEST(PythonClient, WithoutAKeyItSendsAnUnsignedCommandThatASecureDaemonRefuses) {
@@ -68,7 +68,7 @@ TEST(PythonClient, WithoutAKeyItSendsAnUnsignedCommandThatASecureDaemonRefuses) 
   ASSERT_EQ(hex.find_first_not_of("0123456789abcdef"), std::string::npos) << "python3 said: " << hex;
   const nanotune_msgs::daemon_command_t command = Decode(hex);
   EXPECT_EQ(command.tag_size, 0);
-  EXPECT_EQ(CommandVerifier({.key = kKey}).Verify(command, command.utime), RejectCause::kUnsigned);
+  EXPECT_EQ(CommandVerifier({.key = kClientKey}).Verify(command, command.utime), RejectCause::kUnsigned);
   EXPECT_EQ(CommandVerifier({}).Verify(command, command.utime), std::nullopt);  // --insecure-commands
 }
 
@@ -89,15 +89,15 @@ TEST(PythonClient, ItTakesOnlyTheDaemonsSignedAnswerToItsOwnCommand) {
   answer.state = "done";
   answer.message = "collected 3 frames";
   answer.payload_json = "{}";
-  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kKey), "None");  // unsigned
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kClientKey), "None");  // unsigned
   EXPECT_EQ(PythonVerdict(answer, answer.nonce, ""), "done");    // unsigned, to an --insecure client
-  SignAnswer(answer, kKey);
-  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kKey), "done");
+  SignAnswer(answer, kClientKey);
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kClientKey), "done");
   EXPECT_EQ(PythonVerdict(answer, answer.nonce, ""), "None");
-  EXPECT_EQ(PythonVerdict(answer, RandomNonce(), kKey), "None");  // another command's
-  EXPECT_EQ(PythonVerdict(answer, answer.nonce, std::string(kKey) + "x"), "None");
+  EXPECT_EQ(PythonVerdict(answer, RandomNonce(), kClientKey), "None");  // another command's
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, std::string(kClientKey) + "x"), "None");
   answer.state = "rejected";  // changed after signing
-  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kKey), "None");
+  EXPECT_EQ(PythonVerdict(answer, answer.nonce, kClientKey), "None");
 }
 
 }  // namespace
