@@ -17,7 +17,7 @@ option(NANOTUNE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanit
 option(NANOTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
 # The test suites and the CLI compile as one translation unit each: their files share
 # heavy headers (GoogleTest, nlohmann-json, CLI11, Eigen, OpenCV), parsed once instead of
-# once a file, which takes a cold build from about 15 to 9 minutes on two cores. So names
+# once a file: a cold build on two cores took about 15 minutes before, 4 after. So names
 # at namespace scope must be unique within a suite. The libraries keep a unit per file
 # (their kernels carry per-file CPU flags and the integer one is disassembled by object).
 option(NANOTUNE_UNITY_BUILD "Compile each test suite and the CLI as one unit" ON)

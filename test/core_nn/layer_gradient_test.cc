@@ -21,6 +21,9 @@ struct LayerCase {
   bool dropout = false;
   bool fused_pool = false;  // batch norm only, with fused_relu: a 2x2 / stride-2 max-pool after the ReLU
 };
+// gtest prints a parameter into ctest's test name: the label, not the struct's bytes
+// (which hold pointers and so change from build to build).
+void PrintTo(const LayerCase& c, std::ostream* os) { *os << c.label; }
 
 class LayerGradientTest : public ::testing::TestWithParam<LayerCase> {};
 

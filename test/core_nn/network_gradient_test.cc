@@ -53,6 +53,10 @@ struct NetworkCase {
   FineTuneMode mode;
   BatchNormMode bn;
 };
+std::string NetworkCaseName(const NetworkCase& c) {
+  return std::string(ToString(c.mode)) + (c.bn == BatchNormMode::kBatchStatistics ? "_batch_stats" : "_running_stats");
+}
+void PrintTo(const NetworkCase& c, std::ostream* os) { *os << NetworkCaseName(c); }  // in ctest's names
 
 class NetworkGradientTest : public ::testing::TestWithParam<NetworkCase> {};
 
@@ -105,10 +109,8 @@ std::vector<NetworkCase> NetworkCases() {
   return cases;
 }
 
-INSTANTIATE_TEST_SUITE_P(AllMethods, NetworkGradientTest, ::testing::ValuesIn(NetworkCases()), [](const auto& info) {
-  return std::string(nn::ToString(info.param.mode)) +
-         (info.param.bn == BatchNormMode::kBatchStatistics ? "_batch_stats" : "_running_stats");
-});
+INSTANTIATE_TEST_SUITE_P(AllMethods, NetworkGradientTest, ::testing::ValuesIn(NetworkCases()),
+                         [](const auto& info) { return NetworkCaseName(info.param); });
 
 TEST(FrontnetGradientTest, RealShapesAllMethodSpotCheck) {
   // The full-size network, a few entries per trained tensor (the reference is slow).

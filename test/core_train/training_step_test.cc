@@ -11,6 +11,11 @@
 #include "core/train/trainer.h"
 #include "test/core_train/random_objective_util.h"
 
+namespace nanotune::nn {
+// gtest prints a parameter into ctest's test name: the method's name, not its bytes.
+void PrintTo(FineTuneMode mode, std::ostream* os) { *os << ToString(mode); }
+}  // namespace nanotune::nn
+
 namespace nanotune::train {
 namespace {
 
