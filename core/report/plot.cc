@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <optional>
 #include <set>
 #include <stdexcept>
 #include <string_view>
@@ -395,14 +396,17 @@ cv::Size LegendSize(const std::vector<LegendEntry>& entries) {
   return cv::Size(text_width + 62, static_cast<int>(entries.size()) * kLegendRow + 12);
 }
 
-// Beside the plot when asked, else the plot corner that covers the fewest marks. Touching a
-// mark at all costs extra, so that a corner clear of marks wins over one that grazes a few;
-// crossing the baseline costs a little.
-cv::Rect PlaceLegend(const Frame& frame, cv::Size box, const std::vector<cv::Rect>& occupied,
-                     const LinePlotOptions& options) {
+struct LegendPlace {
+  cv::Rect box;
+  bool covers_a_mark = false;
+};
+
+// The plot corner that covers the fewest marks. Touching a mark at all costs extra, so that
+// a corner clear of marks wins over one that grazes a few; crossing the baseline costs a
+// little.
+LegendPlace LegendCorner(const Frame& frame, cv::Size box, const std::vector<cv::Rect>& occupied,
+                         const LinePlotOptions& options) {
   const cv::Rect& plot = frame.plot;
-  const cv::Rect beside(plot.x + plot.width + 16, plot.y, box.width, box.height);
-  if (options.legend_outside) return beside;
   const int margin = 10;
   const cv::Point corners[] = {
       {plot.x + plot.width - box.width - margin, plot.y + margin},
@@ -410,19 +414,24 @@ cv::Rect PlaceLegend(const Frame& frame, cv::Size box, const std::vector<cv::Rec
       {plot.x + plot.width - box.width - margin, plot.y + plot.height - box.height - margin},
       {plot.x + margin, plot.y + plot.height - box.height - margin},
   };
-  cv::Rect best = beside;
-  long best_overlap = std::numeric_limits<long>::max();
+  LegendPlace best;
+  long best_cost = std::numeric_limits<long>::max();
   for (const cv::Point& corner : corners) {
     const cv::Rect candidate(corner, box);
-    long overlap = 0;
-    for (const cv::Rect& r : occupied) overlap += (candidate & r).area() + 40 * ((candidate & r).area() > 0);
+    long cost = 0;
+    bool covers = false;
+    for (const cv::Rect& r : occupied) {
+      const int area = (candidate & r).area();
+      cost += area + 40 * (area > 0);
+      covers |= area > 0;
+    }
     if (options.baseline) {
       const int y = static_cast<int>(frame.Row(*options.baseline));
-      if (y >= candidate.y && y <= candidate.y + candidate.height) overlap += 20;
+      if (y >= candidate.y && y <= candidate.y + candidate.height) cost += 20;
     }
-    if (overlap < best_overlap) {
-      best_overlap = overlap;
-      best = candidate;
+    if (cost < best_cost) {
+      best_cost = cost;
+      best = {candidate, covers};
     }
   }
   return best;
@@ -484,7 +493,19 @@ cv::Mat DrawLinePlot(std::span<const PlotSeries> series, const LinePlotOptions& 
   if (options.baseline) HorizontalLine(image, frame.plot, frame.Row(*options.baseline), kBaselineGray, 2);
   DrawIntervals(image, frame, series, options);
   const std::vector<cv::Rect> occupied = DrawSeries(image, frame, series, options);
-  if (!legend.empty()) DrawLegend(image, legend, PlaceLegend(frame, legend_size, occupied, options));
+  if (legend_beside) {
+    DrawLegend(image, legend, {frame.plot.x + frame.plot.width + 16, frame.plot.y, legend_size.width, legend_size.height});
+  } else if (!legend.empty()) {
+    const LegendPlace corner = LegendCorner(frame, legend_size, occupied, options);
+    // Every corner would hide a point or an interval: lay the figure out again with the
+    // legend beside, when the plot keeps at least half the width that way.
+    if (corner.covers_a_mark && PlotArea(options, legend_size.width).width >= options.width / 2) {
+      LinePlotOptions beside = options;
+      beside.legend_outside = true;
+      return DrawLinePlot(series, beside);
+    }
+    DrawLegend(image, legend, corner.box);
+  }
   DrawLabels(image, frame.plot, options);
   return image;
 }

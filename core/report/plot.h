@@ -42,7 +42,10 @@ struct LinePlotOptions {
   // so that the bars of series sharing an x do not hide each other.
   double dodge_px = 0.0;
   std::string note;                    // small text under the plot (e.g. the run count)
-  bool legend_outside = false;         // legend right of the plot (for many or long entries)
+  // Legend right of the plot (for many or long entries). Without it the legend goes in the
+  // plot corner clear of every point and interval, or beside the plot when no corner is
+  // (and the plot keeps half the width).
+  bool legend_outside = false;
 };
 
 // Throws std::invalid_argument for series whose x, y (and interval) lengths differ,

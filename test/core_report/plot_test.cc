@@ -159,6 +159,18 @@ TEST(PlotTest, DodgedErrorBarsSitSideBySide) {
   EXPECT_NEAR(0.5 * (a + b), MeanColumn(together, {180, 119, 31}), 2.0);
 }
 
+// Points in all four corners of the data: any corner's legend would hide one, so the
+// figure is the one laid out with the legend beside the plot; where a corner is clear,
+// the legend stays inside.
+TEST(PlotTest, ALegendThatWouldHideAPointInEveryCornerGoesBesideThePlot) {
+  PlotSeries rising = Make("rising", {0.0, 1.0}, {0.0, 1.0}), falling = Make("falling", {0.0, 1.0}, {1.0, 0.0});
+  const std::vector<PlotSeries> corners = {rising, falling};
+  LinePlotOptions inside, beside;
+  beside.legend_outside = true;
+  EXPECT_EQ(cv::norm(DrawLinePlot(corners, inside), DrawLinePlot(corners, beside), cv::NORM_INF), 0.0);
+  EXPECT_GT(cv::norm(DrawLinePlot(TwoSeries(), inside), DrawLinePlot(TwoSeries(), beside), cv::NORM_INF), 0.0);
+}
+
 TEST(PlotTest, BadSeriesThrow) {
   PlotSeries bad = Make("bad", {1, 2}, {0.1});
   EXPECT_THROW(DrawLinePlot(std::vector<PlotSeries>{bad}, {}), std::invalid_argument);
