@@ -40,11 +40,13 @@ struct CommandRegistrar {
 
 }  // namespace nanotune::apps
 
+// Registrars are numbered by __COUNTER__, not __LINE__: the CLI compiles as one unit
+// (NANOTUNE_UNITY_BUILD), where two files may register on the same line.
 #define NANOTUNE_CONCAT_INNER(a, b) a##b
 #define NANOTUNE_CONCAT(a, b) NANOTUNE_CONCAT_INNER(a, b)
-#define NANOTUNE_REGISTER_COMMAND(name, description, setup)                              \
+#define NANOTUNE_REGISTER_COMMAND(name, description, setup)                                  \
   static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_command_, __COUNTER__)( \
       ::nanotune::apps::CommandRegistry(), name, description, setup)
-#define NANOTUNE_REGISTER_BENCH(name, description, setup)                              \
-  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_bench_, __COUNTER__)( \
+#define NANOTUNE_REGISTER_BENCH(name, description, setup)                                    \
+  static ::nanotune::apps::CommandRegistrar NANOTUNE_CONCAT(nanotune_bench_, __COUNTER__)(   \
       ::nanotune::apps::BenchRegistry(), name, description, setup)
