@@ -22,6 +22,7 @@ namespace nanotune::data {
 
 inline constexpr int kFrameWidth = 160;
 inline constexpr int kFrameHeight = 96;
+inline const cv::Size kFrameSize(kFrameWidth, kFrameHeight);  // as OpenCV takes it
 
 struct Sample {
   int64_t utime = 0;                  // frame time, microseconds

@@ -9,6 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/geometry/pose4.h"
+#include "core/data/flight.h"
 #include "core/sim/camera.h"
 #include "core/sim/person.h"
 #include "core/sim/renderer.h"
@@ -170,7 +171,7 @@ TEST(SimMirrorTest, MirroringTheSceneMirrorsTheImage) {
   CameraPose camera;
   camera.position = Eigen::Vector3d(0.0, 0.0, 1.4);
   const Renderer renderer;
-  const Sensor sensor(SensorModelFor(Domain::kSim), cv::Size(160, 96), 0);
+  const Sensor sensor(SensorModelFor(Domain::kSim), data::kFrameSize, 0);
   cv::Mat image, image_mirrored;
   RenderBuffers buffers;
   const PersonGeometry a = PoseBody(appearance, pose);

@@ -6,16 +6,15 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
+#include "core/data/flight.h"
 #include "core/sim/sensor.h"
 
 namespace nanotune::sim {
 namespace {
 
-const cv::Size kSize(160, 96);
-
 TEST(SimSensorTest, SimCameraIsIdealGammaAndQuantisation) {
-  const Sensor sensor(SensorModelFor(Domain::kSim), kSize, 0);
-  const cv::Mat radiance(kSize, CV_32F, cv::Scalar(0.25f));
+  const Sensor sensor(SensorModelFor(Domain::kSim), data::kFrameSize, 0);
+  const cv::Mat radiance(data::kFrameSize, CV_32F, cv::Scalar(0.25f));
   cv::Mat image;
   sensor.Expose(radiance, 1.0f, {}, 1, &image);
   // 255 * 0.25^(1 / 2.2) = 255 * 0.5325 = 135.8 -> 136 everywhere: no noise, no vignetting.
@@ -26,8 +25,8 @@ TEST(SimSensorTest, SimCameraIsIdealGammaAndQuantisation) {
 }
 
 TEST(SimSensorTest, FieldCameraHasVignettingAndNoise) {
-  const Sensor sensor(SensorModelFor(Domain::kField), kSize, 3);
-  const cv::Mat radiance(kSize, CV_32F, cv::Scalar(0.25f));
+  const Sensor sensor(SensorModelFor(Domain::kField), data::kFrameSize, 3);
+  const cv::Mat radiance(data::kFrameSize, CV_32F, cv::Scalar(0.25f));
   cv::Mat image;
   sensor.Expose(radiance, 1.0f, {}, 1, &image);
   const double centre = cv::mean(image(cv::Rect(70, 40, 20, 16)))[0];
@@ -46,8 +45,8 @@ TEST(SimSensorTest, FieldCameraHasVignettingAndNoise) {
 TEST(SimSensorTest, HorizontalMotionBlursAVerticalEdge) {
   SensorModel model = SensorModelFor(Domain::kSim);
   model.motion_blur = true;
-  const Sensor sensor(model, kSize, 0);
-  cv::Mat radiance(kSize, CV_32F, cv::Scalar(0.05f));
+  const Sensor sensor(model, data::kFrameSize, 0);
+  cv::Mat radiance(data::kFrameSize, CV_32F, cv::Scalar(0.05f));
   radiance(cv::Rect(80, 0, 80, 96)).setTo(0.5f);
   cv::Mat sharp, blurred;
   sensor.Expose(radiance, 1.0f, {}, 1, &sharp);

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
+#include "core/data/flight.h"
 #include "core/sim/camera.h"
 #include "core/sim/domain.h"
 #include "core/sim/odometry.h"
@@ -19,8 +20,6 @@
 
 namespace nanotune::sim {
 namespace {
-
-const cv::Size kFrameSize(160, 96);
 
 TEST(Sim2RealTest, TheDomainNameParses) {
   EXPECT_EQ(ParseDomain("sim2real"), Domain::kSim2Real);
@@ -136,7 +135,7 @@ TEST(Sim2RealTest, TheLensWarpSamplesEachPixelsRay) {
   cv::Mat a, b;
   warp.Apply(ray_a, &a);
   warp.Apply(ray_b, &b);
-  ASSERT_EQ(a.size(), kFrameSize);
+  ASSERT_EQ(a.size(), data::kFrameSize);
   double worst = 0.0;
   for (int r = 0; r < camera.height; r += 5) {
     for (int c = 0; c < camera.width; c += 7) {
@@ -164,9 +163,9 @@ SensorModel Bare() {
 TEST(Sim2RealTest, VignettingDarkensTheCornersByTheStatedFactor) {
   SensorModel model = Bare();
   model.vignetting = static_cast<float>(1.0 - Sim2RealParams::Defaults().corner_illumination);
-  const Sensor sensor(model, kFrameSize, 0);
+  const Sensor sensor(model, data::kFrameSize, 0);
   cv::Mat image;
-  sensor.Expose(cv::Mat(kFrameSize, CV_32F, cv::Scalar(0.8f)), 1.0f, {}, 1, &image);
+  sensor.Expose(cv::Mat(data::kFrameSize, CV_32F, cv::Scalar(0.8f)), 1.0f, {}, 1, &image);
   const double centre = image.at<uint8_t>(48, 80);
   // Pixel (0, 0)'s centre is at 98.5% of the corner's squared radius.
   const double r2 = (79.5 * 79.5 + 47.5 * 47.5) / (80.0 * 80.0 + 48.0 * 48.0);
@@ -184,15 +183,15 @@ TEST(Sim2RealTest, FlickerBandsAreRowCorrelatedAndVanishAtAWholePeriod) {
   // 15 ms: 1.5 flicker periods, |sinc| = |sin(1.5 pi)| / (1.5 pi) = 0.2122.
   EXPECT_NEAR(FlickerBandAmplitude(model, 0.015f), 0.15 * 0.2122, 1e-4);
   EXPECT_NEAR(FlickerBandAmplitude(model, 0.010f), 0.0, 1e-6);  // a whole period cancels
-  const Sensor sensor(model, kFrameSize, 0);
-  const cv::Mat radiance(kFrameSize, CV_32F, cv::Scalar(0.6f));
+  const Sensor sensor(model, data::kFrameSize, 0);
+  const cv::Mat radiance(data::kFrameSize, CV_32F, cv::Scalar(0.6f));
   cv::Mat banded, flat;
   sensor.Expose(radiance, 1.5f, {}, 7, &banded);  // 1.5 x 10 ms
   sensor.Expose(radiance, 1.0f, {}, 7, &flat);    // 10 ms
   // Every row is uniform; the rows' means follow a sine of amplitude 3.2% of the level,
   // 0.6 x 1.5 x 255 = 230 DN.
   std::vector<double> row_means;
-  for (int r = 0; r < kFrameSize.height; ++r) {
+  for (int r = 0; r < data::kFrameSize.height; ++r) {
     cv::Scalar mean, stddev;
     cv::meanStdDev(banded.row(r), mean, stddev);
     EXPECT_LT(stddev[0], 0.01) << "row " << r;
@@ -201,7 +200,7 @@ TEST(Sim2RealTest, FlickerBandsAreRowCorrelatedAndVanishAtAWholePeriod) {
   const auto [lo, hi] = std::minmax_element(row_means.begin(), row_means.end());
   EXPECT_NEAR(*hi - *lo, 2.0 * 0.0318 * 0.9 * 255.0, 1.5);
   // Rows a period apart match; rows half a period apart are on opposite sides.
-  for (int r = 0; r + 50 < kFrameSize.height; r += 9) EXPECT_NEAR(row_means[r], row_means[r + 50], 1.0);
+  for (int r = 0; r + 50 < data::kFrameSize.height; r += 9) EXPECT_NEAR(row_means[r], row_means[r + 50], 1.0);
   double min_flat, max_flat;
   cv::minMaxLoc(flat, &min_flat, &max_flat);
   EXPECT_LE(max_flat - min_flat, 1.0);
