@@ -27,6 +27,7 @@ Agreement Compare(const std::vector<double>& a, const std::vector<double>& b) {
     aa += a[k] * a[k];
     bb += b[k] * b[k];
   }
+  if (aa == 0 && bb == 0) return {1, 1};  // both exactly zero (fc.bias when the pulls cancel)
   return {ab / std::sqrt(aa * bb), std::sqrt(aa / bb)};
 }
 
@@ -42,8 +43,10 @@ class GradientTest : public ::testing::Test {
     int_model_ = Quantize(float_model_, frames_);
   }
 
-  // Gradients of both paths for dL/dpredictions = sign pattern / (4 N).
-  void Run(nn::FineTuneMode mode) {
+  // Gradients of both paths for dL/dpredictions = sign pattern / (4 N), the same for
+  // every frame, or with `opposite_neighbours` negated on every odd frame (a state-
+  // consistency pair's two ends pull opposite ways).
+  void Run(nn::FineTuneMode mode, bool opposite_neighbours = false) {
     const int n = static_cast<int>(frames_.size());
     IntModel q = int_model_;
     IntTrainer trainer(&q, float_model_.spec, {.mode = mode, .dropout = false, .threads = 2});
@@ -52,7 +55,8 @@ class GradientTest : public ::testing::Test {
     std::vector<int64_t> grad(4 * n);
     nn::Tensor float_grad(nn::Shape{n, 4, 1, 1});
     for (int k = 0; k < 4 * n; ++k) {
-      const int sign = (k % 4 == 0 || k % 4 == 3) ? 1 : -1;
+      int sign = (k % 4 == 0 || k % 4 == 3) ? 1 : -1;
+      if (opposite_neighbours && (k / 4) % 2 == 1) sign = -sign;
       grad[k] = sign * (w_q30 << 10);
       float_grad[k] = static_cast<float>(std::ldexp(static_cast<double>(grad[k]), kLossGradientExponent));
     }
@@ -146,6 +150,19 @@ TEST_F(GradientTest, AllWeights) {
   // and 1.12 before relu_pass. features.0 reads the images the trainer must keep: this
   // test caught it reading the caller's freed buffer.
   ExpectAgreement(0.99, 0.07);
+}
+
+// The tests above give every frame the same output gradient, so a backward that mixed up
+// frames would pass them. Here neighbouring frames (0.25 s apart) pull opposite ways,
+// and the weight gradients are small differences of nearly equal terms. Measured: worst
+// cosine 0.944 (features.20.weight), norm ratios 0.935-1.117; those are the same to four
+// decimals with the error rows rounded to 12 bits instead of 16, so what is left is the
+// two frames' uint8 activations, whose rounding the cancellation magnifies (with the
+// batch's halves opposite instead, the worst cosine is 0.983). A mixed-up frame drives
+// the cosine towards 0.
+TEST_F(GradientTest, AllWeightsWithNeighboursPullingOppositeWays) {
+  Run(nn::FineTuneMode::kAll, /*opposite_neighbours=*/true);
+  ExpectAgreement(0.9, 0.2);
 }
 
 }  // namespace
