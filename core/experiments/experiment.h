@@ -97,7 +97,7 @@ struct GridOptions {
   double segment_s = 128.0;      // the fine-tune segment (to drop impossible sizes)
   bool real_world_model = false; // table1: add the real-world Frontnet's baseline
   int epochs = 5;                // fine-tuning epochs of every grid point (not sweep's)
-  SweepAxes sweep;               // the sweep experiment's axes
+  SweepAxes sweep = {};          // the sweep experiment's axes
 };
 
 Experiment MakeExperiment(ExperimentKind kind, const GridOptions& options = {});

@@ -1,8 +1,8 @@
 #pragma once
 // The integer primitives every kernel of the GAP8 path is written with: rounding
-// shifts, saturation, exact integer square root, rounded division and the dynamic
-// power-of-two normalisation of error tensors. docs/quant.md states each rule; no
-// floating point anywhere (a test disassembles the library).
+// shifts, saturation, exact integer square root, rounded division, Adam's moving
+// average and the dynamic power-of-two normalisation of error tensors. docs/quant.md
+// states each rule; no floating point anywhere (a test disassembles the library).
 
 #include <algorithm>
 #include <cstdint>
@@ -27,8 +27,14 @@ constexpr T Saturate(T v, T lo, T hi) {
   return std::min(hi, std::max(lo, v));
 }
 
+// Rounded quotient n / d for 0 < d < 2^62 and |n| < 2^62: to nearest, ties away from
+// zero, in one 64-bit division.
+constexpr int64_t DivRound64(int64_t n, int64_t d) {
+  return n >= 0 ? (n + d / 2) / d : -((-n + d / 2) / d);
+}
+
 // Rounded quotient n / d (d != 0): to nearest, ties away from zero. Operands below
-// 2^62 in magnitude take 64-bit division (one instruction; a 128-bit one is a library
+// 2^62 in magnitude take DivRound64 (one instruction; a 128-bit division is a library
 // call several times slower), with the same result.
 constexpr int128 DivRound(int128 n, int128 d) {
   if (d < 0) {
@@ -36,48 +42,18 @@ constexpr int128 DivRound(int128 n, int128 d) {
     d = -d;
   }
   constexpr int128 kSmall = int128{1} << 62;
-  if (n > -kSmall && n < kSmall && d < kSmall) {
-    const int64_t n64 = static_cast<int64_t>(n), d64 = static_cast<int64_t>(d);
-    return n64 >= 0 ? (n64 + d64 / 2) / d64 : -((-n64 + d64 / 2) / d64);
-  }
+  if (n > -kSmall && n < kSmall && d < kSmall) return DivRound64(static_cast<int64_t>(n), static_cast<int64_t>(d));
   return n >= 0 ? (n + d / 2) / d : -((-n + d / 2) / d);
 }
 
-// Division by a divisor fixed over many dividends, as Adam's bias corrections are over
-// a tensor: the quotient is estimated from the high half of n floor((2^64 - 1) / d),
-// which is at most a few short and never over, and corrected exactly. A multiply
-// takes 3 cycles where x86's 64-bit divide takes 15 to 40 (GAP8 has no divider).
-class Reciprocal64 {
- public:
-  explicit constexpr Reciprocal64(uint64_t d) : d_(d), m_(~uint64_t{0} / d) {}
-  constexpr uint64_t divisor() const { return d_; }
-  // floor(n / d), and n mod d in *remainder.
-  constexpr uint64_t Divide(uint64_t n, uint64_t* remainder) const {
-    uint64_t q = static_cast<uint64_t>((static_cast<uint128>(n) * m_) >> 64);
-    uint64_t r = n - q * d_;
-    while (r >= d_) {
-      ++q;
-      r -= d_;
-    }
-    *remainder = r;
-    return q;
-  }
-
- private:
-  uint64_t d_, m_;
-};
-
-// DivRound(n 2^shift, d) for 0 < d < 2^(63 - shift), shift < 63: with |n| = q d + r,
-// it is q 2^shift + DivRound(r 2^shift, d) in magnitude, where r 2^shift fits 64 bits:
-// two 64-bit divisions (by reciprocal) for a quotient whose 128-bit dividend would
-// need a library call.
-constexpr int128 DivRoundShifted(int64_t n, int shift, const Reciprocal64& d) {
-  const uint64_t magnitude = n < 0 ? uint64_t(0) - uint64_t(n) : uint64_t(n);
-  uint64_t r = 0, unused = 0;
-  const uint64_t q = d.Divide(magnitude, &r);
-  const uint64_t low = d.Divide((r << shift) + d.divisor() / 2, &unused);
-  const int128 result = (static_cast<int128>(q) << shift) + static_cast<int128>(low);
-  return n < 0 ? -result : result;
+// RoundShift(b m + (2^30 - b) x, 30), the Q30 moving average of Adam's moments, in 64
+// bits: it is m + RoundShift(c d, 30) with c = 2^30 - b and d = x - m, and with d split
+// at bit 30 into d_high 2^30 + d_low (0 <= d_low < 2^30), c d_high is a whole number of
+// 2^30, so only c d_low is rounded. For 0 < c < 2^30, |x - m| < 2^63 and |c (x - m)| <
+// 2^93 (Adam's: |x - m| <= 2^48 for m, 2^62 for v).
+constexpr int64_t MovingAverageQ30(int64_t m, int64_t x, int64_t c) {
+  const int64_t d = x - m, d_high = d >> 30, d_low = d & ((int64_t{1} << 30) - 1);
+  return m + c * d_high + RoundShift<int64_t>(c * d_low, 30);
 }
 
 // Number of bits of |v| (0 for 0).

@@ -3,6 +3,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <bit>
 #include <memory>
 #include <set>
 #include <stdexcept>
@@ -51,11 +52,18 @@ void ParameterStageSample(const Stage& s, const uint8_t* x, int in_exp, uint8_t*
 // backward only; y, the forward's, does not change).
 void PoolReluPass(const Stage& pool, const uint8_t* pass_in, const uint8_t* y, uint8_t* pass, uint8_t* argmax) {
   MaxPoolForward(pool, pass_in, pass, nullptr);
+  const int64_t plane = int64_t{pool.out_h} * pool.out_w;
   for (int c = 0; c < pool.out_c; ++c) {
-    for (int oy = 0; oy < pool.out_h; ++oy) {
-      for (int ox = 0; ox < pool.out_w; ++ox) {
-        const int64_t o = (int64_t{c} * pool.out_h + oy) * pool.out_w + ox;
-        if (y[o] != 0 || pass[o] == 0) continue;
+    // Which outputs these are is data: a branch per output mispredicted on half of
+    // them. A branch-free pass marks them in a word per 64 outputs, and the loop visits
+    // the marks.
+    for (int64_t base = c * plane; base < (c + 1) * plane; base += 64) {
+      const int64_t end = std::min(base + 64, (c + 1) * plane);
+      uint64_t marks = 0;
+      for (int64_t o = base; o < end; ++o) marks |= static_cast<uint64_t>((y[o] == 0) & (pass[o] != 0)) << (o - base);
+      for (; marks != 0; marks &= marks - 1) {
+        const int64_t o = base + std::countr_zero(marks), at = o - c * plane;
+        const int oy = static_cast<int>(at / pool.out_w), ox = static_cast<int>(at % pool.out_w);
         const uint8_t* window = pass_in + (int64_t{c} * pool.in_h + oy * pool.stride) * pool.in_w + ox * pool.stride;
         int first = 0;
         while (window[(first / pool.kernel) * pool.in_w + first % pool.kernel] == 0) ++first;

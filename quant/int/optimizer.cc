@@ -23,6 +23,14 @@ int32_t ApplyDelta(int32_t master, int64_t delta) {
   return static_cast<int32_t>(Saturate<int64_t>(int64_t{master} - delta, INT32_MIN, INT32_MAX));
 }
 
+// Adam's bias corrections as one factor a step, as torch.optim.Adam's step size:
+// mhat / (sqrt(vhat) + eps) = k m / (sqrt(v) + eps sqrt(c2)) with k = sqrt(c2) / c1, so
+// an element costs one division, where dividing m and v by c1 and c2 cost four. sqrt(v)
+// keeps kRootFractionBits below the reference, so that small elements keep the
+// resolution vhat's larger values gave them.
+constexpr int kRootFractionBits = 8;
+constexpr uint64_t kShiftedRootBelow = uint64_t{1} << (62 - 2 * kRootFractionBits);  // v << 16 < 2^62
+
 }  // namespace
 
 void SgdStep(std::span<int32_t> master, const GradientView& g, int lr_exp) {
@@ -46,7 +54,12 @@ void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, cons
   ++steps_;
   beta1_power_q30_ = RoundShift<int64_t>(beta1_power_q30_ * kAdamBeta1Q30, 30);
   beta2_power_q30_ = RoundShift<int64_t>(beta2_power_q30_ * kAdamBeta2Q30, 30);
-  const Reciprocal64 correction1(kOneQ30 - beta1_power_q30_), correction2(kOneQ30 - beta2_power_q30_);
+  const int64_t c1_q30 = kOneQ30 - beta1_power_q30_, c2_q30 = kOneQ30 - beta2_power_q30_;
+  // eps sqrt(c2) at the root's resolution, eps being one unit of the reference:
+  // sqrt(c2_q30 2^(2F + 30)) 2^-30 = sqrt(c2) 2^F. And k = sqrt(c2) in Q30 over c1.
+  const int64_t eps_root = static_cast<int64_t>(
+      RoundShift<uint128>(ISqrt(uint128(c2_q30) << (2 * kRootFractionBits + 30)), 30));
+  const int64_t k_q30 = static_cast<int64_t>(DivRound(int128(ISqrt(uint128(c2_q30) << 30)) << 30, int128{c1_q30}));
   const int64_t count = static_cast<int64_t>(master.size()), length = lr.row_length;
   assert(count % length == 0);
   // Rows (a learning rate each) are independent, and so are elements: threads share
@@ -55,35 +68,28 @@ void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, cons
   constexpr int64_t kBlock = 256;
 #pragma omp parallel for num_threads(threads) schedule(static) if (count >= 4096)
   for (int64_t row = 0; row < count / length; ++row) {
-    const int64_t rate_q16 = lr.per_row_q16[row];
-    int128 m_hat[kBlock];
-    uint128 v_hat[kBlock];
-    uint64_t narrow[kBlock], root[kBlock];
+    const int64_t rate_q16 = static_cast<int64_t>(RoundShift<int128>(int128{lr.per_row_q16[row]} * k_q30, 30));
+    uint64_t root_input[kBlock], root[kBlock];
     for (int64_t begin = row * length; begin < (row + 1) * length; begin += kBlock) {
       const int64_t size = std::min(kBlock, (row + 1) * length - begin);
-      bool wide = false;  // a v_hat of 2^64 or more: its root is ISqrt's
       for (int64_t j = 0; j < size; ++j) {
         const int64_t i = begin + j;
         const int64_t gi = Saturate<int64_t>(RoundShift<int64_t>(g.values[i], reference_exp_ - g.exponent),
                                              -kGradientLimit, kGradientLimit);
-        m_[i] = static_cast<int64_t>(RoundShift<int128>(
-            int128{kAdamBeta1Q30} * m_[i] + int128{kOneQ30 - kAdamBeta1Q30} * (gi << 16), 30));
-        v_[i] = static_cast<int64_t>(RoundShift<int128>(
-            int128{kAdamBeta2Q30} * v_[i] + int128{kOneQ30 - kAdamBeta2Q30} * (int128{gi} * gi), 30));
-        m_hat[j] = DivRoundShifted(m_[i], 30, correction1);  // DivRound(m 2^30, c1), exponent ref - 16
-        const int128 v_corrected = DivRoundShifted(v_[i], 30, correction2);  // DivRound(v 2^30, c2), 2 ref
-        v_hat[j] = static_cast<uint128>(v_corrected < 0 ? 0 : v_corrected);
-        wide |= (v_hat[j] >> 64) != 0;
-        narrow[j] = static_cast<uint64_t>(v_hat[j]);
+        m_[i] = MovingAverageQ30(m_[i], gi << 16, kOneQ30 - kAdamBeta1Q30);  // exponent ref - 16
+        v_[i] = MovingAverageQ30(v_[i], gi * gi, kOneQ30 - kAdamBeta2Q30);   // exponent 2 ref, <= 2^62
+        const uint64_t v = static_cast<uint64_t>(v_[i]);
+        root_input[j] = v < kShiftedRootBelow ? v << (2 * kRootFractionBits) : v;
       }
-      SquareRoots(narrow, size, root);  // exponent ref
-      for (int64_t j = 0; wide && j < size; ++j) {
-        if ((v_hat[j] >> 64) != 0) root[j] = ISqrt(v_hat[j]);
-      }
+      SquareRoots(root_input, size, root);
       for (int64_t j = 0; j < size; ++j) {
-        const int128 ratio_q16 = DivRound(m_hat[j], int128{root[j]} + 1);
-        const int128 delta = RoundShift<int128>(ratio_q16 * rate_q16, 32);
-        master[begin + j] = ApplyDelta(master[begin + j], static_cast<int64_t>(delta));
+        const int64_t i = begin + j;
+        // sqrt(v) at exponent ref - kRootFractionBits (the large ones' last bits are 0)
+        const bool shifted = static_cast<uint64_t>(v_[i]) < kShiftedRootBelow;
+        const int64_t root_f = static_cast<int64_t>(shifted ? root[j] : root[j] << kRootFractionBits);
+        const int64_t ratio_q16 = DivRound64(m_[i] * (int64_t{1} << kRootFractionBits), root_f + eps_root);
+        const int128 delta = RoundShift<int128>(int128{ratio_q16} * rate_q16, 32);
+        master[i] = ApplyDelta(master[i], static_cast<int64_t>(delta));
       }
     }
   }

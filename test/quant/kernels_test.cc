@@ -725,8 +725,8 @@ TEST(QuantFixedPoint, RoundingRules) {
   EXPECT_EQ(DivRound(-6, 4), -2);
 }
 
-// DivRound's 64-bit path, Reciprocal64 and DivRoundShifted against the rounding rule done in 128 bits
-// (n / d to nearest, ties away from zero), at magnitudes on both sides of 2^62.
+// DivRound's 64-bit path and DivRound64 against the rounding rule done in 128 bits (n / d
+// to nearest, ties away from zero), at magnitudes on both sides of 2^62.
 TEST(QuantFixedPoint, DivisionShortcutsRoundAsThe128BitRule) {
   auto rule = [](int128 n, int128 d) {
     if (d < 0) {
@@ -747,21 +747,33 @@ TEST(QuantFixedPoint, DivisionShortcutsRoundAsThe128BitRule) {
     ASSERT_EQ(DivRound(n, d), rule(n, d)) << n << " / " << d;
     const int128 wide = (int128{n} << 40) + static_cast<int128>(rng() % 1000);
     ASSERT_EQ(DivRound(wide, d), rule(wide, d));
-    const int shift = UniformInt(rng, 0, 31);
-    const int64_t positive = (d < 0 ? -d : d) % (int64_t{1} << (62 - shift)) + 1;  // below 2^(63 - shift)
-    ASSERT_EQ(DivRoundShifted(n, shift, Reciprocal64(positive)), rule(int128{n} << shift, positive))
-        << n << " << " << shift << " / " << positive;
-    const uint64_t u = rng() >> UniformInt(rng, 0, 63), divisor = (rng() >> UniformInt(rng, 0, 63)) | 1;
-    uint64_t remainder = 0;
-    ASSERT_EQ(Reciprocal64(divisor).Divide(u, &remainder), u / divisor) << u << " / " << divisor;
-    ASSERT_EQ(remainder, u % divisor);
+    const int64_t n62 = n / 4, d62 = (d < 0 ? -d : d) / 2 + 1;  // |n| < 2^62, 0 < d < 2^62
+    ASSERT_EQ(DivRound64(n62, d62), rule(n62, d62)) << n62 << " / " << d62;
   }
-  EXPECT_EQ(DivRoundShifted(-5, 1, Reciprocal64(4)), -3);  // -10 / 4 = -2.5 -> -3
-  EXPECT_EQ(DivRoundShifted(INT64_MIN, 30, Reciprocal64(3)), rule(int128{INT64_MIN} << 30, 3));
-  uint64_t remainder = 0;
-  EXPECT_EQ(Reciprocal64(1).Divide(UINT64_MAX, &remainder), UINT64_MAX);
-  EXPECT_EQ(Reciprocal64(UINT64_MAX).Divide(UINT64_MAX - 1, &remainder), 0u);
-  EXPECT_EQ(remainder, UINT64_MAX - 1);
+}
+
+// MovingAverageQ30 against Adam's moment update as first written, in 128 bits, over
+// the ranges Adam gives it (m and x below 2^47 in magnitude; v and g^2 in [0, 2^62]),
+// with its two betas and ones at the ends of (0, 2^30).
+TEST(QuantFixedPoint, MovingAverageIsTheQ30RuleIn64Bits) {
+  auto rule = [](int64_t m, int64_t x, int64_t c) {
+    const int128 b = (int128{1} << 30) - c;
+    return static_cast<int64_t>(RoundShift<int128>(b * m + int128{c} * x, 30));
+  };
+  std::mt19937_64 rng(43);
+  const int64_t rates[] = {107374182, 1073742, 1, (int64_t{1} << 30) - 1};  // 2^30 - beta1, 2^30 - beta2, ends
+  for (int k = 0; k < 40000; ++k) {
+    const int64_t c = rates[k % 4];
+    const int bits = UniformInt(rng, 1, 47);
+    const int64_t m = static_cast<int64_t>(rng() >> (64 - bits)) * (rng() % 2 == 0 ? 1 : -1);
+    const int64_t x = static_cast<int64_t>(rng() >> (64 - UniformInt(rng, 1, 47))) * (rng() % 2 == 0 ? 1 : -1);
+    ASSERT_EQ(MovingAverageQ30(m, x, c), rule(m, x, c)) << m << " " << x << " " << c;
+    const int64_t v = static_cast<int64_t>(rng() >> 2), g2 = static_cast<int64_t>(rng() >> UniformInt(rng, 2, 63));
+    ASSERT_EQ(MovingAverageQ30(v, g2, c), rule(v, g2, c)) << v << " " << g2 << " " << c;
+  }
+  EXPECT_EQ(MovingAverageQ30(0, int64_t{1} << 62, 1073742), rule(0, int64_t{1} << 62, 1073742));
+  EXPECT_EQ(MovingAverageQ30(int64_t{1} << 62, 0, 1073742), rule(int64_t{1} << 62, 0, 1073742));
+  EXPECT_EQ(MovingAverageQ30(-5, 5, int64_t{1} << 29), 0);  // half way: -5 + RoundShift(5 2^30, 30)
 }
 
 TEST(QuantFixedPoint, IntegerSquareRootIsTheFloor) {
