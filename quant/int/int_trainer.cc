@@ -55,10 +55,13 @@ void PoolReluPass(const Stage& pool, const uint8_t* pass_in, const uint8_t* y, u
   const int64_t plane = int64_t{pool.out_h} * pool.out_w;
   for (int c = 0; c < pool.out_c; ++c) {
     // Which outputs these are is data: a branch per output mispredicted on half of
-    // them. A branch-free pass marks them in a word per 64 outputs, and the loop visits
-    // the marks.
+    // them. A branch-free pass (vectorised) finds the runs of 64 outputs that have any,
+    // a second marks them in a word, and the loop visits the marks.
     for (int64_t base = c * plane; base < (c + 1) * plane; base += 64) {
       const int64_t end = std::min(base + 64, (c + 1) * plane);
+      uint8_t any = 0;
+      for (int64_t o = base; o < end; ++o) any |= static_cast<uint8_t>((y[o] == 0) & (pass[o] != 0));
+      if (any == 0) continue;
       uint64_t marks = 0;
       for (int64_t o = base; o < end; ++o) marks |= static_cast<uint64_t>((y[o] == 0) & (pass[o] != 0)) << (o - base);
       for (; marks != 0; marks &= marks - 1) {
@@ -270,11 +273,12 @@ void IntTrainer::ForwardStageSample(int s, int i, uint64_t step, uint8_t* col, i
         break;
       }
       const DropoutScale scale = DropoutScaleOf(st.dropout_drop_q31);
+      std::vector<uint8_t> keep(in_count);
+      DropoutKeepMask(st.dropout_drop_q31, config_.dropout_seed, step, i, in_count, keep.data());
       for (int64_t f = 0; f < in_count; ++f) {
-        const bool kept = DropoutKeeps(st.dropout_drop_q31, config_.dropout_seed, step, i, f, in_count);
         // multiplier 2^-shift <= 1, so the scaled value stays in 0..255.
-        y[f] = kept ? static_cast<uint8_t>(RoundShift<int32_t>(int32_t{xi[f]} * scale.multiplier, scale.shift))
-                    : uint8_t{0};
+        y[f] = keep[f] != 0 ? static_cast<uint8_t>(RoundShift<int32_t>(int32_t{xi[f]} * scale.multiplier, scale.shift))
+                            : uint8_t{0};
       }
       break;
     }
@@ -613,10 +617,14 @@ void IntTrainer::Backward(std::span<const int64_t> output_grad, int exponent) {
         // y = x multiplier 2^(exp_gain - shift) on kept elements (the forward's rounding
         // passes straight through). The error is a sum of int8 x int16 products over the
         // outputs, far below 2^48, so times a 15-bit multiplier it stays inside int64.
-        for (int i = 0; i < n; ++i) {
-          for (int64_t f = 0; f < count; ++f) {
-            int64_t& e = error[i * count + f];
-            e = DropoutKeeps(st.dropout_drop_q31, config_.dropout_seed, step_, i, f, count) ? e * scale.multiplier : 0;
+#pragma omp parallel num_threads(config_.threads)
+        {
+          std::vector<uint8_t> keep(count);
+#pragma omp for schedule(static)
+          for (int i = 0; i < n; ++i) {
+            DropoutKeepMask(st.dropout_drop_q31, config_.dropout_seed, step_, i, count, keep.data());
+            int64_t* e = error.data() + i * count;
+            for (int64_t f = 0; f < count; ++f) e[f] = keep[f] != 0 ? e[f] * scale.multiplier : 0;
           }
         }
         error_exp += scale.exp_gain - scale.shift;

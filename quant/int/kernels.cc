@@ -210,10 +210,20 @@ void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root) {
 void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
 
 bool DropoutKeeps(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features) {
+  uint8_t keep = 0;
+  DropoutKeepMask(drop_q31, seed, step, n * features + f, 1, &keep);  // the same hash input
+  return keep != 0;
+}
+
+void DropoutKeepMask(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t features, uint8_t* keep) {
   assert(drop_q31 >= 0);
-  if (drop_q31 == 0) return true;  // (1 - 0) 2^64 does not fit the threshold's 64 bits
+  if (drop_q31 == 0) {  // (1 - 0) 2^64 does not fit the threshold's 64 bits
+    std::fill_n(keep, features, uint8_t{1});
+    return;
+  }
   const uint64_t keep_below = (uint64_t{1u << 31} - static_cast<uint64_t>(drop_q31)) << 33;
-  return Mix64(MixSeed(seed, step) + static_cast<uint64_t>(n * features + f)) < keep_below;
+  const uint64_t first = MixSeed(seed, step) + static_cast<uint64_t>(n * features);
+  for (int64_t f = 0; f < features; ++f) keep[f] = Mix64(first + static_cast<uint64_t>(f)) < keep_below;
 }
 
 DropoutScale DropoutScaleOf(int32_t drop_q31) {

@@ -111,6 +111,9 @@ void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root);
 // falls below (1 - p) 2^64, i.e. (1 - p) 2^31 shifted to the hash's 64 bits; drop_q31 = 0
 // keeps everything.
 bool DropoutKeeps(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features);
+// keep[f] = DropoutKeeps(drop_q31, seed, step, n, f, features) for every feature of
+// sample n, the step's seed mixed once.
+void DropoutKeepMask(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t features, uint8_t* keep);
 
 // The inverted-dropout scale 1 / (1 - p) in fixed point: multiplier 2^-shift 2^exp_gain,
 // multiplier 2^-shift in (1/2, 1] with 15 fraction bits (odd, or 1 with shift 0), so a

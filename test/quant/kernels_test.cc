@@ -9,6 +9,7 @@
 
 #include "quant/int/fixed_point.h"
 #include "core/util/cpu_isa.h"
+#include "core/util/mix64.h"
 #include "quant/int/kernels.h"
 #include "quant/int/internal/kernels_isa.h"
 #include "test/quant/random_int_model.h"
@@ -714,6 +715,23 @@ TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
   EXPECT_NEAR(same_sample, 500, 80);
 }
 
+// A sample's mask is the documented rule (kernels.h) for each of its features, the hash
+// of (seed, step, sample n, feature f) below (1 - p) 2^64, at every ratio the float
+// path's models use.
+TEST(QuantKernels, DropoutKeepMaskIsTheRuleForEveryFeatureOfTheSample) {
+  constexpr int64_t kFeatures = 1920;
+  for (const int32_t drop_q31 : {int32_t{0}, int32_t{429496730}, int32_t{1} << 30, int32_t{1932735283}}) {
+    std::vector<uint8_t> keep(kFeatures, 7);
+    DropoutKeepMask(drop_q31, 11, 5, 3, kFeatures, keep.data());
+    const uint64_t below = (uint64_t{1u << 31} - static_cast<uint64_t>(drop_q31)) << 33;
+    for (int64_t f = 0; f < kFeatures; ++f) {
+      const bool rule = drop_q31 == 0 || Mix64(MixSeed(11, 5) + static_cast<uint64_t>(3 * kFeatures + f)) < below;
+      ASSERT_EQ(keep[f], rule ? 1 : 0) << "drop_q31 " << drop_q31 << " feature " << f;
+      ASSERT_EQ(DropoutKeeps(drop_q31, 11, 5, 3, f, kFeatures), rule) << "drop_q31 " << drop_q31 << " feature " << f;
+    }
+  }
+}
+
 TEST(QuantFixedPoint, RoundingRules) {
   EXPECT_EQ(RoundShift<int64_t>(5, 1), 3);    // 2.5 -> 3
   EXPECT_EQ(RoundShift<int64_t>(-5, 1), -2);  // -2.5 -> -2 (ties toward +inf)
@@ -747,7 +765,7 @@ TEST(QuantFixedPoint, DivisionShortcutsRoundAsThe128BitRule) {
     ASSERT_EQ(DivRound(n, d), rule(n, d)) << n << " / " << d;
     const int128 wide = (int128{n} << 40) + static_cast<int128>(rng() % 1000);
     ASSERT_EQ(DivRound(wide, d), rule(wide, d));
-    const int64_t n62 = n / 4, d62 = (d < 0 ? -d : d) / 2 + 1;  // |n| < 2^62, 0 < d < 2^62
+    const int64_t n62 = n / 4, d62 = (d < 0 ? -d : d) / 4 + 1;  // |n| < 2^62, 0 < d < 2^62
     ASSERT_EQ(DivRound64(n62, d62), rule(n62, d62)) << n62 << " / " << d62;
   }
 }
