@@ -209,6 +209,20 @@ void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root) {
 
 void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root) { SquareRootsLoops(v, n, root); }
 
+void AdamMoments(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                 int64_t* v, uint64_t* root_input) {
+  switch (Level()) {
+    case Isa::kAvx512: return AdamMomentsAvx512(g, n, g_shift, c1, c2, root_shift, m, v, root_input);
+    case Isa::kAvx2: return AdamMomentsAvx2(g, n, g_shift, c1, c2, root_shift, m, v, root_input);
+    case Isa::kPortable: return AdamMomentsLoops(g, n, g_shift, c1, c2, root_shift, m, v, root_input);
+  }
+}
+
+void AdamMomentsPortable(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                         int64_t* v, uint64_t* root_input) {
+  AdamMomentsLoops(g, n, g_shift, c1, c2, root_shift, m, v, root_input);
+}
+
 bool DropoutKeeps(int32_t drop_q31, uint64_t seed, uint64_t step, int64_t n, int64_t f, int64_t features) {
   uint8_t keep = 0;
   DropoutKeepMask(drop_q31, seed, step, n * features + f, 1, &keep);  // the same hash input

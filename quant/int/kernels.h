@@ -106,6 +106,15 @@ void ScaleErrorRowPortable(const int16_t* e16, int64_t m, int shift, int64_t len
 void SquareRoots(const uint64_t* v, int64_t n, uint64_t* root);
 void SquareRootsPortable(const uint64_t* v, int64_t n, uint64_t* root);
 
+// Adam's moments of n elements (docs/quant.md, "Optimizers"): each gradient taken to
+// the reference, gi = Saturate(RoundShift(g, g_shift), +-2^31); then
+// m = MovingAverageQ30(m, gi 2^16, c1), v = MovingAverageQ30(v, gi^2, c2), and the
+// input of v's square root: v 2^root_shift where that stays below 2^62, else v.
+void AdamMoments(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                 int64_t* v, uint64_t* root_input);
+void AdamMomentsPortable(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                         int64_t* v, uint64_t* root_input);
+
 // Dropout with the model's drop ratio p = drop_q31 2^-31 (Stage::dropout_drop_q31):
 // feature f of sample n is kept at a training step when the hash of (seed, step, n, f)
 // falls below (1 - p) 2^64, i.e. (1 - p) 2^31 shifted to the hash's 64 bits; drop_q31 = 0

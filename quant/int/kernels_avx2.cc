@@ -693,4 +693,9 @@ void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root) {
   SquareRootsLoops(v + i, n - i, root + i);
 }
 
+void AdamMomentsAvx2(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                     int64_t* v, uint64_t* root_input) {
+  AdamMomentsLoops(g, n, g_shift, c1, c2, root_shift, m, v, root_input);  // the compiler's vectors
+}
+
 }  // namespace nanotune::quant

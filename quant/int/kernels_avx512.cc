@@ -836,4 +836,9 @@ void ForwardConvVnni(const Stage& s, const uint8_t* x, int in_exp, uint8_t* scra
   });
 }
 
+void AdamMomentsAvx512(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                       int64_t* v, uint64_t* root_input) {
+  AdamMomentsLoops(g, n, g_shift, c1, c2, root_shift, m, v, root_input);  // the compiler's vectors
+}
+
 }  // namespace nanotune::quant

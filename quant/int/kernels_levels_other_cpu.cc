@@ -31,6 +31,9 @@ ErrorRowSums RoundErrorRowAvx2(const int64_t*, const uint8_t*, int64_t, int, int
 void ScaleErrorRowAvx2(const int16_t*, int64_t, int, int64_t, int16_t*) { Unreachable(); }
 void MaxPoolUnpoolAvx2(const Stage&, const int16_t*, const uint8_t*, int16_t*) { Unreachable(); }
 void SquareRootsAvx2(const uint64_t*, int64_t, uint64_t*) { Unreachable(); }
+void AdamMomentsAvx2(const int64_t*, int64_t, int, int64_t, int64_t, int, int64_t*, int64_t*, uint64_t*) {
+  Unreachable();
+}
 
 void Im2ColAvx512(const Stage&, const uint8_t*, uint8_t*) { Unreachable(); }
 void ForwardAccumulateAvx512(const Stage&, const uint8_t*, uint8_t*, int32_t*) { Unreachable(); }
@@ -46,6 +49,9 @@ ErrorRowSums RoundErrorRowAvx512(const int64_t*, const uint8_t*, int64_t, int, i
 void ScaleErrorRowAvx512(const int16_t*, int64_t, int, int64_t, int16_t*) { Unreachable(); }
 void MaxPoolUnpoolAvx512(const Stage&, const int16_t*, const uint8_t*, int16_t*) { Unreachable(); }
 void SquareRootsAvx512(const uint64_t*, int64_t, uint64_t*) { Unreachable(); }
+void AdamMomentsAvx512(const int64_t*, int64_t, int, int64_t, int64_t, int, int64_t*, int64_t*, uint64_t*) {
+  Unreachable();
+}
 int64_t VnniScratchBytesAvx512(const Stage&) { Unreachable(); }
 void ForwardAccumulateVnni(const Stage&, const uint8_t*, uint8_t*, int32_t*) { Unreachable(); }
 void ForwardConvVnni(const Stage&, const uint8_t*, int, uint8_t*, uint8_t*, uint8_t*) { Unreachable(); }

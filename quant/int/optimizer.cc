@@ -13,11 +13,10 @@ constexpr int64_t kOneQ30 = int64_t{1} << 30;
 // The first gradient's largest |g| lands near 2^23: Adam divides each element by its
 // own scale, so an element many times smaller than the tensor's largest still needs
 // bits of its own (fine-tuning `all` kept 90% of the float path's MAE reduction over
-// 81 runs at 2^20, 96% at 2^23: docs/quant.md). Gradients beyond 2^31 saturate:
-// 256x the first step's largest; Frontnet's fine-tuning runs grew by at most 8x.
-// v <= 2^62 then still fits its int64.
+// 81 runs at 2^20, 96% at 2^23: docs/quant.md). AdamMoments saturates gradients
+// beyond 2^31: 256x the first step's largest; Frontnet's fine-tuning runs grew by at
+// most 8x. v <= 2^62 then still fits its int64.
 constexpr int kReferenceBits = 23;
-constexpr int64_t kGradientLimit = int64_t{1} << 31;
 
 int32_t ApplyDelta(int32_t master, int64_t delta) {
   return static_cast<int32_t>(Saturate<int64_t>(int64_t{master} - delta, INT32_MIN, INT32_MAX));
@@ -72,15 +71,9 @@ void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, cons
     uint64_t root_input[kBlock], root[kBlock];
     for (int64_t begin = row * length; begin < (row + 1) * length; begin += kBlock) {
       const int64_t size = std::min(kBlock, (row + 1) * length - begin);
-      for (int64_t j = 0; j < size; ++j) {
-        const int64_t i = begin + j;
-        const int64_t gi = Saturate<int64_t>(RoundShift<int64_t>(g.values[i], reference_exp_ - g.exponent),
-                                             -kGradientLimit, kGradientLimit);
-        m_[i] = MovingAverageQ30(m_[i], gi << 16, kOneQ30 - kAdamBeta1Q30);  // exponent ref - 16
-        v_[i] = MovingAverageQ30(v_[i], gi * gi, kOneQ30 - kAdamBeta2Q30);   // exponent 2 ref, <= 2^62
-        const uint64_t v = static_cast<uint64_t>(v_[i]);
-        root_input[j] = v < kShiftedRootBelow ? v << (2 * kRootFractionBits) : v;
-      }
+      // m at exponent ref - 16, v at 2 ref (<= 2^62)
+      AdamMoments(g.values.data() + begin, size, reference_exp_ - g.exponent, kOneQ30 - kAdamBeta1Q30,
+                  kOneQ30 - kAdamBeta2Q30, 2 * kRootFractionBits, m_.data() + begin, v_.data() + begin, root_input);
       SquareRoots(root_input, size, root);
       for (int64_t j = 0; j < size; ++j) {
         const int64_t i = begin + j;

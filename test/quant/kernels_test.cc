@@ -857,6 +857,48 @@ TEST(QuantFixedPoint, SquareRootsGiveISqrtAtEveryLevel) {
   ASSERT_GE(checked_levels, 1);
 }
 
+// Each level's Adam moments against the rules they are written from (RoundShift,
+// Saturate, MovingAverageQ30), on gradients that saturate and ones that do not, shifts
+// both ways, v on both sides of the square root's shifted range, and every tail.
+TEST(QuantFixedPoint, AdamMomentsFollowTheirRulesAtEveryLevel) {
+  struct Level {
+    Isa isa;
+    void (*moments)(const int64_t*, int64_t, int, int64_t, int64_t, int, int64_t*, int64_t*, uint64_t*);
+  };
+  const Level levels[] = {
+      {Isa::kPortable, AdamMomentsPortable}, {Isa::kAvx2, AdamMomentsAvx2}, {Isa::kAvx512, AdamMomentsAvx512}};
+  constexpr int64_t kC1 = 107374182, kC2 = 1073742, kLimit = int64_t{1} << 31;  // 2^30 - Adam's betas
+  int checked_levels = 0;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    ++checked_levels;
+    std::mt19937_64 rng(47);
+    for (int trial = 0; trial < 200; ++trial) {
+      const int64_t n = UniformInt(rng, 0, 70);
+      const int shift = UniformInt(rng, -8, 12);
+      std::vector<int64_t> g(n), m(n), v(n);
+      for (int64_t i = 0; i < n; ++i) {
+        g[i] = static_cast<int64_t>(rng() >> UniformInt(rng, 24, 63)) * (rng() % 2 == 0 ? 1 : -1);
+        m[i] = static_cast<int64_t>(rng() >> UniformInt(rng, 17, 63)) * (rng() % 2 == 0 ? 1 : -1);
+        v[i] = static_cast<int64_t>(rng() >> UniformInt(rng, 2, 63));
+      }
+      std::vector<int64_t> m_out = m, v_out = v;
+      std::vector<uint64_t> root_input(n + 1, 12345);
+      level.moments(g.data(), n, shift, kC1, kC2, 16, m_out.data(), v_out.data(), root_input.data());
+      for (int64_t i = 0; i < n; ++i) {
+        const int64_t gi = Saturate<int64_t>(RoundShift<int64_t>(g[i], shift), -kLimit, kLimit);
+        ASSERT_EQ(m_out[i], MovingAverageQ30(m[i], gi * 65536, kC1)) << IsaName(level.isa) << " m " << i;
+        const int64_t v_rule = MovingAverageQ30(v[i], gi * gi, kC2);
+        ASSERT_EQ(v_out[i], v_rule) << IsaName(level.isa) << " v " << i;
+        const uint64_t u = static_cast<uint64_t>(v_rule);
+        ASSERT_EQ(root_input[i], u < (uint64_t{1} << 46) ? u << 16 : u) << IsaName(level.isa) << " root input " << i;
+      }
+      ASSERT_EQ(root_input[n], 12345u) << "written past the end";
+    }
+  }
+  ASSERT_GE(checked_levels, 1);
+}
+
 TEST(QuantFixedPoint, NormaliseToInt16) {
   std::vector<int64_t> v = {100000, -3, 65535};
   std::vector<int16_t> out(3);

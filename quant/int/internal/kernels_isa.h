@@ -27,6 +27,8 @@ ErrorRowSums RoundErrorRowAvx2(const int64_t* error, const uint8_t* y, int64_t l
 void ScaleErrorRowAvx2(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 void MaxPoolUnpoolAvx2(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
 void SquareRootsAvx2(const uint64_t* v, int64_t n, uint64_t* root);
+void AdamMomentsAvx2(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                     int64_t* v, uint64_t* root_input);
 
 // AVX-512 F/BW/VL + VNNI: the same for 512-bit registers, and the conv forward with
 // vpdpbusd (uint8 activations x int8 weights, 4 products per int32 lane).
@@ -45,6 +47,8 @@ ErrorRowSums RoundErrorRowAvx512(const int64_t* error, const uint8_t* y, int64_t
 void ScaleErrorRowAvx512(const int16_t* e16, int64_t m, int shift, int64_t length, int16_t* d16);
 void MaxPoolUnpoolAvx512(const Stage& stage, const int16_t* dy, const uint8_t* argmax, int16_t* dx);
 void SquareRootsAvx512(const uint64_t* v, int64_t n, uint64_t* root);
+void AdamMomentsAvx512(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift, int64_t* m,
+                       int64_t* v, uint64_t* root_input);
 // The scratch bytes of the two below for one sample of `stage` (VnniScratchBytes).
 int64_t VnniScratchBytesAvx512(const Stage& stage);
 // acc [out_c][out_pixels] for a conv stage; `scratch` of VnniScratchBytes bytes

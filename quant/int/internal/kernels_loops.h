@@ -449,5 +449,23 @@ inline void SquareRootsLoops(const uint64_t* v, int64_t n, uint64_t* root) {
   for (int64_t i = 0; i < n; ++i) root[i] = SquareRootBits(v[i]);
 }
 
+// AdamMoments (kernels.h): RoundShift, Saturate and MovingAverageQ30 (fixed_point.h)
+// written out, so that the compiler vectorises them for each level.
+inline void AdamMomentsLoops(const int64_t* g, int64_t n, int g_shift, int64_t c1, int64_t c2, int root_shift,
+                             int64_t* m, int64_t* v, uint64_t* root_input) {
+  const LoopShift to_reference = MakeLoopShift(g_shift);
+  constexpr int64_t kLimit = int64_t{1} << 31, kLow = (int64_t{1} << 30) - 1, kHalf = int64_t{1} << 29;
+  const uint64_t shifted_below = uint64_t{1} << (62 - root_shift);
+  for (int64_t i = 0; i < n; ++i) {
+    int64_t gi = (g[i] * to_reference.scale + to_reference.half) >> to_reference.right;
+    gi = gi < -kLimit ? -kLimit : (gi > kLimit ? kLimit : gi);
+    const int64_t dm = gi * 65536 - m[i], dv = gi * gi - v[i];
+    m[i] += c1 * (dm >> 30) + ((c1 * (dm & kLow) + kHalf) >> 30);
+    v[i] += c2 * (dv >> 30) + ((c2 * (dv & kLow) + kHalf) >> 30);
+    const uint64_t vi = static_cast<uint64_t>(v[i]);
+    root_input[i] = vi < shifted_below ? vi << root_shift : vi;
+  }
+}
+
 }  // namespace
 }  // namespace nanotune::quant
