@@ -50,7 +50,8 @@ constexpr int128 DivRound(int128 n, int128 d) {
 // bits: it is m + RoundShift(c d, 30) with c = 2^30 - b and d = x - m, and with d split
 // at bit 30 into d_high 2^30 + d_low (0 <= d_low < 2^30), c d_high is a whole number of
 // 2^30, so only c d_low is rounded. For 0 < c < 2^30, |x - m| < 2^63 and |c (x - m)| <
-// 2^93 (Adam's: |x - m| <= 2^48 for m, 2^62 for v).
+// 2^93 (Adam's: |x - m| <= 2^48 for m, 2^62 for v). Adam's moments go through a level
+// kernel written from it (kernels.h, AdamMoments); tests use this as the reference.
 constexpr int64_t MovingAverageQ30(int64_t m, int64_t x, int64_t c) {
   const int64_t d = x - m, d_high = d >> 30, d_low = d & ((int64_t{1} << 30) - 1);
   return m + c * d_high + RoundShift<int64_t>(c * d_low, 30);

@@ -77,7 +77,8 @@ void FixedPointAdam::Step(std::span<int32_t> master, const GradientView& g, cons
       SquareRoots(root_input, size, root);
       for (int64_t j = 0; j < size; ++j) {
         const int64_t i = begin + j;
-        // sqrt(v) at exponent ref - kRootFractionBits (the large ones' last bits are 0)
+        // sqrt(v) at exponent ref - kRootFractionBits (the large ones' last bits are 0);
+        // which were shifted is AdamMoments' rule for root_shift 2 kRootFractionBits
         const bool shifted = static_cast<uint64_t>(v_[i]) < kShiftedRootBelow;
         const int64_t root_f = static_cast<int64_t>(shifted ? root[j] : root[j] << kRootFractionBits);
         const int64_t ratio_q16 = DivRound64(m_[i] * (int64_t{1} << kRootFractionBits), root_f + eps_root);
