@@ -19,6 +19,18 @@ namespace {
 
 using testing::UniformInt;
 
+// The entries of a table of {isa, kernels...} whose level this CPU runs (a level's
+// kernels are compared only where its instructions exist); a table with none fails.
+template <typename Level, size_t N>
+std::vector<Level> LevelsThisCpuRuns(const Level (&levels)[N]) {
+  std::vector<Level> runs;
+  for (const Level& level : levels) {
+    if (static_cast<int>(level.isa) <= static_cast<int>(DetectedIsa())) runs.push_back(level);
+  }
+  if (runs.empty()) ADD_FAILURE() << "no level of the table runs on this CPU";
+  return runs;
+}
+
 // out_h and out_w of a conv stage from its input, kernel, stride and padding.
 void SetConvOutputSize(Stage* s) {
   s->out_h = nn::ConvOutputSize(s->in_h, s->kernel, s->stride, s->padding);
@@ -170,10 +182,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
        AccumulateWeightGradientRowsPortable},
       {Isa::kAvx2, Im2ColAvx2, ForwardAccumulateAvx2, InputGradientGroupAvx2, WeightGradientRowsAvx2},
       {Isa::kAvx512, Im2ColAvx512, ForwardAccumulateAvx512, InputGradientGroupAvx512, WeightGradientRowsAvx512}};
-  int checked_levels = 0;
-  for (const Level& level : levels) {
-    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
-    ++checked_levels;
+  for (const Level& level : LevelsThisCpuRuns(levels)) {
     std::mt19937_64 rng(11);
     for (int trial = 0; trial < 150; ++trial) {
       Stage s = trial % 5 == 4 ? RandomLinear(rng) : RandomConv(rng);
@@ -252,7 +261,6 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBits) {
       ASSERT_EQ(unmasked, MaskedMaxAbsPortable(dx.data(), nullptr, count * in_count)) << shape;
     }
   }
-  ASSERT_GE(checked_levels, 1);
 }
 
 // Stages wider than the random ones above, where the level kernels change tiles and
@@ -295,8 +303,7 @@ TEST(QuantKernels, EveryLevelGivesTheBaselineBitsOnWideStages) {
     std::vector<int32_t> dcol(InputGradientScratch(s, count));
     AccumulateWeightGradientRowsPortable(d.data(), col_rows.data(), s.out_c, taps, length, g.data());
     InputGradientGroupPortable(s, d.data(), count, dcol.data(), dx.data());
-    for (const Level& level : levels) {
-      if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
+    for (const Level& level : LevelsThisCpuRuns(levels)) {
       const std::string shape = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa)) +
                                 ", " + std::to_string(taps) + " taps, " + std::to_string(s.out_c) + " channels";
       std::vector<int32_t> level_acc(acc.size(), 9);
@@ -527,11 +534,8 @@ TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
   const Level levels[] = {{Isa::kPortable, RequantizeConvPortable, MaxPoolForwardPortable},
                           {Isa::kAvx2, RequantizeConvAvx2, MaxPoolForwardAvx2},
                           {Isa::kAvx512, RequantizeConvAvx512, MaxPoolForwardAvx512}};
-  int checked_levels = 0;
   int64_t total_rounded_to_zero = 0;
-  for (const Level& level : levels) {
-    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
-    ++checked_levels;
+  for (const Level& level : LevelsThisCpuRuns(levels)) {
     std::mt19937_64 rng(23);
     for (int trial = 0; trial < 200; ++trial) {
       const std::string where = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
@@ -593,7 +597,6 @@ TEST(QuantKernels, RequantizeAndMaxPoolGiveTheDefinitionsBitsAtEveryLevel) {
       }
     }
   }
-  ASSERT_GE(checked_levels, 1);
   EXPECT_GT(total_rounded_to_zero, 0);  // the shifts do make positive values round to 0
 }
 
@@ -610,10 +613,7 @@ TEST(QuantKernels, ErrorRowKernelsGiveTheDefinitionsBitsAtEveryLevel) {
   const Level levels[] = {{Isa::kPortable, MaskedMaxAbsPortable, RoundErrorRowPortable, ScaleErrorRowPortable},
                           {Isa::kAvx2, MaskedMaxAbsAvx2, RoundErrorRowAvx2, ScaleErrorRowAvx2},
                           {Isa::kAvx512, MaskedMaxAbsAvx512, RoundErrorRowAvx512, ScaleErrorRowAvx512}};
-  int checked_levels = 0;
-  for (const Level& level : levels) {
-    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
-    ++checked_levels;
+  for (const Level& level : LevelsThisCpuRuns(levels)) {
     std::mt19937_64 rng(31);
     for (int trial = 0; trial < 300; ++trial) {
       const std::string where = "trial " + std::to_string(trial) + " level " + std::string(IsaName(level.isa));
@@ -658,7 +658,6 @@ TEST(QuantKernels, ErrorRowKernelsGiveTheDefinitionsBitsAtEveryLevel) {
       }
     }
   }
-  ASSERT_GE(checked_levels, 1);
 }
 
 // Each level's unpooling of a tiling pool's error against MaxPoolBackward (int64), on
@@ -670,10 +669,7 @@ TEST(QuantKernels, UnpoolGivesMaxPoolBackwardsValuesAtEveryLevel) {
   };
   const Level levels[] = {
       {Isa::kPortable, MaxPoolUnpoolPortable}, {Isa::kAvx2, MaxPoolUnpoolAvx2}, {Isa::kAvx512, MaxPoolUnpoolAvx512}};
-  int checked_levels = 0;
-  for (const Level& level : levels) {
-    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
-    ++checked_levels;
+  for (const Level& level : LevelsThisCpuRuns(levels)) {
     std::mt19937_64 rng(37);
     for (int trial = 0; trial < 60; ++trial) {
       Stage pool;
@@ -698,7 +694,6 @@ TEST(QuantKernels, UnpoolGivesMaxPoolBackwardsValuesAtEveryLevel) {
           << "trial " << trial << " level " << IsaName(level.isa);
     }
   }
-  ASSERT_GE(checked_levels, 1);
 }
 
 TEST(QuantKernels, DropoutKeepsAboutHalfAndDependsOnEveryIndex) {
@@ -833,10 +828,7 @@ TEST(QuantFixedPoint, SquareRootsGiveISqrtAtEveryLevel) {
   };
   const Level levels[] = {
       {Isa::kPortable, SquareRootsPortable}, {Isa::kAvx2, SquareRootsAvx2}, {Isa::kAvx512, SquareRootsAvx512}};
-  int checked_levels = 0;
-  for (const Level& level : levels) {
-    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
-    ++checked_levels;
+  for (const Level& level : LevelsThisCpuRuns(levels)) {
     std::mt19937_64 rng(43);
     for (int trial = 0; trial < 100; ++trial) {
       const int64_t n = UniformInt(rng, 0, 70);
@@ -854,7 +846,6 @@ TEST(QuantFixedPoint, SquareRootsGiveISqrtAtEveryLevel) {
       ASSERT_EQ(root[n], 12345u) << "written past the end";
     }
   }
-  ASSERT_GE(checked_levels, 1);
 }
 
 // Each level's Adam moments against the rules they are written from (RoundShift,
@@ -868,10 +859,7 @@ TEST(QuantFixedPoint, AdamMomentsFollowTheirRulesAtEveryLevel) {
   const Level levels[] = {
       {Isa::kPortable, AdamMomentsPortable}, {Isa::kAvx2, AdamMomentsAvx2}, {Isa::kAvx512, AdamMomentsAvx512}};
   constexpr int64_t kC1 = 107374182, kC2 = 1073742, kLimit = int64_t{1} << 31;  // 2^30 - Adam's betas
-  int checked_levels = 0;
-  for (const Level& level : levels) {
-    if (static_cast<int>(level.isa) > static_cast<int>(DetectedIsa())) continue;
-    ++checked_levels;
+  for (const Level& level : LevelsThisCpuRuns(levels)) {
     std::mt19937_64 rng(47);
     for (int trial = 0; trial < 200; ++trial) {
       const int64_t n = UniformInt(rng, 0, 70);
@@ -896,7 +884,6 @@ TEST(QuantFixedPoint, AdamMomentsFollowTheirRulesAtEveryLevel) {
       ASSERT_EQ(root_input[n], 12345u) << "written past the end";
     }
   }
-  ASSERT_GE(checked_levels, 1);
 }
 
 TEST(QuantFixedPoint, NormaliseToInt16) {
