@@ -33,6 +33,24 @@ PoseQ16 PoseBits(const geometry::Pose4d& p, const std::string& what) {
   return {q16(p.x, "x"), q16(p.y, "y"), q16(p.z, "z"), q16(p.phi, "phi")};
 }
 
+// PredictQ16 for flight frames, 64 at a time: 4 Q16 values a frame, in the order given.
+std::vector<int32_t> PredictFramesQ16(const IntModel& model, const data::Flight& flight, std::span<const int> frames,
+                                      int threads) {
+  std::vector<int32_t> out;
+  out.reserve(frames.size() * 4);
+  constexpr size_t kChunk = 64;
+  std::vector<cv::Mat> batch;
+  for (size_t begin = 0; begin < frames.size(); begin += kChunk) {
+    batch.clear();
+    for (size_t k = begin; k < std::min(frames.size(), begin + kChunk); ++k) {
+      batch.push_back(flight.samples.at(frames[k]).image);
+    }
+    const std::vector<int32_t> q = PredictQ16(model, FramesToBytes(batch), static_cast<int>(batch.size()), threads);
+    out.insert(out.end(), q.begin(), q.end());
+  }
+  return out;
+}
+
 }  // namespace
 
 FineTuneItemsQ ToItemsQ(const train::FineTuneItems& items) {
@@ -109,9 +127,22 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
   }
   if (options.lambda_sc < 0) throw std::invalid_argument("lambda_sc must be >= 0");
   if (options.epochs < 0 || options.batch_size < 1) throw std::invalid_argument("epochs >= 0 and batch >= 1 needed");
-  const train::FineTuneItems items = train::BuildFineTuneItems(flight, finetune_frames, options);
+  train::FineTuneItems items = train::BuildFineTuneItems(flight, finetune_frames, options);
+  FineTuneItemsQ items_q = ToItemsQ(items);
+  if (options.carry_error_s > 0 && !data::Spec(options.labels).task_all && !items.task.empty()) {
+    // The float path's step (train::FineTune) on the integer model's own start predictions.
+    const std::vector<data::NearestTarget> nearest =
+        data::NearestTargetsWithin(flight, finetune_frames, items.task, options.carry_error_s);
+    const std::vector<int32_t> start = PredictFramesQ16(model, flight, finetune_frames, options.threads);
+    const auto at = [&](int k) { return PoseQ16{start[k * 4], start[k * 4 + 1], start[k * 4 + 2], start[k * 4 + 3]}; };
+    for (const data::NearestTarget& n : nearest) {
+      const PoseQ16 carried = CarriedTargetQ(at(n.frame), at(n.source), items_q.task[n.target].target);
+      items_q.task.push_back({finetune_frames[n.frame], carried});
+    }
+    items.notes.push_back(train::CarriedErrorNote(nearest.size(), options.carry_error_s));
+  }
   train::FineTuneReport report;
-  report.task_items = static_cast<int>(items.task.size());
+  report.task_items = static_cast<int>(items_q.task.size());
   report.pairs = static_cast<int>(items.pairs.size());
   report.dt_s = items.pairs.empty() ? 0.0 : items.dt_s;
   report.notes = items.notes;
@@ -121,7 +152,6 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
                       .dropout_seed = MixSeed(options.seed, 3),  // data::SeededRandom::DeriveSeed
                       .threads = options.threads});
   const std::vector<LearningRates> rates = AdamLearningRates(trainer, model, float_model, options.lr);
-  const FineTuneItemsQ items_q = ToItemsQ(items);
   std::vector<cv::Mat> frame_copies;
   const FrameSet frames = FlightFrameSet(flight, items_q, &frame_copies);
   const AugmentationOptionsQ augmentation = ToAugmentationOptionsQ(options.augmentation);
@@ -175,18 +205,10 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
 
 std::vector<geometry::Pose4d> PredictFramesInt(const IntModel& model, const data::Flight& flight,
                                                std::span<const int> frames, int threads) {
+  const std::vector<int32_t> q = PredictFramesQ16(model, flight, frames, threads);
   std::vector<geometry::Pose4d> poses;
-  constexpr size_t kChunk = 64;
-  std::vector<cv::Mat> batch;
-  for (size_t begin = 0; begin < frames.size(); begin += kChunk) {
-    batch.clear();
-    for (size_t k = begin; k < std::min(frames.size(), begin + kChunk); ++k) {
-      batch.push_back(flight.samples.at(frames[k]).image);
-    }
-    const std::vector<int32_t> q = PredictQ16(model, FramesToBytes(batch), static_cast<int>(batch.size()), threads);
-    for (size_t n = 0; n < batch.size(); ++n) {
-      poses.push_back({q[n * 4] / 65536.0, q[n * 4 + 1] / 65536.0, q[n * 4 + 2] / 65536.0, q[n * 4 + 3] / 65536.0});
-    }
+  for (size_t n = 0; n < frames.size(); ++n) {
+    poses.push_back({q[n * 4] / 65536.0, q[n * 4 + 1] / 65536.0, q[n * 4 + 2] / 65536.0, q[n * 4 + 3] / 65536.0});
   }
   return poses;
 }

@@ -33,6 +33,7 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
   o.fit_still_counts = true;
   o.choose_dt = true;
   o.task_whole_runs = true;
+  o.carry_error_s = train::kUserCarryError_s;
   const nlohmann::json args = nlohmann::json::parse(args_json.empty() ? "{}" : args_json);
   if (!args.is_object()) throw std::invalid_argument("finetune: --args must be a JSON object");
   for (const auto& [key, value] : args.items()) {
@@ -47,6 +48,7 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
       o.dt_s = value.get<double>();
       o.choose_dt = false;  // the user's dt is kept, or refused
     }
+    else if (key == "carry_error") o.carry_error_s = value.get<double>();
     else if (key == "seed") o.seed = value.get<uint64_t>();
     else if (key == "lr") o.lr = value.get<double>();
     else if (key == "batch") o.batch_size = value.get<int>();
@@ -61,12 +63,15 @@ FineTuneRequest ParseFineTuneRequest(const std::string& args_json, const std::st
       request.int8 = precision == "int8";
     } else {
       throw std::invalid_argument("finetune: unknown argument \"" + key +
-                                  "\" (valid: method, labels, epochs, dt, precision, collection, holdback, seed, lr, "
-                                  "batch, swap)");
+                                  "\" (valid: method, labels, epochs, dt, carry_error, precision, collection, holdback, "
+                                  "seed, lr, batch, swap)");
     }
   }
   if (o.epochs < 1) throw std::invalid_argument("finetune: epochs must be >= 1");
   if (!(o.dt_s > 0)) throw std::invalid_argument("finetune: dt must be > 0");
+  if (!(o.carry_error_s >= 0 && std::isfinite(o.carry_error_s))) {
+    throw std::invalid_argument("finetune: carry_error must be a finite number of seconds >= 0");
+  }
   if (o.batch_size < 1) throw std::invalid_argument("finetune: batch must be >= 1");
   if (!(request.holdback_fraction > 0 && request.holdback_fraction < 1)) {
     throw std::invalid_argument("finetune: holdback must be in (0, 1)");

@@ -74,6 +74,7 @@ VariantResult FineTuneVariant(const LabelVariant& variant, std::span<const nn::F
   options.fit_still_counts = true;
   options.choose_dt = true;
   options.task_whole_runs = true;
+  options.carry_error_s = train::kUserCarryError_s;
   options.label = data::ToString(variant.labels);
   const auto train_with = [&](nn::FineTuneMode method) {
     nn::Network network(pretrained);

@@ -38,6 +38,7 @@ CommandRunner SetupFinetune(CLI::App& app) {
     double still_turn_rate = data::StillOptions{}.max_turn_rate_radps;
     std::string still_pairs = "within-run";
     bool task_whole_runs = true;
+    double carry_error_s = train::kUserCarryError_s;
   };
   auto opt = std::make_shared<Options>();
   app.add_option("--model", opt->model, "Pretrained ONNX model")->required()->check(CLI::ExistingFile);
@@ -85,6 +86,10 @@ CommandRunner SetupFinetune(CLI::App& app) {
   app.add_flag("--task-whole-runs,!--no-task-whole-runs", opt->task_whole_runs,
                "t(s32): the task loss on every frame of the still runs (or holds) that hold the 32 drawn frames "
                "(the default); --no-task-whole-runs: on the 32 alone, as the paper");
+  app.add_option("--carry-error", opt->carry_error_s,
+                 "t(s32): frames at most S s from a task frame get the start model's prediction corrected by its "
+                 "error at the nearest task frame (0: none, as the paper)")
+      ->capture_default_str()->check(CLI::Range(0.0, 3600.0));
   CLI::Option* dt_flag = app.get_option("--dt");
   return [opt, dt_flag, method_flag]() {
     // Everything that can be refused is refused before any work.
@@ -115,6 +120,7 @@ CommandRunner SetupFinetune(CLI::App& app) {
     options.still.max_turn_rate_radps = opt->still_turn_rate;
     options.still_pairs_within_runs = opt->still_pairs == "within-run";
     options.task_whole_runs = opt->task_whole_runs;
+    options.carry_error_s = opt->carry_error_s;
     train::CheckFineTuneOptions(options);
     const data::AcquisitionOptions acquisition = AcquisitionFromFlags(*opt);
     const data::Flight flight = LoadFlight(opt->flight);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <stdexcept>
 
 namespace nanotune::data {
@@ -147,6 +148,38 @@ std::vector<geometry::TaskTarget> PropagatedStillTargets(const Flight& flight,
     targets.push_back({frame, geometry::PropagateStillTarget(*anchor.label, odometry)});
   }
   return targets;
+}
+
+std::vector<NearestTarget> NearestTargetsWithin(const Flight& flight, std::span<const int> frames,
+                                                std::span<const geometry::TaskTarget> targets, double horizon_s) {
+  if (!std::isfinite(horizon_s) || horizon_s < 0) {
+    throw std::invalid_argument("the horizon of carried errors must be a finite number of seconds >= 0, got " +
+                                std::to_string(horizon_s));
+  }
+  if (!std::is_sorted(frames.begin(), frames.end())) {
+    throw std::invalid_argument("carried errors need the frames in increasing order");
+  }
+  // target index by position in `frames`; -1 where the frame has none
+  std::vector<int> target_at(frames.size(), -1);
+  for (size_t t = 0; t < targets.size(); ++t) {
+    const auto it = std::lower_bound(frames.begin(), frames.end(), targets[t].frame);
+    if (it != frames.end() && *it == targets[t].frame) target_at[it - frames.begin()] = static_cast<int>(t);
+  }
+  const int64_t horizon_us = std::llround(horizon_s * 1e6);
+  const int n = static_cast<int>(frames.size());
+  const auto utime = [&](int k) { return flight.samples.at(frames[k]).utime; };
+  std::vector<int> previous(n, -1), next(n, -1);  // the nearest target positions before and after
+  for (int k = 1; k < n; ++k) previous[k] = target_at[k - 1] >= 0 ? k - 1 : previous[k - 1];
+  for (int k = n - 2; k >= 0; --k) next[k] = target_at[k + 1] >= 0 ? k + 1 : next[k + 1];
+  std::vector<NearestTarget> out;
+  for (int k = 0; k < n; ++k) {
+    if (target_at[k] >= 0) continue;
+    int source = previous[k];
+    if (next[k] >= 0 && (source < 0 || utime(next[k]) - utime(k) < utime(k) - utime(source))) source = next[k];
+    if (source < 0 || std::llabs(utime(source) - utime(k)) > horizon_us) continue;
+    out.push_back({k, source, target_at[source]});
+  }
+  return out;
 }
 
 std::vector<HeldRun> HeldRuns(const Flight& flight) {

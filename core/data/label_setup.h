@@ -94,6 +94,25 @@ std::vector<geometry::TaskTarget> PropagatedStillTargets(const Flight& flight,
                                                          std::span<const int> frames,
                                                          const StillOptions& options = {});
 
+// ---- Errors carried to the frames next to a target --------------------------------------
+
+// A frame of `frames` without a task target whose nearest target frame (in time) is at
+// most the horizon away: `frame` and `source` index `frames` (the frame, the target's
+// frame), `target` indexes the targets. Over a couple of seconds the view changes
+// little, and so does the error a network trained elsewhere makes on it, so the start
+// model's error at `source` is a label for `frame` (train::CarriedErrorTargets).
+struct NearestTarget {
+  int frame = 0;
+  int source = 0;
+  int target = 0;
+  bool operator==(const NearestTarget&) const = default;
+};
+// One per such frame, in the order of `frames` (increasing flight indices); the
+// earlier target frame on a tie; targets whose frame is not in `frames` are not used.
+// Throws std::invalid_argument when horizon_s is negative or not finite.
+std::vector<NearestTarget> NearestTargetsWithin(const Flight& flight, std::span<const int> frames,
+                                                std::span<const geometry::TaskTarget> targets, double horizon_s);
+
 // ---- The operator's holds (the paper's cooperative scenario) ---------------------------
 
 // A hold's frames: those whose utime lies in [utime_begin, utime_end], the stated pose,

@@ -129,6 +129,8 @@ void CheckFineTuneOptions(const FineTuneOptions& o) {
   Require(o.momentum >= 0.0 && o.momentum < 1.0, "SGD momentum must be in [0, 1)", o.momentum);
   Require(o.epochs >= 1, "epochs must be >= 1", o.epochs);
   Require(o.batch_size >= 1, "the batch size must be >= 1", o.batch_size);
+  Require(std::isfinite(o.carry_error_s) && o.carry_error_s >= 0.0,
+          "the horizon of carried errors must be a finite number >= 0 s", o.carry_error_s);
 }
 
 namespace {
@@ -278,9 +280,43 @@ FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int
   return items;
 }
 
+std::string CarriedErrorNote(size_t frames, double horizon_s) {
+  return "carried the start model's errors at the task frames to the " + std::to_string(frames) +
+         " frames at most " + PlainSeconds(horizon_s) + " s from one";
+}
+
+std::vector<geometry::TaskTarget> CarriedErrorTargets(std::span<const int> frames,
+                                                      std::span<const geometry::Pose4d> start,
+                                                      std::span<const geometry::TaskTarget> targets,
+                                                      std::span<const data::NearestTarget> nearest) {
+  if (start.size() != frames.size()) {
+    throw std::invalid_argument("carried errors: " + std::to_string(start.size()) + " start predictions for " +
+                                std::to_string(frames.size()) + " frames");
+  }
+  std::vector<geometry::TaskTarget> carried;
+  carried.reserve(nearest.size());
+  for (const data::NearestTarget& n : nearest) {
+    const geometry::Pose4d& at = start[n.frame];
+    const geometry::Pose4d& source = start[n.source];
+    const geometry::Pose4d& target = targets[n.target].target;
+    carried.push_back({frames[n.frame],
+                       {at.x + (target.x - source.x), at.y + (target.y - source.y), at.z + (target.z - source.z),
+                        geometry::WrapAngle(at.phi + geometry::WrapAngle(target.phi - source.phi))}});
+  }
+  return carried;
+}
+
 FineTuneReport FineTune(nn::Network& network, const data::Flight& flight, std::span<const int> finetune_frames,
                         const FineTuneOptions& options) {
   FineTuneItems items = BuildFineTuneItems(flight, finetune_frames, options);
+  if (options.carry_error_s > 0 && !data::Spec(options.labels).task_all && !items.task.empty()) {
+    const std::vector<data::NearestTarget> nearest =
+        data::NearestTargetsWithin(flight, finetune_frames, items.task, options.carry_error_s);
+    const std::vector<geometry::TaskTarget> carried =
+        CarriedErrorTargets(finetune_frames, PredictFrames(network, flight, finetune_frames), items.task, nearest);
+    items.task.insert(items.task.end(), carried.begin(), carried.end());
+    items.notes.push_back(CarriedErrorNote(carried.size(), options.carry_error_s));
+  }
   FineTuneReport report;
   report.task_items = static_cast<int>(items.task.size());
   report.pairs = static_cast<int>(items.pairs.size());

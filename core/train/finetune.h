@@ -52,6 +52,13 @@ struct FineTuneOptions {
   // experiments); the daemon, `nanotune finetune` and the demo set it
   // (docs/results/self-supervision/, "Whole still runs").
   bool task_whole_runs = false;
+  // Setups with task targets on some frames only (t32): every other frame whose nearest
+  // target frame is at most this many seconds away also gets a target, the start
+  // model's prediction corrected by its error at that target frame
+  // (CarriedErrorTargets). 0, the paper's protocol (the experiments), carries none;
+  // the daemon, `nanotune finetune` and the demo set kUserCarryError_s
+  // (docs/results/self-supervision/, "Carried errors").
+  double carry_error_s = 0.0;
   int threads = 2;
   bool progress = true;
   std::string label = "finetune";  // progress-line prefix
@@ -62,6 +69,9 @@ struct FineTuneOptions {
 
 // The shortest state-consistency dt that FineTuneOptions::choose_dt goes down to.
 inline constexpr double kMinAutoDt_s = 0.25;
+// FineTuneOptions::carry_error_s for a user's collection: the paper's best
+// state-consistency dt, the horizon over which its pairs take the view to change little.
+inline constexpr double kUserCarryError_s = 2.0;
 
 struct FineTuneReport {
   TrainResult training;
@@ -102,7 +112,19 @@ void MakeFineTuneBatch(const data::Flight& flight, const FineTuneItems& items, s
                        uint64_t seed, bool augment, const data::AugmentationOptions& augmentation,
                        FineTuneBatch* out);
 
-// Fine-tunes `network` in place.
+// The targets data::NearestTargetsWithin finds for `frames`: frames[n.frame] gets
+// start[n.frame] + (targets[n.target] - start[n.source]) (phi on the circle), where
+// start[k] is the start model's prediction for frames[k].
+std::vector<geometry::TaskTarget> CarriedErrorTargets(std::span<const int> frames,
+                                                      std::span<const geometry::Pose4d> start,
+                                                      std::span<const geometry::TaskTarget> targets,
+                                                      std::span<const data::NearestTarget> nearest);
+
+// What FineTuneReport::notes says of them.
+std::string CarriedErrorNote(size_t frames, double horizon_s);
+
+// Fine-tunes `network` in place; with options.carry_error_s, the start's errors are
+// carried from its predictions before the first step (CarriedErrorTargets).
 FineTuneReport FineTune(nn::Network& network, const data::Flight& flight,
                         std::span<const int> finetune_frames, const FineTuneOptions& options);
 

@@ -47,6 +47,16 @@ PairResidualQ StateConsistencyResidualQ(const PoseQ16& p_i, const PoseQ16& p_j, 
   return out;
 }
 
+PoseQ16 CarriedTargetQ(const PoseQ16& start, const PoseQ16& source, const PoseQ16& target) {
+  PoseQ16 out;
+  for (int k = 0; k < 3; ++k) {
+    out[k] = static_cast<int32_t>(Saturate<int64_t>(int64_t{start[k]} + (int64_t{target[k]} - source[k]), INT32_MIN,
+                                                    INT32_MAX));
+  }
+  out[3] = WrapAngleQ16(int64_t{start[3]} + WrapAngleQ16(int64_t{target[3]} - source[3]));
+  return out;
+}
+
 void AddTaskLoss(std::span<const int32_t> predictions, std::span<const TaskTargetQ> targets, int64_t weight_q30,
                  std::span<int64_t> grad, LossAccumulator* loss) {
   for (const TaskTargetQ& t : targets) {

@@ -43,6 +43,12 @@ struct LossAccumulator {
 };
 inline constexpr int kLossGradientExponent = -40;  // Q30 weight x Q30 Jacobian, shifted by 20
 
+// A target carried from a task target's frame to a nearby frame (the float path's
+// train::CarriedErrorTargets): start + (target - source), where start and source are
+// the start model's predictions at the two frames; x, y, z summed in int64 and
+// saturated to int32, phi wrapped to (-pi, pi] after each step as the float rule does.
+PoseQ16 CarriedTargetQ(const PoseQ16& start, const PoseQ16& source, const PoseQ16& target);
+
 void AddTaskLoss(std::span<const int32_t> predictions, std::span<const TaskTargetQ> targets, int64_t weight_q30,
                  std::span<int64_t> grad, LossAccumulator* loss);
 void AddStateConsistencyLoss(std::span<const int32_t> predictions, std::span<const PairQ> pairs,

@@ -1,5 +1,7 @@
 #include "core/data/label_setup.h"
 
+#include <cmath>
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -159,6 +161,53 @@ TEST(LabelSetupTest, HoldsStandInForSubjectMotionCaptureForTheT32Setups) {
   EXPECT_NO_THROW(CheckFlightSupports(flight, all, LabelSetup::kT32Sc));
   EXPECT_THROW(CheckFlightSupports(flight, all, LabelSetup::kIdeal), std::invalid_argument);
   EXPECT_THROW(CheckFlightSupports(flight, all, LabelSetup::kScNoisy), std::invalid_argument);
+}
+
+// Frames 0.25 s apart, utime k * 250 ms, except where `utimes_ms` says otherwise.
+Flight FlightAtTimes(std::initializer_list<int64_t> utimes_ms) {
+  Flight flight;
+  flight.name = "timed";
+  for (const int64_t ms : utimes_ms) {
+    Sample s;
+    s.utime = ms * 1000;
+    flight.samples.push_back(s);
+  }
+  return flight;
+}
+
+TEST(NearestTargetsWithinTest, EachUntargetedFrameTakesTheNearestTargetWithinTheHorizon) {
+  // flight frames 0..9 at 0, 0.25, ..., 2.25 s, except frame 9 at 6 s
+  const Flight flight = FlightAtTimes({0, 250, 500, 750, 1000, 1250, 1500, 1750, 2000, 6000});
+  const std::vector<int> frames = {0, 1, 2, 3, 4, 5, 6, 8, 9};  // frame 7 is not in the set
+  // targets at frames 1 and 6, and one at frame 7, outside the set: never a source
+  const std::vector<geometry::TaskTarget> targets = {{6, {}}, {1, {}}, {7, {}}};
+  const std::vector<NearestTarget> nearest = NearestTargetsWithin(flight, frames, targets, 0.6);
+  // positions in `frames`: frame 0 (0.25 s from 1), 2 (0.25 s), 3 (0.5 s from 1, 0.75 s
+  // from 6: 1), 4 (0.5 s from 6), 5 (0.25 s from 6), 8 (0.5 s from 6); frame 9 is 4.5 s
+  // from the nearest.
+  const std::vector<NearestTarget> expected = {{0, 1, 1}, {2, 1, 1}, {3, 1, 1}, {4, 6, 0}, {5, 6, 0}, {7, 6, 0}};
+  EXPECT_EQ(nearest, expected);
+}
+
+TEST(NearestTargetsWithinTest, ATieGoesToTheEarlierTargetAndAZeroHorizonCarriesNothing) {
+  const Flight flight = FlightAtTimes({0, 250, 500});
+  const std::vector<int> frames = {0, 1, 2};
+  const std::vector<geometry::TaskTarget> targets = {{0, {}}, {2, {}}};
+  EXPECT_EQ(NearestTargetsWithin(flight, frames, targets, 0.25), (std::vector<NearestTarget>{{1, 0, 0}}));
+  EXPECT_TRUE(NearestTargetsWithin(flight, frames, targets, 0.0).empty());
+  EXPECT_TRUE(NearestTargetsWithin(flight, frames, {}, 10.0).empty());
+}
+
+TEST(NearestTargetsWithinTest, BadHorizonsAndUnorderedFramesAreRefused) {
+  const Flight flight = FlightAtTimes({0, 250});
+  const std::vector<int> frames = {0, 1};
+  EXPECT_THAT([&] { NearestTargetsWithin(flight, frames, {}, -1.0); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("horizon")));
+  EXPECT_THAT([&] { NearestTargetsWithin(flight, frames, {}, std::nan("")); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("horizon")));
+  const std::vector<int> unordered = {1, 0};
+  EXPECT_THAT([&] { NearestTargetsWithin(flight, unordered, {}, 1.0); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("increasing order")));
 }
 
 }  // namespace

@@ -274,10 +274,63 @@ TEST(FineTuneTest, NonFiniteOptionsAreRefusedBeforeAnyWork) {
     options = DeterministicOptions();
     options.dt_s = bad;
     EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument) << bad;
+    options = DeterministicOptions();
+    options.carry_error_s = bad;
+    EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument) << bad;
   }
   FineTuneOptions options = DeterministicOptions();
   options.beta2 = 1.0;
   EXPECT_THROW(BuildFineTuneItems(flight, frames, options), std::invalid_argument);
+}
+
+// The rule by hand: the frame's start prediction plus the start's error at the source,
+// phi on the circle (an error of 6.1 rad is one of 6.1 - 2 pi).
+TEST(CarriedErrorTargetsTest, TheStartsErrorAtTheSourceCorrectsThePredictionAtTheFrame) {
+  const std::vector<int> frames = {10, 11, 12};
+  const std::vector<geometry::Pose4d> start = {{1.0, 0.2, -0.1, 3.0}, {2.0, 0.0, 0.3, -3.0}, {1.5, -0.4, 0.0, 0.5}};
+  const std::vector<geometry::TaskTarget> targets = {{11, {2.5, 0.1, 0.2, 3.1}}};
+  const std::vector<data::NearestTarget> nearest = {{0, 1, 0}, {2, 1, 0}};
+  const std::vector<geometry::TaskTarget> carried = CarriedErrorTargets(frames, start, targets, nearest);
+  ASSERT_EQ(carried.size(), 2u);
+  const double phi_error = 6.1 - 2 * M_PI;  // 3.1 - (-3.0), on the circle
+  EXPECT_EQ(carried[0].frame, 10);
+  EXPECT_NEAR(carried[0].target.x, 1.5, 1e-12);
+  EXPECT_NEAR(carried[0].target.y, 0.3, 1e-12);
+  EXPECT_NEAR(carried[0].target.z, -0.2, 1e-12);
+  EXPECT_NEAR(carried[0].target.phi, 3.0 + phi_error, 1e-12);
+  EXPECT_EQ(carried[1].frame, 12);
+  EXPECT_NEAR(carried[1].target.x, 2.0, 1e-12);
+  EXPECT_NEAR(carried[1].target.y, -0.3, 1e-12);
+  EXPECT_NEAR(carried[1].target.z, -0.1, 1e-12);
+  EXPECT_NEAR(carried[1].target.phi, 0.5 + phi_error, 1e-12);
+  EXPECT_THROW(CarriedErrorTargets(frames, std::vector<geometry::Pose4d>(2), targets, nearest), std::invalid_argument);
+}
+
+// FineTune adds one carried target for each frame data::NearestTargetsWithin finds
+// near the t32 targets, says so, and adds none for ideal labels (every frame has one).
+TEST(CarriedErrorTargetsTest, FineTuneCarriesToTheFramesNearTheT32Targets) {
+  const data::Flight flight = SyntheticFlight(600);  // 5 s still runs, 0.25 s apart
+  const std::vector<int> frames = FrameRange(0, 256);
+  FineTuneOptions options = DeterministicOptions();
+  options.labels = LabelSetup::kT32Sc128;
+  options.fit_still_counts = true;
+  options.task_whole_runs = true;
+  options.epochs = 1;
+  const FineTuneItems items = BuildFineTuneItems(flight, frames, options);
+  const size_t near = data::NearestTargetsWithin(flight, frames, items.task, kUserCarryError_s).size();
+  ASSERT_GT(near, 0u);
+  ASSERT_LT(items.task.size() + near, frames.size());  // some frames are further than 2 s from any run
+  nn::Network plain(nn::InitModel(nn::FrontnetSpec(), 1));
+  EXPECT_EQ(FineTune(plain, flight, frames, options).task_items, static_cast<int>(items.task.size()));
+  options.carry_error_s = kUserCarryError_s;
+  nn::Network carrying(nn::InitModel(nn::FrontnetSpec(), 1));
+  const FineTuneReport report = FineTune(carrying, flight, frames, options);
+  EXPECT_EQ(report.task_items, static_cast<int>(items.task.size() + near));
+  EXPECT_TRUE(std::any_of(report.notes.begin(), report.notes.end(),
+                          [](const std::string& n) { return n.find("carried the start model's errors") == 0; }));
+  options.labels = LabelSetup::kIdeal;
+  nn::Network ideal(nn::InitModel(nn::FrontnetSpec(), 1));
+  EXPECT_EQ(FineTune(ideal, flight, frames, options).task_items, 256);
 }
 
 }  // namespace

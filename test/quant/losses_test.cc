@@ -7,6 +7,7 @@
 #include <random>
 
 #include "core/geometry/state_consistency.h"
+#include "core/train/finetune.h"
 #include "quant/int/losses.h"
 #include "quant/int/trig.h"
 
@@ -111,6 +112,30 @@ TEST(QuantLosses, StateConsistencyGradientIsJacobianTransposeSign) {
       EXPECT_NEAR(grad[4 + c] * unit, ref.gradient_j[c], 2e-4);
     }
     EXPECT_NEAR(loss.sc_l1_sum_q16 / kOneQ16, ref.l1, 2e-4);
+  }
+}
+
+// The integer carried target against the float path's rule (train::CarriedErrorTargets)
+// on the same Q16 poses: x, y, z are sums of Q16 values, exact in both; phi wraps at
+// kPiQ16 in one and at pi in the other, which differ by under half a unit, so the two
+// agree on the circle to within a unit a wrap.
+TEST(QuantLosses, CarriedTargetIsTheFloatRuleInQ16) {
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> position(-3.0, 3.0), angle(-M_PI, M_PI);
+  const auto pose = [&] { return ToQ16(geometry::Pose4d{position(rng), position(rng), position(rng), angle(rng)}); };
+  for (int k = 0; k < 2000; ++k) {
+    const PoseQ16 start = pose(), source = pose(), target = pose();
+    const PoseQ16 carried = CarriedTargetQ(start, source, target);
+    const std::vector<int> frames = {0, 1};
+    const std::vector<geometry::Pose4d> starts = {FromQ16(start), FromQ16(source)};
+    const std::vector<geometry::TaskTarget> targets = {{1, FromQ16(target)}};
+    const std::vector<data::NearestTarget> nearest = {{0, 1, 0}};
+    const geometry::Pose4d expected = train::CarriedErrorTargets(frames, starts, targets, nearest)[0].target;
+    EXPECT_EQ(carried[0], ToQ16(expected.x)) << k;
+    EXPECT_EQ(carried[1], ToQ16(expected.y)) << k;
+    EXPECT_EQ(carried[2], ToQ16(expected.z)) << k;
+    EXPECT_LE(std::abs(geometry::WrapAngle(carried[3] / kOneQ16 - expected.phi)), 2.0 / kOneQ16) << k;
+    EXPECT_LE(std::abs(carried[3]), kPiQ16) << k;
   }
 }
 

@@ -52,15 +52,19 @@ TEST(FineTuneRequestTest, TheMethodIsAutoUnlessOneIsNamed) {
 }
 
 // A user's collection is not the paper's protocol: the t32 task loss takes whole still
-// runs (docs/results/self-supervision, "Whole still runs"), still counts and dt fit the
-// collection.
+// runs (docs/results/self-supervision, "Whole still runs") and the frames 2 s from them
+// ("Carried errors"), still counts and dt fit the collection.
 TEST(FineTuneRequestTest, TheDefaultsFitAUsersCollection) {
   const FineTuneRequest request = ParseFineTuneRequest("{}", "c.lcmlog", 1);
   EXPECT_EQ(request.options.labels, data::LabelSetup::kT32Sc128);
   EXPECT_TRUE(request.options.task_whole_runs);
   EXPECT_TRUE(request.options.fit_still_counts);
   EXPECT_TRUE(request.options.choose_dt);
+  EXPECT_EQ(request.options.carry_error_s, train::kUserCarryError_s);
   EXPECT_FALSE(train::FineTuneOptions{}.task_whole_runs);  // the experiments keep the paper's
+  EXPECT_EQ(train::FineTuneOptions{}.carry_error_s, 0.0);
+  EXPECT_EQ(ParseFineTuneRequest(R"({"carry_error": 0})", "c.lcmlog", 1).options.carry_error_s, 0.0);
+  EXPECT_THROW(ParseFineTuneRequest(R"({"carry_error": -1})", "c.lcmlog", 1), std::invalid_argument);
 }
 
 // Where a job's done callback leaves its outcome for the test thread.
