@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <stdexcept>
@@ -144,6 +145,7 @@ bool Collector::Offer(const data::Sample& sample) {
     return false;
   }
   writer_->Append(sample);
+  if (!first_written_utime_) first_written_utime_ = sample.utime;
   last_utime_ = sample.utime;
   if (!last_sync_utime_ || sample.utime - *last_sync_utime_ >= kSyncPeriodUs) {
     writer_->Sync();
@@ -193,6 +195,22 @@ double FreeDiskMb(const std::string& path) {
 int64_t Collector::frames() const {
   std::lock_guard lock(mutex_);
   return writer_->samples_written();
+}
+
+double Collector::achieved_rate_hz() const {
+  std::lock_guard lock(mutex_);
+  const int64_t written = writer_->samples_written();
+  if (written < 2 || !first_written_utime_ || *last_utime_ <= *first_written_utime_) return 0.0;
+  return (written - 1) / ((*last_utime_ - *first_written_utime_) * 1e-6);
+}
+
+std::string Collector::rate_note() const {
+  const double achieved = achieved_rate_hz();
+  if (options_.rate_hz <= 0 || options_.still_only || achieved <= 0 || achieved >= 0.9 * options_.rate_hz) return "";
+  char text[160];
+  std::snprintf(text, sizeof text, "the frames came at %.1f Hz, below the %g Hz asked: the stream is slower", achieved,
+                options_.rate_hz);
+  return text;
 }
 
 double Collector::progress() const {

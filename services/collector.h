@@ -63,6 +63,11 @@ class Collector {
   // Why it ended before its duration or size ("" otherwise), e.g. the disk filling.
   std::string stop_reason() const;
   int64_t frames() const;
+  // The mean rate of the frames written (Hz; 0 with fewer than two), and what the answer
+  // says when it is below rate_hz by more than a tenth: the stream was slower than the
+  // rate asked (a 4 Hz camera gives 4 Hz whatever rate_hz says); "" otherwise.
+  double achieved_rate_hz() const;
+  std::string rate_note() const;
   double progress() const;  // 0..1
   const std::string& path() const { return path_; }
 
@@ -73,7 +78,7 @@ class Collector {
   CollectOptions options_;
   mutable std::mutex mutex_;
   std::unique_ptr<data::FlightLogWriter> writer_;
-  std::optional<int64_t> first_utime_, last_utime_, last_sync_utime_;
+  std::optional<int64_t> first_utime_, first_written_utime_, last_utime_, last_sync_utime_;
   size_t holds_logged_ = 0;
   std::optional<data::Sample> previous_subject_;  // for the subject's speed
   int64_t still_since_ = -1;

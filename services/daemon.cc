@@ -335,12 +335,16 @@ void Daemon::WriteSample(const data::Sample& sample, int64_t generation) {
   store_.Record("collection_done", {{"file", file}, {"frames", collector_->frames()}});
   last_collection_ = collector_->path();
   if (!collect_nonce_.empty()) {
-    const std::string stop_reason = collector_->stop_reason();
+    const std::string stop_reason = collector_->stop_reason(), rate_note = collector_->rate_note();
     Answer answer{collect_nonce_, "collect", "done",
                   "collected " + std::to_string(collector_->frames()) + " frames into " + collector_->path() +
-                      (stop_reason.empty() ? "" : " (" + stop_reason + ")")};
-    answer.payload = {{"file", collector_->path()}, {"frames", collector_->frames()}};
+                      (stop_reason.empty() ? "" : " (" + stop_reason + ")") +
+                      (rate_note.empty() ? "" : " (" + rate_note + ")")};
+    answer.payload = {{"file", collector_->path()},
+                      {"frames", collector_->frames()},
+                      {"rate_hz", collector_->achieved_rate_hz()}};
     if (!stop_reason.empty()) answer.payload["stop_reason"] = stop_reason;
+    if (!rate_note.empty()) answer.payload["rate_note"] = rate_note;
     std::lock_guard status_lock(status_mutex_);
     pending_answers_.push_back(std::move(answer));
   }

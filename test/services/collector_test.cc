@@ -119,6 +119,28 @@ TEST(CollectorTest, AFinishedCollectionIsPublishedAndLeavesNoPartialFile) {
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
 }
 
+// A stream slower than the rate asked is collected at the rate it has, and the answer
+// says so: SyntheticFlight's frames come at 4 Hz.
+TEST(CollectorTest, AStreamSlowerThanTheRateAskedIsNamed) {
+  for (const double rate_hz : {8.0, 4.0, 2.0}) {
+    SCOPED_TRACE(rate_hz);
+    ScratchDir dir;
+    CollectOptions options;
+    options.rate_hz = rate_hz;
+    options.duration_s = 1e6;
+    Collector collector(dir.File("c.lcmlog"), options);
+    for (const data::Sample& sample : SyntheticFlight(17).samples) collector.Offer(sample);
+    const double expected_hz = std::min(rate_hz, 4.0);
+    EXPECT_EQ(collector.frames(), rate_hz >= 4.0 ? 17 : 9);
+    EXPECT_NEAR(collector.achieved_rate_hz(), expected_hz, 1e-9);
+    if (rate_hz > 4.0) {
+      EXPECT_EQ(collector.rate_note(), "the frames came at 4.0 Hz, below the 8 Hz asked: the stream is slower");
+    } else {
+      EXPECT_EQ(collector.rate_note(), "");
+    }
+  }
+}
+
 // `collect {"hold": ...}`: the operator's statement is logged at the frame where the
 // hold begins (start_s after the first frame), with the pose as stated (default:
 // facing the drone 1.5 m ahead), so that `finetune` finds it in the collection.
