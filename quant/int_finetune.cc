@@ -129,17 +129,15 @@ train::FineTuneReport FineTuneInt(IntModel& model, const nn::Model& float_model,
   if (options.epochs < 0 || options.batch_size < 1) throw std::invalid_argument("epochs >= 0 and batch >= 1 needed");
   train::FineTuneItems items = train::BuildFineTuneItems(flight, finetune_frames, options);
   FineTuneItemsQ items_q = ToItemsQ(items);
-  if (options.carry_error_s > 0 && !data::Spec(options.labels).task_all && !items.task.empty()) {
+  const std::vector<data::NearestTarget> nearest = train::PlanCarriedErrors(flight, finetune_frames, options, &items);
+  if (!nearest.empty()) {
     // The float path's step (train::FineTune) on the integer model's own start predictions.
-    const std::vector<data::NearestTarget> nearest =
-        data::NearestTargetsWithin(flight, finetune_frames, items.task, options.carry_error_s);
     const std::vector<int32_t> start = PredictFramesQ16(model, flight, finetune_frames, options.threads);
     const auto at = [&](int k) { return PoseQ16{start[k * 4], start[k * 4 + 1], start[k * 4 + 2], start[k * 4 + 3]}; };
     for (const data::NearestTarget& n : nearest) {
       const PoseQ16 carried = CarriedTargetQ(at(n.frame), at(n.source), items_q.task[n.target].target);
       items_q.task.push_back({finetune_frames[n.frame], carried});
     }
-    items.notes.push_back(train::CarriedErrorNote(nearest.size(), options.carry_error_s));
   }
   train::FineTuneReport report;
   report.task_items = static_cast<int>(items_q.task.size());

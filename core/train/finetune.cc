@@ -280,9 +280,15 @@ FineTuneItems BuildFineTuneItems(const data::Flight& flight, std::span<const int
   return items;
 }
 
-std::string CarriedErrorNote(size_t frames, double horizon_s) {
-  return "carried the start model's errors at the task frames to the " + std::to_string(frames) +
-         " frames at most " + PlainSeconds(horizon_s) + " s from one";
+std::vector<data::NearestTarget> PlanCarriedErrors(const data::Flight& flight, std::span<const int> frames,
+                                                   const FineTuneOptions& options, FineTuneItems* items) {
+  if (options.carry_error_s <= 0 || data::Spec(options.labels).task_all || items->task.empty()) return {};
+  std::vector<data::NearestTarget> nearest =
+      data::NearestTargetsWithin(flight, frames, items->task, options.carry_error_s);
+  items->notes.push_back("carried the start model's errors at the task frames to the " +
+                         std::to_string(nearest.size()) + " frames at most " + PlainSeconds(options.carry_error_s) +
+                         " s from one");
+  return nearest;
 }
 
 std::vector<geometry::TaskTarget> CarriedErrorTargets(std::span<const int> frames,
@@ -309,13 +315,11 @@ std::vector<geometry::TaskTarget> CarriedErrorTargets(std::span<const int> frame
 FineTuneReport FineTune(nn::Network& network, const data::Flight& flight, std::span<const int> finetune_frames,
                         const FineTuneOptions& options) {
   FineTuneItems items = BuildFineTuneItems(flight, finetune_frames, options);
-  if (options.carry_error_s > 0 && !data::Spec(options.labels).task_all && !items.task.empty()) {
-    const std::vector<data::NearestTarget> nearest =
-        data::NearestTargetsWithin(flight, finetune_frames, items.task, options.carry_error_s);
+  if (const std::vector<data::NearestTarget> nearest = PlanCarriedErrors(flight, finetune_frames, options, &items);
+      !nearest.empty()) {
     const std::vector<geometry::TaskTarget> carried =
         CarriedErrorTargets(finetune_frames, PredictFrames(network, flight, finetune_frames), items.task, nearest);
     items.task.insert(items.task.end(), carried.begin(), carried.end());
-    items.notes.push_back(CarriedErrorNote(carried.size(), options.carry_error_s));
   }
   FineTuneReport report;
   report.task_items = static_cast<int>(items.task.size());

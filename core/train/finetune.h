@@ -120,8 +120,12 @@ std::vector<geometry::TaskTarget> CarriedErrorTargets(std::span<const int> frame
                                                       std::span<const geometry::TaskTarget> targets,
                                                       std::span<const data::NearestTarget> nearest);
 
-// What FineTuneReport::notes says of them.
-std::string CarriedErrorNote(size_t frames, double horizon_s);
+// The frames of `frames` whose targets are carried (data::NearestTargetsWithin at
+// options.carry_error_s), with a note in items->notes; none when carry_error_s is 0,
+// when the setup has a target on every frame, or when items has no task target. The
+// float path (FineTune) and the integer one (quant::FineTuneInt) both start here.
+std::vector<data::NearestTarget> PlanCarriedErrors(const data::Flight& flight, std::span<const int> frames,
+                                                   const FineTuneOptions& options, FineTuneItems* items);
 
 // Fine-tunes `network` in place; with options.carry_error_s, the start's errors are
 // carried from its predictions before the first step (CarriedErrorTargets).
